@@ -1,0 +1,308 @@
+//! N-dimensional arrays as numpy stores them: a dtype, a shape and the raw little- or big-endian
+//! bytes (or, for `dtype=object`, the Python values of each element).
+
+use crate::pickle::Value;
+
+/// The kind of a numpy element type (`dtype.kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DtypeKind {
+    /// `b`: bool, one byte.
+    Bool,
+    /// `i`: signed integer.
+    Int,
+    /// `u`: unsigned integer.
+    UInt,
+    /// `f`: IEEE float (2, 4 or 8 bytes).
+    Float,
+    /// `O`: a Python object per element.
+    Object,
+    /// `U`: fixed-length UTF-32 text.
+    Unicode,
+    /// `S`: fixed-length bytes.
+    Bytes,
+}
+
+/// A numpy dtype: kind, element size in bytes and byte order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dtype {
+    /// What the elements are.
+    pub kind: DtypeKind,
+    /// Bytes per element (`itemsize`).
+    pub item_size: usize,
+    /// True when multi-byte elements are big-endian (`>`).
+    pub big_endian: bool,
+}
+
+/// Why a dtype string was refused.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("unsupported numpy dtype `{0}`")]
+pub struct DtypeError(pub String);
+
+impl Dtype {
+    /// Parses a numpy type string such as `<f4`, `|O`, `i8`, `O8`, `<U14`, `|b1`.
+    /// A missing byte-order character means the writer's native order, little-endian everywhere
+    /// numpy files come from in practice.
+    pub fn from_descr(descr: &str) -> Result<Self, DtypeError> {
+        let err = || DtypeError(descr.to_owned());
+        let (big_endian, rest) = match descr.as_bytes().first() {
+            Some(b'>') => (true, &descr[1..]),
+            Some(b'<' | b'|' | b'=') => (false, &descr[1..]),
+            _ => (false, descr),
+        };
+        let mut chars = rest.chars();
+        let kind = match chars.next().ok_or_else(err)? {
+            'b' => DtypeKind::Bool,
+            '?' => DtypeKind::Bool,
+            'i' => DtypeKind::Int,
+            'u' => DtypeKind::UInt,
+            'f' => DtypeKind::Float,
+            'O' => DtypeKind::Object,
+            'U' => DtypeKind::Unicode,
+            'S' => DtypeKind::Bytes,
+            _ => return Err(err()),
+        };
+        let digits = chars.as_str();
+        let count: usize = if digits.is_empty() {
+            match kind {
+                DtypeKind::Bool => 1,
+                DtypeKind::Object => 8,
+                _ => return Err(err()),
+            }
+        } else {
+            digits.parse().map_err(|_| err())?
+        };
+        let item_size = match kind {
+            DtypeKind::Unicode => count.checked_mul(4).ok_or_else(err)?,
+            _ => count,
+        };
+        let valid = match kind {
+            DtypeKind::Bool => item_size == 1,
+            DtypeKind::Int | DtypeKind::UInt => matches!(item_size, 1 | 2 | 4 | 8),
+            DtypeKind::Float => matches!(item_size, 2 | 4 | 8),
+            DtypeKind::Object => item_size == 8,
+            DtypeKind::Unicode | DtypeKind::Bytes => true,
+        };
+        if !valid {
+            return Err(err());
+        }
+        Ok(Self { kind, item_size, big_endian })
+    }
+
+    /// The numpy descr string, e.g. `<f4`.
+    pub fn descr(&self) -> String {
+        let order = if self.item_size == 1 || matches!(self.kind, DtypeKind::Object | DtypeKind::Bytes) {
+            '|'
+        } else if self.big_endian {
+            '>'
+        } else {
+            '<'
+        };
+        let (c, n) = match self.kind {
+            DtypeKind::Bool => ('b', 1),
+            DtypeKind::Int => ('i', self.item_size),
+            DtypeKind::UInt => ('u', self.item_size),
+            DtypeKind::Float => ('f', self.item_size),
+            DtypeKind::Object => return "|O".to_owned(),
+            DtypeKind::Unicode => ('U', self.item_size / 4),
+            DtypeKind::Bytes => ('S', self.item_size),
+        };
+        format!("{order}{c}{n}")
+    }
+}
+
+/// The elements of an array.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ArrayData {
+    /// Raw element bytes in C or Fortran order, as the dtype says.
+    Raw(Vec<u8>),
+    /// One Python value per element (`dtype=object`).
+    Objects(Vec<Value>),
+}
+
+/// A numpy array: `[shape...]` elements of `dtype`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NdArray {
+    /// Element type.
+    pub dtype: Dtype,
+    /// Dimensions; empty for a 0-d array (one element).
+    pub shape: Vec<usize>,
+    /// True when the bytes are in Fortran (column-major) order.
+    pub fortran_order: bool,
+    /// The elements.
+    pub data: ArrayData,
+}
+
+/// Why an array's elements could not be read as the numbers asked for.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum ArrayError {
+    /// The array holds objects or text, not numbers.
+    #[error("array of dtype {0} is not numeric")]
+    NotNumeric(String),
+    /// The byte count does not match shape x item size.
+    #[error("array data has {got} bytes, shape {shape:?} of {item_size}-byte items needs {want}")]
+    SizeMismatch {
+        /// Bytes present.
+        got: usize,
+        /// Bytes the shape needs.
+        want: usize,
+        /// The shape.
+        shape: Vec<usize>,
+        /// Bytes per element.
+        item_size: usize,
+    },
+    /// The shape's element count overflows.
+    #[error("array shape {0:?} is too large")]
+    ShapeOverflow(Vec<usize>),
+}
+
+/// Half-precision bits to f32, exactly (every f16 is representable in f32).
+pub fn f16_to_f32(bits: u16) -> f32 {
+    let sign = u32::from(bits >> 15) << 31;
+    let exp = u32::from((bits >> 10) & 0x1f);
+    let mant = u32::from(bits & 0x3ff);
+    let magnitude = match (exp, mant) {
+        (0, 0) => 0,
+        // Subnormal: value = mant * 2^-24; renormalise into an f32 exponent.
+        (0, m) => {
+            let shift = m.leading_zeros() - 21; // bring the top set bit to bit 10
+            let m = (m << shift) & 0x3ff;
+            let e = 127 - 15 + 1 - shift;
+            (e << 23) | (m << 13)
+        }
+        (0x1f, m) => 0x7f80_0000 | (m << 13),
+        (e, m) => ((e + 127 - 15) << 23) | (m << 13),
+    };
+    f32::from_bits(sign | magnitude)
+}
+
+impl NdArray {
+    /// Number of elements (product of the shape; 1 for 0-d).
+    pub fn len(&self) -> Result<usize, ArrayError> {
+        self.shape
+            .iter()
+            .try_fold(1usize, |acc, &d| acc.checked_mul(d))
+            .ok_or_else(|| ArrayError::ShapeOverflow(self.shape.clone()))
+    }
+
+    /// True when the array has no elements.
+    pub fn is_empty(&self) -> bool {
+        self.len().is_ok_and(|n| n == 0)
+    }
+
+    /// The object elements, when `dtype=object`.
+    pub fn objects(&self) -> Option<&[Value]> {
+        match &self.data {
+            ArrayData::Objects(v) => Some(v),
+            ArrayData::Raw(_) => None,
+        }
+    }
+
+    fn raw_checked(&self) -> Result<&[u8], ArrayError> {
+        let bytes = match &self.data {
+            ArrayData::Raw(b) => b,
+            ArrayData::Objects(_) => return Err(ArrayError::NotNumeric(self.dtype.descr())),
+        };
+        let want = self
+            .len()?
+            .checked_mul(self.dtype.item_size)
+            .ok_or_else(|| ArrayError::ShapeOverflow(self.shape.clone()))?;
+        if bytes.len() != want {
+            return Err(ArrayError::SizeMismatch {
+                got: bytes.len(),
+                want,
+                shape: self.shape.clone(),
+                item_size: self.dtype.item_size,
+            });
+        }
+        Ok(bytes)
+    }
+
+    /// The elements as f64 in storage order (C order unless `fortran_order`). Integers and
+    /// bools convert exactly; 64-bit integers beyond 2^53 round.
+    pub fn to_f64_vec(&self) -> Result<Vec<f64>, ArrayError> {
+        let bytes = self.raw_checked()?;
+        let n = self.dtype.item_size;
+        let be = self.dtype.big_endian;
+        let word = |chunk: &[u8]| -> u64 {
+            let mut a = [0u8; 8];
+            if be {
+                a[8 - n..].copy_from_slice(chunk);
+                u64::from_be_bytes(a)
+            } else {
+                a[..n].copy_from_slice(chunk);
+                u64::from_le_bytes(a)
+            }
+        };
+        let kind = self.dtype.kind;
+        if !matches!(kind, DtypeKind::Bool | DtypeKind::Int | DtypeKind::UInt | DtypeKind::Float) {
+            return Err(ArrayError::NotNumeric(self.dtype.descr()));
+        }
+        Ok(bytes
+            .chunks_exact(n)
+            .map(|c| {
+                let w = word(c);
+                match (kind, n) {
+                    (DtypeKind::Float, 2) => f64::from(f16_to_f32(w as u16)),
+                    (DtypeKind::Float, 4) => f64::from(f32::from_bits(w as u32)),
+                    (DtypeKind::Float, _) => f64::from_bits(w),
+                    (DtypeKind::Int, _) => {
+                        // Sign-extend from n bytes.
+                        let shift = 64 - 8 * n as u32;
+                        (((w << shift) as i64) >> shift) as f64
+                    }
+                    _ => w as f64,
+                }
+            })
+            .collect())
+    }
+
+    /// The elements as f32 (floats narrowed, integers converted).
+    pub fn to_f32_vec(&self) -> Result<Vec<f32>, ArrayError> {
+        Ok(self.to_f64_vec()?.into_iter().map(|v| v as f32).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn descr_round_trips() {
+        for d in ["<f4", "<f8", "|b1", "<i4", ">i2", "|u1", "<f2", "|O", "<U14", "|S3"] {
+            assert_eq!(Dtype::from_descr(d).unwrap().descr(), d);
+        }
+        assert_eq!(Dtype::from_descr("O8").unwrap().kind, DtypeKind::Object);
+        assert_eq!(Dtype::from_descr("f4").unwrap(), Dtype::from_descr("<f4").unwrap());
+        assert!(Dtype::from_descr("<f3").is_err());
+        assert!(Dtype::from_descr("<c8").is_err());
+        assert!(Dtype::from_descr("").is_err());
+    }
+
+    #[test]
+    fn half_floats_decode_exactly() {
+        // Values worked out from the IEEE 754 binary16 layout.
+        assert_eq!(f16_to_f32(0x3c00), 1.0);
+        assert_eq!(f16_to_f32(0xc000), -2.0);
+        assert_eq!(f16_to_f32(0x7bff), 65504.0);
+        assert_eq!(f16_to_f32(0x0001), 2f32.powi(-24));
+        assert_eq!(f16_to_f32(0x0200), 2f32.powi(-15));
+        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
+        assert!(f16_to_f32(0x7e00).is_nan());
+        assert_eq!(f16_to_f32(0xfc00), f32::NEG_INFINITY);
+    }
+
+    #[test]
+    fn numbers_decode_in_both_byte_orders() {
+        let be = NdArray {
+            dtype: Dtype::from_descr(">i2").unwrap(),
+            shape: vec![2],
+            fortran_order: false,
+            data: ArrayData::Raw(vec![0xff, 0xfe, 0x01, 0x00]),
+        };
+        assert_eq!(be.to_f64_vec().unwrap(), vec![-2.0, 256.0]);
+        let le = NdArray { dtype: Dtype::from_descr("<f4").unwrap(), data: ArrayData::Raw(1.5f32.to_le_bytes().to_vec()), shape: vec![], ..be.clone() };
+        assert_eq!(le.to_f32_vec().unwrap(), vec![1.5]);
+        let short = NdArray { shape: vec![3], ..be };
+        assert!(matches!(short.to_f64_vec(), Err(ArrayError::SizeMismatch { .. })));
+    }
+}

@@ -1,0 +1,863 @@
+//! A data-only Python pickle reader (protocols 2 to 5).
+//!
+//! The pickle machine is interpreted, never trusted: a `GLOBAL` is looked up in a fixed table of
+//! callables whose effect we re-implement as data (numpy's `_reconstruct`, `dtype`, `scalar`,
+//! `ndarray.__setstate__`, `_codecs.encode`, `collections.OrderedDict`). Any other global is an
+//! error naming it — unlike `np.load(allow_pickle=True)`, reading a file can never run code.
+//!
+//! Objects live in an arena while the machine runs, because pickles mutate objects after they
+//! were memoised (`BUILD`, `APPENDS`, `SETITEMS`) and later `BINGET`s must see those changes. At
+//! `STOP` the arena is turned into an owned [`Value`] tree with limits on depth and size, so a
+//! self-referencing or exponentially shared pickle is an error, not a hang.
+
+use crate::array::{ArrayData, Dtype, DtypeKind, NdArray};
+
+/// A Python value, as data.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    /// `None`.
+    None,
+    /// `True` / `False`.
+    Bool(bool),
+    /// An `int` that fits in 64 bits.
+    Int(i64),
+    /// A `float`.
+    Float(f64),
+    /// A `str`.
+    Str(String),
+    /// `bytes` or `bytearray`.
+    Bytes(Vec<u8>),
+    /// A `list`.
+    List(Vec<Value>),
+    /// A `tuple`.
+    Tuple(Vec<Value>),
+    /// A `dict` (or `OrderedDict`), in insertion order.
+    Dict(Vec<(Value, Value)>),
+    /// A `set` or `frozenset`.
+    Set(Vec<Value>),
+    /// A numpy array.
+    Array(NdArray),
+    /// A numpy dtype on its own (rare outside arrays).
+    Dtype(Dtype),
+}
+
+impl Value {
+    /// The Python type name, for error messages.
+    pub fn type_name(&self) -> &'static str {
+        match self {
+            Value::None => "None",
+            Value::Bool(_) => "bool",
+            Value::Int(_) => "int",
+            Value::Float(_) => "float",
+            Value::Str(_) => "str",
+            Value::Bytes(_) => "bytes",
+            Value::List(_) => "list",
+            Value::Tuple(_) => "tuple",
+            Value::Dict(_) => "dict",
+            Value::Set(_) => "set",
+            Value::Array(_) => "ndarray",
+            Value::Dtype(_) => "dtype",
+        }
+    }
+
+    /// Looks up a string key in a dict.
+    pub fn get(&self, key: &str) -> Option<&Value> {
+        match self {
+            Value::Dict(items) => items.iter().find(|(k, _)| matches!(k, Value::Str(s) if s == key)).map(|(_, v)| v),
+            _ => None,
+        }
+    }
+
+    /// A number as f64 (`int`, `float`, `bool`).
+    pub fn as_f64(&self) -> Option<f64> {
+        match *self {
+            Value::Int(i) => Some(i as f64),
+            Value::Float(f) => Some(f),
+            Value::Bool(b) => Some(f64::from(u8::from(b))),
+            _ => None,
+        }
+    }
+
+    /// The elements of a list or tuple.
+    pub fn as_seq(&self) -> Option<&[Value]> {
+        match self {
+            Value::List(v) | Value::Tuple(v) => Some(v),
+            _ => None,
+        }
+    }
+}
+
+/// Where and why a pickle was refused.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("pickle byte {offset}: {kind}")]
+pub struct PickleError {
+    /// Byte offset of the opcode that failed.
+    pub offset: usize,
+    /// What failed.
+    pub kind: PickleErrorKind,
+}
+
+/// What failed in a pickle.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum PickleErrorKind {
+    /// The stream ended before `STOP`.
+    #[error("unexpected end of data (truncated?)")]
+    Truncated,
+    /// An opcode this reader does not implement.
+    #[error("unsupported opcode 0x{0:02x}")]
+    UnsupportedOpcode(u8),
+    /// A protocol newer than 5.
+    #[error("unsupported pickle protocol {0}")]
+    UnsupportedProtocol(u8),
+    /// A global outside the data-only table: refused, never imported.
+    #[error("refusing global `{0}`: only numpy arrays and plain Python data are read (nothing a pickle names is ever executed)")]
+    ForbiddenGlobal(String),
+    /// The stack or mark stack was used wrongly.
+    #[error("malformed pickle: {0}")]
+    Malformed(String),
+    /// A memo key that was never stored.
+    #[error("memo key {0} was never stored")]
+    MissingMemo(u64),
+    /// A structure nests too deep or references itself.
+    #[error("structure nests deeper than {0} levels (self-referencing?)")]
+    TooDeep(usize),
+    /// Shared references would expand to too many values.
+    #[error("structure expands to more than {0} values")]
+    TooLarge(usize),
+    /// An integer that does not fit in 64 bits.
+    #[error("integer wider than 64 bits")]
+    IntegerTooLarge,
+    /// A numpy detail we could not interpret.
+    #[error("numpy: {0}")]
+    Numpy(String),
+}
+
+/// The callables a pickle may name, each re-implemented here as pure data construction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Global {
+    /// `numpy.core.multiarray._reconstruct(cls, shape, dtype_code)`: an empty array to BUILD.
+    NumpyReconstruct,
+    /// `numpy.ndarray`: only ever passed to `_reconstruct`.
+    NumpyNdarray,
+    /// `numpy.dtype(descr, align, copy)`.
+    NumpyDtype,
+    /// `numpy.core.multiarray.scalar(dtype, bytes)`: a numpy scalar value.
+    NumpyScalar,
+    /// `_codecs.encode(text, "latin1")`: how protocol-2 pickles store bytes.
+    CodecsEncode,
+    /// `collections.OrderedDict()`: a dict.
+    OrderedDict,
+}
+
+impl Global {
+    fn lookup(module: &str, name: &str) -> Option<Self> {
+        // numpy >= 2 writes `numpy._core`; older numpy `numpy.core`.
+        let numpy_core = matches!(module, "numpy.core.multiarray" | "numpy._core.multiarray");
+        Some(match (module, name) {
+            (_, "_reconstruct") if numpy_core => Global::NumpyReconstruct,
+            (_, "scalar") if numpy_core => Global::NumpyScalar,
+            ("numpy", "ndarray") => Global::NumpyNdarray,
+            ("numpy", "dtype") => Global::NumpyDtype,
+            ("_codecs", "encode") => Global::CodecsEncode,
+            ("collections", "OrderedDict") => Global::OrderedDict,
+            _ => return None,
+        })
+    }
+}
+
+type Id = usize;
+
+/// An object while the machine runs: children are arena ids.
+#[derive(Debug, Clone)]
+enum Obj {
+    None,
+    Bool(bool),
+    Int(i64),
+    Float(f64),
+    Str(String),
+    Bytes(Vec<u8>),
+    List(Vec<Id>),
+    Tuple(Vec<Id>),
+    Dict(Vec<(Id, Id)>),
+    Set(Vec<Id>),
+    Global(Global),
+    Dtype(Dtype),
+    /// An array made by `_reconstruct`, filled by `BUILD`.
+    Array { built: Option<BuiltArray> },
+}
+
+#[derive(Debug, Clone)]
+struct BuiltArray {
+    dtype: Dtype,
+    shape: Vec<usize>,
+    fortran_order: bool,
+    data: BuiltData,
+}
+
+#[derive(Debug, Clone)]
+enum BuiltData {
+    Raw(Vec<u8>),
+    Objects(Id),
+}
+
+/// Limits that keep a hostile pickle from exhausting memory or stack.
+const MAX_DEPTH: usize = 200;
+
+struct Machine<'a> {
+    data: &'a [u8],
+    pos: usize,
+    op_at: usize,
+    arena: Vec<Obj>,
+    stack: Vec<Id>,
+    marks: Vec<usize>,
+    memo: std::collections::HashMap<u64, Id>,
+}
+
+/// Reads one pickle from `data` (trailing bytes after `STOP` are ignored, as Python does).
+pub fn unpickle(data: &[u8]) -> Result<Value, PickleError> {
+    let mut m = Machine {
+        data,
+        pos: 0,
+        op_at: 0,
+        arena: Vec::new(),
+        stack: Vec::new(),
+        marks: Vec::new(),
+        memo: std::collections::HashMap::new(),
+    };
+    let root = m.run()?;
+    // Every value the tree can hold was created by an opcode, plus shared references; a budget
+    // proportional to the input bounds what sharing can expand to.
+    let budget = data.len().saturating_mul(16).saturating_add(1024);
+    let mut left = budget;
+    m.materialise(root, 0, &mut left, budget).map_err(|kind| PickleError { offset: data.len(), kind })
+}
+
+impl<'a> Machine<'a> {
+    fn err(&self, kind: PickleErrorKind) -> PickleError {
+        PickleError { offset: self.op_at, kind }
+    }
+
+    fn malformed(&self, what: &str) -> PickleError {
+        self.err(PickleErrorKind::Malformed(what.to_owned()))
+    }
+
+    fn take(&mut self, n: usize) -> Result<&'a [u8], PickleError> {
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.data.len());
+        match end {
+            Some(end) => {
+                let s = &self.data[self.pos..end];
+                self.pos = end;
+                Ok(s)
+            }
+            None => Err(self.err(PickleErrorKind::Truncated)),
+        }
+    }
+
+    fn u8(&mut self) -> Result<u8, PickleError> {
+        Ok(self.take(1)?[0])
+    }
+
+    fn u16(&mut self) -> Result<u16, PickleError> {
+        let b = self.take(2)?;
+        Ok(u16::from_le_bytes([b[0], b[1]]))
+    }
+
+    fn u32(&mut self) -> Result<u32, PickleError> {
+        let b = self.take(4)?;
+        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn u64(&mut self) -> Result<u64, PickleError> {
+        let b = self.take(8)?;
+        let mut a = [0u8; 8];
+        a.copy_from_slice(b);
+        Ok(u64::from_le_bytes(a))
+    }
+
+    fn len_u64(&mut self) -> Result<usize, PickleError> {
+        let n = self.u64()?;
+        usize::try_from(n).map_err(|_| self.err(PickleErrorKind::Truncated))
+    }
+
+    fn alloc(&mut self, obj: Obj) -> Id {
+        self.arena.push(obj);
+        self.arena.len() - 1
+    }
+
+    fn push(&mut self, obj: Obj) {
+        let id = self.alloc(obj);
+        self.stack.push(id);
+    }
+
+    fn pop(&mut self) -> Result<Id, PickleError> {
+        let floor = self.marks.last().copied().unwrap_or(0);
+        if self.stack.len() <= floor {
+            return Err(self.malformed("pop from an empty stack"));
+        }
+        self.stack.pop().ok_or_else(|| self.malformed("pop from an empty stack"))
+    }
+
+    fn top(&self) -> Result<Id, PickleError> {
+        self.stack.last().copied().ok_or_else(|| self.malformed("empty stack"))
+    }
+
+    fn pop_mark(&mut self) -> Result<Vec<Id>, PickleError> {
+        let mark = self.marks.pop().ok_or_else(|| self.malformed("no MARK on the stack"))?;
+        Ok(self.stack.split_off(mark))
+    }
+
+    fn text(&self, bytes: &[u8]) -> Result<String, PickleError> {
+        String::from_utf8(bytes.to_vec()).map_err(|_| self.malformed("string is not UTF-8"))
+    }
+
+    fn str_of(&self, id: Id) -> Result<&str, PickleError> {
+        match &self.arena[id] {
+            Obj::Str(s) => Ok(s),
+            _ => Err(self.malformed("expected a str")),
+        }
+    }
+
+    fn run(&mut self) -> Result<Id, PickleError> {
+        loop {
+            self.op_at = self.pos;
+            let op = self.u8()?;
+            match op {
+                0x80 => {
+                    // PROTO
+                    let p = self.u8()?;
+                    if p > 5 {
+                        return Err(self.err(PickleErrorKind::UnsupportedProtocol(p)));
+                    }
+                }
+                0x95 => {
+                    // FRAME: a length hint only.
+                    self.u64()?;
+                }
+                b'.' => {
+                    // STOP
+                    let root = self.pop()?;
+                    return Ok(root);
+                }
+                b'(' => self.marks.push(self.stack.len()),
+                b'0' => {
+                    self.pop()?;
+                }
+                b'1' => {
+                    self.pop_mark()?;
+                }
+                b'2' => {
+                    let t = self.top()?;
+                    self.stack.push(t);
+                }
+                b'N' => self.push(Obj::None),
+                0x88 => self.push(Obj::Bool(true)),
+                0x89 => self.push(Obj::Bool(false)),
+                b'J' => {
+                    let v = self.u32()? as i32;
+                    self.push(Obj::Int(i64::from(v)));
+                }
+                b'K' => {
+                    let v = self.u8()?;
+                    self.push(Obj::Int(i64::from(v)));
+                }
+                b'M' => {
+                    let v = self.u16()?;
+                    self.push(Obj::Int(i64::from(v)));
+                }
+                0x8a => {
+                    // LONG1
+                    let n = usize::from(self.u8()?);
+                    let b = self.take(n)?;
+                    let v = self.long(b)?;
+                    self.push(Obj::Int(v));
+                }
+                0x8b => {
+                    // LONG4
+                    let n = self.u32()? as usize;
+                    let b = self.take(n)?;
+                    let v = self.long(b)?;
+                    self.push(Obj::Int(v));
+                }
+                b'G' => {
+                    let b = self.take(8)?;
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(b);
+                    self.push(Obj::Float(f64::from_be_bytes(a)));
+                }
+                b'X' => {
+                    let n = self.u32()? as usize;
+                    let s = self.take(n)?;
+                    let s = self.text(s)?;
+                    self.push(Obj::Str(s));
+                }
+                0x8c => {
+                    let n = usize::from(self.u8()?);
+                    let s = self.take(n)?;
+                    let s = self.text(s)?;
+                    self.push(Obj::Str(s));
+                }
+                0x8d => {
+                    let n = self.len_u64()?;
+                    let s = self.take(n)?;
+                    let s = self.text(s)?;
+                    self.push(Obj::Str(s));
+                }
+                b'T' | b'U' => {
+                    // BINSTRING / SHORT_BINSTRING (Python 2 str): read as latin-1 text.
+                    let n = if op == b'T' { self.u32()? as usize } else { usize::from(self.u8()?) };
+                    let s = self.take(n)?.iter().map(|&b| char::from(b)).collect();
+                    self.push(Obj::Str(s));
+                }
+                b'B' => {
+                    let n = self.u32()? as usize;
+                    let b = self.take(n)?.to_vec();
+                    self.push(Obj::Bytes(b));
+                }
+                b'C' => {
+                    let n = usize::from(self.u8()?);
+                    let b = self.take(n)?.to_vec();
+                    self.push(Obj::Bytes(b));
+                }
+                0x8e | 0x96 => {
+                    // BINBYTES8 / BYTEARRAY8
+                    let n = self.len_u64()?;
+                    let b = self.take(n)?.to_vec();
+                    self.push(Obj::Bytes(b));
+                }
+                b')' => self.push(Obj::Tuple(Vec::new())),
+                b't' => {
+                    let items = self.pop_mark()?;
+                    self.push(Obj::Tuple(items));
+                }
+                0x85..=0x87 => {
+                    let n = usize::from(op - 0x84);
+                    let floor = self.marks.last().copied().unwrap_or(0);
+                    if self.stack.len() < floor + n {
+                        return Err(self.malformed("TUPLE needs more items"));
+                    }
+                    let items = self.stack.split_off(self.stack.len() - n);
+                    self.push(Obj::Tuple(items));
+                }
+                b']' => self.push(Obj::List(Vec::new())),
+                b'l' => {
+                    let items = self.pop_mark()?;
+                    self.push(Obj::List(items));
+                }
+                b'a' => {
+                    let item = self.pop()?;
+                    let list = self.top()?;
+                    self.extend_list(list, vec![item])?;
+                }
+                b'e' => {
+                    let items = self.pop_mark()?;
+                    let list = self.top()?;
+                    self.extend_list(list, items)?;
+                }
+                b'}' => self.push(Obj::Dict(Vec::new())),
+                b'd' => {
+                    let items = self.pop_mark()?;
+                    let pairs = self.pairs(items)?;
+                    self.push(Obj::Dict(pairs));
+                }
+                b's' => {
+                    let v = self.pop()?;
+                    let k = self.pop()?;
+                    let dict = self.top()?;
+                    self.extend_dict(dict, vec![(k, v)])?;
+                }
+                b'u' => {
+                    let items = self.pop_mark()?;
+                    let pairs = self.pairs(items)?;
+                    let dict = self.top()?;
+                    self.extend_dict(dict, pairs)?;
+                }
+                0x8f => self.push(Obj::Set(Vec::new())),
+                0x90 => {
+                    // ADDITEMS
+                    let items = self.pop_mark()?;
+                    let set = self.top()?;
+                    match &mut self.arena[set] {
+                        Obj::Set(v) => v.extend(items),
+                        _ => return Err(self.malformed("ADDITEMS on a non-set")),
+                    }
+                }
+                0x91 => {
+                    // FROZENSET
+                    let items = self.pop_mark()?;
+                    self.push(Obj::Set(items));
+                }
+                b'q' => {
+                    let k = u64::from(self.u8()?);
+                    let t = self.top()?;
+                    self.memo.insert(k, t);
+                }
+                b'r' => {
+                    let k = u64::from(self.u32()?);
+                    let t = self.top()?;
+                    self.memo.insert(k, t);
+                }
+                0x94 => {
+                    // MEMOIZE
+                    let k = self.memo.len() as u64;
+                    let t = self.top()?;
+                    self.memo.insert(k, t);
+                }
+                b'h' => {
+                    let k = u64::from(self.u8()?);
+                    self.get_memo(k)?;
+                }
+                b'j' => {
+                    let k = u64::from(self.u32()?);
+                    self.get_memo(k)?;
+                }
+                b'c' => {
+                    let module = self.line()?;
+                    let name = self.line()?;
+                    self.push_global(&module, &name)?;
+                }
+                0x93 => {
+                    // STACK_GLOBAL
+                    let name = self.pop()?;
+                    let module = self.pop()?;
+                    let (module, name) = (self.str_of(module)?.to_owned(), self.str_of(name)?.to_owned());
+                    self.push_global(&module, &name)?;
+                }
+                b'R' | 0x81 => {
+                    // REDUCE / NEWOBJ: callable(*args), for callables in our table only.
+                    let args = self.pop()?;
+                    let callable = self.pop()?;
+                    let result = self.call(callable, args)?;
+                    self.push(result);
+                }
+                b'b' => {
+                    let state = self.pop()?;
+                    let target = self.top()?;
+                    self.build(target, state)?;
+                }
+                other => return Err(self.err(PickleErrorKind::UnsupportedOpcode(other))),
+            }
+        }
+    }
+
+    fn line(&mut self) -> Result<String, PickleError> {
+        let rest = &self.data[self.pos..];
+        let n = rest.iter().position(|&b| b == b'\n').ok_or_else(|| self.err(PickleErrorKind::Truncated))?;
+        let s = self.text(&rest[..n])?;
+        self.pos += n + 1;
+        Ok(s)
+    }
+
+    fn long(&self, b: &[u8]) -> Result<i64, PickleError> {
+        if b.len() > 8 {
+            // Python writes the shortest two's-complement form, so >8 bytes is really wide.
+            return Err(self.err(PickleErrorKind::IntegerTooLarge));
+        }
+        if b.is_empty() {
+            return Ok(0);
+        }
+        let negative = b[b.len() - 1] & 0x80 != 0;
+        let mut a = if negative { [0xffu8; 8] } else { [0u8; 8] };
+        a[..b.len()].copy_from_slice(b);
+        Ok(i64::from_le_bytes(a))
+    }
+
+    fn get_memo(&mut self, k: u64) -> Result<(), PickleError> {
+        let id = *self.memo.get(&k).ok_or_else(|| self.err(PickleErrorKind::MissingMemo(k)))?;
+        self.stack.push(id);
+        Ok(())
+    }
+
+    fn push_global(&mut self, module: &str, name: &str) -> Result<(), PickleError> {
+        let g = Global::lookup(module, name)
+            .ok_or_else(|| self.err(PickleErrorKind::ForbiddenGlobal(format!("{module}.{name}"))))?;
+        self.push(Obj::Global(g));
+        Ok(())
+    }
+
+    fn pairs(&self, items: Vec<Id>) -> Result<Vec<(Id, Id)>, PickleError> {
+        if items.len() % 2 != 0 {
+            return Err(self.malformed("odd number of items for a dict"));
+        }
+        Ok(items.chunks_exact(2).map(|p| (p[0], p[1])).collect())
+    }
+
+    fn extend_list(&mut self, list: Id, items: Vec<Id>) -> Result<(), PickleError> {
+        match &mut self.arena[list] {
+            Obj::List(v) => {
+                v.extend(items);
+                Ok(())
+            }
+            _ => Err(self.malformed("APPEND to a non-list")),
+        }
+    }
+
+    fn extend_dict(&mut self, dict: Id, pairs: Vec<(Id, Id)>) -> Result<(), PickleError> {
+        match &mut self.arena[dict] {
+            Obj::Dict(v) => {
+                v.extend(pairs);
+                Ok(())
+            }
+            _ => Err(self.malformed("SETITEM on a non-dict")),
+        }
+    }
+
+    fn tuple_items(&self, id: Id, what: &str) -> Result<Vec<Id>, PickleError> {
+        match &self.arena[id] {
+            Obj::Tuple(v) => Ok(v.clone()),
+            _ => Err(self.malformed(&format!("{what} must be a tuple"))),
+        }
+    }
+
+    fn numpy(&self, what: String) -> PickleError {
+        self.err(PickleErrorKind::Numpy(what))
+    }
+
+    fn call(&mut self, callable: Id, args: Id) -> Result<Obj, PickleError> {
+        let g = match &self.arena[callable] {
+            Obj::Global(g) => *g,
+            _ => return Err(self.malformed("REDUCE on something that is not an allowed global")),
+        };
+        let args = self.tuple_items(args, "REDUCE arguments")?;
+        match g {
+            Global::NumpyReconstruct => {
+                match args.first().map(|&a| &self.arena[a]) {
+                    Some(Obj::Global(Global::NumpyNdarray)) => Ok(Obj::Array { built: None }),
+                    _ => Err(self.numpy("_reconstruct of something other than numpy.ndarray".into())),
+                }
+            }
+            Global::NumpyDtype => {
+                let descr = args.first().ok_or_else(|| self.numpy("dtype() without a type string".into()))?;
+                let descr = self.str_of(*descr)?;
+                let dtype = Dtype::from_descr(descr).map_err(|e| self.numpy(e.to_string()))?;
+                Ok(Obj::Dtype(dtype))
+            }
+            Global::NumpyScalar => {
+                let [dtype, bytes] = args[..] else {
+                    return Err(self.numpy("scalar() takes (dtype, bytes)".into()));
+                };
+                let dtype = match &self.arena[dtype] {
+                    Obj::Dtype(d) => *d,
+                    _ => return Err(self.numpy("scalar() without a dtype".into())),
+                };
+                let bytes = match &self.arena[bytes] {
+                    Obj::Bytes(b) => b.clone(),
+                    _ => return Err(self.numpy("scalar() of a non-bytes value".into())),
+                };
+                let one = NdArray { dtype, shape: vec![], fortran_order: false, data: ArrayData::Raw(bytes) };
+                let v = one.to_f64_vec().map_err(|e| self.numpy(e.to_string()))?;
+                let v = v.first().copied().ok_or_else(|| self.numpy("empty scalar".into()))?;
+                Ok(match dtype.kind {
+                    DtypeKind::Bool => Obj::Bool(v != 0.0),
+                    DtypeKind::Int | DtypeKind::UInt => Obj::Int(v as i64),
+                    _ => Obj::Float(v),
+                })
+            }
+            Global::CodecsEncode => {
+                let text = args.first().ok_or_else(|| self.malformed("encode() without text"))?;
+                let text = self.str_of(*text)?;
+                let bytes: Option<Vec<u8>> = text.chars().map(|c| u8::try_from(u32::from(c)).ok()).collect();
+                Ok(Obj::Bytes(bytes.ok_or_else(|| self.malformed("latin-1 text out of range"))?))
+            }
+            Global::OrderedDict => Ok(Obj::Dict(Vec::new())),
+            Global::NumpyNdarray => Err(self.numpy("ndarray() called directly".into())),
+        }
+    }
+
+    fn build(&mut self, target: Id, state: Id) -> Result<(), PickleError> {
+        match self.arena[target].clone() {
+            Obj::Dtype(mut dtype) => {
+                // (version, byteorder, subarray, names, fields, elsize, alignment, flags[, metadata])
+                let s = self.tuple_items(state, "dtype state")?;
+                let order = s.get(1).ok_or_else(|| self.numpy("short dtype state".into()))?;
+                dtype.big_endian = self.str_of(*order)? == ">";
+                let structured = s.get(3).is_some_and(|&n| !matches!(self.arena[n], Obj::None));
+                if structured {
+                    return Err(self.numpy("structured dtypes are not supported".into()));
+                }
+                self.arena[target] = Obj::Dtype(dtype);
+                Ok(())
+            }
+            Obj::Array { built: None } => {
+                // (version, shape, dtype, is_fortran, data) or the same without the version.
+                let mut s = self.tuple_items(state, "ndarray state")?;
+                if s.len() == 5 {
+                    s.remove(0);
+                }
+                let [shape, dtype, fortran, data] = s[..] else {
+                    return Err(self.numpy("ndarray state must have 4 or 5 items".into()));
+                };
+                let shape = self
+                    .tuple_items(shape, "ndarray shape")?
+                    .iter()
+                    .map(|&d| match self.arena[d] {
+                        Obj::Int(n) => usize::try_from(n).map_err(|_| self.numpy("negative dimension".into())),
+                        _ => Err(self.numpy("dimension is not an int".into())),
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                let dtype = match &self.arena[dtype] {
+                    Obj::Dtype(d) => *d,
+                    _ => return Err(self.numpy("ndarray state without a dtype".into())),
+                };
+                let fortran_order = matches!(self.arena[fortran], Obj::Bool(true));
+                let data = match (&self.arena[data], dtype.kind) {
+                    (Obj::List(_), DtypeKind::Object) => BuiltData::Objects(data),
+                    (Obj::Bytes(b), k) if k != DtypeKind::Object => BuiltData::Raw(b.clone()),
+                    _ => return Err(self.numpy("ndarray data does not match its dtype".into())),
+                };
+                self.arena[target] = Obj::Array { built: Some(BuiltArray { dtype, shape, fortran_order, data }) };
+                Ok(())
+            }
+            Obj::Dict(_) => {
+                // BUILD on a dict sets items from a dict state (OrderedDict subclasses do this).
+                match self.arena[state].clone() {
+                    Obj::Dict(pairs) => self.extend_dict(target, pairs),
+                    Obj::None => Ok(()),
+                    _ => Err(self.malformed("BUILD on a dict with a non-dict state")),
+                }
+            }
+            _ => Err(self.malformed("BUILD on an object that takes no state")),
+        }
+    }
+
+    fn materialise(&self, id: Id, depth: usize, left: &mut usize, budget: usize) -> Result<Value, PickleErrorKind> {
+        if depth > MAX_DEPTH {
+            return Err(PickleErrorKind::TooDeep(MAX_DEPTH));
+        }
+        *left = left.checked_sub(1).ok_or(PickleErrorKind::TooLarge(budget))?;
+        let all = |ids: &[Id], left: &mut usize| -> Result<Vec<Value>, PickleErrorKind> {
+            ids.iter().map(|&c| self.materialise(c, depth + 1, left, budget)).collect()
+        };
+        Ok(match &self.arena[id] {
+            Obj::None => Value::None,
+            Obj::Bool(b) => Value::Bool(*b),
+            Obj::Int(i) => Value::Int(*i),
+            Obj::Float(f) => Value::Float(*f),
+            Obj::Str(s) => {
+                *left = left.checked_sub(s.len() / 64).ok_or(PickleErrorKind::TooLarge(budget))?;
+                Value::Str(s.clone())
+            }
+            Obj::Bytes(b) => {
+                *left = left.checked_sub(b.len() / 64).ok_or(PickleErrorKind::TooLarge(budget))?;
+                Value::Bytes(b.clone())
+            }
+            Obj::List(v) => Value::List(all(v, left)?),
+            Obj::Tuple(v) => Value::Tuple(all(v, left)?),
+            Obj::Set(v) => Value::Set(all(v, left)?),
+            Obj::Dict(pairs) => {
+                let mut out = Vec::with_capacity(pairs.len());
+                for &(k, v) in pairs {
+                    out.push((self.materialise(k, depth + 1, left, budget)?, self.materialise(v, depth + 1, left, budget)?));
+                }
+                Value::Dict(out)
+            }
+            Obj::Dtype(d) => Value::Dtype(*d),
+            Obj::Global(_) => return Err(PickleErrorKind::Malformed("a bare global in the result".into())),
+            Obj::Array { built: None } => return Err(PickleErrorKind::Numpy("array was never given its state".into())),
+            Obj::Array { built: Some(a) } => {
+                let data = match &a.data {
+                    BuiltData::Raw(b) => {
+                        *left = left.checked_sub(b.len() / 64).ok_or(PickleErrorKind::TooLarge(budget))?;
+                        ArrayData::Raw(b.clone())
+                    }
+                    BuiltData::Objects(list) => match self.materialise(*list, depth + 1, left, budget)? {
+                        Value::List(items) => ArrayData::Objects(items),
+                        _ => return Err(PickleErrorKind::Numpy("object array data is not a list".into())),
+                    },
+                };
+                let array = NdArray { dtype: a.dtype, shape: a.shape.clone(), fortran_order: a.fortran_order, data };
+                let n = array.len().map_err(|e| PickleErrorKind::Numpy(e.to_string()))?;
+                let consistent = match &array.data {
+                    ArrayData::Objects(items) => items.len() == n,
+                    ArrayData::Raw(b) => n.checked_mul(a.dtype.item_size) == Some(b.len()),
+                };
+                if !consistent {
+                    return Err(PickleErrorKind::Numpy(format!("array data does not fill its shape {:?}", a.shape)));
+                }
+                Value::Array(array)
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // Opcode streams written by hand from the pickle protocol's opcode table (CPython's
+    // `pickletools` documents each opcode); the expected values follow from that table.
+
+    #[test]
+    fn plain_data_with_memo_and_mutation_after_memoisation() {
+        // [1, {'a': 2.5}, (True, None)] where the list is memoised empty and filled later,
+        // and the dict is fetched back by BINGET after being filled.
+        let mut p = vec![0x80, 3, b']', b'q', 0, b'(', b'K', 1, b'}', b'q', 1, b'X', 1, 0, 0, 0, b'a', b'G'];
+        p.extend_from_slice(&2.5f64.to_be_bytes());
+        p.extend_from_slice(&[b's', 0x88, b'N', 0x86, b'h', 1, b'e', b'.']);
+        let v = unpickle(&p).unwrap();
+        let dict = Value::Dict(vec![(Value::Str("a".into()), Value::Float(2.5))]);
+        assert_eq!(
+            v,
+            Value::List(vec![Value::Int(1), dict.clone(), Value::Tuple(vec![Value::Bool(true), Value::None]), dict])
+        );
+    }
+
+    #[test]
+    fn integers_of_every_width() {
+        // BININT -2, BININT2 513, LONG1 with 2 bytes ff 7f = 32767, LONG1 0x80 one byte = -128.
+        let p = [0x80, 2, b'(', b'J', 0xfe, 0xff, 0xff, 0xff, b'M', 1, 2, 0x8a, 2, 0xff, 0x7f, 0x8a, 1, 0x80, b'l', b'.'];
+        assert_eq!(
+            unpickle(&p).unwrap(),
+            Value::List(vec![Value::Int(-2), Value::Int(513), Value::Int(32767), Value::Int(-128)])
+        );
+    }
+
+    #[test]
+    fn a_forbidden_global_is_refused_by_name() {
+        let p = b"\x80\x03cos\nsystem\nq\x00X\x02\x00\x00\x00lsq\x01\x85R.";
+        let e = unpickle(p).unwrap_err();
+        assert_eq!(e.kind, PickleErrorKind::ForbiddenGlobal("os.system".into()));
+        assert_eq!(e.offset, 2);
+        // STACK_GLOBAL too (protocol 4).
+        let p = b"\x80\x04\x8c\x08builtins\x8c\x04eval\x93.";
+        assert_eq!(unpickle(p).unwrap_err().kind, PickleErrorKind::ForbiddenGlobal("builtins.eval".into()));
+    }
+
+    #[test]
+    fn self_reference_and_exponential_sharing_are_bounded() {
+        // l = []; l.append(l)
+        let p = [0x80, 2, b']', b'q', 0, b'h', 0, b'a', b'.'];
+        assert_eq!(unpickle(&p).unwrap_err().kind, PickleErrorKind::TooDeep(MAX_DEPTH));
+        // x0 = []; x(n+1) = [xn, xn] forty times: 2^40 values if expanded naively.
+        let mut p = vec![0x80, 2, b']'];
+        for _ in 0..40 {
+            p.extend_from_slice(&[b'2', 0x86]);
+        }
+        p.push(b'.');
+        assert!(matches!(unpickle(&p).unwrap_err().kind, PickleErrorKind::TooLarge(_)));
+    }
+
+    #[test]
+    fn truncation_and_stack_abuse_are_errors() {
+        assert_eq!(unpickle(&[0x80, 3, b'X', 5, 0, 0, 0, b'a']).unwrap_err().kind, PickleErrorKind::Truncated);
+        assert_eq!(unpickle(&[0x80, 3]).unwrap_err().kind, PickleErrorKind::Truncated);
+        assert!(matches!(unpickle(b"a.").unwrap_err().kind, PickleErrorKind::Malformed(_)));
+        assert!(matches!(unpickle(b"(.").unwrap_err().kind, PickleErrorKind::Malformed(_)));
+        assert_eq!(unpickle(b"h\x07.").unwrap_err().kind, PickleErrorKind::MissingMemo(7));
+        assert_eq!(unpickle(&[0x80, 6]).unwrap_err().kind, PickleErrorKind::UnsupportedProtocol(6));
+    }
+
+    #[test]
+    fn numpy_array_with_memoised_dtype() {
+        // _reconstruct(ndarray, (0,), b'b') then BUILD((1, (2,), dtype('f4') built '<', False, bytes)).
+        let mut p = b"\x80\x03cnumpy.core.multiarray\n_reconstruct\nq\x00cnumpy\nndarray\nq\x01K\x00\x85C\x01b\x87R".to_vec();
+        p.extend_from_slice(b"(K\x01K\x02\x85cnumpy\ndtype\nX\x02\x00\x00\x00f4\x89\x88\x87R");
+        p.extend_from_slice(b"q\x02(K\x03X\x01\x00\x00\x00<NNNJ\xff\xff\xff\xffJ\xff\xff\xff\xffK\x00tb\x89C\x08");
+        p.extend_from_slice(&1.5f32.to_le_bytes());
+        p.extend_from_slice(&(-3.0f32).to_le_bytes());
+        p.extend_from_slice(b"tb.");
+        let Value::Array(a) = unpickle(&p).unwrap() else { panic!("not an array") };
+        assert_eq!(a.shape, vec![2]);
+        assert_eq!(a.dtype.descr(), "<f4");
+        assert_eq!(a.to_f32_vec().unwrap(), vec![1.5, -3.0]);
+    }
+}
