@@ -139,6 +139,8 @@ enum Global {
     NumpyReconstruct,
     /// `numpy.ndarray`: only ever passed to `_reconstruct`.
     NumpyNdarray,
+    /// `numpy.core.numeric._frombuffer(buffer, dtype, shape, order)`: protocol 5's array form.
+    NumpyFrombuffer,
     /// `numpy.dtype(descr, align, copy)`.
     NumpyDtype,
     /// `numpy.core.multiarray.scalar(dtype, bytes)`: a numpy scalar value.
@@ -153,9 +155,11 @@ impl Global {
     fn lookup(module: &str, name: &str) -> Option<Self> {
         // numpy >= 2 writes `numpy._core`; older numpy `numpy.core`.
         let numpy_core = matches!(module, "numpy.core.multiarray" | "numpy._core.multiarray");
+        let numpy_numeric = matches!(module, "numpy.core.numeric" | "numpy._core.numeric");
         Some(match (module, name) {
             (_, "_reconstruct") if numpy_core => Global::NumpyReconstruct,
             (_, "scalar") if numpy_core => Global::NumpyScalar,
+            (_, "_frombuffer") if numpy_numeric => Global::NumpyFrombuffer,
             ("numpy", "ndarray") => Global::NumpyNdarray,
             ("numpy", "dtype") => Global::NumpyDtype,
             ("_codecs", "encode") => Global::CodecsEncode,
@@ -608,6 +612,16 @@ impl<'a> Machine<'a> {
         }
     }
 
+    fn shape(&self, id: Id) -> Result<Vec<usize>, PickleError> {
+        self.tuple_items(id, "ndarray shape")?
+            .iter()
+            .map(|&d| match self.arena[d] {
+                Obj::Int(n) => usize::try_from(n).map_err(|_| self.numpy("negative dimension".into())),
+                _ => Err(self.numpy("dimension is not an int".into())),
+            })
+            .collect()
+    }
+
     fn numpy(&self, what: String) -> PickleError {
         self.err(PickleErrorKind::Numpy(what))
     }
@@ -624,6 +638,21 @@ impl<'a> Machine<'a> {
                     Some(Obj::Global(Global::NumpyNdarray)) => Ok(Obj::Array { built: None }),
                     _ => Err(self.numpy("_reconstruct of something other than numpy.ndarray".into())),
                 }
+            }
+            Global::NumpyFrombuffer => {
+                let [buffer, dtype, shape, order] = args[..] else {
+                    return Err(self.numpy("_frombuffer() takes (buffer, dtype, shape, order)".into()));
+                };
+                let (Obj::Bytes(bytes), Obj::Dtype(dtype)) = (&self.arena[buffer], &self.arena[dtype]) else {
+                    return Err(self.numpy("_frombuffer() needs bytes and a dtype".into()));
+                };
+                if dtype.kind == DtypeKind::Object {
+                    return Err(self.numpy("_frombuffer() of an object dtype".into()));
+                }
+                let (bytes, dtype) = (bytes.clone(), *dtype);
+                let shape = self.shape(shape)?;
+                let fortran_order = self.str_of(order)? == "F";
+                Ok(Obj::Array { built: Some(BuiltArray { dtype, shape, fortran_order, data: BuiltData::Raw(bytes) }) })
             }
             Global::NumpyDtype => {
                 let descr = args.first().ok_or_else(|| self.numpy("dtype() without a type string".into()))?;
@@ -686,14 +715,7 @@ impl<'a> Machine<'a> {
                 let [shape, dtype, fortran, data] = s[..] else {
                     return Err(self.numpy("ndarray state must have 4 or 5 items".into()));
                 };
-                let shape = self
-                    .tuple_items(shape, "ndarray shape")?
-                    .iter()
-                    .map(|&d| match self.arena[d] {
-                        Obj::Int(n) => usize::try_from(n).map_err(|_| self.numpy("negative dimension".into())),
-                        _ => Err(self.numpy("dimension is not an int".into())),
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
+                let shape = self.shape(shape)?;
                 let dtype = match &self.arena[dtype] {
                     Obj::Dtype(d) => *d,
                     _ => return Err(self.numpy("ndarray state without a dtype".into())),

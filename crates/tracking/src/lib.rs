@@ -1,0 +1,224 @@
+//! Links per-frame person detections into tracks with stable ids.
+//!
+//! The same tracker serves offline data (the MINT-RVAE release has no person ids) and, later, the
+//! live runtime, so a model is trained on exactly the kind of sequences it will see on the robot.
+//!
+//! Association is greedy on box IoU, best pairs first, in two stages: confirmed tracks (seen in
+//! `min_hits` frames) are matched before tentative ones, so a one-frame flicker cannot steal an
+//! established identity. A detection left unmatched that overlaps one matched in the same frame
+//! by `duplicate_iou` or more is a duplicate of that person (detectors emit these): it gets no
+//! track rather than a spurious one. Tracks survive `max_missed_frames` frames without a match.
+
+/// A box `[x1, y1, x2, y2]` in image pixels.
+pub type BoxInImage = [f32; 4];
+
+/// Tracker settings; the defaults suit person boxes at 10-30 fps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackerConfig {
+    /// Least IoU between a track's last box and a detection for them to match.
+    pub match_iou: f32,
+    /// An unmatched detection overlapping a matched one at least this much is a duplicate.
+    pub duplicate_iou: f32,
+    /// Frames a track may go unmatched before it ends (its memory through occlusion).
+    pub max_missed_frames: u32,
+    /// Matches a track needs before it is confirmed and takes precedence.
+    pub min_hits: u32,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self { match_iou: 0.3, duplicate_iou: 0.6, max_missed_frames: 5, min_hits: 3 }
+    }
+}
+
+/// Intersection over union of two boxes; 0 when either is empty.
+pub fn iou(a: &BoxInImage, b: &BoxInImage) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let area = |r: &BoxInImage| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let union = area(a) + area(b) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+#[derive(Debug, Clone)]
+struct TrackState {
+    id: u32,
+    last_box: BoxInImage,
+    hits: u32,
+    missed: u32,
+}
+
+/// What the tracker decided for one detection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Assignment {
+    /// The detection belongs to this track (new or continuing).
+    Track(u32),
+    /// A duplicate of another detection in the same frame, which holds the track.
+    Duplicate,
+}
+
+impl Assignment {
+    /// The track id, if any.
+    pub fn track(self) -> Option<u32> {
+        match self {
+            Assignment::Track(id) => Some(id),
+            Assignment::Duplicate => None,
+        }
+    }
+}
+
+/// An online multi-person tracker. Feed it every frame in order, including empty ones.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    config: TrackerConfig,
+    tracks: Vec<TrackState>,
+    next_id: u32,
+}
+
+impl Tracker {
+    /// A tracker with no tracks; ids start at 1.
+    pub fn new(config: TrackerConfig) -> Self {
+        Self { config, tracks: Vec::new(), next_id: 1 }
+    }
+
+    /// Assigns this frame's detections (boxes in image pixels) and advances one frame.
+    /// Returns one assignment per detection, in input order.
+    pub fn update(&mut self, boxes: &[BoxInImage]) -> Vec<Assignment> {
+        let mut assigned: Vec<Option<Assignment>> = vec![None; boxes.len()];
+        let mut track_taken = vec![false; self.tracks.len()];
+
+        for confirmed_stage in [true, false] {
+            let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
+            for (t, track) in self.tracks.iter().enumerate() {
+                if track_taken[t] || (track.hits >= self.config.min_hits) != confirmed_stage {
+                    continue;
+                }
+                for (d, b) in boxes.iter().enumerate() {
+                    if assigned[d].is_none() {
+                        let overlap = iou(&track.last_box, b);
+                        if overlap >= self.config.match_iou {
+                            pairs.push((overlap, t, d));
+                        }
+                    }
+                }
+            }
+            // Best overlap first; ties broken by track then detection order, so runs repeat.
+            pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+            for (_, t, d) in pairs {
+                if !track_taken[t] && assigned[d].is_none() {
+                    track_taken[t] = true;
+                    assigned[d] = Some(Assignment::Track(self.tracks[t].id));
+                    let track = &mut self.tracks[t];
+                    track.last_box = boxes[d];
+                    track.hits += 1;
+                    track.missed = 0;
+                }
+            }
+        }
+
+        for t in 0..self.tracks.len() {
+            if !track_taken[t] {
+                self.tracks[t].missed += 1;
+            }
+        }
+        self.tracks.retain(|t| t.missed <= self.config.max_missed_frames);
+
+        // Unmatched detections: duplicates of a matched one, or new people.
+        for d in 0..boxes.len() {
+            if assigned[d].is_some() {
+                continue;
+            }
+            let duplicate = (0..boxes.len()).any(|o| {
+                o != d && matches!(assigned[o], Some(Assignment::Track(_))) && iou(&boxes[o], &boxes[d]) >= self.config.duplicate_iou
+            });
+            assigned[d] = Some(if duplicate {
+                Assignment::Duplicate
+            } else {
+                let id = self.next_id;
+                self.next_id += 1;
+                self.tracks.push(TrackState { id, last_box: boxes[d], hits: 1, missed: 0 });
+                Assignment::Track(id)
+            });
+        }
+        assigned.into_iter().map(|a| a.unwrap_or(Assignment::Duplicate)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shifted(b: BoxInImage, dx: f32) -> BoxInImage {
+        [b[0] + dx, b[1], b[2] + dx, b[3]]
+    }
+
+    #[test]
+    fn iou_by_hand() {
+        // Two 10x10 squares overlapping in a 5x10 strip: 50 / (100 + 100 - 50) = 1/3.
+        assert!((iou(&[0.0, 0.0, 10.0, 10.0], &[5.0, 0.0, 15.0, 10.0]) - 1.0 / 3.0).abs() < 1e-6);
+        assert_eq!(iou(&[0.0, 0.0, 10.0, 10.0], &[20.0, 0.0, 30.0, 10.0]), 0.0);
+        assert_eq!(iou(&[0.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0]), 0.0);
+    }
+
+    #[test]
+    fn two_walkers_keep_their_ids_and_a_gap_is_bridged() {
+        let mut tr = Tracker::new(TrackerConfig::default());
+        let a = [100.0, 100.0, 200.0, 400.0];
+        let b = [400.0, 100.0, 500.0, 400.0];
+        assert_eq!(tr.update(&[a, b]), vec![Assignment::Track(1), Assignment::Track(2)]);
+        // Reversed input order: ids follow the boxes, not the order.
+        assert_eq!(tr.update(&[shifted(b, -5.0), shifted(a, 5.0)]), vec![Assignment::Track(2), Assignment::Track(1)]);
+        // A leaves for 3 frames (within memory), then returns near where it was.
+        for _ in 0..3 {
+            assert_eq!(tr.update(&[shifted(b, -5.0)]), vec![Assignment::Track(2)]);
+        }
+        assert_eq!(tr.update(&[shifted(a, 10.0)]), vec![Assignment::Track(1)]);
+    }
+
+    #[test]
+    fn memory_runs_out() {
+        let cfg = TrackerConfig { max_missed_frames: 2, ..TrackerConfig::default() };
+        let mut tr = Tracker::new(cfg);
+        let a = [100.0, 100.0, 200.0, 400.0];
+        assert_eq!(tr.update(&[a]), vec![Assignment::Track(1)]);
+        for _ in 0..3 {
+            tr.update(&[]);
+        }
+        assert_eq!(tr.update(&[a]), vec![Assignment::Track(2)]);
+    }
+
+    #[test]
+    fn a_duplicate_box_gets_no_track_and_cannot_steal_the_identity() {
+        let mut tr = Tracker::new(TrackerConfig::default());
+        let a = [100.0, 100.0, 200.0, 400.0];
+        for i in 0..5 {
+            assert_eq!(tr.update(&[shifted(a, i as f32)]), vec![Assignment::Track(1)]);
+        }
+        // The detector fires twice on the same person.
+        let dup = [103.0, 102.0, 201.0, 396.0];
+        assert_eq!(tr.update(&[dup, shifted(a, 5.0)]), vec![Assignment::Duplicate, Assignment::Track(1)]);
+        assert_eq!(tr.update(&[shifted(a, 6.0)]), vec![Assignment::Track(1)]);
+    }
+
+    #[test]
+    fn a_confirmed_track_wins_over_a_newer_tentative_one() {
+        let mut tr = Tracker::new(TrackerConfig { duplicate_iou: 0.95, ..TrackerConfig::default() });
+        let a = [100.0, 100.0, 200.0, 400.0];
+        for _ in 0..4 {
+            tr.update(&[a]);
+        }
+        // A second box overlapping A by about 0.5: below the duplicate bar, so a new track (2).
+        let b = [140.0, 100.0, 240.0, 400.0];
+        assert_eq!(tr.update(&[a, b]), vec![Assignment::Track(1), Assignment::Track(2)]);
+        // Next frame one box, closer to B's last box than to A's: the confirmed track 1 is matched
+        // first, since its IoU (0.54) clears the bar.
+        let c = [130.0, 100.0, 230.0, 400.0];
+        assert!(iou(&a, &c) >= 0.3 && iou(&b, &c) > iou(&a, &c));
+        assert_eq!(tr.update(&[c]), vec![Assignment::Track(1)]);
+    }
+}

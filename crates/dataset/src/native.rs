@@ -1,0 +1,170 @@
+//! Beckon's own dataset format, version 1: what `beckon extract` writes and every command reads.
+//!
+//! ```text
+//! DIR/beckon-dataset.json     manifest: format, version, layout, one entry per session
+//! DIR/sessions/<id>.jsonl     one JSON object per frame, frame 0 first
+//! ```
+//! A frame line is `{"frame":0,"time_s":0.0,"persons":[{"track":1,"box":[x1,y1,x2,y2],
+//! "score":0.91,"keypoints":[[x,y,c],...17],"emotion":[7 probabilities]|null,"label":true|null}]}`,
+//! all positions in image pixels. Plain JSON so that any language can read it; floats are written
+//! in their shortest exact form, so a round trip is lossless. Session files are written first and
+//! the manifest last, each atomically: a dataset with a manifest is complete.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::io::write_atomic;
+use crate::model::{Frame, Session, SessionMeta, EMOTION_NAMES, KEYPOINT_NAMES};
+use crate::DatasetError;
+
+/// The manifest's file name; its presence marks a Beckon dataset.
+pub const MANIFEST: &str = "beckon-dataset.json";
+/// The `format` field's value.
+pub const FORMAT: &str = "beckon-dataset";
+/// The version this build writes and the newest it reads.
+pub const VERSION: u32 = 1;
+
+/// The manifest of a Beckon dataset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Format version, [`VERSION`] for this build.
+    pub version: u32,
+    /// Keypoint order of every `keypoints` array.
+    pub keypoint_order: Vec<String>,
+    /// Class order of every `emotion` array.
+    pub emotion_order: Vec<String>,
+    /// Sessions in dataset order.
+    pub sessions: Vec<ManifestSession>,
+}
+
+/// One session's entry in the manifest.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ManifestSession {
+    /// The session's metadata.
+    #[serde(flatten)]
+    pub meta: SessionMeta,
+    /// Its frames file, relative to the dataset folder.
+    pub file: String,
+    /// Frame count, checked on read.
+    pub frames: usize,
+}
+
+fn valid_id(id: &str) -> bool {
+    !id.is_empty() && id.len() <= 200 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b"_-.".contains(&b)) && !id.starts_with('.')
+}
+
+/// Reads and checks the manifest of the dataset in `dir`.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
+    let path = dir.join(MANIFEST);
+    let text = std::fs::read_to_string(&path).map_err(|e| DatasetError::io(&path, e))?;
+    let manifest: Manifest = serde_json::from_str(&text).map_err(|e| DatasetError::file(&path, e.to_string()))?;
+    if manifest.format != FORMAT {
+        return Err(DatasetError::file(&path, format!("format is `{}`, expected `{FORMAT}`", manifest.format)));
+    }
+    if manifest.version == 0 || manifest.version > VERSION {
+        return Err(DatasetError::file(&path, format!("format version {} is not supported (this build reads 1 to {VERSION})", manifest.version)));
+    }
+    if manifest.keypoint_order != KEYPOINT_NAMES || manifest.emotion_order != EMOTION_NAMES {
+        return Err(DatasetError::file(&path, "keypoint_order or emotion_order differs from COCO-17 / angry..neutral"));
+    }
+    let mut seen = std::collections::HashSet::new();
+    for s in &manifest.sessions {
+        if !valid_id(&s.meta.id) || !seen.insert(s.meta.id.as_str()) {
+            return Err(DatasetError::file(&path, format!("session id `{}` is invalid or repeated", s.meta.id)));
+        }
+        if s.file.contains("..") || Path::new(&s.file).is_absolute() {
+            return Err(DatasetError::file(&path, format!("session `{}`: file `{}` must stay inside the dataset", s.meta.id, s.file)));
+        }
+    }
+    Ok(manifest)
+}
+
+/// Reads one session of a manifest.
+pub fn read_session(dir: &Path, entry: &ManifestSession) -> Result<Session, DatasetError> {
+    let path: PathBuf = dir.join(&entry.file);
+    let file = std::fs::File::open(&path).map_err(|e| DatasetError::io(&path, e))?;
+    let mut frames = Vec::with_capacity(entry.frames);
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|e| DatasetError::io(&path, e))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let frame: Frame = serde_json::from_str(&line).map_err(|e| DatasetError::file(&path, format!("line {}: {e}", i + 1)))?;
+        let index = frames.len();
+        if frame.frame as usize != index {
+            return Err(DatasetError::file(&path, format!("line {}: frame {} where frame {index} was expected", i + 1, frame.frame)));
+        }
+        for (p, obs) in frame.persons.iter().enumerate() {
+            obs.check().map_err(|problem| DatasetError::Field {
+                path: path.clone(),
+                frame: index,
+                person: p,
+                field: problem.field.to_owned(),
+                detail: problem.detail,
+            })?;
+        }
+        frames.push(frame);
+    }
+    if frames.len() != entry.frames {
+        return Err(DatasetError::file(&path, format!("{} frames, the manifest says {} (truncated?)", frames.len(), entry.frames)));
+    }
+    if frames.is_empty() {
+        return Err(DatasetError::file(&path, "session has no frames"));
+    }
+    Ok(Session { meta: entry.meta.clone(), frames })
+}
+
+/// Writes `sessions` as a Beckon dataset in `dir` (created if needed). Every observation is
+/// checked first, so nothing is written for bad data.
+pub fn write_dataset(dir: &Path, sessions: &[Session]) -> Result<(), DatasetError> {
+    let manifest_path = dir.join(MANIFEST);
+    let mut seen = std::collections::HashSet::new();
+    for s in sessions {
+        if !valid_id(&s.meta.id) || !seen.insert(s.meta.id.as_str()) {
+            return Err(DatasetError::file(&manifest_path, format!("session id `{}` is invalid or repeated (letters, digits, _ - . only)", s.meta.id)));
+        }
+        for (f, frame) in s.frames.iter().enumerate() {
+            if frame.frame as usize != f {
+                return Err(DatasetError::file(&manifest_path, format!("session `{}`: frame {} stored at position {f}", s.meta.id, frame.frame)));
+            }
+            for (p, obs) in frame.persons.iter().enumerate() {
+                obs.check().map_err(|problem| DatasetError::Field {
+                    path: PathBuf::from(&s.meta.source),
+                    frame: f,
+                    person: p,
+                    field: problem.field.to_owned(),
+                    detail: problem.detail,
+                })?;
+            }
+        }
+    }
+    let sessions_dir = dir.join("sessions");
+    std::fs::create_dir_all(&sessions_dir).map_err(|e| DatasetError::io(&sessions_dir, e))?;
+    let mut entries = Vec::with_capacity(sessions.len());
+    for s in sessions {
+        let file = format!("sessions/{}.jsonl", s.meta.id);
+        write_atomic(&dir.join(&file), |w| {
+            for frame in &s.frames {
+                serde_json::to_writer(&mut *w, frame)?;
+                w.write_all(b"\n")?;
+            }
+            Ok(())
+        })?;
+        entries.push(ManifestSession { meta: s.meta.clone(), file, frames: s.frames.len() });
+    }
+    let manifest = Manifest {
+        format: FORMAT.to_owned(),
+        version: VERSION,
+        keypoint_order: KEYPOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        emotion_order: EMOTION_NAMES.iter().map(|s| s.to_string()).collect(),
+        sessions: entries,
+    };
+    write_atomic(&manifest_path, |w| {
+        serde_json::to_writer_pretty(&mut *w, &manifest)?;
+        w.write_all(b"\n")
+    })
+}
