@@ -1,1 +1,37 @@
-fn main() {}
+//! `beckon`: does this person intend to interact with the robot?
+
+mod commands;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+/// Beckon tells a robot, frame by frame, whether a person seen by its camera intends to
+/// interact with it (pose + facial emotion -> temporal model -> intent events).
+#[derive(Debug, Parser)]
+#[command(name = "beckon", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect, export and convert datasets (the MINT-RVAE release or Beckon's own format).
+    #[command(subcommand)]
+    Data(commands::data::DataCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Data(cmd) => commands::data::run(cmd),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the context chain joined, naming the file, frame and field at fault.
+            eprintln!("beckon: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,188 @@
+//! `beckon data`: stats, export and convert.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use beckon_dataset::{native, DatasetSource, DatasetStats, Session, EMOTION_NAMES, KEYPOINT_NAMES};
+use beckon_features::{frame_vector, track_sequences, window_label, windows, WINDOW_LEN};
+use clap::Subcommand;
+use serde::Serialize;
+
+use crate::progress;
+
+#[derive(Debug, Subcommand)]
+pub enum DataCommand {
+    /// Count sessions, frames, detections, labels, faces, tracks and windows.
+    ///
+    /// DIR is a folder of MINT-RVAE release `.npz` files or a Beckon dataset.
+    Stats {
+        /// Dataset folder.
+        dir: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write one CSV row per person-frame, for pandas or R.
+    ///
+    /// Columns: session, scene, track (empty for a duplicate detection), frame, label (1 intent,
+    /// 0 not, empty if unlabelled), the box, 17 keypoints x 3 (x, y, confidence) and the 7
+    /// emotion probabilities (empty when no face was found).
+    Export {
+        /// Dataset folder.
+        dir: PathBuf,
+        /// CSV file to write (atomically: a failed run leaves no partial file).
+        #[arg(long)]
+        out: PathBuf,
+        /// Write keypoints normalised in their box (the paper's eq. 1) instead of image pixels.
+        #[arg(long)]
+        normalised: bool,
+    },
+    /// Convert a dataset (e.g. the release) into Beckon's own format, with its tracks.
+    Convert {
+        /// Dataset folder to read.
+        dir: PathBuf,
+        /// Folder to write the Beckon dataset into.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+pub fn run(cmd: DataCommand) -> Result<()> {
+    match cmd {
+        DataCommand::Stats { dir, json } => stats(&dir, json),
+        DataCommand::Export { dir, out, normalised } => export(&dir, &out, normalised),
+        DataCommand::Convert { dir, out } => convert(&dir, &out),
+    }
+}
+
+/// Opens and loads every session of `dir`, with a progress bar.
+pub fn load(dir: &Path) -> Result<(DatasetSource, Vec<Session>)> {
+    let source = DatasetSource::open(dir)?;
+    let pb = progress::bar(source.len(), "sessions");
+    let sessions = source.load_all(|i| pb.set_position(i as u64));
+    pb.finish_and_clear();
+    Ok((source, sessions?))
+}
+
+#[derive(Debug, Serialize)]
+struct StatsReport {
+    format: &'static str,
+    #[serde(flatten)]
+    counts: DatasetStats,
+    /// 15-frame windows at stride 1 over tracks, and how many the paper's rule calls positive.
+    windows: usize,
+    positive_windows: usize,
+    scene_note: Option<&'static str>,
+}
+
+fn stats(dir: &Path, json: bool) -> Result<()> {
+    let (source, sessions) = load(dir)?;
+    let counts = DatasetStats::of(&sessions);
+    let (n_windows, positive) = match track_sequences(&sessions) {
+        Ok(seqs) => {
+            let w = windows(&seqs, 1);
+            let pos = w.iter().filter(|w| window_label(&seqs[w.sequence].labels[w.start..w.start + WINDOW_LEN])).count();
+            (w.len(), pos)
+        }
+        // Unlabelled data (e.g. fresh from `extract`) has windows but no positives to count.
+        Err(_) => (0, 0),
+    };
+    let report = StatsReport {
+        format: source.format().name(),
+        counts,
+        windows: n_windows,
+        positive_windows: positive,
+        scene_note: matches!(source.format(), beckon_dataset::DatasetFormat::Release)
+            .then_some("release scenes are inferred from recording dates: env1 = 2025-05-07, 07-23, 07-29; env2 = 2025-07-30"),
+    };
+    let mut out = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer(&mut out, &report)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    let c = &report.counts;
+    let pct = |a: usize, b: usize| if b == 0 { 0.0 } else { 100.0 * a as f64 / b as f64 };
+    writeln!(out, "dataset      {} ({})", dir.display(), report.format)?;
+    writeln!(out, "sessions     {} ({} with intent)", c.sessions, c.sessions_with_intent)?;
+    writeln!(out, "frames       {}", c.frames)?;
+    let by: Vec<String> = c.frames_by_persons.iter().map(|(k, v)| format!("{k} persons: {v}")).collect();
+    writeln!(out, "             {}", by.join(", "))?;
+    writeln!(out, "detections   {} ({} intent, {:.1} %)", c.detections, c.intent_detections, pct(c.intent_detections, c.detections))?;
+    writeln!(out, "no face      {} ({:.1} %)", c.no_face, pct(c.no_face, c.detections))?;
+    writeln!(out, "tracks       {} ({} of >= 15 frames holding {} detections, {} intent)", c.tracks, c.tracks_min_15, c.detections_in_tracks_min_15, c.intent_detections_in_tracks_min_15)?;
+    writeln!(out, "duplicates   {} (detections of a person already tracked in that frame)", c.duplicates)?;
+    writeln!(out, "windows      {} at stride 1 ({} positive, {:.1} %)", report.windows, report.positive_windows, pct(report.positive_windows, report.windows))?;
+    for (scene, s) in &c.by_scene {
+        writeln!(out, "scene {scene:<6} {} sessions, {} frames, {} detections ({} intent)", s.sessions, s.frames, s.detections, s.intent_detections)?;
+    }
+    if let Some(note) = report.scene_note {
+        writeln!(out, "note         {note}")?;
+    }
+    Ok(())
+}
+
+/// A CSV field: quoted only when it must be.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
+fn export(dir: &Path, out: &Path, normalised: bool) -> Result<()> {
+    let (_, sessions) = load(dir)?;
+    let mut header = vec!["session", "scene", "track", "frame", "label", "box_x1", "box_y1", "box_x2", "box_y2"]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+    for k in KEYPOINT_NAMES {
+        header.extend([format!("{k}_x"), format!("{k}_y"), format!("{k}_conf")]);
+    }
+    header.extend(EMOTION_NAMES.iter().map(|e| format!("emotion_{e}")));
+    let mut rows = 0usize;
+    beckon_dataset::io::write_atomic(out, |w| {
+        writeln!(w, "{}", header.join(","))?;
+        for s in &sessions {
+            let scene = s.meta.scene.as_deref().unwrap_or("");
+            for frame in &s.frames {
+                for obs in &frame.persons {
+                    let track = obs.track.map(|t| t.to_string()).unwrap_or_default();
+                    let label = obs.label.map(|l| u8::from(l).to_string()).unwrap_or_default();
+                    write!(w, "{},{},{track},{},{label}", csv_field(&s.meta.id), csv_field(scene), frame.frame)?;
+                    for v in obs.box_in_image {
+                        write!(w, ",{v}")?;
+                    }
+                    if normalised {
+                        let v = frame_vector(obs);
+                        for x in &v[..beckon_features::POSE_DIMS] {
+                            write!(w, ",{x}")?;
+                        }
+                    } else {
+                        for kp in &obs.keypoints_in_image {
+                            write!(w, ",{},{},{}", kp[0], kp[1], kp[2])?;
+                        }
+                    }
+                    match obs.emotion {
+                        Some(e) => e.iter().try_for_each(|p| write!(w, ",{p}"))?,
+                        None => write!(w, "{}", ",".repeat(EMOTION_NAMES.len()))?,
+                    }
+                    writeln!(w)?;
+                    rows += 1;
+                }
+            }
+        }
+        Ok(())
+    })?;
+    eprintln!("wrote {rows} rows to {}", out.display());
+    Ok(())
+}
+
+fn convert(dir: &Path, out: &Path) -> Result<()> {
+    let (_, sessions) = load(dir)?;
+    native::write_dataset(out, &sessions).with_context(|| format!("writing Beckon dataset to {}", out.display()))?;
+    eprintln!("wrote {} sessions to {}", sessions.len(), out.display());
+    Ok(())
+}

@@ -1,0 +1,118 @@
+//! `beckon data ...` as a user runs it: real binary, real files.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value as Json;
+
+fn beckon(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap()
+}
+
+fn fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("beckon-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn stats_json(dir: &Path) -> Json {
+    let out = beckon(&["data", "stats", dir.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn stats_json_matches_what_numpy_wrote() {
+    let got = stats_json(&fixtures());
+    let want: Json = serde_json::from_str(&std::fs::read_to_string(fixtures().join("expected.json")).unwrap()).unwrap();
+    for key in ["sessions", "frames", "detections", "intent_detections", "frames_by_persons", "no_face"] {
+        assert_eq!(got[key], want["total"][key], "{key}");
+    }
+    assert_eq!(got["format"], "mint-rvae-release");
+}
+
+#[test]
+fn convert_then_stats_gives_the_same_counts() {
+    let out_dir = tmp("convert");
+    let ds = out_dir.join("ds");
+    let out = beckon(&["data", "convert", fixtures().to_str().unwrap(), "--out", ds.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut a = stats_json(&fixtures());
+    let mut b = stats_json(&ds);
+    assert_eq!(b["format"], "beckon-dataset");
+    for j in [&mut a, &mut b] {
+        let o = j.as_object_mut().unwrap();
+        o.remove("format");
+        o.remove("scene_note");
+    }
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(out_dir).unwrap();
+}
+
+#[test]
+fn export_writes_one_row_per_person_frame() {
+    let d = tmp("export");
+    let csv = d.join("all.csv");
+    let out = beckon(&["data", "export", fixtures().to_str().unwrap(), "--out", csv.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let want: Json = serde_json::from_str(&std::fs::read_to_string(fixtures().join("expected.json")).unwrap()).unwrap();
+    assert_eq!(lines.len() as u64, 1 + want["total"]["detections"].as_u64().unwrap(), "header + one row per detection");
+    let header: Vec<&str> = lines[0].split(',').collect();
+    assert_eq!(header.len(), 5 + 4 + 51 + 7);
+    assert_eq!(&header[..5], &["session", "scene", "track", "frame", "label"]);
+    assert_eq!(header[9], "nose_x");
+    assert_eq!(header[66], "emotion_neutral");
+    assert!(lines[1..].iter().all(|l| l.split(',').count() == header.len()));
+    // The first data row is session 20250507_120000, frame 2 (frames 0 and 1 are empty).
+    let first: Vec<&str> = lines[1].split(',').collect();
+    assert_eq!(&first[..5], &["20250507_120000", "env1", "1", "2", "0"]);
+    // No face at frames 5 and 6 of that session: empty emotion cells.
+    let no_face = lines.iter().filter(|l| l.ends_with(",,,,,,")).count();
+    assert_eq!(no_face, 2);
+
+    // --normalised writes eq. (1) coordinates: inside the box, so mostly in [0, 1].
+    let norm = d.join("norm.csv");
+    assert!(beckon(&["data", "export", fixtures().to_str().unwrap(), "--out", norm.to_str().unwrap(), "--normalised"]).status.success());
+    let text = std::fs::read_to_string(&norm).unwrap();
+    let row: Vec<f64> = text.lines().nth(1).unwrap().split(',').skip(9).take(51).map(|v| v.parse().unwrap()).collect();
+    assert!(row.chunks(3).all(|k| (0.0..=1.0).contains(&k[0]) && (0.0..=1.0).contains(&k[1])));
+    std::fs::remove_dir_all(d).unwrap();
+}
+
+#[test]
+fn bad_input_is_one_line_a_failure_and_nothing_written() {
+    let d = tmp("bad");
+    for bad in ["nan_pose.npz", "evil.npz", "truncated.npz"] {
+        let one = d.join(bad.replace(".npz", ""));
+        std::fs::create_dir_all(&one).unwrap();
+        std::fs::copy(fixtures().join("bad").join(bad), one.join(bad)).unwrap();
+        let csv = d.join(format!("{bad}.csv"));
+        let out = beckon(&["data", "export", one.to_str().unwrap(), "--out", csv.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.starts_with("beckon: error: ") && err.contains(bad), "{err}");
+        assert!(!csv.exists(), "{bad}: a CSV was written");
+        assert_eq!(std::fs::read_dir(&d).unwrap().filter(|e| e.as_ref().unwrap().path().is_file()).count(), 0, "temporary left behind");
+    }
+    let out = beckon(&["data", "stats", d.join("nowhere").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere: not a folder"));
+    std::fs::remove_dir_all(d).unwrap();
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for args in [&["--help"][..], &["data", "--help"], &["data", "stats", "--help"], &["data", "export", "--help"], &["data", "convert", "--help"]] {
+        let out = beckon(args);
+        assert!(out.status.success());
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Usage: beckon"));
+    }
+}

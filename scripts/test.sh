@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# The test command of the README: set-up, then every test of the workspace.
+# The tests read ../shared (the paper authors' release) beside the checkout when it is there.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+cargo test --workspace --locked
