@@ -19,12 +19,19 @@ enum Command {
     /// Inspect, export and convert datasets (the MINT-RVAE release or Beckon's own format).
     #[command(subcommand)]
     Data(commands::data::DataCommand),
+    /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
+    Train(commands::train::TrainArgs),
+    /// Run the paper's evaluation protocols and write reports and plots.
+    #[command(subcommand)]
+    Eval(commands::eval::EvalCommand),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Data(cmd) => commands::data::run(cmd),
+        Command::Train(args) => commands::train::run(args),
+        Command::Eval(cmd) => commands::eval::run(cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

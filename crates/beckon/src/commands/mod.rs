@@ -1,3 +1,6 @@
 //! One module per top-level subcommand.
 
 pub mod data;
+pub mod eval;
+pub mod model_args;
+pub mod train;

@@ -1,0 +1,130 @@
+//! Flags shared by `train` and `eval`: the model and how it is trained.
+
+use beckon_evaluation::ExperimentConfig;
+use beckon_features::FeatureSet;
+use beckon_models::{Arch, TemporalConfig, TrainConfig};
+use clap::{Args, ValueEnum};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ArchArg {
+    Gru,
+    Lstm,
+    Transformer,
+}
+
+impl From<ArchArg> for Arch {
+    fn from(a: ArchArg) -> Self {
+        match a {
+            ArchArg::Gru => Arch::Gru,
+            ArchArg::Lstm => Arch::Lstm,
+            ArchArg::Transformer => Arch::Transformer,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FeaturesArg {
+    Pose,
+    Emotion,
+    Multimodal,
+}
+
+impl From<FeaturesArg> for FeatureSet {
+    fn from(f: FeaturesArg) -> Self {
+        match f {
+            FeaturesArg::Pose => FeatureSet::Pose,
+            FeaturesArg::Emotion => FeatureSet::Emotion,
+            FeaturesArg::Multimodal => FeatureSet::Multimodal,
+        }
+    }
+}
+
+/// Model and training flags. Defaults are the paper's (section V.A) except where noted.
+#[derive(Debug, Clone, Args)]
+pub struct ModelArgs {
+    /// Temporal backbone.
+    #[arg(long, value_enum, default_value = "transformer")]
+    pub arch: ArchArg,
+    /// Features the model reads.
+    #[arg(long, value_enum, default_value = "multimodal")]
+    pub features: FeaturesArg,
+    /// Hidden size / Transformer width [default: the paper's: 96 GRU/LSTM multimodal, 256 pose
+    /// and Transformer, 16 emotion-only].
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// Transformer feed-forward width (the paper does not state it).
+    #[arg(long, default_value_t = 256)]
+    pub ff: usize,
+    /// Training epochs.
+    #[arg(long, default_value_t = 100)]
+    pub epochs: usize,
+    /// Windows per batch.
+    #[arg(long, default_value_t = 64)]
+    pub batch_size: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// L2 weight decay.
+    #[arg(long, default_value_t = 1e-5)]
+    pub weight_decay: f64,
+    /// Step between training windows; 1 is the paper's (every window). Evaluation always
+    /// scores every frame.
+    #[arg(long, default_value_t = 5)]
+    pub train_stride: usize,
+    /// Stop when the validation loss has not improved for this many epochs (needs
+    /// --validation-share > 0); keeps the best epoch.
+    #[arg(long)]
+    pub patience: Option<usize>,
+    /// Share of training sessions held out for validation (early stopping, threshold tuning).
+    #[arg(long, default_value_t = 0.0)]
+    pub validation_share: f64,
+    /// Pick tau on the validation sessions (max frame macro-F1) instead of using --tau.
+    #[arg(long)]
+    pub tune_threshold: bool,
+    /// Decision threshold on the per-frame probability.
+    #[arg(long, default_value_t = 0.5)]
+    pub tau: f32,
+    /// Seed of initialisation, dropout, shuffling and folds.
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// Worker threads for tensor kernels.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+impl ModelArgs {
+    pub fn experiment(&self, arch: Arch, features: FeatureSet) -> anyhow::Result<ExperimentConfig> {
+        let mut model = TemporalConfig::paper(arch, features.dims()).with_d_ff(self.ff);
+        if let Some(h) = self.hidden {
+            model.d_hidden = h;
+            model.n_heads = if h % 4 == 0 { 4 } else { 1 };
+        }
+        if self.tune_threshold && self.validation_share <= 0.0 {
+            anyhow::bail!("--tune-threshold needs --validation-share > 0 (e.g. 0.2)");
+        }
+        if self.patience.is_some() && self.validation_share <= 0.0 {
+            anyhow::bail!("--patience needs --validation-share > 0 (e.g. 0.2)");
+        }
+        if !(0.0..0.9).contains(&self.validation_share) {
+            anyhow::bail!("--validation-share must be in [0, 0.9)");
+        }
+        Ok(ExperimentConfig {
+            arch,
+            features,
+            model,
+            train: TrainConfig {
+                epochs: self.epochs,
+                batch_size: self.batch_size,
+                learning_rate: self.lr,
+                weight_decay: self.weight_decay,
+                seed: self.seed,
+                patience: self.patience,
+                ..TrainConfig::default()
+            },
+            train_stride: self.train_stride.max(1),
+            tau: self.tau,
+            tune_threshold: self.tune_threshold,
+            validation_share: self.validation_share,
+        })
+    }
+}

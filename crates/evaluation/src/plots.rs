@@ -1,0 +1,193 @@
+//! PNG figures like the paper's: precision and recall vs the decision threshold, the median
+//! intent probability aligned on intent onset, and confusion matrices.
+//!
+//! Text needs a TrueType font, loaded once at run time: `BECKON_FONT` or Debian's DejaVu Sans
+//! (`fonts-dejavu-core`), so no fontconfig is needed.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use plotters::style::{register_font, FontStyle};
+
+use crate::metrics::Confusion;
+use crate::EvalError;
+
+const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+const COLOURS: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(127, 127, 127)];
+
+fn font() -> Result<(), EvalError> {
+    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    FONT.get_or_init(|| {
+        let path = std::env::var("BECKON_FONT").unwrap_or_else(|_| DEFAULT_FONT.to_owned());
+        let bytes = std::fs::read(&path).map_err(|e| format!("font {path}: {e} (install fonts-dejavu-core or set BECKON_FONT)"))?;
+        // plotters keeps fonts for the life of the process.
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| format!("font {path}: not a TrueType font"))
+    })
+    .clone()
+    .map_err(|e| EvalError::Plot("font".into(), e))
+}
+
+fn plot_err(path: &Path) -> impl Fn(String) -> EvalError + '_ {
+    move |e| EvalError::Plot(path.display().to_string(), e)
+}
+
+/// Draws into a temporary PNG beside `path`, then renames it into place.
+fn atomic_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>) -> Result<(), EvalError> {
+    font()?;
+    let err = plot_err(path);
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp.png", std::process::id()));
+    {
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        draw(&root).map_err(&err)?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}
+
+/// A curve with a shaded band: `(x, mean, sd)` points.
+pub type Band = Vec<(f64, f64, f64)>;
+
+/// Precision and recall (mean over folds, shaded +- sd) against tau, one pair per configuration.
+pub fn precision_recall(path: &Path, title: &str, curves: &[(String, Band, Band)]) -> Result<(), EvalError> {
+    atomic_png(path, (960, 600), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0f64..1f64, 0f64..1.02f64)
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().x_desc("decision threshold tau").y_desc("frame-level precision / recall").draw().map_err(|e| e.to_string())?;
+        for (i, (name, precision, recall)) in curves.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            for (band, dashed, what) in [(precision, false, "precision"), (recall, true, "recall")] {
+                let mut poly: Vec<(f64, f64)> = band.iter().map(|&(x, m, s)| (x, (m + s).min(1.0))).collect();
+                poly.extend(band.iter().rev().map(|&(x, m, s)| (x, (m - s).max(0.0))));
+                chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.15)))).map_err(|e| e.to_string())?;
+                let style = if dashed { c.stroke_width(1) } else { c.stroke_width(2) };
+                let pts: Vec<(f64, f64)> = band.iter().map(|&(x, m, _)| (x, m)).collect();
+                chart
+                    .draw_series(LineSeries::new(pts, style))
+                    .map_err(|e| e.to_string())?
+                    .label(format!("{name} {what}"))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            }
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::LowerLeft).draw().map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
+/// Median intent probability against frames since the intent onset (t = 0).
+pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)>)]) -> Result<(), EvalError> {
+    let lo = series.iter().flat_map(|s| s.1.iter().map(|p| p.0)).min().unwrap_or(-30).min(-1) as f64;
+    let hi = series.iter().flat_map(|s| s.1.iter().map(|p| p.0)).max().unwrap_or(30).max(1) as f64;
+    atomic_png(path, (960, 600), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(lo..hi, 0f64..1.02f64)
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().x_desc("frames since intent onset").y_desc("median p(intent)").draw().map_err(|e| e.to_string())?;
+        chart.draw_series(LineSeries::new(vec![(0.0, 0.0), (0.0, 1.0)], BLACK.mix(0.5))).map_err(|e| e.to_string())?;
+        for (i, (name, pts)) in series.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(pts.iter().map(|&(t, p)| (t as f64, p)), c.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperLeft).draw().map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
+/// A 2 x 2 confusion matrix with counts and row shares.
+pub fn confusion(path: &Path, title: &str, c: &Confusion) -> Result<(), EvalError> {
+    atomic_png(path, (520, 520), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 18))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..2f64, 0f64..2f64)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(3)
+            .y_labels(3)
+            .x_label_formatter(&|v| match v.round() as i64 { 0 => "".into(), 1 => "predicted".into(), _ => "".into() })
+            .y_label_formatter(&|v| match v.round() as i64 { 1 => "actual".into(), _ => "".into() })
+            .draw()
+            .map_err(|e| e.to_string())?;
+        // Rows: actual intent (top), no intent (bottom). Columns: predicted no intent, intent.
+        let cells = [(0, 1, c.fn_, c.tp + c.fn_, "FN"), (1, 1, c.tp, c.tp + c.fn_, "TP"), (0, 0, c.tn, c.tn + c.fp, "TN"), (1, 0, c.fp, c.tn + c.fp, "FP")];
+        for (x, y, n, row, name) in cells {
+            let share = if row == 0 { 0.0 } else { n as f64 / row as f64 };
+            let shade = RGBColor(255 - (share * 200.0) as u8, 255 - (share * 140.0) as u8, 255);
+            let (x, y) = (f64::from(x), f64::from(y));
+            chart.draw_series(std::iter::once(Rectangle::new([(x, y), (x + 1.0, y + 1.0)], shade.filled()))).map_err(|e| e.to_string())?;
+            chart
+                .draw_series(std::iter::once(Text::new(format!("{name} {n}"), (x + 0.3, y + 0.6), ("sans-serif", 20))))
+                .map_err(|e| e.to_string())?;
+            chart
+                .draw_series(std::iter::once(Text::new(format!("{:.1} % of row", 100.0 * share), (x + 0.25, y + 0.4), ("sans-serif", 15))))
+                .map_err(|e| e.to_string())?;
+        }
+        let label = |s: &str, pos: (f64, f64)| Text::new(s.to_owned(), pos, ("sans-serif", 14));
+        chart
+            .draw_series([label("no intent", (0.35, -0.08)), label("intent", (1.4, -0.08)), label("intent", (-0.3, 1.5)), label("none", (-0.28, 0.5))])
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
+/// Frame-level precision and recall bands over tau in 0..=1 (step 0.02), across splits.
+pub fn pr_bands(splits: &[crate::SplitOutcome]) -> (Band, Band) {
+    let mut precision = Vec::new();
+    let mut recall = Vec::new();
+    for i in 0..=50 {
+        let tau = i as f32 / 50.0;
+        let (mut ps, mut rs) = (Vec::new(), Vec::new());
+        for s in splits {
+            let c = Confusion::of(s.frame_scores.iter().map(|&(p, _)| p > tau), s.frame_scores.iter().map(|&(_, t)| t));
+            ps.push(c.precision());
+            rs.push(c.recall());
+        }
+        let band = |v: &[f64]| {
+            let n = v.len().max(1) as f64;
+            let m = v.iter().sum::<f64>() / n;
+            (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt())
+        };
+        let (pm, psd) = band(&ps);
+        let (rm, rsd) = band(&rs);
+        precision.push((f64::from(tau), pm, psd));
+        recall.push((f64::from(tau), rm, rsd));
+    }
+    (precision, recall)
+}
+
+/// Median probability at each offset from intent onset in `-before..=after`, pooled over the
+/// onset tracks of every split; offsets with no frame are left out.
+pub fn onset_median(splits: &[crate::SplitOutcome], before: i64, after: i64) -> Vec<(i64, f64)> {
+    (-before..=after)
+        .filter_map(|t| {
+            let mut v: Vec<f32> = splits.iter().flat_map(|s| &s.onset_curves).flat_map(|c| c.iter().filter(|p| p.0 == t).map(|p| p.1)).collect();
+            if v.is_empty() {
+                return None;
+            }
+            v.sort_by(f32::total_cmp);
+            let n = v.len();
+            let m = if n % 2 == 1 { f64::from(v[n / 2]) } else { (f64::from(v[n / 2 - 1]) + f64::from(v[n / 2])) / 2.0 };
+            Some((t, m))
+        })
+        .collect()
+}

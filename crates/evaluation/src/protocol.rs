@@ -1,0 +1,231 @@
+//! One train/test split run end to end, and the paper's protocols built from it (section V.B):
+//! cross-subject k-fold by session, and cross-scene.
+//!
+//! Everything fitted — the standardiser, the model, a tuned threshold — sees the training
+//! sequences of its split only. The test side is scored on every frame: a frame's probability is
+//! the model's output for it as the last frame of its 15-frame window (what the live system
+//! knows at that moment), so the first 14 frames of each track have no score.
+
+use std::time::Instant;
+
+use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
+use beckon_models::{predict, train, Arch, EpochStats, TemporalConfig, TemporalModel, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::folds::{stratified_group_k_fold, ClassCounts};
+use crate::metrics::{level_metrics, window_score, LevelMetrics};
+use crate::EvalError;
+
+/// What to train and how to score it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExperimentConfig {
+    /// Backbone.
+    pub arch: Arch,
+    /// Which features the model reads.
+    pub features: FeatureSet,
+    /// Model sizes.
+    pub model: TemporalConfig,
+    /// Optimiser settings.
+    pub train: TrainConfig,
+    /// Step between training windows (1 = every window, the paper's setting).
+    pub train_stride: usize,
+    /// Decision threshold when not tuned.
+    pub tau: f32,
+    /// Pick tau on a validation split of the training sequences (max frame macro-F1).
+    pub tune_threshold: bool,
+    /// Share of training sessions held out for validation (early stopping, tuning); 0 for none.
+    pub validation_share: f64,
+}
+
+impl ExperimentConfig {
+    /// The configuration key used in reports, e.g. `transformer/multimodal`.
+    pub fn key(&self) -> String {
+        format!("{}/{}", self.arch.name(), self.features.name())
+    }
+
+    fn needs_validation(&self) -> bool {
+        self.validation_share > 0.0 && (self.tune_threshold || self.train.patience.is_some())
+    }
+}
+
+/// What one split produced.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SplitOutcome {
+    /// Sessions trained on (validation included).
+    pub train_sessions: Vec<String>,
+    /// Sessions held out for validation.
+    pub validation_sessions: Vec<String>,
+    /// Sessions tested on.
+    pub test_sessions: Vec<String>,
+    /// Threshold used.
+    pub threshold: f32,
+    /// Frame-level metrics.
+    pub frame: LevelMetrics,
+    /// Window-level metrics.
+    pub window: LevelMetrics,
+    /// Training windows seen per epoch.
+    pub train_windows: usize,
+    /// Test windows (= scored frames).
+    pub test_windows: usize,
+    /// Epochs run and the one kept.
+    pub epochs_run: usize,
+    /// The epoch whose weights were kept.
+    pub kept_epoch: usize,
+    /// Seconds of training.
+    pub train_seconds: f64,
+    /// Every epoch.
+    pub history: Vec<EpochStats>,
+    /// Per scored test frame: probability and label.
+    #[serde(skip)]
+    pub frame_scores: Vec<(f32, bool)>,
+    /// Per test window: score and label.
+    #[serde(skip)]
+    pub window_scores: Vec<(f32, bool)>,
+    /// Per test track with an intent onset: (frames since onset, probability).
+    #[serde(skip)]
+    pub onset_curves: Vec<Vec<(i64, f32)>>,
+}
+
+/// Frame-label counts of each session, in first-seen order.
+pub fn session_counts(sequences: &[TrackSequence]) -> Vec<(String, ClassCounts)> {
+    let mut out: Vec<(String, ClassCounts)> = Vec::new();
+    for s in sequences {
+        let i = match out.iter().position(|(id, _)| *id == s.session) {
+            Some(i) => i,
+            None => {
+                out.push((s.session.clone(), [0, 0]));
+                out.len() - 1
+            }
+        };
+        for &l in &s.labels {
+            out[i].1[usize::from(l)] += 1;
+        }
+    }
+    out
+}
+
+fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence> {
+    sequences.iter().filter(|s| sessions.contains(&s.session)).cloned().collect()
+}
+
+/// Per-frame probabilities `[windows * 15]` for stride-1 windows over `seqs`.
+fn scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet) -> (Vec<beckon_features::WindowRef>, Vec<f32>) {
+    let w = windows(seqs, 1);
+    let b = batch(seqs, &w, st, set);
+    (w, predict(model, &b))
+}
+
+/// Threshold maximising frame macro-F1 on a grid 0.05..=0.95.
+pub fn tune_threshold(frame_scores: &[(f32, bool)]) -> f32 {
+    let (s, t): (Vec<f32>, Vec<bool>) = frame_scores.iter().copied().unzip();
+    let mut best = (f64::NEG_INFINITY, 0.5f32);
+    for i in 5..=95 {
+        let tau = i as f32 / 100.0;
+        let f1 = level_metrics(&s, &t, tau).macro_f1;
+        if f1 > best.0 + 1e-12 {
+            best = (f1, tau);
+        }
+    }
+    best.1
+}
+
+fn last_frame_scores(seqs: &[TrackSequence], w: &[beckon_features::WindowRef], p: &[f32]) -> Vec<(f32, bool)> {
+    w.iter().enumerate().map(|(i, w)| (p[i * WINDOW_LEN + WINDOW_LEN - 1], seqs[w.sequence].labels[w.start + WINDOW_LEN - 1])).collect()
+}
+
+/// Trains on `train_sessions`, tests on `test_sessions`.
+pub fn run_split(
+    sequences: &[TrackSequence],
+    train_sessions: &[String],
+    test_sessions: &[String],
+    cfg: &ExperimentConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+) -> Result<SplitOutcome, EvalError> {
+    if let Some(s) = train_sessions.iter().find(|s| test_sessions.contains(s)) {
+        return Err(EvalError::Leak(s.clone()));
+    }
+    let train_all = subset(sequences, train_sessions);
+    let validation_sessions: Vec<String> = if cfg.needs_validation() {
+        let counts = session_counts(&train_all);
+        let k = (1.0 / cfg.validation_share).round().max(2.0) as usize;
+        let folds = stratified_group_k_fold(&counts.iter().map(|c| c.1).collect::<Vec<_>>(), k, cfg.train.seed ^ 0xA11D);
+        counts.iter().zip(&folds).filter(|(_, &f)| f == 0).map(|(c, _)| c.0.clone()).collect()
+    } else {
+        Vec::new()
+    };
+    let inner: Vec<TrackSequence> = train_all.iter().filter(|s| !validation_sessions.contains(&s.session)).cloned().collect();
+    let valid = subset(&train_all, &validation_sessions);
+    let test = subset(sequences, test_sessions);
+
+    // Fitted on the training side only.
+    let st = Standardiser::fit(inner.iter().flat_map(|s| &s.features))?;
+    let train_w = windows(&inner, cfg.train_stride);
+    let train_b = batch(&inner, &train_w, &st, cfg.features);
+    let valid_b = (!valid.is_empty()).then(|| batch(&valid, &windows(&valid, 1), &st, cfg.features));
+    let started = Instant::now();
+    let trained = train(&cfg.model, &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
+    let train_seconds = started.elapsed().as_secs_f64();
+
+    let threshold = if cfg.tune_threshold && !valid.is_empty() {
+        let (w, p) = scores(&trained.model, &valid, &st, cfg.features);
+        tune_threshold(&last_frame_scores(&valid, &w, &p))
+    } else {
+        cfg.tau
+    };
+
+    let (w, p) = scores(&trained.model, &test, &st, cfg.features);
+    let frame_scores = last_frame_scores(&test, &w, &p);
+    let window_scores: Vec<(f32, bool)> = w
+        .iter()
+        .enumerate()
+        .map(|(i, wr)| (window_score(&p[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]), beckon_features::window_label(&test[wr.sequence].labels[wr.start..wr.start + WINDOW_LEN])))
+        .collect();
+
+    // Onset-aligned curves: tracks whose label turns from 0 to 1.
+    let mut onset_curves = Vec::new();
+    let mut cursor = 0;
+    for (si, s) in test.iter().enumerate() {
+        let scored: Vec<(usize, f32)> = w[cursor..].iter().take_while(|wr| wr.sequence == si).enumerate().map(|(j, wr)| (wr.start + WINDOW_LEN - 1, frame_scores[cursor + j].0)).collect();
+        cursor += scored.len();
+        if let Some(onset) = s.labels.windows(2).position(|p| !p[0] && p[1]).map(|i| i + 1) {
+            onset_curves.push(scored.iter().map(|&(t, p)| (t as i64 - onset as i64, p)).collect());
+        }
+    }
+
+    let split = |v: &[(f32, bool)]| -> (Vec<f32>, Vec<bool>) { v.iter().copied().unzip() };
+    let (fs, ft) = split(&frame_scores);
+    let (ws, wt) = split(&window_scores);
+    Ok(SplitOutcome {
+        train_sessions: train_sessions.to_vec(),
+        validation_sessions,
+        test_sessions: test_sessions.to_vec(),
+        threshold,
+        frame: level_metrics(&fs, &ft, threshold),
+        window: level_metrics(&ws, &wt, threshold),
+        train_windows: train_b.len(),
+        test_windows: w.len(),
+        epochs_run: trained.history.len(),
+        kept_epoch: trained.kept_epoch,
+        train_seconds,
+        history: trained.history,
+        frame_scores,
+        window_scores,
+        onset_curves,
+    })
+}
+
+/// The cross-subject protocol's splits: stratified group k-fold with sessions as groups.
+/// Returns `(train sessions, test sessions)` per fold.
+pub fn cross_subject_splits(sequences: &[TrackSequence], k: usize, seed: u64) -> Result<Vec<(Vec<String>, Vec<String>)>, EvalError> {
+    let counts = session_counts(sequences);
+    if counts.len() < k {
+        return Err(EvalError::TooFewSessions { sessions: counts.len(), folds: k });
+    }
+    let folds = stratified_group_k_fold(&counts.iter().map(|c| c.1).collect::<Vec<_>>(), k, seed);
+    Ok((0..k)
+        .map(|f| {
+            let (test, train): (Vec<_>, Vec<_>) = counts.iter().zip(&folds).partition(|(_, &g)| g == f);
+            (train.into_iter().map(|(c, _)| c.0.clone()).collect(), test.into_iter().map(|(c, _)| c.0.clone()).collect())
+        })
+        .collect())
+}

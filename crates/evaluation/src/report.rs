@@ -1,0 +1,174 @@
+//! Reports: `report.json` (every fold's numbers, the protocol, data, seeds, machine) and
+//! `report.md` (the paper's table layout, mean +- sd over folds).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::protocol::{ExperimentConfig, SplitOutcome};
+
+/// A metric over folds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Mean over the folds with a value.
+    pub mean: f64,
+    /// Sample standard deviation (n - 1) over those folds; 0 for one fold.
+    pub sd: f64,
+    /// Every fold's value (NaN for a fold where it is undefined, e.g. AUROC with one class).
+    pub folds: Vec<f64>,
+}
+
+impl Summary {
+    /// Summarises `values`, ignoring NaNs for mean and sd.
+    pub fn of(values: Vec<f64>) -> Self {
+        let ok: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+        let n = ok.len() as f64;
+        let mean = if ok.is_empty() { f64::NAN } else { ok.iter().sum::<f64>() / n };
+        let sd = if ok.len() < 2 { 0.0 } else { (ok.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
+        Self { mean, sd, folds: values }
+    }
+}
+
+/// One configuration's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConfigReport {
+    /// Frame-level AUROC.
+    pub frame_auroc: Summary,
+    /// Frame-level macro-F1.
+    pub frame_macro_f1: Summary,
+    /// Frame-level balanced accuracy.
+    pub frame_bal_acc: Summary,
+    /// Window-level AUROC.
+    pub window_auroc: Summary,
+    /// Window-level macro-F1.
+    pub window_macro_f1: Summary,
+    /// Window-level balanced accuracy.
+    pub window_bal_acc: Summary,
+    /// The experiment settings.
+    pub settings: ExperimentConfig,
+    /// Each split's details (sessions, threshold, counts, epochs, timings, confusion).
+    pub splits: Vec<SplitOutcome>,
+}
+
+impl ConfigReport {
+    /// Collects the splits of one configuration.
+    pub fn new(settings: ExperimentConfig, splits: Vec<SplitOutcome>) -> Self {
+        let f = |g: &dyn Fn(&SplitOutcome) -> f64| Summary::of(splits.iter().map(g).collect());
+        Self {
+            frame_auroc: f(&|s| s.frame.auroc),
+            frame_macro_f1: f(&|s| s.frame.macro_f1),
+            frame_bal_acc: f(&|s| s.frame.bal_acc),
+            window_auroc: f(&|s| s.window.auroc),
+            window_macro_f1: f(&|s| s.window.macro_f1),
+            window_bal_acc: f(&|s| s.window.bal_acc),
+            settings,
+            splits,
+        }
+    }
+}
+
+/// A whole run of a protocol.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// `cross-subject` or `cross-scene`.
+    pub protocol: String,
+    /// Human description of the protocol as run.
+    pub protocol_note: String,
+    /// Data: folder, format, sessions, frames, windows.
+    pub data: serde_json::Value,
+    /// Seeds used.
+    pub seed: u64,
+    /// Machine: cores, threads, OS, build.
+    pub machine: serde_json::Value,
+    /// Results keyed `ARCH/FEATURES`.
+    pub configs: BTreeMap<String, ConfigReport>,
+    /// Wall time of the run.
+    pub seconds: f64,
+}
+
+/// The machine a report was made on.
+pub fn machine(threads: usize) -> serde_json::Value {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned()))
+        .unwrap_or_else(|| "unknown".into());
+    serde_json::json!({
+        "cpu": cpu,
+        "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        "threads": threads,
+        "os": std::env::consts::OS,
+        "arch": std::env::consts::ARCH,
+        "beckon": env!("CARGO_PKG_VERSION"),
+        "backend": "burn 0.22.1 Flex (CPU)",
+    })
+}
+
+fn cell(s: &Summary) -> String {
+    if s.mean.is_nan() {
+        "n/a".into()
+    } else {
+        format!("{:.3} ± {:.3}", s.mean, s.sd)
+    }
+}
+
+/// The Markdown report.
+pub fn markdown(r: &Report) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Beckon evaluation: {}\n", r.protocol);
+    let _ = writeln!(md, "{}\n", r.protocol_note);
+    let _ = writeln!(md, "- data: `{}`", r.data);
+    let _ = writeln!(md, "- seed: {}", r.seed);
+    let _ = writeln!(md, "- machine: `{}`", r.machine);
+    let _ = writeln!(md, "- wall time: {:.0} s\n", r.seconds);
+    let _ = writeln!(md, "Mean ± sample sd over splits.\n");
+    let _ = writeln!(md, "| configuration | Frame F1 (macro) | Frame bal. acc. | Frame AUROC | Window F1 (macro) | Window bal. acc. | Window AUROC |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+    for (k, c) in &r.configs {
+        let _ = writeln!(
+            md,
+            "| {k} | {} | {} | {} | {} | {} | {} |",
+            cell(&c.frame_macro_f1),
+            cell(&c.frame_bal_acc),
+            cell(&c.frame_auroc),
+            cell(&c.window_macro_f1),
+            cell(&c.window_bal_acc),
+            cell(&c.window_auroc)
+        );
+    }
+    for (k, c) in &r.configs {
+        let s = &c.settings;
+        let _ = writeln!(md, "\n## {k}\n");
+        let _ = writeln!(
+            md,
+            "Model: {:?} d_hidden {} (Transformer d_ff {}, heads {}); {} epochs max, batch {}, lr {}, weight decay {}, Adam eps {}, patience {:?}; train stride {}; tau {} ({}).\n",
+            s.arch, s.model.d_hidden, s.model.d_ff, s.model.n_heads, s.train.epochs, s.train.batch_size, s.train.learning_rate, s.train.weight_decay, s.train.adam_epsilon, s.train.patience, s.train_stride, s.tau,
+            if s.tune_threshold { "tuned on validation sessions" } else { "fixed" }
+        );
+        let _ = writeln!(md, "| split | test sessions | train windows | test frames | tau | epochs (kept) | train s | frame AUROC | frame F1 | window AUROC | window F1 | frame TP/FP/TN/FN |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+        for (i, sp) in c.splits.iter().enumerate() {
+            let cf = sp.frame.confusion;
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {:.2} | {} ({}) | {:.0} | {:.3} | {:.3} | {:.3} | {:.3} | {}/{}/{}/{} |",
+                i + 1, sp.test_sessions.len(), sp.train_windows, sp.test_windows, sp.threshold, sp.epochs_run, sp.kept_epoch, sp.train_seconds,
+                sp.frame.auroc, sp.frame.macro_f1, sp.window.auroc, sp.window.macro_f1, cf.tp, cf.fp, cf.tn, cf.fn_
+            );
+        }
+    }
+    md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_uses_sample_sd_and_skips_nan() {
+        let s = Summary::of(vec![0.8, 0.9, f64::NAN, 1.0]);
+        assert!((s.mean - 0.9).abs() < 1e-12);
+        assert!((s.sd - 0.1).abs() < 1e-12);
+        assert_eq!(s.folds.len(), 4);
+    }
+}

@@ -1,0 +1,115 @@
+//! One checkpoint file: model config + weights + standardiser + threshold + feature layout.
+//!
+//! ```text
+//! b"BECKON-CHECKPOINT\n"   magic
+//! u32 LE                   container version (1)
+//! u64 LE                   length of the JSON header
+//! JSON header              CheckpointHeader
+//! burnpack bytes           the weights (burn's own format)
+//! ```
+//! Written through a temporary file and a rename, so a crash never leaves half a checkpoint.
+//! Loading refuses a different feature layout rather than guessing.
+
+use std::path::Path;
+
+use beckon_features::{FeatureSet, Standardiser, FRAME_DIMS, WINDOW_LEN};
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device};
+use serde::{Deserialize, Serialize};
+
+use crate::temporal::{TemporalConfig, TemporalModel};
+use crate::ModelError;
+
+const MAGIC: &[u8] = b"BECKON-CHECKPOINT\n";
+const CONTAINER_VERSION: u32 = 1;
+
+/// The frame layout this build computes; a checkpoint must name the same.
+pub const FEATURE_LAYOUT: &str = "beckon-frame-v1: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities (angry..neutral), no face = zeros";
+
+/// Everything but the weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointHeader {
+    /// Model architecture and sizes.
+    pub model: TemporalConfig,
+    /// Which part of the frame vector the model reads.
+    pub features: FeatureSet,
+    /// Must equal [`FEATURE_LAYOUT`].
+    pub feature_layout: String,
+    /// Values per full frame vector (58).
+    pub frame_dims: usize,
+    /// Frames per window (15).
+    pub window_len: usize,
+    /// Standardiser fitted on the training split.
+    pub standardiser: Standardiser,
+    /// Decision threshold on the per-frame probability.
+    pub threshold: f32,
+    /// Free-form facts about the training run (data, sessions, seed, epochs, ...).
+    pub training: serde_json::Value,
+}
+
+/// A loaded checkpoint.
+#[derive(Debug)]
+pub struct Checkpoint {
+    /// Its header.
+    pub header: CheckpointHeader,
+    /// The model, ready for inference.
+    pub model: TemporalModel,
+}
+
+impl CheckpointHeader {
+    /// A header for the current layout.
+    pub fn new(model: TemporalConfig, features: FeatureSet, standardiser: Standardiser, threshold: f32, training: serde_json::Value) -> Self {
+        Self { model, features, feature_layout: FEATURE_LAYOUT.to_owned(), frame_dims: FRAME_DIMS, window_len: WINDOW_LEN, standardiser, threshold, training }
+    }
+}
+
+/// Writes `model` with `header` to `path`, atomically.
+pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Result<(), ModelError> {
+    let json = serde_json::to_vec(header).map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))?;
+    let weights = model
+        .clone()
+        .into_record()
+        .into_bytes()
+        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("{e:?}")))?;
+    beckon_dataset::io::write_atomic(path, |w| {
+        w.write_all(MAGIC)?;
+        w.write_all(&CONTAINER_VERSION.to_le_bytes())?;
+        w.write_all(&(json.len() as u64).to_le_bytes())?;
+        w.write_all(&json)?;
+        w.write_all(&weights)
+    })
+    .map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))
+}
+
+/// Reads a checkpoint and rebuilds its model on the CPU.
+pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
+    let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let rest = bytes.strip_prefix(MAGIC).ok_or_else(|| fail("not a Beckon checkpoint (bad magic)".into()))?;
+    if rest.len() < 12 {
+        return Err(fail("truncated header".into()));
+    }
+    let version = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]);
+    if version != CONTAINER_VERSION {
+        return Err(fail(format!("container version {version} is not supported (this build reads {CONTAINER_VERSION})")));
+    }
+    let mut len = [0u8; 8];
+    len.copy_from_slice(&rest[4..12]);
+    let json_len = usize::try_from(u64::from_le_bytes(len)).map_err(|_| fail("header length".into()))?;
+    let body = &rest[12..];
+    if json_len > body.len() {
+        return Err(fail("truncated header".into()));
+    }
+    let header: CheckpointHeader = serde_json::from_slice(&body[..json_len]).map_err(|e| fail(format!("header: {e}")))?;
+    if header.feature_layout != FEATURE_LAYOUT || header.frame_dims != FRAME_DIMS || header.window_len != WINDOW_LEN {
+        return Err(fail(format!("feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`", header.feature_layout, header.frame_dims, header.window_len)));
+    }
+    if header.model.d_input != header.features.dims() {
+        return Err(fail(format!("model reads {} values per frame but feature set `{}` has {}", header.model.d_input, header.features.name(), header.features.dims())));
+    }
+    header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(body[json_len..].to_vec())).map_err(|e| fail(format!("weights: {e:?}")))?;
+    let model = header.model.init(&Device::flex()).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?;
+    Ok(Checkpoint { header, model })
+}

@@ -1,0 +1,35 @@
+//! Temporal intent models on burn's Flex CPU backend: the paper's GRU, LSTM and one-block
+//! Transformer (section V.A), their training, streaming inference, and checkpoints.
+
+pub mod checkpoint;
+pub mod streaming;
+pub mod temporal;
+pub mod train;
+
+pub use checkpoint::{Checkpoint, CheckpointHeader};
+pub use streaming::Streamer;
+pub use temporal::{Arch, TemporalConfig, TemporalModel};
+pub use train::{predict, train, EpochStats, SplitMix64, TrainConfig, Trained};
+
+/// Why a model could not be trained, saved or loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// Nothing to train on.
+    #[error("no training windows (tracks need at least 15 frames)")]
+    NoTrainingWindows,
+    /// Inputs do not match the model.
+    #[error("feature layout mismatch: {0}")]
+    Layout(String),
+    /// The loss became NaN or infinite.
+    #[error("training diverged at epoch {0} (loss is not finite)")]
+    Diverged(usize),
+    /// A checkpoint could not be written or read.
+    #[error("{0}: {1}")]
+    Checkpoint(String, String),
+}
+
+/// Uses `threads` worker threads for tensor kernels (rayon's global pool; once per process).
+pub fn set_threads(threads: usize) {
+    // Fails only if the pool was already built, in which case its size stays.
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build_global();
+}

@@ -1,0 +1,184 @@
+//! The paper's temporal models (section V.A): GRU and LSTM (one recurrent layer + linear head) and
+//! a compact Transformer (learnable positional embeddings, one encoder block, 4 heads,
+//! LayerNorm + Linear head). Each maps a window `[batch, 15, D]` to intent logits for every frame,
+//! `[batch, 15, 2]`.
+
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
+use burn::nn::{Gru, GruConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Lstm, LstmConfig};
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Distribution, Tensor};
+use serde::{Deserialize, Serialize};
+
+/// Which temporal backbone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Arch {
+    /// One GRU layer + linear head.
+    Gru,
+    /// One LSTM layer + linear head.
+    Lstm,
+    /// One Transformer encoder block with learnable positions + LayerNorm + linear head.
+    Transformer,
+}
+
+impl Arch {
+    /// Lower-case name, as flags and reports spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arch::Gru => "gru",
+            Arch::Lstm => "lstm",
+            Arch::Transformer => "transformer",
+        }
+    }
+}
+
+/// Configuration of a [`TemporalModel`].
+#[derive(Config, Debug, PartialEq)]
+pub struct TemporalConfig {
+    /// The backbone.
+    pub arch: Arch,
+    /// Values per frame (51 pose, 7 emotion, 58 multimodal).
+    pub d_input: usize,
+    /// Recurrent hidden size, or the Transformer's model width.
+    pub d_hidden: usize,
+    /// Frames per window (the positional table's length).
+    #[config(default = 15)]
+    pub window_len: usize,
+    /// Transformer feed-forward width.
+    #[config(default = 256)]
+    pub d_ff: usize,
+    /// Transformer attention heads.
+    #[config(default = 4)]
+    pub n_heads: usize,
+    /// Transformer dropout.
+    #[config(default = 0.1)]
+    pub dropout: f64,
+}
+
+impl TemporalConfig {
+    /// The paper's sizes: H = 96 for multimodal GRU/LSTM, 256 pose-only, 16 emotion-only;
+    /// the Transformer is 256 wide for pose and multimodal (16 for emotion-only).
+    pub fn paper(arch: Arch, d_input: usize) -> Self {
+        let d_hidden = match (arch, d_input) {
+            (_, 7) => 16,
+            (Arch::Transformer, _) => 256,
+            (_, 51) => 256,
+            _ => 96,
+        };
+        // Four heads must divide the width.
+        let n_heads = if d_hidden % 4 == 0 { 4 } else { 1 };
+        Self::new(arch, d_input, d_hidden).with_n_heads(n_heads)
+    }
+
+    /// Builds a freshly initialised model on `device`.
+    pub fn init(&self, device: &Device) -> TemporalModel {
+        let head_in = self.d_hidden;
+        let (gru, lstm, transformer) = match self.arch {
+            Arch::Gru => (Some(GruConfig::new(self.d_input, self.d_hidden, true).init(device)), None, None),
+            Arch::Lstm => (None, Some(LstmConfig::new(self.d_input, self.d_hidden, true).init(device)), None),
+            Arch::Transformer => {
+                let block = TransformerBlock {
+                    embed: LinearConfig::new(self.d_input, self.d_hidden).init(device),
+                    positions: Param::from_tensor(Tensor::random([self.window_len, self.d_hidden], Distribution::Normal(0.0, 0.02), device)),
+                    encoder: TransformerEncoderConfig::new(self.d_hidden, self.d_ff, self.n_heads, 1).with_dropout(self.dropout).init(device),
+                    norm: LayerNormConfig::new(self.d_hidden).init(device),
+                };
+                (None, None, Some(block))
+            }
+        };
+        TemporalModel { gru, lstm, transformer, head: LinearConfig::new(head_in, 2).init(device) }
+    }
+}
+
+/// The Transformer backbone: embed, add positions, one encoder block, LayerNorm.
+#[derive(Module, Debug)]
+pub struct TransformerBlock {
+    /// Frame vector -> model width.
+    pub embed: Linear,
+    /// Learnable positional embeddings `[window_len, d_model]`.
+    pub positions: Param<Tensor<2>>,
+    /// One encoder block.
+    pub encoder: TransformerEncoder,
+    /// Output normalisation before the head.
+    pub norm: LayerNorm,
+}
+
+/// A per-frame intent classifier over windows. Exactly one backbone is present.
+#[derive(Module, Debug)]
+pub struct TemporalModel {
+    /// GRU backbone.
+    pub gru: Option<Gru>,
+    /// LSTM backbone.
+    pub lstm: Option<Lstm>,
+    /// Transformer backbone.
+    pub transformer: Option<TransformerBlock>,
+    /// Hidden -> 2 logits (no intent, intent).
+    pub head: Linear,
+}
+
+impl TemporalModel {
+    /// Intent logits for every frame.
+    ///
+    /// - `x`: `[batch, seq, d_input]` standardised frame vectors.
+    /// - returns `[batch, seq, 2]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let hidden = if let Some(gru) = &self.gru {
+            gru.forward(x, None)
+        } else if let Some(lstm) = &self.lstm {
+            lstm.forward(x, None).0
+        } else if let Some(t) = &self.transformer {
+            let [_, seq, _] = x.dims();
+            let positions = t.positions.val().slice([0..seq]).unsqueeze_dim::<3>(0);
+            let h = t.embed.forward(x) + positions;
+            t.norm.forward(t.encoder.forward(TransformerEncoderInput::new(h)))
+        } else {
+            unreachable!("TemporalConfig::init always builds one backbone")
+        };
+        self.head.forward(hidden)
+    }
+
+    /// Intent probability for every frame, `[batch, seq]`.
+    pub fn probabilities(&self, x: Tensor<3>) -> Tensor<2> {
+        let logits = self.forward(x);
+        let [b, t, _] = logits.dims();
+        softmax(logits, 2).slice([0..b, 0..t, 1..2]).reshape([b, t])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Parameter counts worked out by hand from each layer's definition.
+    #[test]
+    fn parameter_counts() {
+        let dev = Device::flex();
+        // GRU: 3 gates x (input D->H with bias + hidden H->H with bias) + head H->2.
+        let gru = |d: usize, h: usize| 3 * (d * h + h + h * h + h) + (h * 2 + 2);
+        assert_eq!(TemporalConfig::new(Arch::Gru, 58, 96).init(&dev).num_params(), gru(58, 96));
+        // LSTM: 4 gates.
+        let lstm = |d: usize, h: usize| 4 * (d * h + h + h * h + h) + (h * 2 + 2);
+        assert_eq!(TemporalConfig::new(Arch::Lstm, 7, 16).init(&dev).num_params(), lstm(7, 16));
+        // Transformer: embed D->M, positions 15 x M, attention 4 x (M->M + bias), FF M->F->M,
+        // two LayerNorms in the block + one after it (gamma and beta each), head M->2.
+        let (d, m, f) = (58, 256, 256);
+        let want = (d * m + m) + 15 * m + 4 * (m * m + m) + (m * f + f + f * m + m) + 3 * 2 * m + (m * 2 + 2);
+        assert_eq!(TemporalConfig::new(Arch::Transformer, d, m).init(&dev).num_params(), want);
+    }
+
+    #[test]
+    fn every_arch_gives_a_probability_per_frame() {
+        let dev = Device::flex();
+        dev.seed(7);
+        for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {
+            let model = TemporalConfig::paper(arch, 58).init(&dev);
+            let x = Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), &dev);
+            let p = model.probabilities(x);
+            assert_eq!(p.dims(), [3, 15]);
+            let v: Vec<f32> = p.into_data().try_to_vec::<f32>().unwrap();
+            assert!(v.iter().all(|p| (0.0..=1.0).contains(p)), "{arch:?}");
+        }
+    }
+}

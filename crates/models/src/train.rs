@@ -1,0 +1,237 @@
+//! Training (paper V.A): per-frame cross-entropy, Adam (lr 1e-3, L2 weight decay 1e-5), batch 64,
+//! seeded and repeatable. Optional early stopping on a validation split of the training folds.
+
+use std::time::Instant;
+
+use beckon_features::{WindowBatch, WINDOW_LEN};
+use burn::module::Module;
+use burn::nn::loss::CrossEntropyLossConfig;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::temporal::{TemporalConfig, TemporalModel};
+use crate::ModelError;
+
+/// How to train.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Passes over the training windows (the paper: 100).
+    pub epochs: usize,
+    /// Windows per optimiser step (the paper: 64).
+    pub batch_size: usize,
+    /// Adam learning rate (the paper: 1e-3).
+    pub learning_rate: f64,
+    /// L2 weight decay added to the gradients, as PyTorch's Adam does (the paper: 1e-5).
+    pub weight_decay: f64,
+    /// Adam epsilon. 1e-8 is PyTorch's default (burn's own default is 1e-5).
+    pub adam_epsilon: f32,
+    /// Seeds initialisation, dropout and shuffling.
+    pub seed: u64,
+    /// With a validation set: stop after this many epochs without a lower validation loss and
+    /// keep the best epoch's weights. `None` trains every epoch and keeps the last.
+    pub patience: Option<usize>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self { epochs: 100, batch_size: 64, learning_rate: 1e-3, weight_decay: 1e-5, adam_epsilon: 1e-8, seed: 42, patience: None }
+    }
+}
+
+/// What one epoch did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochStats {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean per-frame cross-entropy over the training windows.
+    pub train_loss: f64,
+    /// Mean per-frame cross-entropy on the validation windows, if any.
+    pub valid_loss: Option<f64>,
+    /// Wall time of the epoch.
+    pub seconds: f64,
+}
+
+/// A trained model and how it got there.
+#[derive(Debug)]
+pub struct Trained {
+    /// The inference copy (no autodiff, dropout off).
+    pub model: TemporalModel,
+    /// Every epoch run.
+    pub history: Vec<EpochStats>,
+    /// The epoch whose weights were kept.
+    pub kept_epoch: usize,
+}
+
+/// A small deterministic generator (SplitMix64) for shuffling: the same seed, the same order.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// Seeded generator.
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    /// Next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `0..n` (n > 0), by rejection so there is no modulo bias.
+    pub fn below(&mut self, n: usize) -> usize {
+        let n = n as u64;
+        let zone = u64::MAX - u64::MAX % n;
+        loop {
+            let v = self.next_u64();
+            if v < zone {
+                return (v % n) as usize;
+            }
+        }
+    }
+
+    /// Fisher-Yates shuffle.
+    pub fn shuffle<T>(&mut self, items: &mut [T]) {
+        for i in (1..items.len()).rev() {
+            let j = self.below(i + 1);
+            items.swap(i, j);
+        }
+    }
+}
+
+/// Windows `idx` of `batch` as an input tensor `[n, 15, dims]` and targets `[n * 15]`.
+fn tensors(batch: &WindowBatch, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<1, Int>) {
+    let per = WINDOW_LEN * batch.dims;
+    let mut x = Vec::with_capacity(idx.len() * per);
+    let mut y = Vec::with_capacity(idx.len() * WINDOW_LEN);
+    for &i in idx {
+        x.extend_from_slice(&batch.inputs[i * per..(i + 1) * per]);
+        y.extend(batch.frame_labels[i * WINDOW_LEN..(i + 1) * WINDOW_LEN].iter().map(|&l| i64::from(l)));
+    }
+    let n = idx.len();
+    (
+        Tensor::from_data(TensorData::new(x, [n, WINDOW_LEN, batch.dims]), device),
+        Tensor::from_data(TensorData::new(y, [n * WINDOW_LEN]), device),
+    )
+}
+
+fn mean_loss(model: &TemporalModel, batch: &WindowBatch, device: &Device) -> Result<f64, ModelError> {
+    let loss_fn = CrossEntropyLossConfig::new().init(device);
+    let all: Vec<usize> = (0..batch.len()).collect();
+    let mut total = 0.0;
+    for chunk in all.chunks(1024) {
+        let (x, y) = tensors(batch, chunk, device);
+        let logits = model.forward(x);
+        let [b, t, c] = logits.dims();
+        let loss: f32 = loss_fn.forward(logits.reshape([b * t, c]), y).into_scalar();
+        total += f64::from(loss) * chunk.len() as f64;
+    }
+    Ok(total / batch.len().max(1) as f64)
+}
+
+/// Trains a fresh model of `model_cfg` on `train`, reporting each epoch to `on_epoch`.
+pub fn train(
+    model_cfg: &TemporalConfig,
+    train: &WindowBatch,
+    valid: Option<&WindowBatch>,
+    cfg: &TrainConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+) -> Result<Trained, ModelError> {
+    if train.is_empty() {
+        return Err(ModelError::NoTrainingWindows);
+    }
+    if train.dims != model_cfg.d_input {
+        return Err(ModelError::Layout(format!("training windows have {} values per frame, the model expects {}", train.dims, model_cfg.d_input)));
+    }
+    let device = Device::flex();
+    device.seed(cfg.seed);
+    let ad = device.clone().autodiff();
+    let mut model = model_cfg.init(&ad);
+    let mut optim = AdamConfig::new()
+        .with_epsilon(cfg.adam_epsilon)
+        .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)))
+        .init();
+    let loss_fn = CrossEntropyLossConfig::new().init(&ad);
+    let mut rng = SplitMix64::new(cfg.seed ^ 0x5EED_0F_BEC0);
+    let mut order: Vec<usize> = (0..train.len()).collect();
+
+    let mut history = Vec::with_capacity(cfg.epochs);
+    let mut best: Option<(f64, usize, TemporalModel)> = None;
+    for epoch in 1..=cfg.epochs {
+        let started = Instant::now();
+        rng.shuffle(&mut order);
+        let mut total = 0.0;
+        for chunk in order.chunks(cfg.batch_size.max(1)) {
+            let (x, y) = tensors(train, chunk, &ad);
+            let logits = model.forward(x);
+            let [b, t, c] = logits.dims();
+            let loss = loss_fn.forward(logits.reshape([b * t, c]), y);
+            let value: f32 = loss.clone().into_scalar();
+            total += f64::from(value) * chunk.len() as f64;
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(cfg.learning_rate, model, grads);
+        }
+        let train_loss = total / train.len() as f64;
+        if !train_loss.is_finite() {
+            return Err(ModelError::Diverged(epoch));
+        }
+        let valid_loss = match valid {
+            Some(v) if !v.is_empty() => Some(mean_loss(&model.valid(), v, &device)?),
+            _ => None,
+        };
+        let stats = EpochStats { epoch, train_loss, valid_loss, seconds: started.elapsed().as_secs_f64() };
+        on_epoch(&stats);
+        history.push(stats);
+
+        if let (Some(patience), Some(vl)) = (cfg.patience, valid_loss) {
+            let improved = best.as_ref().is_none_or(|(b, _, _)| vl < *b);
+            if improved {
+                best = Some((vl, epoch, model.valid()));
+            } else if best.as_ref().is_some_and(|(_, e, _)| epoch - e >= patience) {
+                break;
+            }
+        }
+    }
+    let (model, kept_epoch) = match best {
+        Some((_, epoch, m)) => (m, epoch),
+        None => (model.valid(), history.len()),
+    };
+    Ok(Trained { model, history, kept_epoch })
+}
+
+/// Per-frame intent probabilities `[windows * 15]` (window-major) for every window of `batch`.
+pub fn predict(model: &TemporalModel, batch: &WindowBatch) -> Vec<f32> {
+    let device = Device::flex();
+    let all: Vec<usize> = (0..batch.len()).collect();
+    let mut out = Vec::with_capacity(batch.len() * WINDOW_LEN);
+    for chunk in all.chunks(1024) {
+        let (x, _) = tensors(batch, chunk, &device);
+        let p: Vec<f32> = model.probabilities(x).into_data().try_to_vec::<f32>().unwrap_or_default();
+        out.extend(p);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splitmix_is_the_published_sequence() {
+        // First outputs of SplitMix64 seeded with 1234567 (Vigna's reference implementation).
+        let mut r = SplitMix64::new(1234567);
+        assert_eq!(r.next_u64(), 6457827717110365317);
+        assert_eq!(r.next_u64(), 3203168211198807973);
+        let mut v: Vec<usize> = (0..10).collect();
+        r.shuffle(&mut v);
+        let mut sorted = v.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..10).collect::<Vec<_>>());
+        assert_ne!(v, sorted);
+    }
+}
