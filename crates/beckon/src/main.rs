@@ -24,6 +24,9 @@ enum Command {
     /// Run the paper's evaluation protocols and write reports and plots.
     #[command(subcommand)]
     Eval(commands::eval::EvalCommand),
+    /// Benchmarks: latency and throughput on this machine.
+    #[command(subcommand)]
+    Bench(commands::bench::BenchCommand),
 }
 
 fn main() -> std::process::ExitCode {
@@ -32,6 +35,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(cmd) => commands::data::run(cmd),
         Command::Train(args) => commands::train::run(args),
         Command::Eval(cmd) => commands::eval::run(cmd),
+        Command::Bench(cmd) => commands::bench::run(cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -59,6 +59,8 @@ pub struct SplitOutcome {
     pub test_sessions: Vec<String>,
     /// Threshold used.
     pub threshold: f32,
+    /// The standardiser fitted on the training side.
+    pub standardiser: Standardiser,
     /// Frame-level metrics.
     pub frame: LevelMetrics,
     /// Window-level metrics.
@@ -200,6 +202,7 @@ pub fn run_split(
         validation_sessions,
         test_sessions: test_sessions.to_vec(),
         threshold,
+        standardiser: st,
         frame: level_metrics(&fs, &ft, threshold),
         window: level_metrics(&ws, &wt, threshold),
         train_windows: train_b.len(),

@@ -33,3 +33,16 @@ pub fn set_threads(threads: usize) {
     // Fails only if the pool was already built, in which case its size stays.
     let _ = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build_global();
 }
+
+/// burn seeds one process-wide generator, so two threads initialising or training at once would
+/// interleave their random draws. Everything random in Beckon runs under this lock: the same seed
+/// then gives the same numbers, bit for bit, whatever else the process does.
+static RNG_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `f` with burn's generator seeded with `seed` and held for this thread alone.
+pub fn with_seed<T>(seed: u64, f: impl FnOnce(&burn::tensor::Device) -> T) -> T {
+    let _guard = RNG_LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let device = burn::tensor::Device::flex();
+    device.seed(seed);
+    f(&device)
+}

@@ -170,11 +170,10 @@ mod tests {
 
     #[test]
     fn every_arch_gives_a_probability_per_frame() {
-        let dev = Device::flex();
-        dev.seed(7);
         for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {
-            let model = TemporalConfig::paper(arch, 58).init(&dev);
-            let x = Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), &dev);
+            let (model, x) = crate::with_seed(7, |dev| {
+                (TemporalConfig::paper(arch, 58).init(dev), Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), dev))
+            });
             let p = model.probabilities(x);
             assert_eq!(p.dims(), [3, 15]);
             let v: Vec<f32> = p.into_data().try_to_vec::<f32>().unwrap();

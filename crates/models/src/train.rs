@@ -148,8 +148,18 @@ pub fn train(
     if train.dims != model_cfg.d_input {
         return Err(ModelError::Layout(format!("training windows have {} values per frame, the model expects {}", train.dims, model_cfg.d_input)));
     }
-    let device = Device::flex();
-    device.seed(cfg.seed);
+    crate::with_seed(cfg.seed, |device| train_seeded(model_cfg, train, valid, cfg, on_epoch, device))
+}
+
+fn train_seeded(
+    model_cfg: &TemporalConfig,
+    train: &WindowBatch,
+    valid: Option<&WindowBatch>,
+    cfg: &TrainConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+    device: &Device,
+) -> Result<Trained, ModelError> {
+    let device = device.clone();
     let ad = device.clone().autodiff();
     let mut model = model_cfg.init(&ad);
     let mut optim = AdamConfig::new()

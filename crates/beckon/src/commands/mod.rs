@@ -1,5 +1,6 @@
 //! One module per top-level subcommand.
 
+pub mod bench;
 pub mod data;
 pub mod eval;
 pub mod model_args;

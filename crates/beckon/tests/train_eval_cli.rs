@@ -1,0 +1,68 @@
+//! `beckon train` and `beckon eval` end to end on the numpy-written fixtures (few epochs).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value as Json;
+
+fn beckon(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap()
+}
+
+fn fixtures() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures").display().to_string()
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("beckon-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn cross_subject_writes_the_report_the_issue_specifies() {
+    let out = tmp("eval");
+    let o = beckon(&["eval", "cross-subject", "--data", &fixtures(), "--folds", "3", "--arch", "gru", "--epochs", "2", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: Json = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["protocol"], "cross-subject");
+    let c = &report["configs"]["gru/multimodal"];
+    for key in ["frame_auroc", "frame_macro_f1", "frame_bal_acc", "window_auroc", "window_macro_f1", "window_bal_acc"] {
+        assert_eq!(c[key]["folds"].as_array().unwrap().len(), 3, "{key}");
+        // AUROC is undefined (null) on a fold whose scored frames are all one class, as here.
+        let defined = c[key]["mean"].is_number() && c[key]["sd"].is_number();
+        assert!(defined || (key.ends_with("auroc") && c[key]["mean"].is_null()), "{key}: {}", c[key]);
+    }
+    // Every session is tested exactly once.
+    let mut tested: Vec<String> = c["splits"].as_array().unwrap().iter().flat_map(|s| s["test_sessions"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_owned())).collect();
+    tested.sort();
+    assert_eq!(tested, vec!["20250507_120000", "20250723_093000", "20250730_170000"]);
+    assert!(report["machine"]["cores"].is_number() && report["seed"] == 42);
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("| gru/multimodal |"));
+    for png in ["precision_recall_vs_tau.png", "onset_aligned.png", "confusion_gru_multimodal.png"] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+    std::fs::remove_dir_all(out).unwrap();
+}
+
+#[test]
+fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
+    let out = tmp("train");
+    let ckpt = out.join("m.bkn");
+    let o = beckon(&["train", "--data", &fixtures(), "--arch", "lstm", "--features", "pose", "--epochs", "2", "--out", ckpt.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c = beckon_models::checkpoint::load(&ckpt).unwrap();
+    assert_eq!(c.header.features, beckon_features::FeatureSet::Pose);
+    assert_eq!(c.header.model.d_input, 51);
+    assert_eq!(c.header.model.d_hidden, 256, "the paper's pose-only width");
+    assert_eq!(c.header.training["epochs_run"], 2);
+
+    let o = beckon(&["train", "--data", &fixtures(), "--tune-threshold", "--out", out.join("x.bkn").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--validation-share"));
+    assert!(!out.join("x.bkn").exists());
+    std::fs::remove_dir_all(out).unwrap();
+}

@@ -1,0 +1,93 @@
+//! The protocol on synthetic sequences whose answer is known: folds partition sessions, nothing
+//! of a test fold reaches the standardiser or the model, and a learnable signal is learnt.
+
+use beckon_evaluation::{cross_subject_splits, run_split, ExperimentConfig};
+use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS};
+use beckon_models::{Arch, SplitMix64, TemporalConfig, TrainConfig};
+
+/// `n` sessions of one 40-frame track each; in odd sessions intent starts at frame 20 and
+/// keypoint 0's u coordinate rises with it (a signal a model can learn).
+fn sessions(n: usize, offset: f32) -> Vec<TrackSequence> {
+    let mut rng = SplitMix64::new(9);
+    (0..n)
+        .map(|s| {
+            let positive = s % 2 == 1;
+            let labels: Vec<bool> = (0..40).map(|t| positive && t >= 20).collect();
+            let features = labels
+                .iter()
+                .map(|&l| {
+                    let mut v = [0f32; FRAME_DIMS];
+                    for x in v.iter_mut() {
+                        *x = (rng.below(1000) as f32 / 1000.0) * 0.2 + offset;
+                    }
+                    if l {
+                        v[0] += 1.0;
+                    }
+                    v
+                })
+                .collect();
+            TrackSequence { session: format!("s{s:02}"), scene: None, track: 1, frames: (0..40).collect(), features, labels }
+        })
+        .collect()
+}
+
+fn config() -> ExperimentConfig {
+    ExperimentConfig {
+        arch: Arch::Gru,
+        features: FeatureSet::Multimodal,
+        model: TemporalConfig::new(Arch::Gru, FRAME_DIMS, 16),
+        train: TrainConfig { epochs: 15, seed: 5, ..TrainConfig::default() },
+        train_stride: 1,
+        tau: 0.5,
+        tune_threshold: false,
+        validation_share: 0.0,
+    }
+}
+
+#[test]
+fn folds_partition_the_sessions() {
+    let seqs = sessions(12, 0.0);
+    let splits = cross_subject_splits(&seqs, 4, 1).unwrap();
+    let mut tested: Vec<String> = splits.iter().flat_map(|(_, test)| test.clone()).collect();
+    tested.sort();
+    let all: Vec<String> = (0..12).map(|s| format!("s{s:02}")).collect();
+    assert_eq!(tested, all, "every session tested exactly once");
+    for (train, test) in &splits {
+        assert!(train.iter().all(|s| !test.contains(s)));
+        assert_eq!(train.len() + test.len(), 12);
+        // Stratified: each test fold holds both positive (odd) and negative (even) sessions.
+        assert!(test.iter().any(|s| s.ends_with(['1', '3', '5', '7', '9'])) && test.iter().any(|s| s.ends_with(['0', '2', '4', '6', '8'])));
+    }
+    assert!(cross_subject_splits(&seqs, 13, 1).is_err());
+}
+
+#[test]
+fn a_learnable_signal_is_learnt_and_runs_repeat_bit_for_bit() {
+    let seqs = sessions(12, 0.0);
+    let (train, test) = cross_subject_splits(&seqs, 4, 1).unwrap().remove(0);
+    let a = run_split(&seqs, &train, &test, &config(), &mut |_| {}).unwrap();
+    assert!(a.frame.auroc > 0.95, "frame AUROC {}", a.frame.auroc);
+    assert!(a.window.auroc > 0.95, "window AUROC {}", a.window.auroc);
+    // 40-frame tracks: 26 scored frames each.
+    assert_eq!(a.test_windows, 26 * test.len());
+    let b = run_split(&seqs, &train, &test, &config(), &mut |_| {}).unwrap();
+    assert_eq!(a.frame_scores, b.frame_scores, "same seed, same numbers");
+}
+
+#[test]
+fn the_test_split_never_reaches_the_standardiser() {
+    // Test sessions sit at +100 in every value; if they leaked into the fit the mean would move.
+    let mut seqs = sessions(8, 0.0);
+    let test_ids: Vec<String> = vec!["s00".into(), "s01".into()];
+    for s in seqs.iter_mut().filter(|s| test_ids.contains(&s.session)) {
+        for v in s.features.iter_mut() {
+            v.iter_mut().for_each(|x| *x += 100.0);
+        }
+    }
+    let train_ids: Vec<String> = (2..8).map(|s| format!("s{s:02}")).collect();
+    let out = run_split(&seqs, &train_ids, &test_ids, &ExperimentConfig { train: TrainConfig { epochs: 1, ..config().train }, ..config() }, &mut |_| {}).unwrap();
+    assert!(out.standardiser.mean.iter().all(|&m| m < 2.0), "{:?}", out.standardiser.mean);
+    assert_eq!(out.standardiser.fitted_frames, 6 * 40);
+    // A session on both sides is refused.
+    assert!(run_split(&seqs, &train_ids, &["s02".to_owned()], &config(), &mut |_| {}).is_err());
+}

@@ -1,0 +1,126 @@
+//! Models as the rest of Beckon uses them: the GRU against PyTorch's equations, checkpoints that
+//! round-trip and refuse the wrong layout, and streaming that equals window evaluation.
+
+use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, FRAME_DIMS};
+use beckon_models::checkpoint::{self, CheckpointHeader};
+use beckon_models::{predict, train, Arch, SplitMix64, Streamer, TemporalConfig, TrainConfig};
+use burn::tensor::{Distribution, Tensor};
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
+    t.into_data().try_to_vec::<f32>().unwrap().into_iter().map(f64::from).collect()
+}
+
+/// PyTorch's GRU (torch.nn.GRU docs), written out in f64 from burn's weights, which burn stores
+/// as `[d_in, d_out]` (x @ W):
+/// r = s(x Wir + bir + h Whr + bhr), z = s(x Wiz + biz + h Whz + bhz),
+/// n = tanh(x Win + bin + r * (h Whn + bhn)), h' = (1 - z) n + z h.
+#[test]
+fn burn_gru_follows_pytorch_equations() {
+    let (d, h, t) = (5, 4, 6);
+    let (model, x) = beckon_models::with_seed(3, |dev| {
+        (TemporalConfig::new(Arch::Gru, d, h).init(dev), Tensor::<3>::random([1, t, d], Distribution::Normal(0.0, 1.0), dev))
+    });
+    let gru = model.gru.as_ref().unwrap();
+    let ours = values(gru.forward(x.clone(), None));
+    let xs = values(x);
+    let lin = |l: &burn::nn::Linear| (values(l.weight.val()), values(l.bias.as_ref().unwrap().val()));
+    let gates = [&gru.reset_gate, &gru.update_gate, &gru.new_gate].map(|g| (lin(&g.input_transform), lin(&g.hidden_transform)));
+    let affine = |w: &(Vec<f64>, Vec<f64>), v: &[f64], j: usize, n_in: usize| w.1[j] + (0..n_in).map(|i| v[i] * w.0[i * h + j]).sum::<f64>();
+    let sig = |v: f64| 1.0 / (1.0 + (-v).exp());
+    let mut state = vec![0.0; h];
+    for step in 0..t {
+        let xt = &xs[step * d..(step + 1) * d];
+        let mut next = vec![0.0; h];
+        for j in 0..h {
+            let r = sig(affine(&gates[0].0, xt, j, d) + affine(&gates[0].1, &state, j, h));
+            let z = sig(affine(&gates[1].0, xt, j, d) + affine(&gates[1].1, &state, j, h));
+            let n = (affine(&gates[2].0, xt, j, d) + r * affine(&gates[2].1, &state, j, h)).tanh();
+            next[j] = (1.0 - z) * n + z * state[j];
+        }
+        state = next;
+        for j in 0..h {
+            assert!((ours[step * h + j] - state[j]).abs() < 1e-5, "step {step} unit {j}: {} vs {}", ours[step * h + j], state[j]);
+        }
+    }
+}
+
+fn toy_sequences() -> Vec<TrackSequence> {
+    let mut rng = SplitMix64::new(4);
+    (0..6)
+        .map(|s| {
+            let labels: Vec<bool> = (0..30).map(|t| s % 2 == 1 && t >= 12).collect();
+            let features = labels
+                .iter()
+                .map(|&l| std::array::from_fn(|i| rng.below(100) as f32 / 100.0 + if l && i == 3 { 1.0 } else { 0.0 }))
+                .collect();
+            TrackSequence { session: format!("s{s}"), scene: None, track: 1, frames: (0..30).collect(), features, labels }
+        })
+        .collect()
+}
+
+fn trained(arch: Arch) -> (beckon_models::TemporalModel, Standardiser, TemporalConfig) {
+    let seqs = toy_sequences();
+    let st = Standardiser::fit(seqs.iter().flat_map(|s| &s.features)).unwrap();
+    let b = batch(&seqs, &windows(&seqs, 2), &st, FeatureSet::Multimodal);
+    let cfg = TemporalConfig::paper(arch, FRAME_DIMS).with_d_ff(64);
+    let cfg = if arch == Arch::Transformer { TemporalConfig { d_hidden: 32, ..cfg } } else { cfg };
+    let t = train(&cfg, &b, None, &TrainConfig { epochs: 3, ..TrainConfig::default() }, &mut |_| {}).unwrap();
+    (t.model, st, cfg)
+}
+
+#[test]
+fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
+    let (model, st, cfg) = trained(Arch::Lstm);
+    let dir = std::env::temp_dir().join(format!("beckon-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("m.bkn");
+    let header = CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.42, serde_json::json!({"test": true}));
+    checkpoint::save(&path, &header, &model).unwrap();
+    let back = checkpoint::load(&path).unwrap();
+    assert_eq!(back.header, header);
+    let seqs = toy_sequences();
+    let b = batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal);
+    assert_eq!(predict(&model, &b), predict(&back.model, &b), "reloaded weights give identical outputs");
+
+    // Another feature layout, a truncated file, a foreign file: errors, never a guess.
+    let bytes = std::fs::read(&path).unwrap();
+    let text = String::from_utf8_lossy(&bytes).replace("beckon-frame-v1", "beckon-frame-v9");
+    std::fs::write(dir.join("layout.bkn"), text.as_bytes()).unwrap();
+    let e = checkpoint::load(&dir.join("layout.bkn")).unwrap_err().to_string();
+    assert!(e.contains("feature layout"), "{e}");
+    std::fs::write(dir.join("cut.bkn"), &bytes[..bytes.len() / 2]).unwrap();
+    assert!(checkpoint::load(&dir.join("cut.bkn")).is_err());
+    std::fs::write(dir.join("x.bkn"), b"PK\x03\x04 not ours").unwrap();
+    assert!(checkpoint::load(&dir.join("x.bkn")).unwrap_err().to_string().contains("bad magic"));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn streaming_gives_the_evaluated_probability_of_every_frame() {
+    for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {
+        let (model, st, cfg) = trained(arch);
+        let header = CheckpointHeader::new(cfg, FeatureSet::Multimodal, st.clone(), 0.5, serde_json::Value::Null);
+        let ckpt = beckon_models::Checkpoint { header, model };
+        let seqs = toy_sequences();
+        let seq = &seqs[1..2];
+        let w = windows(seq, 1);
+        let p = predict(&ckpt.model, &batch(seq, &w, &st, FeatureSet::Multimodal));
+        let mut s = Streamer::new(&ckpt);
+        let streamed: Vec<Option<f32>> = seq[0].features.iter().map(|v| s.push(v)).collect();
+        assert!(streamed[..14].iter().all(Option::is_none), "{arch:?}: no probability before a full window");
+        for (i, got) in streamed[14..].iter().enumerate() {
+            let want = p[i * 15 + 14];
+            assert!((got.unwrap() - want).abs() < 1e-6, "{arch:?} frame {}: {got:?} vs {want}", i + 14);
+        }
+    }
+}
+
+#[test]
+fn same_seed_same_weights() {
+    let a = trained(Arch::Gru).0;
+    let b = trained(Arch::Gru).0;
+    let seqs = toy_sequences();
+    let st = Standardiser::fit(seqs.iter().flat_map(|s| &s.features)).unwrap();
+    let bt = batch(&seqs, &windows(&seqs, 1), &st, FeatureSet::Multimodal);
+    assert_eq!(predict(&a, &bt), predict(&b, &bt));
+}
