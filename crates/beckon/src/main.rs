@@ -24,6 +24,9 @@ enum Command {
     /// Run the paper's evaluation protocols and write reports and plots.
     #[command(subcommand)]
     Eval(commands::eval::EvalCommand),
+    /// MINT-RVAE: train the generative model, sample windows, score their realism.
+    #[command(subcommand)]
+    Rvae(commands::rvae::RvaeCommand),
     /// Benchmarks: latency and throughput on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -36,6 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => commands::train::run(args),
         Command::Eval(cmd) => commands::eval::run(cmd),
         Command::Bench(cmd) => commands::bench::run(cmd),
+        Command::Rvae(cmd) => commands::rvae::run(cmd),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -5,9 +5,11 @@ pub mod folds;
 pub mod metrics;
 pub mod plots;
 pub mod protocol;
+pub mod realism;
 pub mod report;
+pub mod tsne;
 
-pub use protocol::{cross_subject_splits, run_split, ExperimentConfig, SplitOutcome};
+pub use protocol::{cross_subject_splits, run_split, AugmentConfig, ExperimentConfig, SplitOutcome};
 pub use report::{ConfigReport, Report, Summary};
 
 /// Why an evaluation could not run.

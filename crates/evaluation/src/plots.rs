@@ -191,3 +191,40 @@ pub fn onset_median(splits: &[crate::SplitOutcome], before: i64, after: i64) -> 
         })
         .collect()
 }
+
+/// A 2-D scatter of labelled point sets (e.g. t-SNE of real vs synthetic windows).
+pub fn scatter(path: &Path, title: &str, sets: &[(String, Vec<[f64; 2]>)]) -> Result<(), EvalError> {
+    let all = || sets.iter().flat_map(|s| s.1.iter());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for p in all() {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    if !x0.is_finite() || x1 <= x0 || y1 <= y0 {
+        (x0, x1, y0, y1) = (-1.0, 1.0, -1.0, 1.0);
+    }
+    let pad = |a: f64, b: f64| (b - a) * 0.05;
+    let (px, py) = (pad(x0, x1), pad(y0, y1));
+    atomic_png(path, (760, 700), |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(x0 - px..x1 + px, y0 - py..y1 + py)
+            .map_err(|e| e.to_string())?;
+        chart.configure_mesh().disable_mesh().draw().map_err(|e| e.to_string())?;
+        for (i, (name, pts)) in sets.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(pts.iter().map(|p| Circle::new((p[0], p[1]), 3, c.mix(0.6).filled())))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}

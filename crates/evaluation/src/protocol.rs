@@ -9,7 +9,7 @@
 use std::time::Instant;
 
 use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
-use beckon_models::{predict, train, Arch, EpochStats, TemporalConfig, TemporalModel, TrainConfig};
+use beckon_models::{predict, rebalance, rvae_windows, train, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig, TemporalConfig, TemporalModel, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::folds::{stratified_group_k_fold, ClassCounts};
@@ -35,12 +35,29 @@ pub struct ExperimentConfig {
     pub tune_threshold: bool,
     /// Share of training sessions held out for validation (early stopping, tuning); 0 for none.
     pub validation_share: f64,
+    /// MINT-RVAE rebalancing of the training windows, fitted on them alone.
+    #[serde(default)]
+    pub augment: Option<AugmentConfig>,
+}
+
+/// How the RVAE rebalances a split's training windows (paper section IV).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AugmentConfig {
+    /// Network sizes.
+    pub model: RvaeConfig,
+    /// Its training.
+    pub train: RvaeTrainConfig,
+    /// Add synthetic positive windows until this share of training frames is intent.
+    pub target_share: f64,
+    /// Most windows drawn from the prior per split.
+    pub max_draws: usize,
 }
 
 impl ExperimentConfig {
     /// The configuration key used in reports, e.g. `transformer/multimodal`.
     pub fn key(&self) -> String {
-        format!("{}/{}", self.arch.name(), self.features.name())
+        let suffix = if self.augment.is_some() { "+rvae" } else { "" };
+        format!("{}/{}{suffix}", self.arch.name(), self.features.name())
     }
 
     fn needs_validation(&self) -> bool {
@@ -61,6 +78,12 @@ pub struct SplitOutcome {
     pub threshold: f32,
     /// The standardiser fitted on the training side.
     pub standardiser: Standardiser,
+    /// What RVAE rebalancing did, when on.
+    pub rebalance: Option<Rebalance>,
+    /// Final RVAE epoch losses, when on.
+    pub rvae_final: Option<RvaeEpoch>,
+    /// Sessions whose windows the RVAE was fitted on (the training side only).
+    pub rvae_sessions: Vec<String>,
     /// Frame-level metrics.
     pub frame: LevelMetrics,
     /// Window-level metrics.
@@ -162,7 +185,19 @@ pub fn run_split(
     // Fitted on the training side only.
     let st = Standardiser::fit(inner.iter().flat_map(|s| &s.features))?;
     let train_w = windows(&inner, cfg.train_stride);
-    let train_b = batch(&inner, &train_w, &st, cfg.features);
+    let mut train_b = batch(&inner, &train_w, &st, cfg.features);
+    let (mut rebalance_info, mut rvae_final, mut rvae_sessions) = (None, None, Vec::new());
+    if let Some(aug) = &cfg.augment {
+        // Fitted on this split's training windows only: the test side never reaches it.
+        let full = batch(&inner, &train_w, &st, FeatureSet::Multimodal);
+        let (rvae, history) = train_rvae(&aug.model, &rvae_windows(&full)?, &aug.train, &mut |_| {})?;
+        let (augmented, info) = rebalance(&train_b, cfg.features, &rvae, aug.target_share, aug.train.seed ^ 0x5A3D, aug.max_draws);
+        train_b = augmented;
+        rebalance_info = Some(info);
+        rvae_final = history.last().cloned();
+        rvae_sessions = inner.iter().map(|s| s.session.clone()).collect();
+        rvae_sessions.dedup();
+    }
     let valid_b = (!valid.is_empty()).then(|| batch(&valid, &windows(&valid, 1), &st, cfg.features));
     let started = Instant::now();
     let trained = train(&cfg.model, &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
@@ -203,6 +238,9 @@ pub fn run_split(
         test_sessions: test_sessions.to_vec(),
         threshold,
         standardiser: st,
+        rebalance: rebalance_info,
+        rvae_final,
+        rvae_sessions,
         frame: level_metrics(&fs, &ft, threshold),
         window: level_metrics(&ws, &wt, threshold),
         train_windows: train_b.len(),

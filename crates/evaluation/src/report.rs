@@ -136,6 +136,27 @@ pub fn markdown(r: &Report) -> String {
             cell(&c.window_auroc)
         );
     }
+    let pairs: Vec<(&String, &ConfigReport, &ConfigReport)> = r
+        .configs
+        .iter()
+        .filter_map(|(k, c)| r.configs.get(&format!("{k}+rvae")).map(|a| (k, c, a)))
+        .collect();
+    if !pairs.is_empty() {
+        let _ = writeln!(md, "\n## MINT-RVAE rebalancing: without vs with (delta = with - without)\n");
+        let _ = writeln!(md, "| configuration | frame AUROC | frame F1 | window AUROC | window F1 |");
+        let _ = writeln!(md, "|---|---|---|---|---|");
+        for (k, c, a) in pairs {
+            let d = |x: &Summary, y: &Summary| format!("{:.3} -> {:.3} ({:+.3})", x.mean, y.mean, y.mean - x.mean);
+            let _ = writeln!(
+                md,
+                "| {k} | {} | {} | {} | {} |",
+                d(&c.frame_auroc, &a.frame_auroc),
+                d(&c.frame_macro_f1, &a.frame_macro_f1),
+                d(&c.window_auroc, &a.window_auroc),
+                d(&c.window_macro_f1, &a.window_macro_f1)
+            );
+        }
+    }
     for (k, c) in &r.configs {
         let s = &c.settings;
         let _ = writeln!(md, "\n## {k}\n");
@@ -145,6 +166,13 @@ pub fn markdown(r: &Report) -> String {
             s.arch, s.model.d_hidden, s.model.d_ff, s.model.n_heads, s.train.epochs, s.train.batch_size, s.train.learning_rate, s.train.weight_decay, s.train.adam_epsilon, s.train.patience, s.train_stride, s.tau,
             if s.tune_threshold { "tuned on validation sessions" } else { "fixed" }
         );
+        if let Some(a) = &s.augment {
+            let _ = writeln!(
+                md,
+                "MINT-RVAE: {} epochs, KL warm-up {} epochs, eta_max {}, free bits {}, weights {}/{}/{}, target intent share {}.\n",
+                a.train.epochs, a.train.loss.warmup_epochs, a.train.loss.eta_max, a.train.loss.free_bits, a.train.loss.alpha_pose, a.train.loss.alpha_emotion, a.train.loss.alpha_intent, a.target_share
+            );
+        }
         let _ = writeln!(md, "| split | test sessions | train windows | test frames | tau | epochs (kept) | train s | frame AUROC | frame F1 | window AUROC | window F1 | frame TP/FP/TN/FN |");
         let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
         for (i, sp) in c.splits.iter().enumerate() {

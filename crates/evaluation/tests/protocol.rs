@@ -41,6 +41,7 @@ fn config() -> ExperimentConfig {
         tau: 0.5,
         tune_threshold: false,
         validation_share: 0.0,
+        augment: None,
     }
 }
 

@@ -64,29 +64,26 @@ impl CheckpointHeader {
     }
 }
 
-/// Writes `model` with `header` to `path`, atomically.
-pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Result<(), ModelError> {
-    let json = serde_json::to_vec(header).map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))?;
-    let weights = model
-        .clone()
-        .into_record()
-        .into_bytes()
-        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("{e:?}")))?;
+/// Writes a container — `magic`, version, JSON header, burnpack weights — to `path`, atomically.
+pub(crate) fn write_container(path: &Path, magic: &[u8], header: &impl Serialize, module: impl Module) -> Result<(), ModelError> {
+    let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
+    let json = serde_json::to_vec(header).map_err(|e| fail(e.to_string()))?;
+    let weights = module.into_record().into_bytes().map_err(|e| fail(format!("{e:?}")))?;
     beckon_dataset::io::write_atomic(path, |w| {
-        w.write_all(MAGIC)?;
+        w.write_all(magic)?;
         w.write_all(&CONTAINER_VERSION.to_le_bytes())?;
         w.write_all(&(json.len() as u64).to_le_bytes())?;
         w.write_all(&json)?;
         w.write_all(&weights)
     })
-    .map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))
+    .map_err(|e| fail(e.to_string()))
 }
 
-/// Reads a checkpoint and rebuilds its model on the CPU.
-pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
+/// Reads a container written by [`write_container`]: the parsed header and the weights record.
+pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic: &[u8], what: &str) -> Result<(H, ModuleRecord), ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
-    let rest = bytes.strip_prefix(MAGIC).ok_or_else(|| fail("not a Beckon checkpoint (bad magic)".into()))?;
+    let rest = bytes.strip_prefix(magic).ok_or_else(|| fail(format!("not a {what} (bad magic)")))?;
     if rest.len() < 12 {
         return Err(fail("truncated header".into()));
     }
@@ -101,7 +98,20 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     if json_len > body.len() {
         return Err(fail("truncated header".into()));
     }
-    let header: CheckpointHeader = serde_json::from_slice(&body[..json_len]).map_err(|e| fail(format!("header: {e}")))?;
+    let header: H = serde_json::from_slice(&body[..json_len]).map_err(|e| fail(format!("header: {e}")))?;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(body[json_len..].to_vec())).map_err(|e| fail(format!("weights: {e:?}")))?;
+    Ok((header, record))
+}
+
+/// Writes `model` with `header` to `path`, atomically.
+pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Result<(), ModelError> {
+    write_container(path, MAGIC, header, model.clone())
+}
+
+/// Reads a checkpoint and rebuilds its model on the CPU.
+pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
+    let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
+    let (header, record): (CheckpointHeader, _) = read_container(path, MAGIC, "Beckon checkpoint")?;
     if header.feature_layout != FEATURE_LAYOUT || header.frame_dims != FRAME_DIMS || header.window_len != WINDOW_LEN {
         return Err(fail(format!("feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`", header.feature_layout, header.frame_dims, header.window_len)));
     }
@@ -109,7 +119,6 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
         return Err(fail(format!("model reads {} values per frame but feature set `{}` has {}", header.model.d_input, header.features.name(), header.features.dims())));
     }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(body[json_len..].to_vec())).map_err(|e| fail(format!("weights: {e:?}")))?;
     let model = header.model.init(&Device::flex()).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?;
     Ok(Checkpoint { header, model })
 }

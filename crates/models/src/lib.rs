@@ -2,11 +2,15 @@
 //! Transformer (section V.A), their training, streaming inference, and checkpoints.
 
 pub mod checkpoint;
+pub mod rvae;
+pub mod rvae_train;
 pub mod streaming;
 pub mod temporal;
 pub mod train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader};
+pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
+pub use rvae_train::{load_rvae, rebalance, rvae_windows, sample_windows, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader, RvaeTrainConfig};
 pub use streaming::Streamer;
 pub use temporal::{Arch, TemporalConfig, TemporalModel};
 pub use train::{predict, train, EpochStats, SplitMix64, TrainConfig, Trained};

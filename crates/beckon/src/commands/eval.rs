@@ -58,14 +58,24 @@ pub enum EvalCommand {
     },
 }
 
+/// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per
+/// architecture, plus multimodal+rvae when `--augment rvae` is on.
 fn configs(args: &ModelArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
+    let augment = args.rvae.augment(args.seed);
     if !all {
-        return Ok(vec![args.experiment(args.arch.into(), args.features.into())?]);
+        let mut c = args.experiment(args.arch.into(), args.features.into())?;
+        c.augment = augment;
+        return Ok(vec![c]);
     }
     let mut out = Vec::new();
     for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {
         for f in [FeatureSet::Pose, FeatureSet::Emotion, FeatureSet::Multimodal] {
             out.push(args.experiment(arch, f)?);
+        }
+        if augment.is_some() {
+            let mut c = args.experiment(arch, FeatureSet::Multimodal)?;
+            c.augment = augment.clone();
+            out.push(c);
         }
     }
     Ok(out)

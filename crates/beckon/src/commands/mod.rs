@@ -4,4 +4,5 @@ pub mod bench;
 pub mod data;
 pub mod eval;
 pub mod model_args;
+pub mod rvae;
 pub mod train;

@@ -90,6 +90,52 @@ pub struct ModelArgs {
     /// Worker threads for tensor kernels.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    #[command(flatten)]
+    pub rvae: RvaeArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AugmentArg {
+    None,
+    Rvae,
+}
+
+/// MINT-RVAE flags (paper section IV).
+#[derive(Debug, Clone, Args)]
+pub struct RvaeArgs {
+    /// Rebalance each split's training windows with MINT-RVAE samples (eval only).
+    #[arg(long, value_enum, default_value = "none")]
+    pub augment: AugmentArg,
+    /// With --augment rvae: add synthetic intent windows until this share of training frames
+    /// is intent.
+    #[arg(long, default_value_t = 0.5)]
+    pub target_share: f64,
+    /// RVAE epochs; the KL warm-up and teacher-forcing schedules are scaled to keep the paper's
+    /// shape (E_warm = 5000 x epochs / 700).
+    #[arg(long, default_value_t = 120)]
+    pub rvae_epochs: usize,
+    /// The paper's preset instead: 700 epochs, E_warm 5000 (about 2 h per fold here).
+    #[arg(long)]
+    pub rvae_paper_preset: bool,
+}
+
+impl RvaeArgs {
+    pub fn train_config(&self, seed: u64) -> beckon_models::RvaeTrainConfig {
+        if self.rvae_paper_preset {
+            beckon_models::RvaeTrainConfig::paper(seed)
+        } else {
+            beckon_models::RvaeTrainConfig::scaled(self.rvae_epochs, seed)
+        }
+    }
+
+    pub fn augment(&self, seed: u64) -> Option<beckon_evaluation::AugmentConfig> {
+        (self.augment == AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
+            model: beckon_models::RvaeConfig::new(),
+            train: self.train_config(seed),
+            target_share: self.target_share,
+            max_draws: 50_000,
+        })
+    }
 }
 
 impl ModelArgs {
@@ -125,6 +171,7 @@ impl ModelArgs {
             tau: self.tau,
             tune_threshold: self.tune_threshold,
             validation_share: self.validation_share,
+            augment: None,
         })
     }
 }

@@ -1,0 +1,171 @@
+//! `beckon rvae`: train MINT-RVAE, sample from it, and score its realism.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use beckon_evaluation::{plots, realism, tsne};
+use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, FRAME_DIMS, WINDOW_LEN};
+use beckon_models::checkpoint::FEATURE_LAYOUT;
+use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, SplitMix64, RVAE_FRAME};
+use clap::Subcommand;
+
+use super::data::load;
+use super::model_args::RvaeArgs;
+use crate::progress;
+
+#[derive(Debug, Subcommand)]
+pub enum RvaeCommand {
+    /// Fit MINT-RVAE on every window of a labelled dataset and save it.
+    Train {
+        /// Labelled dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// RVAE file to write (atomically).
+        #[arg(long)]
+        out: PathBuf,
+        /// Step between training windows.
+        #[arg(long, default_value_t = 5)]
+        stride: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 42)]
+        seed: u64,
+        /// Worker threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        #[command(flatten)]
+        rvae: RvaeArgs,
+    },
+    /// Draw windows from the prior and write them as JSON lines.
+    ///
+    /// One line per window: `{"window":i,"frames":[{"pose_standardised":[51],
+    /// "pose_in_box":[51],"emotion":[7],"label":0|1}, ... 15]}`; `pose_in_box` undoes the
+    /// standardiser (u, v normalised in the person box as in eq. 1; confidences as generated).
+    Sample {
+        /// RVAE file from `beckon rvae train`.
+        #[arg(long)]
+        model: PathBuf,
+        /// Windows to draw.
+        #[arg(long, default_value_t = 100)]
+        n: usize,
+        /// Output file (.jsonl), written atomically.
+        #[arg(long)]
+        out: PathBuf,
+        /// Seed.
+        #[arg(long, default_value_t = 42)]
+        seed: u64,
+    },
+    /// Real vs synthetic: a GRU discriminator's accuracy, D = |0.5 - accuracy|, and a t-SNE plot.
+    Realism {
+        /// Labelled dataset folder (the real windows, standardised as the RVAE's were).
+        #[arg(long)]
+        data: PathBuf,
+        /// RVAE file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Folder for realism.json and tsne.png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Discriminator epochs.
+        #[arg(long, default_value_t = 30)]
+        epochs: usize,
+        /// Points per class in the t-SNE plot.
+        #[arg(long, default_value_t = 400)]
+        tsne_points: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 42)]
+        seed: u64,
+        /// Print JSON only.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(cmd: RvaeCommand) -> Result<()> {
+    match cmd {
+        RvaeCommand::Train { data, out, stride, seed, threads, rvae } => {
+            beckon_models::set_threads(threads);
+            let (_, sessions) = load(&data)?;
+            let seqs = track_sequences(&sessions).with_context(|| format!("{}: the RVAE needs labelled data", data.display()))?;
+            let st = Standardiser::fit(seqs.iter().flat_map(|s| &s.features))?;
+            let b = batch(&seqs, &windows(&seqs, stride), &st, FeatureSet::Multimodal);
+            let tc = rvae.train_config(seed);
+            let cfg = RvaeConfig::new();
+            let pb = progress::bar(tc.epochs, "epochs");
+            let (model, history) = train_rvae(&cfg, &rvae_windows(&b)?, &tc, &mut |e| {
+                pb.set_position(e.epoch as u64);
+                pb.set_message(format!("loss {:.3}", e.total));
+            })?;
+            pb.finish_and_clear();
+            let last = history.last().cloned();
+            let header = RvaeHeader {
+                model: cfg,
+                standardiser: st,
+                feature_layout: FEATURE_LAYOUT.to_owned(),
+                training: serde_json::json!({"data": data.display().to_string(), "windows": b.len(), "stride": stride, "settings": tc, "final": last,
+                    "seconds": history.iter().map(|e| e.seconds).sum::<f64>()}),
+            };
+            save_rvae(&out, &header, &model)?;
+            eprintln!("wrote {} (RVAE on {} windows, {} epochs)", out.display(), b.len(), history.len());
+            Ok(())
+        }
+        RvaeCommand::Sample { model, n, out, seed } => {
+            let (header, rvae) = load_rvae(&model)?;
+            let w = sample_windows(&rvae, n, seed);
+            beckon_dataset::io::write_atomic(&out, |f| {
+                for (i, win) in w.chunks_exact(WINDOW_LEN * RVAE_FRAME).enumerate() {
+                    let frames: Vec<serde_json::Value> = win
+                        .chunks_exact(RVAE_FRAME)
+                        .map(|z| {
+                            let mut v = [0f32; FRAME_DIMS];
+                            v.copy_from_slice(&z[..FRAME_DIMS]);
+                            let standardised = v[..51].to_vec();
+                            header.standardiser.invert(&mut v);
+                            serde_json::json!({"pose_standardised": standardised, "pose_in_box": &v[..51], "emotion": &v[51..58], "label": z[58] as u8})
+                        })
+                        .collect();
+                    serde_json::to_writer(&mut *f, &serde_json::json!({"window": i, "frames": frames}))?;
+                    writeln!(f)?;
+                }
+                Ok(())
+            })?;
+            eprintln!("wrote {n} windows to {}", out.display());
+            Ok(())
+        }
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json } => {
+            let (header, rvae) = load_rvae(&model)?;
+            let (_, sessions) = load(&data)?;
+            let seqs = track_sequences(&sessions)?;
+            let real = rvae_windows(&batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal))?;
+            let n_real = real.len() / (WINDOW_LEN * RVAE_FRAME);
+            let synth = sample_windows(&rvae, n_real, seed);
+            let r = realism::realism(&real, &synth, epochs, seed)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            // t-SNE of flattened windows, an equal random subset of each.
+            let per = WINDOW_LEN * RVAE_FRAME;
+            let k = tsne_points.min(n_real);
+            let mut rng = SplitMix64::new(seed);
+            let mut idx: Vec<usize> = (0..n_real).collect();
+            rng.shuffle(&mut idx);
+            let mut pts = Vec::with_capacity(2 * k * per);
+            for &i in &idx[..k] {
+                pts.extend_from_slice(&real[i * per..(i + 1) * per]);
+            }
+            pts.extend_from_slice(&synth[..k * per]);
+            let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
+            plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
+            let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "machine": beckon_evaluation::report::machine(1)});
+            beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
+                serde_json::to_writer_pretty(&mut *f, &report)?;
+                writeln!(f)
+            })?;
+            if json {
+                println!("{}", serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score}));
+            } else {
+                println!("real vs synthetic: accuracy {:.3}, D = {:.3} ({} windows each; paper: 0.577, 0.077)", r.accuracy, r.discriminative_score, r.windows_per_class);
+            }
+            Ok(())
+        }
+    }
+}

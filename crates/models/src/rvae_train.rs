@@ -1,0 +1,253 @@
+//! Training MINT-RVAE (paper IV.B), saving it, and rebalancing a training set with its samples.
+
+use std::path::Path;
+use std::time::Instant;
+
+use beckon_features::{FeatureSet, Standardiser, WindowBatch, FRAME_DIMS, WINDOW_LEN, WINDOW_POSITIVE_MIN};
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use crate::checkpoint::{read_container, write_container};
+use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
+use crate::train::SplitMix64;
+use crate::ModelError;
+
+/// How to train the RVAE.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RvaeTrainConfig {
+    /// Passes over the windows (the paper: 700).
+    pub epochs: usize,
+    /// Windows per step (64).
+    pub batch_size: usize,
+    /// Adam learning rate (1e-3).
+    pub learning_rate: f64,
+    /// L2 weight decay (1e-5).
+    pub weight_decay: f64,
+    /// Seeds initialisation, sampling noise, dropout, shuffling and teacher forcing.
+    pub seed: u64,
+    /// Loss weights and schedules.
+    pub loss: RvaeLossConfig,
+}
+
+impl RvaeTrainConfig {
+    /// The paper's preset: 700 epochs, KL warm-up over 5000 epochs (so eta only reaches
+    /// 0.8 * 700 / 5000 = 0.112).
+    pub fn paper(seed: u64) -> Self {
+        Self { epochs: 700, batch_size: 64, learning_rate: 1e-3, weight_decay: 1e-5, seed, loss: RvaeLossConfig::default() }
+    }
+
+    /// Fewer epochs with the paper's schedules scaled to them: the KL warm-up keeps the same
+    /// share of training (E_warm = 5000 * epochs / 700) and teacher forcing still anneals 1 -> 0,
+    /// so the run follows the paper's curve, only coarser.
+    pub fn scaled(epochs: usize, seed: u64) -> Self {
+        let mut c = Self::paper(seed);
+        c.epochs = epochs.max(1);
+        c.loss.warmup_epochs = 5000.0 * c.epochs as f64 / 700.0;
+        c
+    }
+
+    /// Teacher-forcing probability at 1-based `epoch`: 1 at the first, 0 at the last.
+    pub fn teacher_forcing(&self, epoch: usize) -> f64 {
+        if self.epochs <= 1 {
+            1.0
+        } else {
+            1.0 - (epoch.saturating_sub(1)) as f64 / (self.epochs - 1) as f64
+        }
+    }
+}
+
+/// One RVAE epoch's mean losses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RvaeEpoch {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Weighted total.
+    pub total: f64,
+    /// Pose term.
+    pub pose: f64,
+    /// Emotion term.
+    pub emotion: f64,
+    /// Intent term.
+    pub intent: f64,
+    /// Free-bits KL.
+    pub kl: f64,
+    /// Teacher-forcing probability used.
+    pub teacher_forcing: f64,
+    /// Wall time.
+    pub seconds: f64,
+}
+
+/// RVAE windows: multimodal (58) standardised frames plus the frame label, `[n * 15 * 59]`.
+pub fn rvae_windows(batch: &WindowBatch) -> Result<Vec<f32>, ModelError> {
+    if batch.dims != FRAME_DIMS {
+        return Err(ModelError::Layout(format!("the RVAE reads all {FRAME_DIMS} frame values, got {}", batch.dims)));
+    }
+    let mut out = Vec::with_capacity(batch.len() * WINDOW_LEN * RVAE_FRAME);
+    for (f, frame) in batch.inputs.chunks_exact(FRAME_DIMS).enumerate() {
+        out.extend_from_slice(frame);
+        out.push(f32::from(batch.frame_labels[f]));
+    }
+    Ok(out)
+}
+
+/// Trains an RVAE on `windows` (`[n * 15 * 59]`), reporting every epoch.
+pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_epoch: &mut dyn FnMut(&RvaeEpoch)) -> Result<(Rvae, Vec<RvaeEpoch>), ModelError> {
+    let per = WINDOW_LEN * RVAE_FRAME;
+    let n = windows.len() / per;
+    if n == 0 {
+        return Err(ModelError::NoTrainingWindows);
+    }
+    crate::with_seed(tc.seed, |device| {
+        let ad = device.clone().autodiff();
+        let mut model = cfg.init(&ad);
+        let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(Some(WeightDecayConfig::new(tc.weight_decay as f32))).init();
+        let mut rng = SplitMix64::new(tc.seed ^ 0x0AE5_0F_7EAC);
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut history = Vec::with_capacity(tc.epochs);
+        for epoch in 1..=tc.epochs {
+            let started = Instant::now();
+            rng.shuffle(&mut order);
+            let tf = tc.teacher_forcing(epoch);
+            let mut sums = [0f64; 5];
+            for chunk in order.chunks(tc.batch_size.max(2)) {
+                // BatchNorm needs more than one row per batch.
+                if chunk.len() < 2 {
+                    continue;
+                }
+                let mut x = Vec::with_capacity(chunk.len() * per);
+                for &i in chunk {
+                    x.extend_from_slice(&windows[i * per..(i + 1) * per]);
+                }
+                let x = Tensor::<3>::from_data(TensorData::new(x, [chunk.len(), WINDOW_LEN, RVAE_FRAME]), &ad);
+                let masks = teacher_masks(&mut rng, chunk.len(), WINDOW_LEN, tf);
+                let loss = model.loss(x, &masks, &tc.loss, epoch);
+                let w = chunk.len() as f64;
+                for (s, t) in sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl]) {
+                    let v: f32 = t.clone().into_scalar();
+                    *s += f64::from(v) * w;
+                }
+                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+                model = optim.step(tc.learning_rate, model, grads);
+            }
+            let nf = n as f64;
+            if !sums[0].is_finite() {
+                return Err(ModelError::Diverged(epoch));
+            }
+            let e = RvaeEpoch {
+                epoch,
+                total: sums[0] / nf,
+                pose: sums[1] / nf,
+                emotion: sums[2] / nf,
+                intent: sums[3] / nf,
+                kl: sums[4] / nf,
+                teacher_forcing: tf,
+                seconds: started.elapsed().as_secs_f64(),
+            };
+            on_epoch(&e);
+            history.push(e);
+        }
+        Ok((model.valid(), history))
+    })
+}
+
+/// `n` synthetic windows `[n * 15 * 59]` from the prior, seeded.
+pub fn sample_windows(model: &Rvae, n: usize, seed: u64) -> Vec<f32> {
+    crate::with_seed(seed, |device| {
+        let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+        let mut left = n;
+        while left > 0 {
+            let k = left.min(512);
+            out.extend(model.sample(k, WINDOW_LEN, device));
+            left -= k;
+        }
+        out
+    })
+}
+
+/// What rebalancing added.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rebalance {
+    /// Intent share of training frames before.
+    pub share_before: f64,
+    /// After.
+    pub share_after: f64,
+    /// Synthetic windows added.
+    pub added_windows: usize,
+    /// Windows drawn from the prior (the positive ones were kept).
+    pub drawn_windows: usize,
+}
+
+/// Appends synthetic positive windows (>= 7 of 15 frames labelled intent) to `train` until the
+/// intent share of its frames reaches `target_share`, drawing at most `max_draws` windows.
+/// `train` holds the features of `set`; synthetic windows are in the same standardised space.
+pub fn rebalance(train: &WindowBatch, set: FeatureSet, model: &Rvae, target_share: f64, seed: u64, max_draws: usize) -> (WindowBatch, Rebalance) {
+    let frames = train.frame_labels.len() as f64;
+    let mut positives = train.frame_labels.iter().filter(|&&l| l == 1).count() as f64;
+    let share_before = if frames > 0.0 { positives / frames } else { 0.0 };
+    let mut out = train.clone();
+    let mut total = frames;
+    let (mut drawn, mut added) = (0usize, 0usize);
+    let range = set.range();
+    let mut round = 0u64;
+    while positives / total.max(1.0) < target_share && drawn < max_draws {
+        let k = 256.min(max_draws - drawn);
+        let synth = sample_windows(model, k, seed.wrapping_add(round));
+        round += 1;
+        drawn += k;
+        for w in synth.chunks_exact(WINDOW_LEN * RVAE_FRAME) {
+            let labels: Vec<u8> = w.chunks_exact(RVAE_FRAME).map(|f| u8::from(f[RVAE_FRAME - 1] > 0.5)).collect();
+            let pos = labels.iter().filter(|&&l| l == 1).count();
+            if pos < WINDOW_POSITIVE_MIN {
+                continue;
+            }
+            for f in w.chunks_exact(RVAE_FRAME) {
+                out.inputs.extend_from_slice(&f[range.clone()]);
+            }
+            out.frame_labels.extend_from_slice(&labels);
+            positives += pos as f64;
+            total += WINDOW_LEN as f64;
+            added += 1;
+            if positives / total >= target_share {
+                break;
+            }
+        }
+    }
+    (out, Rebalance { share_before, share_after: positives / total.max(1.0), added_windows: added, drawn_windows: drawn })
+}
+
+const RVAE_MAGIC: &[u8] = b"BECKON-RVAE\n";
+
+/// Everything of a saved RVAE but its weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RvaeHeader {
+    /// Network sizes.
+    pub model: RvaeConfig,
+    /// The standardiser of the windows it was fitted on (outputs live in that space).
+    pub standardiser: Standardiser,
+    /// Must equal the temporal checkpoints' layout.
+    pub feature_layout: String,
+    /// Training facts.
+    pub training: serde_json::Value,
+}
+
+/// Saves an RVAE, atomically.
+pub fn save_rvae(path: &Path, header: &RvaeHeader, model: &Rvae) -> Result<(), ModelError> {
+    write_container(path, RVAE_MAGIC, header, model.clone())
+}
+
+/// Loads an RVAE.
+pub fn load_rvae(path: &Path) -> Result<(RvaeHeader, Rvae), ModelError> {
+    let (header, record): (RvaeHeader, _) = read_container(path, RVAE_MAGIC, "Beckon RVAE")?;
+    if header.feature_layout != crate::checkpoint::FEATURE_LAYOUT {
+        return Err(ModelError::Checkpoint(path.display().to_string(), format!("feature layout `{}` differs from this build's", header.feature_layout)));
+    }
+    let model = header
+        .model
+        .init(&Device::flex())
+        .try_load_record(record)
+        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights: {e:?}")))?;
+    Ok((header, model.valid()))
+}
