@@ -92,3 +92,24 @@ fn the_test_split_never_reaches_the_standardiser() {
     // A session on both sides is refused.
     assert!(run_split(&seqs, &train_ids, &["s02".to_owned()], &config(), &mut |_| {}).is_err());
 }
+
+#[test]
+fn the_rvae_sees_training_sessions_only() {
+    let seqs = sessions(8, 0.0);
+    let train_ids: Vec<String> = (2..8).map(|s| format!("s{s:02}")).collect();
+    let test_ids: Vec<String> = vec!["s00".into(), "s01".into()];
+    let aug = beckon_evaluation::AugmentConfig {
+        model: beckon_models::RvaeConfig::new(),
+        train: beckon_models::RvaeTrainConfig::scaled(2, 1),
+        target_share: 0.5,
+        max_draws: 512,
+    };
+    let cfg = ExperimentConfig { train: TrainConfig { epochs: 1, ..config().train }, augment: Some(aug), ..config() };
+    assert_eq!(cfg.key(), "gru/multimodal+rvae");
+    let out = run_split(&seqs, &train_ids, &test_ids, &cfg, &mut |_| {}).unwrap();
+    assert!(!out.rvae_sessions.is_empty());
+    assert!(out.rvae_sessions.iter().all(|s| train_ids.contains(s) && !test_ids.contains(s)), "{:?}", out.rvae_sessions);
+    let info = out.rebalance.unwrap();
+    assert!(info.share_before < 0.5);
+    assert!(out.train_windows >= 6 * 26, "real training windows kept");
+}

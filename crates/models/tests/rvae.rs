@@ -1,0 +1,106 @@
+//! MINT-RVAE: the loss terms by hand, the schedules, training, sampling, rebalancing, files.
+
+use beckon_features::{WindowBatch, FeatureSet, FRAME_DIMS, WINDOW_LEN};
+use beckon_models::rvae::{reconstruction_terms, Decoded};
+use beckon_models::{load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME};
+use burn::tensor::{Device, Tensor, TensorData};
+
+fn t3(v: Vec<f32>, shape: [usize; 3]) -> Tensor<3> {
+    Tensor::from_data(TensorData::new(v, shape), &Device::flex())
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    f64::from(t.into_scalar::<f32>())
+}
+
+#[test]
+fn loss_terms_by_hand() {
+    // One frame. Truth: every keypoint at (0, 0) with confidence 0.5; emotion all "angry";
+    // label 1. Prediction: keypoint 0 off by (0.3, 0.4) (norm 0.5, Huber 0.125), keypoint 1 off
+    // by (3, 4) (norm 5, Huber 4.5); confidences right; uniform emotion; label logit 0.
+    let mut truth = vec![0f32; RVAE_FRAME];
+    let mut pose = vec![0f32; 51];
+    for k in 0..17 {
+        truth[3 * k + 2] = 0.5;
+        pose[3 * k + 2] = 0.5;
+    }
+    truth[51] = 1.0;
+    truth[58] = 1.0;
+    pose[0] = 0.3;
+    pose[1] = 0.4;
+    pose[3] = 3.0;
+    pose[4] = 4.0;
+    let d = Decoded { pose: t3(pose, [1, 1, 51]), emotion_logits: t3(vec![0.0; 7], [1, 1, 7]), label_logits: t3(vec![0.0], [1, 1, 1]) };
+    let (p, e, i) = reconstruction_terms(&d, &t3(truth, [1, 1, RVAE_FRAME]));
+    // Pose: 0.8 x (0.125 + 4.5) x (0.5 + 0.1) + 0.2 x 0 = 2.22.
+    assert!((scalar(p) - 2.22).abs() < 1e-4);
+    // KL(one-hot || uniform over 7) = ln 7.
+    assert!((scalar(e) - 7f64.ln()).abs() < 1e-5);
+    // BCE(1, sigmoid(0)) = ln 2.
+    assert!((scalar(i) - 2f64.ln()).abs() < 1e-6);
+}
+
+#[test]
+fn schedules_follow_the_paper() {
+    let paper = RvaeTrainConfig::paper(1);
+    assert_eq!((paper.epochs, paper.loss.warmup_epochs), (700, 5000.0));
+    // With 700 epochs the warm-up never completes: eta ends at 0.8 x 700 / 5000.
+    assert!((paper.loss.eta(700) - 0.112).abs() < 1e-12);
+    let scaled = RvaeTrainConfig::scaled(140, 1);
+    assert!((scaled.loss.warmup_epochs - 1000.0).abs() < 1e-9);
+    assert!((scaled.loss.eta(140) - paper.loss.eta(700)).abs() < 1e-12, "same end point, scaled");
+    assert_eq!(scaled.teacher_forcing(1), 1.0);
+    assert_eq!(scaled.teacher_forcing(140), 0.0);
+    assert!((scaled.teacher_forcing(70) - (1.0 - 69.0 / 139.0)).abs() < 1e-12);
+}
+
+/// Toy windows: standardised-looking frames, labels all `positive`.
+fn toy(n: usize, positive: bool, seed: u64) -> Vec<f32> {
+    let mut rng = SplitMix64::new(seed);
+    let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+    for _ in 0..n * WINDOW_LEN {
+        for k in 0..51 {
+            out.push(if k % 3 == 2 { 0.9 } else { rng.below(200) as f32 / 100.0 - 1.0 });
+        }
+        let mut e = [0.02f32; 7];
+        e[6] = 0.88;
+        out.extend_from_slice(&e);
+        out.push(f32::from(u8::from(positive)));
+    }
+    out
+}
+
+#[test]
+fn training_lowers_the_loss_and_samples_are_well_formed() {
+    let data = toy(64, true, 1);
+    let (model, history) = train_rvae(&RvaeConfig::new(), &data, &RvaeTrainConfig::scaled(6, 3), &mut |_| {}).unwrap();
+    assert_eq!(history.len(), 6);
+    assert!(history[5].total < history[0].total, "{:?}", history.iter().map(|e| e.total).collect::<Vec<_>>());
+    let w = sample_windows(&model, 5, 9);
+    assert_eq!(w.len(), 5 * WINDOW_LEN * RVAE_FRAME);
+    for f in w.chunks_exact(RVAE_FRAME) {
+        let emo: f32 = f[51..58].iter().sum();
+        assert!((emo - 1.0).abs() < 1e-4);
+        assert!(f[58] == 0.0 || f[58] == 1.0);
+        assert!((0..17).all(|k| (0.0..=1.0).contains(&f[3 * k + 2])));
+    }
+    assert_eq!(w, sample_windows(&model, 5, 9), "seeded sampling repeats");
+
+    // Rebalancing with a model of all-intent windows lifts a 0 % intent set to the target.
+    let real = WindowBatch { inputs: vec![0.0; 20 * WINDOW_LEN * FRAME_DIMS], frame_labels: vec![0; 20 * WINDOW_LEN], dims: FRAME_DIMS };
+    let (aug, info) = rebalance(&real, FeatureSet::Multimodal, &model, 0.5, 4, 5000);
+    assert_eq!(info.share_before, 0.0);
+    assert!(info.share_after >= 0.5, "{info:?}");
+    assert_eq!(aug.len(), 20 + info.added_windows);
+    assert_eq!(&aug.inputs[..real.inputs.len()], &real.inputs[..], "real windows untouched");
+
+    // Saved and loaded, the model draws the same windows.
+    let path = std::env::temp_dir().join(format!("beckon-rvae-{}.rvae", std::process::id()));
+    let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1 };
+    let header = RvaeHeader { model: RvaeConfig::new(), standardiser: st, feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT.into(), training: serde_json::Value::Null };
+    save_rvae(&path, &header, &model).unwrap();
+    let (h2, m2) = load_rvae(&path).unwrap();
+    assert_eq!(h2, header);
+    assert_eq!(sample_windows(&m2, 5, 9), w);
+    std::fs::remove_file(path).unwrap();
+}
