@@ -48,19 +48,32 @@ fn atomic_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&DrawingArea<BitM
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
+/// A titled chart over `x` by `y` on `root`: the frame every figure here shares.
+fn chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    title_size: u32,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> Result<Chart<'a, 'b>, String> {
+    ChartBuilder::on(root)
+        .caption(title, ("sans-serif", title_size))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| e.to_string())
+}
+
 /// A curve with a shaded band: `(x, mean, sd)` points.
 pub type Band = Vec<(f64, f64, f64)>;
 
 /// Precision and recall (mean over folds, shaded +- sd) against tau, one pair per configuration.
 pub fn precision_recall(path: &Path, title: &str, curves: &[(String, Band, Band)]) -> Result<(), EvalError> {
     atomic_png(path, (960, 600), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0f64..1f64, 0f64..1.02f64)
-            .map_err(|e| e.to_string())?;
+        let mut chart = chart(root, title, 22, 0f64..1f64, 0f64..1.02f64)?;
         chart.configure_mesh().x_desc("decision threshold tau").y_desc("frame-level precision / recall").draw().map_err(|e| e.to_string())?;
         for (i, (name, precision, recall)) in curves.iter().enumerate() {
             let c = COLOURS[i % COLOURS.len()];
@@ -87,13 +100,7 @@ pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)
     let lo = series.iter().flat_map(|s| s.1.iter().map(|p| p.0)).min().unwrap_or(-30).min(-1) as f64;
     let hi = series.iter().flat_map(|s| s.1.iter().map(|p| p.0)).max().unwrap_or(30).max(1) as f64;
     atomic_png(path, (960, 600), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(lo..hi, 0f64..1.02f64)
-            .map_err(|e| e.to_string())?;
+        let mut chart = chart(root, title, 22, lo..hi, 0f64..1.02f64)?;
         chart.configure_mesh().x_desc("frames since intent onset").y_desc("median p(intent)").draw().map_err(|e| e.to_string())?;
         chart.draw_series(LineSeries::new(vec![(0.0, 0.0), (0.0, 1.0)], BLACK.mix(0.5))).map_err(|e| e.to_string())?;
         for (i, (name, pts)) in series.iter().enumerate() {
@@ -112,13 +119,7 @@ pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)
 /// A 2 x 2 confusion matrix with counts and row shares.
 pub fn confusion(path: &Path, title: &str, c: &Confusion) -> Result<(), EvalError> {
     atomic_png(path, (520, 520), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 18))
-            .margin(16)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0f64..2f64, 0f64..2f64)
-            .map_err(|e| e.to_string())?;
+        let mut chart = chart(root, title, 18, 0f64..2f64, 0f64..2f64)?;
         chart
             .configure_mesh()
             .disable_mesh()
@@ -208,13 +209,7 @@ pub fn scatter(path: &Path, title: &str, sets: &[(String, Vec<[f64; 2]>)]) -> Re
     let pad = |a: f64, b: f64| (b - a) * 0.05;
     let (px, py) = (pad(x0, x1), pad(y0, y1));
     atomic_png(path, (760, 700), |root| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 20))
-            .margin(12)
-            .x_label_area_size(30)
-            .y_label_area_size(40)
-            .build_cartesian_2d(x0 - px..x1 + px, y0 - py..y1 + py)
-            .map_err(|e| e.to_string())?;
+        let mut chart = chart(root, title, 20, x0 - px..x1 + px, y0 - py..y1 + py)?;
         chart.configure_mesh().disable_mesh().draw().map_err(|e| e.to_string())?;
         for (i, (name, pts)) in sets.iter().enumerate() {
             let c = COLOURS[i % COLOURS.len()];

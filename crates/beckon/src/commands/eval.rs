@@ -18,26 +18,17 @@ use crate::progress;
 pub enum EvalCommand {
     /// Stratified group k-fold with sessions as groups (the release has no subject ids).
     CrossSubject {
-        /// Dataset folder.
-        #[arg(long)]
-        data: PathBuf,
         /// Folds.
         #[arg(long, default_value_t = 5)]
         folds: usize,
-        /// Run all 3 architectures x {pose, emotion, multimodal} (ignores --arch/--features).
+        /// Run only this fold (1-based) of the k, e.g. for a quick or expensive comparison.
         #[arg(long)]
-        all: bool,
-        /// Folder for report.md, report.json and the plots.
-        #[arg(long)]
-        out: PathBuf,
+        only_fold: Option<usize>,
         #[command(flatten)]
-        model: ModelArgs,
+        common: CommonArgs,
     },
     /// Train on some scenes, test on others (e.g. env1 -> env2).
     CrossScene {
-        /// Dataset folder.
-        #[arg(long)]
-        data: PathBuf,
         /// Scenes to train on, comma-separated.
         #[arg(long, value_delimiter = ',', required = true)]
         train_scenes: Vec<String>,
@@ -47,15 +38,26 @@ pub enum EvalCommand {
         /// A second dataset to take the test scenes from (default: --data).
         #[arg(long)]
         test_data: Option<PathBuf>,
-        /// Run all 3 architectures x {pose, emotion, multimodal}.
-        #[arg(long)]
-        all: bool,
-        /// Folder for report.md, report.json and the plots.
-        #[arg(long)]
-        out: PathBuf,
         #[command(flatten)]
-        model: ModelArgs,
+        common: CommonArgs,
     },
+}
+
+/// Flags every protocol takes.
+#[derive(Debug, clap::Args)]
+pub struct CommonArgs {
+    /// Dataset folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Run all 3 architectures x {pose, emotion, multimodal} (ignores --arch/--features); with
+    /// --augment rvae also multimodal+rvae: the four variants of the paper's Table I.
+    #[arg(long)]
+    all: bool,
+    /// Folder for report.md, report.json and the plots.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
 }
 
 /// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per
@@ -100,21 +102,26 @@ fn data_json(dir: &Path, source: &beckon_dataset::DatasetSource, sessions: &[bec
 
 pub fn run(cmd: EvalCommand) -> Result<()> {
     match cmd {
-        EvalCommand::CrossSubject { data, folds, all, out, model } => {
+        EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (source, sessions, seqs) = sequences_of(&data)?;
-            let splits = cross_subject_splits(&seqs, folds, model.seed)?;
+            let mut splits = cross_subject_splits(&seqs, folds, model.seed)?;
+            if let Some(k) = only_fold {
+                anyhow::ensure!((1..=folds).contains(&k), "--only-fold must be between 1 and {folds}");
+                splits = vec![splits.swap_remove(k - 1)];
+            }
             let note = format!(
                 "Cross-subject: stratified group {folds}-fold by session (the release has no subject ids, so a session stands in for a subject; \
                  one subject may appear in several sessions, which makes this protocol optimistic). Standardiser, model and any tuned threshold \
-                 are fitted on the training folds only; every frame of the test fold with a full 15-frame window is scored."
+                 are fitted on the training folds only; every frame of the test fold with a full 15-frame window is scored.{}",
+                only_fold.map(|k| format!(" Only fold {k} of {folds} was run.")).unwrap_or_default()
             );
             let cfgs = configs(&model, all)?;
             let data_v = data_json(&data, &source, &sessions, &seqs);
             run_protocol("cross-subject", note, &cfgs, &seqs, &seqs, &splits, data_v, &model, &out, started)
         }
-        EvalCommand::CrossScene { data, train_scenes, test_scenes, test_data, all, out, model } => {
+        EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (source, sessions, seqs) = sequences_of(&data)?;
