@@ -16,3 +16,33 @@ if [ ! -f "$font" ] && [ -z "${BECKON_FONT:-}" ]; then
     exit 1
   fi
 fi
+
+# ONNX Runtime for perception: the library inside the onnxruntime wheel from PyPI (no build-time
+# download; `ort` loads it at run time). Kept in the cache folder Beckon reads by default.
+ort_version=1.32.0
+cache="${XDG_CACHE_HOME:-$HOME/.cache}/beckon/onnxruntime-$ort_version"
+lib="$cache/libonnxruntime.so.$ort_version"
+if [ ! -s "$lib" ]; then
+  case "$(uname -m)" in
+    x86_64) wheel_sha=5a34fc4dfeb5a7b4a74c95dcba1e773d722abda720b474edf1b0c419dc6d163d ;;
+    *) wheel_sha="" ;;
+  esac
+  tmp=$(mktemp -d)
+  trap 'rm -rf "$tmp"' EXIT
+  python3 -m pip download --quiet --no-deps --only-binary=:all: "onnxruntime==$ort_version" -d "$tmp"
+  whl=$(ls "$tmp"/onnxruntime-*.whl)
+  if [ -n "$wheel_sha" ]; then
+    echo "$wheel_sha  $whl" | sha256sum -c --quiet - || { echo "setup: $whl: checksum mismatch" >&2; exit 1; }
+  else
+    echo "setup: no pinned checksum for $(uname -m); using the wheel pip verified" >&2
+  fi
+  mkdir -p "$cache"
+  python3 - "$whl" "$lib" <<'PY'
+import os, sys, zipfile
+whl, lib = sys.argv[1], sys.argv[2]
+name = "onnxruntime/capi/" + os.path.basename(lib)
+with zipfile.ZipFile(whl) as z, open(lib + ".part", "wb") as out:
+    out.write(z.read(name))
+os.replace(lib + ".part", lib)
+PY
+fi

@@ -1,0 +1,135 @@
+//! Image preparation for the models: YOLO's letterbox and the emotion model's grey face crop.
+//! Resampling is bilinear with half-pixel centres, as OpenCV's `INTER_LINEAR` (which the
+//! reference pipeline used) does for both up- and down-scaling.
+
+use image::RgbImage;
+
+/// Where the image sits inside the letterboxed square.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Letterbox {
+    /// Scale from image to letterbox pixels.
+    pub ratio: f32,
+    /// Left padding in letterbox pixels.
+    pub left: f32,
+    /// Top padding in letterbox pixels.
+    pub top: f32,
+    /// Image width and height.
+    pub image_size: (u32, u32),
+}
+
+impl Letterbox {
+    /// A point in letterbox pixels back in image pixels.
+    pub fn image_from_letterbox(&self, x: f32, y: f32) -> (f32, f32) {
+        ((x - self.left) / self.ratio, (y - self.top) / self.ratio)
+    }
+}
+
+/// Python's `round`: halves go to the even neighbour (the reference pipeline is Python).
+fn round_half_even(v: f64) -> f64 {
+    v.round_ties_even()
+}
+
+/// Source position and weight for output coordinate `d` when resizing `src` -> `dst` samples.
+fn tap(d: usize, src: usize, dst: usize) -> (usize, usize, f32) {
+    let scale = src as f64 / dst as f64;
+    let f = ((d as f64 + 0.5) * scale - 0.5).max(0.0);
+    let i0 = (f.floor() as usize).min(src - 1);
+    let i1 = (i0 + 1).min(src - 1);
+    (i0, i1, (f - i0 as f64).clamp(0.0, 1.0) as f32)
+}
+
+/// Ultralytics' letterbox: scale by r = min(S/h, S/w) to (round(w r), round(h r)), pad with
+/// 114 centred (left = round((S - nw)/2 - 0.1), top alike). Returns `[3, S, S]` RGB / 255.
+pub fn letterbox(image: &RgbImage, s: u32) -> (Vec<f32>, Letterbox) {
+    let (w, h) = image.dimensions();
+    let r = (s as f64 / h as f64).min(s as f64 / w as f64);
+    let nw = (round_half_even(w as f64 * r) as u32).clamp(1, s);
+    let nh = (round_half_even(h as f64 * r) as u32).clamp(1, s);
+    let left = round_half_even((s - nw) as f64 / 2.0 - 0.1).max(0.0) as u32;
+    let top = round_half_even((s - nh) as f64 / 2.0 - 0.1).max(0.0) as u32;
+    let plane = (s * s) as usize;
+    let mut out = vec![114.0 / 255.0; 3 * plane];
+    let xs: Vec<(usize, usize, f32)> = (0..nw as usize).map(|x| tap(x, w as usize, nw as usize)).collect();
+    let raw = image.as_raw();
+    let px = |x: usize, y: usize, c: usize| f32::from(raw[(y * w as usize + x) * 3 + c]);
+    for y in 0..nh as usize {
+        let (y0, y1, fy) = tap(y, h as usize, nh as usize);
+        for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
+            let o = (top as usize + y) * s as usize + left as usize + x;
+            for c in 0..3 {
+                let top_v = px(x0, y0, c) * (1.0 - fx) + px(x1, y0, c) * fx;
+                let bottom_v = px(x0, y1, c) * (1.0 - fx) + px(x1, y1, c) * fx;
+                // Resized images are 8-bit in every reference pipeline; the model is sensitive
+                // enough to that rounding (half to even, as numpy) to move keypoints by pixels.
+                let v = f64::from(top_v * (1.0 - fy) + bottom_v * fy);
+                out[c * plane + o] = (round_half_even(v).clamp(0.0, 255.0) / 255.0) as f32;
+            }
+        }
+    }
+    (out, Letterbox { ratio: r as f32, left: left as f32, top: top as f32, image_size: (w, h) })
+}
+
+/// The emotion model's input `[64, 64, 1]`: a square crop around the face box centre with side
+/// 1.2 x max(w, h), zero outside the image, grey = 0.299 R + 0.587 G + 0.114 B, resized to 64 x 64,
+/// scaled x / 255 then (x - 0.5) x 2.
+pub fn emotion_input(image: &RgbImage, face_box: &[f32; 4]) -> Vec<f32> {
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    let side_f = 1.2 * (face_box[2] - face_box[0]).max(face_box[3] - face_box[1]);
+    let side = (side_f.round() as i64).max(1);
+    let cx = (face_box[0] + face_box[2]) / 2.0;
+    let cy = (face_box[1] + face_box[3]) / 2.0;
+    let x0 = (cx - side_f / 2.0).round() as i64;
+    let y0 = (cy - side_f / 2.0).round() as i64;
+    let raw = image.as_raw();
+    let grey = |x: i64, y: i64| -> f32 {
+        let (ix, iy) = (x0 + x, y0 + y);
+        if ix < 0 || iy < 0 || ix >= w || iy >= h {
+            return 0.0;
+        }
+        let i = ((iy * w + ix) * 3) as usize;
+        0.299 * f32::from(raw[i]) + 0.587 * f32::from(raw[i + 1]) + 0.114 * f32::from(raw[i + 2])
+    };
+    let n = 64usize;
+    let mut out = Vec::with_capacity(n * n);
+    for v in 0..n {
+        let (r0, r1, fy) = tap(v, side as usize, n);
+        for u in 0..n {
+            let (c0, c1, fx) = tap(u, side as usize, n);
+            let t = grey(c0 as i64, r0 as i64) * (1.0 - fx) + grey(c1 as i64, r0 as i64) * fx;
+            let b = grey(c0 as i64, r1 as i64) * (1.0 - fx) + grey(c1 as i64, r1 as i64) * fx;
+            out.push(((t * (1.0 - fy) + b * fy) / 255.0 - 0.5) * 2.0);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn letterbox_geometry_by_hand() {
+        // 640 x 480 into 320: r = 0.5, 320 x 240, top = round(40 - 0.1) = 40, left 0.
+        let img = RgbImage::from_pixel(640, 480, image::Rgb([255, 0, 0]));
+        let (data, lb) = letterbox(&img, 320);
+        assert_eq!((lb.ratio, lb.left, lb.top), (0.5, 0.0, 40.0));
+        let plane = 320 * 320;
+        assert_eq!(data[0], 114.0 / 255.0, "padding above");
+        assert_eq!(data[40 * 320], 1.0, "red channel inside");
+        assert_eq!(data[plane + 40 * 320], 0.0, "green channel inside");
+        assert_eq!(lb.image_from_letterbox(160.0, 160.0), (320.0, 240.0));
+        assert_eq!(round_half_even(2.5), 2.0);
+        assert_eq!(round_half_even(3.5), 4.0);
+    }
+
+    #[test]
+    fn emotion_crop_is_grey_and_zero_padded() {
+        let img = RgbImage::from_pixel(100, 100, image::Rgb([100, 100, 100]));
+        // A face box in the corner: the crop runs off the image, where it is black (0 -> -1).
+        let x = emotion_input(&img, &[0.0, 0.0, 50.0, 50.0]);
+        assert_eq!(x.len(), 64 * 64);
+        assert!((x[0] + 1.0).abs() < 1e-6);
+        let centre = x[32 * 64 + 32];
+        assert!((centre - ((100.0 / 255.0 - 0.5) * 2.0)).abs() < 1e-5);
+    }
+}

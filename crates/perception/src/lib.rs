@@ -1,0 +1,240 @@
+//! Perception per frame: YOLO-pose persons (box, score, 17 COCO keypoints with confidences),
+//! a face box from the head keypoints, and 7-class facial emotion (FER mini-Xception, DeepFace's
+//! class order), on ONNX Runtime loaded at run time from the `onnxruntime` wheel's library.
+//!
+//! Pre- and post-processing follow `../shared/models/reference/README.md`, which documents how
+//! the reference outputs were made; the parity tests hold Beckon to them.
+
+pub mod image_ops;
+pub mod yolo;
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use beckon_dataset::{Observation, EMOTIONS, KEYPOINTS};
+use image::RgbImage;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::Session;
+use ort::value::Tensor;
+
+pub use yolo::{Person, YoloSize};
+
+/// Why perception could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum PerceptionError {
+    /// The ONNX Runtime library could not be loaded.
+    #[error("{}: cannot load ONNX Runtime: {detail} (run scripts/setup.sh, or pass --ort-lib)", path.display())]
+    Runtime {
+        /// The library path tried.
+        path: PathBuf,
+        /// What failed.
+        detail: String,
+    },
+    /// A model file is missing, unreadable or not the model expected.
+    #[error("{}: {detail}", path.display())]
+    Model {
+        /// The model file.
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+    /// An image cannot be perceived.
+    #[error("{0}")]
+    Image(String),
+}
+
+/// File names inside a models folder.
+pub const YOLO_320: &str = "yolo11n-pose-320.onnx";
+/// The 640-input YOLO.
+pub const YOLO_640: &str = "yolo11n-pose-640.onnx";
+/// The emotion model.
+pub const EMOTION_MODEL: &str = "fer-emotion-mini-xception.onnx";
+
+/// Where `scripts/setup.sh` puts the ONNX Runtime library: `$BECKON_ORT_LIB`, else
+/// `$XDG_CACHE_HOME/beckon/onnxruntime-1.32.0/libonnxruntime.so.1.32.0` (`~/.cache` by default).
+pub fn default_ort_library() -> PathBuf {
+    if let Some(p) = std::env::var_os("BECKON_ORT_LIB") {
+        return PathBuf::from(p);
+    }
+    let cache = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(|| PathBuf::from(".cache"));
+    cache.join("beckon/onnxruntime-1.32.0/libonnxruntime.so.1.32.0")
+}
+
+static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+
+/// Loads ONNX Runtime from `library` once per process (later calls reuse the first).
+fn environment(library: &Path) -> Result<&'static ort::environment::Environment, PerceptionError> {
+    ENVIRONMENT
+        .get_or_init(|| {
+            let builder = ort::init_from(library).map_err(|e| e.to_string())?;
+            builder.with_name("beckon").build().map_err(|e| e.to_string())
+        })
+        .as_ref()
+        .map_err(|detail| PerceptionError::Runtime { path: library.to_owned(), detail: detail.clone() })
+}
+
+/// ONNX Runtime's messages can span lines; ours are one line.
+fn one_line(e: impl std::fmt::Display) -> String {
+    e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn session(env: &ort::environment::Environment, path: &Path, threads: usize) -> Result<Session, PerceptionError> {
+    let err = |d: String| PerceptionError::Model { path: path.to_owned(), detail: one_line(d) };
+    if !path.is_file() {
+        return Err(err("model file not found".into()));
+    }
+    Session::builder(env)
+        .map_err(|e| err(e.to_string()))?
+        .with_optimization_level(GraphOptimizationLevel::Level3)
+        .map_err(|e| err(e.to_string()))?
+        .with_intra_threads(threads.max(1))
+        .map_err(|e| err(e.to_string()))?
+        .commit_from_file(path)
+        .map_err(|e| err(e.to_string()))
+}
+
+/// Where the models and the runtime are, and how to run them.
+#[derive(Debug, Clone)]
+pub struct PerceptionConfig {
+    /// Folder holding the ONNX files (see [`YOLO_320`], [`YOLO_640`], [`EMOTION_MODEL`]).
+    pub models: PathBuf,
+    /// `libonnxruntime.so`.
+    pub ort_library: PathBuf,
+    /// YOLO input size.
+    pub size: YoloSize,
+    /// Intra-op threads per model.
+    pub threads: usize,
+    /// Least person score kept (the reference: 0.25).
+    pub score_threshold: f32,
+}
+
+/// One person as perception reports it, positions in image pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PersonPerception {
+    /// Box, score and keypoints from YOLO-pose.
+    pub person: Person,
+    /// Square face box `[x1, y1, x2, y2]` from the head keypoints, when at least two are visible.
+    pub face_box: Option<[f32; 4]>,
+    /// Emotion probabilities in angry..neutral order, when there is a face box.
+    pub emotion: Option<[f32; EMOTIONS]>,
+}
+
+impl PersonPerception {
+    /// As a dataset observation (no track yet, no label).
+    pub fn observation(&self) -> Observation {
+        Observation {
+            track: None,
+            box_in_image: self.person.box_in_image,
+            score: Some(self.person.score.clamp(0.0, 1.0)),
+            keypoints_in_image: self.person.keypoints_in_image,
+            emotion: self.emotion,
+            label: None,
+        }
+    }
+}
+
+/// The per-frame perception pipeline.
+pub struct Perceiver {
+    yolo: Session,
+    emotion: Session,
+    config: PerceptionConfig,
+}
+
+impl std::fmt::Debug for Perceiver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Perceiver").field("config", &self.config).finish()
+    }
+}
+
+/// Face box from keypoints 0-4 (nose, eyes, ears) with visibility > 0.5, at least two: their
+/// bounding box's centre, side 1.6 x its width, shifted down by 0.05 x side.
+pub fn face_box_from_keypoints(kps: &[[f32; 3]; KEYPOINTS]) -> Option<[f32; 4]> {
+    let head: Vec<&[f32; 3]> = kps[..5].iter().filter(|k| k[2] > 0.5).collect();
+    if head.len() < 2 {
+        return None;
+    }
+    let (x0, x1) = head.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), k| (a.min(k[0]), b.max(k[0])));
+    let (y0, y1) = head.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), k| (a.min(k[1]), b.max(k[1])));
+    let side = 1.6 * (x1 - x0);
+    if side <= 1.0 {
+        return None;
+    }
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0 + 0.05 * side);
+    Some([cx - side / 2.0, cy - side / 2.0, cx + side / 2.0, cy + side / 2.0])
+}
+
+impl Perceiver {
+    /// Loads the runtime and the models of `config`.
+    pub fn new(config: PerceptionConfig) -> Result<Self, PerceptionError> {
+        let env = environment(&config.ort_library)?;
+        let yolo_file = match config.size {
+            YoloSize::S320 => YOLO_320,
+            YoloSize::S640 => YOLO_640,
+        };
+        let yolo = session(env, &config.models.join(yolo_file), config.threads)?;
+        let emotion = session(env, &config.models.join(EMOTION_MODEL), config.threads)?;
+        Ok(Self { yolo, emotion, config })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PerceptionConfig {
+        &self.config
+    }
+
+    /// YOLO-pose on one image: persons with score above the threshold, after NMS, in image pixels.
+    pub fn detect(&mut self, image: &RgbImage) -> Result<Vec<Person>, PerceptionError> {
+        if image.width() == 0 || image.height() == 0 {
+            return Err(PerceptionError::Image(format!("image is {} x {} pixels", image.width(), image.height())));
+        }
+        let s = self.config.size.pixels();
+        let (input, letterbox) = image_ops::letterbox(image, s);
+        let path = self.config.models.join(match self.config.size {
+            YoloSize::S320 => YOLO_320,
+            YoloSize::S640 => YOLO_640,
+        });
+        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
+        let tensor = Tensor::from_array(([1usize, 3, s as usize, s as usize], input)).map_err(|e| err(e.to_string()))?;
+        let outputs = self.yolo.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
+        let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
+        let dims: Vec<i64> = shape.iter().copied().collect();
+        if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 {
+            return Err(err(format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]")));
+        }
+        Ok(yolo::decode(data, dims[2] as usize, &letterbox, self.config.score_threshold, 0.7))
+    }
+
+    /// Emotion probabilities of the face in `face_box` (image pixels).
+    pub fn emotion(&mut self, image: &RgbImage, face_box: &[f32; 4]) -> Result<[f32; EMOTIONS], PerceptionError> {
+        let input = image_ops::emotion_input(image, face_box);
+        let path = self.config.models.join(EMOTION_MODEL);
+        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
+        let tensor = Tensor::from_array(([1usize, 64, 64, 1], input)).map_err(|e| err(e.to_string()))?;
+        let outputs = self.emotion.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
+        let (_, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
+        if data.len() != EMOTIONS {
+            return Err(err(format!("output has {} values, expected {EMOTIONS}", data.len())));
+        }
+        let mut p = [0f32; EMOTIONS];
+        p.copy_from_slice(data);
+        Ok(p)
+    }
+
+    /// The whole step: persons, their face boxes and emotions.
+    pub fn perceive(&mut self, image: &RgbImage) -> Result<Vec<PersonPerception>, PerceptionError> {
+        let persons = self.detect(image)?;
+        persons
+            .into_iter()
+            .map(|person| {
+                let face_box = face_box_from_keypoints(&person.keypoints_in_image);
+                let emotion = match &face_box {
+                    Some(b) => Some(self.emotion(image, b)?),
+                    None => None,
+                };
+                Ok(PersonPerception { person, face_box, emotion })
+            })
+            .collect()
+    }
+}

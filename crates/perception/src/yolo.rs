@@ -1,0 +1,108 @@
+//! YOLO-pose output decoding: per anchor `cx, cy, w, h` (letterbox pixels), a person score
+//! (already a sigmoid), then 17 x (x, y, visibility); score threshold, greedy NMS, and the map
+//! back to image pixels, boxes clipped to the image as Ultralytics does.
+
+use beckon_dataset::KEYPOINTS;
+use beckon_tracking::iou;
+
+use crate::image_ops::Letterbox;
+
+/// YOLO input sizes with a model file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum YoloSize {
+    /// 320 x 320.
+    S320,
+    /// 640 x 640.
+    S640,
+}
+
+impl YoloSize {
+    /// Side in pixels.
+    pub fn pixels(self) -> u32 {
+        match self {
+            YoloSize::S320 => 320,
+            YoloSize::S640 => 640,
+        }
+    }
+}
+
+/// One detected person, in image pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Person {
+    /// `[x1, y1, x2, y2]`.
+    pub box_in_image: [f32; 4],
+    /// Person score.
+    pub score: f32,
+    /// 17 COCO keypoints `[x, y, visibility]`.
+    pub keypoints_in_image: [[f32; 3]; KEYPOINTS],
+}
+
+/// Decodes `[56, n]` row-major outputs.
+pub fn decode(data: &[f32], n: usize, lb: &Letterbox, score_threshold: f32, nms_iou: f32) -> Vec<Person> {
+    let at = |c: usize, i: usize| data.get(c * n + i).copied().unwrap_or(0.0);
+    let mut candidates: Vec<(f32, usize, [f32; 4])> = (0..n)
+        .filter(|&i| at(4, i) > score_threshold)
+        .map(|i| {
+            let (cx, cy, w, h) = (at(0, i), at(1, i), at(2, i), at(3, i));
+            (at(4, i), i, [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0])
+        })
+        .collect();
+    candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let mut kept: Vec<(f32, usize, [f32; 4])> = Vec::new();
+    for c in candidates {
+        if kept.iter().all(|k| iou(&k.2, &c.2) <= nms_iou) {
+            kept.push(c);
+        }
+        if kept.len() == 300 {
+            break;
+        }
+    }
+    let (w, h) = (lb.image_size.0 as f32, lb.image_size.1 as f32);
+    let clip = |x: f32, y: f32| {
+        let (x, y) = lb.image_from_letterbox(x, y);
+        (x.clamp(0.0, w), y.clamp(0.0, h))
+    };
+    kept.into_iter()
+        .map(|(score, i, b)| {
+            let (x1, y1) = clip(b[0], b[1]);
+            let (x2, y2) = clip(b[2], b[3]);
+            // Keypoints are not clipped (Ultralytics leaves them; a wrist may lie below the frame).
+            let mut kps = [[0f32; 3]; KEYPOINTS];
+            for (k, kp) in kps.iter_mut().enumerate() {
+                let (x, y) = lb.image_from_letterbox(at(5 + 3 * k, i), at(6 + 3 * k, i));
+                *kp = [x, y, at(7 + 3 * k, i)];
+            }
+            Person { box_in_image: [x1, y1, x2, y2], score, keypoints_in_image: kps }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decode_thresholds_suppresses_and_maps_back() {
+        // Three anchors: two overlapping persons (scores 0.9, 0.8), one below threshold.
+        let n = 3;
+        let mut d = vec![0f32; 56 * n];
+        let mut set = |c: usize, i: usize, v: f32| d[c * n + i] = v;
+        for (i, (cx, score)) in [(100.0, 0.9), (102.0, 0.8), (200.0, 0.1)].into_iter().enumerate() {
+            set(0, i, cx);
+            set(1, i, 100.0);
+            set(2, i, 40.0);
+            set(3, i, 80.0);
+            set(4, i, score);
+            set(5, i, cx); // nose x
+            set(6, i, 70.0);
+            set(7, i, 0.95);
+        }
+        let lb = Letterbox { ratio: 0.5, left: 0.0, top: 40.0, image_size: (640, 480) };
+        let p = decode(&d, n, &lb, 0.25, 0.7);
+        assert_eq!(p.len(), 1, "the 0.8 box overlaps the 0.9 one by IoU 0.9");
+        assert_eq!(p[0].score, 0.9);
+        // Box (80, 60)-(120, 140) in letterbox pixels -> ((x - 0) / 0.5, (y - 40) / 0.5).
+        assert_eq!(p[0].box_in_image, [160.0, 40.0, 240.0, 200.0]);
+        assert_eq!(p[0].keypoints_in_image[0], [200.0, 60.0, 0.95]);
+    }
+}

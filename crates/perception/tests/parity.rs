@@ -1,0 +1,123 @@
+//! Parity with the reference outputs of `../shared/models/reference` (onnxruntime 1.32 on the
+//! original frameworks' exports): boxes within 2 px and visible keypoints (confidence > 0.5)
+//! within 3 px for every person with score > 0.5 (others within 6 px); astronaut.png happy with
+//! probability > 0.95.
+
+use std::path::{Path, PathBuf};
+
+use beckon_perception::{default_ort_library, face_box_from_keypoints, PerceptionConfig, Perceiver, YoloSize};
+use serde_json::Value;
+
+fn shared() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+    let lib = default_ort_library();
+    if dir.join("models/reference").is_dir() && lib.is_file() {
+        Some(dir)
+    } else if std::env::var_os("CI").is_some() {
+        panic!("CI needs ../shared and {} (scripts/setup.sh)", lib.display());
+    } else {
+        eprintln!("skipping: ../shared or {} missing", lib.display());
+        None
+    }
+}
+
+fn perceiver(shared: &Path, size: YoloSize) -> Perceiver {
+    Perceiver::new(PerceptionConfig {
+        models: shared.join("models/reference"),
+        ort_library: default_ort_library(),
+        size,
+        threads: 1,
+        score_threshold: 0.25,
+    })
+    .unwrap()
+}
+
+fn reference(shared: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(shared.join("models/reference/onnxruntime-reference-outputs.json")).unwrap()).unwrap()
+}
+
+fn floats(v: &Value) -> Vec<f32> {
+    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()
+}
+
+#[test]
+fn yolo_matches_the_reference_on_every_image_and_size() {
+    let Some(shared) = shared() else { return };
+    let refs = reference(&shared);
+    for (size, key) in [(YoloSize::S320, "yolo320"), (YoloSize::S640, "yolo640")] {
+        let mut p = perceiver(&shared, size);
+        for name in ["astronaut.png", "messi5.jpg", "basketball1.png", "vtest_0300.png"] {
+            let img = image::open(shared.join("media").join(name)).unwrap().to_rgb8();
+            let ours: Vec<_> = p.detect(&img).unwrap().into_iter().filter(|q| q.score > 0.5).collect();
+            let theirs: Vec<&Value> = refs[format!("{key}:{name}")].as_array().unwrap().iter().filter(|r| r["score"].as_f64().unwrap() > 0.5).collect();
+            assert_eq!(ours.len(), theirs.len(), "{key} {name}: persons with score > 0.5");
+            for r in theirs {
+                let rb = floats(&r["box"]);
+                let best = ours
+                    .iter()
+                    .min_by(|a, b| {
+                        let d = |q: &beckon_perception::Person| q.box_in_image.iter().zip(&rb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+                        d(a).total_cmp(&d(b))
+                    })
+                    .unwrap();
+                for (x, y) in best.box_in_image.iter().zip(&rb) {
+                    assert!((x - y).abs() <= 2.0, "{key} {name}: box {:?} vs {rb:?}", best.box_in_image);
+                }
+                for (k, kp) in r["kpts"].as_array().unwrap().iter().enumerate() {
+                    let kp = floats(kp);
+                    let ok = &best.keypoints_in_image[k];
+                    let off = (ok[0] - kp[0]).abs().max((ok[1] - kp[1]).abs());
+                    // Low-confidence keypoints move by pixels under sub-LSB resize differences
+                    // (the reference's resize is not bit-reproducible here): 3 px for visible
+                    // ones (> 0.5), 6 px for the rest.
+                    let bound = if kp[2] > 0.5 { 3.0 } else { 6.0 };
+                    assert!(off <= bound, "{key} {name}: keypoint {k} (confidence {}) {ok:?} vs {kp:?}", kp[2]);
+                }
+                assert!((best.score - r["score"].as_f64().unwrap() as f32).abs() < 0.02, "{key} {name}: score");
+            }
+        }
+    }
+}
+
+#[test]
+fn astronaut_is_happy() {
+    let Some(shared) = shared() else { return };
+    let refs = reference(&shared);
+    let mut p = perceiver(&shared, YoloSize::S640);
+    let img = image::open(shared.join("media/astronaut.png")).unwrap().to_rgb8();
+    let persons = p.perceive(&img).unwrap();
+    assert_eq!(persons.len(), 1);
+    let face = persons[0].face_box.unwrap();
+    let r = &refs["emotion:astronaut.png:yolo-kpts"];
+    for (x, y) in face.iter().zip(floats(&r["box"])) {
+        assert!((x - y).abs() <= 2.0, "face box {face:?}");
+    }
+    let e = persons[0].emotion.unwrap();
+    let argmax = (0..7).max_by(|&a, &b| e[a].total_cmp(&e[b])).unwrap();
+    assert_eq!(beckon_dataset::EMOTION_NAMES[argmax], "happy");
+    assert!(e[3] > 0.95, "happy {}", e[3]);
+    // The reference's crop and resize details are not all documented: agree to 0.05.
+    for (x, y) in e.iter().zip(floats(&r["fer"])) {
+        assert!((x - y).abs() < 0.05, "emotion {e:?}");
+    }
+    assert_eq!(face_box_from_keypoints(&persons[0].person.keypoints_in_image), Some(face));
+}
+
+#[test]
+fn a_wrong_model_file_is_a_one_line_error() {
+    let Some(shared) = shared() else { return };
+    let dir = std::env::temp_dir().join(format!("beckon-badmodels-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The emotion model where YOLO should be: it loads, but its output is not YOLO-pose's.
+    std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("yolo11n-pose-320.onnx")).unwrap();
+    std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("fer-emotion-mini-xception.onnx")).unwrap();
+    let mut p = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25 }).unwrap();
+    let img = image::RgbImage::new(64, 48);
+    let e = p.detect(&img).unwrap_err().to_string();
+    assert!(e.contains("yolo11n-pose-320.onnx") && !e.contains('\n'), "{e}");
+    assert!(p.detect(&image::RgbImage::new(0, 0)).unwrap_err().to_string().contains("0 x 0"));
+    std::fs::write(dir.join("fer-emotion-mini-xception.onnx"), b"not onnx").unwrap();
+    let e = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25 }).unwrap_err().to_string();
+    assert!(e.contains("fer-emotion-mini-xception.onnx"), "{e}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
