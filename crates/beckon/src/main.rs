@@ -19,6 +19,10 @@ enum Command {
     /// Inspect, export and convert datasets (the MINT-RVAE release or Beckon's own format).
     #[command(subcommand)]
     Data(commands::data::DataCommand),
+    /// Perceive one image: persons, keypoints, face boxes and emotions.
+    Perceive(commands::perceive::PerceiveArgs),
+    /// Perceive and track a folder of frames and write a Beckon dataset.
+    Extract(commands::perceive::ExtractArgs),
     /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
     Train(commands::train::TrainArgs),
     /// Run the paper's evaluation protocols and write reports and plots.
@@ -37,6 +41,8 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Data(cmd) => commands::data::run(cmd),
         Command::Train(args) => commands::train::run(args),
+        Command::Perceive(args) => commands::perceive::perceive(args),
+        Command::Extract(args) => commands::perceive::extract(args),
         Command::Eval(cmd) => commands::eval::run(cmd),
         Command::Bench(cmd) => commands::bench::run(cmd),
         Command::Rvae(cmd) => commands::rvae::run(cmd),

@@ -4,5 +4,6 @@ pub mod bench;
 pub mod data;
 pub mod eval;
 pub mod model_args;
+pub mod perceive;
 pub mod rvae;
 pub mod train;

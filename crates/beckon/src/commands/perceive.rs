@@ -1,0 +1,163 @@
+//! `beckon perceive` and `beckon extract`: perception on still images and image folders.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use beckon_dataset::{native, Frame, Session, SessionMeta, TrackerConfig, EMOTION_NAMES};
+use beckon_perception::{default_ort_library, PerceptionConfig, Perceiver, YoloSize};
+use beckon_tracking::Tracker;
+use clap::{Args, ValueEnum};
+
+use crate::progress;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SizeArg {
+    #[value(name = "320")]
+    S320,
+    #[value(name = "640")]
+    S640,
+}
+
+/// Where the models and ONNX Runtime are.
+#[derive(Debug, Clone, Args)]
+pub struct PerceptionArgs {
+    /// Folder with yolo11n-pose-{320,640}.onnx and fer-emotion-mini-xception.onnx
+    /// (e.g. ../shared/models/reference).
+    #[arg(long, env = "BECKON_MODELS")]
+    pub models: PathBuf,
+    /// libonnxruntime.so [default: $BECKON_ORT_LIB, else the cache scripts/setup.sh fills].
+    #[arg(long)]
+    pub ort_lib: Option<PathBuf>,
+    /// YOLO input size.
+    #[arg(long, value_enum, default_value = "640")]
+    pub size: SizeArg,
+    /// Least person score kept.
+    #[arg(long, default_value_t = 0.25)]
+    pub score_threshold: f32,
+    /// Intra-op threads per model.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+}
+
+impl PerceptionArgs {
+    pub fn perceiver(&self) -> Result<Perceiver> {
+        Ok(Perceiver::new(PerceptionConfig {
+            models: self.models.clone(),
+            ort_library: self.ort_lib.clone().unwrap_or_else(default_ort_library),
+            size: match self.size {
+                SizeArg::S320 => YoloSize::S320,
+                SizeArg::S640 => YoloSize::S640,
+            },
+            threads: self.threads,
+            score_threshold: self.score_threshold,
+        })?)
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct PerceiveArgs {
+    /// A PNG or JPEG image.
+    pub image: PathBuf,
+    /// Print JSON: {"image", "width", "height", "persons": [{"box", "score", "keypoints",
+    /// "face_box", "emotion"}]}, all in image pixels.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub perception: PerceptionArgs,
+}
+
+fn read_image(path: &Path) -> Result<image::RgbImage> {
+    let img = image::open(path).with_context(|| format!("{}: not a readable PNG or JPEG image", path.display()))?;
+    anyhow::ensure!(img.width() > 0 && img.height() > 0, "{}: image is {} x {} pixels", path.display(), img.width(), img.height());
+    Ok(img.to_rgb8())
+}
+
+pub fn perceive(args: PerceiveArgs) -> Result<()> {
+    let img = read_image(&args.image)?;
+    let mut p = args.perception.perceiver()?;
+    let persons = p.perceive(&img).with_context(|| args.image.display().to_string())?;
+    if args.json {
+        let list: Vec<serde_json::Value> = persons
+            .iter()
+            .map(|q| {
+                let emotion = q.emotion.map(|e| EMOTION_NAMES.iter().zip(e).map(|(n, v)| ((*n).to_owned(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>());
+                serde_json::json!({"box": q.person.box_in_image, "score": q.person.score, "keypoints": q.person.keypoints_in_image, "face_box": q.face_box, "emotion": emotion})
+            })
+            .collect();
+        println!("{}", serde_json::json!({"image": args.image.display().to_string(), "width": img.width(), "height": img.height(), "persons": list}));
+        return Ok(());
+    }
+    println!("{}: {} x {}, {} person(s)", args.image.display(), img.width(), img.height(), persons.len());
+    for (i, q) in persons.iter().enumerate() {
+        let b = q.person.box_in_image;
+        let top = q.emotion.map(|e| {
+            let k = (0..e.len()).max_by(|&a, &c| e[a].total_cmp(&e[c])).unwrap_or(0);
+            format!("{} {:.2}", EMOTION_NAMES[k], e[k])
+        });
+        println!(
+            "  person {i}: score {:.2}, box [{:.0}, {:.0}, {:.0}, {:.0}], {} visible keypoints, emotion {}",
+            q.person.score, b[0], b[1], b[2], b[3], q.person.keypoints_in_image.iter().filter(|k| k[2] > 0.5).count(), top.unwrap_or_else(|| "none (no face)".into())
+        );
+    }
+    Ok(())
+}
+
+#[derive(Debug, Args)]
+pub struct ExtractArgs {
+    /// A folder of PNG/JPEG frames (sorted by name).
+    #[arg(long)]
+    pub source: PathBuf,
+    /// Folder to write the Beckon dataset into (one session; no raw frames are stored).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Session id [default: the source folder's name].
+    #[arg(long)]
+    pub session: Option<String>,
+    /// Frames per second of the source, recorded as frame times.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    #[command(flatten)]
+    pub perception: PerceptionArgs,
+}
+
+pub fn extract(args: ExtractArgs) -> Result<()> {
+    anyhow::ensure!(args.source.is_dir(), "{}: not a folder of images (video sources come with the runtime issue)", args.source.display());
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&args.source)
+        .with_context(|| args.source.display().to_string())?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")))
+        .collect();
+    files.sort();
+    anyhow::ensure!(!files.is_empty(), "{}: no .png or .jpg frames", args.source.display());
+    let mut p = args.perception.perceiver()?;
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    let pb = progress::bar(files.len(), "frames");
+    let started = std::time::Instant::now();
+    let mut frames = Vec::with_capacity(files.len());
+    let mut size = None;
+    for (i, f) in files.iter().enumerate() {
+        let img = read_image(f)?;
+        size.get_or_insert([img.width(), img.height()]);
+        let persons = p.perceive(&img).with_context(|| f.display().to_string())?;
+        let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
+        let boxes: Vec<[f32; 4]> = obs.iter().map(|o| o.box_in_image).collect();
+        for (o, a) in obs.iter_mut().zip(tracker.update(&boxes)) {
+            o.track = a.track();
+        }
+        frames.push(Frame { frame: i as u32, time_s: args.fps.map(|fps| i as f64 / fps), persons: obs });
+        pb.set_position(i as u64 + 1);
+        pb.set_message(format!("{:.1} fps", (i + 1) as f64 / started.elapsed().as_secs_f64().max(1e-9)));
+    }
+    pb.finish_and_clear();
+    let id = args.session.clone().unwrap_or_else(|| args.source.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "session".into()));
+    let session = Session {
+        meta: SessionMeta { id, scene: None, recorded: None, source: args.source.display().to_string(), image_size: size, fps: args.fps },
+        frames,
+    };
+    native::write_dataset(&args.out, std::slice::from_ref(&session)).with_context(|| format!("writing {}", args.out.display()))?;
+    eprintln!(
+        "wrote {} frames, {} detections to {} ({:.1} fps)",
+        session.frames.len(), session.detections(), args.out.display(), session.frames.len() as f64 / started.elapsed().as_secs_f64().max(1e-9)
+    );
+    Ok(())
+}

@@ -1,0 +1,79 @@
+//! `beckon perceive` and `beckon extract` on the shared media (skipped without ../shared and
+//! ONNX Runtime, required in CI).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+
+fn shared() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+    if dir.join("models/reference").is_dir() && beckon_perception::default_ort_library().is_file() {
+        Some(dir)
+    } else if std::env::var_os("CI").is_some() {
+        panic!("CI needs ../shared and ONNX Runtime (scripts/setup.sh)");
+    } else {
+        None
+    }
+}
+
+fn beckon(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap()
+}
+
+#[test]
+fn perceive_json_has_the_documented_keys() {
+    let Some(shared) = shared() else { return };
+    let models = shared.join("models/reference");
+    let o = beckon(&["perceive", shared.join("media/astronaut.png").to_str().unwrap(), "--json", "--models", models.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let p = &v["persons"][0];
+    assert_eq!(p["box"].as_array().unwrap().len(), 4);
+    assert_eq!(p["keypoints"].as_array().unwrap().len(), 17);
+    assert_eq!(p["keypoints"][0].as_array().unwrap().len(), 3);
+    assert_eq!(p["face_box"].as_array().unwrap().len(), 4);
+    assert!(p["score"].as_f64().unwrap() > 0.5);
+    assert!(p["emotion"]["happy"].as_f64().unwrap() > 0.95);
+    for e in beckon_dataset::EMOTION_NAMES {
+        assert!(p["emotion"][e].is_number(), "{e}");
+    }
+
+    // Not an image: one line naming it, exit 1.
+    let bad = std::env::temp_dir().join(format!("beckon-notimage-{}.png", std::process::id()));
+    std::fs::write(&bad, b"hello").unwrap();
+    let o = beckon(&["perceive", bad.to_str().unwrap(), "--models", models.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("not a readable PNG or JPEG") && err.trim_end().lines().count() == 1, "{err}");
+    std::fs::remove_file(bad).unwrap();
+}
+
+#[test]
+fn extract_writes_a_tracked_dataset_every_command_reads() {
+    let Some(shared) = shared() else { return };
+    let dir = std::env::temp_dir().join(format!("beckon-extract-{}", std::process::id()));
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 0..3 {
+        std::fs::copy(shared.join("media/astronaut.png"), frames.join(format!("{i:04}.png"))).unwrap();
+    }
+    let out = dir.join("ds");
+    let models = shared.join("models/reference");
+    let o = beckon(&["extract", "--source", frames.to_str().unwrap(), "--out", out.to_str().unwrap(), "--models", models.to_str().unwrap(), "--size", "320", "--fps", "10"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sessions = beckon_dataset::DatasetSource::open(&out).unwrap().load_all(|_| {}).unwrap();
+    assert_eq!(sessions.len(), 1);
+    let s = &sessions[0];
+    assert_eq!(s.frames.len(), 3);
+    assert_eq!(s.frames[2].time_s, Some(0.2));
+    let tracks = s.tracks();
+    assert_eq!(tracks.len(), 1, "the same person in every frame is one track");
+    assert_eq!(tracks[0].observations.len(), 3);
+    assert!(s.frames[0].persons[0].emotion.is_some() && s.frames[0].persons[0].label.is_none());
+    let o = beckon(&["data", "stats", out.to_str().unwrap(), "--json"]);
+    assert!(o.status.success());
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["detections"], 3);
+    std::fs::remove_dir_all(dir).unwrap();
+}
