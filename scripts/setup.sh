@@ -17,6 +17,19 @@ if [ ! -f "$font" ] && [ -z "${BECKON_FONT:-}" ]; then
   fi
 fi
 
+# FFmpeg (Debian's 5.1) for video decoding, and what ffmpeg-sys-next's bindgen needs to build.
+apt_packages="libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libswresample-dev libavfilter-dev libavdevice-dev pkg-config clang libclang-dev"
+missing=""
+for p in $apt_packages; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
+if [ -n "$missing" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing
+  else
+    echo "setup: missing Debian packages:$missing (apt-get install them as root)" >&2
+    exit 1
+  fi
+fi
+
 # ONNX Runtime for perception: the library inside the onnxruntime wheel from PyPI (no build-time
 # download; `ort` loads it at run time). Kept in the cache folder Beckon reads by default.
 ort_version=1.32.0

@@ -21,7 +21,7 @@ enum Command {
     Data(commands::data::DataCommand),
     /// Perceive one image: persons, keypoints, face boxes and emotions.
     Perceive(commands::perceive::PerceiveArgs),
-    /// Perceive and track a folder of frames and write a Beckon dataset.
+    /// Perceive and track a video or a folder of frames and write a Beckon dataset.
     Extract(commands::perceive::ExtractArgs),
     /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
     Train(commands::train::TrainArgs),

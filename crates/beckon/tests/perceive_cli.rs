@@ -77,3 +77,30 @@ fn extract_writes_a_tracked_dataset_every_command_reads() {
     assert_eq!(v["detections"], 3);
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn extract_decodes_video_and_refuses_what_is_not_one() {
+    let Some(shared) = shared() else { return };
+    let dir = std::env::temp_dir().join(format!("beckon-extract-video-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let models = shared.join("models/reference");
+    let out = dir.join("ds");
+    let o = beckon(&["extract", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--out", out.to_str().unwrap(), "--models", models.to_str().unwrap(), "--size", "320", "--max-frames", "12"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = beckon_dataset::DatasetSource::open(&out).unwrap().load(0).unwrap();
+    assert_eq!(s.meta.id, "vtest");
+    assert_eq!(s.frames.len(), 12);
+    assert_eq!(s.meta.image_size, Some([768, 576]));
+    // vtest.avi runs at 10 fps: frame 10 is at 1 s.
+    assert!((s.frames[10].time_s.unwrap() - 1.0).abs() < 1e-6, "{:?}", s.frames[10].time_s);
+
+    let not_video = dir.join("notes.avi");
+    std::fs::write(&not_video, b"this is text").unwrap();
+    let bad_out = dir.join("bad");
+    let o = beckon(&["extract", "--source", not_video.to_str().unwrap(), "--out", bad_out.to_str().unwrap(), "--models", models.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("notes.avi") && err.contains("not a video") && err.trim_end().lines().count() == 1, "{err}");
+    assert!(!bad_out.exists(), "nothing written");
+    std::fs::remove_dir_all(dir).unwrap();
+}

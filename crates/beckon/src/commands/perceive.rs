@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use beckon_dataset::{native, Frame, Session, SessionMeta, TrackerConfig, EMOTION_NAMES};
 use beckon_perception::{default_ort_library, PerceptionConfig, Perceiver, YoloSize};
+use beckon_sources::{ImageFolder, Source};
 use beckon_tracking::Tracker;
 use clap::{Args, ValueEnum};
 
@@ -104,60 +105,64 @@ pub fn perceive(args: PerceiveArgs) -> Result<()> {
 
 #[derive(Debug, Args)]
 pub struct ExtractArgs {
-    /// A folder of PNG/JPEG frames (sorted by name).
+    /// A video file (anything FFmpeg decodes) or a folder of PNG/JPEG frames (sorted by name).
     #[arg(long)]
     pub source: PathBuf,
     /// Folder to write the Beckon dataset into (one session; no raw frames are stored).
     #[arg(long)]
     pub out: PathBuf,
-    /// Session id [default: the source folder's name].
+    /// Session id [default: the source's file or folder name].
     #[arg(long)]
     pub session: Option<String>,
-    /// Frames per second of the source, recorded as frame times.
+    /// Frames per second of an image folder, for frame times (a video's own rate is used).
     #[arg(long)]
     pub fps: Option<f64>,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
     #[command(flatten)]
     pub perception: PerceptionArgs,
 }
 
 pub fn extract(args: ExtractArgs) -> Result<()> {
-    anyhow::ensure!(args.source.is_dir(), "{}: not a folder of images (video sources come with the runtime issue)", args.source.display());
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&args.source)
-        .with_context(|| args.source.display().to_string())?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")))
-        .collect();
-    files.sort();
-    anyhow::ensure!(!files.is_empty(), "{}: no .png or .jpg frames", args.source.display());
+    let mut source = if args.source.is_dir() {
+        Source::Images(ImageFolder::open(&args.source, args.fps)?)
+    } else {
+        Source::open(&args.source)?
+    };
     let mut p = args.perception.perceiver()?;
     let mut tracker = Tracker::new(TrackerConfig::default());
-    let pb = progress::bar(files.len(), "frames");
+    let total = args.max_frames.or(source.len_hint()).unwrap_or(0);
+    let pb = progress::bar(total, "frames");
     let started = std::time::Instant::now();
-    let mut frames = Vec::with_capacity(files.len());
+    let mut frames = Vec::new();
     let mut size = None;
-    for (i, f) in files.iter().enumerate() {
-        let img = read_image(f)?;
-        size.get_or_insert([img.width(), img.height()]);
-        let persons = p.perceive(&img).with_context(|| f.display().to_string())?;
+    while args.max_frames.is_none_or(|m| frames.len() < m) {
+        let Some(f) = source.next_frame()? else { break };
+        size.get_or_insert([f.image.width(), f.image.height()]);
+        let persons = p.perceive(&f.image).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
         let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
         let boxes: Vec<[f32; 4]> = obs.iter().map(|o| o.box_in_image).collect();
         for (o, a) in obs.iter_mut().zip(tracker.update(&boxes)) {
             o.track = a.track();
         }
-        frames.push(Frame { frame: i as u32, time_s: args.fps.map(|fps| i as f64 / fps), persons: obs });
-        pb.set_position(i as u64 + 1);
-        pb.set_message(format!("{:.1} fps", (i + 1) as f64 / started.elapsed().as_secs_f64().max(1e-9)));
+        let time_s = (args.fps.is_some() || source.fps().is_some()).then_some(f.time_s);
+        frames.push(Frame { frame: frames.len() as u32, time_s, persons: obs });
+        pb.set_position(frames.len() as u64);
+        pb.set_message(format!("{:.1} fps", frames.len() as f64 / started.elapsed().as_secs_f64().max(1e-9)));
     }
     pb.finish_and_clear();
-    let id = args.session.clone().unwrap_or_else(|| args.source.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "session".into()));
+    anyhow::ensure!(!frames.is_empty(), "{}: no frames", args.source.display());
+    let stem = if args.source.is_dir() { args.source.file_name() } else { args.source.file_stem() };
+    let id = args.session.clone().unwrap_or_else(|| stem.map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "session".into()));
     let session = Session {
-        meta: SessionMeta { id, scene: None, recorded: None, source: args.source.display().to_string(), image_size: size, fps: args.fps },
+        meta: SessionMeta { id, scene: None, recorded: None, source: args.source.display().to_string(), image_size: size, fps: args.fps.or(source.fps()) },
         frames,
     };
     native::write_dataset(&args.out, std::slice::from_ref(&session)).with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
-        "wrote {} frames, {} detections to {} ({:.1} fps)",
-        session.frames.len(), session.detections(), args.out.display(), session.frames.len() as f64 / started.elapsed().as_secs_f64().max(1e-9)
+        "wrote {} frames, {} detections, {} tracks to {} ({:.1} fps)",
+        session.frames.len(), session.detections(), session.tracks().len(), args.out.display(), session.frames.len() as f64 / started.elapsed().as_secs_f64().max(1e-9)
     );
     Ok(())
 }

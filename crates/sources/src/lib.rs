@@ -1,0 +1,236 @@
+//! Where frames come from: a video file (decoded by FFmpeg) or a folder of PNG/JPEG images.
+//! Each frame is an RGB image with its time in seconds from the start.
+
+use std::path::{Path, PathBuf};
+
+use ffmpeg_next as ffmpeg;
+use image::RgbImage;
+
+/// Why a source could not be opened or read.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The file or folder is missing or unreadable.
+    #[error("{}: {detail}", path.display())]
+    Open {
+        /// The source.
+        path: PathBuf,
+        /// What failed.
+        detail: String,
+    },
+    /// A frame could not be decoded.
+    #[error("{}: frame {frame}: {detail}", path.display())]
+    Frame {
+        /// The source.
+        path: PathBuf,
+        /// Frame index.
+        frame: usize,
+        /// What failed.
+        detail: String,
+    },
+}
+
+/// One decoded frame.
+#[derive(Debug, Clone)]
+pub struct SourceFrame {
+    /// Index from 0.
+    pub index: usize,
+    /// Seconds from the start (presentation time, or index / fps).
+    pub time_s: f64,
+    /// The pixels.
+    pub image: RgbImage,
+}
+
+/// A source of frames.
+pub enum Source {
+    /// A video file.
+    Video(Box<VideoSource>),
+    /// A folder of images.
+    Images(ImageFolder),
+}
+
+impl std::fmt::Debug for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Source::Video(v) => write!(f, "Video({})", v.path.display()),
+            Source::Images(i) => write!(f, "Images({})", i.dir.display()),
+        }
+    }
+}
+
+impl Source {
+    /// Opens `path`: a folder of images, else a video file.
+    pub fn open(path: &Path) -> Result<Self, SourceError> {
+        if path.is_dir() {
+            Ok(Source::Images(ImageFolder::open(path, None)?))
+        } else {
+            Ok(Source::Video(Box::new(VideoSource::open(path)?)))
+        }
+    }
+
+    /// Frames per second, when known.
+    pub fn fps(&self) -> Option<f64> {
+        match self {
+            Source::Video(v) => v.fps,
+            Source::Images(i) => i.fps,
+        }
+    }
+
+    /// Frame count, when known in advance.
+    pub fn len_hint(&self) -> Option<usize> {
+        match self {
+            Source::Video(v) => v.frames_hint,
+            Source::Images(i) => Some(i.files.len()),
+        }
+    }
+
+    /// The next frame, or `None` at the end.
+    pub fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
+        match self {
+            Source::Video(v) => v.next_frame(),
+            Source::Images(i) => i.next_frame(),
+        }
+    }
+}
+
+/// PNG/JPEG files of a folder, in name order.
+#[derive(Debug)]
+pub struct ImageFolder {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    next: usize,
+    fps: Option<f64>,
+}
+
+impl ImageFolder {
+    /// Lists the images of `dir`; `fps` sets frame times (else 1 frame per second is assumed
+    /// for times, and `fps()` says unknown).
+    pub fn open(dir: &Path, fps: Option<f64>) -> Result<Self, SourceError> {
+        let err = |d: String| SourceError::Open { path: dir.to_owned(), detail: d };
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| err(e.to_string()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(err("no .png or .jpg frames".into()));
+        }
+        Ok(Self { dir: dir.to_owned(), files, next: 0, fps })
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
+        let Some(path) = self.files.get(self.next) else { return Ok(None) };
+        let index = self.next;
+        self.next += 1;
+        let img = image::open(path).map_err(|e| SourceError::Frame { path: path.clone(), frame: index, detail: format!("not a readable image: {e}") })?;
+        if img.width() == 0 || img.height() == 0 {
+            return Err(SourceError::Frame { path: path.clone(), frame: index, detail: "image is 0 x 0 pixels".into() });
+        }
+        Ok(Some(SourceFrame { index, time_s: index as f64 / self.fps.unwrap_or(1.0), image: img.to_rgb8() }))
+    }
+}
+
+/// A video file decoded by FFmpeg, converted to RGB.
+pub struct VideoSource {
+    path: PathBuf,
+    input: ffmpeg::format::context::Input,
+    stream: usize,
+    decoder: ffmpeg::decoder::Video,
+    scaler: ffmpeg::software::scaling::Context,
+    time_base: f64,
+    fps: Option<f64>,
+    frames_hint: Option<usize>,
+    index: usize,
+    flushed: bool,
+    pending: std::collections::VecDeque<SourceFrame>,
+}
+
+impl VideoSource {
+    /// Opens a video file.
+    pub fn open(path: &Path) -> Result<Self, SourceError> {
+        let err = |d: String| SourceError::Open { path: path.to_owned(), detail: d };
+        if !path.is_file() && !path.starts_with("/dev") {
+            return Err(err("no such file".into()));
+        }
+        ffmpeg::init().map_err(|e| err(e.to_string()))?;
+        // FFmpeg's own log would add lines to our one-line errors; we report what matters.
+        ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
+        let input = ffmpeg::format::input(&path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?;
+        let stream = input.streams().best(ffmpeg::media::Type::Video).ok_or_else(|| err("no video stream".into()))?;
+        let index = stream.index();
+        let tb = stream.time_base();
+        let time_base = f64::from(tb.numerator()) / f64::from(tb.denominator().max(1));
+        let rate = stream.avg_frame_rate();
+        let fps = (rate.denominator() != 0 && rate.numerator() > 0).then(|| f64::from(rate.numerator()) / f64::from(rate.denominator()));
+        let frames_hint = usize::try_from(stream.frames()).ok().filter(|&n| n > 0);
+        let context = ffmpeg::codec::context::Context::from_parameters(stream.parameters()).map_err(|e| err(e.to_string()))?;
+        let decoder = context.decoder().video().map_err(|e| err(format!("cannot decode its video ({e})")))?;
+        if decoder.width() == 0 || decoder.height() == 0 {
+            return Err(err("video is 0 x 0 pixels".into()));
+        }
+        let scaler = ffmpeg::software::scaling::Context::get(
+            decoder.format(),
+            decoder.width(),
+            decoder.height(),
+            ffmpeg::format::Pixel::RGB24,
+            decoder.width(),
+            decoder.height(),
+            ffmpeg::software::scaling::Flags::BILINEAR,
+        )
+        .map_err(|e| err(e.to_string()))?;
+        Ok(Self { path: path.to_owned(), input, stream: index, decoder, scaler, time_base, fps, frames_hint, index: 0, flushed: false, pending: Default::default() })
+    }
+
+    fn drain(&mut self) -> Result<(), SourceError> {
+        let mut decoded = ffmpeg::frame::Video::empty();
+        while self.decoder.receive_frame(&mut decoded).is_ok() {
+            let mut rgb = ffmpeg::frame::Video::empty();
+            self.scaler
+                .run(&decoded, &mut rgb)
+                .map_err(|e| SourceError::Frame { path: self.path.clone(), frame: self.index, detail: e.to_string() })?;
+            let (w, h) = (rgb.width(), rgb.height());
+            let stride = rgb.stride(0);
+            let data = rgb.data(0);
+            let mut buf = Vec::with_capacity((w * h * 3) as usize);
+            for y in 0..h as usize {
+                buf.extend_from_slice(&data[y * stride..y * stride + w as usize * 3]);
+            }
+            let image = RgbImage::from_raw(w, h, buf).ok_or_else(|| SourceError::Frame { path: self.path.clone(), frame: self.index, detail: "short frame".into() })?;
+            let time_s = match decoded.timestamp() {
+                Some(pts) => pts as f64 * self.time_base,
+                None => self.index as f64 / self.fps.unwrap_or(25.0),
+            };
+            self.pending.push_back(SourceFrame { index: self.index, time_s, image });
+            self.index += 1;
+        }
+        Ok(())
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
+        loop {
+            if let Some(f) = self.pending.pop_front() {
+                return Ok(Some(f));
+            }
+            if self.flushed {
+                return Ok(None);
+            }
+            let packet = self.input.packets().next();
+            match packet {
+                Some((stream, packet)) => {
+                    if stream.index() != self.stream {
+                        continue;
+                    }
+                    // A corrupt packet is skipped, as players do; the decoder resynchronises.
+                    if self.decoder.send_packet(&packet).is_err() {
+                        continue;
+                    }
+                }
+                None => {
+                    let _ = self.decoder.send_eof();
+                    self.flushed = true;
+                }
+            }
+            self.drain()?;
+        }
+    }
+}
