@@ -23,6 +23,11 @@ enum Command {
     Perceive(commands::perceive::PerceiveArgs),
     /// Perceive and track a video or a folder of frames and write a Beckon dataset.
     Extract(commands::perceive::ExtractArgs),
+    /// Run the live pipeline on a video or frame folder and emit engage/disengage events.
+    ///
+    /// Exit codes: 0 when the source ends normally, 1 on an error (bad source, model or frame;
+    /// events written so far are flushed and kept), 2 on a wrong command line.
+    Run(commands::run::RunArgs),
     /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
     Train(commands::train::TrainArgs),
     /// Run the paper's evaluation protocols and write reports and plots.
@@ -41,6 +46,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Data(cmd) => commands::data::run(cmd),
         Command::Train(args) => commands::train::run(args),
+        Command::Run(args) => commands::run::run(args),
         Command::Perceive(args) => commands::perceive::perceive(args),
         Command::Extract(args) => commands::perceive::extract(args),
         Command::Eval(cmd) => commands::eval::run(cmd),

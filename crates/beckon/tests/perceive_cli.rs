@@ -104,3 +104,53 @@ fn extract_decodes_video_and_refuses_what_is_not_one() {
     assert!(!bad_out.exists(), "nothing written");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn run_streams_a_video_into_events_and_frame_records() {
+    let Some(shared) = shared() else { return };
+    let dir = std::env::temp_dir().join(format!("beckon-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
+    let model = dir.join("m.bkn");
+    let o = beckon(&["train", "--data", fixtures.to_str().unwrap(), "--arch", "gru", "--epochs", "1", "--out", model.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let models = shared.join("models/reference");
+    let (events, frames) = (dir.join("events.jsonl"), dir.join("frames.jsonl"));
+    let o = beckon(&[
+        "run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", model.to_str().unwrap(), "--models", models.to_str().unwrap(),
+        "--size", "320", "--max-frames", "30", "--tau", "0.0", "--events", events.to_str().unwrap(), "--frames", frames.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: Value = serde_json::from_str(String::from_utf8_lossy(&o.stderr).trim()).unwrap();
+    assert_eq!(summary["frames_read"], 30);
+    assert_eq!(summary["frames_processed"].as_u64().unwrap() + summary["frames_dropped"].as_u64().unwrap(), 30);
+    let frame_lines: Vec<Value> = std::fs::read_to_string(&frames).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(frame_lines.len(), 30);
+    // With tau 0 every scored frame is above it: any track seen 15 + 6 frames engages, and the
+    // run's end disengages it; engage and disengage come in pairs per track.
+    let evs: Vec<Value> = std::fs::read_to_string(&events).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let engages = evs.iter().filter(|e| e["event"] == "engage").count();
+    assert_eq!(engages as u64, summary["engagements"].as_u64().unwrap());
+    assert_eq!(engages, evs.iter().filter(|e| e["event"] == "disengage").count());
+    let long_tracks = {
+        let mut n = std::collections::HashMap::new();
+        for f in &frame_lines {
+            for t in f["tracks"].as_array().unwrap() {
+                *n.entry(t["track"].as_u64().unwrap()).or_insert(0) += 1;
+            }
+        }
+        n.values().filter(|&&c| c >= 21).count()
+    };
+    assert!(engages >= long_tracks, "{engages} engagements, {long_tracks} tracks of >= 21 frames");
+    for e in &evs {
+        assert!(e["track"].is_u64() && e["frame"].is_u64() && e["time_s"].is_number() && e["box"].as_array().unwrap().len() == 4);
+    }
+
+    // A missing model: one line, exit 1, no event file.
+    let gone = dir.join("none.jsonl");
+    let o = beckon(&["run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", dir.join("missing.bkn").to_str().unwrap(), "--models", models.to_str().unwrap(), "--events", gone.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.bkn"));
+    assert!(!gone.exists());
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -5,5 +5,6 @@ pub mod data;
 pub mod eval;
 pub mod model_args;
 pub mod perceive;
+pub mod run;
 pub mod rvae;
 pub mod train;

@@ -1,0 +1,205 @@
+//! From tracked observations to events a robot can act on.
+//!
+//! Per track, a [`Streamer`] gives the frame's intent probability exactly as the evaluation
+//! scores it; the engagement rule is the paper's (p > tau for at least 7 of the last 15 frames)
+//! with hysteresis: an engaged track disengages only when at most `release_frames` of its last
+//! 15 frames are above tau, or when the tracker loses it.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use beckon_dataset::Observation;
+use beckon_features::{frame_vector, WINDOW_LEN, WINDOW_POSITIVE_MIN};
+use beckon_models::{Checkpoint, Streamer};
+use serde::Serialize;
+
+/// The engagement rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EngagementConfig {
+    /// Probability threshold (default: the checkpoint's).
+    pub tau: f32,
+    /// Frames above tau among the last 15 to engage (the paper: 7).
+    pub engage_frames: usize,
+    /// An engaged track disengages when at most this many of its last 15 are above tau.
+    pub release_frames: usize,
+}
+
+impl EngagementConfig {
+    /// The paper's rule at `tau`, releasing at 3 of 15.
+    pub fn paper(tau: f32) -> Self {
+        Self { tau, engage_frames: WINDOW_POSITIVE_MIN, release_frames: 3 }
+    }
+}
+
+/// An event for the robot.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    /// `engage` or `disengage`.
+    pub event: &'static str,
+    /// Track id.
+    pub track: u32,
+    /// Frame index.
+    pub frame: u64,
+    /// Seconds from the start of the source.
+    pub time_s: f64,
+    /// The frame's intent probability (absent when the track was lost).
+    pub probability: Option<f32>,
+    /// The person's box `[x1, y1, x2, y2]` in image pixels (last seen).
+    #[serde(rename = "box")]
+    pub box_in_image: [f32; 4],
+    /// Why a disengage happened: `intent_fell` or `track_lost`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<&'static str>,
+}
+
+/// One track's state in the current frame, for overlays and per-frame records.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrackState {
+    /// Track id.
+    pub track: u32,
+    /// This frame's probability, once the track has 15 frames.
+    pub probability: Option<f32>,
+    /// Whether the track is engaged.
+    pub engaged: bool,
+    /// Box in image pixels.
+    #[serde(rename = "box")]
+    pub box_in_image: [f32; 4],
+}
+
+/// The engagement rule's state for one track: which of the last 15 probabilities were above tau.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Engagement {
+    above: VecDeque<bool>,
+    engaged: bool,
+}
+
+/// A change of engagement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transition {
+    /// The rule fired.
+    Engage,
+    /// Intent fell below the release level.
+    Disengage,
+}
+
+impl Engagement {
+    /// Whether the track is engaged.
+    pub fn engaged(&self) -> bool {
+        self.engaged
+    }
+
+    /// Takes one frame's probability.
+    pub fn update(&mut self, p: f32, rule: &EngagementConfig) -> Option<Transition> {
+        if self.above.len() == WINDOW_LEN {
+            self.above.pop_front();
+        }
+        self.above.push_back(p > rule.tau);
+        let n = self.above.iter().filter(|&&a| a).count();
+        if !self.engaged && n >= rule.engage_frames {
+            self.engaged = true;
+            Some(Transition::Engage)
+        } else if self.engaged && n <= rule.release_frames {
+            self.engaged = false;
+            Some(Transition::Disengage)
+        } else {
+            None
+        }
+    }
+}
+
+struct PerTrack<'a> {
+    streamer: Streamer<'a>,
+    rule: Engagement,
+    last_box: [f32; 4],
+    seen_frame: u64,
+}
+
+/// Streaming intent for every track of a source.
+pub struct IntentRuntime<'a> {
+    checkpoint: &'a Checkpoint,
+    rule: EngagementConfig,
+    tracks: BTreeMap<u32, PerTrack<'a>>,
+    /// Frames a track may be unseen before it is dropped (the tracker's memory).
+    pub forget_after: u64,
+}
+
+impl<'a> IntentRuntime<'a> {
+    /// A runtime for `checkpoint` with `rule`.
+    pub fn new(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
+        Self { checkpoint, rule, tracks: BTreeMap::new(), forget_after: 5 }
+    }
+
+    /// Feeds one frame's tracked observations (those without a track are ignored) and returns
+    /// the events it caused and the state of every track seen in it.
+    pub fn step(&mut self, frame: u64, time_s: f64, observations: &[Observation]) -> (Vec<Event>, Vec<TrackState>) {
+        let mut events = Vec::new();
+        let mut states = Vec::new();
+        for obs in observations {
+            let Some(id) = obs.track else { continue };
+            let ckpt = self.checkpoint;
+            let t = self.tracks.entry(id).or_insert_with(|| PerTrack { streamer: Streamer::new(ckpt), rule: Engagement::default(), last_box: obs.box_in_image, seen_frame: frame });
+            t.last_box = obs.box_in_image;
+            t.seen_frame = frame;
+            let p = t.streamer.push(&frame_vector(obs));
+            if let Some(p) = p {
+                let (event, reason) = match t.rule.update(p, &self.rule) {
+                    Some(Transition::Engage) => ("engage", None),
+                    Some(Transition::Disengage) => ("disengage", Some("intent_fell")),
+                    None => ("", None),
+                };
+                if !event.is_empty() {
+                    events.push(Event { event, track: id, frame, time_s, probability: Some(p), box_in_image: obs.box_in_image, reason });
+                }
+            }
+            states.push(TrackState { track: id, probability: p, engaged: t.rule.engaged(), box_in_image: obs.box_in_image });
+        }
+        // Tracks the tracker has forgotten: an engaged one disengages.
+        let forget = self.forget_after;
+        let lost: Vec<u32> = self.tracks.iter().filter(|(_, t)| frame.saturating_sub(t.seen_frame) > forget).map(|(&id, _)| id).collect();
+        for id in lost {
+            if let Some(t) = self.tracks.remove(&id) {
+                if t.rule.engaged() {
+                    events.push(Event { event: "disengage", track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some("track_lost") });
+                }
+            }
+        }
+        (events, states)
+    }
+
+    /// Ends the stream: every engaged track disengages (`track_lost`).
+    pub fn finish(&mut self, frame: u64, time_s: f64) -> Vec<Event> {
+        std::mem::take(&mut self.tracks)
+            .into_iter()
+            .filter(|(_, t)| t.rule.engaged())
+            .map(|(id, t)| Event { event: "disengage", track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some("track_lost") })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn engages_at_seven_of_fifteen_and_releases_with_hysteresis() {
+        let rule = EngagementConfig::paper(0.5);
+        let mut e = Engagement::default();
+        // Frames above tau interleaved with lows.
+        let seq = [0.9, 0.1, 0.9, 0.9, 0.2, 0.9, 0.9, 0.3, 0.9, 0.95];
+        let fired: Vec<Option<Transition>> = seq.iter().map(|&p| e.update(p, &rule)).collect();
+        // The 7th value above 0.5 (at index 9) engages: ">= 7 of the last 15", not consecutive.
+        assert_eq!(fired.iter().position(|t| t.is_some()), Some(9));
+        assert_eq!(fired[9], Some(Transition::Engage));
+        // Exactly tau is not above it.
+        let mut f = Engagement::default();
+        assert!((0..15).all(|_| f.update(0.5, &rule).is_none()));
+        // Hysteresis: lows must push the count down to 3 before release.
+        let mut lows = 0;
+        while e.update(0.0, &rule) != Some(Transition::Disengage) {
+            lows += 1;
+            assert!(lows < 15);
+        }
+        // 7 above in the window at engagement; after k more lows the oldest highs drop out.
+        assert!(e.above.iter().filter(|&&a| a).count() <= 3);
+        assert!(!e.engaged());
+    }
+}
