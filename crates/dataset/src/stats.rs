@@ -47,7 +47,8 @@ pub struct DatasetStats {
     pub detections_in_tracks_min_15: usize,
     /// Intent observations in those tracks.
     pub intent_detections_in_tracks_min_15: usize,
-    /// Observations the tracker marked as duplicates of another in the same frame.
+    /// Observations without a track: duplicates of another detection in the same frame, and
+    /// low-score detections that continued no track.
     pub duplicates: usize,
     /// The same counts per scene (`unknown` when a session has none).
     pub by_scene: BTreeMap<String, SceneStats>,

@@ -3,8 +3,11 @@
 //! The same tracker serves offline data (the MINT-RVAE release has no person ids) and, later, the
 //! live runtime, so a model is trained on exactly the kind of sequences it will see on the robot.
 //!
-//! Association is greedy on box IoU, best pairs first, in two stages: confirmed tracks (seen in
-//! `min_hits` frames) are matched before tentative ones, so a one-frame flicker cannot steal an
+//! Association is greedy on box IoU, best pairs first. Detections with a score go in two rounds,
+//! as ByteTrack does: confident ones (score >= `high_score`) first, then the rest may only
+//! continue a track left unmatched (they never start one), which keeps a person through a frame
+//! of motion blur or partial occlusion. Within a round, confirmed tracks (seen in `min_hits`
+//! frames) are matched before tentative ones, so a one-frame flicker cannot steal an
 //! established identity. A detection left unmatched that overlaps one matched in the same frame
 //! by `duplicate_iou` or more is a duplicate of that person (detectors emit these): it gets no
 //! track rather than a spurious one. Tracks survive `max_missed_frames` frames without a match.
@@ -23,11 +26,14 @@ pub struct TrackerConfig {
     pub max_missed_frames: u32,
     /// Matches a track needs before it is confirmed and takes precedence.
     pub min_hits: u32,
+    /// Detections at or above this score are matched first and may start tracks; lower ones
+    /// only continue unmatched tracks.
+    pub high_score: f32,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        Self { match_iou: 0.3, duplicate_iou: 0.6, max_missed_frames: 5, min_hits: 3 }
+        Self { match_iou: 0.3, duplicate_iou: 0.6, max_missed_frames: 5, min_hits: 3, high_score: 0.5 }
     }
 }
 
@@ -60,6 +66,8 @@ pub enum Assignment {
     Track(u32),
     /// A duplicate of another detection in the same frame, which holds the track.
     Duplicate,
+    /// A low-score detection that continued no track (it starts none).
+    Unmatched,
 }
 
 impl Assignment {
@@ -67,7 +75,7 @@ impl Assignment {
     pub fn track(self) -> Option<u32> {
         match self {
             Assignment::Track(id) => Some(id),
-            Assignment::Duplicate => None,
+            Assignment::Duplicate | Assignment::Unmatched => None,
         }
     }
 }
@@ -86,20 +94,27 @@ impl Tracker {
         Self { config, tracks: Vec::new(), next_id: 1 }
     }
 
-    /// Assigns this frame's detections (boxes in image pixels) and advances one frame.
-    /// Returns one assignment per detection, in input order.
+    /// Assigns this frame's detections (boxes in image pixels), all taken as confident, and
+    /// advances one frame. Returns one assignment per detection, in input order.
     pub fn update(&mut self, boxes: &[BoxInImage]) -> Vec<Assignment> {
+        self.update_scored(boxes, None)
+    }
+
+    /// As [`update`](Self::update), with detector scores for the two-round association. A
+    /// low-score detection that continues no track is reported as [`Assignment::Unmatched`].
+    pub fn update_scored(&mut self, boxes: &[BoxInImage], scores: Option<&[f32]>) -> Vec<Assignment> {
         let mut assigned: Vec<Option<Assignment>> = vec![None; boxes.len()];
         let mut track_taken = vec![false; self.tracks.len()];
+        let high: Vec<bool> = (0..boxes.len()).map(|d| scores.and_then(|s| s.get(d)).is_none_or(|&s| s >= self.config.high_score)).collect();
 
-        for confirmed_stage in [true, false] {
+        for (high_round, confirmed_stage) in [(true, true), (true, false), (false, true), (false, false)] {
             let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
             for (t, track) in self.tracks.iter().enumerate() {
                 if track_taken[t] || (track.hits >= self.config.min_hits) != confirmed_stage {
                     continue;
                 }
                 for (d, b) in boxes.iter().enumerate() {
-                    if assigned[d].is_none() {
+                    if assigned[d].is_none() && high[d] == high_round {
                         let overlap = iou(&track.last_box, b);
                         if overlap >= self.config.match_iou {
                             pairs.push((overlap, t, d));
@@ -131,6 +146,10 @@ impl Tracker {
         // Unmatched detections: duplicates of a matched one, or new people.
         for d in 0..boxes.len() {
             if assigned[d].is_some() {
+                continue;
+            }
+            if !high[d] {
+                assigned[d] = Some(Assignment::Unmatched);
                 continue;
             }
             let duplicate = (0..boxes.len()).any(|o| {
@@ -178,6 +197,20 @@ mod tests {
             assert_eq!(tr.update(&[shifted(b, -5.0)]), vec![Assignment::Track(2)]);
         }
         assert_eq!(tr.update(&[shifted(a, 10.0)]), vec![Assignment::Track(1)]);
+    }
+
+    #[test]
+    fn low_score_detections_continue_tracks_but_start_none() {
+        let mut tr = Tracker::new(TrackerConfig::default());
+        let a = [100.0, 100.0, 200.0, 400.0];
+        let far = [400.0, 100.0, 500.0, 400.0];
+        assert_eq!(tr.update_scored(&[a], Some(&[0.9])), vec![Assignment::Track(1)]);
+        // Blurred frame: A's detection scores 0.3 and still continues track 1; a low-score box
+        // elsewhere starts nothing.
+        assert_eq!(tr.update_scored(&[shifted(a, 4.0), far], Some(&[0.3, 0.2])), vec![Assignment::Track(1), Assignment::Unmatched]);
+        // A confident detection wins the track over a low one overlapping it as well.
+        let near = shifted(a, 6.0);
+        assert_eq!(tr.update_scored(&[shifted(a, 5.0), near], Some(&[0.2, 0.8])), vec![Assignment::Unmatched, Assignment::Track(1)]);
     }
 
     #[test]

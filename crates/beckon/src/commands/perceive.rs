@@ -143,7 +143,8 @@ pub fn extract(args: ExtractArgs) -> Result<()> {
         let persons = p.perceive(&f.image).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
         let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
         let boxes: Vec<[f32; 4]> = obs.iter().map(|o| o.box_in_image).collect();
-        for (o, a) in obs.iter_mut().zip(tracker.update(&boxes)) {
+        let scores: Vec<f32> = obs.iter().map(|o| o.score.unwrap_or(1.0)).collect();
+        for (o, a) in obs.iter_mut().zip(tracker.update_scored(&boxes, Some(&scores))) {
             o.track = a.track();
         }
         let time_s = (args.fps.is_some() || source.fps().is_some()).then_some(f.time_s);
