@@ -84,6 +84,8 @@ pub struct SplitOutcome {
     pub rvae_final: Option<RvaeEpoch>,
     /// Sessions whose windows the RVAE was fitted on (the training side only).
     pub rvae_sessions: Vec<String>,
+    /// Seconds spent training the RVAE, when on.
+    pub rvae_seconds: Option<f64>,
     /// Frame-level metrics.
     pub frame: LevelMetrics,
     /// Window-level metrics.
@@ -186,7 +188,7 @@ pub fn run_split(
     let st = Standardiser::fit(inner.iter().flat_map(|s| &s.features))?;
     let train_w = windows(&inner, cfg.train_stride);
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);
-    let (mut rebalance_info, mut rvae_final, mut rvae_sessions) = (None, None, Vec::new());
+    let (mut rebalance_info, mut rvae_final, mut rvae_sessions, mut rvae_seconds) = (None, None, Vec::new(), None);
     if let Some(aug) = &cfg.augment {
         // Fitted on this split's training windows only: the test side never reaches it.
         let full = batch(&inner, &train_w, &st, FeatureSet::Multimodal);
@@ -195,6 +197,7 @@ pub fn run_split(
         train_b = augmented;
         rebalance_info = Some(info);
         rvae_final = history.last().cloned();
+        rvae_seconds = Some(history.iter().map(|e| e.seconds).sum());
         rvae_sessions = inner.iter().map(|s| s.session.clone()).collect();
         rvae_sessions.dedup();
     }
@@ -241,6 +244,7 @@ pub fn run_split(
         rebalance: rebalance_info,
         rvae_final,
         rvae_sessions,
+        rvae_seconds,
         frame: level_metrics(&fs, &ft, threshold),
         window: level_metrics(&ws, &wt, threshold),
         train_windows: train_b.len(),
