@@ -79,8 +79,9 @@ pub(crate) fn write_container(path: &Path, magic: &[u8], header: &impl Serialize
     .map_err(|e| fail(e.to_string()))
 }
 
-/// Reads a container written by [`write_container`]: the parsed header and the weights record.
-pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic: &[u8], what: &str) -> Result<(H, ModuleRecord), ModelError> {
+/// Reads a container written by [`write_container`]: the parsed header and the weight bytes
+/// (parse them with [`weights_record`] once the header has been checked).
+pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic: &[u8], what: &str) -> Result<(H, Vec<u8>), ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
     let rest = bytes.strip_prefix(magic).ok_or_else(|| fail(format!("not a {what} (bad magic)")))?;
@@ -99,8 +100,12 @@ pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic:
         return Err(fail("truncated header".into()));
     }
     let header: H = serde_json::from_slice(&body[..json_len]).map_err(|e| fail(format!("header: {e}")))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(body[json_len..].to_vec())).map_err(|e| fail(format!("weights: {e:?}")))?;
-    Ok((header, record))
+    Ok((header, body[json_len..].to_vec()))
+}
+
+/// burn's record from the weight bytes of a container.
+pub(crate) fn weights_record(path: &Path, weights: Vec<u8>) -> Result<ModuleRecord, ModelError> {
+    ModuleRecord::from_bytes(Bytes::from_bytes_vec(weights)).map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights: {e:?}")))
 }
 
 /// Writes `model` with `header` to `path`, atomically.
@@ -111,7 +116,7 @@ pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Re
 /// Reads a checkpoint and rebuilds its model on the CPU.
 pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
-    let (header, record): (CheckpointHeader, _) = read_container(path, MAGIC, "Beckon checkpoint")?;
+    let (header, weights): (CheckpointHeader, _) = read_container(path, MAGIC, "Beckon checkpoint")?;
     if header.feature_layout != FEATURE_LAYOUT || header.frame_dims != FRAME_DIMS || header.window_len != WINDOW_LEN {
         return Err(fail(format!("feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`", header.feature_layout, header.frame_dims, header.window_len)));
     }
@@ -119,6 +124,7 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
         return Err(fail(format!("model reads {} values per frame but feature set `{}` has {}", header.model.d_input, header.features.name(), header.features.dims())));
     }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
+    let record = weights_record(path, weights)?;
     let model = header.model.init(&Device::flex()).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?;
     Ok(Checkpoint { header, model })
 }

@@ -10,7 +10,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{read_container, write_container};
+use crate::checkpoint::{read_container, weights_record, write_container};
 use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
 use crate::train::SplitMix64;
 use crate::ModelError;
@@ -240,10 +240,11 @@ pub fn save_rvae(path: &Path, header: &RvaeHeader, model: &Rvae) -> Result<(), M
 
 /// Loads an RVAE.
 pub fn load_rvae(path: &Path) -> Result<(RvaeHeader, Rvae), ModelError> {
-    let (header, record): (RvaeHeader, _) = read_container(path, RVAE_MAGIC, "Beckon RVAE")?;
+    let (header, weights): (RvaeHeader, _) = read_container(path, RVAE_MAGIC, "Beckon RVAE")?;
     if header.feature_layout != crate::checkpoint::FEATURE_LAYOUT {
         return Err(ModelError::Checkpoint(path.display().to_string(), format!("feature layout `{}` differs from this build's", header.feature_layout)));
     }
+    let record = weights_record(path, weights)?;
     let model = header
         .model
         .init(&Device::flex())

@@ -84,8 +84,11 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
 
     // Another feature layout, a truncated file, a foreign file: errors, never a guess.
     let bytes = std::fs::read(&path).unwrap();
-    let text = String::from_utf8_lossy(&bytes).replace("beckon-frame-v1", "beckon-frame-v9");
-    std::fs::write(dir.join("layout.bkn"), text.as_bytes()).unwrap();
+    // Same length, so only the header's layout string changes.
+    let mut other = bytes.clone();
+    let at = other.windows(15).position(|w| w == b"beckon-frame-v1").unwrap();
+    other[at + 14] = b'9';
+    std::fs::write(dir.join("layout.bkn"), &other).unwrap();
     let e = checkpoint::load(&dir.join("layout.bkn")).unwrap_err().to_string();
     assert!(e.contains("feature layout"), "{e}");
     std::fs::write(dir.join("cut.bkn"), &bytes[..bytes.len() / 2]).unwrap();
