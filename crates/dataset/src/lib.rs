@@ -17,6 +17,17 @@ pub use error::DatasetError;
 pub use model::{Frame, Observation, Session, SessionMeta, Track, EMOTIONS, EMOTION_NAMES, KEYPOINTS, KEYPOINT_NAMES};
 pub use stats::DatasetStats;
 
+/// Gives one frame's observations their track ids: every source (the release, extracted video,
+/// the live camera) links people through this one call. Detector scores, when present, drive
+/// the tracker's two-round association.
+pub fn assign_tracks(tracker: &mut beckon_tracking::Tracker, observations: &mut [Observation]) {
+    let boxes: Vec<[f32; 4]> = observations.iter().map(|o| o.box_in_image).collect();
+    let scores: Option<Vec<f32>> = observations.iter().map(|o| o.score).collect();
+    for (o, a) in observations.iter_mut().zip(tracker.update_scored(&boxes, scores.as_deref())) {
+        o.track = a.track();
+    }
+}
+
 /// Which format a dataset folder holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DatasetFormat {

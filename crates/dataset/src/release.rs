@@ -67,10 +67,7 @@ pub fn read_release_session(path: &Path, tracker: TrackerConfig) -> Result<Sessi
             .enumerate()
             .map(|(p, person)| parse_person(path, f, p, person))
             .collect::<Result<Vec<_>, _>>()?;
-        let boxes: Vec<[f32; 4]> = persons.iter().map(|o| o.box_in_image).collect();
-        for (obs, a) in persons.iter_mut().zip(tracker.update(&boxes)) {
-            obs.track = a.track();
-        }
+        crate::assign_tracks(&mut tracker, &mut persons);
         frames.push(Frame { frame: f as u32, time_s: None, persons });
     }
 

@@ -142,11 +142,7 @@ pub fn extract(args: ExtractArgs) -> Result<()> {
         size.get_or_insert([f.image.width(), f.image.height()]);
         let persons = p.perceive(&f.image).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
         let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
-        let boxes: Vec<[f32; 4]> = obs.iter().map(|o| o.box_in_image).collect();
-        let scores: Vec<f32> = obs.iter().map(|o| o.score.unwrap_or(1.0)).collect();
-        for (o, a) in obs.iter_mut().zip(tracker.update_scored(&boxes, Some(&scores))) {
-            o.track = a.track();
-        }
+        beckon_dataset::assign_tracks(&mut tracker, &mut obs);
         let time_s = (args.fps.is_some() || source.fps().is_some()).then_some(f.time_s);
         frames.push(Frame { frame: frames.len() as u32, time_s, persons: obs });
         pb.set_position(frames.len() as u64);

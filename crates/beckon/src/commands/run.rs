@@ -125,12 +125,8 @@ pub fn run(args: RunArgs) -> Result<()> {
             }
             let persons = perceiver.perceive(&f.image).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
             let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
-            let boxes: Vec<[f32; 4]> = obs.iter().map(|o| o.box_in_image).collect();
-            let scores: Vec<f32> = obs.iter().map(|o| o.score.unwrap_or(1.0)).collect();
-            for (o, a) in obs.iter_mut().zip(tracker.update_scored(&boxes, Some(&scores))) {
-                o.track = a.track();
-                people.extend(a.track());
-            }
+            beckon_dataset::assign_tracks(&mut tracker, &mut obs);
+            people.extend(obs.iter().filter_map(|o| o.track));
             let (evs, states) = runtime.step(f.index as u64, f.time_s, &obs);
             for e in &evs {
                 engagements += usize::from(e.event == "engage");
