@@ -110,7 +110,13 @@ fn bad_input_is_one_line_a_failure_and_nothing_written() {
 
 #[test]
 fn every_subcommand_has_help() {
-    for args in [&["--help"][..], &["data", "--help"], &["data", "stats", "--help"], &["data", "export", "--help"], &["data", "convert", "--help"]] {
+    let all: &[&[&str]] = &[
+        &["--help"], &["data", "--help"], &["data", "stats", "--help"], &["data", "export", "--help"], &["data", "convert", "--help"],
+        &["train", "--help"], &["eval", "--help"], &["eval", "cross-subject", "--help"], &["eval", "cross-scene", "--help"],
+        &["rvae", "--help"], &["rvae", "train", "--help"], &["rvae", "sample", "--help"], &["rvae", "realism", "--help"],
+        &["perceive", "--help"], &["extract", "--help"], &["run", "--help"], &["bench", "--help"], &["bench", "stream", "--help"],
+    ];
+    for args in all {
         let out = beckon(args);
         assert!(out.status.success());
         assert!(String::from_utf8_lossy(&out.stdout).contains("Usage: beckon"));
