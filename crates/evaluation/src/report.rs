@@ -146,7 +146,13 @@ pub fn markdown(r: &Report) -> String {
         let _ = writeln!(md, "| configuration | frame AUROC | frame F1 | window AUROC | window F1 |");
         let _ = writeln!(md, "|---|---|---|---|---|");
         for (k, c, a) in pairs {
-            let d = |x: &Summary, y: &Summary| format!("{:.3} -> {:.3} ({:+.3})", x.mean, y.mean, y.mean - x.mean);
+            let d = |x: &Summary, y: &Summary| {
+                if x.mean.is_nan() || y.mean.is_nan() {
+                    "n/a".to_owned()
+                } else {
+                    format!("{:.3} -> {:.3} ({:+.3})", x.mean, y.mean, y.mean - x.mean)
+                }
+            };
             let _ = writeln!(
                 md,
                 "| {k} | {} | {} | {} | {} |",
