@@ -28,6 +28,9 @@ enum Command {
     /// Exit codes: 0 when the source ends normally, 1 on an error (bad source, model or frame;
     /// events written so far are flushed and kept), 2 on a wrong command line.
     Run(commands::run::RunArgs),
+    /// The live pipeline on the sample video with the default model: events, per-frame
+    /// records and a summary in results/demo/.
+    Demo(commands::demo::DemoArgs),
     /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
     Train(commands::train::TrainArgs),
     /// Run the paper's evaluation protocols and write reports and plots.
@@ -47,6 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(cmd) => commands::data::run(cmd),
         Command::Train(args) => commands::train::run(args),
         Command::Run(args) => commands::run::run(args),
+        Command::Demo(args) => commands::demo::demo(args),
         Command::Perceive(args) => commands::perceive::perceive(args),
         Command::Extract(args) => commands::perceive::extract(args),
         Command::Eval(cmd) => commands::eval::run(cmd),

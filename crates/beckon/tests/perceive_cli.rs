@@ -154,3 +154,21 @@ fn run_streams_a_video_into_events_and_frame_records() {
     assert!(!gone.exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn demo_runs_the_default_model_on_the_sample_video() {
+    let Some(shared) = shared() else { return };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let out = std::env::temp_dir().join(format!("beckon-demo-{}", std::process::id()));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        .args(["demo", "--max-frames", "25", "--out", out.to_str().unwrap(), "--models", shared.join("models/reference").to_str().unwrap()])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames_read"], 25);
+    assert_eq!(std::fs::read_to_string(out.join("frames.jsonl")).unwrap().lines().count(), 25);
+    assert!(out.join("events.jsonl").is_file());
+    std::fs::remove_dir_all(out).unwrap();
+}

@@ -40,6 +40,9 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// Also write the run's summary (frames, dropped, fps, people, engagements) as JSON here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
     #[command(flatten)]
     pub perception: PerceptionArgs,
 }
@@ -160,5 +163,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         seconds,
     };
     eprintln!("{}", serde_json::to_string(&summary)?);
+    if let Some(p) = &args.summary {
+        beckon_dataset::io::write_atomic(p, |w| {
+            serde_json::to_writer_pretty(&mut *w, &summary)?;
+            writeln!(w)
+        })?;
+    }
     outcome
 }
