@@ -64,6 +64,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             for _ in 0..100 {
                 streamer.push(&frame());
             }
+            let frames = frames.max(1);
             let mut us: Vec<f64> = Vec::with_capacity(frames);
             for _ in 0..frames {
                 let f = frame();
