@@ -13,6 +13,20 @@ use super::model_args::ArchArg;
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
+    /// Per-stage perception latency on one image: letterbox + YOLO-pose + decode, then face box
+    /// + emotion, and the whole step (ONNX Runtime, the given threads).
+    Perceive {
+        /// A PNG or JPEG image.
+        image: std::path::PathBuf,
+        /// Timed repetitions (after 5 warm-up runs).
+        #[arg(long, default_value_t = 50)]
+        runs: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        perception: super::perceive::PerceptionArgs,
+    },
     /// Per-frame latency of streaming inference for one track (random weights and inputs:
     /// the cost does not depend on their values).
     Stream {
@@ -45,8 +59,45 @@ struct StreamReport {
     machine: serde_json::Value,
 }
 
+fn quantiles(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    (q(0.5), q(0.99))
+}
+
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
+        BenchCommand::Perceive { image, runs, json, perception } => {
+            let img = image::open(&image).map_err(|e| anyhow::anyhow!("{}: not a readable image ({e})", image.display()))?.to_rgb8();
+            let mut p = perception.perceiver()?;
+            for _ in 0..5 {
+                p.perceive(&img)?;
+            }
+            let runs = runs.max(1);
+            let (mut pose_ms, mut total_ms) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
+            for _ in 0..runs {
+                let t = Instant::now();
+                std::hint::black_box(p.detect(&img)?);
+                pose_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                let t = Instant::now();
+                std::hint::black_box(p.perceive(&img)?);
+                total_ms.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            let face_emotion_ms: Vec<f64> = total_ms.iter().zip(&pose_ms).map(|(t, p)| (t - p).max(0.0)).collect();
+            let (pm, p99) = quantiles(pose_ms);
+            let (em, e99) = quantiles(face_emotion_ms);
+            let (tm, t99) = quantiles(total_ms);
+            let size = p.config().size.pixels();
+            let report = serde_json::json!({"image": image.display().to_string(), "size": size, "threads": perception.threads, "runs": runs,
+                "stages_ms": {"pose": {"median": pm, "p99": p99}, "face_emotion": {"median": em, "p99": e99}, "total": {"median": tm, "p99": t99}},
+                "machine": beckon_evaluation::report::machine(perception.threads)});
+            if json {
+                println!("{report}");
+            } else {
+                println!("perception at {size}: letterbox+pose+decode {pm:.1} ms (p99 {p99:.1}), face+emotion {em:.1} ms, whole step {tm:.1} ms (p99 {t99:.1}), {} thread(s), {runs} runs", perception.threads);
+            }
+            Ok(())
+        }
         BenchCommand::Stream { arch, model, frames, threads, json } => {
             beckon_models::set_threads(threads);
             let ckpt = match model {
