@@ -77,7 +77,37 @@ pub enum RvaeCommand {
         /// Print JSON only.
         #[arg(long)]
         json: bool,
+        /// Diagnostic: blank these parts of every window (real and synthetic) before the
+        /// discriminator sees them, to find what gives synthetic windows away.
+        #[arg(long, value_delimiter = ',')]
+        blank: Vec<BlankArg>,
     },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BlankArg {
+    /// The 7 emotion values.
+    Emotion,
+    /// The 17 keypoint confidences.
+    Confidence,
+    /// The 34 keypoint coordinates.
+    Coordinates,
+}
+
+/// Zeroes the chosen parts of `[n * 15 * 59]` windows.
+fn blank(windows: &mut [f32], parts: &[BlankArg]) {
+    for f in windows.chunks_exact_mut(RVAE_FRAME) {
+        for part in parts {
+            match part {
+                BlankArg::Emotion => f[51..58].iter_mut().for_each(|v| *v = 0.0),
+                BlankArg::Confidence => (0..17).for_each(|k| f[3 * k + 2] = 0.0),
+                BlankArg::Coordinates => (0..17).for_each(|k| {
+                    f[3 * k] = 0.0;
+                    f[3 * k + 1] = 0.0;
+                }),
+            }
+        }
+    }
 }
 
 pub fn run(cmd: RvaeCommand) -> Result<()> {
@@ -131,13 +161,15 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json } => {
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
-            let real = rvae_windows(&batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal))?;
+            let mut real = rvae_windows(&batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal))?;
             let n_real = real.len() / (WINDOW_LEN * RVAE_FRAME);
-            let synth = sample_windows(&rvae, n_real, seed);
+            let mut synth = sample_windows(&rvae, n_real, seed);
+            blank(&mut real, &parts);
+            blank(&mut synth, &parts);
             let r = realism::realism(&real, &synth, epochs, seed)?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             // t-SNE of flattened windows, an equal random subset of each.
@@ -154,7 +186,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
             plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
             let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
                 "machine": beckon_evaluation::report::machine(1)});
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &report)?;
