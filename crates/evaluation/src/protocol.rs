@@ -136,7 +136,7 @@ fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence
 }
 
 /// Per-frame probabilities `[windows * 15]` for stride-1 windows over `seqs`.
-fn scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet) -> (Vec<beckon_features::WindowRef>, Vec<f32>) {
+pub fn scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet) -> (Vec<beckon_features::WindowRef>, Vec<f32>) {
     let w = windows(seqs, 1);
     let b = batch(seqs, &w, st, set);
     (w, predict(model, &b))
@@ -156,8 +156,18 @@ pub fn tune_threshold(frame_scores: &[(f32, bool)]) -> f32 {
     best.1
 }
 
-fn last_frame_scores(seqs: &[TrackSequence], w: &[beckon_features::WindowRef], p: &[f32]) -> Vec<(f32, bool)> {
+/// Each window's last-frame probability with that frame's label: the frame-level scores.
+pub fn last_frame_scores(seqs: &[TrackSequence], w: &[beckon_features::WindowRef], p: &[f32]) -> Vec<(f32, bool)> {
     w.iter().enumerate().map(|(i, w)| (p[i * WINDOW_LEN + WINDOW_LEN - 1], seqs[w.sequence].labels[w.start + WINDOW_LEN - 1])).collect()
+}
+
+/// About `share` of the sessions of `sequences`, held out for validation: one fold of a
+/// stratified group k-fold with k = round(1 / share).
+pub fn validation_sessions(sequences: &[TrackSequence], share: f64, seed: u64) -> Vec<String> {
+    let counts = session_counts(sequences);
+    let k = (1.0 / share).round().max(2.0) as usize;
+    let folds = stratified_group_k_fold(&counts.iter().map(|c| c.1).collect::<Vec<_>>(), k, seed ^ 0xA11D);
+    counts.iter().zip(&folds).filter(|(_, &f)| f == 0).map(|(c, _)| c.0.clone()).collect()
 }
 
 /// Trains on `train_sessions`, tests on `test_sessions`.
@@ -172,14 +182,7 @@ pub fn run_split(
         return Err(EvalError::Leak(s.clone()));
     }
     let train_all = subset(sequences, train_sessions);
-    let validation_sessions: Vec<String> = if cfg.needs_validation() {
-        let counts = session_counts(&train_all);
-        let k = (1.0 / cfg.validation_share).round().max(2.0) as usize;
-        let folds = stratified_group_k_fold(&counts.iter().map(|c| c.1).collect::<Vec<_>>(), k, cfg.train.seed ^ 0xA11D);
-        counts.iter().zip(&folds).filter(|(_, &f)| f == 0).map(|(c, _)| c.0.clone()).collect()
-    } else {
-        Vec::new()
-    };
+    let validation_sessions = if cfg.needs_validation() { validation_sessions(&train_all, cfg.validation_share, cfg.train.seed) } else { Vec::new() };
     let inner: Vec<TrackSequence> = train_all.iter().filter(|s| !validation_sessions.contains(&s.session)).cloned().collect();
     let valid = subset(&train_all, &validation_sessions);
     let test = subset(sequences, test_sessions);

@@ -50,17 +50,23 @@ pub const YOLO_640: &str = "yolo11n-pose-640.onnx";
 /// The emotion model.
 pub const EMOTION_MODEL: &str = "fer-emotion-mini-xception.onnx";
 
+/// Beckon's cache folder, where `scripts/setup.sh` and `beckon demo` put what they fetch:
+/// `$XDG_CACHE_HOME/beckon` (`~/.cache/beckon` by default).
+pub fn cache_dir() -> PathBuf {
+    std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .unwrap_or_else(|| PathBuf::from(".cache"))
+        .join("beckon")
+}
+
 /// Where `scripts/setup.sh` puts the ONNX Runtime library: `$BECKON_ORT_LIB`, else
-/// `$XDG_CACHE_HOME/beckon/onnxruntime-1.32.0/libonnxruntime.so.1.32.0` (`~/.cache` by default).
+/// `onnxruntime-1.32.0/libonnxruntime.so.1.32.0` in [`cache_dir`].
 pub fn default_ort_library() -> PathBuf {
     if let Some(p) = std::env::var_os("BECKON_ORT_LIB") {
         return PathBuf::from(p);
     }
-    let cache = std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(|| PathBuf::from(".cache"));
-    cache.join("beckon/onnxruntime-1.32.0/libonnxruntime.so.1.32.0")
+    cache_dir().join("onnxruntime-1.32.0/libonnxruntime.so.1.32.0")
 }
 
 static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();

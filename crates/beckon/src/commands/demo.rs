@@ -6,6 +6,8 @@ use std::process::Command;
 use anyhow::{Context, Result};
 use clap::Args;
 
+use beckon_perception::cache_dir;
+
 use super::perceive::{PerceptionArgs, SizeArg};
 use super::run::{run, RunArgs};
 
@@ -27,14 +29,6 @@ pub struct DemoArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
-}
-
-fn cache_dir() -> PathBuf {
-    std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(|| PathBuf::from(".cache"))
-        .join("beckon")
 }
 
 /// The sample video: the shared copy, or Debian's opencv-doc package unpacked into the cache.

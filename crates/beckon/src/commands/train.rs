@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use beckon_evaluation::protocol::session_counts;
+use beckon_evaluation::protocol::{last_frame_scores, scores, session_counts, tune_threshold, validation_sessions};
 use beckon_features::{batch, track_sequences, windows, Standardiser};
 use beckon_models::checkpoint::{self, CheckpointHeader};
 use clap::Args;
@@ -31,14 +31,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let seqs = track_sequences(&sessions).with_context(|| format!("{}: training needs labelled data", args.data.display()))?;
 
     // Optional validation sessions, for early stopping and threshold tuning.
-    let counts = session_counts(&seqs);
-    let validation: Vec<String> = if args.model.validation_share > 0.0 {
-        let k = (1.0 / args.model.validation_share).round().max(2.0) as usize;
-        let folds = beckon_evaluation::folds::stratified_group_k_fold(&counts.iter().map(|c| c.1).collect::<Vec<_>>(), k, args.model.seed ^ 0xA11D);
-        counts.iter().zip(&folds).filter(|(_, &f)| f == 0).map(|(c, _)| c.0.clone()).collect()
-    } else {
-        Vec::new()
-    };
+    let sessions_total = session_counts(&seqs).len();
+    let validation = if args.model.validation_share > 0.0 { validation_sessions(&seqs, args.model.validation_share, args.model.seed) } else { Vec::new() };
     let (valid, train): (Vec<_>, Vec<_>) = seqs.into_iter().partition(|s| validation.contains(&s.session));
     let st = Standardiser::fit(train.iter().flat_map(|s| &s.features))?;
     let train_b = batch(&train, &windows(&train, cfg.train_stride), &st, cfg.features);
@@ -52,17 +46,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
     pb.finish_and_clear();
 
     let threshold = if cfg.tune_threshold {
-        let w = windows(&valid, 1);
-        let p = beckon_models::predict(&trained.model, &batch(&valid, &w, &st, cfg.features));
-        let scores: Vec<(f32, bool)> = w.iter().enumerate().map(|(i, r)| (p[i * 15 + 14], valid[r.sequence].labels[r.start + 14])).collect();
-        beckon_evaluation::protocol::tune_threshold(&scores)
+        let (w, p) = scores(&trained.model, &valid, &st, cfg.features);
+        tune_threshold(&last_frame_scores(&valid, &w, &p))
     } else {
         cfg.tau
     };
     let last = trained.history.last().cloned();
     let training = serde_json::json!({
         "data": args.data.display().to_string(),
-        "sessions": counts.len() - validation.len(),
+        "sessions": sessions_total - validation.len(),
         "validation_sessions": validation,
         "train_windows": train_b.len(),
         "train_stride": cfg.train_stride,
