@@ -1,5 +1,5 @@
 //! Data-only readers for the file formats Beckon meets: zip archives, numpy `.npy`/`.npz`, and
-//! Python pickles (as numpy object arrays and, later, PyTorch checkpoints use them).
+//! Python pickles (as numpy object arrays and PyTorch checkpoints use them).
 //!
 //! Nothing here imports, calls or evaluates what a file names: a pickle global outside a short
 //! table of numpy/plain-data constructors is an error. Every reader takes bytes and returns
@@ -8,9 +8,11 @@
 pub mod array;
 pub mod npy;
 pub mod pickle;
+pub mod torch;
 pub mod zip;
 
 pub use array::{ArrayData, ArrayError, Dtype, DtypeKind, NdArray};
 pub use npy::{read_npy, read_npz, NpyError};
-pub use pickle::{unpickle, PickleError, PickleErrorKind, Value};
+pub use pickle::{unpickle, unpickle_torch, PickleError, PickleErrorKind, TorchDtype, TorchTensor, Value};
+pub use torch::{read_torch, TorchCheckpoint, TorchError};
 pub use zip::{ZipArchive, ZipEntry, ZipError};

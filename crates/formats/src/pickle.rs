@@ -39,6 +39,83 @@ pub enum Value {
     Array(NdArray),
     /// A numpy dtype on its own (rare outside arrays).
     Dtype(Dtype),
+    /// An instance of a class (torch/Ultralytics modules in a checkpoint), as its name and the
+    /// state `BUILD` gave it; nothing of the class is run. Only read by [`unpickle_torch`].
+    Object {
+        /// `module.Class`.
+        class: String,
+        /// The `__dict__` the pickle set (`None` when it set none).
+        state: Box<Value>,
+    },
+    /// A PyTorch tensor: a view into a storage held outside the pickle. Only read by [`unpickle_torch`].
+    Tensor(TorchTensor),
+    /// A class or function named as a value (e.g. a method stored as an attribute), kept as its name.
+    Name(String),
+}
+
+/// The element type of a PyTorch storage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TorchDtype {
+    /// `torch.HalfStorage`.
+    F16,
+    /// `torch.BFloat16Storage`.
+    BF16,
+    /// `torch.FloatStorage`.
+    F32,
+    /// `torch.DoubleStorage`.
+    F64,
+    /// `torch.LongStorage`.
+    I64,
+    /// `torch.IntStorage`.
+    I32,
+    /// `torch.ByteStorage`.
+    U8,
+    /// `torch.BoolStorage`.
+    Bool,
+}
+
+impl TorchDtype {
+    fn from_storage_class(name: &str) -> Option<Self> {
+        Some(match name {
+            "HalfStorage" => Self::F16,
+            "BFloat16Storage" => Self::BF16,
+            "FloatStorage" => Self::F32,
+            "DoubleStorage" => Self::F64,
+            "LongStorage" => Self::I64,
+            "IntStorage" => Self::I32,
+            "ByteStorage" => Self::U8,
+            "BoolStorage" => Self::Bool,
+            _ => return None,
+        })
+    }
+
+    /// Bytes per element.
+    pub fn item_size(self) -> usize {
+        match self {
+            Self::F16 | Self::BF16 => 2,
+            Self::F32 | Self::I32 => 4,
+            Self::F64 | Self::I64 => 8,
+            Self::U8 | Self::Bool => 1,
+        }
+    }
+}
+
+/// A tensor as `torch._utils._rebuild_tensor_v2` describes it: a strided view of a storage
+/// whose bytes live in the checkpoint's `data/<storage_key>` member.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TorchTensor {
+    /// The storage's key (its file name under `data/`).
+    pub storage_key: String,
+    /// Element type of the storage.
+    pub dtype: TorchDtype,
+    /// Elements in the storage.
+    pub storage_len: usize,
+    /// First element of the view, in elements.
+    pub offset: usize,
+    /// Shape of the view.
+    pub shape: Vec<usize>,
+    /// Strides of the view, in elements.
+    pub stride: Vec<usize>,
 }
 
 impl Value {
@@ -57,13 +134,34 @@ impl Value {
             Value::Set(_) => "set",
             Value::Array(_) => "ndarray",
             Value::Dtype(_) => "dtype",
+            Value::Object { .. } => "object",
+            Value::Tensor(_) => "tensor",
+            Value::Name(_) => "name",
         }
     }
 
-    /// Looks up a string key in a dict.
+    /// Looks up a string key in a dict, or in an object's state dict.
     pub fn get(&self, key: &str) -> Option<&Value> {
         match self {
             Value::Dict(items) => items.iter().find(|(k, _)| matches!(k, Value::Str(s) if s == key)).map(|(_, v)| v),
+            Value::Object { state, .. } => state.get(key),
+            _ => None,
+        }
+    }
+
+    /// The text of a `str`.
+    pub fn as_str(&self) -> Option<&str> {
+        match self {
+            Value::Str(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// An integer (`int` or `bool`).
+    pub fn as_i64(&self) -> Option<i64> {
+        match *self {
+            Value::Int(i) => Some(i),
+            Value::Bool(b) => Some(i64::from(b)),
             _ => None,
         }
     }
@@ -133,7 +231,7 @@ pub enum PickleErrorKind {
 }
 
 /// The callables a pickle may name, each re-implemented here as pure data construction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 enum Global {
     /// `numpy.core.multiarray._reconstruct(cls, shape, dtype_code)`: an empty array to BUILD.
     NumpyReconstruct,
@@ -149,9 +247,41 @@ enum Global {
     CodecsEncode,
     /// `collections.OrderedDict()`: a dict.
     OrderedDict,
+    /// `torch._utils._rebuild_tensor_v2(storage, offset, size, stride, ...)` (torch mode only).
+    TorchRebuildTensor,
+    /// `torch._utils._rebuild_parameter(tensor, requires_grad, hooks)` (torch mode only).
+    TorchRebuildParameter,
+    /// `torch.HalfStorage` and the like: only ever named inside a persistent id.
+    TorchStorage(TorchDtype),
+    /// `torch.Size(tuple)`: a tuple.
+    TorchSize,
+    /// `builtins.set(list)`.
+    Set,
+    /// `builtins.getattr(class, name)`: only on a class, giving its attribute's name.
+    Getattr,
+    /// A torch or Ultralytics class: instances become [`Value::Object`] (torch mode only).
+    Class(String),
 }
 
 impl Global {
+    /// The extra table of [`unpickle_torch`]: tensors, storages, and the classes of torch and
+    /// Ultralytics modules, which are recorded by name and state, never imported.
+    fn lookup_torch(module: &str, name: &str) -> Option<Self> {
+        let builtins = matches!(module, "__builtin__" | "builtins");
+        Some(match (module, name) {
+            ("torch._utils", "_rebuild_tensor_v2") => Global::TorchRebuildTensor,
+            ("torch._utils", "_rebuild_parameter") => Global::TorchRebuildParameter,
+            ("torch", "Size") => Global::TorchSize,
+            ("torch", storage) => Global::TorchStorage(TorchDtype::from_storage_class(storage)?),
+            (_, "set") if builtins => Global::Set,
+            (_, "getattr") if builtins => Global::Getattr,
+            (m, n) if m.starts_with("torch.nn.modules.") || m.starts_with("ultralytics.nn.") => {
+                Global::Class(format!("{m}.{n}"))
+            }
+            _ => return Self::lookup(module, name),
+        })
+    }
+
     fn lookup(module: &str, name: &str) -> Option<Self> {
         // numpy >= 2 writes `numpy._core`; older numpy `numpy.core`.
         let numpy_core = matches!(module, "numpy.core.multiarray" | "numpy._core.multiarray");
@@ -188,6 +318,14 @@ enum Obj {
     Dtype(Dtype),
     /// An array made by `_reconstruct`, filled by `BUILD`.
     Array { built: Option<BuiltArray> },
+    /// An instance of an allowed class; `state` is set by `BUILD`.
+    Object { class: String, state: Option<Id> },
+    /// A storage named by a persistent id.
+    Storage { key: String, dtype: TorchDtype, len: usize },
+    /// A tensor over a storage.
+    Tensor(TorchTensor),
+    /// A class or attribute kept as its name.
+    Name(String),
 }
 
 #[derive(Debug, Clone)]
@@ -215,11 +353,25 @@ struct Machine<'a> {
     stack: Vec<Id>,
     marks: Vec<usize>,
     memo: std::collections::HashMap<u64, Id>,
+    torch: bool,
 }
 
 /// Reads one pickle from `data` (trailing bytes after `STOP` are ignored, as Python does).
 pub fn unpickle(data: &[u8]) -> Result<Value, PickleError> {
+    unpickle_with(data, false)
+}
+
+/// Reads the `data.pkl` of a PyTorch checkpoint: as [`unpickle`], plus tensors (persistent ids
+/// naming storages; read their bytes with [`crate::torch`]) and instances of `torch.nn.modules.*`
+/// and `ultralytics.nn.*` classes as [`Value::Object`]s. Still nothing is imported or run: any
+/// other global is refused.
+pub fn unpickle_torch(data: &[u8]) -> Result<Value, PickleError> {
+    unpickle_with(data, true)
+}
+
+fn unpickle_with(data: &[u8], torch: bool) -> Result<Value, PickleError> {
     let mut m = Machine {
+        torch,
         data,
         pos: 0,
         op_at: 0,
@@ -533,6 +685,12 @@ impl<'a> Machine<'a> {
                     let result = self.call(callable, args)?;
                     self.push(result);
                 }
+                b'Q' if self.torch => {
+                    // BINPERSID: torch's ('storage', StorageClass, key, location, numel).
+                    let pid = self.pop()?;
+                    let storage = self.storage(pid)?;
+                    self.push(storage);
+                }
                 b'b' => {
                     let state = self.pop()?;
                     let target = self.top()?;
@@ -572,8 +730,8 @@ impl<'a> Machine<'a> {
     }
 
     fn push_global(&mut self, module: &str, name: &str) -> Result<(), PickleError> {
-        let g = Global::lookup(module, name)
-            .ok_or_else(|| self.err(PickleErrorKind::ForbiddenGlobal(format!("{module}.{name}"))))?;
+        let g = if self.torch { Global::lookup_torch(module, name) } else { Global::lookup(module, name) };
+        let g = g.ok_or_else(|| self.err(PickleErrorKind::ForbiddenGlobal(format!("{module}.{name}"))))?;
         self.push(Obj::Global(g));
         Ok(())
     }
@@ -628,7 +786,7 @@ impl<'a> Machine<'a> {
 
     fn call(&mut self, callable: Id, args: Id) -> Result<Obj, PickleError> {
         let g = match &self.arena[callable] {
-            Obj::Global(g) => *g,
+            Obj::Global(g) => g.clone(),
             _ => return Err(self.malformed("REDUCE on something that is not an allowed global")),
         };
         let args = self.tuple_items(args, "REDUCE arguments")?;
@@ -689,7 +847,93 @@ impl<'a> Machine<'a> {
             }
             Global::OrderedDict => Ok(Obj::Dict(Vec::new())),
             Global::NumpyNdarray => Err(self.numpy("ndarray() called directly".into())),
+            Global::Class(class) => Ok(Obj::Object { class, state: None }),
+            Global::TorchSize => Ok(Obj::Tuple(match args.first() {
+                Some(&t) => self.tuple_items(t, "torch.Size argument")?,
+                None => Vec::new(),
+            })),
+            Global::Set => Ok(Obj::Set(match args.first().map(|&a| &self.arena[a]) {
+                Some(Obj::List(v) | Obj::Tuple(v) | Obj::Set(v)) => v.clone(),
+                None => Vec::new(),
+                Some(_) => return Err(self.malformed("set() of a non-sequence")),
+            })),
+            Global::Getattr => match args[..] {
+                [owner, name] => match (&self.arena[owner], &self.arena[name]) {
+                    (Obj::Global(Global::Class(class)), Obj::Str(attr)) => Ok(Obj::Name(format!("{class}.{attr}"))),
+                    _ => Err(self.malformed("getattr() is only read on an allowed class")),
+                },
+                _ => Err(self.malformed("getattr() takes (object, name)")),
+            },
+            Global::TorchStorage(_) => Err(self.malformed("a storage class called directly")),
+            Global::TorchRebuildParameter => match args.first().map(|&a| &self.arena[a]) {
+                Some(Obj::Tensor(t)) => Ok(Obj::Tensor(t.clone())),
+                _ => Err(self.malformed("_rebuild_parameter() of a non-tensor")),
+            },
+            Global::TorchRebuildTensor => self.rebuild_tensor(&args),
         }
+    }
+
+    fn int_of(&self, id: Id, what: &str) -> Result<usize, PickleError> {
+        match self.arena[id] {
+            Obj::Int(n) => usize::try_from(n).map_err(|_| self.malformed(&format!("{what} is negative"))),
+            _ => Err(self.malformed(&format!("{what} is not an int"))),
+        }
+    }
+
+    fn storage(&self, pid: Id) -> Result<Obj, PickleError> {
+        let items = self.tuple_items(pid, "persistent id")?;
+        let [kind, class, key, _location, len] = items[..] else {
+            return Err(self.malformed("persistent id is not ('storage', class, key, location, numel)"));
+        };
+        if self.str_of(kind)? != "storage" {
+            return Err(self.malformed("persistent id of something other than a storage"));
+        }
+        let dtype = match &self.arena[class] {
+            Obj::Global(Global::TorchStorage(d)) => *d,
+            _ => return Err(self.malformed("persistent id without a storage class")),
+        };
+        let key = self.str_of(key)?.to_owned();
+        let len = self.int_of(len, "storage size")?;
+        Ok(Obj::Storage { key, dtype, len })
+    }
+
+    fn rebuild_tensor(&self, args: &[Id]) -> Result<Obj, PickleError> {
+        let [storage, offset, shape, stride, ..] = args[..] else {
+            return Err(self.malformed("_rebuild_tensor_v2() takes (storage, offset, size, stride, ...)"));
+        };
+        let Obj::Storage { key, dtype, len } = &self.arena[storage] else {
+            return Err(self.malformed("_rebuild_tensor_v2() of a non-storage"));
+        };
+        let offset = self.int_of(offset, "tensor offset")?;
+        let ints = |id: Id, what: &str| -> Result<Vec<usize>, PickleError> {
+            self.tuple_items(id, what)?.iter().map(|&d| self.int_of(d, what)).collect()
+        };
+        let shape = ints(shape, "tensor size")?;
+        let stride = ints(stride, "tensor stride")?;
+        if shape.len() != stride.len() {
+            return Err(self.malformed("tensor size and stride differ in length"));
+        }
+        // The view must stay inside its storage (checked here so readers can index freely).
+        let mut last = offset;
+        for (&n, &s) in shape.iter().zip(&stride) {
+            if n == 0 {
+                last = offset;
+                break;
+            }
+            last = (n - 1).checked_mul(s).and_then(|d| last.checked_add(d)).ok_or_else(|| self.malformed("tensor view overflows"))?;
+        }
+        let empty = shape.contains(&0);
+        if !empty && last >= *len {
+            return Err(self.malformed("tensor view reaches past its storage"));
+        }
+        Ok(Obj::Tensor(TorchTensor {
+            storage_key: key.clone(),
+            dtype: *dtype,
+            storage_len: *len,
+            offset,
+            shape,
+            stride,
+        }))
     }
 
     fn build(&mut self, target: Id, state: Id) -> Result<(), PickleError> {
@@ -737,6 +981,10 @@ impl<'a> Machine<'a> {
                     _ => Err(self.malformed("BUILD on a dict with a non-dict state")),
                 }
             }
+            Obj::Object { class, .. } => {
+                self.arena[target] = Obj::Object { class, state: Some(state) };
+                Ok(())
+            }
             _ => Err(self.malformed("BUILD on an object that takes no state")),
         }
     }
@@ -773,7 +1021,18 @@ impl<'a> Machine<'a> {
                 Value::Dict(out)
             }
             Obj::Dtype(d) => Value::Dtype(*d),
+            Obj::Global(Global::Class(class)) => Value::Name(class.clone()),
             Obj::Global(_) => return Err(PickleErrorKind::Malformed("a bare global in the result".into())),
+            Obj::Name(n) => Value::Name(n.clone()),
+            Obj::Tensor(t) => Value::Tensor(t.clone()),
+            Obj::Storage { .. } => return Err(PickleErrorKind::Malformed("a bare storage in the result".into())),
+            Obj::Object { class, state } => Value::Object {
+                class: class.clone(),
+                state: Box::new(match state {
+                    Some(s) => self.materialise(*s, depth + 1, left, budget)?,
+                    None => Value::None,
+                }),
+            },
             Obj::Array { built: None } => return Err(PickleErrorKind::Numpy("array was never given its state".into())),
             Obj::Array { built: Some(a) } => {
                 let data = match &a.data {
