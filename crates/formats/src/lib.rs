@@ -6,12 +6,14 @@
 //! owned values or an error; none panics on any input (see `fuzz/`).
 
 pub mod array;
+pub mod hdf5;
 pub mod npy;
 pub mod pickle;
 pub mod torch;
 pub mod zip;
 
 pub use array::{ArrayData, ArrayError, Dtype, DtypeKind, NdArray};
+pub use hdf5::{AttrValue, Hdf5Error, Hdf5File};
 pub use npy::{read_npy, read_npz, NpyError};
 pub use pickle::{unpickle, unpickle_torch, PickleError, PickleErrorKind, TorchDtype, TorchTensor, Value};
 pub use torch::{read_torch, TorchCheckpoint, TorchError};
