@@ -9,6 +9,7 @@ pub mod array;
 pub mod hdf5;
 pub mod npy;
 pub mod pickle;
+pub mod tflite;
 pub mod torch;
 pub mod zip;
 
@@ -16,5 +17,6 @@ pub use array::{ArrayData, ArrayError, Dtype, DtypeKind, NdArray};
 pub use hdf5::{AttrValue, Hdf5Error, Hdf5File};
 pub use npy::{read_npy, read_npz, NpyError};
 pub use pickle::{unpickle, unpickle_torch, PickleError, PickleErrorKind, TorchDtype, TorchTensor, Value};
+pub use tflite::{read_tflite, Table as TfliteTable, TfliteError, TfliteModel, TfliteOp, TfliteTensor, TfliteType};
 pub use torch::{read_torch, TorchCheckpoint, TorchError};
 pub use zip::{ZipArchive, ZipEntry, ZipError};

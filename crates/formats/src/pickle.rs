@@ -1141,4 +1141,34 @@ mod tests {
         assert_eq!(a.dtype.descr(), "<f4");
         assert_eq!(a.to_f32_vec().unwrap(), vec![1.5, -3.0]);
     }
+
+    #[test]
+    fn torch_tensors_and_module_objects_are_read_as_data() {
+        // obj = Conv2d.__new__(Conv2d); obj.__dict__ = {'w': _rebuild_tensor_v2(
+        //   persistent_load(('storage', HalfStorage, '0', 'cpu', 6)), 0, (2, 3), (3, 1), False, OrderedDict())}
+        let mut p = b"\x80\x02ctorch.nn.modules.conv\nConv2d\n)\x81}(X\x01\x00\x00\x00w".to_vec();
+        p.extend_from_slice(b"ctorch._utils\n_rebuild_tensor_v2\n((X\x07\x00\x00\x00storagectorch\nHalfStorage\n");
+        p.extend_from_slice(b"X\x01\x00\x00\x000X\x03\x00\x00\x00cpuK\x06tQK\x00K\x02K\x03\x86K\x03K\x01\x86\x89ccollections\nOrderedDict\n)RtR");
+        p.extend_from_slice(b"ub.");
+        let v = unpickle_torch(&p).unwrap();
+        let Value::Object { class, state } = &v else { panic!("not an object: {v:?}") };
+        assert_eq!(class, "torch.nn.modules.conv.Conv2d");
+        let Some(Value::Tensor(t)) = state.get("w") else { panic!("no tensor") };
+        assert_eq!((t.storage_key.as_str(), t.dtype, t.storage_len), ("0", TorchDtype::F16, 6));
+        assert_eq!((t.shape.clone(), t.stride.clone()), (vec![2, 3], vec![3, 1]));
+        // The plain reader refuses the same bytes: torch classes are only read when asked for.
+        assert!(matches!(unpickle(&p).unwrap_err().kind, PickleErrorKind::ForbiddenGlobal(_)));
+    }
+
+    #[test]
+    fn torch_mode_still_refuses_code_and_views_past_their_storage() {
+        let p = b"\x80\x02cposix\nsystem\nX\x02\x00\x00\x00ls\x85R.";
+        assert_eq!(unpickle_torch(p).unwrap_err().kind, PickleErrorKind::ForbiddenGlobal("posix.system".into()));
+        let p = b"\x80\x02ctorch\nload\n.";
+        assert_eq!(unpickle_torch(p).unwrap_err().kind, PickleErrorKind::ForbiddenGlobal("torch.load".into()));
+        // A (4,) view with stride 2 over a 6-element storage reaches element 6: refused.
+        let mut p = b"\x80\x02ctorch._utils\n_rebuild_tensor_v2\n((X\x07\x00\x00\x00storagectorch\nFloatStorage\n".to_vec();
+        p.extend_from_slice(b"X\x01\x00\x00\x000X\x03\x00\x00\x00cpuK\x06tQK\x00K\x04\x85K\x02\x85\x89NtR.");
+        assert!(matches!(unpickle_torch(&p).unwrap_err().kind, PickleErrorKind::Malformed(_)));
+    }
 }

@@ -43,12 +43,10 @@ pub enum PerceptionError {
     Image(String),
 }
 
-/// File names inside a models folder.
-pub const YOLO_320: &str = "yolo11n-pose-320.onnx";
-/// The 640-input YOLO.
-pub const YOLO_640: &str = "yolo11n-pose-640.onnx";
-/// The emotion model.
+/// The emotion model's file name inside a models folder (YOLO's: [`YoloSize::file_name`]).
 pub const EMOTION_MODEL: &str = "fer-emotion-mini-xception.onnx";
+/// The ONNX Runtime library's file name, in a models folder `beckon models install` filled.
+pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.32.0";
 
 /// Beckon's cache folder, where `scripts/setup.sh` and `beckon demo` put what they fetch:
 /// `$XDG_CACHE_HOME/beckon` (`~/.cache/beckon` by default).
@@ -60,13 +58,28 @@ pub fn cache_dir() -> PathBuf {
         .join("beckon")
 }
 
-/// Where `scripts/setup.sh` puts the ONNX Runtime library: `$BECKON_ORT_LIB`, else
-/// `onnxruntime-1.32.0/libonnxruntime.so.1.32.0` in [`cache_dir`].
+/// The models folder `beckon models install` fills by default: `$BECKON_MODELS`, else
+/// `models/` in [`cache_dir`].
+pub fn default_models_dir() -> PathBuf {
+    std::env::var_os("BECKON_MODELS").map(PathBuf::from).unwrap_or_else(|| cache_dir().join("models"))
+}
+
+/// The ONNX Runtime library: `$BECKON_ORT_LIB`, else the one in [`default_models_dir`].
 pub fn default_ort_library() -> PathBuf {
     if let Some(p) = std::env::var_os("BECKON_ORT_LIB") {
         return PathBuf::from(p);
     }
-    cache_dir().join("onnxruntime-1.32.0/libonnxruntime.so.1.32.0")
+    default_models_dir().join(ORT_LIBRARY)
+}
+
+/// The library for a models folder: the folder's own copy if it has one, else the default.
+pub fn ort_library_for(models: &Path) -> PathBuf {
+    let own = models.join(ORT_LIBRARY);
+    if std::env::var_os("BECKON_ORT_LIB").is_none() && own.is_file() {
+        own
+    } else {
+        default_ort_library()
+    }
 }
 
 static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
@@ -87,25 +100,57 @@ fn one_line(e: impl std::fmt::Display) -> String {
     e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-fn session(env: &ort::environment::Environment, path: &Path, threads: usize) -> Result<Session, PerceptionError> {
-    let err = |d: String| PerceptionError::Model { path: path.to_owned(), detail: one_line(d) };
-    if !path.is_file() {
-        return Err(err("model file not found".into()));
+/// One ONNX model on ONNX Runtime with a single f32 input and a single f32 output.
+pub struct OnnxModel {
+    session: Session,
+    path: PathBuf,
+}
+
+impl std::fmt::Debug for OnnxModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OnnxModel").field("path", &self.path).finish_non_exhaustive()
     }
-    Session::builder(env)
-        .map_err(|e| err(e.to_string()))?
-        .with_optimization_level(GraphOptimizationLevel::Level3)
-        .map_err(|e| err(e.to_string()))?
-        .with_intra_threads(threads.max(1))
-        .map_err(|e| err(e.to_string()))?
-        .commit_from_file(path)
-        .map_err(|e| err(e.to_string()))
+}
+
+impl OnnxModel {
+    /// Loads `path` with ONNX Runtime from `library` (loaded once per process).
+    pub fn load(library: &Path, path: &Path, threads: usize) -> Result<Self, PerceptionError> {
+        let env = environment(library)?;
+        let err = |d: String| PerceptionError::Model { path: path.to_owned(), detail: one_line(d) };
+        if !path.is_file() {
+            return Err(err("model file not found (run `beckon models install`, or pass --models)".into()));
+        }
+        let session = Session::builder(env)
+            .map_err(|e| err(e.to_string()))?
+            .with_optimization_level(GraphOptimizationLevel::Level3)
+            .map_err(|e| err(e.to_string()))?
+            .with_intra_threads(threads.max(1))
+            .map_err(|e| err(e.to_string()))?
+            .commit_from_file(path)
+            .map_err(|e| err(e.to_string()))?;
+        Ok(Self { session, path: path.to_owned() })
+    }
+
+    /// The model file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Runs the model on one input of shape `dims`: the first output's shape and values.
+    pub fn run(&mut self, dims: &[usize], input: Vec<f32>) -> Result<(Vec<i64>, Vec<f32>), PerceptionError> {
+        let path = self.path.clone();
+        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
+        let tensor = Tensor::from_array((dims.to_vec(), input)).map_err(|e| err(e.to_string()))?;
+        let outputs = self.session.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
+        let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
+        Ok((shape.iter().copied().collect(), data.to_vec()))
+    }
 }
 
 /// Where the models and the runtime are, and how to run them.
 #[derive(Debug, Clone)]
 pub struct PerceptionConfig {
-    /// Folder holding the ONNX files (see [`YOLO_320`], [`YOLO_640`], [`EMOTION_MODEL`]).
+    /// Folder holding the ONNX files (see [`YoloSize::file_name`], [`EMOTION_MODEL`]).
     pub models: PathBuf,
     /// `libonnxruntime.so`.
     pub ort_library: PathBuf,
@@ -144,8 +189,8 @@ impl PersonPerception {
 
 /// The per-frame perception pipeline.
 pub struct Perceiver {
-    yolo: Session,
-    emotion: Session,
+    yolo: OnnxModel,
+    emotion: OnnxModel,
     config: PerceptionConfig,
 }
 
@@ -175,13 +220,8 @@ pub fn face_box_from_keypoints(kps: &[[f32; 3]; KEYPOINTS]) -> Option<[f32; 4]> 
 impl Perceiver {
     /// Loads the runtime and the models of `config`.
     pub fn new(config: PerceptionConfig) -> Result<Self, PerceptionError> {
-        let env = environment(&config.ort_library)?;
-        let yolo_file = match config.size {
-            YoloSize::S320 => YOLO_320,
-            YoloSize::S640 => YOLO_640,
-        };
-        let yolo = session(env, &config.models.join(yolo_file), config.threads)?;
-        let emotion = session(env, &config.models.join(EMOTION_MODEL), config.threads)?;
+        let yolo = OnnxModel::load(&config.ort_library, &config.models.join(config.size.file_name()), config.threads)?;
+        let emotion = OnnxModel::load(&config.ort_library, &config.models.join(EMOTION_MODEL), config.threads)?;
         Ok(Self { yolo, emotion, config })
     }
 
@@ -197,34 +237,24 @@ impl Perceiver {
         }
         let s = self.config.size.pixels();
         let (input, letterbox) = image_ops::letterbox(image, s);
-        let path = self.config.models.join(match self.config.size {
-            YoloSize::S320 => YOLO_320,
-            YoloSize::S640 => YOLO_640,
-        });
-        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
-        let tensor = Tensor::from_array(([1usize, 3, s as usize, s as usize], input)).map_err(|e| err(e.to_string()))?;
-        let outputs = self.yolo.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
-        let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
-        let dims: Vec<i64> = shape.iter().copied().collect();
-        if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 {
-            return Err(err(format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]")));
+        let (dims, data) = self.yolo.run(&[1, 3, s as usize, s as usize], input)?;
+        if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 || data.len() != 56 * dims[2] as usize {
+            let path = self.yolo.path().to_owned();
+            return Err(PerceptionError::Model { path, detail: format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]") });
         }
-        Ok(yolo::decode(data, dims[2] as usize, &letterbox, self.config.score_threshold, 0.7))
+        Ok(yolo::decode(&data, dims[2] as usize, &letterbox, self.config.score_threshold, 0.7))
     }
 
     /// Emotion probabilities of the face in `face_box` (image pixels).
     pub fn emotion(&mut self, image: &RgbImage, face_box: &[f32; 4]) -> Result<[f32; EMOTIONS], PerceptionError> {
         let input = image_ops::emotion_input(image, face_box);
-        let path = self.config.models.join(EMOTION_MODEL);
-        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
-        let tensor = Tensor::from_array(([1usize, 64, 64, 1], input)).map_err(|e| err(e.to_string()))?;
-        let outputs = self.emotion.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
-        let (_, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
+        let (_, data) = self.emotion.run(&[1, 64, 64, 1], input)?;
         if data.len() != EMOTIONS {
-            return Err(err(format!("output has {} values, expected {EMOTIONS}", data.len())));
+            let path = self.emotion.path().to_owned();
+            return Err(PerceptionError::Model { path, detail: format!("output has {} values, expected {EMOTIONS}", data.len()) });
         }
         let mut p = [0f32; EMOTIONS];
-        p.copy_from_slice(data);
+        p.copy_from_slice(&data);
         Ok(p)
     }
 

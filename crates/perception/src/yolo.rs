@@ -12,6 +12,8 @@ use crate::image_ops::Letterbox;
 pub enum YoloSize {
     /// 320 x 320.
     S320,
+    /// 480 x 480.
+    S480,
     /// 640 x 640.
     S640,
 }
@@ -21,8 +23,14 @@ impl YoloSize {
     pub fn pixels(self) -> u32 {
         match self {
             YoloSize::S320 => 320,
+            YoloSize::S480 => 480,
             YoloSize::S640 => 640,
         }
+    }
+
+    /// The model's file name in a models folder.
+    pub fn file_name(self) -> String {
+        format!("yolo11n-pose-{}.onnx", self.pixels())
     }
 }
 

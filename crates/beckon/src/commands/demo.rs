@@ -19,7 +19,8 @@ pub struct DemoArgs {
     /// Intent checkpoint.
     #[arg(long, default_value = "models/default.bkn")]
     pub model: PathBuf,
-    /// Models folder [default: $BECKON_MODELS, else ../shared/models/reference].
+    /// Models folder [default: $BECKON_MODELS, else ~/.cache/beckon/models, installed with
+    /// `beckon models install` first when missing].
     #[arg(long)]
     pub models: Option<PathBuf>,
     /// Video [default: ../shared/media/vtest.avi, else Debian's opencv-doc copy, fetched into
@@ -57,10 +58,7 @@ fn sample_video() -> Result<PathBuf> {
 }
 
 pub fn demo(args: DemoArgs) -> Result<()> {
-    let models = args
-        .models
-        .or_else(|| std::env::var_os("BECKON_MODELS").map(PathBuf::from))
-        .unwrap_or_else(|| PathBuf::from("../shared/models/reference"));
+    let models = super::models::ensure_models(args.models)?;
     let source = match args.source {
         Some(s) => s,
         None => sample_video()?,
@@ -76,6 +74,6 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         tau: None,
         max_frames: args.max_frames,
         summary: Some(args.out.join("summary.json")),
-        perception: PerceptionArgs { models, ort_lib: None, size: SizeArg::S320, score_threshold: 0.25, threads: 1 },
+        perception: PerceptionArgs { models: Some(models), ort_lib: None, size: SizeArg::S320, score_threshold: 0.25, threads: 1 },
     })
 }

@@ -5,6 +5,7 @@ pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod model_args;
+pub mod models;
 pub mod perceive;
 pub mod run;
 pub mod rvae;

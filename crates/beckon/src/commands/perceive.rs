@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use beckon_dataset::{native, Frame, Session, SessionMeta, TrackerConfig, EMOTION_NAMES};
-use beckon_perception::{default_ort_library, PerceptionConfig, Perceiver, YoloSize};
+use beckon_perception::{default_models_dir, ort_library_for, PerceptionConfig, Perceiver, YoloSize};
 use beckon_sources::{ImageFolder, Source};
 use beckon_tracking::Tracker;
 use clap::{Args, ValueEnum};
@@ -15,6 +15,8 @@ use crate::progress;
 pub enum SizeArg {
     #[value(name = "320")]
     S320,
+    #[value(name = "480")]
+    S480,
     #[value(name = "640")]
     S640,
 }
@@ -22,11 +24,13 @@ pub enum SizeArg {
 /// Where the models and ONNX Runtime are.
 #[derive(Debug, Clone, Args)]
 pub struct PerceptionArgs {
-    /// Folder with yolo11n-pose-{320,640}.onnx and fer-emotion-mini-xception.onnx
-    /// (e.g. ../shared/models/reference).
-    #[arg(long, env = "BECKON_MODELS")]
-    pub models: PathBuf,
-    /// libonnxruntime.so [default: $BECKON_ORT_LIB, else the cache scripts/setup.sh fills].
+    /// Folder with yolo11n-pose-{320,480,640}.onnx and fer-emotion-mini-xception.onnx, as
+    /// `beckon models install` fills it (or ../shared/models/reference, which has no 480)
+    /// [default: $BECKON_MODELS, else ~/.cache/beckon/models].
+    #[arg(long)]
+    pub models: Option<PathBuf>,
+    /// libonnxruntime.so [default: $BECKON_ORT_LIB, else the models folder's, else the default
+    /// models folder's].
     #[arg(long)]
     pub ort_lib: Option<PathBuf>,
     /// YOLO input size.
@@ -42,11 +46,13 @@ pub struct PerceptionArgs {
 
 impl PerceptionArgs {
     pub fn perceiver(&self) -> Result<Perceiver> {
+        let models = self.models.clone().unwrap_or_else(default_models_dir);
         Ok(Perceiver::new(PerceptionConfig {
-            models: self.models.clone(),
-            ort_library: self.ort_lib.clone().unwrap_or_else(default_ort_library),
+            ort_library: self.ort_lib.clone().unwrap_or_else(|| ort_library_for(&models)),
+            models,
             size: match self.size {
                 SizeArg::S320 => YoloSize::S320,
+                SizeArg::S480 => YoloSize::S480,
                 SizeArg::S640 => YoloSize::S640,
             },
             threads: self.threads,
