@@ -48,6 +48,12 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // Rust ignores SIGPIPE, which turns a closed stdout (`beckon perceive --json | head`) into a
+    // panic in println!; the default action ends the process quietly, as other Unix tools do.
+    // SAFETY: called once, before any thread starts; SIG_DFL is a valid handler for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Data(cmd) => commands::data::run(cmd),

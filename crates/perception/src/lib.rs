@@ -145,6 +145,22 @@ impl OnnxModel {
         let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
         Ok((shape.iter().copied().collect(), data.to_vec()))
     }
+
+    /// Runs the model on one input and returns the named outputs (shape, values), in that order.
+    pub fn run_named(&mut self, dims: &[usize], input: Vec<f32>, names: &[&str]) -> Result<Vec<(Vec<i64>, Vec<f32>)>, PerceptionError> {
+        let path = self.path.clone();
+        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
+        let tensor = Tensor::from_array((dims.to_vec(), input)).map_err(|e| err(e.to_string()))?;
+        let outputs = self.session.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
+        names
+            .iter()
+            .map(|n| {
+                let v = outputs.get(*n).ok_or_else(|| err(format!("no output `{n}`")))?;
+                let (shape, data) = v.try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
+                Ok((shape.iter().copied().collect(), data.to_vec()))
+            })
+            .collect()
+    }
 }
 
 /// Where the models and the runtime are, and how to run them.

@@ -24,7 +24,7 @@ fn install_is_idempotent_and_remakes_what_is_damaged() {
     let cache = std::env::temp_dir().join(format!("beckon-install-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&cache);
     std::fs::create_dir_all(cache.join("source")).unwrap();
-    for f in ["yolo11n-pose.pt", "emotion_model.hdf5"] {
+    for f in ["yolo11n-pose.pt", "emotion_model.hdf5", "face_detection_short_range.tflite"] {
         std::fs::copy(shared.join("models/source").join(f), cache.join("source").join(f)).unwrap();
     }
     std::fs::copy(default_ort_library(), cache.join(ORT_LIBRARY)).unwrap();
@@ -34,7 +34,7 @@ fn install_is_idempotent_and_remakes_what_is_damaged() {
 
     let first = install(&cfg, |_| {}).unwrap();
     let converted: Vec<&str> = first.files.iter().filter(|(_, a)| *a == "converted").map(|(f, _)| f.as_str()).collect();
-    assert_eq!(converted, ["yolo11n-pose-320.onnx", "yolo11n-pose-480.onnx", "yolo11n-pose-640.onnx", "fer-emotion-mini-xception.onnx"]);
+    assert_eq!(converted, ["yolo11n-pose-320.onnx", "yolo11n-pose-480.onnx", "yolo11n-pose-640.onnx", "fer-emotion-mini-xception.onnx", "mp-face-detection-short-range.onnx"]);
     assert!(is_installed(&cache));
     let yolo = std::fs::read(cache.join("yolo11n-pose-320.onnx")).unwrap();
 

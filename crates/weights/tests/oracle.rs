@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use beckon_perception::image_ops::{emotion_input, letterbox};
 use beckon_perception::{default_ort_library, face_box_from_keypoints, OnnxModel};
-use beckon_weights::{keras_to_onnx, yolo_pose_to_onnx};
+use beckon_weights::{keras_to_onnx, tflite_to_onnx, yolo_pose_to_onnx};
 
 fn shared() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
@@ -113,4 +113,34 @@ fn converted_fer_equals_the_tf2onnx_export_on_real_faces() {
         }
     }
     assert!(faces >= 3, "only {faces} faces found on the media images");
+}
+
+#[test]
+fn converted_blazeface_equals_the_tf2onnx_export() {
+    let Some(shared) = shared() else { return };
+    let lib = default_ort_library();
+    let tfl = std::fs::read(shared.join("models/source/face_detection_short_range.tflite")).unwrap();
+    let ours = write_temp("blazeface.onnx", &tflite_to_onnx(&tfl).unwrap());
+    let mut ours = OnnxModel::load(&lib, &ours, 1).unwrap();
+    let mut reference = OnnxModel::load(&lib, &shared.join("models/reference/mp-face-detection-short-range.onnx"), 1).unwrap();
+    let mut best_score = f32::MIN;
+    for name in IMAGES {
+        // The model's input: the frame zero-padded to a square, 128 x 128, x / 127.5 - 1.
+        let img = image(&shared, name);
+        let side = img.width().max(img.height());
+        let mut square = image::RgbImage::new(side, side);
+        image::imageops::replace(&mut square, &img, 0, 0);
+        let small = image::imageops::resize(&square, 128, 128, image::imageops::FilterType::Triangle);
+        let input: Vec<f32> = small.as_raw().iter().map(|&v| f32::from(v) / 127.5 - 1.0).collect();
+        let a = ours.run_named(&[1, 128, 128, 3], input.clone(), &["regressors", "classificators"]).unwrap();
+        let b = reference.run_named(&[1, 128, 128, 3], input, &["regressors", "classificators"]).unwrap();
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(x.0, y.0);
+            let err = max_rel(&x.1, &y.1);
+            assert!(err <= 1e-3, "{name}: BlazeFace output differs by {err}");
+        }
+        best_score = a[1].1.iter().copied().fold(best_score, f32::max);
+    }
+    // At least one face is found with a clear logit (sigmoid > 0.5 means logit > 0).
+    assert!(best_score > 0.0, "no face logit above 0 on the media images: {best_score}");
 }
