@@ -29,7 +29,7 @@ enum Command {
     /// events written so far are flushed and kept), 2 on a wrong command line.
     Run(commands::run::RunArgs),
     /// The live pipeline on the sample video with the default model: events, per-frame
-    /// records and a summary in results/demo/.
+    /// records, a summary and the annotated video in results/demo/.
     Demo(commands::demo::DemoArgs),
     /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
     Train(commands::train::TrainArgs),

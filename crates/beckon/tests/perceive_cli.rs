@@ -115,10 +115,11 @@ fn run_streams_a_video_into_events_and_frame_records() {
     let o = beckon(&["train", "--data", fixtures.to_str().unwrap(), "--arch", "gru", "--epochs", "1", "--out", model.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let models = shared.join("models/reference");
-    let (events, frames) = (dir.join("events.jsonl"), dir.join("frames.jsonl"));
+    let (events, frames, video) = (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("annotated.mkv"));
     let o = beckon(&[
         "run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", model.to_str().unwrap(), "--models", models.to_str().unwrap(),
         "--size", "320", "--max-frames", "30", "--tau", "0.0", "--events", events.to_str().unwrap(), "--frames", frames.to_str().unwrap(),
+        "--out-video", video.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let summary: Value = serde_json::from_str(String::from_utf8_lossy(&o.stderr).trim()).unwrap();
@@ -146,6 +147,35 @@ fn run_streams_a_video_into_events_and_frame_records() {
         assert!(e["track"].is_u64() && e["frame"].is_u64() && e["time_s"].is_number() && e["box"].as_array().unwrap().len() == 4);
     }
 
+    // The annotated video decodes to every processed frame at the source's size, and each
+    // tracked box's top edge carries its state colour (grey, yellow or green, through the codec).
+    let mut decoded = beckon_sources::Source::open(&video).unwrap();
+    let mut n = 0;
+    let mut checked = 0;
+    while let Some(f) = decoded.next_frame().unwrap() {
+        assert_eq!((f.image.width(), f.image.height()), (768, 576));
+        for t in frame_lines[f.index]["tracks"].as_array().unwrap() {
+            let b: Vec<f64> = t["box"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let (x, y) = (((b[0] + b[2]) / 2.0) as u32, b[1].round().max(0.0) as u32);
+            if x >= 768 || y >= 576 {
+                continue;
+            }
+            let p = f.image.get_pixel(x, y).0;
+            let near = |c: [u8; 3]| p.iter().zip(c).map(|(&a, b)| (i32::from(a) - i32::from(b)).abs()).sum::<i32>() < 90;
+            assert!(near([160, 160, 160]) || near([240, 200, 0]) || near([0, 200, 70]), "frame {}: {p:?} on the box edge", f.index);
+            checked += 1;
+        }
+        n += 1;
+    }
+    assert_eq!(n, 30);
+    assert!(checked > 0, "no tracked box to check in 30 frames");
+
+    // A camera that is not there: one line naming it, exit 1.
+    let o = beckon(&["run", "--source", "/dev/video99", "--model", model.to_str().unwrap(), "--models", models.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/dev/video99") && err.contains("no such camera") && err.trim_end().lines().count() == 1, "{err}");
+
     // A missing model: one line, exit 1, no event file.
     let gone = dir.join("none.jsonl");
     let o = beckon(&["run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", dir.join("missing.bkn").to_str().unwrap(), "--models", models.to_str().unwrap(), "--events", gone.to_str().unwrap()]);
@@ -160,8 +190,10 @@ fn demo_runs_the_default_model_on_the_sample_video() {
     let Some(shared) = shared() else { return };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let out = std::env::temp_dir().join(format!("beckon-demo-{}", std::process::id()));
+    // The default models folder (scripts/test.sh installs it), at the demo's default 480 input.
+    let _ = shared;
     let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
-        .args(["demo", "--max-frames", "25", "--out", out.to_str().unwrap(), "--models", shared.join("models/reference").to_str().unwrap()])
+        .args(["demo", "--max-frames", "25", "--out", out.to_str().unwrap()])
         .current_dir(&root)
         .output()
         .unwrap();
@@ -170,5 +202,11 @@ fn demo_runs_the_default_model_on_the_sample_video() {
     assert_eq!(summary["frames_read"], 25);
     assert_eq!(std::fs::read_to_string(out.join("frames.jsonl")).unwrap().lines().count(), 25);
     assert!(out.join("events.jsonl").is_file());
+    let mut video = beckon_sources::Source::open(&out.join("annotated.mp4")).unwrap();
+    let mut n = 0;
+    while video.next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!(n, 25);
     std::fs::remove_dir_all(out).unwrap();
 }

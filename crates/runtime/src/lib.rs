@@ -5,6 +5,8 @@
 //! with hysteresis: an engaged track disengages only when at most `release_frames` of its last
 //! 15 frames are above tau, or when the tracker loses it.
 
+pub mod overlay;
+
 use std::collections::{BTreeMap, VecDeque};
 
 use beckon_dataset::Observation;

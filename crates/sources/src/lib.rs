@@ -1,9 +1,13 @@
 //! Where frames come from: a video file (decoded by FFmpeg) or a folder of PNG/JPEG images.
 //! Each frame is an RGB image with its time in seconds from the start.
 
+pub mod writer;
+
 use std::path::{Path, PathBuf};
 
 use ffmpeg_next as ffmpeg;
+
+pub use writer::VideoWriter;
 use image::RgbImage;
 
 /// Why a source could not be opened or read.
@@ -143,19 +147,33 @@ pub struct VideoSource {
     index: usize,
     flushed: bool,
     pending: std::collections::VecDeque<SourceFrame>,
+    /// The first frame's timestamp: times count from it (cameras stamp with the clock).
+    first_pts: Option<i64>,
 }
 
 impl VideoSource {
     /// Opens a video file.
     pub fn open(path: &Path) -> Result<Self, SourceError> {
         let err = |d: String| SourceError::Open { path: path.to_owned(), detail: d };
-        if !path.is_file() && !path.starts_with("/dev") {
-            return Err(err("no such file".into()));
+        let camera = path.starts_with("/dev");
+        if !path.exists() {
+            return Err(err(if camera { "no such camera device".into() } else { "no such file".into() }));
         }
         ffmpeg::init().map_err(|e| err(e.to_string()))?;
         // FFmpeg's own log would add lines to our one-line errors; we report what matters.
         ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
-        let input = ffmpeg::format::input(&path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?;
+        let input = if camera {
+            // A V4L2 camera (/dev/videoN) through libavdevice.
+            ffmpeg::device::register_all();
+            let v4l2 = ffmpeg::device::input::video()
+                .find(|f| f.name().split(',').any(|n| n == "v4l2" || n == "video4linux2"))
+                .ok_or_else(|| err("this FFmpeg has no video4linux2 input device".into()))?;
+            ffmpeg::format::open_with(&path, &v4l2, ffmpeg::Dictionary::new())
+                .map_err(|e| err(format!("cannot open the camera ({e})")))?
+                .input()
+        } else {
+            ffmpeg::format::input(&path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?
+        };
         let stream = input.streams().best(ffmpeg::media::Type::Video).ok_or_else(|| err("no video stream".into()))?;
         let index = stream.index();
         let tb = stream.time_base();
@@ -178,7 +196,20 @@ impl VideoSource {
             ffmpeg::software::scaling::Flags::BILINEAR,
         )
         .map_err(|e| err(e.to_string()))?;
-        Ok(Self { path: path.to_owned(), input, stream: index, decoder, scaler, time_base, fps, frames_hint, index: 0, flushed: false, pending: Default::default() })
+        Ok(Self {
+            path: path.to_owned(),
+            input,
+            stream: index,
+            decoder,
+            scaler,
+            time_base,
+            fps,
+            frames_hint,
+            index: 0,
+            flushed: false,
+            pending: Default::default(),
+            first_pts: None,
+        })
     }
 
     fn drain(&mut self) -> Result<(), SourceError> {
@@ -197,7 +228,10 @@ impl VideoSource {
             }
             let image = RgbImage::from_raw(w, h, buf).ok_or_else(|| SourceError::Frame { path: self.path.clone(), frame: self.index, detail: "short frame".into() })?;
             let time_s = match decoded.timestamp() {
-                Some(pts) => pts as f64 * self.time_base,
+                Some(pts) => {
+                    let first = *self.first_pts.get_or_insert(pts);
+                    (pts - first) as f64 * self.time_base
+                }
                 None => self.index as f64 / self.fps.unwrap_or(25.0),
             };
             self.pending.push_back(SourceFrame { index: self.index, time_s, image });
@@ -214,10 +248,10 @@ impl VideoSource {
             if self.flushed {
                 return Ok(None);
             }
-            let packet = self.input.packets().next();
-            match packet {
-                Some((stream, packet)) => {
-                    if stream.index() != self.stream {
+            let mut packet = ffmpeg::Packet::empty();
+            match packet.read(&mut self.input) {
+                Ok(()) => {
+                    if packet.stream() != self.stream {
                         continue;
                     }
                     // A corrupt packet is skipped, as players do; the decoder resynchronises.
@@ -225,9 +259,21 @@ impl VideoSource {
                         continue;
                     }
                 }
-                None => {
+                Err(ffmpeg::Error::Eof) => {
                     let _ = self.decoder.send_eof();
                     self.flushed = true;
+                }
+                // Corrupt data: skip it and read on (the demuxer resynchronises).
+                Err(ffmpeg::Error::InvalidData) => continue,
+                // A live device with nothing ready yet.
+                Err(ffmpeg::Error::Other { errno }) if errno == ffmpeg::util::error::EAGAIN => {
+                    std::thread::sleep(std::time::Duration::from_millis(2));
+                    continue;
+                }
+                // Anything else (a camera unplugged, an I/O error) ends the stream with an error,
+                // never as if the source had ended normally.
+                Err(e) => {
+                    return Err(SourceError::Frame { path: self.path.clone(), frame: self.index, detail: format!("read failed: {e}") });
                 }
             }
             self.drain()?;

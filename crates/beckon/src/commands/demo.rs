@@ -13,7 +13,7 @@ use super::run::{run, RunArgs};
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
-    /// Folder for events.jsonl, frames.jsonl and the summary.
+    /// Folder for events.jsonl, frames.jsonl, summary.json and annotated.mp4.
     #[arg(long, default_value = "results/demo")]
     pub out: PathBuf,
     /// Intent checkpoint.
@@ -30,6 +30,9 @@ pub struct DemoArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// YOLO input size (480: vtest.avi's small people are mostly missed at 320).
+    #[arg(long, value_enum, default_value = "480")]
+    pub size: SizeArg,
 }
 
 /// The sample video: the shared copy, or Debian's opencv-doc package unpacked into the cache.
@@ -74,6 +77,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         tau: None,
         max_frames: args.max_frames,
         summary: Some(args.out.join("summary.json")),
-        perception: PerceptionArgs { models: Some(models), ort_lib: None, size: SizeArg::S320, score_threshold: 0.25, threads: 1 },
+        out_video: Some(args.out.join("annotated.mp4")),
+        perception: PerceptionArgs { models: Some(models), ort_lib: None, size: args.size, score_threshold: 0.25, threads: 1 },
     })
 }

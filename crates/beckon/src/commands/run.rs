@@ -6,8 +6,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use beckon_dataset::TrackerConfig;
+use beckon_runtime::overlay::draw_overlay;
 use beckon_runtime::{EngagementConfig, IntentRuntime};
-use beckon_sources::Source;
+use beckon_sources::{Source, VideoWriter};
 use beckon_tracking::Tracker;
 use clap::Args;
 use serde::Serialize;
@@ -16,7 +17,8 @@ use super::perceive::PerceptionArgs;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// A video file or a folder of frames.
+    /// A video file, a camera (/dev/videoN, through FFmpeg's video4linux2 device), or a folder
+    /// of frames.
     #[arg(long)]
     pub source: PathBuf,
     /// Intent checkpoint from `beckon train`.
@@ -40,6 +42,11 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// Also write the annotated video here (.mp4, .mkv or .avi; H.264 when FFmpeg has libx264,
+    /// else MPEG-4): boxes, skeletons and an intent bar per person, grey for low intent, yellow
+    /// transitional, green engaged; the bar's white tick marks tau. Processed frames only.
+    #[arg(long)]
+    pub out_video: Option<PathBuf>,
     /// Also write the run's summary (frames, dropped, fps, people, engagements) as JSON here.
     #[arg(long)]
     pub summary: Option<PathBuf>,
@@ -117,6 +124,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let (mut read, mut processed, mut dropped, mut engagements) = (0usize, 0usize, 0usize, 0usize);
     let mut people = std::collections::BTreeSet::new();
     let mut last = (0u64, 0.0f64);
+    let mut video: Option<VideoWriter> = None;
     // A failure mid-stream still flushes and closes what was written, then reports.
     let outcome: Result<()> = (|| {
         while args.max_frames.is_none_or(|m| read < m) {
@@ -138,6 +146,16 @@ pub fn run(args: RunArgs) -> Result<()> {
             if let Some(s) = frames_out.as_mut() {
                 s.line(&serde_json::json!({"frame": f.index, "time_s": f.time_s, "tracks": states}))?;
             }
+            if let Some(path) = &args.out_video {
+                if video.is_none() {
+                    video = Some(VideoWriter::create(path, f.image.width(), f.image.height(), source.fps().unwrap_or(25.0))?);
+                }
+                if let Some(v) = video.as_mut() {
+                    let mut frame = f.image;
+                    draw_overlay(&mut frame, &obs, &states, tau);
+                    v.write(&frame)?;
+                }
+            }
             processed += 1;
             last = (f.index as u64, f.time_s);
         }
@@ -149,6 +167,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     events.close()?;
     if let Some(s) = frames_out {
         s.close()?;
+    }
+    // Even after an error mid-stream, the frames processed so far make a valid video.
+    if let Some(v) = video {
+        v.finish()?;
     }
     let seconds = started.elapsed().as_secs_f64();
     let summary = Summary {

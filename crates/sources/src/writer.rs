@@ -1,0 +1,141 @@
+//! Writing video: RGB frames -> H.264 (libx264, when Debian's FFmpeg has it) or MPEG-4 Part 2,
+//! in the container the file name asks for (`.mp4`, `.mkv`, `.avi`).
+//!
+//! The file is written under a temporary name beside the target and renamed by
+//! [`VideoWriter::finish`]; a writer dropped before that removes its temporary file, so no
+//! half-written video is ever left under the requested name.
+
+use std::path::{Path, PathBuf};
+
+use ffmpeg_next as ffmpeg;
+use image::RgbImage;
+
+use crate::SourceError;
+
+/// An open video file being written.
+pub struct VideoWriter {
+    path: PathBuf,
+    tmp: PathBuf,
+    output: ffmpeg::format::context::Output,
+    encoder: ffmpeg::encoder::Video,
+    scaler: ffmpeg::software::scaling::Context,
+    time_base: ffmpeg::Rational,
+    stream_time_base: ffmpeg::Rational,
+    width: u32,
+    height: u32,
+    frames: i64,
+    finished: bool,
+}
+
+fn err(path: &Path, detail: impl std::fmt::Display) -> SourceError {
+    SourceError::Open { path: path.to_owned(), detail: detail.to_string() }
+}
+
+impl VideoWriter {
+    /// Creates `path` for `width x height` frames at `fps` (both sides are rounded down to even,
+    /// as 4:2:0 video needs; frames are scaled to that).
+    pub fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, SourceError> {
+        ffmpeg::init().map_err(|e| err(path, e))?;
+        ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
+        let (w, h) = (width & !1, height & !1);
+        if w == 0 || h == 0 {
+            return Err(err(path, format!("cannot write {width} x {height} video")));
+        }
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("mp4").to_owned();
+        let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let tmp = path.with_file_name(format!(".{name}.{}.part.{ext}", std::process::id()));
+        let mut output = ffmpeg::format::output(&tmp).map_err(|e| err(path, format!("cannot create ({e}); use .mp4, .mkv or .avi")))?;
+        let codec = ffmpeg::encoder::find_by_name("libx264")
+            .or_else(|| ffmpeg::encoder::find(ffmpeg::codec::Id::MPEG4))
+            .ok_or_else(|| err(path, "FFmpeg has neither libx264 nor an MPEG-4 encoder"))?;
+        let global_header = output.format().flags().contains(ffmpeg::format::Flags::GLOBAL_HEADER);
+        let mut stream = output.add_stream(codec).map_err(|e| err(path, e))?;
+        let fps_milli = (fps.clamp(1.0, 240.0) * 1000.0).round() as i32;
+        let time_base = ffmpeg::Rational::new(1000, fps_milli);
+        let mut enc = ffmpeg::codec::context::Context::new_with_codec(codec).encoder().video().map_err(|e| err(path, e))?;
+        enc.set_width(w);
+        enc.set_height(h);
+        enc.set_format(ffmpeg::format::Pixel::YUV420P);
+        enc.set_time_base(time_base);
+        enc.set_frame_rate(Some(ffmpeg::Rational::new(fps_milli, 1000)));
+        enc.set_bit_rate(1_500_000);
+        enc.set_gop(fps.round().max(1.0) as u32);
+        // No B-frames: each frame leaves the encoder as it enters (no reordering delay live).
+        enc.set_max_b_frames(0);
+        if global_header {
+            enc.set_flags(ffmpeg::codec::Flags::GLOBAL_HEADER);
+        }
+        let encoder = enc.open_as(codec).map_err(|e| err(path, format!("cannot open the encoder ({e})")))?;
+        stream.set_parameters(&encoder);
+        stream.set_time_base(time_base);
+        let scaler = ffmpeg::software::scaling::Context::get(
+            ffmpeg::format::Pixel::RGB24,
+            width,
+            height,
+            ffmpeg::format::Pixel::YUV420P,
+            w,
+            h,
+            ffmpeg::software::scaling::Flags::BILINEAR,
+        )
+        .map_err(|e| err(path, e))?;
+        output.write_header().map_err(|e| err(path, e))?;
+        let stream_time_base = output.stream(0).map(|s| s.time_base()).unwrap_or(time_base);
+        Ok(Self { path: path.to_owned(), tmp, output, encoder, scaler, time_base, stream_time_base, width, height, frames: 0, finished: false })
+    }
+
+    fn drain(&mut self) -> Result<(), SourceError> {
+        let mut packet = ffmpeg::Packet::empty();
+        while self.encoder.receive_packet(&mut packet).is_ok() {
+            packet.set_stream(0);
+            // One frame long: without a duration MP4 gives the last sample none, and it is lost.
+            packet.set_duration(1);
+            packet.rescale_ts(self.time_base, self.stream_time_base);
+            packet.write_interleaved(&mut self.output).map_err(|e| err(&self.path, e))?;
+        }
+        Ok(())
+    }
+
+    /// Appends one frame (it must have the size given to [`VideoWriter::create`]).
+    pub fn write(&mut self, image: &RgbImage) -> Result<(), SourceError> {
+        if image.width() != self.width || image.height() != self.height {
+            return Err(err(&self.path, format!("frame is {} x {}, the video {} x {}", image.width(), image.height(), self.width, self.height)));
+        }
+        let mut rgb = ffmpeg::frame::Video::new(ffmpeg::format::Pixel::RGB24, self.width, self.height);
+        let stride = rgb.stride(0);
+        let row = self.width as usize * 3;
+        let raw = image.as_raw();
+        let data = rgb.data_mut(0);
+        for y in 0..self.height as usize {
+            data[y * stride..y * stride + row].copy_from_slice(&raw[y * row..(y + 1) * row]);
+        }
+        let mut yuv = ffmpeg::frame::Video::empty();
+        self.scaler.run(&rgb, &mut yuv).map_err(|e| err(&self.path, e))?;
+        yuv.set_pts(Some(self.frames));
+        self.frames += 1;
+        self.encoder.send_frame(&yuv).map_err(|e| err(&self.path, e))?;
+        self.drain()
+    }
+
+    /// Frames written so far.
+    pub fn frames(&self) -> usize {
+        self.frames as usize
+    }
+
+    /// Flushes the encoder, writes the trailer and renames the file into place.
+    pub fn finish(mut self) -> Result<(), SourceError> {
+        self.encoder.send_eof().map_err(|e| err(&self.path, e))?;
+        self.drain()?;
+        self.output.write_trailer().map_err(|e| err(&self.path, e))?;
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| err(&self.path, e))?;
+        self.finished = true;
+        Ok(())
+    }
+}
+
+impl Drop for VideoWriter {
+    fn drop(&mut self) {
+        if !self.finished {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
