@@ -276,8 +276,17 @@ impl Perceiver {
 
     /// The whole step: persons, their face boxes and emotions.
     pub fn perceive(&mut self, image: &RgbImage) -> Result<Vec<PersonPerception>, PerceptionError> {
+        Ok(self.perceive_timed(image)?.0)
+    }
+
+    /// As [`Perceiver::perceive`], with the time the pose stage (letterbox, YOLO, decode) and
+    /// the face + emotion stage took, in milliseconds.
+    pub fn perceive_timed(&mut self, image: &RgbImage) -> Result<(Vec<PersonPerception>, StageMs), PerceptionError> {
+        let t0 = std::time::Instant::now();
         let persons = self.detect(image)?;
-        persons
+        let pose_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let t1 = std::time::Instant::now();
+        let out = persons
             .into_iter()
             .map(|person| {
                 let face_box = face_box_from_keypoints(&person.keypoints_in_image);
@@ -287,6 +296,16 @@ impl Perceiver {
                 };
                 Ok(PersonPerception { person, face_box, emotion })
             })
-            .collect()
+            .collect::<Result<Vec<_>, PerceptionError>>()?;
+        Ok((out, StageMs { pose_ms, face_emotion_ms: t1.elapsed().as_secs_f64() * 1e3 }))
     }
+}
+
+/// Time spent in perception's two stages for one frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageMs {
+    /// Letterbox, YOLO-pose and its decode.
+    pub pose_ms: f64,
+    /// Face boxes and emotion for every person.
+    pub face_emotion_ms: f64,
 }

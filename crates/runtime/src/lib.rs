@@ -6,8 +6,11 @@
 //! 15 frames are above tau, or when the tracker loses it.
 
 pub mod overlay;
+pub mod pipeline;
 
 use std::collections::{BTreeMap, VecDeque};
+
+pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_dataset::Observation;
 use beckon_features::{frame_vector, WINDOW_LEN, WINDOW_POSITIVE_MIN};

@@ -21,6 +21,17 @@ pub enum SizeArg {
     S640,
 }
 
+impl SizeArg {
+    /// The perception input size.
+    pub fn yolo(self) -> YoloSize {
+        match self {
+            SizeArg::S320 => YoloSize::S320,
+            SizeArg::S480 => YoloSize::S480,
+            SizeArg::S640 => YoloSize::S640,
+        }
+    }
+}
+
 /// Where the models and ONNX Runtime are.
 #[derive(Debug, Clone, Args)]
 pub struct PerceptionArgs {
@@ -50,11 +61,7 @@ impl PerceptionArgs {
         Ok(Perceiver::new(PerceptionConfig {
             ort_library: self.ort_lib.clone().unwrap_or_else(|| ort_library_for(&models)),
             models,
-            size: match self.size {
-                SizeArg::S320 => YoloSize::S320,
-                SizeArg::S480 => YoloSize::S480,
-                SizeArg::S640 => YoloSize::S640,
-            },
+            size: self.size.yolo(),
             threads: self.threads,
             score_threshold: self.score_threshold,
         })?)

@@ -5,11 +5,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use beckon_dataset::TrackerConfig;
 use beckon_runtime::overlay::draw_overlay;
-use beckon_runtime::{EngagementConfig, IntentRuntime};
+use beckon_runtime::{EngagementConfig, Pipeline};
 use beckon_sources::{Source, VideoWriter};
-use beckon_tracking::Tracker;
 use clap::Args;
 use serde::Serialize;
 
@@ -111,10 +109,8 @@ impl Sink {
 pub fn run(args: RunArgs) -> Result<()> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
     let mut source = Source::open(&args.source)?;
-    let mut perceiver = args.perception.perceiver()?;
     let tau = args.tau.unwrap_or(ckpt.header.threshold);
-    let mut runtime = IntentRuntime::new(&ckpt, EngagementConfig::paper(tau));
-    let mut tracker = Tracker::new(TrackerConfig::default());
+    let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau));
     let mut events = Sink::open(&args.events)?;
     let mut frames_out = match &args.frames {
         Some(p) => Some(Sink::open(&p.display().to_string())?),
@@ -134,12 +130,10 @@ pub fn run(args: RunArgs) -> Result<()> {
                 dropped += 1;
                 continue;
             }
-            let persons = perceiver.perceive(&f.image).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
-            let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
-            beckon_dataset::assign_tracks(&mut tracker, &mut obs);
+            let step = pipeline.step(&f.image, f.index as u64, f.time_s).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
+            let (obs, states) = (&step.observations, &step.states);
             people.extend(obs.iter().filter_map(|o| o.track));
-            let (evs, states) = runtime.step(f.index as u64, f.time_s, &obs);
-            for e in &evs {
+            for e in &step.events {
                 engagements += usize::from(e.event == "engage");
                 events.line(e)?;
             }
@@ -152,7 +146,7 @@ pub fn run(args: RunArgs) -> Result<()> {
                 }
                 if let Some(v) = video.as_mut() {
                     let mut frame = f.image;
-                    draw_overlay(&mut frame, &obs, &states, tau);
+                    draw_overlay(&mut frame, obs, states, tau);
                     v.write(&frame)?;
                 }
             }
@@ -161,7 +155,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
         Ok(())
     })();
-    for e in runtime.finish(last.0, last.1) {
+    for e in pipeline.finish(last.0, last.1) {
         events.line(&e)?;
     }
     events.close()?;

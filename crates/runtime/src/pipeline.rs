@@ -1,0 +1,77 @@
+//! The live pipeline for one frame: perceive -> track -> stream intent -> events, with the time
+//! each stage took. `beckon run`, `beckon bench run` and `beckon eval trials` all drive this one
+//! piece of code, so what is measured and what is evaluated is what runs on the robot.
+
+use std::time::Instant;
+
+use beckon_dataset::{assign_tracks, Observation, TrackerConfig};
+use beckon_models::Checkpoint;
+use beckon_perception::{PerceptionError, Perceiver};
+use beckon_tracking::Tracker;
+use image::RgbImage;
+
+use crate::{EngagementConfig, Event, IntentRuntime, TrackState};
+
+/// Milliseconds per stage for one frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepTimes {
+    /// Letterbox, YOLO-pose, decode and NMS.
+    pub pose_ms: f64,
+    /// Face boxes and emotion.
+    pub face_emotion_ms: f64,
+    /// Track assignment.
+    pub tracking_ms: f64,
+    /// Features, temporal model and the engagement rule for every track.
+    pub intent_ms: f64,
+}
+
+/// What one frame gave.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// The frame's people, with track ids.
+    pub observations: Vec<Observation>,
+    /// Engage / disengage events this frame.
+    pub events: Vec<Event>,
+    /// Every track's state this frame.
+    pub states: Vec<TrackState>,
+    /// Stage times.
+    pub times: StepTimes,
+}
+
+/// Perceiver, tracker and intent runtime, stepped one frame at a time.
+pub struct Pipeline<'a> {
+    perceiver: Perceiver,
+    tracker: Tracker,
+    runtime: IntentRuntime<'a>,
+}
+
+impl std::fmt::Debug for Pipeline<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pipeline").finish_non_exhaustive()
+    }
+}
+
+impl<'a> Pipeline<'a> {
+    /// A pipeline with the default tracker.
+    pub fn new(checkpoint: &'a Checkpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
+        Self { perceiver, tracker: Tracker::new(TrackerConfig::default()), runtime: IntentRuntime::new(checkpoint, rule) }
+    }
+
+    /// One frame (`index` from 0, `time_s` from the start of the source).
+    pub fn step(&mut self, image: &RgbImage, index: u64, time_s: f64) -> Result<Step, PerceptionError> {
+        let (persons, ms) = self.perceiver.perceive_timed(image)?;
+        let t = Instant::now();
+        let mut observations: Vec<Observation> = persons.iter().map(|p| p.observation()).collect();
+        assign_tracks(&mut self.tracker, &mut observations);
+        let tracking_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let (events, states) = self.runtime.step(index, time_s, &observations);
+        let intent_ms = t.elapsed().as_secs_f64() * 1e3;
+        Ok(Step { observations, events, states, times: StepTimes { pose_ms: ms.pose_ms, face_emotion_ms: ms.face_emotion_ms, tracking_ms, intent_ms } })
+    }
+
+    /// The source ended (or failed) after frame `index`: engaged tracks disengage.
+    pub fn finish(&mut self, index: u64, time_s: f64) -> Vec<Event> {
+        self.runtime.finish(index, time_s)
+    }
+}
