@@ -210,3 +210,44 @@ fn demo_runs_the_default_model_on_the_sample_video() {
     assert_eq!(n, 25);
     std::fs::remove_dir_all(out).unwrap();
 }
+
+#[test]
+fn eval_trials_counts_engagements_against_labels() {
+    let Some(shared) = shared() else { return };
+    let dir = std::env::temp_dir().join(format!("beckon-trials-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let video = shared.join("media/vtest.avi");
+    // The same clip under both labels, with tau 0 (every scored frame above it): a person
+    // tracked for 21 frames engages in both, so one TP and one FP.
+    let csv = dir.join("trials.csv");
+    std::fs::write(&csv, format!("video,label\n{v},interaction\n{v},no_interaction # same clip\n", v = video.display())).unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let out = dir.join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        // The default models folder (scripts/test.sh installs it) at 480: vtest's people are
+        // small, and at 320 none is tracked for 21 of these 60 frames.
+        .args(["eval", "trials", "--trials", csv.to_str().unwrap(), "--max-frames", "60", "--tau", "0", "--size", "480", "--out", out.to_str().unwrap()])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(out.join("trials.json")).unwrap()).unwrap();
+    assert_eq!(r["confusion"], serde_json::json!({"tp": 1, "fp": 1, "tn": 0, "fn": 0}));
+    assert_eq!(r["accuracy"], 0.5);
+    assert_eq!(r["precision"], 0.5);
+    assert_eq!(r["recall"], 1.0);
+    let t = &r["trials"][0];
+    assert_eq!(t["detected"], true);
+    // Engagement needs 15 frames for a first probability plus 7 above tau: after >= 21 frames.
+    let secs = t["time_to_engage_s"].as_f64().unwrap();
+    assert!(t["first_engage_frame"].as_u64().unwrap() >= 21 && secs >= 2.0, "{t}");
+    assert!(out.join("confusion.png").is_file() && out.join("trials.md").is_file());
+
+    // A bad label: one line naming the file and line.
+    std::fs::write(&csv, format!("{},maybe\n", video.display())).unwrap();
+    let o = beckon(&["eval", "trials", "--trials", csv.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("trials.csv: line 1") && err.contains("maybe"), "{err}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

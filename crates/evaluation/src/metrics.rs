@@ -79,6 +79,26 @@ impl Confusion {
         }
     }
 
+    /// Share of decisions that were right (0 with no decisions).
+    pub fn accuracy(&self) -> f64 {
+        let n = self.tp + self.fp + self.tn + self.fn_;
+        if n == 0 {
+            0.0
+        } else {
+            (self.tp + self.tn) as f64 / n as f64
+        }
+    }
+
+    /// F1 of the positive class (0 when it has no true and no predicted members).
+    pub fn f1(&self) -> f64 {
+        let d = 2 * self.tp + self.fp + self.fn_;
+        if d == 0 {
+            0.0
+        } else {
+            2.0 * self.tp as f64 / d as f64
+        }
+    }
+
     /// Recall of the positive class (0 when there are no positives).
     pub fn recall(&self) -> f64 {
         if self.tp + self.fn_ == 0 {

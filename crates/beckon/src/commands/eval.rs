@@ -41,6 +41,10 @@ pub enum EvalCommand {
         #[command(flatten)]
         common: CommonArgs,
     },
+    /// The paper's deployment trials (Table III): the live pipeline on labelled videos; a trial
+    /// is detected when an engage event fires. Confusion matrix (PNG, JSON), accuracy,
+    /// precision, recall, F1 and the time to the first engagement per trial.
+    Trials(super::trials::TrialsArgs),
 }
 
 /// Flags every protocol takes.
@@ -102,6 +106,7 @@ fn data_json(dir: &Path, source: &beckon_dataset::DatasetSource, sessions: &[bec
 
 pub fn run(cmd: EvalCommand) -> Result<()> {
     match cmd {
+        EvalCommand::Trials(args) => super::trials::run(args),
         EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();

@@ -10,3 +10,4 @@ pub mod perceive;
 pub mod run;
 pub mod rvae;
 pub mod train;
+pub mod trials;
