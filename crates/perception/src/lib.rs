@@ -5,6 +5,7 @@
 //! Pre- and post-processing follow `../shared/models/reference/README.md`, which documents how
 //! the reference outputs were made; the parity tests hold Beckon to them.
 
+pub mod face;
 pub mod image_ops;
 pub mod yolo;
 
@@ -45,6 +46,8 @@ pub enum PerceptionError {
 
 /// The emotion model's file name inside a models folder (YOLO's: [`YoloSize::file_name`]).
 pub const EMOTION_MODEL: &str = "fer-emotion-mini-xception.onnx";
+/// BlazeFace's file name (optional: only with [`PerceptionConfig::refine_faces`]).
+pub const BLAZEFACE_MODEL: &str = "mp-face-detection-short-range.onnx";
 /// The ONNX Runtime library's file name, in a models folder `beckon models install` filled.
 pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.32.0";
 
@@ -176,6 +179,9 @@ pub struct PerceptionConfig {
     pub threads: usize,
     /// Least person score kept (the reference: 0.25).
     pub score_threshold: f32,
+    /// Refine each keypoint face box with BlazeFace before the emotion model (one more model
+    /// run per person; falls back to the keypoint box when BlazeFace finds no face).
+    pub refine_faces: bool,
 }
 
 /// One person as perception reports it, positions in image pixels.
@@ -207,6 +213,7 @@ impl PersonPerception {
 pub struct Perceiver {
     yolo: OnnxModel,
     emotion: OnnxModel,
+    blazeface: Option<OnnxModel>,
     config: PerceptionConfig,
 }
 
@@ -238,7 +245,11 @@ impl Perceiver {
     pub fn new(config: PerceptionConfig) -> Result<Self, PerceptionError> {
         let yolo = OnnxModel::load(&config.ort_library, &config.models.join(config.size.file_name()), config.threads)?;
         let emotion = OnnxModel::load(&config.ort_library, &config.models.join(EMOTION_MODEL), config.threads)?;
-        Ok(Self { yolo, emotion, config })
+        let blazeface = match config.refine_faces {
+            true => Some(OnnxModel::load(&config.ort_library, &config.models.join(BLAZEFACE_MODEL), config.threads)?),
+            false => None,
+        };
+        Ok(Self { yolo, emotion, blazeface, config })
     }
 
     /// The configuration.
@@ -274,6 +285,15 @@ impl Perceiver {
         Ok(p)
     }
 
+    /// BlazeFace's box for the face near `face_box` (image pixels), when refinement is on and a
+    /// face is found.
+    pub fn refine_face(&mut self, image: &RgbImage, face_box: &[f32; 4]) -> Result<Option<[f32; 4]>, PerceptionError> {
+        let Some(model) = self.blazeface.as_mut() else { return Ok(None) };
+        let (crop, input) = face::crop_input(image, face_box);
+        let out = model.run_named(&[1, face::INPUT, face::INPUT, 3], input, &["regressors", "classificators"])?;
+        Ok(face::best_face(&out[0].1, &out[1].1, crop).map(|(b, _)| b))
+    }
+
     /// The whole step: persons, their face boxes and emotions.
     pub fn perceive(&mut self, image: &RgbImage) -> Result<Vec<PersonPerception>, PerceptionError> {
         Ok(self.perceive_timed(image)?.0)
@@ -289,7 +309,10 @@ impl Perceiver {
         let out = persons
             .into_iter()
             .map(|person| {
-                let face_box = face_box_from_keypoints(&person.keypoints_in_image);
+                let face_box = match face_box_from_keypoints(&person.keypoints_in_image) {
+                    Some(b) => Some(self.refine_face(image, &b)?.unwrap_or(b)),
+                    None => None,
+                };
                 let emotion = match &face_box {
                     Some(b) => Some(self.emotion(image, b)?),
                     None => None,

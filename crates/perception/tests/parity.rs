@@ -28,6 +28,7 @@ fn perceiver(shared: &Path, size: YoloSize) -> Perceiver {
         size,
         threads: 1,
         score_threshold: 0.25,
+        refine_faces: false,
     })
     .unwrap()
 }
@@ -111,13 +112,39 @@ fn a_wrong_model_file_is_a_one_line_error() {
     // The emotion model where YOLO should be: it loads, but its output is not YOLO-pose's.
     std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("yolo11n-pose-320.onnx")).unwrap();
     std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("fer-emotion-mini-xception.onnx")).unwrap();
-    let mut p = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25 }).unwrap();
+    let mut p = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap();
     let img = image::RgbImage::new(64, 48);
     let e = p.detect(&img).unwrap_err().to_string();
     assert!(e.contains("yolo11n-pose-320.onnx") && !e.contains('\n'), "{e}");
     assert!(p.detect(&image::RgbImage::new(0, 0)).unwrap_err().to_string().contains("0 x 0"));
     std::fs::write(dir.join("fer-emotion-mini-xception.onnx"), b"not onnx").unwrap();
-    let e = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25 }).unwrap_err().to_string();
+    let e = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap_err().to_string();
     assert!(e.contains("fer-emotion-mini-xception.onnx"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
+    // The reference ran BlazeFace on astronaut.png and the emotion model on its box: happy 0.998.
+    let Some(shared) = shared() else { return };
+    let mut p = Perceiver::new(PerceptionConfig {
+        models: shared.join("models/reference"),
+        ort_library: default_ort_library(),
+        size: YoloSize::S640,
+        threads: 1,
+        score_threshold: 0.25,
+        refine_faces: true,
+    })
+    .unwrap();
+    let img = image::open(shared.join("media/astronaut.png")).unwrap().to_rgb8();
+    let persons = p.perceive(&img).unwrap();
+    let face = persons[0].face_box.unwrap();
+    let r = &reference(&shared)["blazeface:astronaut.png"][0];
+    let want = floats(&r["box"]);
+    let inter = (face[2].min(want[2]) - face[0].max(want[0])).max(0.0) * (face[3].min(want[3]) - face[1].max(want[1])).max(0.0);
+    let union = (face[2] - face[0]) * (face[3] - face[1]) + (want[2] - want[0]) * (want[3] - want[1]) - inter;
+    // Ours runs on a crop around the keypoint face box, the reference on the whole frame.
+    assert!(inter / union > 0.7, "face {face:?} vs reference {want:?}");
+    let happy = persons[0].emotion.unwrap()[3];
+    assert!(happy > 0.99, "happy {happy} (keypoint box alone: 0.96)");
 }

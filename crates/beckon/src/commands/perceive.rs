@@ -53,6 +53,10 @@ pub struct PerceptionArgs {
     /// Intra-op threads per model.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Refine each face box with BlazeFace (mp-face-detection-short-range.onnx, which
+    /// `beckon models install` converts from mediapipe) before the emotion model.
+    #[arg(long)]
+    pub refine_faces: bool,
 }
 
 impl PerceptionArgs {
@@ -64,6 +68,7 @@ impl PerceptionArgs {
             size: self.size.yolo(),
             threads: self.threads,
             score_threshold: self.score_threshold,
+            refine_faces: self.refine_faces,
         })?)
     }
 }
