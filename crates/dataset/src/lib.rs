@@ -21,9 +21,11 @@ pub use stats::DatasetStats;
 /// the live camera) links people through this one call. Detector scores, when present, drive
 /// the tracker's two-round association.
 pub fn assign_tracks(tracker: &mut beckon_tracking::Tracker, observations: &mut [Observation]) {
-    let boxes: Vec<[f32; 4]> = observations.iter().map(|o| o.box_in_image).collect();
-    let scores: Option<Vec<f32>> = observations.iter().map(|o| o.score).collect();
-    for (o, a) in observations.iter_mut().zip(tracker.update_scored(&boxes, scores.as_deref())) {
+    let dets: Vec<beckon_tracking::Detection> = observations
+        .iter()
+        .map(|o| beckon_tracking::Detection { box_in_image: o.box_in_image, score: o.score, keypoints: Some(o.keypoints_in_image) })
+        .collect();
+    for (o, a) in observations.iter_mut().zip(tracker.update_detections(&dets)) {
         o.track = a.track();
     }
 }

@@ -3,7 +3,10 @@
 //! The same tracker serves offline data (the MINT-RVAE release has no person ids) and, later, the
 //! live runtime, so a model is trained on exactly the kind of sequences it will see on the robot.
 //!
-//! Association is greedy on box IoU, best pairs first. Detections with a score go in two rounds,
+//! Association is greedy, best pairs first: a track and a detection are candidates when their
+//! boxes overlap by `match_iou`, and candidates are ranked by IoU — or, when both carry at
+//! least three keypoints visible in both, by the mean of IoU and keypoint similarity (COCO's
+//! OKS against the track's last pose), which keeps identities right when people cross. Detections with a score go in two rounds,
 //! as ByteTrack does: confident ones (score >= `high_score`) first, then the rest may only
 //! continue a track left unmatched (they never start one), which keeps a person through a frame
 //! of motion blur or partial occlusion. Within a round, confirmed tracks (seen in `min_hits`
@@ -51,10 +54,45 @@ pub fn iou(a: &BoxInImage, b: &BoxInImage) -> f32 {
     }
 }
 
+/// 17 COCO keypoints `[x, y, visibility]` in image pixels.
+pub type Keypoints = [[f32; 3]; 17];
+
+/// COCO's per-keypoint OKS constants (sigmas), nose to ankles.
+const OKS_SIGMAS: [f32; 17] = [0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062, 0.107, 0.107, 0.087, 0.087, 0.089, 0.089];
+/// Keypoints with at least this visibility count for OKS.
+const VISIBLE: f32 = 0.5;
+
+/// Object keypoint similarity of two poses, with `area` (of the reference box) as the scale;
+/// `None` when fewer than three keypoints are visible in both.
+pub fn oks(a: &Keypoints, b: &Keypoints, area: f32) -> Option<f32> {
+    let (mut sum, mut n) = (0.0f32, 0usize);
+    for k in 0..17 {
+        if a[k][2] >= VISIBLE && b[k][2] >= VISIBLE {
+            let d2 = (a[k][0] - b[k][0]).powi(2) + (a[k][1] - b[k][1]).powi(2);
+            let var = (2.0 * OKS_SIGMAS[k]).powi(2);
+            sum += (-d2 / (2.0 * area.max(1.0) * var)).exp();
+            n += 1;
+        }
+    }
+    (n >= 3).then(|| sum / n as f32)
+}
+
+/// One detection for [`Tracker::update_detections`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// Box in image pixels.
+    pub box_in_image: BoxInImage,
+    /// Detector score (`None`: taken as confident).
+    pub score: Option<f32>,
+    /// Pose, when the detector gives one.
+    pub keypoints: Option<Keypoints>,
+}
+
 #[derive(Debug, Clone)]
 struct TrackState {
     id: u32,
     last_box: BoxInImage,
+    last_keypoints: Option<Keypoints>,
     hits: u32,
     missed: u32,
 }
@@ -103,9 +141,21 @@ impl Tracker {
     /// As [`update`](Self::update), with detector scores for the two-round association. A
     /// low-score detection that continues no track is reported as [`Assignment::Unmatched`].
     pub fn update_scored(&mut self, boxes: &[BoxInImage], scores: Option<&[f32]>) -> Vec<Assignment> {
+        let dets: Vec<Detection> = boxes
+            .iter()
+            .enumerate()
+            .map(|(d, b)| Detection { box_in_image: *b, score: scores.and_then(|s| s.get(d).copied()), keypoints: None })
+            .collect();
+        self.update_detections(&dets)
+    }
+
+    /// As [`update_scored`](Self::update_scored), with poses: candidates are ranked by IoU and
+    /// keypoint similarity together (see the module docs).
+    pub fn update_detections(&mut self, dets: &[Detection]) -> Vec<Assignment> {
+        let boxes: Vec<BoxInImage> = dets.iter().map(|d| d.box_in_image).collect();
         let mut assigned: Vec<Option<Assignment>> = vec![None; boxes.len()];
         let mut track_taken = vec![false; self.tracks.len()];
-        let high: Vec<bool> = (0..boxes.len()).map(|d| scores.and_then(|s| s.get(d)).is_none_or(|&s| s >= self.config.high_score)).collect();
+        let high: Vec<bool> = dets.iter().map(|d| d.score.is_none_or(|s| s >= self.config.high_score)).collect();
 
         for (high_round, confirmed_stage) in [(true, true), (true, false), (false, true), (false, false)] {
             let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
@@ -117,7 +167,12 @@ impl Tracker {
                     if assigned[d].is_none() && high[d] == high_round {
                         let overlap = iou(&track.last_box, b);
                         if overlap >= self.config.match_iou {
-                            pairs.push((overlap, t, d));
+                            let area = (track.last_box[2] - track.last_box[0]) * (track.last_box[3] - track.last_box[1]);
+                            let pose = match (&track.last_keypoints, &dets[d].keypoints) {
+                                (Some(a), Some(k)) => oks(a, k, area),
+                                _ => None,
+                            };
+                            pairs.push((pose.map_or(overlap, |p| 0.5 * (overlap + p)), t, d));
                         }
                     }
                 }
@@ -130,6 +185,7 @@ impl Tracker {
                     assigned[d] = Some(Assignment::Track(self.tracks[t].id));
                     let track = &mut self.tracks[t];
                     track.last_box = boxes[d];
+                    track.last_keypoints = dets[d].keypoints;
                     track.hits += 1;
                     track.missed = 0;
                 }
@@ -160,7 +216,7 @@ impl Tracker {
             } else {
                 let id = self.next_id;
                 self.next_id += 1;
-                self.tracks.push(TrackState { id, last_box: boxes[d], hits: 1, missed: 0 });
+                self.tracks.push(TrackState { id, last_box: boxes[d], last_keypoints: dets[d].keypoints, hits: 1, missed: 0 });
                 Assignment::Track(id)
             });
         }
@@ -253,5 +309,43 @@ mod tests {
         let c = [130.0, 100.0, 230.0, 400.0];
         assert!(iou(&a, &c) >= 0.3 && iou(&b, &c) > iou(&a, &c));
         assert_eq!(tr.update(&[c]), vec![Assignment::Track(1)]);
+    }
+
+    fn pose_at(x: f32) -> Keypoints {
+        std::array::from_fn(|k| [x + (k % 5) as f32 * 4.0, 20.0 + k as f32 * 10.0, 0.9])
+    }
+
+    #[test]
+    fn keypoints_keep_identities_where_boxes_alone_would_swap_them() {
+        // Frame 1: A and B side by side, poses around x = 40 and x = 100.
+        let a = Detection { box_in_image: [0.0, 0.0, 100.0, 200.0], score: None, keypoints: Some(pose_at(40.0)) };
+        let b = Detection { box_in_image: [60.0, 0.0, 160.0, 200.0], score: None, keypoints: Some(pose_at(100.0)) };
+        // Frame 2: boxes that overlap the other person's old box more (IoU 0.82 vs 0.33), poses
+        // that stay put (+5 px): boxes alone swap A and B, boxes with poses do not.
+        let x = Detection { box_in_image: [50.0, 0.0, 150.0, 200.0], score: None, keypoints: Some(pose_at(45.0)) };
+        let y = Detection { box_in_image: [10.0, 0.0, 110.0, 200.0], score: None, keypoints: Some(pose_at(105.0)) };
+        let mut with_pose = Tracker::new(TrackerConfig::default());
+        assert_eq!(with_pose.update_detections(&[a, b]), vec![Assignment::Track(1), Assignment::Track(2)]);
+        assert_eq!(with_pose.update_detections(&[x, y]), vec![Assignment::Track(1), Assignment::Track(2)]);
+        let mut boxes_only = Tracker::new(TrackerConfig::default());
+        boxes_only.update(&[a.box_in_image, b.box_in_image]);
+        assert_eq!(boxes_only.update(&[x.box_in_image, y.box_in_image]), vec![Assignment::Track(2), Assignment::Track(1)]);
+    }
+
+    #[test]
+    fn oks_by_hand() {
+        let p = pose_at(0.0);
+        assert_eq!(oks(&p, &p, 100.0), Some(1.0));
+        // Nose only moved: d^2 = 25, var = (2 x 0.026)^2, area 100 -> exp(-25 / (200 var)) for one of 17.
+        let mut q = p;
+        q[0][0] += 5.0;
+        let want = (16.0 + (-25.0f32 / (200.0 * 0.052f32.powi(2))).exp()) / 17.0;
+        assert!((oks(&p, &q, 100.0).unwrap() - want).abs() < 1e-6);
+        // Fewer than three keypoints visible in both: no similarity.
+        let mut hidden = p;
+        for k in hidden.iter_mut().skip(2) {
+            k[2] = 0.1;
+        }
+        assert_eq!(oks(&p, &hidden, 100.0), None);
     }
 }
