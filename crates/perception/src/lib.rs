@@ -103,9 +103,28 @@ fn one_line(e: impl std::fmt::Display) -> String {
     e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
-/// One ONNX model on ONNX Runtime with a single f32 input and a single f32 output.
+/// Which engine runs the ONNX models.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Engine {
+    /// ONNX Runtime, loaded at run time from this `libonnxruntime.so`.
+    Ort {
+        /// The library.
+        library: PathBuf,
+    },
+    /// tract, pure Rust: no native library at all (slower on YOLO).
+    Tract,
+}
+
+type TractPlan = std::sync::Arc<tract_onnx::prelude::TypedRunnableModel>;
+
+enum Backend {
+    Ort(Session),
+    Tract(TractPlan),
+}
+
+/// One ONNX model with a single f32 input, on either engine.
 pub struct OnnxModel {
-    session: Session,
+    backend: Backend,
     path: PathBuf,
 }
 
@@ -116,22 +135,40 @@ impl std::fmt::Debug for OnnxModel {
 }
 
 impl OnnxModel {
-    /// Loads `path` with ONNX Runtime from `library` (loaded once per process).
-    pub fn load(library: &Path, path: &Path, threads: usize) -> Result<Self, PerceptionError> {
-        let env = environment(library)?;
+    /// Loads `path` for inputs of shape `input_dims` (tract optimises for that shape; ONNX
+    /// Runtime takes the shape from each run).
+    pub fn load(engine: &Engine, path: &Path, threads: usize, input_dims: &[usize]) -> Result<Self, PerceptionError> {
         let err = |d: String| PerceptionError::Model { path: path.to_owned(), detail: one_line(d) };
         if !path.is_file() {
             return Err(err("model file not found (run `beckon models install`, or pass --models)".into()));
         }
-        let session = Session::builder(env)
-            .map_err(|e| err(e.to_string()))?
-            .with_optimization_level(GraphOptimizationLevel::Level3)
-            .map_err(|e| err(e.to_string()))?
-            .with_intra_threads(threads.max(1))
-            .map_err(|e| err(e.to_string()))?
-            .commit_from_file(path)
-            .map_err(|e| err(e.to_string()))?;
-        Ok(Self { session, path: path.to_owned() })
+        let backend = match engine {
+            Engine::Ort { library } => {
+                let env = environment(library)?;
+                Backend::Ort(
+                    Session::builder(env)
+                        .map_err(|e| err(e.to_string()))?
+                        .with_optimization_level(GraphOptimizationLevel::Level3)
+                        .map_err(|e| err(e.to_string()))?
+                        .with_intra_threads(threads.max(1))
+                        .map_err(|e| err(e.to_string()))?
+                        .commit_from_file(path)
+                        .map_err(|e| err(e.to_string()))?,
+                )
+            }
+            Engine::Tract => {
+                use tract_onnx::prelude::*;
+                let fact = f32::fact(input_dims);
+                let plan = tract_onnx::onnx()
+                    .model_for_path(path)
+                    .and_then(|m| m.with_input_fact(0, fact.into()))
+                    .and_then(|m| m.into_optimized())
+                    .and_then(|m| m.into_runnable())
+                    .map_err(|e| err(format!("tract: {e}")))?;
+                Backend::Tract(plan)
+            }
+        };
+        Ok(Self { backend, path: path.to_owned() })
     }
 
     /// The model file.
@@ -141,28 +178,53 @@ impl OnnxModel {
 
     /// Runs the model on one input of shape `dims`: the first output's shape and values.
     pub fn run(&mut self, dims: &[usize], input: Vec<f32>) -> Result<(Vec<i64>, Vec<f32>), PerceptionError> {
-        let path = self.path.clone();
-        let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
-        let tensor = Tensor::from_array((dims.to_vec(), input)).map_err(|e| err(e.to_string()))?;
-        let outputs = self.session.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
-        let (shape, data) = outputs[0].try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
-        Ok((shape.iter().copied().collect(), data.to_vec()))
+        let mut out = self.run_outputs(dims, input, None)?;
+        Ok(out.swap_remove(0))
     }
 
     /// Runs the model on one input and returns the named outputs (shape, values), in that order.
     pub fn run_named(&mut self, dims: &[usize], input: Vec<f32>, names: &[&str]) -> Result<Vec<(Vec<i64>, Vec<f32>)>, PerceptionError> {
+        self.run_outputs(dims, input, Some(names))
+    }
+
+    fn run_outputs(&mut self, dims: &[usize], input: Vec<f32>, names: Option<&[&str]>) -> Result<Vec<(Vec<i64>, Vec<f32>)>, PerceptionError> {
         let path = self.path.clone();
         let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
-        let tensor = Tensor::from_array((dims.to_vec(), input)).map_err(|e| err(e.to_string()))?;
-        let outputs = self.session.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
-        names
-            .iter()
-            .map(|n| {
-                let v = outputs.get(*n).ok_or_else(|| err(format!("no output `{n}`")))?;
-                let (shape, data) = v.try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
-                Ok((shape.iter().copied().collect(), data.to_vec()))
-            })
-            .collect()
+        match &mut self.backend {
+            Backend::Ort(session) => {
+                let tensor = Tensor::from_array((dims.to_vec(), input)).map_err(|e| err(e.to_string()))?;
+                let outputs = session.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
+                let extract = |v: &ort::value::DynValue| -> Result<(Vec<i64>, Vec<f32>), PerceptionError> {
+                    let (shape, data) = v.try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
+                    Ok((shape.iter().copied().collect(), data.to_vec()))
+                };
+                match names {
+                    None => Ok(vec![extract(&outputs[0])?]),
+                    Some(names) => names.iter().map(|n| extract(outputs.get(*n).ok_or_else(|| err(format!("no output `{n}`")))?)).collect(),
+                }
+            }
+            Backend::Tract(plan) => {
+                use tract_onnx::prelude::*;
+                let tensor = tract_onnx::prelude::Tensor::from_shape(dims, &input).map_err(|e| err(format!("tract: {e}")))?;
+                let outputs = plan.run(tvec!(tensor.into())).map_err(|e| err(format!("tract: {e}")))?;
+                let model = plan.model();
+                let index = |name: &str| -> Option<usize> {
+                    model.output_outlets().ok()?.iter().position(|o| model.outlet_label(*o) == Some(name) || model.node(o.node).name == name)
+                };
+                let picks: Vec<usize> = match names {
+                    None => vec![0],
+                    Some(names) => names.iter().map(|n| index(n).ok_or_else(|| err(format!("no output `{n}`")))).collect::<Result<_, _>>()?,
+                };
+                picks
+                    .into_iter()
+                    .map(|i| {
+                        let v = outputs.get(i).ok_or_else(|| err("missing output".into()))?;
+                        let view = v.to_plain_array_view::<f32>().map_err(|e| err(format!("tract: {e}")))?;
+                        Ok((view.shape().iter().map(|&d| d as i64).collect(), view.iter().copied().collect()))
+                    })
+                    .collect()
+            }
+        }
     }
 }
 
@@ -171,8 +233,8 @@ impl OnnxModel {
 pub struct PerceptionConfig {
     /// Folder holding the ONNX files (see [`YoloSize::file_name`], [`EMOTION_MODEL`]).
     pub models: PathBuf,
-    /// `libonnxruntime.so`.
-    pub ort_library: PathBuf,
+    /// The engine (ONNX Runtime with its library, or tract).
+    pub engine: Engine,
     /// YOLO input size.
     pub size: YoloSize,
     /// Intra-op threads per model.
@@ -243,10 +305,12 @@ pub fn face_box_from_keypoints(kps: &[[f32; 3]; KEYPOINTS]) -> Option<[f32; 4]> 
 impl Perceiver {
     /// Loads the runtime and the models of `config`.
     pub fn new(config: PerceptionConfig) -> Result<Self, PerceptionError> {
-        let yolo = OnnxModel::load(&config.ort_library, &config.models.join(config.size.file_name()), config.threads)?;
-        let emotion = OnnxModel::load(&config.ort_library, &config.models.join(EMOTION_MODEL), config.threads)?;
+        let (e, t) = (&config.engine, config.threads);
+        let s = config.size.pixels() as usize;
+        let yolo = OnnxModel::load(e, &config.models.join(config.size.file_name()), t, &[1, 3, s, s])?;
+        let emotion = OnnxModel::load(e, &config.models.join(EMOTION_MODEL), t, &[1, 64, 64, 1])?;
         let blazeface = match config.refine_faces {
-            true => Some(OnnxModel::load(&config.ort_library, &config.models.join(BLAZEFACE_MODEL), config.threads)?),
+            true => Some(OnnxModel::load(e, &config.models.join(BLAZEFACE_MODEL), t, &[1, face::INPUT, face::INPUT, 3])?),
             false => None,
         };
         Ok(Self { yolo, emotion, blazeface, config })

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use beckon_perception::{default_ort_library, face_box_from_keypoints, PerceptionConfig, Perceiver, YoloSize};
+use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, PerceptionConfig, Perceiver, YoloSize};
 use serde_json::Value;
 
 fn shared() -> Option<PathBuf> {
@@ -22,9 +22,13 @@ fn shared() -> Option<PathBuf> {
 }
 
 fn perceiver(shared: &Path, size: YoloSize) -> Perceiver {
+    perceiver_on(shared, size, Engine::Ort { library: default_ort_library() })
+}
+
+fn perceiver_on(shared: &Path, size: YoloSize, engine: Engine) -> Perceiver {
     Perceiver::new(PerceptionConfig {
         models: shared.join("models/reference"),
-        ort_library: default_ort_library(),
+        engine,
         size,
         threads: 1,
         score_threshold: 0.25,
@@ -44,9 +48,28 @@ fn floats(v: &Value) -> Vec<f32> {
 #[test]
 fn yolo_matches_the_reference_on_every_image_and_size() {
     let Some(shared) = shared() else { return };
-    let refs = reference(&shared);
+    yolo_parity(&shared, || Engine::Ort { library: default_ort_library() });
+}
+
+#[test]
+fn yolo_matches_the_reference_on_tract_too() {
+    let Some(shared) = shared() else { return };
+    yolo_parity(&shared, || Engine::Tract);
+}
+
+#[test]
+fn astronaut_is_happy_on_tract_too() {
+    let Some(shared) = shared() else { return };
+    let mut p = perceiver_on(&shared, YoloSize::S640, Engine::Tract);
+    let img = image::open(shared.join("media/astronaut.png")).unwrap().to_rgb8();
+    let persons = p.perceive(&img).unwrap();
+    assert!(persons[0].emotion.unwrap()[3] > 0.95, "{:?}", persons[0].emotion);
+}
+
+fn yolo_parity(shared: &Path, engine: impl Fn() -> Engine) {
+    let refs = reference(shared);
     for (size, key) in [(YoloSize::S320, "yolo320"), (YoloSize::S640, "yolo640")] {
-        let mut p = perceiver(&shared, size);
+        let mut p = perceiver_on(shared, size, engine());
         for name in ["astronaut.png", "messi5.jpg", "basketball1.png", "vtest_0300.png"] {
             let img = image::open(shared.join("media").join(name)).unwrap().to_rgb8();
             let ours: Vec<_> = p.detect(&img).unwrap().into_iter().filter(|q| q.score > 0.5).collect();
@@ -112,13 +135,13 @@ fn a_wrong_model_file_is_a_one_line_error() {
     // The emotion model where YOLO should be: it loads, but its output is not YOLO-pose's.
     std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("yolo11n-pose-320.onnx")).unwrap();
     std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("fer-emotion-mini-xception.onnx")).unwrap();
-    let mut p = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap();
+    let mut p = Perceiver::new(PerceptionConfig { models: dir.clone(), engine: Engine::Ort { library: default_ort_library() }, size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap();
     let img = image::RgbImage::new(64, 48);
     let e = p.detect(&img).unwrap_err().to_string();
     assert!(e.contains("yolo11n-pose-320.onnx") && !e.contains('\n'), "{e}");
     assert!(p.detect(&image::RgbImage::new(0, 0)).unwrap_err().to_string().contains("0 x 0"));
     std::fs::write(dir.join("fer-emotion-mini-xception.onnx"), b"not onnx").unwrap();
-    let e = Perceiver::new(PerceptionConfig { models: dir.clone(), ort_library: default_ort_library(), size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap_err().to_string();
+    let e = Perceiver::new(PerceptionConfig { models: dir.clone(), engine: Engine::Ort { library: default_ort_library() }, size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap_err().to_string();
     assert!(e.contains("fer-emotion-mini-xception.onnx"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
 }
@@ -129,7 +152,7 @@ fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
     let Some(shared) = shared() else { return };
     let mut p = Perceiver::new(PerceptionConfig {
         models: shared.join("models/reference"),
-        ort_library: default_ort_library(),
+        engine: Engine::Ort { library: default_ort_library() },
         size: YoloSize::S640,
         threads: 1,
         score_threshold: 0.25,

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use beckon_perception::image_ops::{emotion_input, letterbox};
-use beckon_perception::{default_ort_library, face_box_from_keypoints, OnnxModel};
+use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, OnnxModel};
 use beckon_weights::{keras_to_onnx, tflite_to_onnx, yolo_pose_to_onnx};
 
 fn shared() -> Option<PathBuf> {
@@ -43,12 +43,13 @@ fn max_rel(a: &[f32], b: &[f32]) -> f32 {
 #[test]
 fn converted_yolo_equals_the_ultralytics_export_at_320_and_640() {
     let Some(shared) = shared() else { return };
-    let lib = default_ort_library();
+    let lib = Engine::Ort { library: default_ort_library() };
     let pt = std::fs::read(shared.join("models/source/yolo11n-pose.pt")).unwrap();
     for size in [320usize, 640] {
         let ours = write_temp(&format!("yolo-{size}.onnx"), &yolo_pose_to_onnx(&pt, size).unwrap());
-        let mut ours = OnnxModel::load(&lib, &ours, 1).unwrap();
-        let mut reference = OnnxModel::load(&lib, &shared.join(format!("models/reference/yolo11n-pose-{size}.onnx")), 1).unwrap();
+        let dims = [1, 3, size, size];
+        let mut ours = OnnxModel::load(&lib, &ours, 1, &dims).unwrap();
+        let mut reference = OnnxModel::load(&lib, &shared.join(format!("models/reference/yolo11n-pose-{size}.onnx")), 1, &dims).unwrap();
         for name in IMAGES {
             let (input, _) = letterbox(&image(&shared, name), size as u32);
             let dims = [1, 3, size, size];
@@ -66,11 +67,11 @@ fn converted_yolo_at_480_finds_the_people_the_640_export_finds() {
     // There is no 480 reference; the same checkpoint at 480 must find the same people
     // (a wrong anchor grid or stride would move or lose them).
     let Some(shared) = shared() else { return };
-    let lib = default_ort_library();
+    let lib = Engine::Ort { library: default_ort_library() };
     let pt = std::fs::read(shared.join("models/source/yolo11n-pose.pt")).unwrap();
     let ours = write_temp("yolo-480.onnx", &yolo_pose_to_onnx(&pt, 480).unwrap());
-    let mut m480 = OnnxModel::load(&lib, &ours, 1).unwrap();
-    let mut m640 = OnnxModel::load(&lib, &shared.join("models/reference/yolo11n-pose-640.onnx"), 1).unwrap();
+    let mut m480 = OnnxModel::load(&lib, &ours, 1, &[1, 3, 480, 480]).unwrap();
+    let mut m640 = OnnxModel::load(&lib, &shared.join("models/reference/yolo11n-pose-640.onnx"), 1, &[1, 3, 640, 640]).unwrap();
     let best = |m: &mut OnnxModel, img: &image::RgbImage, s: usize| {
         let (input, lb) = letterbox(img, s as u32);
         let (shape, out) = m.run(&[1, 3, s, s], input).unwrap();
@@ -91,12 +92,12 @@ fn converted_yolo_at_480_finds_the_people_the_640_export_finds() {
 #[test]
 fn converted_fer_equals_the_tf2onnx_export_on_real_faces() {
     let Some(shared) = shared() else { return };
-    let lib = default_ort_library();
+    let lib = Engine::Ort { library: default_ort_library() };
     let h5 = std::fs::read(shared.join("models/source/emotion_model.hdf5")).unwrap();
     let ours = write_temp("fer.onnx", &keras_to_onnx(&h5).unwrap());
-    let mut ours = OnnxModel::load(&lib, &ours, 1).unwrap();
-    let mut reference = OnnxModel::load(&lib, &shared.join("models/reference/fer-emotion-mini-xception.onnx"), 1).unwrap();
-    let mut yolo = OnnxModel::load(&lib, &shared.join("models/reference/yolo11n-pose-640.onnx"), 1).unwrap();
+    let mut ours = OnnxModel::load(&lib, &ours, 1, &[1, 64, 64, 1]).unwrap();
+    let mut reference = OnnxModel::load(&lib, &shared.join("models/reference/fer-emotion-mini-xception.onnx"), 1, &[1, 64, 64, 1]).unwrap();
+    let mut yolo = OnnxModel::load(&lib, &shared.join("models/reference/yolo11n-pose-640.onnx"), 1, &[1, 3, 640, 640]).unwrap();
     let mut faces = 0;
     for name in IMAGES {
         let img = image(&shared, name);
@@ -118,11 +119,11 @@ fn converted_fer_equals_the_tf2onnx_export_on_real_faces() {
 #[test]
 fn converted_blazeface_equals_the_tf2onnx_export() {
     let Some(shared) = shared() else { return };
-    let lib = default_ort_library();
+    let lib = Engine::Ort { library: default_ort_library() };
     let tfl = std::fs::read(shared.join("models/source/face_detection_short_range.tflite")).unwrap();
     let ours = write_temp("blazeface.onnx", &tflite_to_onnx(&tfl).unwrap());
-    let mut ours = OnnxModel::load(&lib, &ours, 1).unwrap();
-    let mut reference = OnnxModel::load(&lib, &shared.join("models/reference/mp-face-detection-short-range.onnx"), 1).unwrap();
+    let mut ours = OnnxModel::load(&lib, &ours, 1, &[1, 128, 128, 3]).unwrap();
+    let mut reference = OnnxModel::load(&lib, &shared.join("models/reference/mp-face-detection-short-range.onnx"), 1, &[1, 128, 128, 3]).unwrap();
     let mut best_score = f32::MIN;
     for name in IMAGES {
         // The model's input: the frame zero-padded to a square, 128 x 128, x / 127.5 - 1.

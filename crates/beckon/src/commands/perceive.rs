@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use beckon_dataset::{native, Frame, Session, SessionMeta, TrackerConfig, EMOTION_NAMES};
-use beckon_perception::{default_models_dir, ort_library_for, PerceptionConfig, Perceiver, YoloSize};
+use beckon_perception::{default_models_dir, ort_library_for, Engine, PerceptionConfig, Perceiver, YoloSize};
 use beckon_sources::{ImageFolder, Source};
 use beckon_tracking::Tracker;
 use clap::{Args, ValueEnum};
@@ -19,6 +19,14 @@ pub enum SizeArg {
     S480,
     #[value(name = "640")]
     S640,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum EngineArg {
+    /// ONNX Runtime (the library from the onnxruntime wheel).
+    Ort,
+    /// tract: pure Rust, no native library (slower on YOLO).
+    Tract,
 }
 
 impl SizeArg {
@@ -50,9 +58,12 @@ pub struct PerceptionArgs {
     /// Least person score kept.
     #[arg(long, default_value_t = 0.25)]
     pub score_threshold: f32,
-    /// Intra-op threads per model.
+    /// Intra-op threads per model (ONNX Runtime; tract runs single-threaded).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// The inference engine.
+    #[arg(long, value_enum, default_value = "ort")]
+    pub engine: EngineArg,
     /// Refine each face box with BlazeFace (mp-face-detection-short-range.onnx, which
     /// `beckon models install` converts from mediapipe) before the emotion model.
     #[arg(long)]
@@ -63,7 +74,10 @@ impl PerceptionArgs {
     pub fn perceiver(&self) -> Result<Perceiver> {
         let models = self.models.clone().unwrap_or_else(default_models_dir);
         Ok(Perceiver::new(PerceptionConfig {
-            ort_library: self.ort_lib.clone().unwrap_or_else(|| ort_library_for(&models)),
+            engine: match self.engine {
+                EngineArg::Ort => Engine::Ort { library: self.ort_lib.clone().unwrap_or_else(|| ort_library_for(&models)) },
+                EngineArg::Tract => Engine::Tract,
+            },
             models,
             size: self.size.yolo(),
             threads: self.threads,
