@@ -49,20 +49,52 @@ pub fn letterbox(image: &RgbImage, s: u32) -> (Vec<f32>, Letterbox) {
     let top = round_half_even((s - nh) as f64 / 2.0 - 0.1).max(0.0) as u32;
     let plane = (s * s) as usize;
     let mut out = vec![114.0 / 255.0; 3 * plane];
+    // Every output value is an 8-bit level / 255: one table, the same values as dividing each.
+    let level: [f32; 256] = std::array::from_fn(|v| (v as f64 / 255.0) as f32);
     let xs: Vec<(usize, usize, f32)> = (0..nw as usize).map(|x| tap(x, w as usize, nw as usize)).collect();
     let raw = image.as_raw();
-    let px = |x: usize, y: usize, c: usize| f32::from(raw[(y * w as usize + x) * 3 + c]);
+    let row_len = w as usize * 3;
+    let (s, top, left, nw) = (s as usize, top as usize, left as usize, nw as usize);
+    // Separable: each needed source row is interpolated horizontally once (interleaved RGB),
+    // then rows are blended vertically in contiguous loops the compiler vectorises. Same
+    // arithmetic per value as the direct form, so the same bits.
+    let horizontal = |row: usize, into: &mut [f32]| {
+        let r = &raw[row * row_len..(row + 1) * row_len];
+        for (o, &(x0, x1, fx)) in into.chunks_exact_mut(3).zip(&xs) {
+            let (p, q) = (&r[x0 * 3..x0 * 3 + 3], &r[x1 * 3..x1 * 3 + 3]);
+            for c in 0..3 {
+                o[c] = f32::from(p[c]) * (1.0 - fx) + f32::from(q[c]) * fx;
+            }
+        }
+    };
+    let (mut h0, mut h1) = (vec![0f32; nw * 3], vec![0f32; nw * 3]);
+    let (mut have0, mut have1) = (usize::MAX, usize::MAX);
+    let mut levels = vec![0u8; nw * 3];
     for y in 0..nh as usize {
         let (y0, y1, fy) = tap(y, h as usize, nh as usize);
-        for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
-            let o = (top as usize + y) * s as usize + left as usize + x;
-            for c in 0..3 {
-                let top_v = px(x0, y0, c) * (1.0 - fx) + px(x1, y0, c) * fx;
-                let bottom_v = px(x0, y1, c) * (1.0 - fx) + px(x1, y1, c) * fx;
-                // Resized images are 8-bit in every reference pipeline; the model is sensitive
-                // enough to that rounding (half to even, as numpy) to move keypoints by pixels.
-                let v = f64::from(top_v * (1.0 - fy) + bottom_v * fy);
-                out[c * plane + o] = (round_half_even(v).clamp(0.0, 255.0) / 255.0) as f32;
+        if have0 != y0 {
+            if have1 == y0 {
+                std::mem::swap(&mut h0, &mut h1);
+                have1 = usize::MAX;
+            } else {
+                horizontal(y0, &mut h0);
+            }
+            have0 = y0;
+        }
+        if have1 != y1 {
+            horizontal(y1, &mut h1);
+            have1 = y1;
+        }
+        for ((l, &t), &b) in levels.iter_mut().zip(&h0).zip(&h1) {
+            // Resized images are 8-bit in every reference pipeline; the model is sensitive
+            // enough to that rounding (half to even, as numpy) to move keypoints by pixels.
+            *l = (t * (1.0 - fy) + b * fy).round_ties_even().clamp(0.0, 255.0) as u8;
+        }
+        let o_row = (top + y) * s + left;
+        for c in 0..3 {
+            let dst = &mut out[c * plane + o_row..c * plane + o_row + nw];
+            for (d, px) in dst.iter_mut().zip(levels.chunks_exact(3)) {
+                *d = level[usize::from(px[c])];
             }
         }
     }

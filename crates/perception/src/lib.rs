@@ -152,6 +152,8 @@ impl OnnxModel {
                         .map_err(|e| err(e.to_string()))?
                         .with_intra_threads(threads.max(1))
                         .map_err(|e| err(e.to_string()))?
+                        .with_inter_threads(1)
+                        .map_err(|e| err(e.to_string()))?
                         .commit_from_file(path)
                         .map_err(|e| err(e.to_string()))?,
                 )
