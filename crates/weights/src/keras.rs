@@ -12,6 +12,7 @@ use beckon_formats::{AttrValue, Hdf5File};
 use serde_json::Value as Json;
 
 use crate::onnx::{Attr, Graph};
+use crate::tf;
 use crate::WeightsError;
 
 fn layout(layer: &str, what: impl std::fmt::Display) -> WeightsError {
@@ -26,18 +27,6 @@ fn pair(cfg: &Json, key: &str, layer: &str) -> Result<[usize; 2], WeightsError> 
             _ => Err(layout(layer, format!("`{key}` is not two positive integers"))),
         },
         _ => Err(layout(layer, format!("`{key}` is not a pair"))),
-    }
-}
-
-/// TensorFlow's padding for one axis: ("valid" -> none; "same" -> output ceil(len / stride),
-/// the odd pixel going after) as (out, before, after).
-fn tf_padding(len: usize, k: usize, s: usize, same: bool) -> (usize, usize, usize) {
-    if same {
-        let out = len.div_ceil(s);
-        let total = ((out - 1) * s + k).saturating_sub(len);
-        (out, total / 2, total - total / 2)
-    } else {
-        ((len.saturating_sub(k)) / s + 1, 0, 0)
     }
 }
 
@@ -64,24 +53,8 @@ impl Converter<'_, '_> {
     }
 
     fn conv(&mut self, x: &str, w_oihw: (Vec<usize>, Vec<f32>), bias: Option<Vec<f32>>, strides: [usize; 2], same: bool, group: usize) -> String {
-        let (ws, w) = w_oihw;
-        let shape = self.g.shape(x).to_vec();
-        let (oh, t, b) = tf_padding(shape[2], ws[2], strides[0], same);
-        let (ow, l, r) = tf_padding(shape[3], ws[3], strides[1], same);
-        let o = ws[0];
-        let wname = self.g.constant("w", &ws, w);
-        let bname = self.g.constant("b", &[o], bias.unwrap_or_else(|| vec![0.0; o]));
-        self.g.node(
-            "Conv",
-            &[x, &wname, &bname],
-            vec![
-                Attr::Ints("kernel_shape", vec![ws[2] as i64, ws[3] as i64]),
-                Attr::Ints("strides", vec![strides[0] as i64, strides[1] as i64]),
-                Attr::Ints("pads", vec![t as i64, l as i64, b as i64, r as i64]),
-                Attr::Int("group", group as i64),
-            ],
-            vec![shape[0], o, oh, ow],
-        )
+        let o = w_oihw.0[0];
+        tf::conv(&mut self.g, x, w_oihw, bias.unwrap_or_else(|| vec![0.0; o]), strides, same, group)
     }
 
     fn activation(&mut self, x: &str, name: &str, layer: &str) -> Result<String, WeightsError> {
@@ -97,18 +70,7 @@ impl Converter<'_, '_> {
 
 /// HWIO (Keras) -> OIHW (ONNX).
 fn hwio_to_oihw(shape: &[usize], w: &[f32]) -> (Vec<usize>, Vec<f32>) {
-    let [h, wd, i, o] = [shape[0], shape[1], shape[2], shape[3]];
-    let mut out = vec![0.0; w.len()];
-    for y in 0..h {
-        for x in 0..wd {
-            for ci in 0..i {
-                for co in 0..o {
-                    out[((co * i + ci) * h + y) * wd + x] = w[((y * wd + x) * i + ci) * o + co];
-                }
-            }
-        }
-    }
-    (vec![o, i, h, wd], out)
+    tf::permute([shape[0], shape[1], shape[2], shape[3]], w, [3, 2, 0, 1])
 }
 
 /// Converts a Keras `.hdf5` model with one input and one output to ONNX.
@@ -168,18 +130,9 @@ pub fn keras_to_onnx(hdf5: &[u8]) -> Result<Vec<u8>, WeightsError> {
                 let (ds, d) = w.get("depthwise_kernel").ok_or_else(|| layout(name, "no depthwise_kernel"))?;
                 let (ps, p) = w.get("pointwise_kernel").ok_or_else(|| layout(name, "no pointwise_kernel"))?;
                 let x = input(0)?;
-                // Depthwise [kh, kw, in, mult] -> [in * mult, 1, kh, kw], one group per input channel.
+                // Depthwise [kh, kw, in, mult] -> [in, mult, kh, kw] = [in * mult, 1, kh, kw]: one group per input channel.
                 let [kh, kw, cin, mult] = [ds[0], ds[1], ds[2], ds[3]];
-                let mut dw = vec![0.0; d.len()];
-                for y in 0..kh {
-                    for xk in 0..kw {
-                        for ci in 0..cin {
-                            for m in 0..mult {
-                                dw[((ci * mult + m) * kh + y) * kw + xk] = d[((y * kw + xk) * cin + ci) * mult + m];
-                            }
-                        }
-                    }
-                }
+                let (_, dw) = tf::permute([kh, kw, cin, mult], d, [2, 3, 0, 1]);
                 let y = c.conv(&x, (vec![cin * mult, 1, kh, kw], dw), None, pair(cfg, "strides", name)?, same, cin);
                 let bias = w.get("bias").map(|(_, b)| b.clone());
                 let y = c.conv(&y, hwio_to_oihw(ps, p), bias, [1, 1], false, 1);
@@ -210,20 +163,7 @@ pub fn keras_to_onnx(hdf5: &[u8]) -> Result<Vec<u8>, WeightsError> {
                 let x = input(0)?;
                 let [kh, kw] = pair(cfg, "pool_size", name)?;
                 let [sh, sw] = pair(cfg, "strides", name)?;
-                let shape = c.g.shape(&x).to_vec();
-                let (oh, t, b) = tf_padding(shape[2], kh, sh, same);
-                let (ow, l, r) = tf_padding(shape[3], kw, sw, same);
-                // ONNX MaxPool ignores padded cells, as TensorFlow's "same" does.
-                c.g.node(
-                    "MaxPool",
-                    &[&x],
-                    vec![
-                        Attr::Ints("kernel_shape", vec![kh as i64, kw as i64]),
-                        Attr::Ints("strides", vec![sh as i64, sw as i64]),
-                        Attr::Ints("pads", vec![t as i64, l as i64, b as i64, r as i64]),
-                    ],
-                    vec![shape[0], shape[1], oh, ow],
-                )
+                tf::max_pool(&mut c.g, &x, [kh, kw], [sh, sw], same)
             }
             "Add" => {
                 let (a, b) = (input(0)?, input(1)?);
@@ -247,29 +187,4 @@ pub fn keras_to_onnx(hdf5: &[u8]) -> Result<Vec<u8>, WeightsError> {
     let out = values.get(&last).cloned().ok_or_else(|| WeightsError::Layout("keras model has no layers".into()))?;
     c.g.output(&last, &out);
     Ok(c.g.encode("keras", "Keras model converted by beckon-weights from HDF5"))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn tensorflow_same_padding_puts_the_odd_pixel_after() {
-        // 64 wide, 3x3 pool, stride 2: out 32, one padded column, after.
-        assert_eq!(tf_padding(64, 3, 2, true), (32, 0, 1));
-        // 1x1 stride 2 on 62: out 31, no padding.
-        assert_eq!(tf_padding(62, 1, 2, true), (31, 0, 0));
-        // 3x3 stride 1 same: symmetric one.
-        assert_eq!(tf_padding(30, 3, 1, true), (30, 1, 1));
-        assert_eq!(tf_padding(64, 3, 1, false), (62, 0, 0));
-    }
-
-    #[test]
-    fn kernels_move_from_hwio_to_oihw() {
-        // h=1, w=2, i=1, o=2: HWIO element (0, x, 0, o) = 10 x + o.
-        let w = [0.0, 1.0, 10.0, 11.0];
-        let (s, t) = hwio_to_oihw(&[1, 2, 1, 2], &w);
-        assert_eq!(s, vec![2, 1, 1, 2]);
-        assert_eq!(t, vec![0.0, 10.0, 1.0, 11.0]);
-    }
 }

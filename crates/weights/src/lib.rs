@@ -10,6 +10,7 @@
 pub mod install;
 pub mod keras;
 pub mod onnx;
+pub mod tf;
 pub mod tflite;
 pub mod yolo;
 

@@ -11,6 +11,7 @@ use beckon_formats::array::f16_to_f32;
 use beckon_formats::{read_tflite, TfliteModel, TfliteTable, TfliteType};
 
 use crate::onnx::{Attr, Graph};
+use crate::tf;
 use crate::WeightsError;
 
 // TFLite's BuiltinOperator codes.
@@ -45,17 +46,6 @@ fn constant_data(t: &beckon_formats::TfliteTensor<'_>) -> Option<Vec<f32>> {
         TfliteType::F16 if !t.data.is_empty() => Some(t.data.chunks_exact(2).map(|b| f16_to_f32(u16::from_le_bytes([b[0], b[1]]))).collect()),
         TfliteType::I32 if !t.data.is_empty() => Some(t.data.chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32).collect()),
         _ => None,
-    }
-}
-
-/// TensorFlow SAME/VALID padding on one axis: (out, before, after).
-fn tf_pad(len: usize, k: usize, s: usize, same: bool) -> (usize, usize, usize) {
-    if same {
-        let out = len.div_ceil(s);
-        let total = ((out - 1) * s + k).saturating_sub(len);
-        (out, total / 2, total - total / 2)
-    } else {
-        (len.saturating_sub(k) / s + 1, 0, 0)
     }
 }
 
@@ -111,26 +101,11 @@ impl Converter<'_> {
 
     #[allow(clippy::too_many_arguments)]
     fn conv(&mut self, op: usize, x: &str, w: (Vec<usize>, Vec<f32>), b: Vec<f32>, stride: [usize; 2], same: bool, group: usize) -> Result<String, WeightsError> {
-        let (ws, w) = w;
-        let s = self.g.shape(x).to_vec();
-        if s.len() != 4 || ws.len() != 4 || b.len() != ws[0] || stride.contains(&0) {
+        let s = self.g.shape(x);
+        if s.len() != 4 || w.0.len() != 4 || b.len() != w.0[0] || stride.contains(&0) {
             return Err(layout(op, "convolution shapes do not fit"));
         }
-        let (oh, t, bt) = tf_pad(s[2], ws[2], stride[0], same);
-        let (ow, l, r) = tf_pad(s[3], ws[3], stride[1], same);
-        let wn = self.g.constant("w", &ws, w);
-        let bn = self.g.constant("b", &[ws[0]], b);
-        Ok(self.g.node(
-            "Conv",
-            &[x, &wn, &bn],
-            vec![
-                Attr::Ints("kernel_shape", vec![ws[2] as i64, ws[3] as i64]),
-                Attr::Ints("strides", vec![stride[0] as i64, stride[1] as i64]),
-                Attr::Ints("pads", vec![t as i64, l as i64, bt as i64, r as i64]),
-                Attr::Int("group", group as i64),
-            ],
-            vec![s[0], ws[0], oh, ow],
-        ))
+        Ok(tf::conv(&mut self.g, x, w, b, stride, same, group))
     }
 
     fn options(&self, op: usize) -> Result<TfliteTable<'_>, WeightsError> {
@@ -184,29 +159,11 @@ impl Converter<'_> {
                     let [a, kh, kw, d] = ws[..] else { return Err(layout(k, "kernel is not 4-D")) };
                     let (oihw, group) = if op.code == CONV_2D {
                         // OHWI -> OIHW.
-                        let mut t = vec![0.0; w.len()];
-                        for o in 0..a {
-                            for y in 0..kh {
-                                for x in 0..kw {
-                                    for i in 0..d {
-                                        t[((o * d + i) * kh + y) * kw + x] = w[((o * kh + y) * kw + x) * d + i];
-                                    }
-                                }
-                            }
-                        }
-                        ((vec![a, d, kh, kw], t), 1)
+                        (tf::permute([a, kh, kw, d], &w, [0, 3, 1, 2]), 1)
                     } else {
                         // [1, KH, KW, C * mult] -> [C * mult, 1, KH, KW], one group per input channel.
-                        let mut t = vec![0.0; w.len()];
-                        for y in 0..kh {
-                            for x in 0..kw {
-                                for c in 0..d {
-                                    t[(c * kh + y) * kw + x] = w[(y * kw + x) * d + c];
-                                }
-                            }
-                        }
                         let cin = self.g.shape(&x).get(1).copied().unwrap_or(0);
-                        ((vec![d, 1, kh, kw], t), cin)
+                        (tf::permute([a, kh, kw, d], &w, [3, 0, 1, 2]), cin)
                     };
                     let y = self.conv(k, &x, oihw, bias, [sh, sw], same, group)?;
                     Val::Nchw(self.activation(k, y, fused)?)
@@ -237,22 +194,10 @@ impl Converter<'_> {
                     let (fw, fh) = (o.int(3, 4, true, 1).map_err(tf)? as usize, o.int(4, 4, true, 1).map_err(tf)? as usize);
                     let fused = o.int(5, 1, true, 0).map_err(tf)?;
                     let x = self.nchw(k, input(0)?)?;
-                    let s = self.g.shape(&x).to_vec();
                     if sw == 0 || sh == 0 {
                         return Err(layout(k, "zero stride"));
                     }
-                    let (oh, t, b) = tf_pad(s[2], fh, sh, same);
-                    let (ow, l, r) = tf_pad(s[3], fw, sw, same);
-                    let y = self.g.node(
-                        "MaxPool",
-                        &[&x],
-                        vec![
-                            Attr::Ints("kernel_shape", vec![fh as i64, fw as i64]),
-                            Attr::Ints("strides", vec![sh as i64, sw as i64]),
-                            Attr::Ints("pads", vec![t as i64, l as i64, b as i64, r as i64]),
-                        ],
-                        vec![s[0], s[1], oh, ow],
-                    );
+                    let y = tf::max_pool(&mut self.g, &x, [fh, fw], [sh, sw], same);
                     Val::Nchw(self.activation(k, y, fused)?)
                 }
                 PAD => {
