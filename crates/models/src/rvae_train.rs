@@ -167,6 +167,55 @@ pub fn sample_windows(model: &Rvae, n: usize, seed: u64) -> Vec<f32> {
     })
 }
 
+/// The decoder's one-step-ahead residual spread per pose value (`[51]`, standardised units):
+/// the sd of (truth - prediction) when `windows` are encoded to their means and decoded with
+/// teacher forcing. It is the observation noise of p(x_t | x_<t, h) that [`Rvae::sample`]'s
+/// means leave out; fit it on the windows the RVAE was trained on.
+pub fn residual_sd(model: &Rvae, windows: &[f32]) -> Vec<f32> {
+    let per = WINDOW_LEN * RVAE_FRAME;
+    let n = windows.len() / per;
+    let (mut sum, mut sq, mut count) = (vec![0f64; POSE_VALUES], vec![0f64; POSE_VALUES], 0usize);
+    crate::with_seed(0, |device| {
+        for start in (0..n).step_by(512) {
+            let k = (n - start).min(512);
+            let chunk = &windows[start * per..(start + k) * per];
+            let x = Tensor::<3>::from_data(TensorData::new(chunk.to_vec(), [k, WINDOW_LEN, RVAE_FRAME]), device);
+            let (mu, _) = model.encode(x.clone());
+            let teacher = vec![vec![true; WINDOW_LEN]; k];
+            let d = model.decode(mu, WINDOW_LEN, Some((&x, &teacher)));
+            let pred: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
+            for (f, truth) in chunk.chunks_exact(RVAE_FRAME).enumerate() {
+                for j in 0..POSE_VALUES {
+                    let r = f64::from(truth[j] - pred.get(f * POSE_VALUES + j).copied().unwrap_or(truth[j]));
+                    sum[j] += r;
+                    sq[j] += r * r;
+                }
+                count += 1;
+            }
+        }
+    });
+    let c = count.max(1) as f64;
+    sum.iter().zip(&sq).map(|(s, q)| ((q / c - (s / c).powi(2)).max(0.0)).sqrt() as f32).collect()
+}
+
+/// Adds N(0, sd_j^2) to every frame's pose value j of `windows` (`[n * 15 * 59]`), seeded;
+/// confidences stay in [0, 1]. Sampling from the likelihood instead of returning its mean.
+pub fn add_observation_noise(windows: &mut [f32], sd: &[f32], seed: u64) {
+    let mut rng = SplitMix64::new(seed ^ 0x6E01_5E);
+    let mut uniform = || ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+    for frame in windows.chunks_exact_mut(RVAE_FRAME) {
+        for (j, v) in frame.iter_mut().take(POSE_VALUES).enumerate() {
+            // Box-Muller: one standard normal from two uniforms.
+            let z = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+            let noisy = *v + sd.get(j).copied().unwrap_or(0.0) * z as f32;
+            *v = if j % 3 == 2 { noisy.clamp(0.0, 1.0) } else { noisy };
+        }
+    }
+}
+
+/// Pose values per frame (17 x (x, y, confidence)).
+const POSE_VALUES: usize = 51;
+
 /// What rebalancing added.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Rebalance {

@@ -81,6 +81,11 @@ pub enum RvaeCommand {
         /// discriminator sees them, to find what gives synthetic windows away.
         #[arg(long, value_delimiter = ',')]
         blank: Vec<BlankArg>,
+        /// Experiment: sample pose from the likelihood rather than its mean — add Gaussian
+        /// noise with the decoder's one-step-ahead residual sd per pose value, fitted on the real
+        /// windows (which the RVAE was trained on).
+        #[arg(long)]
+        observation_noise: bool,
     },
 }
 
@@ -161,13 +166,19 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts } => {
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
             let mut real = rvae_windows(&batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal))?;
             let n_real = real.len() / (WINDOW_LEN * RVAE_FRAME);
             let mut synth = sample_windows(&rvae, n_real, seed);
+            let noise_sd = observation_noise.then(|| beckon_models::rvae_train::residual_sd(&rvae, &real));
+            if let Some(sd) = &noise_sd {
+                beckon_models::rvae_train::add_observation_noise(&mut synth, sd, seed);
+                let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
+                eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
+            }
             blank(&mut real, &parts);
             blank(&mut synth, &parts);
             let r = realism::realism(&real, &synth, epochs, seed)?;
@@ -186,7 +197,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
             plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
             let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
                 "machine": beckon_evaluation::report::machine(1)});
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &report)?;
