@@ -52,8 +52,8 @@ impl Converter<'_, '_> {
         Ok(out)
     }
 
-    fn conv(&mut self, x: &str, w_oihw: (Vec<usize>, Vec<f32>), bias: Option<Vec<f32>>, strides: [usize; 2], same: bool, group: usize) -> String {
-        let o = w_oihw.0[0];
+    fn conv(&mut self, x: &str, w_oihw: (Vec<usize>, Vec<f32>), bias: Option<Vec<f32>>, strides: [usize; 2], same: bool, group: usize) -> Result<String, WeightsError> {
+        let o = w_oihw.0.first().copied().unwrap_or(0);
         tf::conv(&mut self.g, x, w_oihw, bias.unwrap_or_else(|| vec![0.0; o]), strides, same, group)
     }
 
@@ -66,6 +66,14 @@ impl Converter<'_, '_> {
             other => Err(layout(layer, format!("activation `{other}` is not supported"))),
         }
     }
+}
+
+/// A kernel must be 4-D, non-empty and hold as many values as its shape says.
+fn four_d(shape: &[usize], data: &[f32], layer: &str) -> Result<(), WeightsError> {
+    if shape.len() != 4 || shape.contains(&0) || shape.iter().product::<usize>() != data.len() {
+        return Err(layout(layer, format!("kernel of shape {shape:?} is not a 4-D HWIO kernel")));
+    }
+    Ok(())
 }
 
 /// HWIO (Keras) -> OIHW (ONNX).
@@ -117,25 +125,28 @@ pub fn keras_to_onnx(hdf5: &[u8]) -> Result<Vec<u8>, WeightsError> {
             "Conv2D" => {
                 let w = c.weights(name)?;
                 let (ks, k) = w.get("kernel").ok_or_else(|| layout(name, "no kernel"))?;
+                four_d(ks, k, name)?;
                 if pair(cfg, "dilation_rate", name)? != [1, 1] {
                     return Err(layout(name, "dilated convolutions are not supported"));
                 }
                 let bias = w.get("bias").map(|(_, b)| b.clone());
                 let x = input(0)?;
-                let y = c.conv(&x, hwio_to_oihw(ks, k), bias, pair(cfg, "strides", name)?, same, 1);
+                let y = c.conv(&x, hwio_to_oihw(ks, k), bias, pair(cfg, "strides", name)?, same, 1).map_err(|e| layout(name, e))?;
                 c.activation(&y, cfg.get("activation").and_then(Json::as_str).unwrap_or("linear"), name)?
             }
             "SeparableConv2D" => {
                 let w = c.weights(name)?;
                 let (ds, d) = w.get("depthwise_kernel").ok_or_else(|| layout(name, "no depthwise_kernel"))?;
                 let (ps, p) = w.get("pointwise_kernel").ok_or_else(|| layout(name, "no pointwise_kernel"))?;
+                four_d(ds, d, name)?;
+                four_d(ps, p, name)?;
                 let x = input(0)?;
                 // Depthwise [kh, kw, in, mult] -> [in, mult, kh, kw] = [in * mult, 1, kh, kw]: one group per input channel.
                 let [kh, kw, cin, mult] = [ds[0], ds[1], ds[2], ds[3]];
                 let (_, dw) = tf::permute([kh, kw, cin, mult], d, [2, 3, 0, 1]);
-                let y = c.conv(&x, (vec![cin * mult, 1, kh, kw], dw), None, pair(cfg, "strides", name)?, same, cin);
+                let y = c.conv(&x, (vec![cin * mult, 1, kh, kw], dw), None, pair(cfg, "strides", name)?, same, cin).map_err(|e| layout(name, e))?;
                 let bias = w.get("bias").map(|(_, b)| b.clone());
-                let y = c.conv(&y, hwio_to_oihw(ps, p), bias, [1, 1], false, 1);
+                let y = c.conv(&y, hwio_to_oihw(ps, p), bias, [1, 1], false, 1).map_err(|e| layout(name, e))?;
                 c.activation(&y, cfg.get("activation").and_then(Json::as_str).unwrap_or("linear"), name)?
             }
             "BatchNormalization" => {
@@ -163,7 +174,7 @@ pub fn keras_to_onnx(hdf5: &[u8]) -> Result<Vec<u8>, WeightsError> {
                 let x = input(0)?;
                 let [kh, kw] = pair(cfg, "pool_size", name)?;
                 let [sh, sw] = pair(cfg, "strides", name)?;
-                tf::max_pool(&mut c.g, &x, [kh, kw], [sh, sw], same)
+                tf::max_pool(&mut c.g, &x, [kh, kw], [sh, sw], same).map_err(|e| layout(name, e))?
             }
             "Add" => {
                 let (a, b) = (input(0)?, input(1)?);

@@ -2,6 +2,7 @@
 //! convolution and max-pool nodes that follow from them (NCHW inside the ONNX graph).
 
 use crate::onnx::{Attr, Graph};
+use crate::WeightsError;
 
 /// TensorFlow padding on one axis of length `len`, kernel `k`, stride `s`: VALID pads nothing;
 /// SAME gives ceil(len / s) outputs with the odd padded pixel after. Returns (out, before, after).
@@ -35,15 +36,18 @@ pub fn permute(shape: [usize; 4], data: &[f32], perm: [usize; 4]) -> (Vec<usize>
 }
 
 /// A convolution with TensorFlow padding: `x` `[N, C, H, W]`, weights OIHW, `group` groups.
-pub fn conv(g: &mut Graph, x: &str, weights: (Vec<usize>, Vec<f32>), bias: Vec<f32>, strides: [usize; 2], same: bool, group: usize) -> String {
+pub fn conv(g: &mut Graph, x: &str, weights: (Vec<usize>, Vec<f32>), bias: Vec<f32>, strides: [usize; 2], same: bool, group: usize) -> Result<String, WeightsError> {
     let (ws, w) = weights;
     let s = g.shape(x).to_vec();
+    if s.len() != 4 || ws.len() != 4 || ws.contains(&0) || strides.contains(&0) || bias.len() != ws[0] || group == 0 {
+        return Err(WeightsError::Layout(format!("convolution of a {s:?} input with a {ws:?} kernel, stride {strides:?}")));
+    }
     let (oh, t, b) = padding(s[2], ws[2], strides[0], same);
     let (ow, l, r) = padding(s[3], ws[3], strides[1], same);
     let o = ws[0];
     let wn = g.constant("w", &ws, w);
     let bn = g.constant("b", &[o], bias);
-    g.node(
+    Ok(g.node(
         "Conv",
         &[x, &wn, &bn],
         vec![
@@ -53,15 +57,18 @@ pub fn conv(g: &mut Graph, x: &str, weights: (Vec<usize>, Vec<f32>), bias: Vec<f
             Attr::Int("group", group as i64),
         ],
         vec![s[0], o, oh, ow],
-    )
+    ))
 }
 
 /// Max pooling with TensorFlow padding (ONNX MaxPool ignores padded cells, as SAME does).
-pub fn max_pool(g: &mut Graph, x: &str, kernel: [usize; 2], strides: [usize; 2], same: bool) -> String {
+pub fn max_pool(g: &mut Graph, x: &str, kernel: [usize; 2], strides: [usize; 2], same: bool) -> Result<String, WeightsError> {
     let s = g.shape(x).to_vec();
+    if s.len() != 4 || kernel.contains(&0) || strides.contains(&0) {
+        return Err(WeightsError::Layout(format!("max pool of a {s:?} input, kernel {kernel:?}, stride {strides:?}")));
+    }
     let (oh, t, b) = padding(s[2], kernel[0], strides[0], same);
     let (ow, l, r) = padding(s[3], kernel[1], strides[1], same);
-    g.node(
+    Ok(g.node(
         "MaxPool",
         &[x],
         vec![
@@ -70,7 +77,7 @@ pub fn max_pool(g: &mut Graph, x: &str, kernel: [usize; 2], strides: [usize; 2],
             Attr::Ints("pads", vec![t as i64, l as i64, b as i64, r as i64]),
         ],
         vec![s[0], s[1], oh, ow],
-    )
+    ))
 }
 
 #[cfg(test)]

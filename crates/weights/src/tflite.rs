@@ -105,7 +105,7 @@ impl Converter<'_> {
         if s.len() != 4 || w.0.len() != 4 || b.len() != w.0[0] || stride.contains(&0) {
             return Err(layout(op, "convolution shapes do not fit"));
         }
-        Ok(tf::conv(&mut self.g, x, w, b, stride, same, group))
+        tf::conv(&mut self.g, x, w, b, stride, same, group).map_err(|e| layout(op, e))
     }
 
     fn options(&self, op: usize) -> Result<TfliteTable<'_>, WeightsError> {
@@ -152,6 +152,9 @@ impl Converter<'_> {
                     }
                     let x = self.nchw(k, input(0)?)?;
                     let (ws, w) = self.constant(k, input(1)?)?;
+                    if ws.len() != 4 || ws.contains(&0) || ws.iter().product::<usize>() != w.len() {
+                        return Err(layout(k, format!("kernel of shape {ws:?} is not 4-D")));
+                    }
                     let bias = match op.inputs.get(2) {
                         Some(&b) if b >= 0 => self.constant(k, b)?.1,
                         _ => vec![0.0; if op.code == CONV_2D { ws[0] } else { ws[3] }],
@@ -197,7 +200,7 @@ impl Converter<'_> {
                     if sw == 0 || sh == 0 {
                         return Err(layout(k, "zero stride"));
                     }
-                    let y = tf::max_pool(&mut self.g, &x, [fh, fw], [sh, sw], same);
+                    let y = tf::max_pool(&mut self.g, &x, [fh, fw], [sh, sw], same).map_err(|e| layout(k, e))?;
                     Val::Nchw(self.activation(k, y, fused)?)
                 }
                 PAD => {

@@ -94,6 +94,9 @@ impl Converter<'_> {
         }
         let (wshape, mut w) = self.required(conv, "_parameters", "weight", path)?;
         let [o, _, kh, kw] = wshape[..] else { return Err(layout(path, "conv weight is not 4-D")) };
+        if o == 0 || kh == 0 || kw == 0 {
+            return Err(layout(path, "conv weight has an empty dimension"));
+        }
         let mut b = self.tensor(conv, "_parameters", "bias", path)?.map(|(_, b)| b).unwrap_or_else(|| vec![0.0; o]);
         if let Some(bn) = bn {
             // Ultralytics' fuse_conv_and_bn: w' = w * g / sqrt(var + eps); b' = (b - mean) * g / sqrt(var + eps) + beta.
@@ -115,6 +118,9 @@ impl Converter<'_> {
         let stride = ints_attr(conv, "stride", path)?;
         let padding = ints_attr(conv, "padding", path)?;
         let dilation = ints_attr(conv, "dilation", path)?;
+        if [stride.len(), padding.len(), dilation.len()] != [2, 2, 2] || stride.iter().chain(&dilation).any(|&v| v < 1) || padding.iter().any(|&v| v < 0) {
+            return Err(layout(path, "conv stride, padding and dilation must be pairs (positive; padding >= 0)"));
+        }
         let groups = int_attr(conv, "groups", path)?;
         let in_shape = self.g.shape(x).to_vec();
         let [n, _, h, wd] = in_shape[..] else { return Err(layout(path, "conv input is not 4-D")) };
@@ -248,6 +254,9 @@ impl Converter<'_> {
                 let k = int_attr(m, "kernel_size", path)?;
                 let s = int_attr(m, "stride", path)?;
                 let p = int_attr(m, "padding", path)?;
+                if k < 1 || s < 1 || p < 0 || 2 * p >= k {
+                    return Err(layout(path, "MaxPool2d kernel, stride or padding out of range"));
+                }
                 let shape = self.g.shape(x).to_vec();
                 let [n, c, h, w] = shape[..] else { return Err(layout(path, "pool input is not 4-D")) };
                 let od = |len: usize| (len + 2 * p as usize - k as usize) / s as usize + 1;
