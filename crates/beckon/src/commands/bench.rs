@@ -13,8 +13,9 @@ use super::model_args::ArchArg;
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
-    /// Per-stage perception latency on one image: letterbox + YOLO-pose + decode, then face box
-    /// + emotion, and the whole step (ONNX Runtime, the given threads).
+    /// Per-stage perception latency on one image: the letterbox alone, letterbox + YOLO-pose +
+    /// decode, face box (+ BlazeFace with --refine-faces) + emotion, and the whole step, on the
+    /// chosen engine and threads.
     Perceive {
         /// A PNG or JPEG image.
         image: std::path::PathBuf,
@@ -239,8 +240,12 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 p.perceive(&img)?;
             }
             let runs = runs.max(1);
-            let (mut pose_ms, mut total_ms) = (Vec::with_capacity(runs), Vec::with_capacity(runs));
+            let (mut pose_ms, mut total_ms, mut letterbox_ms) = (Vec::with_capacity(runs), Vec::with_capacity(runs), Vec::with_capacity(runs));
+            let side = p.config().size.pixels();
             for _ in 0..runs {
+                let t = Instant::now();
+                std::hint::black_box(beckon_perception::image_ops::letterbox(&img, side));
+                letterbox_ms.push(t.elapsed().as_secs_f64() * 1e3);
                 let t = Instant::now();
                 std::hint::black_box(p.detect(&img)?);
                 pose_ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -252,14 +257,16 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let (pm, p99) = quantiles(pose_ms);
             let (em, e99) = quantiles(face_emotion_ms);
             let (tm, t99) = quantiles(total_ms);
+            let (lm, l99) = quantiles(letterbox_ms);
             let size = p.config().size.pixels();
             let report = serde_json::json!({"image": image.display().to_string(), "size": size, "threads": perception.threads, "runs": runs,
-                "stages_ms": {"pose": {"median": pm, "p99": p99}, "face_emotion": {"median": em, "p99": e99}, "total": {"median": tm, "p99": t99}},
+                "engine": format!("{:?}", perception.engine).to_lowercase(), "refine_faces": perception.refine_faces,
+                "stages_ms": {"letterbox": {"median": lm, "p99": l99}, "pose": {"median": pm, "p99": p99}, "face_emotion": {"median": em, "p99": e99}, "total": {"median": tm, "p99": t99}},
                 "machine": beckon_evaluation::report::machine(perception.threads)});
             if json {
                 println!("{report}");
             } else {
-                println!("perception at {size}: letterbox+pose+decode {pm:.1} ms (p99 {p99:.1}), face+emotion {em:.1} ms, whole step {tm:.1} ms (p99 {t99:.1}), {} thread(s), {runs} runs", perception.threads);
+                println!("perception at {size}: letterbox+pose+decode {pm:.1} ms (p99 {p99:.1}; letterbox alone {lm:.2}), face+emotion {em:.1} ms, whole step {tm:.1} ms (p99 {t99:.1}), {} thread(s), {runs} runs", perception.threads);
             }
             Ok(())
         }
