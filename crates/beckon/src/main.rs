@@ -23,7 +23,8 @@ enum Command {
     Perceive(commands::perceive::PerceiveArgs),
     /// Perceive and track a video or a folder of frames and write a Beckon dataset.
     Extract(commands::perceive::ExtractArgs),
-    /// Run the live pipeline on a video or frame folder and emit engage/disengage events.
+    /// Run the live pipeline on a video, a camera (/dev/videoN) or a frame folder and emit
+    /// engage/disengage events (and, with --out-video, an annotated video).
     ///
     /// Exit codes: 0 when the source ends normally, 1 on an error (bad source, model or frame;
     /// events written so far are flushed and kept), 2 on a wrong command line.

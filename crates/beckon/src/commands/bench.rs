@@ -35,7 +35,7 @@ pub enum BenchCommand {
         /// A video file or frame folder [default: a synthetic 640x480 clip, see --people].
         #[arg(long)]
         source: Option<std::path::PathBuf>,
-        /// Without --source: a 640 x 480, 30 fps clip of this many people (1 or 3), made once
+        /// Without --source: a 640 x 480, 30 fps clip of this many people (1, 2 or 3), made once
         /// from ../shared/media/astronaut.png into the cache.
         #[arg(long, default_value_t = 1)]
         people: usize,
