@@ -251,3 +251,37 @@ fn eval_trials_counts_engagements_against_labels() {
     assert!(err.contains("trials.csv: line 1") && err.contains("maybe"), "{err}");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn a_damaged_or_cut_video_is_read_to_its_end_without_a_panic() {
+    let Some(shared) = shared() else { return };
+    let dir = std::env::temp_dir().join(format!("beckon-damaged-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bytes = std::fs::read(shared.join("media/vtest.avi")).unwrap();
+    // Cut after ~1 MB (mid-frame), and a copy of that with 100 kB zeroed in the middle.
+    let cut = dir.join("cut.avi");
+    std::fs::write(&cut, &bytes[..1_000_000]).unwrap();
+    let mut damaged = bytes[..1_000_000].to_vec();
+    damaged[500_000..600_000].iter_mut().for_each(|b| *b = 0);
+    let hole = dir.join("hole.avi");
+    std::fs::write(&hole, &damaged).unwrap();
+    let models = shared.join("models/reference");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+    let mut counts = Vec::new();
+    for video in [&cut, &hole] {
+        let frames = dir.join("frames.jsonl");
+        let o = beckon(&[
+            "run", "--source", video.to_str().unwrap(), "--model", model.to_str().unwrap(), "--models", models.to_str().unwrap(), "--size", "320",
+            "--events", dir.join("events.jsonl").to_str().unwrap(), "--frames", frames.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{}: {err}", video.display());
+        let summary: Value = serde_json::from_str(err.trim()).unwrap();
+        let n = std::fs::read_to_string(&frames).unwrap().lines().count();
+        assert_eq!(n as u64, summary["frames_processed"].as_u64().unwrap());
+        counts.push(n);
+    }
+    // The cut file yields its whole frames; the damaged one skips what it cannot decode.
+    assert!(counts[0] > 50 && counts[1] > 0 && counts[1] < counts[0], "{counts:?}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
