@@ -40,6 +40,12 @@ pub struct RvaeConfig {
     /// Dropout in the encoder MLP.
     #[config(default = 0.1)]
     pub dropout: f64,
+    /// Beyond the paper: a per-frame logit for "a face was found". The release marks frames with
+    /// no face by an all-zero emotion vector, which a softmax can never produce; with this head
+    /// the decoder learns when faces go missing (BCE), and sampling zeroes the emotion of frames
+    /// whose face probability is at most 0.5.
+    #[config(default = false)]
+    pub face_head: bool,
 }
 
 /// The MINT-RVAE network.
@@ -59,6 +65,7 @@ pub struct Rvae {
     dec_gru: Gru,
     out1: Linear,
     out2: Linear,
+    face: Option<Linear>,
     d_latent: usize,
     d_decoder: usize,
 }
@@ -82,6 +89,7 @@ impl RvaeConfig {
             dec_gru: GruConfig::new(RVAE_FRAME + self.d_latent, self.d_decoder, true).init(device),
             out1: lin(self.d_decoder, 128),
             out2: lin(128, RVAE_FRAME),
+            face: self.face_head.then(|| lin(128, 1)),
             d_latent: self.d_latent,
             d_decoder: self.d_decoder,
         }
@@ -97,6 +105,8 @@ pub struct Decoded {
     pub emotion_logits: Tensor<3>,
     /// Label logits `[batch, T, 1]`.
     pub label_logits: Tensor<3>,
+    /// Face-present logits `[batch, T, 1]`, with [`RvaeConfig::face_head`].
+    pub face_logits: Option<Tensor<3>>,
 }
 
 /// The loss terms of eqs. (10)-(16), each a scalar.
@@ -112,6 +122,8 @@ pub struct RvaeLoss {
     pub intent: Tensor<1>,
     /// Free-bits KL to the prior.
     pub kl: Tensor<1>,
+    /// BCE of the face-present head (zero without it).
+    pub face: Tensor<1>,
 }
 
 /// Loss weights and schedules.
@@ -129,11 +141,18 @@ pub struct RvaeLossConfig {
     pub eta_max: f64,
     /// Epochs of linear KL warm-up (the paper: 5000, with 700 epochs, so never completed).
     pub warmup_epochs: f64,
+    /// Weight of the face-present BCE (beyond the paper; used only with the face head).
+    #[serde(default = "one")]
+    pub alpha_face: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl Default for RvaeLossConfig {
     fn default() -> Self {
-        Self { alpha_pose: 20.0, alpha_emotion: 10.0, alpha_intent: 1.0, free_bits: 0.1, eta_max: 0.8, warmup_epochs: 5000.0 }
+        Self { alpha_pose: 20.0, alpha_emotion: 10.0, alpha_intent: 1.0, free_bits: 0.1, eta_max: 0.8, warmup_epochs: 5000.0, alpha_face: 1.0 }
     }
 }
 
@@ -159,19 +178,26 @@ impl Rvae {
     }
 
     /// One decoder step: previous frame `[batch, 59]`, latent `[batch, L]`, state `[batch, H]`
-    /// -> (raw output `[batch, 59]`, new state).
-    fn step(&self, prev: Tensor<2>, h: Tensor<2>, state: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    /// -> (raw output `[batch, 59]`, face logit `[batch, 1]` with the face head, new state).
+    fn step(&self, prev: Tensor<2>, h: Tensor<2>, state: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>, Tensor<2>) {
         let [b, _] = prev.dims();
         let input = Tensor::cat(vec![prev, h], 1).unsqueeze_dim::<3>(1);
         let s: Tensor<2> = self.dec_gru.forward(input, Some(state)).reshape([b, self.d_decoder]);
-        (self.out2.forward(relu(self.out1.forward(s.clone()))), s)
+        let hidden = relu(self.out1.forward(s.clone()));
+        let face = self.face.as_ref().map(|f| f.forward(hidden.clone()));
+        (self.out2.forward(hidden), face, s)
     }
 
-    /// A raw output turned into a frame as the next step reads it (softmax emotion, sigmoid label).
-    fn as_frame(raw: Tensor<2>) -> Tensor<2> {
+    /// A raw output turned into a frame as the next step reads it (softmax emotion, sigmoid
+    /// label); with the face head the emotion is scaled by the face probability, its expected
+    /// value given that a missing face reads as zeros.
+    fn as_frame(raw: Tensor<2>, face: Option<&Tensor<2>>) -> Tensor<2> {
         let [b, _] = raw.dims();
         let pose = raw.clone().slice([0..b, 0..POSE]);
-        let emo = softmax(raw.clone().slice([0..b, POSE..POSE + EMO]), 1);
+        let mut emo = softmax(raw.clone().slice([0..b, POSE..POSE + EMO]), 1);
+        if let Some(f) = face {
+            emo = emo * sigmoid(f.clone());
+        }
         let label = sigmoid(raw.slice([0..b, POSE + EMO..RVAE_FRAME]));
         Tensor::cat(vec![pose, emo, label], 1)
     }
@@ -185,10 +211,14 @@ impl Rvae {
         let mut state = self.dec_init.forward(h.clone()).tanh();
         let mut prev = Tensor::<2>::zeros([b, RVAE_FRAME], &device);
         let mut outputs = Vec::with_capacity(steps);
+        let mut faces = Vec::with_capacity(steps);
         for i in 0..steps {
-            let (raw, s) = self.step(prev, h.clone(), state);
+            let (raw, face, s) = self.step(prev, h.clone(), state);
             state = s;
-            let predicted = Self::as_frame(raw.clone()).detach();
+            let predicted = Self::as_frame(raw.clone(), face.as_ref()).detach();
+            if let Some(f) = face {
+                faces.push(f.unsqueeze_dim::<3>(1));
+            }
             prev = match truth {
                 Some((x, teacher)) => {
                     let true_i: Tensor<2> = x.clone().slice([0..b, i..i + 1, 0..RVAE_FRAME]).reshape([b, RVAE_FRAME]);
@@ -206,6 +236,7 @@ impl Rvae {
             pose: raw.clone().slice([0..b, 0..t, 0..POSE]),
             emotion_logits: raw.clone().slice([0..b, 0..t, POSE..POSE + EMO]),
             label_logits: raw.slice([0..b, 0..t, POSE + EMO..RVAE_FRAME]),
+            face_logits: (!faces.is_empty()).then(|| Tensor::cat(faces, 1)),
         }
     }
 
@@ -219,9 +250,18 @@ impl Rvae {
         let (pose, emotion, intent) = reconstruction_terms(&d, &x);
         let kl_d = ((mu.powi_scalar(2) + logvar.clone().exp() - logvar - 1.0) * 0.5).mean_dim(0);
         let kl = kl_d.clamp_min(cfg.free_bits).sum();
-        let total = pose.clone() * cfg.alpha_pose + emotion.clone() * cfg.alpha_emotion + intent.clone() * cfg.alpha_intent + kl.clone() * cfg.eta(epoch);
-        let _ = b;
-        RvaeLoss { total, pose, emotion, intent, kl }
+        let mut total = pose.clone() * cfg.alpha_pose + emotion.clone() * cfg.alpha_emotion + intent.clone() * cfg.alpha_intent + kl.clone() * cfg.eta(epoch);
+        let face = match &d.face_logits {
+            Some(z) => {
+                // Target: the frame has a face (its emotion vector is not all zero).
+                let y = x.clone().slice([0..b, 0..t, POSE..POSE + EMO]).sum_dim(2).greater_elem(0.5).float();
+                let bce = (relu(z.clone()) - z.clone() * y + (z.clone().abs().neg().exp() + 1.0).log()).mean();
+                total = total + bce.clone() * cfg.alpha_face;
+                bce
+            }
+            None => Tensor::<1>::zeros([1], &x.device()),
+        };
+        RvaeLoss { total, pose, emotion, intent, kl, face }
     }
 
     /// Draws `n` windows of `steps` frames from the prior, fully autoregressively.
@@ -233,6 +273,7 @@ impl Rvae {
         let pose: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
         let emo: Vec<f32> = softmax(d.emotion_logits, 2).into_data().try_to_vec::<f32>().unwrap_or_default();
         let label: Vec<f32> = sigmoid(d.label_logits).into_data().try_to_vec::<f32>().unwrap_or_default();
+        let face: Option<Vec<f32>> = d.face_logits.map(|f| sigmoid(f).into_data().try_to_vec::<f32>().unwrap_or_default());
         let mut out = Vec::with_capacity(n * steps * RVAE_FRAME);
         for f in 0..n * steps {
             for k in 0..POSE {
@@ -240,7 +281,13 @@ impl Rvae {
                 // Every third pose value is a confidence, which lives in [0, 1].
                 out.push(if k % 3 == 2 { v.clamp(0.0, 1.0) } else { v });
             }
-            out.extend_from_slice(&emo[f * EMO..(f + 1) * EMO]);
+            // With the face head, a frame whose face probability is at most 0.5 has no face: zeros.
+            let has_face = face.as_ref().is_none_or(|p| p.get(f).is_some_and(|&p| p > 0.5));
+            if has_face {
+                out.extend_from_slice(&emo[f * EMO..(f + 1) * EMO]);
+            } else {
+                out.extend_from_slice(&[0.0; EMO]);
+            }
             out.push(if label[f] > 0.5 { 1.0 } else { 0.0 });
         }
         out

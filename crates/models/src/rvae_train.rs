@@ -74,6 +74,9 @@ pub struct RvaeEpoch {
     pub intent: f64,
     /// Free-bits KL.
     pub kl: f64,
+    /// Face-present BCE (0 without the face head).
+    #[serde(default)]
+    pub face: f64,
     /// Teacher-forcing probability used.
     pub teacher_forcing: f64,
     /// Wall time.
@@ -111,7 +114,7 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
             let started = Instant::now();
             rng.shuffle(&mut order);
             let tf = tc.teacher_forcing(epoch);
-            let mut sums = [0f64; 5];
+            let mut sums = [0f64; 6];
             for chunk in order.chunks(tc.batch_size.max(2)) {
                 // BatchNorm needs more than one row per batch.
                 if chunk.len() < 2 {
@@ -125,7 +128,7 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
                 let masks = teacher_masks(&mut rng, chunk.len(), WINDOW_LEN, tf);
                 let loss = model.loss(x, &masks, &tc.loss, epoch);
                 let w = chunk.len() as f64;
-                for (s, t) in sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl]) {
+                for (s, t) in sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl, &loss.face]) {
                     let v: f32 = t.clone().into_scalar();
                     *s += f64::from(v) * w;
                 }
@@ -143,6 +146,7 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
                 emotion: sums[2] / nf,
                 intent: sums[3] / nf,
                 kl: sums[4] / nf,
+                face: sums[5] / nf,
                 teacher_forcing: tf,
                 seconds: started.elapsed().as_secs_f64(),
             };
@@ -273,6 +277,7 @@ const RVAE_MAGIC: &[u8] = b"BECKON-RVAE\n";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RvaeHeader {
     /// Network sizes.
+    #[serde(deserialize_with = "rvae_config_with_defaults")]
     pub model: RvaeConfig,
     /// The standardiser of the windows it was fitted on (outputs live in that space).
     pub standardiser: Standardiser,
@@ -280,6 +285,16 @@ pub struct RvaeHeader {
     pub feature_layout: String,
     /// Training facts.
     pub training: serde_json::Value,
+}
+
+/// An RVAE configuration as saved, with fields added since filled by their defaults (files
+/// written before the face head have no `face_head`: they have none).
+fn rvae_config_with_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<RvaeConfig, D::Error> {
+    let mut v = serde_json::Value::deserialize(d)?;
+    if let Some(m) = v.as_object_mut() {
+        m.entry("face_head").or_insert(serde_json::Value::Bool(false));
+    }
+    serde_json::from_value(v).map_err(serde::de::Error::custom)
 }
 
 /// Saves an RVAE, atomically.

@@ -30,7 +30,7 @@ fn loss_terms_by_hand() {
     pose[1] = 0.4;
     pose[3] = 3.0;
     pose[4] = 4.0;
-    let d = Decoded { pose: t3(pose, [1, 1, 51]), emotion_logits: t3(vec![0.0; 7], [1, 1, 7]), label_logits: t3(vec![0.0], [1, 1, 1]) };
+    let d = Decoded { pose: t3(pose, [1, 1, 51]), emotion_logits: t3(vec![0.0; 7], [1, 1, 7]), label_logits: t3(vec![0.0], [1, 1, 1]), face_logits: None };
     let (p, e, i) = reconstruction_terms(&d, &t3(truth, [1, 1, RVAE_FRAME]));
     // Pose: 0.8 x (0.125 + 4.5) x (0.5 + 0.1) + 0.2 x 0 = 2.22.
     assert!((scalar(p) - 2.22).abs() < 1e-4);
@@ -103,4 +103,42 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
     assert_eq!(h2, header);
     assert_eq!(sample_windows(&m2, 5, 9), w);
     std::fs::remove_file(path).unwrap();
+}
+
+#[test]
+fn the_face_head_learns_when_faces_are_missing() {
+    // Toy windows whose second half of frames has no face (all-zero emotion, as the release
+    // marks it): with the face head, samples have such frames; without it they never can.
+    let mut data = toy(64, true, 5);
+    for (f, frame) in data.chunks_exact_mut(RVAE_FRAME).enumerate() {
+        if f % WINDOW_LEN >= WINDOW_LEN / 2 {
+            frame[51..58].iter_mut().for_each(|v| *v = 0.0);
+        }
+    }
+    let no_face = |w: &[f32]| w.chunks_exact(RVAE_FRAME).filter(|f| f[51..58].iter().sum::<f32>() == 0.0).count();
+    let cfg = RvaeConfig::new().with_face_head(true);
+    let (model, history) = train_rvae(&cfg, &data, &RvaeTrainConfig::scaled(12, 3), &mut |_| {}).unwrap();
+    assert!(history.last().unwrap().face < history[0].face, "face BCE falls: {:?}", history.iter().map(|e| e.face).collect::<Vec<_>>());
+    let w = sample_windows(&model, 20, 9);
+    let frames = 20 * WINDOW_LEN;
+    let missing = no_face(&w);
+    assert!(missing > frames / 4 && missing < frames, "{missing} of {frames} sampled frames without a face");
+    // Frames that have a face still carry a distribution.
+    for f in w.chunks_exact(RVAE_FRAME).filter(|f| f[51..58].iter().sum::<f32>() > 0.0) {
+        assert!((f[51..58].iter().sum::<f32>() - 1.0).abs() < 1e-4);
+    }
+    let (plain, _) = train_rvae(&RvaeConfig::new(), &data, &RvaeTrainConfig::scaled(2, 3), &mut |_| {}).unwrap();
+    assert_eq!(no_face(&sample_windows(&plain, 20, 9)), 0);
+}
+
+#[test]
+fn headers_written_before_the_face_head_still_load() {
+    let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1 };
+    let header = RvaeHeader { model: RvaeConfig::new(), standardiser: st, feature_layout: "x".into(), training: serde_json::Value::Null };
+    let mut v = serde_json::to_value(&header).unwrap();
+    assert_eq!(v["model"]["face_head"], false);
+    v["model"].as_object_mut().unwrap().remove("face_head");
+    let old: RvaeHeader = serde_json::from_value(v).unwrap();
+    assert!(!old.model.face_head);
+    assert_eq!(old, header);
 }

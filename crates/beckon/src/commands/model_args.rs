@@ -117,6 +117,10 @@ pub struct RvaeArgs {
     /// The paper's preset instead: 700 epochs, E_warm 5000 (about 2 h per fold here).
     #[arg(long)]
     pub rvae_paper_preset: bool,
+    /// Beyond the paper: give the decoder a face-present head, so synthetic windows can have
+    /// frames with no face (all-zero emotion) as 23 % of real windows do.
+    #[arg(long)]
+    pub rvae_face_head: bool,
 }
 
 impl RvaeArgs {
@@ -128,9 +132,14 @@ impl RvaeArgs {
         }
     }
 
+    /// The RVAE's network configuration.
+    pub fn model_config(&self) -> beckon_models::RvaeConfig {
+        beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head)
+    }
+
     pub fn augment(&self, seed: u64) -> Option<beckon_evaluation::AugmentConfig> {
         (self.augment == AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
-            model: beckon_models::RvaeConfig::new(),
+            model: self.model_config(),
             train: self.train_config(seed),
             target_share: self.target_share,
             max_draws: 50_000,

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use beckon_evaluation::{plots, realism, tsne};
 use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, FRAME_DIMS, WINDOW_LEN};
 use beckon_models::checkpoint::FEATURE_LAYOUT;
-use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, SplitMix64, RVAE_FRAME};
+use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeHeader, SplitMix64, RVAE_FRAME};
 use clap::Subcommand;
 
 use super::data::load;
@@ -124,7 +124,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let st = Standardiser::fit(seqs.iter().flat_map(|s| &s.features))?;
             let b = batch(&seqs, &windows(&seqs, stride), &st, FeatureSet::Multimodal);
             let tc = rvae.train_config(seed);
-            let cfg = RvaeConfig::new();
+            let cfg = rvae.model_config();
             let pb = progress::bar(tc.epochs, "epochs");
             let (model, history) = train_rvae(&cfg, &rvae_windows(&b)?, &tc, &mut |e| {
                 pb.set_position(e.epoch as u64);
