@@ -170,7 +170,8 @@ impl<'a> Hdf5File<'a> {
             return Err(corrupt(format!("object header version {version} at {a:#x}")));
         }
         c.skip(1)?;
-        let count = c.uint(2)? as usize;
+        // The message count is not trusted: blocks are walked to their end, up to MAX_MESSAGES.
+        let _count = c.uint(2)?;
         c.skip(4)?;
         let size = to_usize(c.uint(4)?)?;
         c.skip(4)?; // align to 8
@@ -183,7 +184,7 @@ impl<'a> Hdf5File<'a> {
             }
             let end = start.checked_add(len).filter(|&e| e <= self.data.len()).ok_or_else(|| corrupt("object header past the end"))?;
             let mut m = Cursor { file: self, at: start, end };
-            while m.at + 8 <= end && out.len() < count.max(1) * 2 + MAX_MESSAGES {
+            while m.at + 8 <= end && out.len() < MAX_MESSAGES {
                 let kind = m.uint(2)? as u16;
                 let mlen = m.uint(2)? as usize;
                 m.skip(4)?; // flags, reserved
