@@ -13,7 +13,13 @@ pub const INPUT: usize = 128;
 
 /// The 896 anchor centres, in [0, 1] of the input: stride 8 on 16 x 16 with 2 per cell, then
 /// stride 16 on 8 x 8 with 6 per cell; rows outer, columns inner.
-pub fn anchors() -> Vec<(f32, f32)> {
+pub fn anchors() -> &'static [(f32, f32)] {
+    // Fixed by the model; computed once, not per face.
+    static ANCHORS: std::sync::OnceLock<Vec<(f32, f32)>> = std::sync::OnceLock::new();
+    ANCHORS.get_or_init(make_anchors)
+}
+
+fn make_anchors() -> Vec<(f32, f32)> {
     let mut out = Vec::with_capacity(896);
     for (grid, per_cell) in [(16usize, 2usize), (8, 6)] {
         for y in 0..grid {

@@ -295,15 +295,15 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 std::hint::black_box(streamer.push(&f));
                 us.push(t.elapsed().as_secs_f64() * 1e6);
             }
-            us.sort_by(f64::total_cmp);
-            let q = |p: f64| us[((us.len() - 1) as f64 * p).round() as usize];
+            let mean_us = us.iter().sum::<f64>() / us.len() as f64;
+            let (median_us, p99_us) = quantiles(us);
             let r = StreamReport {
                 arch: ckpt.header.model.arch.name().to_owned(),
                 frames,
                 threads,
-                median_us: q(0.5),
-                p99_us: q(0.99),
-                mean_us: us.iter().sum::<f64>() / us.len() as f64,
+                median_us,
+                p99_us,
+                mean_us,
                 machine: beckon_evaluation::report::machine(threads),
             };
             if json {
