@@ -269,6 +269,18 @@ impl Rvae {
     /// clamped to [0, 1]), emotion probabilities, and labels thresholded at 0.5.
     pub fn sample(&self, n: usize, steps: usize, device: &Device) -> Vec<f32> {
         let h = Tensor::<2>::random([n, self.d_latent], Distribution::Normal(0.0, 1.0), device);
+        self.generate(h, steps)
+    }
+
+    /// Latent size.
+    pub fn d_latent(&self) -> usize {
+        self.d_latent
+    }
+
+    /// Decodes latents `h` `[n, d_latent]` fully autoregressively into `[n * steps * 59]` values,
+    /// as [`Rvae::sample`] returns them.
+    pub fn generate(&self, h: Tensor<2>, steps: usize) -> Vec<f32> {
+        let [n, _] = h.dims();
         let d = self.decode(h, steps, None);
         let pose: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
         let emo: Vec<f32> = softmax(d.emotion_logits, 2).into_data().try_to_vec::<f32>().unwrap_or_default();

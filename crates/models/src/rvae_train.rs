@@ -171,6 +171,142 @@ pub fn sample_windows(model: &Rvae, n: usize, seed: u64) -> Vec<f32> {
     })
 }
 
+/// Posterior means `[n * d_latent]` of `windows` (`[n * 15 * 59]`).
+pub fn posterior_means(model: &Rvae, windows: &[f32]) -> Vec<f32> {
+    let per = WINDOW_LEN * RVAE_FRAME;
+    let n = windows.len() / per;
+    let mut out = Vec::with_capacity(n * model.d_latent());
+    crate::with_seed(0, |device| {
+        for start in (0..n).step_by(512) {
+            let k = (n - start).min(512);
+            let x = Tensor::<3>::from_data(TensorData::new(windows[start * per..(start + k) * per].to_vec(), [k, WINDOW_LEN, RVAE_FRAME]), device);
+            let (mu, _) = model.encode(x);
+            out.extend(mu.into_data().try_to_vec::<f32>().unwrap_or_default());
+        }
+    });
+    out
+}
+
+/// Decodes the given latents `[n * d_latent]` into `[n * 15 * 59]` windows.
+pub fn decode_latents(model: &Rvae, latents: &[f32]) -> Vec<f32> {
+    let l = model.d_latent();
+    let n = latents.len() / l.max(1);
+    crate::with_seed(0, |device| {
+        let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+        for start in (0..n).step_by(512) {
+            let k = (n - start).min(512);
+            let h = Tensor::<2>::from_data(TensorData::new(latents[start * l..(start + k) * l].to_vec(), [k, l]), device);
+            out.extend(model.generate(h, WINDOW_LEN));
+        }
+        out
+    })
+}
+
+/// Reconstruction residuals of `windows` (`[n * 15 * 59]`): truth minus the full
+/// autoregressive decode of each window's posterior mean, pose values only (`[n * 15 * 51]`).
+pub fn reconstruction_residuals(model: &Rvae, windows: &[f32]) -> Vec<f32> {
+    let recon = decode_latents(model, &posterior_means(model, windows));
+    windows
+        .chunks_exact(RVAE_FRAME)
+        .zip(recon.chunks_exact(RVAE_FRAME))
+        .flat_map(|(t, r)| (0..POSE_VALUES).map(move |j| t[j] - r[j]))
+        .collect()
+}
+
+/// Adds to each synthetic window (`[n * 15 * 59]`) the pose residuals of a randomly chosen
+/// training window (`[m * 15 * 51]`, from [`reconstruction_residuals`]), whole — so jitter keeps
+/// its temporal and joint structure; confidences stay in [0, 1].
+pub fn add_bootstrap_residuals(windows: &mut [f32], residuals: &[f32], seed: u64) {
+    let per = WINDOW_LEN * POSE_VALUES;
+    let m = residuals.len() / per;
+    if m == 0 {
+        return;
+    }
+    let mut rng = SplitMix64::new(seed ^ 0xB007_5742);
+    for w in windows.chunks_exact_mut(WINDOW_LEN * RVAE_FRAME) {
+        let pick = (rng.next_u64() % m as u64) as usize;
+        let r = &residuals[pick * per..(pick + 1) * per];
+        for (f, frame) in w.chunks_exact_mut(RVAE_FRAME).enumerate() {
+            for j in 0..POSE_VALUES {
+                let v = frame[j] + r[f * POSE_VALUES + j];
+                frame[j] = if j % 3 == 2 { v.clamp(0.0, 1.0) } else { v };
+            }
+        }
+    }
+}
+
+/// A full-covariance Gaussian over latents, fitted to training windows' posterior means: the
+/// aggregate posterior the decoder actually learned, where N(0, I) may put mass the decoder
+/// never saw (ex-post density estimation, Ghosh et al. 2020).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LatentGaussian {
+    /// Mean `[d]`.
+    pub mean: Vec<f32>,
+    /// Lower Cholesky factor of the covariance, row-major `[d * d]`.
+    pub cholesky: Vec<f32>,
+}
+
+impl LatentGaussian {
+    /// Fits mean and covariance (plus 1e-4 on the diagonal, so it factors) to `[n * d]` points.
+    pub fn fit(points: &[f32], d: usize) -> Option<Self> {
+        let n = points.len() / d.max(1);
+        if n < 2 || d == 0 {
+            return None;
+        }
+        let mut mean = vec![0f64; d];
+        for p in points.chunks_exact(d) {
+            mean.iter_mut().zip(p).for_each(|(m, &v)| *m += f64::from(v) / n as f64);
+        }
+        let mut cov = vec![0f64; d * d];
+        for p in points.chunks_exact(d) {
+            for i in 0..d {
+                let a = f64::from(p[i]) - mean[i];
+                for j in 0..=i {
+                    cov[i * d + j] += a * (f64::from(p[j]) - mean[j]) / (n - 1) as f64;
+                }
+            }
+        }
+        // Cholesky of the lower triangle, in place.
+        let mut l = vec![0f64; d * d];
+        for i in 0..d {
+            for j in 0..=i {
+                let mut s = cov[i * d + j] + if i == j { 1e-4 } else { 0.0 };
+                for k in 0..j {
+                    s -= l[i * d + k] * l[j * d + k];
+                }
+                if i == j {
+                    if s <= 0.0 {
+                        return None;
+                    }
+                    l[i * d + i] = s.sqrt();
+                } else {
+                    l[i * d + j] = s / l[j * d + j];
+                }
+            }
+        }
+        Some(Self { mean: mean.iter().map(|&v| v as f32).collect(), cholesky: l.iter().map(|&v| v as f32).collect() })
+    }
+
+    /// `n` draws `[n * d]`, seeded.
+    pub fn sample(&self, n: usize, seed: u64) -> Vec<f32> {
+        let d = self.mean.len();
+        let mut rng = SplitMix64::new(seed ^ 0x1A7E_47);
+        let mut uniform = || ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
+        let mut out = Vec::with_capacity(n * d);
+        let mut z = vec![0f64; d];
+        for _ in 0..n {
+            for v in z.iter_mut() {
+                *v = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
+            }
+            for i in 0..d {
+                let s: f64 = (0..=i).map(|k| f64::from(self.cholesky[i * d + k]) * z[k]).sum();
+                out.push(self.mean[i] + s as f32);
+            }
+        }
+        out
+    }
+}
+
 /// The decoder's one-step-ahead residual spread per pose value (`[51]`, standardised units):
 /// the sd of (truth - prediction) when `windows` are encoded to their means and decoded with
 /// teacher forcing. It is the observation noise of p(x_t | x_<t, h) that [`Rvae::sample`]'s

@@ -2,6 +2,7 @@
 
 use beckon_features::{WindowBatch, FeatureSet, FRAME_DIMS, WINDOW_LEN};
 use beckon_models::rvae::{reconstruction_terms, Decoded};
+use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
 use beckon_models::{load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME};
 use burn::tensor::{Device, Tensor, TensorData};
 
@@ -141,4 +142,46 @@ fn headers_written_before_the_face_head_still_load() {
     let old: RvaeHeader = serde_json::from_value(v).unwrap();
     assert!(!old.model.face_head);
     assert_eq!(old, header);
+}
+
+#[test]
+fn the_latent_gaussian_recovers_a_known_covariance() {
+    // Points x = A z with A = [[2, 0], [1, 0.5]] and z ~ N(0, I): covariance A A^T =
+    // [[4, 2], [2, 1.25]], Cholesky factor A itself.
+    let g0 = LatentGaussian { mean: vec![1.0, -1.0], cholesky: vec![2.0, 0.0, 1.0, 0.5] };
+    let points = g0.sample(40_000, 7);
+    let g = LatentGaussian::fit(&points, 2).unwrap();
+    for (got, want) in g.mean.iter().zip(&g0.mean) {
+        assert!((got - want).abs() < 0.03, "mean {:?}", g.mean);
+    }
+    for (got, want) in g.cholesky.iter().zip(&g0.cholesky) {
+        assert!((got - want).abs() < 0.03, "cholesky {:?}", g.cholesky);
+    }
+    assert_eq!(points, g0.sample(40_000, 7), "seeded");
+    assert!(LatentGaussian::fit(&[1.0, 2.0], 2).is_none(), "one point has no covariance");
+}
+
+#[test]
+fn posterior_means_decode_closer_to_their_windows_than_prior_draws() {
+    // Two kinds of toy window, all coordinates at -1 or all at +1: a window's own posterior mean
+    // must decode nearer to it than an arbitrary prior draw does.
+    let mut data = toy(64, true, 2);
+    for (w, win) in data.chunks_exact_mut(WINDOW_LEN * RVAE_FRAME).enumerate() {
+        let c = if w % 2 == 0 { -1.0 } else { 1.0 };
+        for f in win.chunks_exact_mut(RVAE_FRAME) {
+            (0..17).for_each(|k| {
+                f[3 * k] = c;
+                f[3 * k + 1] = c;
+            });
+        }
+    }
+    let (model, _) = train_rvae(&RvaeConfig::new(), &data, &RvaeTrainConfig::scaled(30, 3), &mut |_| {}).unwrap();
+    let means = posterior_means(&model, &data);
+    assert_eq!(means.len(), 64 * model.d_latent());
+    let recon = decode_latents(&model, &means);
+    let prior = sample_windows(&model, 64, 1);
+    let err = |w: &[f32]| -> f64 {
+        w.chunks_exact(RVAE_FRAME).zip(data.chunks_exact(RVAE_FRAME)).map(|(a, b)| (0..17).map(|k| f64::from((a[3 * k] - b[3 * k]).abs())).sum::<f64>()).sum()
+    };
+    assert!(err(&recon) < 0.5 * err(&prior), "reconstruction {} vs prior {}", err(&recon), err(&prior));
 }

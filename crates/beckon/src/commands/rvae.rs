@@ -86,7 +86,26 @@ pub enum RvaeCommand {
         /// windows (which the RVAE was trained on).
         #[arg(long)]
         observation_noise: bool,
+        /// Where synthetic latents come from: the paper's N(0, I), a Gaussian fitted to the
+        /// real windows' posterior means, or those means themselves (reconstructions: not a
+        /// generator, the decoder's upper bound).
+        #[arg(long, value_enum, default_value_t = LatentArg::Prior)]
+        latent: LatentArg,
+        /// Experiment: add to each synthetic window the pose reconstruction residuals of a random
+        /// real window (a residual bootstrap).
+        #[arg(long)]
+        residual_bootstrap: bool,
     },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LatentArg {
+    /// h ~ N(0, I), as the paper samples.
+    Prior,
+    /// h ~ a full-covariance Gaussian fitted to the real windows' posterior means.
+    Fitted,
+    /// h = the posterior mean of each real window (reconstruction).
+    Posterior,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -166,18 +185,30 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise } => {
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent, residual_bootstrap } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
             let mut real = rvae_windows(&batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal))?;
             let n_real = real.len() / (WINDOW_LEN * RVAE_FRAME);
-            let mut synth = sample_windows(&rvae, n_real, seed);
+            let mut synth = match latent {
+                LatentArg::Prior => sample_windows(&rvae, n_real, seed),
+                LatentArg::Posterior => beckon_models::rvae_train::decode_latents(&rvae, &beckon_models::rvae_train::posterior_means(&rvae, &real)),
+                LatentArg::Fitted => {
+                    let means = beckon_models::rvae_train::posterior_means(&rvae, &real);
+                    let g = beckon_models::rvae_train::LatentGaussian::fit(&means, rvae.d_latent()).context("posterior means do not fit a Gaussian")?;
+                    beckon_models::rvae_train::decode_latents(&rvae, &g.sample(n_real, seed))
+                }
+            };
             let noise_sd = observation_noise.then(|| beckon_models::rvae_train::residual_sd(&rvae, &real));
             if let Some(sd) = &noise_sd {
                 beckon_models::rvae_train::add_observation_noise(&mut synth, sd, seed);
                 let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
                 eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
+            }
+            if residual_bootstrap {
+                let res = beckon_models::rvae_train::reconstruction_residuals(&rvae, &real);
+                beckon_models::rvae_train::add_bootstrap_residuals(&mut synth, &res, seed);
             }
             blank(&mut real, &parts);
             blank(&mut synth, &parts);
@@ -197,7 +228,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
             plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
             let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "residual_bootstrap": residual_bootstrap, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
                 "machine": beckon_evaluation::report::machine(1)});
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &report)?;
