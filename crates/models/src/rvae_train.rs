@@ -202,39 +202,6 @@ pub fn decode_latents(model: &Rvae, latents: &[f32]) -> Vec<f32> {
     })
 }
 
-/// Reconstruction residuals of `windows` (`[n * 15 * 59]`): truth minus the full
-/// autoregressive decode of each window's posterior mean, pose values only (`[n * 15 * 51]`).
-pub fn reconstruction_residuals(model: &Rvae, windows: &[f32]) -> Vec<f32> {
-    let recon = decode_latents(model, &posterior_means(model, windows));
-    windows
-        .chunks_exact(RVAE_FRAME)
-        .zip(recon.chunks_exact(RVAE_FRAME))
-        .flat_map(|(t, r)| (0..POSE_VALUES).map(move |j| t[j] - r[j]))
-        .collect()
-}
-
-/// Adds to each synthetic window (`[n * 15 * 59]`) the pose residuals of a randomly chosen
-/// training window (`[m * 15 * 51]`, from [`reconstruction_residuals`]), whole — so jitter keeps
-/// its temporal and joint structure; confidences stay in [0, 1].
-pub fn add_bootstrap_residuals(windows: &mut [f32], residuals: &[f32], seed: u64) {
-    let per = WINDOW_LEN * POSE_VALUES;
-    let m = residuals.len() / per;
-    if m == 0 {
-        return;
-    }
-    let mut rng = SplitMix64::new(seed ^ 0xB007_5742);
-    for w in windows.chunks_exact_mut(WINDOW_LEN * RVAE_FRAME) {
-        let pick = (rng.next_u64() % m as u64) as usize;
-        let r = &residuals[pick * per..(pick + 1) * per];
-        for (f, frame) in w.chunks_exact_mut(RVAE_FRAME).enumerate() {
-            for j in 0..POSE_VALUES {
-                let v = frame[j] + r[f * POSE_VALUES + j];
-                frame[j] = if j % 3 == 2 { v.clamp(0.0, 1.0) } else { v };
-            }
-        }
-    }
-}
-
 /// A full-covariance Gaussian over latents, fitted to training windows' posterior means: the
 /// aggregate posterior the decoder actually learned, where N(0, I) may put mass the decoder
 /// never saw (ex-post density estimation, Ghosh et al. 2020).

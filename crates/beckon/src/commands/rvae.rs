@@ -91,10 +91,6 @@ pub enum RvaeCommand {
         /// generator, the decoder's upper bound).
         #[arg(long, value_enum, default_value_t = LatentArg::Prior)]
         latent: LatentArg,
-        /// Experiment: add to each synthetic window the pose reconstruction residuals of a random
-        /// real window (a residual bootstrap).
-        #[arg(long)]
-        residual_bootstrap: bool,
     },
 }
 
@@ -185,7 +181,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent, residual_bootstrap } => {
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
@@ -206,10 +202,6 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                 let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
                 eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
             }
-            if residual_bootstrap {
-                let res = beckon_models::rvae_train::reconstruction_residuals(&rvae, &real);
-                beckon_models::rvae_train::add_bootstrap_residuals(&mut synth, &res, seed);
-            }
             blank(&mut real, &parts);
             blank(&mut synth, &parts);
             let r = realism::realism(&real, &synth, epochs, seed)?;
@@ -228,7 +220,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
             plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
             let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "residual_bootstrap": residual_bootstrap, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
                 "machine": beckon_evaluation::report::machine(1)});
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &report)?;
