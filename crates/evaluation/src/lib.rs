@@ -35,4 +35,7 @@ pub enum EvalError {
     /// A plot could not be drawn.
     #[error("plot {0}: {1}")]
     Plot(String, String),
+    /// The realism score's inputs do not fit together.
+    #[error("realism: {0}")]
+    Realism(String),
 }

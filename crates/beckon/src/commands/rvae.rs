@@ -91,7 +91,20 @@ pub enum RvaeCommand {
         /// generator, the decoder's upper bound).
         #[arg(long, value_enum, default_value_t = LatentArg::Prior)]
         latent: LatentArg,
+        /// How the discriminator's 80 / 20 split divides the windows.
+        #[arg(long, value_enum, default_value_t = SplitArg::Windows)]
+        split: SplitArg,
     },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    /// Windows at random, as the paper describes it: overlapping stride-1 windows of one track
+    /// land on both sides, so recognising a recording already looks like telling real apart.
+    Windows,
+    /// Real windows by session: real test windows come from recordings the discriminator never
+    /// saw (synthetic windows at random).
+    Sessions,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -181,11 +194,12 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent } => {
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent, split } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
-            let mut real = rvae_windows(&batch(&seqs, &windows(&seqs, 1), &header.standardiser, FeatureSet::Multimodal))?;
+            let real_windows = windows(&seqs, 1);
+            let mut real = rvae_windows(&batch(&seqs, &real_windows, &header.standardiser, FeatureSet::Multimodal))?;
             let n_real = real.len() / (WINDOW_LEN * RVAE_FRAME);
             let mut synth = match latent {
                 LatentArg::Prior => sample_windows(&rvae, n_real, seed),
@@ -204,7 +218,14 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             }
             blank(&mut real, &parts);
             blank(&mut synth, &parts);
-            let r = realism::realism(&real, &synth, epochs, seed)?;
+            let mut session_ids: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
+            session_ids.sort_unstable();
+            session_ids.dedup();
+            let groups: Vec<usize> = real_windows.iter().map(|w| session_ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect();
+            let r = realism::realism(&real, &synth, epochs, seed, match split {
+                SplitArg::Windows => realism::RealismSplit::Windows,
+                SplitArg::Sessions => realism::RealismSplit::Groups(&groups),
+            })?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             // t-SNE of flattened windows, an equal random subset of each.
             let per = WINDOW_LEN * RVAE_FRAME;
@@ -220,7 +241,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
             plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
             let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20"}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20", "split_by": format!("{split:?}").to_lowercase()}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
                 "machine": beckon_evaluation::report::machine(1)});
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &report)?;
