@@ -49,6 +49,21 @@ fn cross_subject_writes_the_report_the_issue_specifies() {
 }
 
 #[test]
+fn augment_none_and_rvae_run_side_by_side_on_the_same_splits() {
+    let out = tmp("eval-aug");
+    let o = beckon(&["eval", "cross-subject", "--data", &fixtures(), "--folds", "3", "--arch", "gru", "--epochs", "1", "--augment", "none,rvae", "--rvae-epochs", "2", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: Json = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let configs = report["configs"].as_object().unwrap();
+    assert_eq!(configs.keys().collect::<Vec<_>>(), ["gru/multimodal", "gru/multimodal+rvae"]);
+    let sessions = |k: &str| -> Vec<Json> { configs[k]["splits"].as_array().unwrap().iter().map(|s| s["test_sessions"].clone()).collect() };
+    assert_eq!(sessions("gru/multimodal"), sessions("gru/multimodal+rvae"));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("without vs with (delta = with - without)"), "{md}");
+    std::fs::remove_dir_all(out).unwrap();
+}
+
+#[test]
 fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     let out = tmp("train");
     let ckpt = out.join("m.bkn");

@@ -54,7 +54,7 @@ pub struct CommonArgs {
     #[arg(long)]
     data: PathBuf,
     /// Run all 3 architectures x {pose, emotion, multimodal} (ignores --arch/--features); with
-    /// --augment rvae also multimodal+rvae: the four variants of the paper's Table I.
+    /// --augment rvae (or none,rvae) also multimodal+rvae: the four variants of the paper's Table I.
     #[arg(long)]
     all: bool,
     /// Folder for report.md, report.json and the plots.
@@ -69,9 +69,15 @@ pub struct CommonArgs {
 fn configs(args: &ModelArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
     let augment = args.rvae.augment(args.seed);
     if !all {
-        let mut c = args.experiment(args.arch.into(), args.features.into())?;
-        c.augment = augment;
-        return Ok(vec![c]);
+        let plain = args.experiment(args.arch.into(), args.features.into())?;
+        let mut out = Vec::new();
+        if args.rvae.without_augment() {
+            out.push(plain.clone());
+        }
+        if augment.is_some() {
+            out.push(ExperimentConfig { augment, ..plain });
+        }
+        return Ok(out);
     }
     let mut out = Vec::new();
     for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {

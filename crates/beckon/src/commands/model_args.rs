@@ -103,9 +103,11 @@ pub enum AugmentArg {
 /// MINT-RVAE flags (paper section IV).
 #[derive(Debug, Clone, Args)]
 pub struct RvaeArgs {
-    /// Rebalance each split's training windows with MINT-RVAE samples (eval only).
-    #[arg(long, value_enum, default_value = "none")]
-    pub augment: AugmentArg,
+    /// Rebalance each split's training windows with MINT-RVAE samples (eval only). A list runs
+    /// each: `--augment none,rvae` trains with and without on the same splits, side by side
+    /// with their deltas in report.md.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
+    pub augment: Vec<AugmentArg>,
     /// With --augment rvae: add synthetic intent windows until this share of training frames
     /// is intent.
     #[arg(long, default_value_t = 0.5)]
@@ -137,8 +139,13 @@ impl RvaeArgs {
         beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head)
     }
 
+    /// Whether a run without augmentation was asked for too (or only it).
+    pub fn without_augment(&self) -> bool {
+        self.augment.is_empty() || self.augment.contains(&AugmentArg::None)
+    }
+
     pub fn augment(&self, seed: u64) -> Option<beckon_evaluation::AugmentConfig> {
-        (self.augment == AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
+        self.augment.contains(&AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
             model: self.model_config(),
             train: self.train_config(seed),
             target_share: self.target_share,
