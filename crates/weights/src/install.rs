@@ -12,7 +12,6 @@
 //! corrupt or partial download, a truncated conversion) is deleted and made again. Every file is
 //! written to a temporary name and renamed, so a crash leaves no half-written model behind.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -151,13 +150,9 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+/// Writes `bytes` to `path` atomically (temporary file in the same folder, then a rename).
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), InstallError> {
-    let tmp = path.with_extension(format!("part-{}", std::process::id()));
-    let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-    f.write_all(bytes).and_then(|()| f.sync_all()).map_err(io(&tmp))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io(path))
+    beckon_formats::atomic::write_atomic(path, |w| w.write_all(bytes)).map_err(io(path))
 }
 
 /// How to fetch.

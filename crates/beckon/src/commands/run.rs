@@ -77,8 +77,7 @@ impl Sink {
             return Ok(Sink::Stdout);
         }
         let path = PathBuf::from(spec);
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+        let tmp = beckon_dataset::io::temporary_for(&path).with_context(|| format!("{}: not a file path", path.display()))?;
         let f = std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", path.display()))?;
         Ok(Sink::File { tmp, path, w: std::io::BufWriter::new(f) })
     }
