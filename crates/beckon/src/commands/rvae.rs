@@ -94,6 +94,11 @@ pub enum RvaeCommand {
         /// How the discriminator's 80 / 20 split divides the windows.
         #[arg(long, value_enum, default_value_t = SplitArg::Windows)]
         split: SplitArg,
+        /// Calibration, no synthetic windows: score the real tracks of even index against those
+        /// of odd index — how far apart two sets of real recordings already look to this
+        /// discriminator.
+        #[arg(long)]
+        real_halves: bool,
     },
 }
 
@@ -194,7 +199,10 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent, split } => {
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent, split, real_halves } => {
+            if real_halves && split == SplitArg::Sessions {
+                anyhow::bail!("--real-halves with --split sessions would split only one half by session; use --split windows");
+            }
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
@@ -216,12 +224,26 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                 let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
                 eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
             }
-            blank(&mut real, &parts);
-            blank(&mut synth, &parts);
             let mut session_ids: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
             session_ids.sort_unstable();
             session_ids.dedup();
-            let groups: Vec<usize> = real_windows.iter().map(|w| session_ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect();
+            let mut groups: Vec<usize> = real_windows.iter().map(|w| session_ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect();
+            if real_halves {
+                let per = WINDOW_LEN * RVAE_FRAME;
+                let (mut even, mut odd, mut even_groups) = (Vec::new(), Vec::new(), Vec::new());
+                for (i, w) in real_windows.iter().enumerate() {
+                    if w.sequence % 2 == 0 {
+                        even.extend_from_slice(&real[i * per..(i + 1) * per]);
+                        even_groups.push(groups[i]);
+                    } else {
+                        odd.extend_from_slice(&real[i * per..(i + 1) * per]);
+                    }
+                }
+                (real, synth, groups) = (even, odd, even_groups);
+            }
+            let n_real = (real.len() / (WINDOW_LEN * RVAE_FRAME)).min(synth.len() / (WINDOW_LEN * RVAE_FRAME));
+            blank(&mut real, &parts);
+            blank(&mut synth, &parts);
             let r = realism::realism(&real, &synth, epochs, seed, match split {
                 SplitArg::Windows => realism::RealismSplit::Windows,
                 SplitArg::Sessions => realism::RealismSplit::Groups(&groups),
@@ -239,9 +261,10 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             }
             pts.extend_from_slice(&synth[..k * per]);
             let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
-            plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: real vs MINT-RVAE (D = {:.3})", r.discriminative_score), &[("real".into(), y[..k].to_vec()), ("synthetic".into(), y[k..].to_vec())])?;
+            let (a, b) = if real_halves { ("real, even tracks", "real, odd tracks") } else { ("real", "synthetic") };
+            plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: {a} vs {b} (D = {:.3})", r.discriminative_score), &[(a.into(), y[..k].to_vec()), (b.into(), y[k..].to_vec())])?;
             let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20", "split_by": format!("{split:?}").to_lowercase()}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
+                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20", "split_by": format!("{split:?}").to_lowercase()}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "real_halves": real_halves, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
                 "machine": beckon_evaluation::report::machine(1)});
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &report)?;
