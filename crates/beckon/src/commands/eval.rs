@@ -11,7 +11,7 @@ use beckon_models::Arch;
 use clap::Subcommand;
 
 use super::data::load;
-use super::model_args::ModelArgs;
+use super::model_args::{AugmentArgs, ModelArgs};
 use crate::progress;
 
 #[derive(Debug, Subcommand)]
@@ -62,16 +62,18 @@ pub struct CommonArgs {
     out: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
+    #[command(flatten)]
+    augment: AugmentArgs,
 }
 
 /// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per
 /// architecture, plus multimodal+rvae when `--augment rvae` is on.
-fn configs(args: &ModelArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
-    let augment = args.rvae.augment(args.seed);
+fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
+    let augment = aug.augment(args.seed);
     if !all {
         let plain = args.experiment(args.arch.into(), args.features.into())?;
         let mut out = Vec::new();
-        if args.rvae.without_augment() {
+        if aug.without_augment() {
             out.push(plain.clone());
         }
         if augment.is_some() {
@@ -113,7 +115,7 @@ fn data_json(dir: &Path, source: &beckon_dataset::DatasetSource, sessions: &[bec
 pub fn run(cmd: EvalCommand) -> Result<()> {
     match cmd {
         EvalCommand::Trials(args) => super::trials::run(args),
-        EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model } } => {
+        EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model, augment } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (source, sessions, seqs) = sequences_of(&data)?;
@@ -128,11 +130,11 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                  are fitted on the training folds only; every frame of the test fold with a full 15-frame window is scored.{}",
                 only_fold.map(|k| format!(" Only fold {k} of {folds} was run.")).unwrap_or_default()
             );
-            let cfgs = configs(&model, all)?;
+            let cfgs = configs(&model, &augment, all)?;
             let data_v = data_json(&data, &source, &sessions, &seqs);
             run_protocol("cross-subject", note, &cfgs, &seqs, &seqs, &splits, data_v, &model, &out, started)
         }
-        EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model } } => {
+        EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (source, sessions, seqs) = sequences_of(&data)?;
@@ -160,7 +162,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             );
             let mut data_v = data_json(&data, &source, &sessions, &seqs);
             data_v["test_data"] = test_desc;
-            let cfgs = configs(&model, all)?;
+            let cfgs = configs(&model, &augment, all)?;
             run_protocol("cross-scene", note, &cfgs, &seqs, &test_seqs, &[(train_ids, test_ids)], data_v, &model, &out, started)
         }
     }

@@ -90,8 +90,6 @@ pub struct ModelArgs {
     /// Worker threads for tensor kernels.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
-    #[command(flatten)]
-    pub rvae: RvaeArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -100,18 +98,25 @@ pub enum AugmentArg {
     Rvae,
 }
 
-/// MINT-RVAE flags (paper section IV).
+/// Rebalancing flags of `beckon eval`.
 #[derive(Debug, Clone, Args)]
-pub struct RvaeArgs {
-    /// Rebalance each split's training windows with MINT-RVAE samples (eval only). A list runs
-    /// each: `--augment none,rvae` trains with and without on the same splits, side by side
-    /// with their deltas in report.md.
+pub struct AugmentArgs {
+    /// Rebalance each split's training windows with MINT-RVAE samples. A list runs each:
+    /// `--augment none,rvae` trains with and without on the same splits, side by side with
+    /// their deltas in report.md.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
     pub augment: Vec<AugmentArg>,
     /// With --augment rvae: add synthetic intent windows until this share of training frames
     /// is intent.
     #[arg(long, default_value_t = 0.5)]
     pub target_share: f64,
+    #[command(flatten)]
+    pub rvae: RvaeArgs,
+}
+
+/// MINT-RVAE flags (paper section IV).
+#[derive(Debug, Clone, Args)]
+pub struct RvaeArgs {
     /// RVAE epochs; the KL warm-up and teacher-forcing schedules are scaled to keep the paper's
     /// shape (E_warm = 5000 x epochs / 700).
     #[arg(long, default_value_t = 120)]
@@ -123,6 +128,22 @@ pub struct RvaeArgs {
     /// frames with no face (all-zero emotion) as 23 % of real windows do.
     #[arg(long)]
     pub rvae_face_head: bool,
+}
+
+impl AugmentArgs {
+    /// Whether a run without augmentation was asked for too (or only it).
+    pub fn without_augment(&self) -> bool {
+        self.augment.is_empty() || self.augment.contains(&AugmentArg::None)
+    }
+
+    pub fn augment(&self, seed: u64) -> Option<beckon_evaluation::AugmentConfig> {
+        self.augment.contains(&AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
+            model: self.rvae.model_config(),
+            train: self.rvae.train_config(seed),
+            target_share: self.target_share,
+            max_draws: 50_000,
+        })
+    }
 }
 
 impl RvaeArgs {
@@ -137,20 +158,6 @@ impl RvaeArgs {
     /// The RVAE's network configuration.
     pub fn model_config(&self) -> beckon_models::RvaeConfig {
         beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head)
-    }
-
-    /// Whether a run without augmentation was asked for too (or only it).
-    pub fn without_augment(&self) -> bool {
-        self.augment.is_empty() || self.augment.contains(&AugmentArg::None)
-    }
-
-    pub fn augment(&self, seed: u64) -> Option<beckon_evaluation::AugmentConfig> {
-        self.augment.contains(&AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
-            model: self.model_config(),
-            train: self.train_config(seed),
-            target_share: self.target_share,
-            max_draws: 50_000,
-        })
     }
 }
 
