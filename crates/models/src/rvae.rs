@@ -46,12 +46,6 @@ pub struct RvaeConfig {
     /// whose face probability is at most 0.5.
     #[config(default = false)]
     pub face_head: bool,
-    /// Beyond the paper: a spread head giving each pose value's Laplace scale, trained by its
-    /// likelihood around the (detached) predicted mean, so the paper's loss of the mean is
-    /// unchanged. The decoder then draws each frame from that distribution and feeds the draw
-    /// back, instead of returning and feeding back the mean.
-    #[config(default = false)]
-    pub sampling: bool,
 }
 
 /// The MINT-RVAE network.
@@ -72,7 +66,6 @@ pub struct Rvae {
     out1: Linear,
     out2: Linear,
     face: Option<Linear>,
-    spread: Option<Linear>,
     d_latent: usize,
     d_decoder: usize,
 }
@@ -97,19 +90,10 @@ impl RvaeConfig {
             out1: lin(self.d_decoder, 128),
             out2: lin(128, RVAE_FRAME),
             face: self.face_head.then(|| lin(128, 1)),
-            spread: self.sampling.then(|| lin(128, POSE)),
             d_latent: self.d_latent,
             d_decoder: self.d_decoder,
         }
     }
-}
-
-/// One decoder step's outputs.
-struct Step {
-    raw: Tensor<2>,
-    face: Option<Tensor<2>>,
-    log_scale: Option<Tensor<2>>,
-    state: Tensor<2>,
 }
 
 /// Decoder outputs for a sequence of steps.
@@ -123,11 +107,6 @@ pub struct Decoded {
     pub label_logits: Tensor<3>,
     /// Face-present logits `[batch, T, 1]`, with [`RvaeConfig::face_head`].
     pub face_logits: Option<Tensor<3>>,
-    /// Log Laplace scale of each pose value `[batch, T, 51]`, with [`RvaeConfig::sampling`].
-    pub pose_log_scale: Option<Tensor<3>>,
-    /// The pose values drawn (and fed back) at each step `[batch, T, 51]`, with
-    /// [`RvaeConfig::sampling`].
-    pub pose_drawn: Option<Tensor<3>>,
 }
 
 /// The loss terms of eqs. (10)-(16), each a scalar.
@@ -145,8 +124,6 @@ pub struct RvaeLoss {
     pub kl: Tensor<1>,
     /// BCE of the face-present head (zero without it).
     pub face: Tensor<1>,
-    /// Laplace negative log-likelihood of the spread head (zero without it).
-    pub spread: Tensor<1>,
 }
 
 /// Loss weights and schedules.
@@ -202,14 +179,13 @@ impl Rvae {
 
     /// One decoder step: previous frame `[batch, 59]`, latent `[batch, L]`, state `[batch, H]`
     /// -> (raw output `[batch, 59]`, face logit `[batch, 1]` with the face head, new state).
-    fn step(&self, prev: Tensor<2>, h: Tensor<2>, state: Tensor<2>) -> Step {
+    fn step(&self, prev: Tensor<2>, h: Tensor<2>, state: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>, Tensor<2>) {
         let [b, _] = prev.dims();
         let input = Tensor::cat(vec![prev, h], 1).unsqueeze_dim::<3>(1);
         let s: Tensor<2> = self.dec_gru.forward(input, Some(state)).reshape([b, self.d_decoder]);
         let hidden = relu(self.out1.forward(s.clone()));
         let face = self.face.as_ref().map(|f| f.forward(hidden.clone()));
-        let log_scale = self.spread.as_ref().map(|f| f.forward(hidden.clone()).clamp(-7.0, 3.0));
-        Step { raw: self.out2.forward(hidden), face, log_scale, state: s }
+        (self.out2.forward(hidden), face, s)
     }
 
     /// A raw output turned into a frame as the next step reads it (softmax emotion, sigmoid
@@ -236,22 +212,12 @@ impl Rvae {
         let mut prev = Tensor::<2>::zeros([b, RVAE_FRAME], &device);
         let mut outputs = Vec::with_capacity(steps);
         let mut faces = Vec::with_capacity(steps);
-        let (mut scales, mut drawn) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
         for i in 0..steps {
-            let Step { raw, face, log_scale, state: s } = self.step(prev, h.clone(), state);
+            let (raw, face, s) = self.step(prev, h.clone(), state);
             state = s;
-            let mut predicted = Self::as_frame(raw.clone(), face.as_ref()).detach();
+            let predicted = Self::as_frame(raw.clone(), face.as_ref()).detach();
             if let Some(f) = face {
                 faces.push(f.unsqueeze_dim::<3>(1));
-            }
-            if let Some(ls) = log_scale {
-                // A Laplace draw around the mean: -b sign(u) ln(1 - 2|u|), u ~ U(-1/2, 1/2).
-                let u = Tensor::<2>::random([b, POSE], Distribution::Uniform(-0.5, 0.5), &device);
-                let noise = u.clone().sign().neg() * (u.abs() * -2.0 + 1.0).clamp_min(1e-7).log() * ls.clone().detach().exp();
-                let pose = predicted.clone().slice([0..b, 0..POSE]) + noise;
-                drawn.push(pose.clone().unsqueeze_dim::<3>(1));
-                predicted = Tensor::cat(vec![pose, predicted.slice([0..b, POSE..RVAE_FRAME])], 1);
-                scales.push(ls.unsqueeze_dim::<3>(1));
             }
             prev = match truth {
                 Some((x, teacher)) => {
@@ -271,8 +237,6 @@ impl Rvae {
             emotion_logits: raw.clone().slice([0..b, 0..t, POSE..POSE + EMO]),
             label_logits: raw.slice([0..b, 0..t, POSE + EMO..RVAE_FRAME]),
             face_logits: (!faces.is_empty()).then(|| Tensor::cat(faces, 1)),
-            pose_log_scale: (!scales.is_empty()).then(|| Tensor::cat(scales, 1)),
-            pose_drawn: (!drawn.is_empty()).then(|| Tensor::cat(drawn, 1)),
         }
     }
 
@@ -297,19 +261,7 @@ impl Rvae {
             }
             None => Tensor::<1>::zeros([1], &x.device()),
         };
-        let spread = match &d.pose_log_scale {
-            Some(ls) => {
-                // Laplace NLL of the truth around the detached mean: |r| / b + ln b.
-                let r = (x.clone().slice([0..b, 0..t, 0..POSE]) - d.pose.clone().detach()).abs();
-                let nll = (r * ls.clone().neg().exp() + ls.clone()).mean();
-                // Weight 1: the mean is detached, so this only shapes the spread (and the
-                // hidden layers it shares).
-                total = total + nll.clone();
-                nll
-            }
-            None => Tensor::<1>::zeros([1], &x.device()),
-        };
-        RvaeLoss { total, pose, emotion, intent, kl, face, spread }
+        RvaeLoss { total, pose, emotion, intent, kl, face }
     }
 
     /// Draws `n` windows of `steps` frames from the prior, fully autoregressively.
@@ -330,7 +282,7 @@ impl Rvae {
     pub fn generate(&self, h: Tensor<2>, steps: usize) -> Vec<f32> {
         let [n, _] = h.dims();
         let d = self.decode(h, steps, None);
-        let pose: Vec<f32> = d.pose_drawn.unwrap_or(d.pose).into_data().try_to_vec::<f32>().unwrap_or_default();
+        let pose: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
         let emo: Vec<f32> = softmax(d.emotion_logits, 2).into_data().try_to_vec::<f32>().unwrap_or_default();
         let label: Vec<f32> = sigmoid(d.label_logits).into_data().try_to_vec::<f32>().unwrap_or_default();
         let face: Option<Vec<f32>> = d.face_logits.map(|f| sigmoid(f).into_data().try_to_vec::<f32>().unwrap_or_default());

@@ -77,9 +77,6 @@ pub struct RvaeEpoch {
     /// Face-present BCE (0 without the face head).
     #[serde(default)]
     pub face: f64,
-    /// Spread-head Laplace NLL (0 without it).
-    #[serde(default)]
-    pub spread: f64,
     /// Teacher-forcing probability used.
     pub teacher_forcing: f64,
     /// Wall time.
@@ -117,7 +114,7 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
             let started = Instant::now();
             rng.shuffle(&mut order);
             let tf = tc.teacher_forcing(epoch);
-            let mut sums = [0f64; 7];
+            let mut sums = [0f64; 6];
             for chunk in order.chunks(tc.batch_size.max(2)) {
                 // BatchNorm needs more than one row per batch.
                 if chunk.len() < 2 {
@@ -131,7 +128,7 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
                 let masks = teacher_masks(&mut rng, chunk.len(), WINDOW_LEN, tf);
                 let loss = model.loss(x, &masks, &tc.loss, epoch);
                 let w = chunk.len() as f64;
-                for (s, t) in sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl, &loss.face, &loss.spread]) {
+                for (s, t) in sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl, &loss.face]) {
                     let v: f32 = t.clone().into_scalar();
                     *s += f64::from(v) * w;
                 }
@@ -150,7 +147,6 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
                 intent: sums[3] / nf,
                 kl: sums[4] / nf,
                 face: sums[5] / nf,
-                spread: sums[6] / nf,
                 teacher_forcing: tf,
                 seconds: started.elapsed().as_secs_f64(),
             };
@@ -400,7 +396,6 @@ fn rvae_config_with_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<R
     let mut v = serde_json::Value::deserialize(d)?;
     if let Some(m) = v.as_object_mut() {
         m.entry("face_head").or_insert(serde_json::Value::Bool(false));
-        m.entry("sampling").or_insert(serde_json::Value::Bool(false));
     }
     serde_json::from_value(v).map_err(serde::de::Error::custom)
 }

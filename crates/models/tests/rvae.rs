@@ -31,7 +31,7 @@ fn loss_terms_by_hand() {
     pose[1] = 0.4;
     pose[3] = 3.0;
     pose[4] = 4.0;
-    let d = Decoded { pose: t3(pose, [1, 1, 51]), emotion_logits: t3(vec![0.0; 7], [1, 1, 7]), label_logits: t3(vec![0.0], [1, 1, 1]), face_logits: None, pose_log_scale: None, pose_drawn: None };
+    let d = Decoded { pose: t3(pose, [1, 1, 51]), emotion_logits: t3(vec![0.0; 7], [1, 1, 7]), label_logits: t3(vec![0.0], [1, 1, 1]), face_logits: None };
     let (p, e, i) = reconstruction_terms(&d, &t3(truth, [1, 1, RVAE_FRAME]));
     // Pose: 0.8 x (0.125 + 4.5) x (0.5 + 0.1) + 0.2 x 0 = 2.22.
     assert!((scalar(p) - 2.22).abs() < 1e-4);

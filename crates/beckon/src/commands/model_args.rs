@@ -128,10 +128,6 @@ pub struct RvaeArgs {
     /// frames with no face (all-zero emotion) as 23 % of real windows do.
     #[arg(long)]
     pub rvae_face_head: bool,
-    /// Beyond the paper: a spread head, so the decoder draws every pose value from a learned
-    /// Laplace distribution (and feeds the draw back) instead of emitting its mean.
-    #[arg(long)]
-    pub rvae_sampling: bool,
 }
 
 impl AugmentArgs {
@@ -161,7 +157,7 @@ impl RvaeArgs {
 
     /// The RVAE's network configuration.
     pub fn model_config(&self) -> beckon_models::RvaeConfig {
-        beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head).with_sampling(self.rvae_sampling)
+        beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head)
     }
 }
 
