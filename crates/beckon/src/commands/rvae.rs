@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use beckon_evaluation::{plots, realism, tsne};
-use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, FRAME_DIMS, WINDOW_LEN};
+use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, TrackSequence, WindowRef, FRAME_DIMS, WINDOW_LEN};
 use beckon_models::checkpoint::FEATURE_LAYOUT;
 use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeHeader, SplitMix64, RVAE_FRAME};
 use clap::Subcommand;
@@ -148,6 +148,43 @@ fn blank(windows: &mut [f32], parts: &[BlankArg]) {
     }
 }
 
+/// Synthetic windows as `--latent` says, as many as there are `real` ones.
+fn synthetic_windows(rvae: &beckon_models::Rvae, real: &[f32], latent: LatentArg, seed: u64) -> Result<Vec<f32>> {
+    use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
+    let n = real.len() / (WINDOW_LEN * RVAE_FRAME);
+    Ok(match latent {
+        LatentArg::Prior => sample_windows(rvae, n, seed),
+        LatentArg::Posterior => decode_latents(rvae, &posterior_means(rvae, real)),
+        LatentArg::Fitted => {
+            let g = LatentGaussian::fit(&posterior_means(rvae, real), rvae.d_latent()).context("posterior means do not fit a Gaussian")?;
+            decode_latents(rvae, &g.sample(n, seed))
+        }
+    })
+}
+
+/// The session index of each window.
+fn session_groups(seqs: &[TrackSequence], wins: &[WindowRef]) -> Vec<usize> {
+    let mut ids: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    wins.iter().map(|w| ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect()
+}
+
+/// `real` windows of even-index tracks, of odd-index tracks, and the groups of the even ones.
+fn real_halves_of(real: &[f32], wins: &[WindowRef], groups: &[usize]) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
+    let per = WINDOW_LEN * RVAE_FRAME;
+    let (mut even, mut odd, mut even_groups) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, (w, win)) in wins.iter().zip(real.chunks_exact(per)).enumerate() {
+        if w.sequence % 2 == 0 {
+            even.extend_from_slice(win);
+            even_groups.push(groups[i]);
+        } else {
+            odd.extend_from_slice(win);
+        }
+    }
+    (even, odd, even_groups)
+}
+
 pub fn run(cmd: RvaeCommand) -> Result<()> {
     match cmd {
         RvaeCommand::Train { data, out, stride, seed, threads, rvae } => {
@@ -203,43 +240,27 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             if real_halves && split == SplitArg::Sessions {
                 anyhow::bail!("--real-halves with --split sessions would split only one half by session; use --split windows");
             }
+            if real_halves && (observation_noise || latent != LatentArg::Prior) {
+                anyhow::bail!("--real-halves scores real against real: it takes no --latent or --observation-noise");
+            }
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
             let real_windows = windows(&seqs, 1);
             let mut real = rvae_windows(&batch(&seqs, &real_windows, &header.standardiser, FeatureSet::Multimodal))?;
-            let n_real = real.len() / (WINDOW_LEN * RVAE_FRAME);
-            let mut synth = match latent {
-                LatentArg::Prior => sample_windows(&rvae, n_real, seed),
-                LatentArg::Posterior => beckon_models::rvae_train::decode_latents(&rvae, &beckon_models::rvae_train::posterior_means(&rvae, &real)),
-                LatentArg::Fitted => {
-                    let means = beckon_models::rvae_train::posterior_means(&rvae, &real);
-                    let g = beckon_models::rvae_train::LatentGaussian::fit(&means, rvae.d_latent()).context("posterior means do not fit a Gaussian")?;
-                    beckon_models::rvae_train::decode_latents(&rvae, &g.sample(n_real, seed))
-                }
+            let mut groups = session_groups(&seqs, &real_windows);
+            let mut synth = if real_halves {
+                let (even, odd, even_groups) = real_halves_of(&real, &real_windows, &groups);
+                (real, groups) = (even, even_groups);
+                odd
+            } else {
+                synthetic_windows(&rvae, &real, latent, seed)?
             };
             let noise_sd = observation_noise.then(|| beckon_models::rvae_train::residual_sd(&rvae, &real));
             if let Some(sd) = &noise_sd {
                 beckon_models::rvae_train::add_observation_noise(&mut synth, sd, seed);
                 let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
                 eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
-            }
-            let mut session_ids: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
-            session_ids.sort_unstable();
-            session_ids.dedup();
-            let mut groups: Vec<usize> = real_windows.iter().map(|w| session_ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect();
-            if real_halves {
-                let per = WINDOW_LEN * RVAE_FRAME;
-                let (mut even, mut odd, mut even_groups) = (Vec::new(), Vec::new(), Vec::new());
-                for (i, w) in real_windows.iter().enumerate() {
-                    if w.sequence % 2 == 0 {
-                        even.extend_from_slice(&real[i * per..(i + 1) * per]);
-                        even_groups.push(groups[i]);
-                    } else {
-                        odd.extend_from_slice(&real[i * per..(i + 1) * per]);
-                    }
-                }
-                (real, synth, groups) = (even, odd, even_groups);
             }
             let n_real = (real.len() / (WINDOW_LEN * RVAE_FRAME)).min(synth.len() / (WINDOW_LEN * RVAE_FRAME));
             blank(&mut real, &parts);
