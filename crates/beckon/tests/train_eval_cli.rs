@@ -81,3 +81,35 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     assert!(!out.join("x.bkn").exists());
     std::fs::remove_dir_all(out).unwrap();
 }
+
+#[test]
+fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
+    let out = tmp("realism");
+    let model = out.join("fx.rvae");
+    let o = beckon(&["rvae", "train", "--data", &fixtures(), "--out", model.to_str().unwrap(), "--rvae-epochs", "2", "--stride", "1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let realism = |dir: &str, extra: &[&str]| -> std::process::Output {
+        let d = out.join(dir);
+        let data = fixtures();
+        let mut args = vec!["rvae", "realism", "--data", &data, "--model", model.to_str().unwrap(), "--epochs", "1", "--tsne-points", "5", "--out", d.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        beckon(&args)
+    };
+    let o = realism("a", &["--split", "sessions", "--latent", "posterior"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: Json = serde_json::from_str(&std::fs::read_to_string(out.join("a/realism.json")).unwrap()).unwrap();
+    assert_eq!(j["discriminator"]["split_by"], "sessions");
+    assert_eq!(j["latent"], "Posterior");
+    let acc = j["accuracy"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&acc) && (j["discriminative_score"].as_f64().unwrap() - (0.5 - acc).abs()).abs() < 1e-12);
+    let o = realism("b", &["--real-halves"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("real, even tracks vs real, odd tracks"));
+    let j: Json = serde_json::from_str(&std::fs::read_to_string(out.join("b/realism.json")).unwrap()).unwrap();
+    assert_eq!(j["real_halves"], true);
+    // Flags that would be ignored are refused, and nothing is written.
+    let o = realism("c", &["--real-halves", "--split", "sessions"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--real-halves"));
+    assert!(!out.join("c").exists());
+    std::fs::remove_dir_all(out).unwrap();
+}

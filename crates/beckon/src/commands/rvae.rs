@@ -294,7 +294,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             if json {
                 println!("{}", serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score}));
             } else {
-                println!("real vs synthetic: accuracy {:.3}, D = {:.3} ({} windows each; paper: 0.577, 0.077)", r.accuracy, r.discriminative_score, r.windows_per_class);
+                println!("{a} vs {b}: accuracy {:.3}, D = {:.3} ({} windows each, split by {split:?}; paper, real vs synthetic: 0.577, 0.077)", r.accuracy, r.discriminative_score, r.windows_per_class);
             }
             Ok(())
         }
