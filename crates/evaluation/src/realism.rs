@@ -55,9 +55,12 @@ pub fn realism(real: &[f32], synthetic: &[f32], epochs: usize, seed: u64, split:
     Ok(Realism { accuracy, discriminative_score: (0.5 - accuracy).abs(), windows_per_class: n })
 }
 
+/// Discriminator inputs: `(is_real, window index)`.
+pub type Items = Vec<(bool, usize)>;
+
 /// The discriminator's training and test items, `(is_real, window index)`: as many real as
 /// synthetic windows (the smaller count), divided 80 / 20 as `split` says, seeded.
-pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>, seed: u64) -> Result<(Vec<(bool, usize)>, Vec<(bool, usize)>), EvalError> {
+pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>, seed: u64) -> Result<(Items, Items), EvalError> {
     let n = n_real.min(n_synthetic);
     let mut rng = SplitMix64::new(seed);
     let mut pick = |total: usize| {
@@ -70,7 +73,7 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
     let synth_idx = pick(n_synthetic);
     Ok(match split {
         RealismSplit::Windows => {
-            let mut items: Vec<(bool, usize)> = real_idx.iter().map(|&i| (true, i)).chain(synth_idx.iter().map(|&i| (false, i))).collect();
+            let mut items: Items = real_idx.iter().map(|&i| (true, i)).chain(synth_idx.iter().map(|&i| (false, i))).collect();
             rng.shuffle(&mut items);
             let cut = items.len() * 4 / 5;
             let test = items.split_off(cut);
@@ -94,7 +97,7 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
                 in_test += real_idx.iter().filter(|&&i| groups[i] == g).count();
                 test_groups.insert(g);
             }
-            let (mut train, mut test): (Vec<(bool, usize)>, Vec<(bool, usize)>) = real_idx.iter().map(|&i| (true, i)).partition(|&(_, i)| !test_groups.contains(&groups[i]));
+            let (mut train, mut test): (Items, Items) = real_idx.iter().map(|&i| (true, i)).partition(|&(_, i)| !test_groups.contains(&groups[i]));
             let k = test.len().min(synth_idx.len());
             test.extend(synth_idx[..k].iter().map(|&i| (false, i)));
             train.extend(synth_idx[k..].iter().map(|&i| (false, i)));

@@ -257,7 +257,7 @@ impl LatentGaussian {
     /// `n` draws `[n * d]`, seeded.
     pub fn sample(&self, n: usize, seed: u64) -> Vec<f32> {
         let d = self.mean.len();
-        let mut rng = SplitMix64::new(seed ^ 0x1A7E_47);
+        let mut rng = SplitMix64::new(seed ^ 0x001A_7E47);
         let mut uniform = || ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
         let mut out = Vec::with_capacity(n * d);
         let mut z = vec![0f64; d];
