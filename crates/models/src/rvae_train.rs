@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use beckon_features::{FeatureSet, Standardiser, WindowBatch, FRAME_DIMS, WINDOW_LEN, WINDOW_POSITIVE_MIN};
+use beckon_features::{FeatureSet, Standardiser, WindowBatch, FRAME_DIMS, POSE_DIMS, WINDOW_LEN, WINDOW_POSITIVE_MIN};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -171,19 +171,22 @@ pub fn sample_windows(model: &Rvae, n: usize, seed: u64) -> Vec<f32> {
     })
 }
 
-/// Posterior means `[n * d_latent]` of `windows` (`[n * 15 * 59]`).
-pub fn posterior_means(model: &Rvae, windows: &[f32]) -> Vec<f32> {
+/// Calls `f` on `windows` (`[n * 15 * 59]`) in batches of at most 512, each as its values and
+/// as a tensor `[k, 15, 59]`, inside a fixed seed.
+fn in_window_batches(windows: &[f32], mut f: impl FnMut(&[f32], Tensor<3>)) {
     let per = WINDOW_LEN * RVAE_FRAME;
-    let n = windows.len() / per;
-    let mut out = Vec::with_capacity(n * model.d_latent());
     crate::with_seed(0, |device| {
-        for start in (0..n).step_by(512) {
-            let k = (n - start).min(512);
-            let x = Tensor::<3>::from_data(TensorData::new(windows[start * per..(start + k) * per].to_vec(), [k, WINDOW_LEN, RVAE_FRAME]), device);
-            let (mu, _) = model.encode(x);
-            out.extend(mu.into_data().try_to_vec::<f32>().unwrap_or_default());
+        for chunk in windows.chunks(512 * per).filter(|c| c.len() >= per) {
+            let chunk = &chunk[..chunk.len() / per * per];
+            f(chunk, Tensor::<3>::from_data(TensorData::new(chunk.to_vec(), [chunk.len() / per, WINDOW_LEN, RVAE_FRAME]), device));
         }
     });
+}
+
+/// Posterior means `[n * d_latent]` of `windows` (`[n * 15 * 59]`).
+pub fn posterior_means(model: &Rvae, windows: &[f32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(windows.len() / (WINDOW_LEN * RVAE_FRAME) * model.d_latent());
+    in_window_batches(windows, |_, x| out.extend(model.encode(x).0.into_data().try_to_vec::<f32>().unwrap_or_default()));
     out
 }
 
@@ -258,13 +261,10 @@ impl LatentGaussian {
     pub fn sample(&self, n: usize, seed: u64) -> Vec<f32> {
         let d = self.mean.len();
         let mut rng = SplitMix64::new(seed ^ 0x001A_7E47);
-        let mut uniform = || ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
         let mut out = Vec::with_capacity(n * d);
         let mut z = vec![0f64; d];
         for _ in 0..n {
-            for v in z.iter_mut() {
-                *v = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
-            }
+            z.iter_mut().for_each(|v| *v = rng.normal());
             for i in 0..d {
                 let s: f64 = (0..=i).map(|k| f64::from(self.cholesky[i * d + k]) * z[k]).sum();
                 out.push(self.mean[i] + s as f32);
@@ -279,26 +279,19 @@ impl LatentGaussian {
 /// teacher forcing. It is the observation noise of p(x_t | x_<t, h) that [`Rvae::sample`]'s
 /// means leave out; fit it on the windows the RVAE was trained on.
 pub fn residual_sd(model: &Rvae, windows: &[f32]) -> Vec<f32> {
-    let per = WINDOW_LEN * RVAE_FRAME;
-    let n = windows.len() / per;
-    let (mut sum, mut sq, mut count) = (vec![0f64; POSE_VALUES], vec![0f64; POSE_VALUES], 0usize);
-    crate::with_seed(0, |device| {
-        for start in (0..n).step_by(512) {
-            let k = (n - start).min(512);
-            let chunk = &windows[start * per..(start + k) * per];
-            let x = Tensor::<3>::from_data(TensorData::new(chunk.to_vec(), [k, WINDOW_LEN, RVAE_FRAME]), device);
-            let (mu, _) = model.encode(x.clone());
-            let teacher = vec![vec![true; WINDOW_LEN]; k];
-            let d = model.decode(mu, WINDOW_LEN, Some((&x, &teacher)));
-            let pred: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
-            for (f, truth) in chunk.chunks_exact(RVAE_FRAME).enumerate() {
-                for j in 0..POSE_VALUES {
-                    let r = f64::from(truth[j] - pred.get(f * POSE_VALUES + j).copied().unwrap_or(truth[j]));
-                    sum[j] += r;
-                    sq[j] += r * r;
-                }
-                count += 1;
+    let (mut sum, mut sq, mut count) = (vec![0f64; POSE_DIMS], vec![0f64; POSE_DIMS], 0usize);
+    in_window_batches(windows, |chunk, x| {
+        let (mu, _) = model.encode(x.clone());
+        let teacher = vec![vec![true; WINDOW_LEN]; chunk.len() / (WINDOW_LEN * RVAE_FRAME)];
+        let d = model.decode(mu, WINDOW_LEN, Some((&x, &teacher)));
+        let pred: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
+        for (f, truth) in chunk.chunks_exact(RVAE_FRAME).enumerate() {
+            for j in 0..POSE_DIMS {
+                let r = f64::from(truth[j] - pred.get(f * POSE_DIMS + j).copied().unwrap_or(truth[j]));
+                sum[j] += r;
+                sq[j] += r * r;
             }
+            count += 1;
         }
     });
     let c = count.max(1) as f64;
@@ -309,19 +302,13 @@ pub fn residual_sd(model: &Rvae, windows: &[f32]) -> Vec<f32> {
 /// confidences stay in [0, 1]. Sampling from the likelihood instead of returning its mean.
 pub fn add_observation_noise(windows: &mut [f32], sd: &[f32], seed: u64) {
     let mut rng = SplitMix64::new(seed ^ 0x6E01_5E);
-    let mut uniform = || ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
     for frame in windows.chunks_exact_mut(RVAE_FRAME) {
-        for (j, v) in frame.iter_mut().take(POSE_VALUES).enumerate() {
-            // Box-Muller: one standard normal from two uniforms.
-            let z = (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos();
-            let noisy = *v + sd.get(j).copied().unwrap_or(0.0) * z as f32;
+        for (j, v) in frame.iter_mut().take(POSE_DIMS).enumerate() {
+            let noisy = *v + sd.get(j).copied().unwrap_or(0.0) * rng.normal() as f32;
             *v = if j % 3 == 2 { noisy.clamp(0.0, 1.0) } else { noisy };
         }
     }
 }
-
-/// Pose values per frame (17 x (x, y, confidence)).
-const POSE_VALUES: usize = 51;
 
 /// What rebalancing added.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

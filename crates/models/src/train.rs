@@ -95,6 +95,17 @@ impl SplitMix64 {
         }
     }
 
+    /// Uniform in the open interval (0, 1): 53 random bits, centred in their cell.
+    pub fn open_unit(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+
+    /// A standard normal draw (Box-Muller on two [`SplitMix64::open_unit`] draws).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.open_unit();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * self.open_unit()).cos()
+    }
+
     /// Fisher-Yates shuffle.
     pub fn shuffle<T>(&mut self, items: &mut [T]) {
         for i in (1..items.len()).rev() {
