@@ -36,7 +36,7 @@ pub enum RealismSplit<'a> {
 pub fn realism(real: &[f32], synthetic: &[f32], epochs: usize, seed: u64, split: RealismSplit<'_>) -> Result<Realism, EvalError> {
     let per = WINDOW_LEN * RVAE_FRAME;
     let (train_items, test_items) = split_windows(real.len() / per, synthetic.len() / per, split, seed)?;
-    let n = train_items.iter().chain(&test_items).filter(|(is_real, _)| *is_real).count();
+    let n = (real.len() / per).min(synthetic.len() / per);
     let to_batch = |items: &[(bool, usize)]| {
         let mut b = WindowBatch { inputs: Vec::with_capacity(items.len() * per), frame_labels: Vec::with_capacity(items.len() * WINDOW_LEN), dims: RVAE_FRAME };
         for &(is_real, i) in items {
