@@ -82,6 +82,50 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     std::fs::remove_dir_all(out).unwrap();
 }
 
+/// `beckon train` and the protocols' split share one training path: the checkpoint the CLI
+/// writes has the weights, threshold and validation sessions that `fit` gives in process.
+#[test]
+fn train_and_the_protocols_fit_give_the_same_model() {
+    beckon_models::set_threads(1);
+    let out = tmp("same-fit");
+    let ckpt = out.join("m.bkn");
+    let args = ["--arch", "gru", "--epochs", "2", "--validation-share", "0.5", "--threads", "1"];
+    let o = beckon(&[&["train", "--data", &fixtures(), "--tune-threshold", "--out", ckpt.to_str().unwrap()][..], &args].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c = beckon_models::checkpoint::load(&ckpt).unwrap();
+
+    let sessions = beckon_dataset::DatasetSource::open(Path::new(&fixtures())).unwrap().load_all(|_| {}).unwrap();
+    let seqs = beckon_features::track_sequences(&sessions).unwrap();
+    let t = &c.header.training;
+    let cfg = beckon_evaluation::ExperimentConfig {
+        arch: c.header.model.arch,
+        features: c.header.features,
+        model: c.header.model.clone(),
+        train: serde_json::from_value(t["settings"].clone()).unwrap(),
+        train_stride: t["train_stride"].as_u64().unwrap() as usize,
+        tau: 0.5,
+        tune_threshold: true,
+        validation_share: 0.5,
+        augment: None,
+    };
+    let fitted = beckon_evaluation::fit(&seqs, &cfg, &mut |_| {}).unwrap();
+    assert!(!fitted.validation_sessions.is_empty());
+    assert_eq!(t["validation_sessions"], serde_json::json!(fitted.validation_sessions));
+    assert_eq!(c.header.threshold, fitted.threshold);
+    assert_eq!(c.header.standardiser, fitted.standardiser);
+    let (_, from_cli) = beckon_evaluation::protocol::scores(&c.model, &seqs, &c.header.standardiser, cfg.features);
+    let (_, in_process) = beckon_evaluation::protocol::scores(&fitted.model, &seqs, &fitted.standardiser, cfg.features);
+    assert!(!from_cli.is_empty());
+    assert_eq!(from_cli.iter().map(|p| p.to_bits()).collect::<Vec<_>>(), in_process.iter().map(|p| p.to_bits()).collect::<Vec<_>>(), "same weights");
+
+    // Validation sessions are held out only when something uses them, as in `eval`.
+    let o = beckon(&[&["train", "--data", &fixtures(), "--out", ckpt.to_str().unwrap()][..], &args].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c = beckon_models::checkpoint::load(&ckpt).unwrap();
+    assert_eq!(c.header.training["validation_sessions"], serde_json::json!([]));
+    std::fs::remove_dir_all(out).unwrap();
+}
+
 #[test]
 fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
     let out = tmp("realism");

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::DatasetError;
 
-pub use beckon_formats::atomic::temporary_for;
+pub use beckon_core::atomic::temporary_for;
 
 /// Writes `path` by filling a temporary file beside it and renaming it into place, so a crash
 /// or a full disk leaves the old file (or none), never a truncated one.
@@ -13,5 +13,5 @@ pub fn write_atomic(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::R
     if path.file_name().is_none() {
         return Err(DatasetError::file(path, "not a file path"));
     }
-    beckon_formats::atomic::write_atomic(path, fill).map_err(|e| DatasetError::io(path, e))
+    beckon_core::atomic::write_atomic(path, fill).map_err(|e| DatasetError::io(path, e))
 }

@@ -5,30 +5,18 @@
 
 pub mod error;
 pub mod io;
-pub mod model;
 pub mod native;
 pub mod release;
 pub mod stats;
 
 use std::path::{Path, PathBuf};
 
-pub use beckon_tracking::TrackerConfig;
+/// The vocabulary, re-exported so readers' callers need one import.
+pub use beckon_core::observation as model;
+pub use beckon_core::{Frame, Observation, Session, SessionMeta, Track, EMOTIONS, EMOTION_NAMES, KEYPOINTS, KEYPOINT_NAMES};
+pub use beckon_tracking::{assign_tracks, TrackerConfig};
 pub use error::DatasetError;
-pub use model::{Frame, Observation, Session, SessionMeta, Track, EMOTIONS, EMOTION_NAMES, KEYPOINTS, KEYPOINT_NAMES};
 pub use stats::DatasetStats;
-
-/// Gives one frame's observations their track ids: every source (the release, extracted video,
-/// the live camera) links people through this one call. Detector scores, when present, drive
-/// the tracker's two-round association.
-pub fn assign_tracks(tracker: &mut beckon_tracking::Tracker, observations: &mut [Observation]) {
-    let dets: Vec<beckon_tracking::Detection> = observations
-        .iter()
-        .map(|o| beckon_tracking::Detection { box_in_image: o.box_in_image, score: o.score, keypoints: Some(o.keypoints_in_image) })
-        .collect();
-    for (o, a) in observations.iter_mut().zip(tracker.update_detections(&dets)) {
-        o.track = a.track();
-    }
-}
 
 /// Which format a dataset folder holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,5 +1,5 @@
 //! The paper's evaluation (section V): metrics, stratified group folds, the cross-subject and
-//! cross-scene protocols, reports and plots.
+//! cross-scene protocols, the deployment trials, reports and plots, and MINT-RVAE's realism score.
 
 pub mod folds;
 pub mod metrics;
@@ -7,10 +7,11 @@ pub mod plots;
 pub mod protocol;
 pub mod realism;
 pub mod report;
+pub mod trials;
 pub mod tsne;
 
-pub use protocol::{cross_subject_splits, run_split, AugmentConfig, ExperimentConfig, SplitOutcome};
-pub use report::{ConfigReport, Report, Summary};
+pub use protocol::{cross_subject_splits, fit, run_protocol, run_split, AugmentConfig, ExperimentConfig, Fitted, SplitOutcome};
+pub use report::{ConfigReport, DataFacts, Report, Summary};
 
 /// Why an evaluation could not run.
 #[derive(Debug, thiserror::Error)]
@@ -38,4 +39,16 @@ pub enum EvalError {
     /// The realism score's inputs do not fit together.
     #[error("realism: {0}")]
     Realism(String),
+    /// A protocol's sessions could not be chosen.
+    #[error("{0}")]
+    Sessions(String),
+    /// A report file could not be written (nothing is left under its name).
+    #[error("{}: cannot write: {source}", path.display())]
+    Write {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
 }

@@ -170,22 +170,44 @@ pub fn validation_sessions(sequences: &[TrackSequence], share: f64, seed: u64) -
     counts.iter().zip(&folds).filter(|(_, &f)| f == 0).map(|(c, _)| c.0.clone()).collect()
 }
 
-/// Trains on `train_sessions`, tests on `test_sessions`.
-pub fn run_split(
-    sequences: &[TrackSequence],
-    train_sessions: &[String],
-    test_sessions: &[String],
-    cfg: &ExperimentConfig,
-    on_epoch: &mut dyn FnMut(&EpochStats),
-) -> Result<SplitOutcome, EvalError> {
-    if let Some(s) = train_sessions.iter().find(|s| test_sessions.contains(s)) {
-        return Err(EvalError::Leak(s.clone()));
-    }
-    let train_all = subset(sequences, train_sessions);
-    let validation_sessions = if cfg.needs_validation() { validation_sessions(&train_all, cfg.validation_share, cfg.train.seed) } else { Vec::new() };
-    let inner: Vec<TrackSequence> = train_all.iter().filter(|s| !validation_sessions.contains(&s.session)).cloned().collect();
-    let valid = subset(&train_all, &validation_sessions);
-    let test = subset(sequences, test_sessions);
+/// A model fitted on some sessions, with everything fitted alongside it.
+#[derive(Debug)]
+pub struct Fitted {
+    /// The trained model (the epoch kept by early stopping, if on).
+    pub model: TemporalModel,
+    /// Standardiser fitted on the training sessions (validation sessions excluded).
+    pub standardiser: Standardiser,
+    /// The threshold: tuned on the validation sessions, or the configured tau.
+    pub threshold: f32,
+    /// Sessions held out for validation (empty unless tuning or early stopping needs them).
+    pub validation_sessions: Vec<String>,
+    /// Training windows per epoch (synthetic ones included).
+    pub train_windows: usize,
+    /// What RVAE rebalancing did, when on.
+    pub rebalance: Option<Rebalance>,
+    /// Final RVAE epoch losses, when on.
+    pub rvae_final: Option<RvaeEpoch>,
+    /// Sessions whose windows the RVAE was fitted on.
+    pub rvae_sessions: Vec<String>,
+    /// Seconds spent training the RVAE, when on.
+    pub rvae_seconds: Option<f64>,
+    /// Every epoch.
+    pub history: Vec<EpochStats>,
+    /// The epoch whose weights were kept.
+    pub kept_epoch: usize,
+    /// Seconds of training.
+    pub train_seconds: f64,
+}
+
+/// The one training path: `beckon train` and every protocol's split call it.
+///
+/// Validation sessions are held out of `sequences` only when something uses them (threshold
+/// tuning or early stopping) and `validation_share > 0`; then the standardiser, the RVAE and
+/// the model see the rest alone.
+pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut dyn FnMut(&EpochStats)) -> Result<Fitted, EvalError> {
+    let validation_sessions = if cfg.needs_validation() { validation_sessions(sequences, cfg.validation_share, cfg.train.seed) } else { Vec::new() };
+    let inner: Vec<TrackSequence> = sequences.iter().filter(|s| !validation_sessions.contains(&s.session)).cloned().collect();
+    let valid = subset(sequences, &validation_sessions);
 
     // Fitted on the training side only.
     let st = Standardiser::fit(inner.iter().flat_map(|s| &s.features))?;
@@ -215,8 +237,89 @@ pub fn run_split(
     } else {
         cfg.tau
     };
+    Ok(Fitted {
+        model: trained.model,
+        standardiser: st,
+        threshold,
+        validation_sessions,
+        train_windows: train_b.len(),
+        rebalance: rebalance_info,
+        rvae_final,
+        rvae_sessions,
+        rvae_seconds,
+        history: trained.history,
+        kept_epoch: trained.kept_epoch,
+        train_seconds,
+    })
+}
 
-    let (w, p) = scores(&trained.model, &test, &st, cfg.features);
+/// What `beckon train` records in a checkpoint's header about its training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingFacts {
+    /// The dataset folder.
+    pub data: String,
+    /// Sessions trained on (validation excluded).
+    pub sessions: usize,
+    /// Sessions held out for validation.
+    pub validation_sessions: Vec<String>,
+    /// Training windows per epoch.
+    pub train_windows: usize,
+    /// Step between training windows.
+    pub train_stride: usize,
+    /// Optimiser settings.
+    pub settings: TrainConfig,
+    /// Epochs run.
+    pub epochs_run: usize,
+    /// The epoch kept.
+    pub kept_epoch: usize,
+    /// Last epoch's training loss.
+    pub final_train_loss: Option<f64>,
+    /// Last epoch's validation loss.
+    pub final_valid_loss: Option<f64>,
+    /// Whether tau was tuned on the validation sessions.
+    pub threshold_tuned: bool,
+    /// Beckon's version.
+    pub beckon: String,
+}
+
+impl TrainingFacts {
+    /// The facts of `fitted`, trained from `sequences` of the dataset at `data`.
+    pub fn of(data: &str, sequences: &[TrackSequence], fitted: &Fitted, cfg: &ExperimentConfig) -> Self {
+        let last = fitted.history.last();
+        Self {
+            data: data.to_owned(),
+            sessions: session_counts(sequences).len() - fitted.validation_sessions.len(),
+            validation_sessions: fitted.validation_sessions.clone(),
+            train_windows: fitted.train_windows,
+            train_stride: cfg.train_stride,
+            settings: cfg.train.clone(),
+            epochs_run: fitted.history.len(),
+            kept_epoch: fitted.kept_epoch,
+            final_train_loss: last.map(|e| e.train_loss),
+            final_valid_loss: last.and_then(|e| e.valid_loss),
+            threshold_tuned: cfg.tune_threshold,
+            beckon: env!("CARGO_PKG_VERSION").to_owned(),
+        }
+    }
+}
+
+/// Trains on `train_sessions`, tests on `test_sessions`.
+pub fn run_split(
+    sequences: &[TrackSequence],
+    train_sessions: &[String],
+    test_sessions: &[String],
+    cfg: &ExperimentConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+) -> Result<SplitOutcome, EvalError> {
+    if let Some(s) = train_sessions.iter().find(|s| test_sessions.contains(s)) {
+        return Err(EvalError::Leak(s.clone()));
+    }
+    let train_all = subset(sequences, train_sessions);
+    let test = subset(sequences, test_sessions);
+    let fitted = fit(&train_all, cfg, on_epoch)?;
+    let (st, threshold) = (&fitted.standardiser, fitted.threshold);
+
+    let (w, p) = scores(&fitted.model, &test, st, cfg.features);
     let frame_scores = last_frame_scores(&test, &w, &p);
     let window_scores: Vec<(f32, bool)> = w
         .iter()
@@ -240,22 +343,22 @@ pub fn run_split(
     let (ws, wt) = split(&window_scores);
     Ok(SplitOutcome {
         train_sessions: train_sessions.to_vec(),
-        validation_sessions,
+        validation_sessions: fitted.validation_sessions,
         test_sessions: test_sessions.to_vec(),
         threshold,
-        standardiser: st,
-        rebalance: rebalance_info,
-        rvae_final,
-        rvae_sessions,
-        rvae_seconds,
+        standardiser: fitted.standardiser.clone(),
+        rebalance: fitted.rebalance,
+        rvae_final: fitted.rvae_final,
+        rvae_sessions: fitted.rvae_sessions,
+        rvae_seconds: fitted.rvae_seconds,
         frame: level_metrics(&fs, &ft, threshold),
         window: level_metrics(&ws, &wt, threshold),
-        train_windows: train_b.len(),
+        train_windows: fitted.train_windows,
         test_windows: w.len(),
-        epochs_run: trained.history.len(),
-        kept_epoch: trained.kept_epoch,
-        train_seconds,
-        history: trained.history,
+        epochs_run: fitted.history.len(),
+        kept_epoch: fitted.kept_epoch,
+        train_seconds: fitted.train_seconds,
+        history: fitted.history,
         frame_scores,
         window_scores,
         onset_curves,
@@ -276,4 +379,70 @@ pub fn cross_subject_splits(sequences: &[TrackSequence], k: usize, seed: u64) ->
             (train.into_iter().map(|(c, _)| c.0.clone()).collect(), test.into_iter().map(|(c, _)| c.0.clone()).collect())
         })
         .collect())
+}
+
+/// The sessions of `sequences` recorded in one of `scenes`, in first-seen order.
+pub fn scene_sessions(sequences: &[TrackSequence], scenes: &[String]) -> Vec<String> {
+    let mut v: Vec<String> = sequences.iter().filter(|s| s.scene.as_ref().is_some_and(|sc| scenes.contains(sc))).map(|s| s.session.clone()).collect();
+    v.dedup();
+    v
+}
+
+/// A protocol to run: its splits and the data they index.
+#[derive(Debug)]
+pub struct ProtocolRun<'a> {
+    /// `cross-subject` or `cross-scene`.
+    pub protocol: &'a str,
+    /// The description written into the report.
+    pub note: String,
+    /// Sequences the training sessions are taken from.
+    pub train_sequences: &'a [TrackSequence],
+    /// Sequences the test sessions are taken from, when another dataset.
+    pub test_sequences: Option<&'a [TrackSequence]>,
+    /// `(train sessions, test sessions)` per split.
+    pub splits: &'a [(Vec<String>, Vec<String>)],
+    /// The data's facts.
+    pub data: crate::report::DataFacts,
+    /// The seed the folds and models used.
+    pub seed: u64,
+    /// Worker threads (for the report).
+    pub threads: usize,
+    /// When the run started (data loading included), for the report's wall time.
+    pub started: Instant,
+}
+
+/// Runs every configuration on every split. `progress(config key, split index, outcome)` is
+/// called after each split.
+pub fn run_protocol(run: ProtocolRun<'_>, cfgs: &[ExperimentConfig], progress: &mut dyn FnMut(&str, usize, &SplitOutcome)) -> Result<crate::Report, EvalError> {
+    let mut configs = std::collections::BTreeMap::new();
+    for cfg in cfgs {
+        let mut outcomes = Vec::new();
+        for (i, (train_ids, test_ids)) in run.splits.iter().enumerate() {
+            let outcome = match run.test_sequences {
+                None => run_split(run.train_sequences, train_ids, test_ids, cfg, &mut |_| {})?,
+                Some(test_sequences) => {
+                    // Test sessions from another dataset: both sides in one list with distinct ids.
+                    let mut all = subset(run.train_sequences, train_ids);
+                    let renamed: Vec<String> = test_ids.iter().map(|s| format!("test:{s}")).collect();
+                    all.extend(subset(test_sequences, test_ids).into_iter().map(|mut s| {
+                        s.session = format!("test:{}", s.session);
+                        s
+                    }));
+                    run_split(&all, train_ids, &renamed, cfg, &mut |_| {})?
+                }
+            };
+            progress(&cfg.key(), i, &outcome);
+            outcomes.push(outcome);
+        }
+        configs.insert(cfg.key(), crate::ConfigReport::new(cfg.clone(), outcomes));
+    }
+    Ok(crate::Report {
+        protocol: run.protocol.to_owned(),
+        protocol_note: run.note,
+        data: run.data,
+        seed: run.seed,
+        machine: beckon_core::Machine::this(run.threads),
+        configs,
+        seconds: run.started.elapsed().as_secs_f64(),
+    })
 }

@@ -107,3 +107,224 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
         }
     })
 }
+
+/// Where synthetic latents come from in a realism experiment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LatentSource {
+    /// h ~ N(0, I), as the paper samples.
+    Prior,
+    /// h ~ a full-covariance Gaussian fitted to the real windows' posterior means.
+    Fitted,
+    /// h = the posterior mean of each real window (reconstructions: the decoder's upper bound).
+    Posterior,
+}
+
+/// A part of every window blanked before the discriminator sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WindowPart {
+    /// The 7 emotion values.
+    Emotion,
+    /// The 17 keypoint confidences.
+    Confidence,
+    /// The 34 keypoint coordinates.
+    Coordinates,
+}
+
+/// How the discriminator's 80 / 20 split divides the real windows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SplitBy {
+    /// Windows at random (the paper).
+    Windows,
+    /// Real windows by session.
+    Sessions,
+}
+
+/// One realism experiment (`beckon rvae realism`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RealismExperiment {
+    /// Discriminator epochs.
+    pub epochs: usize,
+    /// Points per class in the t-SNE plot.
+    pub tsne_points: usize,
+    /// Seed of sampling, split, discriminator and t-SNE.
+    pub seed: u64,
+    /// Parts blanked in every window.
+    pub blank: Vec<WindowPart>,
+    /// Add the decoder's one-step-ahead residual noise to synthetic pose.
+    pub observation_noise: bool,
+    /// Where synthetic latents come from.
+    pub latent: LatentSource,
+    /// How the split divides real windows.
+    pub split: SplitBy,
+    /// Calibration: real tracks of even index against those of odd index (no synthetic windows).
+    pub real_halves: bool,
+    /// The dataset (for the report).
+    pub data: String,
+    /// The RVAE file (for the report).
+    pub model: String,
+}
+
+/// The discriminator as `realism.json` describes it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DiscriminatorFacts {
+    /// Always `gru`.
+    pub arch: &'static str,
+    /// Hidden size.
+    pub hidden: usize,
+    /// Epochs.
+    pub epochs: usize,
+    /// Always `80/20`.
+    pub split: &'static str,
+    /// `windows` or `sessions`.
+    pub split_by: SplitBy,
+}
+
+/// `realism.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RealismReport {
+    /// The score.
+    #[serde(flatten)]
+    pub realism: Realism,
+    /// The discriminator.
+    pub discriminator: DiscriminatorFacts,
+    /// Parts blanked.
+    pub blanked: Vec<WindowPart>,
+    /// The per-value residual sd added as observation noise, when on.
+    pub observation_noise_sd: Option<Vec<f32>>,
+    /// Where latents came from.
+    pub latent: LatentSource,
+    /// Whether this was the real-halves calibration.
+    pub real_halves: bool,
+    /// The dataset.
+    pub data: String,
+    /// The RVAE file.
+    pub model: String,
+    /// Seed.
+    pub seed: u64,
+    /// Where it ran.
+    pub machine: beckon_core::Machine,
+    /// t-SNE coordinates per class `(label, [x, y] per window)`, for the plot.
+    #[serde(skip)]
+    pub tsne: Vec<(String, Vec<[f64; 2]>)>,
+}
+
+/// Zeroes the chosen parts of `[n * 15 * 59]` windows.
+pub fn blank(windows: &mut [f32], parts: &[WindowPart]) {
+    const EMOTION_START: usize = beckon_features::POSE_DIMS;
+    for f in windows.chunks_exact_mut(RVAE_FRAME) {
+        for part in parts {
+            match part {
+                WindowPart::Emotion => f[EMOTION_START..EMOTION_START + beckon_core::EMOTIONS].iter_mut().for_each(|v| *v = 0.0),
+                WindowPart::Confidence => (0..beckon_core::KEYPOINTS).for_each(|k| f[3 * k + 2] = 0.0),
+                WindowPart::Coordinates => (0..beckon_core::KEYPOINTS).for_each(|k| {
+                    f[3 * k] = 0.0;
+                    f[3 * k + 1] = 0.0;
+                }),
+            }
+        }
+    }
+}
+
+/// Synthetic windows from `latent`, as many as there are `real` ones.
+pub fn synthetic_windows(rvae: &beckon_models::Rvae, real: &[f32], latent: LatentSource, seed: u64) -> Result<Vec<f32>, EvalError> {
+    use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
+    let n = real.len() / (WINDOW_LEN * RVAE_FRAME);
+    Ok(match latent {
+        LatentSource::Prior => beckon_models::sample_windows(rvae, n, seed),
+        LatentSource::Posterior => decode_latents(rvae, &posterior_means(rvae, real)),
+        LatentSource::Fitted => {
+            let g = LatentGaussian::fit(&posterior_means(rvae, real), rvae.d_latent()).ok_or_else(|| EvalError::Realism("posterior means do not fit a Gaussian".into()))?;
+            decode_latents(rvae, &g.sample(n, seed))
+        }
+    })
+}
+
+/// The session index of each window.
+pub fn session_groups(seqs: &[beckon_features::TrackSequence], wins: &[beckon_features::WindowRef]) -> Vec<usize> {
+    let mut ids: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    wins.iter().map(|w| ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect()
+}
+
+/// `real` windows of even-index tracks, of odd-index tracks, and the groups of the even ones.
+fn real_halves_of(real: &[f32], wins: &[beckon_features::WindowRef], groups: &[usize]) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
+    let per = WINDOW_LEN * RVAE_FRAME;
+    let (mut even, mut odd, mut even_groups) = (Vec::new(), Vec::new(), Vec::new());
+    for (i, (w, win)) in wins.iter().zip(real.chunks_exact(per)).enumerate() {
+        if w.sequence % 2 == 0 {
+            even.extend_from_slice(win);
+            even_groups.push(groups[i]);
+        } else {
+            odd.extend_from_slice(win);
+        }
+    }
+    (even, odd, even_groups)
+}
+
+/// Runs one realism experiment on the stride-1 windows of `seqs`, standardised as the RVAE's
+/// training windows were (`standardiser`), and a t-SNE of an equal random subset of each class.
+pub fn run_experiment(
+    seqs: &[beckon_features::TrackSequence],
+    standardiser: &beckon_features::Standardiser,
+    rvae: &beckon_models::Rvae,
+    x: &RealismExperiment,
+) -> Result<RealismReport, EvalError> {
+    if x.real_halves && x.split == SplitBy::Sessions {
+        return Err(EvalError::Realism("--real-halves with --split sessions would split only one half by session; use --split windows".into()));
+    }
+    if x.real_halves && (x.observation_noise || x.latent != LatentSource::Prior) {
+        return Err(EvalError::Realism("--real-halves scores real against real: it takes no --latent or --observation-noise".into()));
+    }
+    let real_windows = beckon_features::windows(seqs, 1);
+    let mut real = beckon_models::rvae_windows(&beckon_features::batch(seqs, &real_windows, standardiser, beckon_features::FeatureSet::Multimodal))?;
+    let mut groups = session_groups(seqs, &real_windows);
+    let mut synth = if x.real_halves {
+        let (even, odd, even_groups) = real_halves_of(&real, &real_windows, &groups);
+        (real, groups) = (even, even_groups);
+        odd
+    } else {
+        synthetic_windows(rvae, &real, x.latent, x.seed)?
+    };
+    let noise_sd = x.observation_noise.then(|| beckon_models::rvae_train::residual_sd(rvae, &real));
+    if let Some(sd) = &noise_sd {
+        beckon_models::rvae_train::add_observation_noise(&mut synth, sd, x.seed);
+    }
+    let per = WINDOW_LEN * RVAE_FRAME;
+    let n_real = (real.len() / per).min(synth.len() / per);
+    blank(&mut real, &x.blank);
+    blank(&mut synth, &x.blank);
+    let split = match x.split {
+        SplitBy::Windows => RealismSplit::Windows,
+        SplitBy::Sessions => RealismSplit::Groups(&groups),
+    };
+    let r = realism(&real, &synth, x.epochs, x.seed, split)?;
+    // t-SNE of flattened windows, an equal random subset of each.
+    let k = x.tsne_points.min(n_real);
+    let mut rng = SplitMix64::new(x.seed);
+    let mut idx: Vec<usize> = (0..n_real).collect();
+    rng.shuffle(&mut idx);
+    let mut pts = Vec::with_capacity(2 * k * per);
+    for &i in &idx[..k] {
+        pts.extend_from_slice(&real[i * per..(i + 1) * per]);
+    }
+    pts.extend_from_slice(&synth[..k * per]);
+    let y = crate::tsne::tsne(&pts, per, &crate::tsne::TsneConfig { seed: x.seed, ..Default::default() });
+    let (a, b) = if x.real_halves { ("real, even tracks", "real, odd tracks") } else { ("real", "synthetic") };
+    Ok(RealismReport {
+        realism: r,
+        discriminator: DiscriminatorFacts { arch: "gru", hidden: 32, epochs: x.epochs, split: "80/20", split_by: x.split },
+        blanked: x.blank.clone(),
+        observation_noise_sd: noise_sd,
+        latent: x.latent,
+        real_halves: x.real_halves,
+        data: x.data.clone(),
+        model: x.model.clone(),
+        seed: x.seed,
+        machine: beckon_core::Machine::this(1),
+        tsne: vec![(a.into(), y[..k].to_vec()), (b.into(), y[k..].to_vec())],
+    })
+}

@@ -3,10 +3,42 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
+use std::path::Path;
 
 use serde::Serialize;
 
+use crate::metrics::Confusion;
 use crate::protocol::{ExperimentConfig, SplitOutcome};
+use crate::{plots, EvalError};
+
+/// The data a report was made on (fields in alphabetical order, as reports have had them).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DataFacts {
+    /// The dataset folder.
+    pub dir: String,
+    /// `mint-rvae-release` or `beckon-dataset`.
+    pub format: String,
+    /// Frames in all sessions.
+    pub frames: usize,
+    /// Sessions read.
+    pub sessions: usize,
+    /// The dataset the test sessions came from, when not `dir`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub test_data: Option<TestDataFacts>,
+    /// Labelled tracks of at least 15 frames.
+    pub tracks: usize,
+    /// Windows at stride 1.
+    pub windows_stride_1: usize,
+}
+
+/// A second dataset's facts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TestDataFacts {
+    /// Its folder.
+    pub dir: String,
+    /// Its sessions.
+    pub sessions: usize,
+}
 
 /// A metric over folds.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -76,32 +108,15 @@ pub struct Report {
     /// Human description of the protocol as run.
     pub protocol_note: String,
     /// Data: folder, format, sessions, frames, windows.
-    pub data: serde_json::Value,
+    pub data: DataFacts,
     /// Seeds used.
     pub seed: u64,
     /// Machine: cores, threads, OS, build.
-    pub machine: serde_json::Value,
+    pub machine: beckon_core::Machine,
     /// Results keyed `ARCH/FEATURES`.
     pub configs: BTreeMap<String, ConfigReport>,
     /// Wall time of the run.
     pub seconds: f64,
-}
-
-/// The machine a report was made on.
-pub fn machine(threads: usize) -> serde_json::Value {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned()))
-        .unwrap_or_else(|| "unknown".into());
-    serde_json::json!({
-        "cpu": cpu,
-        "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-        "threads": threads,
-        "os": std::env::consts::OS,
-        "arch": std::env::consts::ARCH,
-        "beckon": env!("CARGO_PKG_VERSION"),
-        "backend": "burn 0.22.1 Flex (CPU)",
-    })
 }
 
 fn cell(s: &Summary) -> String {
@@ -112,16 +127,9 @@ fn cell(s: &Summary) -> String {
     }
 }
 
-/// The Markdown report.
-pub fn markdown(r: &Report) -> String {
+/// The paper's table: one row per configuration, mean ± sd over splits (what `eval` prints).
+pub fn table(r: &Report) -> String {
     let mut md = String::new();
-    let _ = writeln!(md, "# Beckon evaluation: {}\n", r.protocol);
-    let _ = writeln!(md, "{}\n", r.protocol_note);
-    let _ = writeln!(md, "- data: `{}`", r.data);
-    let _ = writeln!(md, "- seed: {}", r.seed);
-    let _ = writeln!(md, "- machine: `{}`", r.machine);
-    let _ = writeln!(md, "- wall time: {:.0} s\n", r.seconds);
-    let _ = writeln!(md, "Mean ± sample sd over splits.\n");
     let _ = writeln!(md, "| configuration | Frame F1 (macro) | Frame bal. acc. | Frame AUROC | Window F1 (macro) | Window bal. acc. | Window AUROC |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
     for (k, c) in &r.configs {
@@ -136,6 +144,55 @@ pub fn markdown(r: &Report) -> String {
             cell(&c.window_auroc)
         );
     }
+    md
+}
+
+/// Writes `report.json`, `report.md` and the plots (precision/recall vs tau, onset-aligned
+/// probability, a confusion matrix per configuration) into `out`, each atomically.
+pub fn write_report(out: &Path, report: &Report) -> Result<(), EvalError> {
+    let write_err = |path: &Path| {
+        let path = path.to_owned();
+        move |source| EvalError::Write { path, source }
+    };
+    std::fs::create_dir_all(out).map_err(write_err(out))?;
+    let path = out.join("report.json");
+    beckon_core::atomic::write_atomic(&path, |w| {
+        serde_json::to_writer_pretty(&mut *w, report)?;
+        writeln!(w)
+    })
+    .map_err(write_err(&path))?;
+    let md = markdown(report);
+    let path = out.join("report.md");
+    beckon_core::atomic::write_atomic(&path, |w| w.write_all(md.as_bytes())).map_err(write_err(&path))?;
+    let mut curves = Vec::new();
+    let mut onsets = Vec::new();
+    for (key, c) in &report.configs {
+        let (p, r) = plots::pr_bands(&c.splits);
+        curves.push((key.clone(), p, r));
+        onsets.push((key.clone(), plots::onset_median(&c.splits, 30, 30)));
+        let mut total = Confusion::default();
+        for s in &c.splits {
+            total.add(&s.frame.confusion);
+        }
+        let file = format!("confusion_{}.png", key.replace('/', "_"));
+        plots::confusion(&out.join(file), &format!("{key}: frames, all splits"), &total)?;
+    }
+    plots::precision_recall(&out.join("precision_recall_vs_tau.png"), &format!("{}: precision / recall vs tau (mean ± sd over splits)", report.protocol), &curves)?;
+    plots::onset_aligned(&out.join("onset_aligned.png"), &format!("{}: median p(intent) around intent onset", report.protocol), &onsets)?;
+    Ok(())
+}
+
+/// The Markdown report.
+pub fn markdown(r: &Report) -> String {
+    let mut md = String::new();
+    let _ = writeln!(md, "# Beckon evaluation: {}\n", r.protocol);
+    let _ = writeln!(md, "{}\n", r.protocol_note);
+    let _ = writeln!(md, "- data: `{}`", serde_json::to_string(&r.data).unwrap_or_default());
+    let _ = writeln!(md, "- seed: {}", r.seed);
+    let _ = writeln!(md, "- machine: `{}`", serde_json::to_string(&r.machine).unwrap_or_default());
+    let _ = writeln!(md, "- wall time: {:.0} s\n", r.seconds);
+    let _ = writeln!(md, "Mean ± sample sd over splits.\n");
+    md.push_str(&table(r));
     let pairs: Vec<(&String, &ConfigReport, &ConfigReport)> = r
         .configs
         .iter()

@@ -7,7 +7,7 @@
 //! as the release stores it: the models see "no face" as zeros, not as a guess.
 //! The 34 coordinates are then standardised with statistics of the training split only.
 
-use beckon_dataset::{Observation, Session, EMOTIONS, KEYPOINTS};
+use beckon_core::{Observation, Session, EMOTIONS, KEYPOINTS};
 use serde::{Deserialize, Serialize};
 
 /// Pose values per frame: 17 keypoints x (u, v, s).

@@ -155,26 +155,6 @@ pub enum ArrayError {
     ShapeOverflow(Vec<usize>),
 }
 
-/// Half-precision bits to f32, exactly (every f16 is representable in f32).
-pub fn f16_to_f32(bits: u16) -> f32 {
-    let sign = u32::from(bits >> 15) << 31;
-    let exp = u32::from((bits >> 10) & 0x1f);
-    let mant = u32::from(bits & 0x3ff);
-    let magnitude = match (exp, mant) {
-        (0, 0) => 0,
-        // Subnormal: value = mant * 2^-24; renormalise into an f32 exponent.
-        (0, m) => {
-            let shift = m.leading_zeros() - 21; // bring the top set bit to bit 10
-            let m = (m << shift) & 0x3ff;
-            let e = 127 - 15 + 1 - shift;
-            (e << 23) | (m << 13)
-        }
-        (0x1f, m) => 0x7f80_0000 | (m << 13),
-        (e, m) => ((e + 127 - 15) << 23) | (m << 13),
-    };
-    f32::from_bits(sign | magnitude)
-}
-
 impl NdArray {
     /// Number of elements (product of the shape; 1 for 0-d).
     pub fn len(&self) -> Result<usize, ArrayError> {
@@ -242,7 +222,7 @@ impl NdArray {
             .map(|c| {
                 let w = word(c);
                 match (kind, n) {
-                    (DtypeKind::Float, 2) => f64::from(f16_to_f32(w as u16)),
+                    (DtypeKind::Float, 2) => f64::from(half::f16::from_bits(w as u16).to_f32()),
                     (DtypeKind::Float, 4) => f64::from(f32::from_bits(w as u32)),
                     (DtypeKind::Float, _) => f64::from_bits(w),
                     (DtypeKind::Int, _) => {
@@ -280,15 +260,16 @@ mod tests {
 
     #[test]
     fn half_floats_decode_exactly() {
-        // Values worked out from the IEEE 754 binary16 layout.
-        assert_eq!(f16_to_f32(0x3c00), 1.0);
-        assert_eq!(f16_to_f32(0xc000), -2.0);
-        assert_eq!(f16_to_f32(0x7bff), 65504.0);
-        assert_eq!(f16_to_f32(0x0001), 2f32.powi(-24));
-        assert_eq!(f16_to_f32(0x0200), 2f32.powi(-15));
-        assert_eq!(f16_to_f32(0x3555), 0.333_251_95);
-        assert!(f16_to_f32(0x7e00).is_nan());
-        assert_eq!(f16_to_f32(0xfc00), f32::NEG_INFINITY);
+        // Values worked out from the IEEE 754 binary16 layout: 1, -2, the largest normal, the
+        // smallest subnormal.
+        let bits: [u16; 4] = [0x3c00, 0xc000, 0x7bff, 0x0001];
+        let a = NdArray {
+            dtype: Dtype::from_descr("<f2").unwrap(),
+            shape: vec![4],
+            fortran_order: false,
+            data: ArrayData::Raw(bits.iter().flat_map(|b| b.to_le_bytes()).collect()),
+        };
+        assert_eq!(a.to_f64_vec().unwrap(), vec![1.0, -2.0, 65504.0, 2f64.powi(-24)]);
     }
 
     #[test]

@@ -6,7 +6,6 @@
 //! owned values or an error; none panics on any input (see `fuzz/`).
 
 pub mod array;
-pub mod atomic;
 pub mod hdf5;
 pub mod npy;
 pub mod pickle;

@@ -5,7 +5,6 @@
 //! The pickle goes through [`unpickle_torch`]: module objects come back as their class name and
 //! state, never as code.
 
-use crate::array::f16_to_f32;
 use crate::pickle::{unpickle_torch, PickleError, TorchDtype, TorchTensor, Value};
 use crate::zip::{ZipArchive, ZipError};
 
@@ -80,7 +79,7 @@ impl TorchCheckpoint<'_> {
             return Err(TorchError::StorageSize { key: t.storage_key.clone(), bytes: bytes.len(), len: t.storage_len, item });
         }
         let read: fn(&[u8]) -> f32 = match t.dtype {
-            TorchDtype::F16 => |b| f16_to_f32(u16::from_le_bytes([b[0], b[1]])),
+            TorchDtype::F16 => |b| half::f16::from_le_bytes([b[0], b[1]]).to_f32(),
             TorchDtype::BF16 => |b| f32::from_bits(u32::from(u16::from_le_bytes([b[0], b[1]])) << 16),
             TorchDtype::F32 => |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
             TorchDtype::F64 => |b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32,

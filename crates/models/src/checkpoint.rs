@@ -69,14 +69,14 @@ pub(crate) fn write_container(path: &Path, magic: &[u8], header: &impl Serialize
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let json = serde_json::to_vec(header).map_err(|e| fail(e.to_string()))?;
     let weights = module.into_record().into_bytes().map_err(|e| fail(format!("{e:?}")))?;
-    beckon_dataset::io::write_atomic(path, |w| {
+    beckon_core::atomic::write_atomic(path, |w| {
         w.write_all(magic)?;
         w.write_all(&CONTAINER_VERSION.to_le_bytes())?;
         w.write_all(&(json.len() as u64).to_le_bytes())?;
         w.write_all(&json)?;
         w.write_all(&weights)
     })
-    .map_err(|e| fail(e.to_string()))
+    .map_err(|source| ModelError::Write { path: path.to_owned(), source })
 }
 
 /// Reads a container written by [`write_container`]: the parsed header and the weight bytes

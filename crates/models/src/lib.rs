@@ -30,6 +30,15 @@ pub enum ModelError {
     /// A checkpoint could not be written or read.
     #[error("{0}: {1}")]
     Checkpoint(String, String),
+    /// A file could not be written (nothing is left under its name).
+    #[error("{}: cannot write: {source}", path.display())]
+    Write {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// Uses `threads` worker threads for tensor kernels (rayon's global pool; once per process).

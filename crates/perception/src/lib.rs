@@ -12,7 +12,7 @@ pub mod yolo;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use beckon_dataset::{Observation, EMOTIONS, KEYPOINTS};
+use beckon_core::{Observation, EMOTIONS, KEYPOINTS};
 use image::RgbImage;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
@@ -44,46 +44,8 @@ pub enum PerceptionError {
     Image(String),
 }
 
-/// The emotion model's file name inside a models folder (YOLO's: [`YoloSize::file_name`]).
-pub const EMOTION_MODEL: &str = "fer-emotion-mini-xception.onnx";
-/// BlazeFace's file name (optional: only with [`PerceptionConfig::refine_faces`]).
-pub const BLAZEFACE_MODEL: &str = "mp-face-detection-short-range.onnx";
-/// The ONNX Runtime library's file name, in a models folder `beckon models install` filled.
-pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.32.0";
-
-/// Beckon's cache folder, where `scripts/setup.sh` and `beckon demo` put what they fetch:
-/// `$XDG_CACHE_HOME/beckon` (`~/.cache/beckon` by default).
-pub fn cache_dir() -> PathBuf {
-    std::env::var_os("XDG_CACHE_HOME")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
-        .unwrap_or_else(|| PathBuf::from(".cache"))
-        .join("beckon")
-}
-
-/// The models folder `beckon models install` fills by default: `$BECKON_MODELS`, else
-/// `models/` in [`cache_dir`].
-pub fn default_models_dir() -> PathBuf {
-    std::env::var_os("BECKON_MODELS").map(PathBuf::from).unwrap_or_else(|| cache_dir().join("models"))
-}
-
-/// The ONNX Runtime library: `$BECKON_ORT_LIB`, else the one in [`default_models_dir`].
-pub fn default_ort_library() -> PathBuf {
-    if let Some(p) = std::env::var_os("BECKON_ORT_LIB") {
-        return PathBuf::from(p);
-    }
-    default_models_dir().join(ORT_LIBRARY)
-}
-
-/// The library for a models folder: the folder's own copy if it has one, else the default.
-pub fn ort_library_for(models: &Path) -> PathBuf {
-    let own = models.join(ORT_LIBRARY);
-    if std::env::var_os("BECKON_ORT_LIB").is_none() && own.is_file() {
-        own
-    } else {
-        default_ort_library()
-    }
-}
+/// The models folder layout is the core vocabulary's (one owner for perception and install).
+pub use beckon_core::models_dir::{cache_dir, default_ort_library, ModelsDir};
 
 static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
 
@@ -233,7 +195,7 @@ impl OnnxModel {
 /// Where the models and the runtime are, and how to run them.
 #[derive(Debug, Clone)]
 pub struct PerceptionConfig {
-    /// Folder holding the ONNX files (see [`YoloSize::file_name`], [`EMOTION_MODEL`]).
+    /// Folder holding the ONNX files (see [`YoloSize::file_name`], [`ModelsDir`]).
     pub models: PathBuf,
     /// The engine (ONNX Runtime with its library, or tract).
     pub engine: Engine,
@@ -309,10 +271,10 @@ impl Perceiver {
     pub fn new(config: PerceptionConfig) -> Result<Self, PerceptionError> {
         let (e, t) = (&config.engine, config.threads);
         let s = config.size.pixels() as usize;
-        let yolo = OnnxModel::load(e, &config.models.join(config.size.file_name()), t, &[1, 3, s, s])?;
-        let emotion = OnnxModel::load(e, &config.models.join(EMOTION_MODEL), t, &[1, 64, 64, 1])?;
+        let yolo = OnnxModel::load(e, &ModelsDir::at(&config.models).yolo(config.size.pixels()), t, &[1, 3, s, s])?;
+        let emotion = OnnxModel::load(e, &ModelsDir::at(&config.models).emotion(), t, &[1, 64, 64, 1])?;
         let blazeface = match config.refine_faces {
-            true => Some(OnnxModel::load(e, &config.models.join(BLAZEFACE_MODEL), t, &[1, face::INPUT, face::INPUT, 3])?),
+            true => Some(OnnxModel::load(e, &ModelsDir::at(&config.models).blazeface(), t, &[1, face::INPUT, face::INPUT, 3])?),
             false => None,
         };
         Ok(Self { yolo, emotion, blazeface, config })

@@ -2,8 +2,8 @@
 //! (already a sigmoid), then 17 x (x, y, visibility); score threshold, greedy NMS, and the map
 //! back to image pixels, boxes clipped to the image as Ultralytics does.
 
-use beckon_dataset::KEYPOINTS;
-use beckon_tracking::iou;
+use beckon_core::KEYPOINTS;
+use beckon_core::iou;
 
 use crate::image_ops::Letterbox;
 
@@ -30,7 +30,7 @@ impl YoloSize {
 
     /// The model's file name in a models folder.
     pub fn file_name(self) -> String {
-        format!("yolo11n-pose-{}.onnx", self.pixels())
+        beckon_core::models_dir::yolo_file(self.pixels())
     }
 }
 

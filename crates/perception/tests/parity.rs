@@ -118,7 +118,7 @@ fn astronaut_is_happy() {
     }
     let e = persons[0].emotion.unwrap();
     let argmax = (0..7).max_by(|&a, &b| e[a].total_cmp(&e[b])).unwrap();
-    assert_eq!(beckon_dataset::EMOTION_NAMES[argmax], "happy");
+    assert_eq!(beckon_core::EMOTION_NAMES[argmax], "happy");
     assert!(e[3] > 0.95, "happy {}", e[3]);
     // The reference's crop and resize details are not all documented: agree to 0.05.
     for (x, y) in e.iter().zip(floats(&r["fer"])) {

@@ -5,14 +5,18 @@
 //! with hysteresis: an engaged track disengages only when at most `release_frames` of its last
 //! 15 frames are above tau, or when the tracker loses it.
 
+pub mod bench;
+pub mod frame_loop;
 pub mod overlay;
 pub mod pipeline;
+pub mod sinks;
 
 use std::collections::{BTreeMap, VecDeque};
 
+pub use frame_loop::{run_frames, LoopConfig, LoopFrame, RunError, RunSummary, Sink, SinkError};
 pub use pipeline::{Pipeline, Step, StepTimes};
 
-use beckon_dataset::Observation;
+use beckon_core::Observation;
 use beckon_features::{frame_vector, WINDOW_LEN, WINDOW_POSITIVE_MIN};
 use beckon_models::{Checkpoint, Streamer};
 use serde::Serialize;
@@ -35,11 +39,32 @@ impl EngagementConfig {
     }
 }
 
+/// What happened to a track's engagement. Serialised as `"engage"` / `"disengage"`: the
+/// JSON-lines event format is a public contract.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The rule fired: the person intends to interact.
+    Engage,
+    /// The person no longer does, or is gone.
+    Disengage,
+}
+
+/// Why a track disengaged. Serialised as `"intent_fell"` / `"track_lost"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DisengageReason {
+    /// At most `release_frames` of the last 15 probabilities were above tau.
+    IntentFell,
+    /// The tracker forgot the track, or the source ended.
+    TrackLost,
+}
+
 /// An event for the robot.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Event {
-    /// `engage` or `disengage`.
-    pub event: &'static str,
+    /// Engage or disengage.
+    pub event: EventKind,
     /// Track id.
     pub track: u32,
     /// Frame index.
@@ -51,9 +76,9 @@ pub struct Event {
     /// The person's box `[x1, y1, x2, y2]` in image pixels (last seen).
     #[serde(rename = "box")]
     pub box_in_image: [f32; 4],
-    /// Why a disengage happened: `intent_fell` or `track_lost`.
+    /// Why a disengage happened.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub reason: Option<&'static str>,
+    pub reason: Option<DisengageReason>,
 }
 
 /// One track's state in the current frame, for overlays and per-frame records.
@@ -127,6 +152,12 @@ pub struct IntentRuntime<'a> {
     pub forget_after: u64,
 }
 
+impl std::fmt::Debug for IntentRuntime<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("IntentRuntime").field("rule", &self.rule).field("tracks", &self.tracks.keys().collect::<Vec<_>>()).finish_non_exhaustive()
+    }
+}
+
 impl<'a> IntentRuntime<'a> {
     /// A runtime for `checkpoint` with `rule`.
     pub fn new(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
@@ -146,12 +177,12 @@ impl<'a> IntentRuntime<'a> {
             t.seen_frame = frame;
             let p = t.streamer.push(&frame_vector(obs));
             if let Some(p) = p {
-                let (event, reason) = match t.rule.update(p, &self.rule) {
-                    Some(Transition::Engage) => ("engage", None),
-                    Some(Transition::Disengage) => ("disengage", Some("intent_fell")),
-                    None => ("", None),
+                let change = match t.rule.update(p, &self.rule) {
+                    Some(Transition::Engage) => Some((EventKind::Engage, None)),
+                    Some(Transition::Disengage) => Some((EventKind::Disengage, Some(DisengageReason::IntentFell))),
+                    None => None,
                 };
-                if !event.is_empty() {
+                if let Some((event, reason)) = change {
                     events.push(Event { event, track: id, frame, time_s, probability: Some(p), box_in_image: obs.box_in_image, reason });
                 }
             }
@@ -163,7 +194,7 @@ impl<'a> IntentRuntime<'a> {
         for id in lost {
             if let Some(t) = self.tracks.remove(&id) {
                 if t.rule.engaged() {
-                    events.push(Event { event: "disengage", track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some("track_lost") });
+                    events.push(Event { event: EventKind::Disengage, track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some(DisengageReason::TrackLost) });
                 }
             }
         }
@@ -175,7 +206,7 @@ impl<'a> IntentRuntime<'a> {
         std::mem::take(&mut self.tracks)
             .into_iter()
             .filter(|(_, t)| t.rule.engaged())
-            .map(|(id, t)| Event { event: "disengage", track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some("track_lost") })
+            .map(|(id, t)| Event { event: EventKind::Disengage, track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some(DisengageReason::TrackLost) })
             .collect()
     }
 }
@@ -183,6 +214,22 @@ impl<'a> IntentRuntime<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn event_json_lines_keep_their_public_field_names_and_values() {
+        let engage = Event { event: EventKind::Engage, track: 3, frame: 42, time_s: 4.2, probability: Some(0.75), box_in_image: [1.0, 2.0, 30.0, 40.0], reason: None };
+        assert_eq!(
+            serde_json::to_string(&engage).unwrap(),
+            r#"{"event":"engage","track":3,"frame":42,"time_s":4.2,"probability":0.75,"box":[1.0,2.0,30.0,40.0]}"#
+        );
+        let fell = Event { event: EventKind::Disengage, reason: Some(DisengageReason::IntentFell), ..engage.clone() };
+        assert!(serde_json::to_string(&fell).unwrap().ends_with(r#""reason":"intent_fell"}"#));
+        let lost = Event { event: EventKind::Disengage, probability: None, reason: Some(DisengageReason::TrackLost), ..engage };
+        assert_eq!(
+            serde_json::to_string(&lost).unwrap(),
+            r#"{"event":"disengage","track":3,"frame":42,"time_s":4.2,"probability":null,"box":[1.0,2.0,30.0,40.0],"reason":"track_lost"}"#
+        );
+    }
 
     #[test]
     fn engages_at_seven_of_fifteen_and_releases_with_hysteresis() {

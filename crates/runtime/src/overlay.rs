@@ -1,7 +1,7 @@
 //! The annotated frame: per person the box, the skeleton and an intent bar, coloured like the
 //! paper's deployment figure — grey for low intent, yellow for transitional, green for intent.
 
-use beckon_dataset::Observation;
+use beckon_core::Observation;
 use image::{Rgb, RgbImage};
 
 use crate::TrackState;

@@ -1,13 +1,13 @@
 //! The live pipeline for one frame: perceive -> track -> stream intent -> events, with the time
-//! each stage took. `beckon run`, `beckon bench run` and `beckon eval trials` all drive this one
-//! piece of code, so what is measured and what is evaluated is what runs on the robot.
+//! each stage took. The frame loop ([`crate::frame_loop`]) drives it for `beckon run`, `bench
+//! run`, `eval trials` and `extract`, so what is measured and evaluated is what runs on the robot.
 
 use std::time::Instant;
 
-use beckon_dataset::{assign_tracks, Observation, TrackerConfig};
+use beckon_core::Observation;
 use beckon_models::Checkpoint;
 use beckon_perception::{PerceptionError, Perceiver};
-use beckon_tracking::Tracker;
+use beckon_tracking::{assign_tracks, Tracker, TrackerConfig};
 use image::RgbImage;
 
 use crate::{EngagementConfig, Event, IntentRuntime, TrackState};
@@ -15,6 +15,8 @@ use crate::{EngagementConfig, Event, IntentRuntime, TrackState};
 /// Milliseconds per stage for one frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepTimes {
+    /// Reading and decoding the frame (set by the frame loop; 0 when stepped directly).
+    pub decode_ms: f64,
     /// Letterbox, YOLO-pose, decode and NMS.
     pub pose_ms: f64,
     /// Face boxes and emotion.
@@ -23,6 +25,13 @@ pub struct StepTimes {
     pub tracking_ms: f64,
     /// Features, temporal model and the engagement rule for every track.
     pub intent_ms: f64,
+}
+
+impl StepTimes {
+    /// All stages together.
+    pub fn total_ms(&self) -> f64 {
+        self.decode_ms + self.pose_ms + self.face_emotion_ms + self.tracking_ms + self.intent_ms
+    }
 }
 
 /// What one frame gave.
@@ -38,11 +47,11 @@ pub struct Step {
     pub times: StepTimes,
 }
 
-/// Perceiver, tracker and intent runtime, stepped one frame at a time.
+/// Perceiver, tracker and (unless perception only) intent runtime, stepped one frame at a time.
 pub struct Pipeline<'a> {
     perceiver: Perceiver,
     tracker: Tracker,
-    runtime: IntentRuntime<'a>,
+    runtime: Option<IntentRuntime<'a>>,
 }
 
 impl std::fmt::Debug for Pipeline<'_> {
@@ -54,7 +63,12 @@ impl std::fmt::Debug for Pipeline<'_> {
 impl<'a> Pipeline<'a> {
     /// A pipeline with the default tracker.
     pub fn new(checkpoint: &'a Checkpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
-        Self { perceiver, tracker: Tracker::new(TrackerConfig::default()), runtime: IntentRuntime::new(checkpoint, rule) }
+        Self { perceiver, tracker: Tracker::new(TrackerConfig::default()), runtime: Some(IntentRuntime::new(checkpoint, rule)) }
+    }
+
+    /// Perception and tracking only (`beckon extract`): no model, no events, no states.
+    pub fn perception_only(perceiver: Perceiver) -> Self {
+        Self { perceiver, tracker: Tracker::new(TrackerConfig::default()), runtime: None }
     }
 
     /// One frame (`index` from 0, `time_s` from the start of the source).
@@ -65,13 +79,16 @@ impl<'a> Pipeline<'a> {
         assign_tracks(&mut self.tracker, &mut observations);
         let tracking_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
-        let (events, states) = self.runtime.step(index, time_s, &observations);
+        let (events, states) = match self.runtime.as_mut() {
+            Some(r) => r.step(index, time_s, &observations),
+            None => (Vec::new(), Vec::new()),
+        };
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Ok(Step { observations, events, states, times: StepTimes { pose_ms: ms.pose_ms, face_emotion_ms: ms.face_emotion_ms, tracking_ms, intent_ms } })
+        Ok(Step { observations, events, states, times: StepTimes { decode_ms: 0.0, pose_ms: ms.pose_ms, face_emotion_ms: ms.face_emotion_ms, tracking_ms, intent_ms } })
     }
 
     /// The source ended (or failed) after frame `index`: engaged tracks disengage.
     pub fn finish(&mut self, index: u64, time_s: f64) -> Vec<Event> {
-        self.runtime.finish(index, time_s)
+        self.runtime.as_mut().map_or_else(Vec::new, |r| r.finish(index, time_s))
     }
 }

@@ -64,8 +64,13 @@ impl std::fmt::Debug for Source {
 impl Source {
     /// Opens `path`: a folder of images, else a video file.
     pub fn open(path: &Path) -> Result<Self, SourceError> {
+        Self::open_with_fps(path, None)
+    }
+
+    /// As [`open`](Self::open); a folder of images plays at `fps` when given.
+    pub fn open_with_fps(path: &Path, fps: Option<f64>) -> Result<Self, SourceError> {
         if path.is_dir() {
-            Ok(Source::Images(ImageFolder::open(path, None)?))
+            Ok(Source::Images(ImageFolder::open(path, fps)?))
         } else {
             Ok(Source::Video(Box::new(VideoSource::open(path)?)))
         }
@@ -135,6 +140,7 @@ impl ImageFolder {
 }
 
 /// A video file decoded by FFmpeg, converted to RGB.
+/// (Debug shows the path: FFmpeg's contexts have no Debug.)
 pub struct VideoSource {
     path: PathBuf,
     input: ffmpeg::format::context::Input,
@@ -149,6 +155,12 @@ pub struct VideoSource {
     pending: std::collections::VecDeque<SourceFrame>,
     /// The first frame's timestamp: times count from it (cameras stamp with the clock).
     first_pts: Option<i64>,
+}
+
+impl std::fmt::Debug for VideoSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VideoSource").field("path", &self.path).finish_non_exhaustive()
+    }
 }
 
 impl VideoSource {

@@ -31,6 +31,12 @@ fn err(path: &Path, detail: impl std::fmt::Display) -> SourceError {
     SourceError::Open { path: path.to_owned(), detail: detail.to_string() }
 }
 
+impl std::fmt::Debug for VideoWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VideoWriter").field("path", &self.path).finish_non_exhaustive()
+    }
+}
+
 impl VideoWriter {
     /// Creates `path` for `width x height` frames at `fps` (both sides are rounded down to even,
     /// as 4:2:0 video needs; frames are scaled to that).

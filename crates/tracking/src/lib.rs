@@ -15,8 +15,8 @@
 //! by `duplicate_iou` or more is a duplicate of that person (detectors emit these): it gets no
 //! track rather than a spurious one. Tracks survive `max_missed_frames` frames without a match.
 
-/// A box `[x1, y1, x2, y2]` in image pixels.
-pub type BoxInImage = [f32; 4];
+pub use beckon_core::{iou, oks, BoxInImage, KeypointsInImage as Keypoints};
+use beckon_core::Observation;
 
 /// Tracker settings; the defaults suit person boxes at 10-30 fps.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,43 +38,6 @@ impl Default for TrackerConfig {
     fn default() -> Self {
         Self { match_iou: 0.3, duplicate_iou: 0.6, max_missed_frames: 5, min_hits: 3, high_score: 0.5 }
     }
-}
-
-/// Intersection over union of two boxes; 0 when either is empty.
-pub fn iou(a: &BoxInImage, b: &BoxInImage) -> f32 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let area = |r: &BoxInImage| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
-    let union = area(a) + area(b) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
-    }
-}
-
-/// 17 COCO keypoints `[x, y, visibility]` in image pixels.
-pub type Keypoints = [[f32; 3]; 17];
-
-/// COCO's per-keypoint OKS constants (sigmas), nose to ankles.
-const OKS_SIGMAS: [f32; 17] = [0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062, 0.107, 0.107, 0.087, 0.087, 0.089, 0.089];
-/// Keypoints with at least this visibility count for OKS.
-const VISIBLE: f32 = 0.5;
-
-/// Object keypoint similarity of two poses, with `area` (of the reference box) as the scale;
-/// `None` when fewer than three keypoints are visible in both.
-pub fn oks(a: &Keypoints, b: &Keypoints, area: f32) -> Option<f32> {
-    let (mut sum, mut n) = (0.0f32, 0usize);
-    for k in 0..17 {
-        if a[k][2] >= VISIBLE && b[k][2] >= VISIBLE {
-            let d2 = (a[k][0] - b[k][0]).powi(2) + (a[k][1] - b[k][1]).powi(2);
-            let var = (2.0 * OKS_SIGMAS[k]).powi(2);
-            sum += (-d2 / (2.0 * area.max(1.0) * var)).exp();
-            n += 1;
-        }
-    }
-    (n >= 3).then(|| sum / n as f32)
 }
 
 /// One detection for [`Tracker::update_detections`].
@@ -221,6 +184,17 @@ impl Tracker {
             });
         }
         assigned.into_iter().map(|a| a.unwrap_or(Assignment::Duplicate)).collect()
+    }
+}
+
+/// Gives one frame's observations their track ids: every source (the release, extracted video,
+/// the live camera) links people through this one call. Detector scores, when present, drive
+/// the two-round association.
+pub fn assign_tracks(tracker: &mut Tracker, observations: &mut [Observation]) {
+    let detections: Vec<Detection> =
+        observations.iter().map(|o| Detection { box_in_image: o.box_in_image, score: o.score, keypoints: Some(o.keypoints_in_image) }).collect();
+    for (o, a) in observations.iter_mut().zip(tracker.update_detections(&detections)) {
+        o.track = a.track();
     }
 }
 

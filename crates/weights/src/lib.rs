@@ -4,10 +4,8 @@
 //! - [`yolo`]: Ultralytics YOLO-pose `.pt` (zip + data-only pickle + fp16 storages).
 //! - [`keras`]: Keras 2 `.hdf5` (the HDF5 subset h5py writes).
 //! - [`tflite`]: TensorFlow Lite float models (BlazeFace from `mediapipe`).
-//! - [`install`]: `beckon models install` — pip-downloaded wheels, sha256 pins, conversion.
 //! - [`onnx`]: the small protobuf writer both converters emit through.
 
-pub mod install;
 pub mod keras;
 pub mod onnx;
 pub mod tf;

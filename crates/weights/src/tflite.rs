@@ -7,7 +7,6 @@
 
 use std::collections::HashMap;
 
-use beckon_formats::array::f16_to_f32;
 use beckon_formats::{read_tflite, TfliteModel, TfliteTable, TfliteType};
 
 use crate::onnx::{Attr, Graph};
@@ -43,7 +42,7 @@ enum Val {
 fn constant_data(t: &beckon_formats::TfliteTensor<'_>) -> Option<Vec<f32>> {
     match t.dtype {
         TfliteType::F32 if !t.data.is_empty() => Some(t.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-        TfliteType::F16 if !t.data.is_empty() => Some(t.data.chunks_exact(2).map(|b| f16_to_f32(u16::from_le_bytes([b[0], b[1]]))).collect()),
+        TfliteType::F16 if !t.data.is_empty() => Some(t.data.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()),
         TfliteType::I32 if !t.data.is_empty() => Some(t.data.chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32).collect()),
         _ => None,
     }

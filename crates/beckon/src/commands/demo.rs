@@ -1,12 +1,9 @@
 //! `beckon demo`: the live pipeline on the sample video with the default model.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-
-use beckon_perception::cache_dir;
 
 use super::perceive::{PerceptionArgs, SizeArg};
 use super::run::{run, RunArgs};
@@ -35,36 +32,11 @@ pub struct DemoArgs {
     pub size: SizeArg,
 }
 
-/// The sample video: the shared copy, or Debian's opencv-doc package unpacked into the cache.
-fn sample_video() -> Result<PathBuf> {
-    let shared = Path::new("../shared/media/vtest.avi");
-    if shared.is_file() {
-        return Ok(shared.to_owned());
-    }
-    let cached = cache_dir().join("media/vtest.avi");
-    if cached.is_file() {
-        return Ok(cached);
-    }
-    let work = cache_dir().join("opencv-doc");
-    std::fs::create_dir_all(&work).with_context(|| work.display().to_string())?;
-    let ok = Command::new("apt-get").args(["download", "opencv-doc"]).current_dir(&work).status().context("apt-get download opencv-doc")?;
-    anyhow::ensure!(ok.success(), "apt-get download opencv-doc failed (run `apt-get update` first?)");
-    let deb = std::fs::read_dir(&work)?.filter_map(|e| e.ok().map(|e| e.path())).find(|p| p.extension().is_some_and(|e| e == "deb")).context("no .deb downloaded")?;
-    let root = work.join("root");
-    let ok = Command::new("dpkg-deb").arg("-x").arg(&deb).arg(&root).status().context("dpkg-deb -x")?;
-    anyhow::ensure!(ok.success(), "dpkg-deb -x {} failed", deb.display());
-    let found = root.join("usr/share/doc/opencv-doc/examples/data/vtest.avi");
-    anyhow::ensure!(found.is_file(), "{}: opencv-doc has no vtest.avi", deb.display());
-    std::fs::create_dir_all(cached.parent().unwrap_or(Path::new(".")))?;
-    std::fs::copy(&found, &cached).with_context(|| cached.display().to_string())?;
-    Ok(cached)
-}
-
 pub fn demo(args: DemoArgs) -> Result<()> {
-    let models = super::models::ensure_models(args.models)?;
+    let models = beckon_install::ensure_models(args.models, |m| eprintln!("models: {m}"))?;
     let source = match args.source {
         Some(s) => s,
-        None => sample_video()?,
+        None => beckon_install::sample_video()?,
     };
     std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
     eprintln!("demo: {} with {} -> {}", source.display(), args.model.display(), args.out.display());

@@ -1,11 +1,12 @@
 //! `beckon eval`: the paper's protocols on a dataset, with reports and plots.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use beckon_evaluation::{cross_subject_splits, plots, report, run_split, ConfigReport, ExperimentConfig, Report};
+use beckon_evaluation::protocol::{scene_sessions, ProtocolRun};
+use beckon_evaluation::report::{self, DataFacts, TestDataFacts};
+use beckon_evaluation::{cross_subject_splits, run_protocol, ExperimentConfig};
 use beckon_features::{track_sequences, windows, FeatureSet, TrackSequence};
 use beckon_models::Arch;
 use clap::Subcommand;
@@ -95,21 +96,19 @@ fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<Experim
     Ok(out)
 }
 
-fn sequences_of(dir: &Path) -> Result<(beckon_dataset::DatasetSource, Vec<beckon_dataset::Session>, Vec<TrackSequence>)> {
+fn sequences_of(dir: &Path) -> Result<(DataFacts, Vec<TrackSequence>)> {
     let (source, sessions) = load(dir)?;
     let seqs = track_sequences(&sessions).with_context(|| format!("{}: evaluation needs labelled data", dir.display()))?;
-    Ok((source, sessions, seqs))
-}
-
-fn data_json(dir: &Path, source: &beckon_dataset::DatasetSource, sessions: &[beckon_dataset::Session], seqs: &[TrackSequence]) -> serde_json::Value {
-    serde_json::json!({
-        "dir": dir.display().to_string(),
-        "format": source.format().name(),
-        "sessions": sessions.len(),
-        "frames": sessions.iter().map(|s| s.frames.len()).sum::<usize>(),
-        "tracks": seqs.len(),
-        "windows_stride_1": windows(seqs, 1).len(),
-    })
+    let data = DataFacts {
+        dir: dir.display().to_string(),
+        format: source.format().name().to_owned(),
+        frames: sessions.iter().map(|s| s.frames.len()).sum(),
+        sessions: sessions.len(),
+        test_data: None,
+        tracks: seqs.len(),
+        windows_stride_1: windows(&seqs, 1).len(),
+    };
+    Ok((data, seqs))
 }
 
 pub fn run(cmd: EvalCommand) -> Result<()> {
@@ -118,7 +117,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
         EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model, augment } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
-            let (source, sessions, seqs) = sequences_of(&data)?;
+            let (facts, seqs) = sequences_of(&data)?;
             let mut splits = cross_subject_splits(&seqs, folds, model.seed)?;
             if let Some(k) = only_fold {
                 anyhow::ensure!((1..=folds).contains(&k), "--only-fold must be between 1 and {folds}");
@@ -131,27 +130,23 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 only_fold.map(|k| format!(" Only fold {k} of {folds} was run.")).unwrap_or_default()
             );
             let cfgs = configs(&model, &augment, all)?;
-            let data_v = data_json(&data, &source, &sessions, &seqs);
-            run_protocol("cross-subject", note, &cfgs, &seqs, &seqs, &splits, data_v, &model, &out, started)
+            let run = ProtocolRun { protocol: "cross-subject", note, train_sequences: &seqs, test_sequences: None, splits: &splits, data: facts, seed: model.seed, threads: model.threads, started };
+            finish(run, &cfgs, &out)
         }
         EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
-            let (source, sessions, seqs) = sequences_of(&data)?;
-            let (test_seqs, test_desc) = match &test_data {
+            let (mut facts, seqs) = sequences_of(&data)?;
+            let other = match &test_data {
                 Some(d) => {
-                    let (_, s2, q2) = sequences_of(d)?;
-                    (q2, serde_json::json!({"dir": d.display().to_string(), "sessions": s2.len()}))
+                    let (f2, q2) = sequences_of(d)?;
+                    facts.test_data = Some(TestDataFacts { dir: f2.dir, sessions: f2.sessions });
+                    Some(q2)
                 }
-                None => (seqs.clone(), serde_json::Value::Null),
+                None => None,
             };
-            let in_scenes = |q: &[TrackSequence], scenes: &[String]| -> Vec<String> {
-                let mut v: Vec<String> = q.iter().filter(|s| s.scene.as_ref().is_some_and(|sc| scenes.contains(sc))).map(|s| s.session.clone()).collect();
-                v.dedup();
-                v
-            };
-            let train_ids = in_scenes(&seqs, &train_scenes);
-            let test_ids = in_scenes(&test_seqs, &test_scenes);
+            let train_ids = scene_sessions(&seqs, &train_scenes);
+            let test_ids = scene_sessions(other.as_deref().unwrap_or(&seqs), &test_scenes);
             anyhow::ensure!(!train_ids.is_empty(), "{}: no session in scenes {:?}", data.display(), train_scenes);
             anyhow::ensure!(!test_ids.is_empty(), "no test session in scenes {:?}", test_scenes);
             let note = format!(
@@ -160,101 +155,35 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 train_ids.len(),
                 test_ids.len()
             );
-            let mut data_v = data_json(&data, &source, &sessions, &seqs);
-            data_v["test_data"] = test_desc;
             let cfgs = configs(&model, &augment, all)?;
-            run_protocol("cross-scene", note, &cfgs, &seqs, &test_seqs, &[(train_ids, test_ids)], data_v, &model, &out, started)
+            let splits = [(train_ids, test_ids)];
+            let run = ProtocolRun { protocol: "cross-scene", note, train_sequences: &seqs, test_sequences: other.as_deref(), splits: &splits, data: facts, seed: model.seed, threads: model.threads, started };
+            finish(run, &cfgs, &out)
         }
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_protocol(
-    protocol: &str,
-    note: String,
-    cfgs: &[ExperimentConfig],
-    train_seqs: &[TrackSequence],
-    test_seqs: &[TrackSequence],
-    splits: &[(Vec<String>, Vec<String>)],
-    data: serde_json::Value,
-    args: &ModelArgs,
-    out: &Path,
-    started: Instant,
-) -> Result<()> {
+/// Runs the protocol with a progress bar, writes the report and prints its table.
+fn finish(run: ProtocolRun<'_>, cfgs: &[ExperimentConfig], out: &Path) -> Result<()> {
+    // Fail on an unusable output folder before hours of training, not after.
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let same_data = std::ptr::eq(train_seqs, test_seqs);
-    let mut configs = BTreeMap::new();
-    let total = cfgs.len() * splits.len();
-    let pb = progress::bar(total, "splits");
-    for cfg in cfgs {
-        let mut outcomes = Vec::new();
-        for (i, (train_ids, test_ids)) in splits.iter().enumerate() {
-            pb.set_message(format!("{} {}/{}", cfg.key(), i + 1, splits.len()));
-            let outcome = if same_data {
-                run_split(train_seqs, train_ids, test_ids, cfg, &mut |_| {})?
-            } else {
-                // Test sessions from another dataset: put both sides in one list with distinct ids.
-                let mut all: Vec<TrackSequence> = train_seqs.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
-                let renamed: Vec<String> = test_ids.iter().map(|s| format!("test:{s}")).collect();
-                all.extend(test_seqs.iter().filter(|s| test_ids.contains(&s.session)).cloned().map(|mut s| {
-                    s.session = format!("test:{}", s.session);
-                    s
-                }));
-                run_split(&all, train_ids, &renamed, cfg, &mut |_| {})?
-            };
-            eprintln!(
-                "{} split {}/{}: frame AUROC {:.3}, frame macro-F1 {:.3}, window AUROC {:.3} ({} epochs, {:.0} s)",
-                cfg.key(), i + 1, splits.len(), outcome.frame.auroc, outcome.frame.macro_f1, outcome.window.auroc, outcome.epochs_run, outcome.train_seconds
-            );
-            outcomes.push(outcome);
-            pb.inc(1);
-        }
-        configs.insert(cfg.key(), ConfigReport::new(cfg.clone(), outcomes));
-    }
+    let splits = run.splits.len();
+    let pb = progress::bar(cfgs.len() * splits, "splits");
+    let report = run_protocol(run, cfgs, &mut |key, i, o| {
+        pb.suspend(|| eprintln!(
+            "{key} split {}/{splits}: frame AUROC {:.3}, frame macro-F1 {:.3}, window AUROC {:.3} ({} epochs, {:.0} s)",
+            i + 1,
+            o.frame.auroc,
+            o.frame.macro_f1,
+            o.window.auroc,
+            o.epochs_run,
+            o.train_seconds
+        ));
+        pb.inc(1);
+    })?;
     pb.finish_and_clear();
-
-    let report = Report {
-        protocol: protocol.to_owned(),
-        protocol_note: note,
-        data,
-        seed: args.seed,
-        machine: report::machine(args.threads),
-        configs,
-        seconds: started.elapsed().as_secs_f64(),
-    };
-    write_outputs(&report, out)?;
-    print!("{}", report_table(&report));
+    report::write_report(out, &report)?;
+    print!("{}", report::table(&report));
     eprintln!("wrote {}/report.md, report.json and plots ({:.0} s)", out.display(), report.seconds);
     Ok(())
 }
-
-fn report_table(r: &Report) -> String {
-    let md = report::markdown(r);
-    md.lines().skip_while(|l| !l.starts_with("| configuration")).take_while(|l| l.starts_with('|')).map(|l| format!("{l}\n")).collect()
-}
-
-fn write_outputs(report: &Report, out: &Path) -> Result<()> {
-    beckon_dataset::io::write_atomic(&out.join("report.json"), |w| {
-        serde_json::to_writer_pretty(&mut *w, report)?;
-        writeln!(w)
-    })?;
-    let md = report::markdown(report);
-    beckon_dataset::io::write_atomic(&out.join("report.md"), |w| w.write_all(md.as_bytes()))?;
-    let mut curves = Vec::new();
-    let mut onsets = Vec::new();
-    for (key, c) in &report.configs {
-        let (p, r) = plots::pr_bands(&c.splits);
-        curves.push((key.clone(), p, r));
-        onsets.push((key.clone(), plots::onset_median(&c.splits, 30, 30)));
-        let mut total = beckon_evaluation::metrics::Confusion::default();
-        for s in &c.splits {
-            total.add(&s.frame.confusion);
-        }
-        let file = format!("confusion_{}.png", key.replace('/', "_"));
-        plots::confusion(&out.join(file), &format!("{key}: frames, all splits"), &total)?;
-    }
-    plots::precision_recall(&out.join("precision_recall_vs_tau.png"), &format!("{}: precision / recall vs tau (mean ± sd over splits)", report.protocol), &curves)?;
-    plots::onset_aligned(&out.join("onset_aligned.png"), &format!("{}: median p(intent) around intent onset", report.protocol), &onsets)?;
-    Ok(())
-}
-

@@ -3,10 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use beckon_dataset::{native, Frame, Session, SessionMeta, TrackerConfig, EMOTION_NAMES};
-use beckon_perception::{default_models_dir, ort_library_for, Engine, PerceptionConfig, Perceiver, YoloSize};
-use beckon_sources::{ImageFolder, Source};
-use beckon_tracking::Tracker;
+use beckon_dataset::{native, Session, SessionMeta, EMOTION_NAMES};
+use beckon_perception::{Engine, ModelsDir, PerceptionConfig, PerceptionError, Perceiver, YoloSize};
+use beckon_runtime::sinks::SessionSink;
+use beckon_runtime::{run_frames, Event, LoopConfig, LoopFrame, Pipeline, RunSummary, Sink, SinkError, Step};
+use beckon_sources::Source;
 use clap::{Args, ValueEnum};
 
 use crate::progress;
@@ -71,19 +72,25 @@ pub struct PerceptionArgs {
 }
 
 impl PerceptionArgs {
-    pub fn perceiver(&self) -> Result<Perceiver> {
-        let models = self.models.clone().unwrap_or_else(default_models_dir);
-        Ok(Perceiver::new(PerceptionConfig {
+    /// The perception settings these flags give.
+    pub fn config(&self) -> PerceptionConfig {
+        let models = self.models.clone().map_or_else(ModelsDir::default_location, ModelsDir::at);
+        PerceptionConfig {
             engine: match self.engine {
-                EngineArg::Ort => Engine::Ort { library: self.ort_lib.clone().unwrap_or_else(|| ort_library_for(&models)) },
+                EngineArg::Ort => Engine::Ort { library: self.ort_lib.clone().unwrap_or_else(|| models.ort_library()) },
                 EngineArg::Tract => Engine::Tract,
             },
-            models,
+            models: models.root().to_owned(),
             size: self.size.yolo(),
             threads: self.threads,
             score_threshold: self.score_threshold,
             refine_faces: self.refine_faces,
-        })?)
+        }
+    }
+
+    /// A perceiver with these settings (models loaded).
+    pub fn perceiver(&self) -> Result<Perceiver, PerceptionError> {
+        Perceiver::new(self.config())
     }
 }
 
@@ -156,42 +163,49 @@ pub struct ExtractArgs {
     pub perception: PerceptionArgs,
 }
 
-pub fn extract(args: ExtractArgs) -> Result<()> {
-    let mut source = if args.source.is_dir() {
-        Source::Images(ImageFolder::open(&args.source, args.fps)?)
-    } else {
-        Source::open(&args.source)?
-    };
-    let mut p = args.perception.perceiver()?;
-    let mut tracker = Tracker::new(TrackerConfig::default());
-    let total = args.max_frames.or(source.len_hint()).unwrap_or(0);
-    let pb = progress::bar(total, "frames");
-    let started = std::time::Instant::now();
-    let mut frames = Vec::new();
-    let mut size = None;
-    while args.max_frames.is_none_or(|m| frames.len() < m) {
-        let Some(f) = source.next_frame()? else { break };
-        size.get_or_insert([f.image.width(), f.image.height()]);
-        let persons = p.perceive(&f.image).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
-        let mut obs: Vec<_> = persons.iter().map(|q| q.observation()).collect();
-        beckon_dataset::assign_tracks(&mut tracker, &mut obs);
-        let time_s = (args.fps.is_some() || source.fps().is_some()).then_some(f.time_s);
-        frames.push(Frame { frame: frames.len() as u32, time_s, persons: obs });
-        pb.set_position(frames.len() as u64);
-        pb.set_message(format!("{:.1} fps", frames.len() as f64 / started.elapsed().as_secs_f64().max(1e-9)));
+/// Moves the progress bar as frames are processed.
+struct ProgressSink(indicatif::ProgressBar);
+
+impl Sink for ProgressSink {
+    fn frame(&mut self, _: &LoopFrame<'_>, _: &Step) -> Result<(), SinkError> {
+        self.0.inc(1);
+        Ok(())
     }
-    pb.finish_and_clear();
+
+    fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+        self.0.finish_and_clear();
+        Ok(())
+    }
+}
+
+pub fn extract(args: ExtractArgs) -> Result<()> {
+    let source = Source::open_with_fps(&args.source, args.fps)?;
+    let total = args.max_frames.or(source.len_hint()).unwrap_or(0);
+    let mut opened = Some(source);
+    let mut pipeline = Pipeline::perception_only(args.perception.perceiver()?);
+    let mut collect = SessionSink::default();
+    let mut progress = ProgressSink(progress::bar(total, "frames"));
+    let config = LoopConfig { max_frames: args.max_frames, ..LoopConfig::default() };
+    let name = args.source.display().to_string();
+    let open = &mut || opened.take().map_or_else(|| Source::open_with_fps(&args.source, args.fps), Ok);
+    let (summary, outcome) = run_frames(&name, open, &mut pipeline, &config, &mut [&mut collect, &mut progress]);
+    outcome?;
+    let frames = collect.frames;
     anyhow::ensure!(!frames.is_empty(), "{}: no frames", args.source.display());
     let stem = if args.source.is_dir() { args.source.file_name() } else { args.source.file_stem() };
     let id = args.session.clone().unwrap_or_else(|| stem.map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "session".into()));
     let session = Session {
-        meta: SessionMeta { id, scene: None, recorded: None, source: args.source.display().to_string(), image_size: size, fps: args.fps.or(source.fps()) },
+        meta: SessionMeta { id, scene: None, recorded: None, source: name, image_size: collect.image_size, fps: args.fps.or(summary.source_fps) },
         frames,
     };
     native::write_dataset(&args.out, std::slice::from_ref(&session)).with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "wrote {} frames, {} detections, {} tracks to {} ({:.1} fps)",
-        session.frames.len(), session.detections(), session.tracks().len(), args.out.display(), session.frames.len() as f64 / started.elapsed().as_secs_f64().max(1e-9)
+        session.frames.len(),
+        session.detections(),
+        session.tracks().len(),
+        args.out.display(),
+        summary.achieved_fps
     );
     Ok(())
 }

@@ -1,15 +1,12 @@
 //! `beckon run`: video or image folder -> tracked people -> streaming intent -> events.
 
-use std::io::Write;
 use std::path::PathBuf;
-use std::time::Instant;
 
-use anyhow::{Context, Result};
-use beckon_runtime::overlay::draw_overlay;
-use beckon_runtime::{EngagementConfig, Pipeline};
-use beckon_sources::{Source, VideoWriter};
+use anyhow::Result;
+use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
+use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, Sink};
+use beckon_sources::Source;
 use clap::Args;
-use serde::Serialize;
 
 use super::perceive::PerceptionArgs;
 
@@ -52,137 +49,24 @@ pub struct RunArgs {
     pub perception: PerceptionArgs,
 }
 
-#[derive(Debug, Serialize)]
-struct Summary {
-    source: String,
-    frames_read: usize,
-    frames_processed: usize,
-    frames_dropped: usize,
-    achieved_fps: f64,
-    source_fps: Option<f64>,
-    people_seen: usize,
-    engagements: usize,
-    seconds: f64,
-}
-
-/// Event sink: stdout, flushed per line, or a temporary file renamed into place at the end.
-enum Sink {
-    Stdout,
-    File { tmp: PathBuf, path: PathBuf, w: std::io::BufWriter<std::fs::File> },
-}
-
-impl Sink {
-    fn open(spec: &str) -> Result<Self> {
-        if spec == "-" {
-            return Ok(Sink::Stdout);
-        }
-        let path = PathBuf::from(spec);
-        let tmp = beckon_dataset::io::temporary_for(&path).with_context(|| format!("{}: not a file path", path.display()))?;
-        let f = std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", path.display()))?;
-        Ok(Sink::File { tmp, path, w: std::io::BufWriter::new(f) })
-    }
-
-    fn line(&mut self, v: &impl Serialize) -> Result<()> {
-        let s = serde_json::to_string(v)?;
-        match self {
-            Sink::Stdout => {
-                let mut out = std::io::stdout().lock();
-                writeln!(out, "{s}")?;
-                out.flush()?;
-            }
-            Sink::File { w, .. } => writeln!(w, "{s}")?,
-        }
-        Ok(())
-    }
-
-    fn close(self) -> Result<()> {
-        if let Sink::File { tmp, path, w } = self {
-            let f = w.into_inner().map_err(|e| e.into_error())?;
-            f.sync_all()?;
-            std::fs::rename(&tmp, &path).with_context(|| path.display().to_string())?;
-        }
-        Ok(())
-    }
-}
-
 pub fn run(args: RunArgs) -> Result<()> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
-    let mut source = Source::open(&args.source)?;
+    // The source opens before any output is created: a bad source leaves nothing behind.
+    let mut opened = Some(Source::open(&args.source)?);
     let tau = args.tau.unwrap_or(ckpt.header.threshold);
     let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau));
-    let mut events = Sink::open(&args.events)?;
-    let mut frames_out = match &args.frames {
-        Some(p) => Some(Sink::open(&p.display().to_string())?),
-        None => None,
-    };
-    let started = Instant::now();
-    let (mut read, mut processed, mut dropped, mut engagements) = (0usize, 0usize, 0usize, 0usize);
-    let mut people = std::collections::BTreeSet::new();
-    let mut last = (0u64, 0.0f64);
-    let mut video: Option<VideoWriter> = None;
-    // A failure mid-stream still flushes and closes what was written, then reports.
-    let outcome: Result<()> = (|| {
-        while args.max_frames.is_none_or(|m| read < m) {
-            let Some(f) = source.next_frame()? else { break };
-            read += 1;
-            if args.realtime && started.elapsed().as_secs_f64() > f.time_s + 1e-3 && processed > 0 {
-                dropped += 1;
-                continue;
-            }
-            let step = pipeline.step(&f.image, f.index as u64, f.time_s).with_context(|| format!("{}: frame {}", args.source.display(), f.index))?;
-            let (obs, states) = (&step.observations, &step.states);
-            people.extend(obs.iter().filter_map(|o| o.track));
-            for e in &step.events {
-                engagements += usize::from(e.event == "engage");
-                events.line(e)?;
-            }
-            if let Some(s) = frames_out.as_mut() {
-                s.line(&serde_json::json!({"frame": f.index, "time_s": f.time_s, "tracks": states}))?;
-            }
-            if let Some(path) = &args.out_video {
-                if video.is_none() {
-                    video = Some(VideoWriter::create(path, f.image.width(), f.image.height(), source.fps().unwrap_or(25.0))?);
-                }
-                if let Some(v) = video.as_mut() {
-                    let mut frame = f.image;
-                    draw_overlay(&mut frame, obs, states, tau);
-                    v.write(&frame)?;
-                }
-            }
-            processed += 1;
-            last = (f.index as u64, f.time_s);
-        }
-        Ok(())
-    })();
-    for e in pipeline.finish(last.0, last.1) {
-        events.line(&e)?;
-    }
-    events.close()?;
-    if let Some(s) = frames_out {
-        s.close()?;
-    }
-    // Even after an error mid-stream, the frames processed so far make a valid video.
-    if let Some(v) = video {
-        v.finish()?;
-    }
-    let seconds = started.elapsed().as_secs_f64();
-    let summary = Summary {
-        source: args.source.display().to_string(),
-        frames_read: read,
-        frames_processed: processed,
-        frames_dropped: dropped,
-        achieved_fps: processed as f64 / seconds.max(1e-9),
-        source_fps: source.fps(),
-        people_seen: people.len(),
-        engagements,
-        seconds,
-    };
+    // Outputs open before the first frame, so a bad path fails before any work.
+    let mut events = EventsSink::open(&LinesTarget::parse(&args.events))?;
+    let mut frames = args.frames.as_deref().map(FramesSink::open).transpose()?;
+    let mut video = args.out_video.as_deref().map(|p| VideoSink::new(p, tau));
+    let mut summary_file = args.summary.as_deref().map(SummarySink::new);
+    let mut sinks: Vec<&mut dyn Sink> = vec![&mut events];
+    sinks.extend(frames.as_mut().map(|s| s as &mut dyn Sink));
+    sinks.extend(video.as_mut().map(|s| s as &mut dyn Sink));
+    sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
+    let config = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, repeat_for_s: None };
+    let name = args.source.display().to_string();
+    let (summary, outcome) = run_frames(&name, &mut || opened.take().map_or_else(|| Source::open(&args.source), Ok), &mut pipeline, &config, &mut sinks);
     eprintln!("{}", serde_json::to_string(&summary)?);
-    if let Some(p) = &args.summary {
-        beckon_dataset::io::write_atomic(p, |w| {
-            serde_json::to_writer_pretty(&mut *w, &summary)?;
-            writeln!(w)
-        })?;
-    }
-    outcome
+    Ok(outcome?)
 }

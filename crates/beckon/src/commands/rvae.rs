@@ -3,10 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use beckon_evaluation::{plots, realism, tsne};
-use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, TrackSequence, WindowRef, FRAME_DIMS, WINDOW_LEN};
+use beckon_evaluation::realism::{self, LatentSource, RealismExperiment, SplitBy, WindowPart};
+use beckon_evaluation::plots;
+use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, FRAME_DIMS, POSE_DIMS, WINDOW_LEN};
 use beckon_models::checkpoint::FEATURE_LAYOUT;
-use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeHeader, SplitMix64, RVAE_FRAME};
+use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeHeader, RVAE_FRAME};
 use clap::Subcommand;
 
 use super::data::load;
@@ -132,57 +133,33 @@ pub enum BlankArg {
     Coordinates,
 }
 
-/// Zeroes the chosen parts of `[n * 15 * 59]` windows.
-fn blank(windows: &mut [f32], parts: &[BlankArg]) {
-    for f in windows.chunks_exact_mut(RVAE_FRAME) {
-        for part in parts {
-            match part {
-                BlankArg::Emotion => f[51..58].iter_mut().for_each(|v| *v = 0.0),
-                BlankArg::Confidence => (0..17).for_each(|k| f[3 * k + 2] = 0.0),
-                BlankArg::Coordinates => (0..17).for_each(|k| {
-                    f[3 * k] = 0.0;
-                    f[3 * k + 1] = 0.0;
-                }),
-            }
+impl From<SplitArg> for SplitBy {
+    fn from(a: SplitArg) -> Self {
+        match a {
+            SplitArg::Windows => SplitBy::Windows,
+            SplitArg::Sessions => SplitBy::Sessions,
         }
     }
 }
 
-/// Synthetic windows as `--latent` says, as many as there are `real` ones.
-fn synthetic_windows(rvae: &beckon_models::Rvae, real: &[f32], latent: LatentArg, seed: u64) -> Result<Vec<f32>> {
-    use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
-    let n = real.len() / (WINDOW_LEN * RVAE_FRAME);
-    Ok(match latent {
-        LatentArg::Prior => sample_windows(rvae, n, seed),
-        LatentArg::Posterior => decode_latents(rvae, &posterior_means(rvae, real)),
-        LatentArg::Fitted => {
-            let g = LatentGaussian::fit(&posterior_means(rvae, real), rvae.d_latent()).context("posterior means do not fit a Gaussian")?;
-            decode_latents(rvae, &g.sample(n, seed))
-        }
-    })
-}
-
-/// The session index of each window.
-fn session_groups(seqs: &[TrackSequence], wins: &[WindowRef]) -> Vec<usize> {
-    let mut ids: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
-    ids.sort_unstable();
-    ids.dedup();
-    wins.iter().map(|w| ids.binary_search(&seqs[w.sequence].session.as_str()).unwrap_or(0)).collect()
-}
-
-/// `real` windows of even-index tracks, of odd-index tracks, and the groups of the even ones.
-fn real_halves_of(real: &[f32], wins: &[WindowRef], groups: &[usize]) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
-    let per = WINDOW_LEN * RVAE_FRAME;
-    let (mut even, mut odd, mut even_groups) = (Vec::new(), Vec::new(), Vec::new());
-    for (i, (w, win)) in wins.iter().zip(real.chunks_exact(per)).enumerate() {
-        if w.sequence % 2 == 0 {
-            even.extend_from_slice(win);
-            even_groups.push(groups[i]);
-        } else {
-            odd.extend_from_slice(win);
+impl From<LatentArg> for LatentSource {
+    fn from(a: LatentArg) -> Self {
+        match a {
+            LatentArg::Prior => LatentSource::Prior,
+            LatentArg::Fitted => LatentSource::Fitted,
+            LatentArg::Posterior => LatentSource::Posterior,
         }
     }
-    (even, odd, even_groups)
+}
+
+impl From<BlankArg> for WindowPart {
+    fn from(a: BlankArg) -> Self {
+        match a {
+            BlankArg::Emotion => WindowPart::Emotion,
+            BlankArg::Confidence => WindowPart::Confidence,
+            BlankArg::Coordinates => WindowPart::Coordinates,
+        }
+    }
 }
 
 pub fn run(cmd: RvaeCommand) -> Result<()> {
@@ -223,9 +200,9 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                         .map(|z| {
                             let mut v = [0f32; FRAME_DIMS];
                             v.copy_from_slice(&z[..FRAME_DIMS]);
-                            let standardised = v[..51].to_vec();
+                            let standardised = v[..POSE_DIMS].to_vec();
                             header.standardiser.invert(&mut v);
-                            serde_json::json!({"pose_standardised": standardised, "pose_in_box": &v[..51], "emotion": &v[51..58], "label": z[58] as u8})
+                            serde_json::json!({"pose_standardised": standardised, "pose_in_box": &v[..POSE_DIMS], "emotion": &v[POSE_DIMS..FRAME_DIMS], "label": z[FRAME_DIMS] as u8})
                         })
                         .collect();
                     serde_json::to_writer(&mut *f, &serde_json::json!({"window": i, "frames": frames}))?;
@@ -236,65 +213,42 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank: parts, observation_noise, latent, split, real_halves } => {
-            if real_halves && split == SplitArg::Sessions {
-                anyhow::bail!("--real-halves with --split sessions would split only one half by session; use --split windows");
-            }
-            if real_halves && (observation_noise || latent != LatentArg::Prior) {
-                anyhow::bail!("--real-halves scores real against real: it takes no --latent or --observation-noise");
-            }
+        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank, observation_noise, latent, split, real_halves } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
-            let real_windows = windows(&seqs, 1);
-            let mut real = rvae_windows(&batch(&seqs, &real_windows, &header.standardiser, FeatureSet::Multimodal))?;
-            let mut groups = session_groups(&seqs, &real_windows);
-            let mut synth = if real_halves {
-                let (even, odd, even_groups) = real_halves_of(&real, &real_windows, &groups);
-                (real, groups) = (even, even_groups);
-                odd
-            } else {
-                synthetic_windows(&rvae, &real, latent, seed)?
+            let experiment = RealismExperiment {
+                epochs,
+                tsne_points,
+                seed,
+                blank: blank.into_iter().map(Into::into).collect(),
+                observation_noise,
+                latent: latent.into(),
+                split: split.into(),
+                real_halves,
+                data: data.display().to_string(),
+                model: model.display().to_string(),
             };
-            let noise_sd = observation_noise.then(|| beckon_models::rvae_train::residual_sd(&rvae, &real));
-            if let Some(sd) = &noise_sd {
-                beckon_models::rvae_train::add_observation_noise(&mut synth, sd, seed);
+            let r = realism::run_experiment(&seqs, &header.standardiser, &rvae, &experiment)?;
+            if let Some(sd) = &r.observation_noise_sd {
                 let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
                 eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
             }
-            let n_real = (real.len() / (WINDOW_LEN * RVAE_FRAME)).min(synth.len() / (WINDOW_LEN * RVAE_FRAME));
-            blank(&mut real, &parts);
-            blank(&mut synth, &parts);
-            let r = realism::realism(&real, &synth, epochs, seed, match split {
-                SplitArg::Windows => realism::RealismSplit::Windows,
-                SplitArg::Sessions => realism::RealismSplit::Groups(&groups),
-            })?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            // t-SNE of flattened windows, an equal random subset of each.
-            let per = WINDOW_LEN * RVAE_FRAME;
-            let k = tsne_points.min(n_real);
-            let mut rng = SplitMix64::new(seed);
-            let mut idx: Vec<usize> = (0..n_real).collect();
-            rng.shuffle(&mut idx);
-            let mut pts = Vec::with_capacity(2 * k * per);
-            for &i in &idx[..k] {
-                pts.extend_from_slice(&real[i * per..(i + 1) * per]);
-            }
-            pts.extend_from_slice(&synth[..k * per]);
-            let y = tsne::tsne(&pts, per, &tsne::TsneConfig { seed, ..Default::default() });
-            let (a, b) = if real_halves { ("real, even tracks", "real, odd tracks") } else { ("real", "synthetic") };
-            plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: {a} vs {b} (D = {:.3})", r.discriminative_score), &[(a.into(), y[..k].to_vec()), (b.into(), y[k..].to_vec())])?;
-            let report = serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score, "windows_per_class": r.windows_per_class,
-                "discriminator": {"arch": "gru", "hidden": 32, "epochs": epochs, "split": "80/20", "split_by": format!("{split:?}").to_lowercase()}, "blanked": format!("{parts:?}"), "observation_noise_sd": noise_sd, "latent": format!("{latent:?}"), "real_halves": real_halves, "data": data.display().to_string(), "model": model.display().to_string(), "seed": seed,
-                "machine": beckon_evaluation::report::machine(1)});
+            let (a, b) = (&r.tsne[0].0, &r.tsne[1].0);
+            plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: {a} vs {b} (D = {:.3})", r.realism.discriminative_score), &r.tsne)?;
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
-                serde_json::to_writer_pretty(&mut *f, &report)?;
+                serde_json::to_writer_pretty(&mut *f, &r)?;
                 writeln!(f)
             })?;
+            let score = r.realism;
             if json {
-                println!("{}", serde_json::json!({"accuracy": r.accuracy, "discriminative_score": r.discriminative_score}));
+                println!("{}", serde_json::to_string(&score)?);
             } else {
-                println!("{a} vs {b}: accuracy {:.3}, D = {:.3} ({} windows each, split by {split:?}; paper, real vs synthetic: 0.577, 0.077)", r.accuracy, r.discriminative_score, r.windows_per_class);
+                println!(
+                    "{a} vs {b}: accuracy {:.3}, D = {:.3} ({} windows each, split by {split:?}; paper, real vs synthetic: 0.577, 0.077)",
+                    score.accuracy, score.discriminative_score, score.windows_per_class
+                );
             }
             Ok(())
         }

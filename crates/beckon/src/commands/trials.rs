@@ -1,24 +1,19 @@
-//! `beckon eval trials`: the paper's deployment protocol (Table III). Each trial is a video
-//! labelled `interaction` or `no_interaction`; the live pipeline runs on it, and the trial
-//! counts as detected when an `engage` event fires.
+//! `beckon eval trials`: the paper's deployment protocol (Table III) on labelled videos.
 
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
-use anyhow::{Context, Result};
-use beckon_evaluation::metrics::Confusion;
+use anyhow::Result;
+use beckon_evaluation::trials::{read_trials, run_trials, write_trials_report, TrialLabel, TrialsConfig};
 use beckon_runtime::{EngagementConfig, Pipeline};
-use beckon_sources::Source;
 use clap::Args;
-use serde::Serialize;
 
 use super::perceive::PerceptionArgs;
 
 #[derive(Debug, Args)]
 pub struct TrialsArgs {
     /// CSV with one trial per row: `video,label`, label `interaction` or `no_interaction`
-    /// (an optional header row `video,label`; `#` starts a comment; relative paths are from the
-    /// CSV's folder).
+    /// (an optional header row `video,label`; lines starting with `#` are comments; quote a path
+    /// that holds a comma; relative paths are from the CSV's folder).
     #[arg(long)]
     pub trials: PathBuf,
     /// Intent checkpoint.
@@ -37,104 +32,37 @@ pub struct TrialsArgs {
     pub perception: PerceptionArgs,
 }
 
-/// One trial's outcome.
-#[derive(Debug, Serialize)]
-struct Trial {
-    video: String,
-    label: &'static str,
-    detected: bool,
-    /// Seconds from the first frame to the first `engage`.
-    time_to_engage_s: Option<f64>,
-    first_engage_frame: Option<u64>,
-    engagements: usize,
-    frames: usize,
-}
-
-fn read_trials(path: &Path) -> Result<Vec<(PathBuf, bool)>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let base = path.parent().unwrap_or(Path::new("."));
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.split('#').next().unwrap_or("").trim();
-        if line.is_empty() {
-            continue;
-        }
-        let mut cols = line.rsplitn(2, ',');
-        let (label, video) = (cols.next().unwrap_or("").trim(), cols.next().map(str::trim));
-        let interaction = match label {
-            "interaction" => true,
-            "no_interaction" => false,
-            l if out.is_empty() && l.eq_ignore_ascii_case("label") => continue, // a header row
-            other => anyhow::bail!("{}: line {}: label `{other}` is not `interaction` or `no_interaction`", path.display(), i + 1),
-        };
-        let video = video.filter(|v| !v.is_empty()).with_context(|| format!("{}: line {}: no video path", path.display(), i + 1))?;
-        let video = Path::new(video.trim_matches('"'));
-        out.push((if video.is_absolute() { video.to_owned() } else { base.join(video) }, interaction));
-    }
-    anyhow::ensure!(!out.is_empty(), "{}: no trials", path.display());
-    Ok(out)
-}
-
 pub fn run(args: TrialsArgs) -> Result<()> {
     let trials = read_trials(&args.trials)?;
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
     let tau = args.tau.unwrap_or(ckpt.header.threshold);
-    std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
-    let started = Instant::now();
-    let mut results = Vec::new();
-    for (k, (video, interaction)) in trials.iter().enumerate() {
-        // A fresh pipeline per trial: no track or state carries over between videos.
-        let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau));
-        let mut source = Source::open(video)?;
-        let (mut frames, mut engagements, mut first) = (0usize, 0usize, None);
-        let mut start_time = None;
-        while args.max_frames.is_none_or(|m| frames < m) {
-            let Some(f) = source.next_frame()? else { break };
-            let t0 = *start_time.get_or_insert(f.time_s);
-            let step = pipeline.step(&f.image, f.index as u64, f.time_s).with_context(|| format!("{}: frame {}", video.display(), f.index))?;
-            for e in step.events.iter().filter(|e| e.event == "engage") {
-                engagements += 1;
-                first.get_or_insert((e.time_s - t0, e.frame));
-            }
-            frames += 1;
-        }
-        eprintln!("trial {}/{}: {} ({}): {}", k + 1, trials.len(), video.display(), if *interaction { "interaction" } else { "no_interaction" }, if first.is_some() { "engaged" } else { "no engagement" });
-        results.push(Trial {
-            video: video.display().to_string(),
-            label: if *interaction { "interaction" } else { "no_interaction" },
-            detected: first.is_some(),
-            time_to_engage_s: first.map(|f| f.0),
-            first_engage_frame: first.map(|f| f.1),
-            engagements,
-            frames,
-        });
-    }
-    let c = Confusion::of(results.iter().map(|t| t.detected), trials.iter().map(|t| t.1));
-    let report = serde_json::json!({
-        "trials_file": args.trials.display().to_string(),
-        "model": args.model.display().to_string(),
-        "tau": tau,
-        "size": args.perception.size.yolo().pixels(),
-        "confusion": {"tp": c.tp, "fp": c.fp, "tn": c.tn, "fn": c.fn_},
-        "accuracy": c.accuracy(),
-        "precision": c.precision(),
-        "recall": c.recall(),
-        "f1": c.f1(),
-        "trials": results,
-        "seconds": started.elapsed().as_secs_f64(),
-        "machine": beckon_evaluation::report::machine(args.perception.threads),
-    });
-    let json = serde_json::to_string_pretty(&report)?;
-    beckon_dataset::io::write_atomic(&args.out.join("trials.json"), |w| writeln!(w, "{json}"))?;
-    let mut md = format!(
-        "# Trials\n\n{} trials from `{}`, model `{}`, tau {tau}, YOLO input {}.\n\n| | predicted engage | predicted none |\n|---|---|---|\n| interaction | TP {} | FN {} |\n| no interaction | FP {} | TN {} |\n\naccuracy {:.3}, precision {:.3}, recall {:.3}, F1 {:.3}\n\n| video | label | engaged | time to first engage (s) |\n|---|---|---|---|\n",
-        results.len(), args.trials.display(), args.model.display(), args.perception.size.yolo().pixels(), c.tp, c.fn_, c.fp, c.tn, c.accuracy(), c.precision(), c.recall(), c.f1()
+    let config = TrialsConfig {
+        trials_file: args.trials.clone(),
+        model: args.model.clone(),
+        tau,
+        size: args.perception.size.yolo().pixels(),
+        threads: args.perception.threads,
+        max_frames: args.max_frames,
+    };
+    let n = trials.len();
+    let report = run_trials(
+        &trials,
+        &config,
+        &mut || Ok(Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau))),
+        &mut |k, t| {
+            let label = if t.label == TrialLabel::Interaction { "interaction" } else { "no_interaction" };
+            eprintln!("trial {}/{n}: {} ({label}): {}", k + 1, t.video, if t.detected { "engaged" } else { "no engagement" });
+        },
+    )?;
+    write_trials_report(&args.out, &report)?;
+    println!(
+        "{} trials: accuracy {:.3}, precision {:.3}, recall {:.3}, F1 {:.3} -> {}",
+        report.trials.len(),
+        report.accuracy,
+        report.precision,
+        report.recall,
+        report.f1,
+        args.out.display()
     );
-    for t in &results {
-        md.push_str(&format!("| {} | {} | {} | {} |\n", t.video, t.label, t.detected, t.time_to_engage_s.map_or("—".into(), |s| format!("{s:.2}"))));
-    }
-    beckon_dataset::io::write_atomic(&args.out.join("trials.md"), |w| write!(w, "{md}"))?;
-    beckon_evaluation::plots::confusion(&args.out.join("confusion.png"), "Trials: engage event vs label", &c)?;
-    println!("{} trials: accuracy {:.3}, precision {:.3}, recall {:.3}, F1 {:.3} -> {}", results.len(), c.accuracy(), c.precision(), c.recall(), c.f1(), args.out.display());
     Ok(())
 }

@@ -5,7 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use beckon_perception::default_ort_library;
-use beckon_weights::install::{install, is_installed, InstallConfig, InstallError, ORT_LIBRARY};
+use beckon_core::models_dir::ORT_LIBRARY_FILE as ORT_LIBRARY;
+use beckon_install::{install, is_installed, InstallConfig, InstallError};
 
 fn shared() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");

@@ -1,0 +1,294 @@
+//! Speed measurements behind `beckon bench`: the live pipeline end to end (a sink of the one
+//! frame loop), perception alone on one image, and streaming inference for one track.
+
+use std::time::Instant;
+
+use beckon_core::Machine;
+use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
+use beckon_models::checkpoint::CheckpointHeader;
+use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
+use beckon_perception::{PerceptionError, Perceiver};
+use beckon_sources::{SourceError, VideoWriter};
+use image::RgbImage;
+use serde::Serialize;
+
+use crate::frame_loop::{LoopFrame, RunSummary, Sink, SinkError};
+use crate::{Event, Step};
+
+/// Median and 99th percentile of a stage, in milliseconds (or microseconds where named);
+/// `null` when nothing was timed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Quantiles {
+    /// 50th percentile.
+    pub median: Option<f64>,
+    /// 99th percentile (nearest rank).
+    pub p99: Option<f64>,
+}
+
+impl Quantiles {
+    /// Of `values`.
+    pub fn of(values: &[f64]) -> Self {
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| v.get(((v.len().max(1) - 1) as f64 * p).round() as usize).copied();
+        Self { median: q(0.5), p99: q(0.99) }
+    }
+}
+
+/// Resident and peak resident memory of this process in MB (Linux `/proc/self/status`; NaN
+/// elsewhere).
+pub fn memory_mb() -> (f64, f64) {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|kb| kb.parse::<f64>().ok())
+            .map_or(f64::NAN, |kb| kb / 1024.0)
+    };
+    (field("VmRSS:"), field("VmHWM:"))
+}
+
+/// Per-stage times of the end-to-end run, in milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StageQuantiles {
+    /// Reading and decoding a frame.
+    pub decode: Quantiles,
+    /// Letterbox, YOLO-pose, decode and NMS.
+    pub pose: Quantiles,
+    /// Face boxes and emotion.
+    pub face_emotion: Quantiles,
+    /// Track assignment.
+    pub tracking: Quantiles,
+    /// Features, temporal model, engagement rule.
+    pub intent: Quantiles,
+    /// All of them.
+    pub total: Quantiles,
+}
+
+/// What `beckon bench run` prints.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunBench {
+    /// The source.
+    pub source: String,
+    /// YOLO input side in pixels.
+    pub size: u32,
+    /// Intra-op threads.
+    pub threads: usize,
+    /// Whether frames were dropped to keep the source's clock.
+    pub realtime: bool,
+    /// Frames processed.
+    pub frames: usize,
+    /// Frames dropped.
+    pub dropped: usize,
+    /// Wall time.
+    pub seconds: f64,
+    /// Frames processed per second.
+    pub fps: f64,
+    /// Detections per processed frame.
+    pub people_per_frame: f64,
+    /// Stage times.
+    pub stages_ms: StageQuantiles,
+    /// RSS after the first frame.
+    pub rss_start_mb: f64,
+    /// RSS at the end.
+    pub rss_end_mb: f64,
+    /// Peak RSS.
+    pub peak_rss_mb: f64,
+    /// `[seconds, RSS MB]`, one sample every 10 s.
+    pub rss_mb_over_time: Vec<[f64; 2]>,
+    /// Where it ran.
+    pub machine: Machine,
+}
+
+/// Collects stage times and memory as the frame loop runs.
+#[derive(Debug)]
+pub struct BenchSink {
+    started: Instant,
+    times: [Vec<f64>; 6],
+    persons: usize,
+    rss_start_mb: f64,
+    rss_over_time: Vec<[f64; 2]>,
+    next_sample_s: f64,
+}
+
+impl Default for BenchSink {
+    fn default() -> Self {
+        Self { started: Instant::now(), times: Default::default(), persons: 0, rss_start_mb: f64::NAN, rss_over_time: Vec::new(), next_sample_s: 0.0 }
+    }
+}
+
+impl BenchSink {
+    /// The report, once the loop has run (`size` and `threads` as configured).
+    pub fn report(&self, summary: &RunSummary, size: u32, threads: usize, realtime: bool) -> RunBench {
+        let (rss_end_mb, peak_rss_mb) = memory_mb();
+        let [decode, pose, face_emotion, tracking, intent, total] = self.times.each_ref().map(|v| Quantiles::of(v));
+        RunBench {
+            source: summary.source.clone(),
+            size,
+            threads,
+            realtime,
+            frames: summary.frames_processed,
+            dropped: summary.frames_dropped,
+            seconds: summary.seconds,
+            fps: summary.achieved_fps,
+            people_per_frame: self.persons as f64 / summary.frames_processed.max(1) as f64,
+            stages_ms: StageQuantiles { decode, pose, face_emotion, tracking, intent, total },
+            rss_start_mb: self.rss_start_mb,
+            rss_end_mb,
+            peak_rss_mb,
+            rss_mb_over_time: self.rss_over_time.clone(),
+            machine: Machine::this(threads),
+        }
+    }
+}
+
+impl Sink for BenchSink {
+    fn frame(&mut self, _: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        let t = step.times;
+        for (v, x) in self.times.iter_mut().zip([t.decode_ms, t.pose_ms, t.face_emotion_ms, t.tracking_ms, t.intent_ms, t.total_ms()]) {
+            v.push(x);
+        }
+        self.persons += step.observations.len();
+        if self.times[0].len() == 1 {
+            self.rss_start_mb = memory_mb().0;
+        }
+        let now = self.started.elapsed().as_secs_f64();
+        if now >= self.next_sample_s {
+            self.rss_over_time.push([now.round(), memory_mb().0]);
+            self.next_sample_s += 10.0;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
+
+/// The synthetic bench clip: `people` (1-3) copies of `person` on a grey 640 x 480 canvas,
+/// drifting a pixel per frame, 300 frames at 30 fps, encoded to `path`.
+pub fn write_synthetic_clip(path: &std::path::Path, person: &RgbImage, people: u32) -> Result<(), SourceError> {
+    let people = people.clamp(1, 3);
+    // Each copy fills an equal share of the width, at most the full height.
+    let side = (640 / people).min(480) - 10;
+    let person = image::imageops::resize(person, side, side, image::imageops::FilterType::Triangle);
+    let mut writer = VideoWriter::create(path, 640, 480, 30.0)?;
+    for f in 0..300u32 {
+        let mut canvas = RgbImage::from_pixel(640, 480, image::Rgb([120, 120, 120]));
+        for k in 0..people {
+            let x = k * (640 / people) + (f % 10);
+            image::imageops::replace(&mut canvas, &person, i64::from(x), i64::from(480 - side));
+        }
+        writer.write(&canvas)?;
+    }
+    writer.finish()
+}
+
+/// What `beckon bench perceive` prints.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PerceiveBench {
+    /// Timed runs.
+    pub runs: usize,
+    /// YOLO input side.
+    pub size: u32,
+    /// Stage times in milliseconds.
+    pub stages_ms: PerceiveStages,
+}
+
+/// Perception stage times, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PerceiveStages {
+    /// Letterbox alone.
+    pub letterbox: Quantiles,
+    /// Letterbox + YOLO-pose + decode.
+    pub pose: Quantiles,
+    /// Face box (+ BlazeFace) + emotion: the whole step less the pose step.
+    pub face_emotion: Quantiles,
+    /// The whole step.
+    pub total: Quantiles,
+}
+
+/// Times perception on `image`: 5 warm-up runs, then `runs` timed ones.
+pub fn bench_perceive(perceiver: &mut Perceiver, image: &RgbImage, runs: usize) -> Result<PerceiveBench, PerceptionError> {
+    for _ in 0..5 {
+        perceiver.perceive(image)?;
+    }
+    let runs = runs.max(1);
+    let side = perceiver.config().size.pixels();
+    let (mut letterbox, mut pose, mut total) = (Vec::with_capacity(runs), Vec::with_capacity(runs), Vec::with_capacity(runs));
+    for _ in 0..runs {
+        let t = Instant::now();
+        std::hint::black_box(beckon_perception::image_ops::letterbox(image, side));
+        letterbox.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        std::hint::black_box(perceiver.detect(image)?);
+        pose.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        std::hint::black_box(perceiver.perceive(image)?);
+        total.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let face_emotion: Vec<f64> = total.iter().zip(&pose).map(|(t, p)| (t - p).max(0.0)).collect();
+    Ok(PerceiveBench {
+        runs,
+        size: side,
+        stages_ms: PerceiveStages { letterbox: Quantiles::of(&letterbox), pose: Quantiles::of(&pose), face_emotion: Quantiles::of(&face_emotion), total: Quantiles::of(&total) },
+    })
+}
+
+/// What `beckon bench stream` prints (microseconds per frame).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StreamBench {
+    /// Backbone.
+    pub arch: Arch,
+    /// Timed frames.
+    pub frames: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// Median.
+    pub median_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// Mean.
+    pub mean_us: f64,
+    /// Where it ran.
+    pub machine: Machine,
+}
+
+/// A paper-sized multimodal model with seeded random weights: the cost of a streaming step does
+/// not depend on the weights' values.
+pub fn untrained_checkpoint(arch: Arch) -> Checkpoint {
+    let cfg = TemporalConfig::paper(arch, FRAME_DIMS);
+    let model = beckon_models::with_seed(1, |d| cfg.init(d));
+    let st = Standardiser { mean: vec![0.0; COORD_DIMS], sd: vec![1.0; COORD_DIMS], fitted_frames: 0 };
+    Checkpoint { header: CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null), model }
+}
+
+/// Times `frames` streaming steps of one track (after 100 warm-up frames) on random inputs.
+pub fn bench_stream(checkpoint: &Checkpoint, frames: usize, threads: usize) -> StreamBench {
+    let mut rng = SplitMix64::new(7);
+    let mut streamer = Streamer::new(checkpoint);
+    let mut frame = || std::array::from_fn::<f32, FRAME_DIMS, _>(|_| rng.below(1000) as f32 / 1000.0);
+    for _ in 0..100 {
+        streamer.push(&frame());
+    }
+    let frames = frames.max(1);
+    let mut us = Vec::with_capacity(frames);
+    for _ in 0..frames {
+        let f = frame();
+        let t = Instant::now();
+        std::hint::black_box(streamer.push(&f));
+        us.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    let q = Quantiles::of(&us);
+    StreamBench {
+        arch: checkpoint.header.model.arch,
+        frames,
+        threads,
+        median_us: q.median.unwrap_or(f64::NAN),
+        p99_us: q.p99.unwrap_or(f64::NAN),
+        mean_us: us.iter().sum::<f64>() / us.len() as f64,
+        machine: Machine::this(threads),
+    }
+}

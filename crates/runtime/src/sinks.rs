@@ -1,0 +1,224 @@
+//! The outputs of `beckon run`, each a [`Sink`] of the one frame loop.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use beckon_sources::VideoWriter;
+use serde::Serialize;
+
+use crate::frame_loop::{LoopFrame, RunSummary, Sink, SinkError};
+use crate::overlay::draw_overlay;
+use crate::{Event, Step, TrackState};
+
+/// Where JSON lines go.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LinesTarget {
+    /// Standard output, one flushed line at a time (`-`).
+    Stdout,
+    /// A file, complete under its name when the run ends.
+    File(PathBuf),
+}
+
+impl LinesTarget {
+    /// `-` is standard output, anything else a file path.
+    pub fn parse(spec: &str) -> Self {
+        if spec == "-" {
+            LinesTarget::Stdout
+        } else {
+            LinesTarget::File(PathBuf::from(spec))
+        }
+    }
+}
+
+/// JSON lines, written through a temporary file that is renamed into place when closed (or
+/// flushed line by line to standard output).
+#[derive(Debug)]
+pub struct JsonLines {
+    path: PathBuf,
+    out: Option<LinesOut>,
+}
+
+#[derive(Debug)]
+enum LinesOut {
+    Stdout,
+    File { tmp: PathBuf, w: std::io::BufWriter<std::fs::File> },
+}
+
+impl JsonLines {
+    /// Opens the target; a file's temporary is created now, so a bad path fails before work.
+    pub fn open(target: &LinesTarget) -> Result<Self, SinkError> {
+        match target {
+            LinesTarget::Stdout => Ok(Self { path: PathBuf::from("-"), out: Some(LinesOut::Stdout) }),
+            LinesTarget::File(path) => {
+                let not_a_file = || std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path");
+                let tmp = beckon_core::atomic::temporary_for(path).ok_or_else(not_a_file).map_err(SinkError::io(path))?;
+                let f = std::fs::File::create(&tmp).map_err(SinkError::io(path))?;
+                Ok(Self { path: path.clone(), out: Some(LinesOut::File { tmp, w: std::io::BufWriter::new(f) }) })
+            }
+        }
+    }
+
+    /// Writes one value as a line.
+    pub fn line(&mut self, value: &impl Serialize) -> Result<(), SinkError> {
+        let result = serde_json::to_string(value).map_err(std::io::Error::from).and_then(|text| match &mut self.out {
+            Some(LinesOut::Stdout) => {
+                let mut out = std::io::stdout().lock();
+                writeln!(out, "{text}").and_then(|()| out.flush())
+            }
+            Some(LinesOut::File { w, .. }) => writeln!(w, "{text}"),
+            None => Err(std::io::Error::other("already closed")),
+        });
+        result.map_err(SinkError::io(&self.path))
+    }
+
+    /// Flushes, syncs and renames a file into place; a second call does nothing.
+    pub fn close(&mut self) -> Result<(), SinkError> {
+        if let Some(LinesOut::File { tmp, w }) = self.out.take() {
+            let f = w.into_inner().map_err(|e| SinkError::io(&self.path)(e.into_error()))?;
+            f.sync_all().map_err(SinkError::io(&self.path))?;
+            std::fs::rename(&tmp, &self.path).map_err(SinkError::io(&self.path))?;
+        }
+        Ok(())
+    }
+}
+
+/// `engage` / `disengage` events as JSON lines (see [`Event`]).
+#[derive(Debug)]
+pub struct EventsSink(JsonLines);
+
+impl EventsSink {
+    /// Events to `target`.
+    pub fn open(target: &LinesTarget) -> Result<Self, SinkError> {
+        JsonLines::open(target).map(Self)
+    }
+}
+
+impl Sink for EventsSink {
+    fn frame(&mut self, _: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        step.events.iter().try_for_each(|e| self.0.line(e))
+    }
+
+    fn finish(&mut self, final_events: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+        final_events.iter().try_for_each(|e| self.0.line(e))?;
+        self.0.close()
+    }
+}
+
+/// One line per processed frame: `{"frame","time_s","tracks":[TrackState]}`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FrameRecord<'a> {
+    /// Frame index.
+    pub frame: u64,
+    /// Seconds from the start.
+    pub time_s: f64,
+    /// Every track seen in the frame.
+    pub tracks: &'a [TrackState],
+}
+
+/// Per-frame records as JSON lines.
+#[derive(Debug)]
+pub struct FramesSink(JsonLines);
+
+impl FramesSink {
+    /// Frame records to `path`.
+    pub fn open(path: &Path) -> Result<Self, SinkError> {
+        JsonLines::open(&LinesTarget::File(path.to_owned())).map(Self)
+    }
+}
+
+impl Sink for FramesSink {
+    fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        self.0.line(&FrameRecord { frame: frame.index, time_s: frame.time_s, tracks: &step.states })
+    }
+
+    fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+        self.0.close()
+    }
+}
+
+/// The annotated video (boxes, skeletons, intent bars; see [`draw_overlay`]), created at the
+/// first frame with its size and the source's rate (25 fps when unknown).
+#[derive(Debug)]
+pub struct VideoSink {
+    path: PathBuf,
+    tau: f32,
+    writer: Option<VideoWriter>,
+}
+
+impl VideoSink {
+    /// A video to `path`, the intent bars ticked at `tau`.
+    pub fn new(path: &Path, tau: f32) -> Self {
+        Self { path: path.to_owned(), tau, writer: None }
+    }
+}
+
+impl Sink for VideoSink {
+    fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        let writer = match &mut self.writer {
+            Some(w) => w,
+            None => self.writer.insert(VideoWriter::create(&self.path, frame.image.width(), frame.image.height(), frame.source_fps.unwrap_or(25.0))?),
+        };
+        let mut image = frame.image.clone();
+        draw_overlay(&mut image, &step.observations, &step.states, self.tau);
+        Ok(writer.write(&image)?)
+    }
+
+    fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+        // Even after an error mid-stream, the frames so far make a valid video.
+        match self.writer.take() {
+            Some(w) => Ok(w.finish()?),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The run's summary as pretty JSON, written atomically at the end.
+#[derive(Debug)]
+pub struct SummarySink {
+    path: PathBuf,
+}
+
+impl SummarySink {
+    /// The summary to `path`.
+    pub fn new(path: &Path) -> Self {
+        Self { path: path.to_owned() }
+    }
+}
+
+impl Sink for SummarySink {
+    fn frame(&mut self, _: &LoopFrame<'_>, _: &Step) -> Result<(), SinkError> {
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &[Event], summary: &RunSummary) -> Result<(), SinkError> {
+        beckon_core::atomic::write_atomic(&self.path, |w| {
+            serde_json::to_writer_pretty(&mut *w, summary)?;
+            writeln!(w)
+        })
+        .map_err(SinkError::io(&self.path))
+    }
+}
+
+/// Collects every processed frame's tracked observations as a recorded session's frames
+/// (`beckon extract`): the same frames a dataset reader would give back.
+#[derive(Debug, Default)]
+pub struct SessionSink {
+    /// The frames so far, renumbered from 0.
+    pub frames: Vec<beckon_core::Frame>,
+    /// The image size of the first frame.
+    pub image_size: Option<[u32; 2]>,
+}
+
+impl Sink for SessionSink {
+    fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        self.image_size.get_or_insert([frame.image.width(), frame.image.height()]);
+        // Without a frame rate, times are only frame counts: leave them out.
+        let time_s = frame.source_fps.is_some().then_some(frame.time_s);
+        self.frames.push(beckon_core::Frame { frame: self.frames.len() as u32, time_s, persons: step.observations.clone() });
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+        Ok(())
+    }
+}
