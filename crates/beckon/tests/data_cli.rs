@@ -1,4 +1,5 @@
 //! `beckon data ...` as a user runs it: real binary, real files.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -111,10 +112,24 @@ fn bad_input_is_one_line_a_failure_and_nothing_written() {
 #[test]
 fn every_subcommand_has_help() {
     let all: &[&[&str]] = &[
-        &["--help"], &["data", "--help"], &["data", "stats", "--help"], &["data", "export", "--help"], &["data", "convert", "--help"],
-        &["train", "--help"], &["eval", "--help"], &["eval", "cross-subject", "--help"], &["eval", "cross-scene", "--help"],
-        &["rvae", "--help"], &["rvae", "train", "--help"], &["rvae", "sample", "--help"], &["rvae", "realism", "--help"],
-        &["perceive", "--help"], &["extract", "--help"], &["run", "--help"], &["bench", "--help"], &["bench", "stream", "--help"],
+        &["--help"],
+        &["data", "--help"],
+        &["data", "stats", "--help"],
+        &["data", "export", "--help"],
+        &["data", "convert", "--help"],
+        &["train", "--help"],
+        &["eval", "--help"],
+        &["eval", "cross-subject", "--help"],
+        &["eval", "cross-scene", "--help"],
+        &["rvae", "--help"],
+        &["rvae", "train", "--help"],
+        &["rvae", "sample", "--help"],
+        &["rvae", "realism", "--help"],
+        &["perceive", "--help"],
+        &["extract", "--help"],
+        &["run", "--help"],
+        &["bench", "--help"],
+        &["bench", "stream", "--help"],
     ];
     for args in all {
         let out = beckon(args);

@@ -1,5 +1,6 @@
 //! `beckon perceive` and `beckon extract` on the shared media (skipped without ../shared and
 //! ONNX Runtime, required in CI).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -60,7 +61,19 @@ fn extract_writes_a_tracked_dataset_every_command_reads() {
     }
     let out = dir.join("ds");
     let models = shared.join("models/reference");
-    let o = beckon(&["extract", "--source", frames.to_str().unwrap(), "--out", out.to_str().unwrap(), "--models", models.to_str().unwrap(), "--size", "320", "--fps", "10"]);
+    let o = beckon(&[
+        "extract",
+        "--source",
+        frames.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "--size",
+        "320",
+        "--fps",
+        "10",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sessions = beckon_dataset::DatasetSource::open(&out).unwrap().load_all(|_| {}).unwrap();
     assert_eq!(sessions.len(), 1);
@@ -85,7 +98,19 @@ fn extract_decodes_video_and_refuses_what_is_not_one() {
     std::fs::create_dir_all(&dir).unwrap();
     let models = shared.join("models/reference");
     let out = dir.join("ds");
-    let o = beckon(&["extract", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--out", out.to_str().unwrap(), "--models", models.to_str().unwrap(), "--size", "320", "--max-frames", "12"]);
+    let o = beckon(&[
+        "extract",
+        "--source",
+        shared.join("media/vtest.avi").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "--size",
+        "320",
+        "--max-frames",
+        "12",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s = beckon_dataset::DatasetSource::open(&out).unwrap().load(0).unwrap();
     assert_eq!(s.meta.id, "vtest");
@@ -97,7 +122,15 @@ fn extract_decodes_video_and_refuses_what_is_not_one() {
     let not_video = dir.join("notes.avi");
     std::fs::write(&not_video, b"this is text").unwrap();
     let bad_out = dir.join("bad");
-    let o = beckon(&["extract", "--source", not_video.to_str().unwrap(), "--out", bad_out.to_str().unwrap(), "--models", models.to_str().unwrap()]);
+    let o = beckon(&[
+        "extract",
+        "--source",
+        not_video.to_str().unwrap(),
+        "--out",
+        bad_out.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("notes.avi") && err.contains("not a video") && err.trim_end().lines().count() == 1, "{err}");
@@ -117,9 +150,25 @@ fn run_streams_a_video_into_events_and_frame_records() {
     let models = shared.join("models/reference");
     let (events, frames, video) = (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("annotated.mkv"));
     let o = beckon(&[
-        "run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", model.to_str().unwrap(), "--models", models.to_str().unwrap(),
-        "--size", "320", "--max-frames", "30", "--tau", "0.0", "--events", events.to_str().unwrap(), "--frames", frames.to_str().unwrap(),
-        "--out-video", video.to_str().unwrap(),
+        "run",
+        "--source",
+        shared.join("media/vtest.avi").to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "--size",
+        "320",
+        "--max-frames",
+        "30",
+        "--tau",
+        "0.0",
+        "--events",
+        events.to_str().unwrap(),
+        "--frames",
+        frames.to_str().unwrap(),
+        "--out-video",
+        video.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let summary: Value = serde_json::from_str(String::from_utf8_lossy(&o.stderr).trim()).unwrap();
@@ -178,7 +227,17 @@ fn run_streams_a_video_into_events_and_frame_records() {
 
     // A missing model: one line, exit 1, no event file.
     let gone = dir.join("none.jsonl");
-    let o = beckon(&["run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", dir.join("missing.bkn").to_str().unwrap(), "--models", models.to_str().unwrap(), "--events", gone.to_str().unwrap()]);
+    let o = beckon(&[
+        "run",
+        "--source",
+        shared.join("media/vtest.avi").to_str().unwrap(),
+        "--model",
+        dir.join("missing.bkn").to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "--events",
+        gone.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing.bkn"));
     assert!(!gone.exists());
@@ -226,7 +285,20 @@ fn eval_trials_counts_engagements_against_labels() {
     let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
         // The default models folder (scripts/test.sh installs it) at 480: vtest's people are
         // small, and at 320 none is tracked for 21 of these 60 frames.
-        .args(["eval", "trials", "--trials", csv.to_str().unwrap(), "--max-frames", "60", "--tau", "0", "--size", "480", "--out", out.to_str().unwrap()])
+        .args([
+            "eval",
+            "trials",
+            "--trials",
+            csv.to_str().unwrap(),
+            "--max-frames",
+            "60",
+            "--tau",
+            "0",
+            "--size",
+            "480",
+            "--out",
+            out.to_str().unwrap(),
+        ])
         .current_dir(&root)
         .output()
         .unwrap();
@@ -271,8 +343,19 @@ fn a_damaged_or_cut_video_is_read_to_its_end_without_a_panic() {
     for video in [&cut, &hole] {
         let frames = dir.join("frames.jsonl");
         let o = beckon(&[
-            "run", "--source", video.to_str().unwrap(), "--model", model.to_str().unwrap(), "--models", models.to_str().unwrap(), "--size", "320",
-            "--events", dir.join("events.jsonl").to_str().unwrap(), "--frames", frames.to_str().unwrap(),
+            "run",
+            "--source",
+            video.to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "--size",
+            "320",
+            "--events",
+            dir.join("events.jsonl").to_str().unwrap(),
+            "--frames",
+            frames.to_str().unwrap(),
         ]);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(0), "{}: {err}", video.display());

@@ -1,4 +1,5 @@
 //! `beckon train` and `beckon eval` end to end on the numpy-written fixtures (few epochs).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -23,7 +24,20 @@ fn tmp(name: &str) -> PathBuf {
 #[test]
 fn cross_subject_writes_the_report_the_issue_specifies() {
     let out = tmp("eval");
-    let o = beckon(&["eval", "cross-subject", "--data", &fixtures(), "--folds", "3", "--arch", "gru", "--epochs", "2", "--out", out.to_str().unwrap()]);
+    let o = beckon(&[
+        "eval",
+        "cross-subject",
+        "--data",
+        &fixtures(),
+        "--folds",
+        "3",
+        "--arch",
+        "gru",
+        "--epochs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: Json = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["protocol"], "cross-subject");
@@ -35,7 +49,12 @@ fn cross_subject_writes_the_report_the_issue_specifies() {
         assert!(defined || (key.ends_with("auroc") && c[key]["mean"].is_null()), "{key}: {}", c[key]);
     }
     // Every session is tested exactly once.
-    let mut tested: Vec<String> = c["splits"].as_array().unwrap().iter().flat_map(|s| s["test_sessions"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_owned())).collect();
+    let mut tested: Vec<String> = c["splits"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|s| s["test_sessions"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_owned()))
+        .collect();
     tested.sort();
     assert_eq!(tested, vec!["20250507_120000", "20250723_093000", "20250730_170000"]);
     assert!(report["machine"]["cores"].is_number() && report["seed"] == 42);
@@ -51,7 +70,24 @@ fn cross_subject_writes_the_report_the_issue_specifies() {
 #[test]
 fn augment_none_and_rvae_run_side_by_side_on_the_same_splits() {
     let out = tmp("eval-aug");
-    let o = beckon(&["eval", "cross-subject", "--data", &fixtures(), "--folds", "3", "--arch", "gru", "--epochs", "1", "--augment", "none,rvae", "--rvae-epochs", "2", "--out", out.to_str().unwrap()]);
+    let o = beckon(&[
+        "eval",
+        "cross-subject",
+        "--data",
+        &fixtures(),
+        "--folds",
+        "3",
+        "--arch",
+        "gru",
+        "--epochs",
+        "1",
+        "--augment",
+        "none,rvae",
+        "--rvae-epochs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: Json = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let configs = report["configs"].as_object().unwrap();
@@ -67,7 +103,8 @@ fn augment_none_and_rvae_run_side_by_side_on_the_same_splits() {
 fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     let out = tmp("train");
     let ckpt = out.join("m.bkn");
-    let o = beckon(&["train", "--data", &fixtures(), "--arch", "lstm", "--features", "pose", "--epochs", "2", "--out", ckpt.to_str().unwrap()]);
+    let o =
+        beckon(&["train", "--data", &fixtures(), "--arch", "lstm", "--features", "pose", "--epochs", "2", "--out", ckpt.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c = beckon_models::checkpoint::load(&ckpt).unwrap();
     assert_eq!(c.header.features, beckon_features::FeatureSet::Pose);
@@ -116,7 +153,11 @@ fn train_and_the_protocols_fit_give_the_same_model() {
     let (_, from_cli) = beckon_evaluation::protocol::scores(&c.model, &seqs, &c.header.standardiser, cfg.features);
     let (_, in_process) = beckon_evaluation::protocol::scores(&fitted.model, &seqs, &fitted.standardiser, cfg.features);
     assert!(!from_cli.is_empty());
-    assert_eq!(from_cli.iter().map(|p| p.to_bits()).collect::<Vec<_>>(), in_process.iter().map(|p| p.to_bits()).collect::<Vec<_>>(), "same weights");
+    assert_eq!(
+        from_cli.iter().map(|p| p.to_bits()).collect::<Vec<_>>(),
+        in_process.iter().map(|p| p.to_bits()).collect::<Vec<_>>(),
+        "same weights"
+    );
 
     // Validation sessions are held out only when something uses them, as in `eval`.
     let o = beckon(&[&["train", "--data", &fixtures(), "--out", ckpt.to_str().unwrap()][..], &args].concat());
@@ -135,7 +176,20 @@ fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
     let realism = |dir: &str, extra: &[&str]| -> std::process::Output {
         let d = out.join(dir);
         let data = fixtures();
-        let mut args = vec!["rvae", "realism", "--data", &data, "--model", model.to_str().unwrap(), "--epochs", "1", "--tsne-points", "5", "--out", d.to_str().unwrap()];
+        let mut args = vec![
+            "rvae",
+            "realism",
+            "--data",
+            &data,
+            "--model",
+            model.to_str().unwrap(),
+            "--epochs",
+            "1",
+            "--tsne-points",
+            "5",
+            "--out",
+            d.to_str().unwrap(),
+        ];
         args.extend_from_slice(extra);
         beckon(&args)
     };
@@ -143,7 +197,7 @@ fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: Json = serde_json::from_str(&std::fs::read_to_string(out.join("a/realism.json")).unwrap()).unwrap();
     assert_eq!(j["discriminator"]["split_by"], "sessions");
-    assert_eq!(j["latent"], "Posterior");
+    assert_eq!(j["latent"], "posterior");
     let acc = j["accuracy"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&acc) && (j["discriminative_score"].as_f64().unwrap() - (0.5 - acc).abs()).abs() < 1e-12);
     let o = realism("b", &["--real-halves"]);

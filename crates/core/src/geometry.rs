@@ -23,7 +23,8 @@ pub fn iou(a: &BoxInImage, b: &BoxInImage) -> f32 {
 }
 
 /// COCO's per-keypoint OKS constants (sigmas), nose to ankles.
-const OKS_SIGMAS: [f32; KEYPOINTS] = [0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062, 0.107, 0.107, 0.087, 0.087, 0.089, 0.089];
+const OKS_SIGMAS: [f32; KEYPOINTS] =
+    [0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062, 0.107, 0.107, 0.087, 0.087, 0.089, 0.089];
 /// Keypoints with at least this confidence count for OKS.
 const VISIBLE: f32 = 0.5;
 

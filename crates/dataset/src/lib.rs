@@ -60,7 +60,13 @@ impl DatasetSource {
         }
         if root.join(native::MANIFEST).is_file() {
             let manifest = native::read_manifest(root)?;
-            return Ok(Self { root: root.to_owned(), format: DatasetFormat::Beckon, release_files: Vec::new(), manifest: Some(manifest), tracker });
+            return Ok(Self {
+                root: root.to_owned(),
+                format: DatasetFormat::Beckon,
+                release_files: Vec::new(),
+                manifest: Some(manifest),
+                tracker,
+            });
         }
         let entries = std::fs::read_dir(root).map_err(|e| DatasetError::io(root, e))?;
         let mut files = Vec::new();

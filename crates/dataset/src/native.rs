@@ -66,7 +66,10 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
         return Err(DatasetError::file(&path, format!("format is `{}`, expected `{FORMAT}`", manifest.format)));
     }
     if manifest.version == 0 || manifest.version > VERSION {
-        return Err(DatasetError::file(&path, format!("format version {} is not supported (this build reads 1 to {VERSION})", manifest.version)));
+        return Err(DatasetError::file(
+            &path,
+            format!("format version {} is not supported (this build reads 1 to {VERSION})", manifest.version),
+        ));
     }
     if manifest.keypoint_order != KEYPOINT_NAMES || manifest.emotion_order != EMOTION_NAMES {
         return Err(DatasetError::file(&path, "keypoint_order or emotion_order differs from COCO-17 / angry..neutral"));
@@ -125,11 +128,17 @@ pub fn write_dataset(dir: &Path, sessions: &[Session]) -> Result<(), DatasetErro
     let mut seen = std::collections::HashSet::new();
     for s in sessions {
         if !valid_id(&s.meta.id) || !seen.insert(s.meta.id.as_str()) {
-            return Err(DatasetError::file(&manifest_path, format!("session id `{}` is invalid or repeated (letters, digits, _ - . only)", s.meta.id)));
+            return Err(DatasetError::file(
+                &manifest_path,
+                format!("session id `{}` is invalid or repeated (letters, digits, _ - . only)", s.meta.id),
+            ));
         }
         for (f, frame) in s.frames.iter().enumerate() {
             if frame.frame as usize != f {
-                return Err(DatasetError::file(&manifest_path, format!("session `{}`: frame {} stored at position {f}", s.meta.id, frame.frame)));
+                return Err(DatasetError::file(
+                    &manifest_path,
+                    format!("session `{}`: frame {} stored at position {f}", s.meta.id, frame.frame),
+                ));
             }
             for (p, obs) in frame.persons.iter().enumerate() {
                 obs.check().map_err(|problem| DatasetError::Field {

@@ -49,10 +49,7 @@ pub fn read_release_session(path: &Path, tracker: TrackerConfig) -> Result<Sessi
     let arrays = read_npz(&bytes).map_err(|e| DatasetError::file(path, e.to_string()))?;
     let Some((_, dataset)) = arrays.iter().find(|(k, _)| k == "dataset") else {
         let keys: Vec<&str> = arrays.iter().map(|(k, _)| k.as_str()).collect();
-        return Err(DatasetError::file(
-            path,
-            format!("not a MINT-RVAE release file: no `dataset` array (it holds: {})", keys.join(", ")),
-        ));
+        return Err(DatasetError::file(path, format!("not a MINT-RVAE release file: no `dataset` array (it holds: {})", keys.join(", "))));
     };
     let frames_in = frames_of(dataset).map_err(|d| DatasetError::file(path, d))?;
     if frames_in.is_empty() {
@@ -62,25 +59,14 @@ pub fn read_release_session(path: &Path, tracker: TrackerConfig) -> Result<Sessi
     let mut tracker = Tracker::new(tracker);
     let mut frames = Vec::with_capacity(frames_in.len());
     for (f, people) in frames_in.iter().enumerate() {
-        let mut persons = people
-            .iter()
-            .enumerate()
-            .map(|(p, person)| parse_person(path, f, p, person))
-            .collect::<Result<Vec<_>, _>>()?;
+        let mut persons = people.iter().enumerate().map(|(p, person)| parse_person(path, f, p, person)).collect::<Result<Vec<_>, _>>()?;
         crate::assign_tracks(&mut tracker, &mut persons);
         frames.push(Frame { frame: f as u32, time_s: None, persons });
     }
 
     let (id, recorded, scene) = id_from_name(path);
     Ok(Session {
-        meta: SessionMeta {
-            id,
-            scene,
-            recorded,
-            source: path.display().to_string(),
-            image_size: Some(RELEASE_IMAGE_SIZE),
-            fps: None,
-        },
+        meta: SessionMeta { id, scene, recorded, source: path.display().to_string(), image_size: Some(RELEASE_IMAGE_SIZE), fps: None },
         frames,
     })
 }
@@ -89,9 +75,7 @@ pub fn read_release_session(path: &Path, tracker: TrackerConfig) -> Result<Sessi
 /// every frame has the same number k of persons: then `np.array` made it 2-D, `[frames, k]`,
 /// with the person dicts as elements (31 of the 77 release files are `[N, 1]`).
 fn frames_of(dataset: &NdArray) -> Result<Vec<Vec<&Value>>, String> {
-    let objects = dataset
-        .objects()
-        .ok_or_else(|| format!("`dataset` must be an object array, found dtype {}", dataset.dtype.descr()))?;
+    let objects = dataset.objects().ok_or_else(|| format!("`dataset` must be an object array, found dtype {}", dataset.dtype.descr()))?;
     match dataset.shape[..] {
         [_] => objects
             .iter()
@@ -104,24 +88,15 @@ fn frames_of(dataset: &NdArray) -> Result<Vec<Vec<&Value>>, String> {
             })
             .collect(),
         [n, k] => Ok((0..n)
-            .map(|f| {
-                (0..k)
-                    .map(|p| if dataset.fortran_order { &objects[p * n + f] } else { &objects[f * k + p] })
-                    .collect()
-            })
+            .map(|f| (0..k).map(|p| if dataset.fortran_order { &objects[p * n + f] } else { &objects[f * k + p] }).collect())
             .collect()),
         _ => Err(format!("`dataset` must be 1-D (frames) or 2-D (frames x persons), found shape {:?}", dataset.shape)),
     }
 }
 
 fn parse_person(path: &Path, frame: usize, person: usize, v: &Value) -> Result<Observation, DatasetError> {
-    let field_err = |field: &str, detail: String| DatasetError::Field {
-        path: path.to_path_buf(),
-        frame,
-        person,
-        field: field.to_owned(),
-        detail,
-    };
+    let field_err =
+        |field: &str, detail: String| DatasetError::Field { path: path.to_path_buf(), frame, person, field: field.to_owned(), detail };
     if !matches!(v, Value::Dict(_)) {
         return Err(field_err("(person)", format!("expected a dict, found {}", v.type_name())));
     }

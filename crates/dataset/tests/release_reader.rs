@@ -1,5 +1,6 @@
 //! The reader against files numpy itself wrote (`scripts/make_fixtures.py`), whose contents
 //! numpy reported in `fixtures/expected.json`, and against the real release in `../shared`.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 

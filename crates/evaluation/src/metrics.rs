@@ -199,7 +199,7 @@ mod tests {
         // 7 consecutive frames above 0.6 exist (indices 3..=9, min 0.61); none above 0.7 for 7.
         let p = [0.1, 0.9, 0.2, 0.8, 0.61, 0.9, 0.95, 0.7, 0.8, 0.75, 0.3, 0.9, 0.9, 0.9, 0.9];
         assert_eq!(window_score(&p), 0.61);
-        assert!(window_score(&p) > 0.6 && !(window_score(&p) > 0.61));
+        assert!(window_score(&p) > 0.6 && window_score(&p) <= 0.61);
         assert_eq!(window_score(&[0.5; 15]), 0.5);
     }
 }

@@ -14,7 +14,14 @@ use crate::metrics::Confusion;
 use crate::EvalError;
 
 const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-const COLOURS: [RGBColor; 6] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40), RGBColor(44, 160, 44), RGBColor(148, 103, 189), RGBColor(255, 127, 14), RGBColor(127, 127, 127)];
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(127, 127, 127),
+];
 
 fn font() -> Result<(), EvalError> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
@@ -34,7 +41,11 @@ fn plot_err(path: &Path) -> impl Fn(String) -> EvalError + '_ {
 }
 
 /// Draws into a temporary PNG beside `path`, then renames it into place.
-fn atomic_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>) -> Result<(), EvalError> {
+fn atomic_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
+) -> Result<(), EvalError> {
     font()?;
     let err = plot_err(path);
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -48,7 +59,8 @@ fn atomic_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&DrawingArea<BitM
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
-type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
 
 /// A titled chart over `x` by `y` on `root`: the frame every figure here shares.
 fn chart<'a, 'b>(
@@ -74,7 +86,12 @@ pub type Band = Vec<(f64, f64, f64)>;
 pub fn precision_recall(path: &Path, title: &str, curves: &[(String, Band, Band)]) -> Result<(), EvalError> {
     atomic_png(path, (960, 600), |root| {
         let mut chart = chart(root, title, 22, 0f64..1f64, 0f64..1.02f64)?;
-        chart.configure_mesh().x_desc("decision threshold tau").y_desc("frame-level precision / recall").draw().map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("decision threshold tau")
+            .y_desc("frame-level precision / recall")
+            .draw()
+            .map_err(|e| e.to_string())?;
         for (i, (name, precision, recall)) in curves.iter().enumerate() {
             let c = COLOURS[i % COLOURS.len()];
             for (band, dashed, what) in [(precision, false, "precision"), (recall, true, "recall")] {
@@ -90,7 +107,13 @@ pub fn precision_recall(path: &Path, title: &str, curves: &[(String, Band, Band)
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
             }
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::LowerLeft).draw().map_err(|e| e.to_string())?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()
+            .map_err(|e| e.to_string())?;
         Ok(())
     })
 }
@@ -111,7 +134,13 @@ pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)
                 .label(name.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).position(SeriesLabelPosition::UpperLeft).draw().map_err(|e| e.to_string())?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(|e| e.to_string())?;
         Ok(())
     })
 }
@@ -125,12 +154,24 @@ pub fn confusion(path: &Path, title: &str, c: &Confusion) -> Result<(), EvalErro
             .disable_mesh()
             .x_labels(3)
             .y_labels(3)
-            .x_label_formatter(&|v| match v.round() as i64 { 0 => "".into(), 1 => "predicted".into(), _ => "".into() })
-            .y_label_formatter(&|v| match v.round() as i64 { 1 => "actual".into(), _ => "".into() })
+            .x_label_formatter(&|v| match v.round() as i64 {
+                0 => "".into(),
+                1 => "predicted".into(),
+                _ => "".into(),
+            })
+            .y_label_formatter(&|v| match v.round() as i64 {
+                1 => "actual".into(),
+                _ => "".into(),
+            })
             .draw()
             .map_err(|e| e.to_string())?;
         // Rows: actual intent (top), no intent (bottom). Columns: predicted no intent, intent.
-        let cells = [(0, 1, c.fn_, c.tp + c.fn_, "FN"), (1, 1, c.tp, c.tp + c.fn_, "TP"), (0, 0, c.tn, c.tn + c.fp, "TN"), (1, 0, c.fp, c.tn + c.fp, "FP")];
+        let cells = [
+            (0, 1, c.fn_, c.tp + c.fn_, "FN"),
+            (1, 1, c.tp, c.tp + c.fn_, "TP"),
+            (0, 0, c.tn, c.tn + c.fp, "TN"),
+            (1, 0, c.fp, c.tn + c.fp, "FP"),
+        ];
         for (x, y, n, row, name) in cells {
             let share = if row == 0 { 0.0 } else { n as f64 / row as f64 };
             let shade = RGBColor(255 - (share * 200.0) as u8, 255 - (share * 140.0) as u8, 255);
@@ -145,7 +186,12 @@ pub fn confusion(path: &Path, title: &str, c: &Confusion) -> Result<(), EvalErro
         }
         let label = |s: &str, pos: (f64, f64)| Text::new(s.to_owned(), pos, ("sans-serif", 14));
         chart
-            .draw_series([label("no intent", (0.35, -0.08)), label("intent", (1.4, -0.08)), label("intent", (-0.3, 1.5)), label("none", (-0.28, 0.5))])
+            .draw_series([
+                label("no intent", (0.35, -0.08)),
+                label("intent", (1.4, -0.08)),
+                label("intent", (-0.3, 1.5)),
+                label("none", (-0.28, 0.5)),
+            ])
             .map_err(|e| e.to_string())?;
         Ok(())
     })
@@ -181,7 +227,8 @@ pub fn pr_bands(splits: &[crate::SplitOutcome]) -> (Band, Band) {
 pub fn onset_median(splits: &[crate::SplitOutcome], before: i64, after: i64) -> Vec<(i64, f64)> {
     (-before..=after)
         .filter_map(|t| {
-            let mut v: Vec<f32> = splits.iter().flat_map(|s| &s.onset_curves).flat_map(|c| c.iter().filter(|p| p.0 == t).map(|p| p.1)).collect();
+            let mut v: Vec<f32> =
+                splits.iter().flat_map(|s| &s.onset_curves).flat_map(|c| c.iter().filter(|p| p.0 == t).map(|p| p.1)).collect();
             if v.is_empty() {
                 return None;
             }

@@ -9,7 +9,10 @@
 use std::time::Instant;
 
 use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
-use beckon_models::{predict, rebalance, rvae_windows, train, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig, TemporalConfig, TemporalModel, TrainConfig};
+use beckon_models::{
+    predict, rebalance, rvae_windows, train, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig,
+    TemporalConfig, TemporalModel, TrainConfig,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::folds::{stratified_group_k_fold, ClassCounts};
@@ -64,6 +67,9 @@ impl ExperimentConfig {
         self.validation_share > 0.0 && (self.tune_threshold || self.train.patience.is_some())
     }
 }
+
+/// One split of a protocol: `(train sessions, test sessions)`.
+pub type Split = (Vec<String>, Vec<String>);
 
 /// What one split produced.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -136,7 +142,12 @@ fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence
 }
 
 /// Per-frame probabilities `[windows * 15]` for stride-1 windows over `seqs`.
-pub fn scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet) -> (Vec<beckon_features::WindowRef>, Vec<f32>) {
+pub fn scores(
+    model: &TemporalModel,
+    seqs: &[TrackSequence],
+    st: &Standardiser,
+    set: FeatureSet,
+) -> (Vec<beckon_features::WindowRef>, Vec<f32>) {
     let w = windows(seqs, 1);
     let b = batch(seqs, &w, st, set);
     (w, predict(model, &b))
@@ -205,7 +216,8 @@ pub struct Fitted {
 /// tuning or early stopping) and `validation_share > 0`; then the standardiser, the RVAE and
 /// the model see the rest alone.
 pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut dyn FnMut(&EpochStats)) -> Result<Fitted, EvalError> {
-    let validation_sessions = if cfg.needs_validation() { validation_sessions(sequences, cfg.validation_share, cfg.train.seed) } else { Vec::new() };
+    let validation_sessions =
+        if cfg.needs_validation() { validation_sessions(sequences, cfg.validation_share, cfg.train.seed) } else { Vec::new() };
     let inner: Vec<TrackSequence> = sequences.iter().filter(|s| !validation_sessions.contains(&s.session)).cloned().collect();
     let valid = subset(sequences, &validation_sessions);
 
@@ -324,14 +336,24 @@ pub fn run_split(
     let window_scores: Vec<(f32, bool)> = w
         .iter()
         .enumerate()
-        .map(|(i, wr)| (window_score(&p[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]), beckon_features::window_label(&test[wr.sequence].labels[wr.start..wr.start + WINDOW_LEN])))
+        .map(|(i, wr)| {
+            (
+                window_score(&p[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]),
+                beckon_features::window_label(&test[wr.sequence].labels[wr.start..wr.start + WINDOW_LEN]),
+            )
+        })
         .collect();
 
     // Onset-aligned curves: tracks whose label turns from 0 to 1.
     let mut onset_curves = Vec::new();
     let mut cursor = 0;
     for (si, s) in test.iter().enumerate() {
-        let scored: Vec<(usize, f32)> = w[cursor..].iter().take_while(|wr| wr.sequence == si).enumerate().map(|(j, wr)| (wr.start + WINDOW_LEN - 1, frame_scores[cursor + j].0)).collect();
+        let scored: Vec<(usize, f32)> = w[cursor..]
+            .iter()
+            .take_while(|wr| wr.sequence == si)
+            .enumerate()
+            .map(|(j, wr)| (wr.start + WINDOW_LEN - 1, frame_scores[cursor + j].0))
+            .collect();
         cursor += scored.len();
         if let Some(onset) = s.labels.windows(2).position(|p| !p[0] && p[1]).map(|i| i + 1) {
             onset_curves.push(scored.iter().map(|&(t, p)| (t as i64 - onset as i64, p)).collect());
@@ -367,7 +389,7 @@ pub fn run_split(
 
 /// The cross-subject protocol's splits: stratified group k-fold with sessions as groups.
 /// Returns `(train sessions, test sessions)` per fold.
-pub fn cross_subject_splits(sequences: &[TrackSequence], k: usize, seed: u64) -> Result<Vec<(Vec<String>, Vec<String>)>, EvalError> {
+pub fn cross_subject_splits(sequences: &[TrackSequence], k: usize, seed: u64) -> Result<Vec<Split>, EvalError> {
     let counts = session_counts(sequences);
     if counts.len() < k {
         return Err(EvalError::TooFewSessions { sessions: counts.len(), folds: k });
@@ -383,7 +405,8 @@ pub fn cross_subject_splits(sequences: &[TrackSequence], k: usize, seed: u64) ->
 
 /// The sessions of `sequences` recorded in one of `scenes`, in first-seen order.
 pub fn scene_sessions(sequences: &[TrackSequence], scenes: &[String]) -> Vec<String> {
-    let mut v: Vec<String> = sequences.iter().filter(|s| s.scene.as_ref().is_some_and(|sc| scenes.contains(sc))).map(|s| s.session.clone()).collect();
+    let mut v: Vec<String> =
+        sequences.iter().filter(|s| s.scene.as_ref().is_some_and(|sc| scenes.contains(sc))).map(|s| s.session.clone()).collect();
     v.dedup();
     v
 }
@@ -399,8 +422,8 @@ pub struct ProtocolRun<'a> {
     pub train_sequences: &'a [TrackSequence],
     /// Sequences the test sessions are taken from, when another dataset.
     pub test_sequences: Option<&'a [TrackSequence]>,
-    /// `(train sessions, test sessions)` per split.
-    pub splits: &'a [(Vec<String>, Vec<String>)],
+    /// The splits.
+    pub splits: &'a [Split],
     /// The data's facts.
     pub data: crate::report::DataFacts,
     /// The seed the folds and models used.
@@ -413,7 +436,11 @@ pub struct ProtocolRun<'a> {
 
 /// Runs every configuration on every split. `progress(config key, split index, outcome)` is
 /// called after each split.
-pub fn run_protocol(run: ProtocolRun<'_>, cfgs: &[ExperimentConfig], progress: &mut dyn FnMut(&str, usize, &SplitOutcome)) -> Result<crate::Report, EvalError> {
+pub fn run_protocol(
+    run: ProtocolRun<'_>,
+    cfgs: &[ExperimentConfig],
+    progress: &mut dyn FnMut(&str, usize, &SplitOutcome),
+) -> Result<crate::Report, EvalError> {
     let mut configs = std::collections::BTreeMap::new();
     for cfg in cfgs {
         let mut outcomes = Vec::new();

@@ -38,7 +38,11 @@ pub fn realism(real: &[f32], synthetic: &[f32], epochs: usize, seed: u64, split:
     let (train_items, test_items) = split_windows(real.len() / per, synthetic.len() / per, split, seed)?;
     let n = (real.len() / per).min(synthetic.len() / per);
     let to_batch = |items: &[(bool, usize)]| {
-        let mut b = WindowBatch { inputs: Vec::with_capacity(items.len() * per), frame_labels: Vec::with_capacity(items.len() * WINDOW_LEN), dims: RVAE_FRAME };
+        let mut b = WindowBatch {
+            inputs: Vec::with_capacity(items.len() * per),
+            frame_labels: Vec::with_capacity(items.len() * WINDOW_LEN),
+            dims: RVAE_FRAME,
+        };
         for &(is_real, i) in items {
             let src = if is_real { real } else { synthetic };
             b.inputs.extend_from_slice(&src[i * per..(i + 1) * per]);
@@ -50,7 +54,8 @@ pub fn realism(real: &[f32], synthetic: &[f32], epochs: usize, seed: u64, split:
     let cfg = TemporalConfig::new(Arch::Gru, RVAE_FRAME, 32);
     let t = train(&cfg, &train_b, None, &TrainConfig { epochs, seed, ..TrainConfig::default() }, &mut |_| {})?;
     let p = predict(&t.model, &test_b);
-    let correct = (0..test_b.len()).filter(|&w| (p[w * WINDOW_LEN + WINDOW_LEN - 1] > 0.5) == (test_b.frame_labels[w * WINDOW_LEN] == 1)).count();
+    let correct =
+        (0..test_b.len()).filter(|&w| (p[w * WINDOW_LEN + WINDOW_LEN - 1] > 0.5) == (test_b.frame_labels[w * WINDOW_LEN] == 1)).count();
     let accuracy = correct as f64 / test_b.len().max(1) as f64;
     Ok(Realism { accuracy, discriminative_score: (0.5 - accuracy).abs(), windows_per_class: n })
 }
@@ -97,7 +102,8 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
                 in_test += real_idx.iter().filter(|&&i| groups[i] == g).count();
                 test_groups.insert(g);
             }
-            let (mut train, mut test): (Items, Items) = real_idx.iter().map(|&i| (true, i)).partition(|&(_, i)| !test_groups.contains(&groups[i]));
+            let (mut train, mut test): (Items, Items) =
+                real_idx.iter().map(|&i| (true, i)).partition(|&(_, i)| !test_groups.contains(&groups[i]));
             let k = test.len().min(synth_idx.len());
             test.extend(synth_idx[..k].iter().map(|&i| (false, i)));
             train.extend(synth_idx[k..].iter().map(|&i| (false, i)));
@@ -236,7 +242,8 @@ pub fn synthetic_windows(rvae: &beckon_models::Rvae, real: &[f32], latent: Laten
         LatentSource::Prior => beckon_models::sample_windows(rvae, n, seed),
         LatentSource::Posterior => decode_latents(rvae, &posterior_means(rvae, real)),
         LatentSource::Fitted => {
-            let g = LatentGaussian::fit(&posterior_means(rvae, real), rvae.d_latent()).ok_or_else(|| EvalError::Realism("posterior means do not fit a Gaussian".into()))?;
+            let g = LatentGaussian::fit(&posterior_means(rvae, real), rvae.d_latent())
+                .ok_or_else(|| EvalError::Realism("posterior means do not fit a Gaussian".into()))?;
             decode_latents(rvae, &g.sample(n, seed))
         }
     })
@@ -274,13 +281,16 @@ pub fn run_experiment(
     x: &RealismExperiment,
 ) -> Result<RealismReport, EvalError> {
     if x.real_halves && x.split == SplitBy::Sessions {
-        return Err(EvalError::Realism("--real-halves with --split sessions would split only one half by session; use --split windows".into()));
+        return Err(EvalError::Realism(
+            "--real-halves with --split sessions would split only one half by session; use --split windows".into(),
+        ));
     }
     if x.real_halves && (x.observation_noise || x.latent != LatentSource::Prior) {
         return Err(EvalError::Realism("--real-halves scores real against real: it takes no --latent or --observation-noise".into()));
     }
     let real_windows = beckon_features::windows(seqs, 1);
-    let mut real = beckon_models::rvae_windows(&beckon_features::batch(seqs, &real_windows, standardiser, beckon_features::FeatureSet::Multimodal))?;
+    let mut real =
+        beckon_models::rvae_windows(&beckon_features::batch(seqs, &real_windows, standardiser, beckon_features::FeatureSet::Multimodal))?;
     let mut groups = session_groups(seqs, &real_windows);
     let mut synth = if x.real_halves {
         let (even, odd, even_groups) = real_halves_of(&real, &real_windows, &groups);

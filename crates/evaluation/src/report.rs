@@ -130,7 +130,10 @@ fn cell(s: &Summary) -> String {
 /// The paper's table: one row per configuration, mean ± sd over splits (what `eval` prints).
 pub fn table(r: &Report) -> String {
     let mut md = String::new();
-    let _ = writeln!(md, "| configuration | Frame F1 (macro) | Frame bal. acc. | Frame AUROC | Window F1 (macro) | Window bal. acc. | Window AUROC |");
+    let _ = writeln!(
+        md,
+        "| configuration | Frame F1 (macro) | Frame bal. acc. | Frame AUROC | Window F1 (macro) | Window bal. acc. | Window AUROC |"
+    );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|");
     for (k, c) in &r.configs {
         let _ = writeln!(
@@ -177,7 +180,11 @@ pub fn write_report(out: &Path, report: &Report) -> Result<(), EvalError> {
         let file = format!("confusion_{}.png", key.replace('/', "_"));
         plots::confusion(&out.join(file), &format!("{key}: frames, all splits"), &total)?;
     }
-    plots::precision_recall(&out.join("precision_recall_vs_tau.png"), &format!("{}: precision / recall vs tau (mean ± sd over splits)", report.protocol), &curves)?;
+    plots::precision_recall(
+        &out.join("precision_recall_vs_tau.png"),
+        &format!("{}: precision / recall vs tau (mean ± sd over splits)", report.protocol),
+        &curves,
+    )?;
     plots::onset_aligned(&out.join("onset_aligned.png"), &format!("{}: median p(intent) around intent onset", report.protocol), &onsets)?;
     Ok(())
 }
@@ -193,11 +200,8 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(md, "- wall time: {:.0} s\n", r.seconds);
     let _ = writeln!(md, "Mean ± sample sd over splits.\n");
     md.push_str(&table(r));
-    let pairs: Vec<(&String, &ConfigReport, &ConfigReport)> = r
-        .configs
-        .iter()
-        .filter_map(|(k, c)| r.configs.get(&format!("{k}+rvae")).map(|a| (k, c, a)))
-        .collect();
+    let pairs: Vec<(&String, &ConfigReport, &ConfigReport)> =
+        r.configs.iter().filter_map(|(k, c)| r.configs.get(&format!("{k}+rvae")).map(|a| (k, c, a))).collect();
     if !pairs.is_empty() {
         let _ = writeln!(md, "\n## MINT-RVAE rebalancing: without vs with (delta = with - without)\n");
         let _ = writeln!(md, "| configuration | frame AUROC | frame F1 | window AUROC | window F1 |");
@@ -233,7 +237,14 @@ pub fn markdown(r: &Report) -> String {
             let _ = writeln!(
                 md,
                 "MINT-RVAE: {} epochs, KL warm-up {} epochs, eta_max {}, free bits {}, weights {}/{}/{}, target intent share {}.\n",
-                a.train.epochs, a.train.loss.warmup_epochs, a.train.loss.eta_max, a.train.loss.free_bits, a.train.loss.alpha_pose, a.train.loss.alpha_emotion, a.train.loss.alpha_intent, a.target_share
+                a.train.epochs,
+                a.train.loss.warmup_epochs,
+                a.train.loss.eta_max,
+                a.train.loss.free_bits,
+                a.train.loss.alpha_pose,
+                a.train.loss.alpha_emotion,
+                a.train.loss.alpha_intent,
+                a.target_share
             );
         }
         let _ = writeln!(md, "| split | test sessions | train windows | test frames | tau | epochs (kept) | train s | frame AUROC | frame F1 | window AUROC | window F1 | frame TP/FP/TN/FN |");
@@ -243,8 +254,22 @@ pub fn markdown(r: &Report) -> String {
             let _ = writeln!(
                 md,
                 "| {} | {} | {} | {} | {:.2} | {} ({}) | {:.0} | {:.3} | {:.3} | {:.3} | {:.3} | {}/{}/{}/{} |",
-                i + 1, sp.test_sessions.len(), sp.train_windows, sp.test_windows, sp.threshold, sp.epochs_run, sp.kept_epoch, sp.train_seconds,
-                sp.frame.auroc, sp.frame.macro_f1, sp.window.auroc, sp.window.macro_f1, cf.tp, cf.fp, cf.tn, cf.fn_
+                i + 1,
+                sp.test_sessions.len(),
+                sp.train_windows,
+                sp.test_windows,
+                sp.threshold,
+                sp.epochs_run,
+                sp.kept_epoch,
+                sp.train_seconds,
+                sp.frame.auroc,
+                sp.frame.macro_f1,
+                sp.window.auroc,
+                sp.window.macro_f1,
+                cf.tp,
+                cf.fp,
+                cf.tn,
+                cf.fn_
             );
         }
     }

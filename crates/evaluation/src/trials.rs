@@ -81,10 +81,17 @@ pub enum TrialsError {
 }
 
 /// Reads a trials CSV: rows `video,label` with label `interaction` or `no_interaction`; an
-/// optional header row `video,label`; `#` starts a comment line.
+/// optional header row `video,label`; a line starting with `#` is a comment, and so is
+/// anything after a `#` that follows the label.
 pub fn read_trials(path: &Path) -> Result<Vec<TrialSpec>, TrialsError> {
     let read_err = |source| TrialsError::Read { path: path.to_owned(), source };
-    let mut reader = csv::ReaderBuilder::new().has_headers(false).comment(Some(b'#')).trim(csv::Trim::All).flexible(true).from_path(path).map_err(read_err)?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .comment(Some(b'#'))
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_path(path)
+        .map_err(read_err)?;
     let base = path.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     for (i, record) in reader.records().enumerate() {
@@ -94,7 +101,8 @@ pub fn read_trials(path: &Path) -> Result<Vec<TrialSpec>, TrialsError> {
         if record.len() != 2 {
             return Err(row(format!("expected 2 fields `video,label`, found {}", record.len())));
         }
-        let (video, label) = (&record[0], &record[1]);
+        // A `#` after the label starts a trailing comment.
+        let (video, label) = (&record[0], record[1].split('#').next().unwrap_or("").trim());
         let label = match label {
             "interaction" => TrialLabel::Interaction,
             "no_interaction" => TrialLabel::NoInteraction,
@@ -281,7 +289,8 @@ pub fn trials_markdown(r: &TrialsReport) -> String {
             TrialLabel::Interaction => "interaction",
             TrialLabel::NoInteraction => "no_interaction",
         };
-        let _ = writeln!(md, "| {} | {label} | {} | {} |", t.video, t.detected, t.time_to_engage_s.map_or("—".into(), |s| format!("{s:.2}")));
+        let _ =
+            writeln!(md, "| {} | {label} | {} | {} |", t.video, t.detected, t.time_to_engage_s.map_or("—".into(), |s| format!("{s:.2}")));
     }
     md
 }
@@ -312,9 +321,15 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("beckon-trials-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("trials.csv");
-        std::fs::write(&path, "video,label\n# a comment\n\"a, b.mp4\",interaction\n/abs/c.mp4 , no_interaction\n").unwrap();
+        std::fs::write(&path, "video,label\n# a comment\n\"a, b.mp4\",interaction\n/abs/c.mp4 , no_interaction # walks past\n").unwrap();
         let t = read_trials(&path).unwrap();
-        assert_eq!(t, vec![TrialSpec { video: dir.join("a, b.mp4"), label: TrialLabel::Interaction }, TrialSpec { video: "/abs/c.mp4".into(), label: TrialLabel::NoInteraction }]);
+        assert_eq!(
+            t,
+            vec![
+                TrialSpec { video: dir.join("a, b.mp4"), label: TrialLabel::Interaction },
+                TrialSpec { video: "/abs/c.mp4".into(), label: TrialLabel::NoInteraction }
+            ]
+        );
         std::fs::write(&path, "x.mp4,interaction\ny.mp4,maybe\n").unwrap();
         let e = read_trials(&path).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("`maybe`"), "{e}");

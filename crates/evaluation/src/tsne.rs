@@ -46,11 +46,11 @@ pub fn tsne(points: &[f32], dims: usize, cfg: &TsneConfig) -> Vec<[f64; 2]> {
         for _ in 0..64 {
             let mut sum = 0.0;
             let mut weighted = 0.0;
-            for j in 0..n {
+            for (j, &dij) in di.iter().enumerate() {
                 if j != i {
-                    let w = (-(di[j] - min_d) * beta).exp();
+                    let w = (-(dij - min_d) * beta).exp();
                     sum += w;
-                    weighted += w * (di[j] - min_d);
+                    weighted += w * (dij - min_d);
                 }
             }
             let entropy = sum.ln() + beta * weighted / sum;

@@ -1,5 +1,6 @@
 //! Beckon's metrics against values scikit-learn computed on the same inputs
 //! (`scripts/reference_metrics.py`, pinned in `fixtures/sklearn_metrics.json`).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_evaluation::metrics::{auroc, Confusion};
 use serde_json::Value;
@@ -20,7 +21,10 @@ fn metrics_match_scikit_learn() {
             // numpy 2 compares a float32 array with a Python float in float32 (NEP 50), as we do.
             let c = Confusion::of(scores.iter().map(|&s| s > tau as f32), labels.iter().copied());
             assert!((c.macro_f1() - at["macro_f1"].as_f64().unwrap()).abs() < 1e-12, "case {i} tau {tau}: macro-F1");
-            assert!((c.balanced_accuracy() - at["balanced_accuracy"].as_f64().unwrap()).abs() < 1e-12, "case {i} tau {tau}: balanced accuracy");
+            assert!(
+                (c.balanced_accuracy() - at["balanced_accuracy"].as_f64().unwrap()).abs() < 1e-12,
+                "case {i} tau {tau}: balanced accuracy"
+            );
         }
     }
 }

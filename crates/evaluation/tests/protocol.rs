@@ -1,5 +1,6 @@
 //! The protocol on synthetic sequences whose answer is known: folds partition sessions, nothing
 //! of a test fold reaches the standardiser or the model, and a learnable signal is learnt.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_evaluation::{cross_subject_splits, run_split, ExperimentConfig};
 use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS};
@@ -86,7 +87,14 @@ fn the_test_split_never_reaches_the_standardiser() {
         }
     }
     let train_ids: Vec<String> = (2..8).map(|s| format!("s{s:02}")).collect();
-    let out = run_split(&seqs, &train_ids, &test_ids, &ExperimentConfig { train: TrainConfig { epochs: 1, ..config().train }, ..config() }, &mut |_| {}).unwrap();
+    let out = run_split(
+        &seqs,
+        &train_ids,
+        &test_ids,
+        &ExperimentConfig { train: TrainConfig { epochs: 1, ..config().train }, ..config() },
+        &mut |_| {},
+    )
+    .unwrap();
     assert!(out.standardiser.mean.iter().all(|&m| m < 2.0), "{:?}", out.standardiser.mean);
     assert_eq!(out.standardiser.fitted_frames, 6 * 40);
     // A session on both sides is refused.

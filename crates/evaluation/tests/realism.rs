@@ -1,5 +1,6 @@
 //! The real-vs-synthetic score: it must call one distribution against itself a coin toss, tell a
 //! different one apart, and — split by session — keep every session on one side.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_evaluation::realism::{realism, split_windows, RealismSplit};
 use beckon_features::WINDOW_LEN;
@@ -38,7 +39,8 @@ fn a_session_split_keeps_each_session_on_one_side() {
     let groups: Vec<usize> = (0..40).flat_map(|g| std::iter::repeat_n(g, 1 + g % 20)).collect();
     let n_real = groups.len();
     let (train, test) = split_windows(n_real, 2 * n_real, RealismSplit::Groups(&groups), 5).unwrap();
-    let sessions = |items: &[(bool, usize)]| -> std::collections::HashSet<usize> { items.iter().filter(|i| i.0).map(|i| groups[i.1]).collect() };
+    let sessions =
+        |items: &[(bool, usize)]| -> std::collections::HashSet<usize> { items.iter().filter(|i| i.0).map(|i| groups[i.1]).collect() };
     assert!(sessions(&train).is_disjoint(&sessions(&test)));
     let real_test = test.iter().filter(|i| i.0).count();
     assert_eq!(test.len(), 2 * real_test, "balanced test set");

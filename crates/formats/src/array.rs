@@ -158,10 +158,7 @@ pub enum ArrayError {
 impl NdArray {
     /// Number of elements (product of the shape; 1 for 0-d).
     pub fn len(&self) -> Result<usize, ArrayError> {
-        self.shape
-            .iter()
-            .try_fold(1usize, |acc, &d| acc.checked_mul(d))
-            .ok_or_else(|| ArrayError::ShapeOverflow(self.shape.clone()))
+        self.shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d)).ok_or_else(|| ArrayError::ShapeOverflow(self.shape.clone()))
     }
 
     /// True when the array has no elements.
@@ -182,17 +179,9 @@ impl NdArray {
             ArrayData::Raw(b) => b,
             ArrayData::Objects(_) => return Err(ArrayError::NotNumeric(self.dtype.descr())),
         };
-        let want = self
-            .len()?
-            .checked_mul(self.dtype.item_size)
-            .ok_or_else(|| ArrayError::ShapeOverflow(self.shape.clone()))?;
+        let want = self.len()?.checked_mul(self.dtype.item_size).ok_or_else(|| ArrayError::ShapeOverflow(self.shape.clone()))?;
         if bytes.len() != want {
-            return Err(ArrayError::SizeMismatch {
-                got: bytes.len(),
-                want,
-                shape: self.shape.clone(),
-                item_size: self.dtype.item_size,
-            });
+            return Err(ArrayError::SizeMismatch { got: bytes.len(), want, shape: self.shape.clone(), item_size: self.dtype.item_size });
         }
         Ok(bytes)
     }
@@ -281,7 +270,12 @@ mod tests {
             data: ArrayData::Raw(vec![0xff, 0xfe, 0x01, 0x00]),
         };
         assert_eq!(be.to_f64_vec().unwrap(), vec![-2.0, 256.0]);
-        let le = NdArray { dtype: Dtype::from_descr("<f4").unwrap(), data: ArrayData::Raw(1.5f32.to_le_bytes().to_vec()), shape: vec![], ..be.clone() };
+        let le = NdArray {
+            dtype: Dtype::from_descr("<f4").unwrap(),
+            data: ArrayData::Raw(1.5f32.to_le_bytes().to_vec()),
+            shape: vec![],
+            ..be.clone()
+        };
         assert_eq!(le.to_f32_vec().unwrap(), vec![1.5]);
         let short = NdArray { shape: vec![3], ..be };
         assert!(matches!(short.to_f64_vec(), Err(ArrayError::SizeMismatch { .. })));

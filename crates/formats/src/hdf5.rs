@@ -511,7 +511,9 @@ impl<'a> Hdf5File<'a> {
                         return Err(corrupt(format!("`{path}` has no data written")));
                     }
                     let s = self.addr(a)?;
-                    self.data.get(s..s.checked_add(size).ok_or_else(|| corrupt("dataset size"))?).ok_or_else(|| corrupt("dataset past the end"))?
+                    self.data
+                        .get(s..s.checked_add(size).ok_or_else(|| corrupt("dataset size"))?)
+                        .ok_or_else(|| corrupt("dataset past the end"))?
                 }
                 2 => return Err(Hdf5Error::Unsupported(format!("chunked dataset `{path}`"))),
                 k => return Err(corrupt(format!("layout class {k}"))),

@@ -52,11 +52,8 @@ pub struct NpyHeader {
 /// Reads an `.npy` array from bytes.
 pub fn read_npy(bytes: &[u8]) -> Result<NdArray, NpyError> {
     let (header, payload) = split_header(bytes)?;
-    let count = header
-        .shape
-        .iter()
-        .try_fold(1usize, |a, &d| a.checked_mul(d))
-        .ok_or_else(|| NpyError::BadHeader("shape too large".into()))?;
+    let count =
+        header.shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or_else(|| NpyError::BadHeader("shape too large".into()))?;
     if header.dtype.kind == DtypeKind::Object {
         let value = unpickle(payload)?;
         let Value::Array(array) = value else {
@@ -67,18 +64,11 @@ pub fn read_npy(bytes: &[u8]) -> Result<NdArray, NpyError> {
         }
         return Ok(array);
     }
-    let want = count
-        .checked_mul(header.dtype.item_size)
-        .ok_or_else(|| NpyError::BadHeader("shape too large".into()))?;
+    let want = count.checked_mul(header.dtype.item_size).ok_or_else(|| NpyError::BadHeader("shape too large".into()))?;
     if payload.len() != want {
         return Err(NpyError::SizeMismatch { got: payload.len(), want });
     }
-    Ok(NdArray {
-        dtype: header.dtype,
-        shape: header.shape,
-        fortran_order: header.fortran_order,
-        data: ArrayData::Raw(payload.to_vec()),
-    })
+    Ok(NdArray { dtype: header.dtype, shape: header.shape, fortran_order: header.fortran_order, data: ArrayData::Raw(payload.to_vec()) })
 }
 
 /// Reads every `.npy` member of an `.npz` archive, in archive order, keyed by name without `.npy`.

@@ -275,9 +275,7 @@ impl Global {
             ("torch", storage) => Global::TorchStorage(TorchDtype::from_storage_class(storage)?),
             (_, "set") if builtins => Global::Set,
             (_, "getattr") if builtins => Global::Getattr,
-            (m, n) if m.starts_with("torch.nn.modules.") || m.starts_with("ultralytics.nn.") => {
-                Global::Class(format!("{m}.{n}"))
-            }
+            (m, n) if m.starts_with("torch.nn.modules.") || m.starts_with("ultralytics.nn.") => Global::Class(format!("{m}.{n}")),
             _ => return Self::lookup(module, name),
         })
     }
@@ -317,11 +315,20 @@ enum Obj {
     Global(Global),
     Dtype(Dtype),
     /// An array made by `_reconstruct`, filled by `BUILD`.
-    Array { built: Option<BuiltArray> },
+    Array {
+        built: Option<BuiltArray>,
+    },
     /// An instance of an allowed class; `state` is set by `BUILD`.
-    Object { class: String, state: Option<Id> },
+    Object {
+        class: String,
+        state: Option<Id>,
+    },
     /// A storage named by a persistent id.
-    Storage { key: String, dtype: TorchDtype, len: usize },
+    Storage {
+        key: String,
+        dtype: TorchDtype,
+        len: usize,
+    },
     /// A tensor over a storage.
     Tensor(TorchTensor),
     /// A class or attribute kept as its name.
@@ -737,7 +744,7 @@ impl<'a> Machine<'a> {
     }
 
     fn pairs(&self, items: Vec<Id>) -> Result<Vec<(Id, Id)>, PickleError> {
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return Err(self.malformed("odd number of items for a dict"));
         }
         Ok(items.chunks_exact(2).map(|p| (p[0], p[1])).collect())
@@ -791,12 +798,10 @@ impl<'a> Machine<'a> {
         };
         let args = self.tuple_items(args, "REDUCE arguments")?;
         match g {
-            Global::NumpyReconstruct => {
-                match args.first().map(|&a| &self.arena[a]) {
-                    Some(Obj::Global(Global::NumpyNdarray)) => Ok(Obj::Array { built: None }),
-                    _ => Err(self.numpy("_reconstruct of something other than numpy.ndarray".into())),
-                }
-            }
+            Global::NumpyReconstruct => match args.first().map(|&a| &self.arena[a]) {
+                Some(Obj::Global(Global::NumpyNdarray)) => Ok(Obj::Array { built: None }),
+                _ => Err(self.numpy("_reconstruct of something other than numpy.ndarray".into())),
+            },
             Global::NumpyFrombuffer => {
                 let [buffer, dtype, shape, order] = args[..] else {
                     return Err(self.numpy("_frombuffer() takes (buffer, dtype, shape, order)".into()));
@@ -926,14 +931,7 @@ impl<'a> Machine<'a> {
         if !empty && last >= *len {
             return Err(self.malformed("tensor view reaches past its storage"));
         }
-        Ok(Obj::Tensor(TorchTensor {
-            storage_key: key.clone(),
-            dtype: *dtype,
-            storage_len: *len,
-            offset,
-            shape,
-            stride,
-        }))
+        Ok(Obj::Tensor(TorchTensor { storage_key: key.clone(), dtype: *dtype, storage_len: *len, offset, shape, stride }))
     }
 
     fn build(&mut self, target: Id, state: Id) -> Result<(), PickleError> {
@@ -1076,20 +1074,14 @@ mod tests {
         p.extend_from_slice(&[b's', 0x88, b'N', 0x86, b'h', 1, b'e', b'.']);
         let v = unpickle(&p).unwrap();
         let dict = Value::Dict(vec![(Value::Str("a".into()), Value::Float(2.5))]);
-        assert_eq!(
-            v,
-            Value::List(vec![Value::Int(1), dict.clone(), Value::Tuple(vec![Value::Bool(true), Value::None]), dict])
-        );
+        assert_eq!(v, Value::List(vec![Value::Int(1), dict.clone(), Value::Tuple(vec![Value::Bool(true), Value::None]), dict]));
     }
 
     #[test]
     fn integers_of_every_width() {
         // BININT -2, BININT2 513, LONG1 with 2 bytes ff 7f = 32767, LONG1 0x80 one byte = -128.
         let p = [0x80, 2, b'(', b'J', 0xfe, 0xff, 0xff, 0xff, b'M', 1, 2, 0x8a, 2, 0xff, 0x7f, 0x8a, 1, 0x80, b'l', b'.'];
-        assert_eq!(
-            unpickle(&p).unwrap(),
-            Value::List(vec![Value::Int(-2), Value::Int(513), Value::Int(32767), Value::Int(-128)])
-        );
+        assert_eq!(unpickle(&p).unwrap(), Value::List(vec![Value::Int(-2), Value::Int(513), Value::Int(32767), Value::Int(-128)]));
     }
 
     #[test]
@@ -1148,7 +1140,9 @@ mod tests {
         //   persistent_load(('storage', HalfStorage, '0', 'cpu', 6)), 0, (2, 3), (3, 1), False, OrderedDict())}
         let mut p = b"\x80\x02ctorch.nn.modules.conv\nConv2d\n)\x81}(X\x01\x00\x00\x00w".to_vec();
         p.extend_from_slice(b"ctorch._utils\n_rebuild_tensor_v2\n((X\x07\x00\x00\x00storagectorch\nHalfStorage\n");
-        p.extend_from_slice(b"X\x01\x00\x00\x000X\x03\x00\x00\x00cpuK\x06tQK\x00K\x02K\x03\x86K\x03K\x01\x86\x89ccollections\nOrderedDict\n)RtR");
+        p.extend_from_slice(
+            b"X\x01\x00\x00\x000X\x03\x00\x00\x00cpuK\x06tQK\x00K\x02K\x03\x86K\x03K\x01\x86\x89ccollections\nOrderedDict\n)RtR",
+        );
         p.extend_from_slice(b"ub.");
         let v = unpickle_torch(&p).unwrap();
         let Value::Object { class, state } = &v else { panic!("not an object: {v:?}") };

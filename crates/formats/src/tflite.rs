@@ -196,7 +196,8 @@ pub fn read_tflite(buf: &[u8]) -> Result<TfliteModel<'_>, TfliteError> {
         .iter()
         .map(|t| {
             // Tensor: shape 0, type 1, buffer 2, name 3.
-            let shape = t.ints(0)?.into_iter().map(|d| usize::try_from(d).map_err(|_| corrupt("negative dimension"))).collect::<Result<_, _>>()?;
+            let shape =
+                t.ints(0)?.into_iter().map(|d| usize::try_from(d).map_err(|_| corrupt("negative dimension"))).collect::<Result<_, _>>()?;
             let dtype = match t.int(1, 1, true, 0)? {
                 0 => TfliteType::F32,
                 1 => TfliteType::F16,

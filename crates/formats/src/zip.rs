@@ -140,11 +140,7 @@ impl<'a> ZipArchive<'a> {
 
     /// The decompressed, CRC-checked bytes of member `name`.
     pub fn read(&self, name: &str) -> Result<Cow<'a, [u8]>, ZipError> {
-        let entry = self
-            .entries
-            .iter()
-            .find(|e| e.name == name)
-            .ok_or_else(|| ZipError::MissingMember(name.to_owned()))?;
+        let entry = self.entries.iter().find(|e| e.name == name).ok_or_else(|| ZipError::MissingMember(name.to_owned()))?;
         self.read_entry(entry)
     }
 
@@ -188,10 +184,7 @@ fn find_eocd(data: &[u8]) -> Result<usize, ZipError> {
         return Err(ZipError::NoEndOfCentralDirectory);
     }
     let lowest = data.len().saturating_sub(MAX_EOCD_SEARCH);
-    (lowest..=data.len() - EOCD_LEN)
-        .rev()
-        .find(|&at| u32_at(data, at) == Some(EOCD_SIGNATURE))
-        .ok_or(ZipError::NoEndOfCentralDirectory)
+    (lowest..=data.len() - EOCD_LEN).rev().find(|&at| u32_at(data, at) == Some(EOCD_SIGNATURE)).ok_or(ZipError::NoEndOfCentralDirectory)
 }
 
 fn parse_central_record(data: &[u8], at: &mut usize, cd_end: usize) -> Result<ZipEntry, ZipError> {

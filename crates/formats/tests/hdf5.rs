@@ -1,5 +1,6 @@
 //! The HDF5 reader on a file h5py wrote (`scripts/make_hdf5_fixture.py`, Keras's layout), and on
 //! every truncation of it: values where the file is whole, errors — never panics — where not.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_formats::{AttrValue, Hdf5Error, Hdf5File};
 

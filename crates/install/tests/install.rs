@@ -1,12 +1,13 @@
 //! `install` offline: with the original files already in `source/` (copied from
 //! ../shared/models/source) and the ONNX Runtime library present, it converts without fetching;
 //! a second run does nothing; a damaged output is remade; a damaged source is never used.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 
-use beckon_perception::default_ort_library;
 use beckon_core::models_dir::ORT_LIBRARY_FILE as ORT_LIBRARY;
 use beckon_install::{install, is_installed, InstallConfig, InstallError};
+use beckon_perception::default_ort_library;
 
 fn shared() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
@@ -35,7 +36,16 @@ fn install_is_idempotent_and_remakes_what_is_damaged() {
 
     let first = install(&cfg, |_| {}).unwrap();
     let converted: Vec<&str> = first.files.iter().filter(|(_, a)| *a == "converted").map(|(f, _)| f.as_str()).collect();
-    assert_eq!(converted, ["yolo11n-pose-320.onnx", "yolo11n-pose-480.onnx", "yolo11n-pose-640.onnx", "fer-emotion-mini-xception.onnx", "mp-face-detection-short-range.onnx"]);
+    assert_eq!(
+        converted,
+        [
+            "yolo11n-pose-320.onnx",
+            "yolo11n-pose-480.onnx",
+            "yolo11n-pose-640.onnx",
+            "fer-emotion-mini-xception.onnx",
+            "mp-face-detection-short-range.onnx"
+        ]
+    );
     assert!(is_installed(&cache));
     let yolo = std::fs::read(cache.join("yolo11n-pose-320.onnx")).unwrap();
 

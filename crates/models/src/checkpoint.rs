@@ -25,7 +25,8 @@ const MAGIC: &[u8] = b"BECKON-CHECKPOINT\n";
 const CONTAINER_VERSION: u32 = 1;
 
 /// The frame layout this build computes; a checkpoint must name the same.
-pub const FEATURE_LAYOUT: &str = "beckon-frame-v1: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities (angry..neutral), no face = zeros";
+pub const FEATURE_LAYOUT: &str =
+    "beckon-frame-v1: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities (angry..neutral), no face = zeros";
 
 /// Everything but the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -59,8 +60,23 @@ pub struct Checkpoint {
 
 impl CheckpointHeader {
     /// A header for the current layout.
-    pub fn new(model: TemporalConfig, features: FeatureSet, standardiser: Standardiser, threshold: f32, training: serde_json::Value) -> Self {
-        Self { model, features, feature_layout: FEATURE_LAYOUT.to_owned(), frame_dims: FRAME_DIMS, window_len: WINDOW_LEN, standardiser, threshold, training }
+    pub fn new(
+        model: TemporalConfig,
+        features: FeatureSet,
+        standardiser: Standardiser,
+        threshold: f32,
+        training: serde_json::Value,
+    ) -> Self {
+        Self {
+            model,
+            features,
+            feature_layout: FEATURE_LAYOUT.to_owned(),
+            frame_dims: FRAME_DIMS,
+            window_len: WINDOW_LEN,
+            standardiser,
+            threshold,
+            training,
+        }
     }
 }
 
@@ -105,7 +121,8 @@ pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic:
 
 /// burn's record from the weight bytes of a container.
 pub(crate) fn weights_record(path: &Path, weights: Vec<u8>) -> Result<ModuleRecord, ModelError> {
-    ModuleRecord::from_bytes(Bytes::from_bytes_vec(weights)).map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights: {e:?}")))
+    ModuleRecord::from_bytes(Bytes::from_bytes_vec(weights))
+        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights: {e:?}")))
 }
 
 /// Writes `model` with `header` to `path`, atomically.
@@ -118,10 +135,18 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let (header, weights): (CheckpointHeader, _) = read_container(path, MAGIC, "Beckon checkpoint")?;
     if header.feature_layout != FEATURE_LAYOUT || header.frame_dims != FRAME_DIMS || header.window_len != WINDOW_LEN {
-        return Err(fail(format!("feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`", header.feature_layout, header.frame_dims, header.window_len)));
+        return Err(fail(format!(
+            "feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`",
+            header.feature_layout, header.frame_dims, header.window_len
+        )));
     }
     if header.model.d_input != header.features.dims() {
-        return Err(fail(format!("model reads {} values per frame but feature set `{}` has {}", header.model.d_input, header.features.name(), header.features.dims())));
+        return Err(fail(format!(
+            "model reads {} values per frame but feature set `{}` has {}",
+            header.model.d_input,
+            header.features.name(),
+            header.features.dims()
+        )));
     }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
     let record = weights_record(path, weights)?;

@@ -10,7 +10,9 @@ pub mod train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader};
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
-pub use rvae_train::{load_rvae, rebalance, rvae_windows, sample_windows, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader, RvaeTrainConfig};
+pub use rvae_train::{
+    load_rvae, rebalance, rvae_windows, sample_windows, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader, RvaeTrainConfig,
+};
 pub use streaming::Streamer;
 pub use temporal::{Arch, TemporalConfig, TemporalModel};
 pub use train::{predict, train, EpochStats, SplitMix64, TrainConfig, Trained};

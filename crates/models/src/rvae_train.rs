@@ -97,7 +97,12 @@ pub fn rvae_windows(batch: &WindowBatch) -> Result<Vec<f32>, ModelError> {
 }
 
 /// Trains an RVAE on `windows` (`[n * 15 * 59]`), reporting every epoch.
-pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_epoch: &mut dyn FnMut(&RvaeEpoch)) -> Result<(Rvae, Vec<RvaeEpoch>), ModelError> {
+pub fn train_rvae(
+    cfg: &RvaeConfig,
+    windows: &[f32],
+    tc: &RvaeTrainConfig,
+    on_epoch: &mut dyn FnMut(&RvaeEpoch),
+) -> Result<(Rvae, Vec<RvaeEpoch>), ModelError> {
     let per = WINDOW_LEN * RVAE_FRAME;
     let n = windows.len() / per;
     if n == 0 {
@@ -107,7 +112,7 @@ pub fn train_rvae(cfg: &RvaeConfig, windows: &[f32], tc: &RvaeTrainConfig, on_ep
         let ad = device.clone().autodiff();
         let mut model = cfg.init(&ad);
         let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(Some(WeightDecayConfig::new(tc.weight_decay as f32))).init();
-        let mut rng = SplitMix64::new(tc.seed ^ 0x0AE5_0F_7EAC);
+        let mut rng = SplitMix64::new(tc.seed ^ 0x000A_E50F_7EAC);
         let mut order: Vec<usize> = (0..n).collect();
         let mut history = Vec::with_capacity(tc.epochs);
         for epoch in 1..=tc.epochs {
@@ -301,7 +306,7 @@ pub fn residual_sd(model: &Rvae, windows: &[f32]) -> Vec<f32> {
 /// Adds N(0, sd_j^2) to every frame's pose value j of `windows` (`[n * 15 * 59]`), seeded;
 /// confidences stay in [0, 1]. Sampling from the likelihood instead of returning its mean.
 pub fn add_observation_noise(windows: &mut [f32], sd: &[f32], seed: u64) {
-    let mut rng = SplitMix64::new(seed ^ 0x6E01_5E);
+    let mut rng = SplitMix64::new(seed ^ 0x006E_015E);
     for frame in windows.chunks_exact_mut(RVAE_FRAME) {
         for (j, v) in frame.iter_mut().take(POSE_DIMS).enumerate() {
             let noisy = *v + sd.get(j).copied().unwrap_or(0.0) * rng.normal() as f32;
@@ -326,7 +331,14 @@ pub struct Rebalance {
 /// Appends synthetic positive windows (>= 7 of 15 frames labelled intent) to `train` until the
 /// intent share of its frames reaches `target_share`, drawing at most `max_draws` windows.
 /// `train` holds the features of `set`; synthetic windows are in the same standardised space.
-pub fn rebalance(train: &WindowBatch, set: FeatureSet, model: &Rvae, target_share: f64, seed: u64, max_draws: usize) -> (WindowBatch, Rebalance) {
+pub fn rebalance(
+    train: &WindowBatch,
+    set: FeatureSet,
+    model: &Rvae,
+    target_share: f64,
+    seed: u64,
+    max_draws: usize,
+) -> (WindowBatch, Rebalance) {
     let frames = train.frame_labels.len() as f64;
     let mut positives = train.frame_labels.iter().filter(|&&l| l == 1).count() as f64;
     let share_before = if frames > 0.0 { positives / frames } else { 0.0 };
@@ -396,7 +408,10 @@ pub fn save_rvae(path: &Path, header: &RvaeHeader, model: &Rvae) -> Result<(), M
 pub fn load_rvae(path: &Path) -> Result<(RvaeHeader, Rvae), ModelError> {
     let (header, weights): (RvaeHeader, _) = read_container(path, RVAE_MAGIC, "Beckon RVAE")?;
     if header.feature_layout != crate::checkpoint::FEATURE_LAYOUT {
-        return Err(ModelError::Checkpoint(path.display().to_string(), format!("feature layout `{}` differs from this build's", header.feature_layout)));
+        return Err(ModelError::Checkpoint(
+            path.display().to_string(),
+            format!("feature layout `{}` differs from this build's", header.feature_layout),
+        ));
     }
     let record = weights_record(path, weights)?;
     let model = header

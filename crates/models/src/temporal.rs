@@ -81,8 +81,14 @@ impl TemporalConfig {
             Arch::Transformer => {
                 let block = TransformerBlock {
                     embed: LinearConfig::new(self.d_input, self.d_hidden).init(device),
-                    positions: Param::from_tensor(Tensor::random([self.window_len, self.d_hidden], Distribution::Normal(0.0, 0.02), device)),
-                    encoder: TransformerEncoderConfig::new(self.d_hidden, self.d_ff, self.n_heads, 1).with_dropout(self.dropout).init(device),
+                    positions: Param::from_tensor(Tensor::random(
+                        [self.window_len, self.d_hidden],
+                        Distribution::Normal(0.0, 0.02),
+                        device,
+                    )),
+                    encoder: TransformerEncoderConfig::new(self.d_hidden, self.d_ff, self.n_heads, 1)
+                        .with_dropout(self.dropout)
+                        .init(device),
                     norm: LayerNormConfig::new(self.d_hidden).init(device),
                 };
                 (None, None, Some(block))
@@ -130,6 +136,7 @@ impl TemporalModel {
             lstm.forward(x, None).0
         } else if let Some(t) = &self.transformer {
             let [_, seq, _] = x.dims();
+            #[allow(clippy::single_range_in_vec_init)] // burn slices take one range per dimension
             let positions = t.positions.val().slice([0..seq]).unsqueeze_dim::<3>(0);
             let h = t.embed.forward(x) + positions;
             t.norm.forward(t.encoder.forward(TransformerEncoderInput::new(h)))

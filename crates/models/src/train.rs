@@ -157,7 +157,10 @@ pub fn train(
         return Err(ModelError::NoTrainingWindows);
     }
     if train.dims != model_cfg.d_input {
-        return Err(ModelError::Layout(format!("training windows have {} values per frame, the model expects {}", train.dims, model_cfg.d_input)));
+        return Err(ModelError::Layout(format!(
+            "training windows have {} values per frame, the model expects {}",
+            train.dims, model_cfg.d_input
+        )));
     }
     crate::with_seed(cfg.seed, |device| train_seeded(model_cfg, train, valid, cfg, on_epoch, device))
 }
@@ -173,12 +176,10 @@ fn train_seeded(
     let device = device.clone();
     let ad = device.clone().autodiff();
     let mut model = model_cfg.init(&ad);
-    let mut optim = AdamConfig::new()
-        .with_epsilon(cfg.adam_epsilon)
-        .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)))
-        .init();
+    let mut optim =
+        AdamConfig::new().with_epsilon(cfg.adam_epsilon).with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32))).init();
     let loss_fn = CrossEntropyLossConfig::new().init(&ad);
-    let mut rng = SplitMix64::new(cfg.seed ^ 0x5EED_0F_BEC0);
+    let mut rng = SplitMix64::new(cfg.seed ^ 0x005E_ED0F_BEC0);
     let mut order: Vec<usize> = (0..train.len()).collect();
 
     let mut history = Vec::with_capacity(cfg.epochs);

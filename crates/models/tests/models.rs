@@ -1,5 +1,6 @@
 //! Models as the rest of Beckon uses them: the GRU against PyTorch's equations, checkpoints that
 //! round-trip and refuse the wrong layout, and streaming that equals window evaluation.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, FRAME_DIMS};
 use beckon_models::checkpoint::{self, CheckpointHeader};
@@ -25,7 +26,8 @@ fn burn_gru_follows_pytorch_equations() {
     let xs = values(x);
     let lin = |l: &burn::nn::Linear| (values(l.weight.val()), values(l.bias.as_ref().unwrap().val()));
     let gates = [&gru.reset_gate, &gru.update_gate, &gru.new_gate].map(|g| (lin(&g.input_transform), lin(&g.hidden_transform)));
-    let affine = |w: &(Vec<f64>, Vec<f64>), v: &[f64], j: usize, n_in: usize| w.1[j] + (0..n_in).map(|i| v[i] * w.0[i * h + j]).sum::<f64>();
+    let affine =
+        |w: &(Vec<f64>, Vec<f64>), v: &[f64], j: usize, n_in: usize| w.1[j] + (0..n_in).map(|i| v[i] * w.0[i * h + j]).sum::<f64>();
     let sig = |v: f64| 1.0 / (1.0 + (-v).exp());
     let mut state = vec![0.0; h];
     for step in 0..t {

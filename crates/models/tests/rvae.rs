@@ -1,9 +1,12 @@
 //! MINT-RVAE: the loss terms by hand, the schedules, training, sampling, rebalancing, files.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
-use beckon_features::{WindowBatch, FeatureSet, FRAME_DIMS, WINDOW_LEN};
+use beckon_features::{FeatureSet, WindowBatch, FRAME_DIMS, WINDOW_LEN};
 use beckon_models::rvae::{reconstruction_terms, Decoded};
 use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
-use beckon_models::{load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME};
+use beckon_models::{
+    load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME,
+};
 use burn::tensor::{Device, Tensor, TensorData};
 
 fn t3(v: Vec<f32>, shape: [usize; 3]) -> Tensor<3> {
@@ -31,7 +34,12 @@ fn loss_terms_by_hand() {
     pose[1] = 0.4;
     pose[3] = 3.0;
     pose[4] = 4.0;
-    let d = Decoded { pose: t3(pose, [1, 1, 51]), emotion_logits: t3(vec![0.0; 7], [1, 1, 7]), label_logits: t3(vec![0.0], [1, 1, 1]), face_logits: None };
+    let d = Decoded {
+        pose: t3(pose, [1, 1, 51]),
+        emotion_logits: t3(vec![0.0; 7], [1, 1, 7]),
+        label_logits: t3(vec![0.0], [1, 1, 1]),
+        face_logits: None,
+    };
     let (p, e, i) = reconstruction_terms(&d, &t3(truth, [1, 1, RVAE_FRAME]));
     // Pose: 0.8 x (0.125 + 4.5) x (0.5 + 0.1) + 0.2 x 0 = 2.22.
     assert!((scalar(p) - 2.22).abs() < 1e-4);
@@ -98,7 +106,12 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
     // Saved and loaded, the model draws the same windows.
     let path = std::env::temp_dir().join(format!("beckon-rvae-{}.rvae", std::process::id()));
     let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1 };
-    let header = RvaeHeader { model: RvaeConfig::new(), standardiser: st, feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT.into(), training: serde_json::Value::Null };
+    let header = RvaeHeader {
+        model: RvaeConfig::new(),
+        standardiser: st,
+        feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT.into(),
+        training: serde_json::Value::Null,
+    };
     save_rvae(&path, &header, &model).unwrap();
     let (h2, m2) = load_rvae(&path).unwrap();
     assert_eq!(h2, header);
@@ -181,7 +194,10 @@ fn posterior_means_decode_closer_to_their_windows_than_prior_draws() {
     let recon = decode_latents(&model, &means);
     let prior = sample_windows(&model, 64, 1);
     let err = |w: &[f32]| -> f64 {
-        w.chunks_exact(RVAE_FRAME).zip(data.chunks_exact(RVAE_FRAME)).map(|(a, b)| (0..17).map(|k| f64::from((a[3 * k] - b[3 * k]).abs())).sum::<f64>()).sum()
+        w.chunks_exact(RVAE_FRAME)
+            .zip(data.chunks_exact(RVAE_FRAME))
+            .map(|(a, b)| (0..17).map(|k| f64::from((a[3 * k] - b[3 * k]).abs())).sum::<f64>())
+            .sum()
     };
     assert!(err(&recon) < 0.5 * err(&prior), "reconstruction {} vs prior {}", err(&recon), err(&prior));
 }

@@ -47,6 +47,9 @@ pub enum PerceptionError {
 /// The models folder layout is the core vocabulary's (one owner for perception and install).
 pub use beckon_core::models_dir::{cache_dir, default_ort_library, ModelsDir};
 
+/// One model output: its shape and its values, row-major.
+pub type OutputTensor = (Vec<i64>, Vec<f32>);
+
 static ENVIRONMENT: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
 
 /// Loads ONNX Runtime from `library` once per process (later calls reuse the first).
@@ -141,24 +144,24 @@ impl OnnxModel {
     }
 
     /// Runs the model on one input of shape `dims`: the first output's shape and values.
-    pub fn run(&mut self, dims: &[usize], input: Vec<f32>) -> Result<(Vec<i64>, Vec<f32>), PerceptionError> {
+    pub fn run(&mut self, dims: &[usize], input: Vec<f32>) -> Result<OutputTensor, PerceptionError> {
         let mut out = self.run_outputs(dims, input, None)?;
         Ok(out.swap_remove(0))
     }
 
     /// Runs the model on one input and returns the named outputs (shape, values), in that order.
-    pub fn run_named(&mut self, dims: &[usize], input: Vec<f32>, names: &[&str]) -> Result<Vec<(Vec<i64>, Vec<f32>)>, PerceptionError> {
+    pub fn run_named(&mut self, dims: &[usize], input: Vec<f32>, names: &[&str]) -> Result<Vec<OutputTensor>, PerceptionError> {
         self.run_outputs(dims, input, Some(names))
     }
 
-    fn run_outputs(&mut self, dims: &[usize], input: Vec<f32>, names: Option<&[&str]>) -> Result<Vec<(Vec<i64>, Vec<f32>)>, PerceptionError> {
+    fn run_outputs(&mut self, dims: &[usize], input: Vec<f32>, names: Option<&[&str]>) -> Result<Vec<OutputTensor>, PerceptionError> {
         let path = self.path.clone();
         let err = |d: String| PerceptionError::Model { path: path.clone(), detail: one_line(d) };
         match &mut self.backend {
             Backend::Ort(session) => {
                 let tensor = Tensor::from_array((dims.to_vec(), input)).map_err(|e| err(e.to_string()))?;
                 let outputs = session.run(ort::inputs![tensor]).map_err(|e| err(e.to_string()))?;
-                let extract = |v: &ort::value::DynValue| -> Result<(Vec<i64>, Vec<f32>), PerceptionError> {
+                let extract = |v: &ort::value::DynValue| -> Result<OutputTensor, PerceptionError> {
                     let (shape, data) = v.try_extract_tensor::<f32>().map_err(|e| err(e.to_string()))?;
                     Ok((shape.iter().copied().collect(), data.to_vec()))
                 };
@@ -173,11 +176,17 @@ impl OnnxModel {
                 let outputs = plan.run(tvec!(tensor.into())).map_err(|e| err(format!("tract: {e}")))?;
                 let model = plan.model();
                 let index = |name: &str| -> Option<usize> {
-                    model.output_outlets().ok()?.iter().position(|o| model.outlet_label(*o) == Some(name) || model.node(o.node).name == name)
+                    model
+                        .output_outlets()
+                        .ok()?
+                        .iter()
+                        .position(|o| model.outlet_label(*o) == Some(name) || model.node(o.node).name == name)
                 };
                 let picks: Vec<usize> = match names {
                     None => vec![0],
-                    Some(names) => names.iter().map(|n| index(n).ok_or_else(|| err(format!("no output `{n}`")))).collect::<Result<_, _>>()?,
+                    Some(names) => {
+                        names.iter().map(|n| index(n).ok_or_else(|| err(format!("no output `{n}`")))).collect::<Result<_, _>>()?
+                    }
                 };
                 picks
                     .into_iter()

@@ -2,8 +2,8 @@
 //! (already a sigmoid), then 17 x (x, y, visibility); score threshold, greedy NMS, and the map
 //! back to image pixels, boxes clipped to the image as Ultralytics does.
 
-use beckon_core::KEYPOINTS;
 use beckon_core::iou;
+use beckon_core::KEYPOINTS;
 
 use crate::image_ops::Letterbox;
 

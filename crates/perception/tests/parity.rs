@@ -2,10 +2,11 @@
 //! original frameworks' exports): boxes within 2 px and visible keypoints (confidence > 0.5)
 //! within 3 px for every person with score > 0.5 (others within 6 px); astronaut.png happy with
 //! probability > 0.95.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 
-use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, PerceptionConfig, Perceiver, YoloSize};
+use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, Perceiver, PerceptionConfig, YoloSize};
 use serde_json::Value;
 
 fn shared() -> Option<PathBuf> {
@@ -73,14 +74,17 @@ fn yolo_parity(shared: &Path, engine: impl Fn() -> Engine) {
         for name in ["astronaut.png", "messi5.jpg", "basketball1.png", "vtest_0300.png"] {
             let img = image::open(shared.join("media").join(name)).unwrap().to_rgb8();
             let ours: Vec<_> = p.detect(&img).unwrap().into_iter().filter(|q| q.score > 0.5).collect();
-            let theirs: Vec<&Value> = refs[format!("{key}:{name}")].as_array().unwrap().iter().filter(|r| r["score"].as_f64().unwrap() > 0.5).collect();
+            let theirs: Vec<&Value> =
+                refs[format!("{key}:{name}")].as_array().unwrap().iter().filter(|r| r["score"].as_f64().unwrap() > 0.5).collect();
             assert_eq!(ours.len(), theirs.len(), "{key} {name}: persons with score > 0.5");
             for r in theirs {
                 let rb = floats(&r["box"]);
                 let best = ours
                     .iter()
                     .min_by(|a, b| {
-                        let d = |q: &beckon_perception::Person| q.box_in_image.iter().zip(&rb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+                        let d = |q: &beckon_perception::Person| {
+                            q.box_in_image.iter().zip(&rb).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max)
+                        };
                         d(a).total_cmp(&d(b))
                     })
                     .unwrap();
@@ -135,13 +139,30 @@ fn a_wrong_model_file_is_a_one_line_error() {
     // The emotion model where YOLO should be: it loads, but its output is not YOLO-pose's.
     std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("yolo11n-pose-320.onnx")).unwrap();
     std::fs::copy(shared.join("models/reference/fer-emotion-mini-xception.onnx"), dir.join("fer-emotion-mini-xception.onnx")).unwrap();
-    let mut p = Perceiver::new(PerceptionConfig { models: dir.clone(), engine: Engine::Ort { library: default_ort_library() }, size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap();
+    let mut p = Perceiver::new(PerceptionConfig {
+        models: dir.clone(),
+        engine: Engine::Ort { library: default_ort_library() },
+        size: YoloSize::S320,
+        threads: 1,
+        score_threshold: 0.25,
+        refine_faces: false,
+    })
+    .unwrap();
     let img = image::RgbImage::new(64, 48);
     let e = p.detect(&img).unwrap_err().to_string();
     assert!(e.contains("yolo11n-pose-320.onnx") && !e.contains('\n'), "{e}");
     assert!(p.detect(&image::RgbImage::new(0, 0)).unwrap_err().to_string().contains("0 x 0"));
     std::fs::write(dir.join("fer-emotion-mini-xception.onnx"), b"not onnx").unwrap();
-    let e = Perceiver::new(PerceptionConfig { models: dir.clone(), engine: Engine::Ort { library: default_ort_library() }, size: YoloSize::S320, threads: 1, score_threshold: 0.25, refine_faces: false }).unwrap_err().to_string();
+    let e = Perceiver::new(PerceptionConfig {
+        models: dir.clone(),
+        engine: Engine::Ort { library: default_ort_library() },
+        size: YoloSize::S320,
+        threads: 1,
+        score_threshold: 0.25,
+        refine_faces: false,
+    })
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("fer-emotion-mini-xception.onnx"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
 }

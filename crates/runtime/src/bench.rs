@@ -7,7 +7,7 @@ use beckon_core::Machine;
 use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
 use beckon_models::checkpoint::CheckpointHeader;
 use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
-use beckon_perception::{PerceptionError, Perceiver};
+use beckon_perception::{Perceiver, PerceptionError};
 use beckon_sources::{SourceError, VideoWriter};
 use image::RgbImage;
 use serde::Serialize;
@@ -115,7 +115,14 @@ pub struct BenchSink {
 
 impl Default for BenchSink {
     fn default() -> Self {
-        Self { started: Instant::now(), times: Default::default(), persons: 0, rss_start_mb: f64::NAN, rss_over_time: Vec::new(), next_sample_s: 0.0 }
+        Self {
+            started: Instant::now(),
+            times: Default::default(),
+            persons: 0,
+            rss_start_mb: f64::NAN,
+            rss_over_time: Vec::new(),
+            next_sample_s: 0.0,
+        }
     }
 }
 
@@ -233,7 +240,12 @@ pub fn bench_perceive(perceiver: &mut Perceiver, image: &RgbImage, runs: usize) 
     Ok(PerceiveBench {
         runs,
         size: side,
-        stages_ms: PerceiveStages { letterbox: Quantiles::of(&letterbox), pose: Quantiles::of(&pose), face_emotion: Quantiles::of(&face_emotion), total: Quantiles::of(&total) },
+        stages_ms: PerceiveStages {
+            letterbox: Quantiles::of(&letterbox),
+            pose: Quantiles::of(&pose),
+            face_emotion: Quantiles::of(&face_emotion),
+            total: Quantiles::of(&total),
+        },
     })
 }
 

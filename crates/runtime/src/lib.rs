@@ -154,7 +154,10 @@ pub struct IntentRuntime<'a> {
 
 impl std::fmt::Debug for IntentRuntime<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("IntentRuntime").field("rule", &self.rule).field("tracks", &self.tracks.keys().collect::<Vec<_>>()).finish_non_exhaustive()
+        f.debug_struct("IntentRuntime")
+            .field("rule", &self.rule)
+            .field("tracks", &self.tracks.keys().collect::<Vec<_>>())
+            .finish_non_exhaustive()
     }
 }
 
@@ -172,7 +175,12 @@ impl<'a> IntentRuntime<'a> {
         for obs in observations {
             let Some(id) = obs.track else { continue };
             let ckpt = self.checkpoint;
-            let t = self.tracks.entry(id).or_insert_with(|| PerTrack { streamer: Streamer::new(ckpt), rule: Engagement::default(), last_box: obs.box_in_image, seen_frame: frame });
+            let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
+                streamer: Streamer::new(ckpt),
+                rule: Engagement::default(),
+                last_box: obs.box_in_image,
+                seen_frame: frame,
+            });
             t.last_box = obs.box_in_image;
             t.seen_frame = frame;
             let p = t.streamer.push(&frame_vector(obs));
@@ -194,7 +202,15 @@ impl<'a> IntentRuntime<'a> {
         for id in lost {
             if let Some(t) = self.tracks.remove(&id) {
                 if t.rule.engaged() {
-                    events.push(Event { event: EventKind::Disengage, track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some(DisengageReason::TrackLost) });
+                    events.push(Event {
+                        event: EventKind::Disengage,
+                        track: id,
+                        frame,
+                        time_s,
+                        probability: None,
+                        box_in_image: t.last_box,
+                        reason: Some(DisengageReason::TrackLost),
+                    });
                 }
             }
         }
@@ -206,7 +222,15 @@ impl<'a> IntentRuntime<'a> {
         std::mem::take(&mut self.tracks)
             .into_iter()
             .filter(|(_, t)| t.rule.engaged())
-            .map(|(id, t)| Event { event: EventKind::Disengage, track: id, frame, time_s, probability: None, box_in_image: t.last_box, reason: Some(DisengageReason::TrackLost) })
+            .map(|(id, t)| Event {
+                event: EventKind::Disengage,
+                track: id,
+                frame,
+                time_s,
+                probability: None,
+                box_in_image: t.last_box,
+                reason: Some(DisengageReason::TrackLost),
+            })
             .collect()
     }
 }
@@ -217,7 +241,15 @@ mod tests {
 
     #[test]
     fn event_json_lines_keep_their_public_field_names_and_values() {
-        let engage = Event { event: EventKind::Engage, track: 3, frame: 42, time_s: 4.2, probability: Some(0.75), box_in_image: [1.0, 2.0, 30.0, 40.0], reason: None };
+        let engage = Event {
+            event: EventKind::Engage,
+            track: 3,
+            frame: 42,
+            time_s: 4.2,
+            probability: Some(0.75),
+            box_in_image: [1.0, 2.0, 30.0, 40.0],
+            reason: None,
+        };
         assert_eq!(
             serde_json::to_string(&engage).unwrap(),
             r#"{"event":"engage","track":3,"frame":42,"time_s":4.2,"probability":0.75,"box":[1.0,2.0,30.0,40.0]}"#

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use beckon_core::Observation;
 use beckon_models::Checkpoint;
-use beckon_perception::{PerceptionError, Perceiver};
+use beckon_perception::{Perceiver, PerceptionError};
 use beckon_tracking::{assign_tracks, Tracker, TrackerConfig};
 use image::RgbImage;
 
@@ -84,7 +84,12 @@ impl<'a> Pipeline<'a> {
             None => (Vec::new(), Vec::new()),
         };
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Ok(Step { observations, events, states, times: StepTimes { decode_ms: 0.0, pose_ms: ms.pose_ms, face_emotion_ms: ms.face_emotion_ms, tracking_ms, intent_ms } })
+        Ok(Step {
+            observations,
+            events,
+            states,
+            times: StepTimes { decode_ms: 0.0, pose_ms: ms.pose_ms, face_emotion_ms: ms.face_emotion_ms, tracking_ms, intent_ms },
+        })
     }
 
     /// The source ended (or failed) after frame `index`: engaged tracks disengage.

@@ -156,7 +156,12 @@ impl Sink for VideoSink {
     fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
         let writer = match &mut self.writer {
             Some(w) => w,
-            None => self.writer.insert(VideoWriter::create(&self.path, frame.image.width(), frame.image.height(), frame.source_fps.unwrap_or(25.0))?),
+            None => self.writer.insert(VideoWriter::create(
+                &self.path,
+                frame.image.width(),
+                frame.image.height(),
+                frame.source_fps.unwrap_or(25.0),
+            )?),
         };
         let mut image = frame.image.clone();
         draw_overlay(&mut image, &step.observations, &step.states, self.tau);

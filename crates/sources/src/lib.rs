@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use ffmpeg_next as ffmpeg;
 
-pub use writer::VideoWriter;
 use image::RgbImage;
+pub use writer::VideoWriter;
 
 /// Why a source could not be opened or read.
 #[derive(Debug, thiserror::Error)]
@@ -118,7 +118,9 @@ impl ImageFolder {
         let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
             .map_err(|e| err(e.to_string()))?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg")))
+            .filter(|p| {
+                p.extension().and_then(|e| e.to_str()).is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+            })
             .collect();
         files.sort();
         if files.is_empty() {
@@ -131,7 +133,11 @@ impl ImageFolder {
         let Some(path) = self.files.get(self.next) else { return Ok(None) };
         let index = self.next;
         self.next += 1;
-        let img = image::open(path).map_err(|e| SourceError::Frame { path: path.clone(), frame: index, detail: format!("not a readable image: {e}") })?;
+        let img = image::open(path).map_err(|e| SourceError::Frame {
+            path: path.clone(),
+            frame: index,
+            detail: format!("not a readable image: {e}"),
+        })?;
         if img.width() == 0 || img.height() == 0 {
             return Err(SourceError::Frame { path: path.clone(), frame: index, detail: "image is 0 x 0 pixels".into() });
         }
@@ -228,9 +234,11 @@ impl VideoSource {
         let mut decoded = ffmpeg::frame::Video::empty();
         while self.decoder.receive_frame(&mut decoded).is_ok() {
             let mut rgb = ffmpeg::frame::Video::empty();
-            self.scaler
-                .run(&decoded, &mut rgb)
-                .map_err(|e| SourceError::Frame { path: self.path.clone(), frame: self.index, detail: e.to_string() })?;
+            self.scaler.run(&decoded, &mut rgb).map_err(|e| SourceError::Frame {
+                path: self.path.clone(),
+                frame: self.index,
+                detail: e.to_string(),
+            })?;
             let (w, h) = (rgb.width(), rgb.height());
             let stride = rgb.stride(0);
             let data = rgb.data(0);
@@ -238,7 +246,11 @@ impl VideoSource {
             for y in 0..h as usize {
                 buf.extend_from_slice(&data[y * stride..y * stride + w as usize * 3]);
             }
-            let image = RgbImage::from_raw(w, h, buf).ok_or_else(|| SourceError::Frame { path: self.path.clone(), frame: self.index, detail: "short frame".into() })?;
+            let image = RgbImage::from_raw(w, h, buf).ok_or_else(|| SourceError::Frame {
+                path: self.path.clone(),
+                frame: self.index,
+                detail: "short frame".into(),
+            })?;
             let time_s = match decoded.timestamp() {
                 Some(pts) => {
                     let first = *self.first_pts.get_or_insert(pts);

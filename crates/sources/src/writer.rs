@@ -86,7 +86,19 @@ impl VideoWriter {
         .map_err(|e| err(path, e))?;
         output.write_header().map_err(|e| err(path, e))?;
         let stream_time_base = output.stream(0).map(|s| s.time_base()).unwrap_or(time_base);
-        Ok(Self { path: path.to_owned(), tmp, output, encoder, scaler, time_base, stream_time_base, width, height, frames: 0, finished: false })
+        Ok(Self {
+            path: path.to_owned(),
+            tmp,
+            output,
+            encoder,
+            scaler,
+            time_base,
+            stream_time_base,
+            width,
+            height,
+            frames: 0,
+            finished: false,
+        })
     }
 
     fn drain(&mut self) -> Result<(), SourceError> {
@@ -104,7 +116,10 @@ impl VideoWriter {
     /// Appends one frame (it must have the size given to [`VideoWriter::create`]).
     pub fn write(&mut self, image: &RgbImage) -> Result<(), SourceError> {
         if image.width() != self.width || image.height() != self.height {
-            return Err(err(&self.path, format!("frame is {} x {}, the video {} x {}", image.width(), image.height(), self.width, self.height)));
+            return Err(err(
+                &self.path,
+                format!("frame is {} x {}, the video {} x {}", image.width(), image.height(), self.width, self.height),
+            ));
         }
         let mut rgb = ffmpeg::frame::Video::new(ffmpeg::format::Pixel::RGB24, self.width, self.height);
         let stride = rgb.stride(0);

@@ -15,8 +15,8 @@
 //! by `duplicate_iou` or more is a duplicate of that person (detectors emit these): it gets no
 //! track rather than a spurious one. Tracks survive `max_missed_frames` frames without a match.
 
-pub use beckon_core::{iou, oks, BoxInImage, KeypointsInImage as Keypoints};
 use beckon_core::Observation;
+pub use beckon_core::{iou, oks, BoxInImage, KeypointsInImage as Keypoints};
 
 /// Tracker settings; the defaults suit person boxes at 10-30 fps.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -155,9 +155,9 @@ impl Tracker {
             }
         }
 
-        for t in 0..self.tracks.len() {
-            if !track_taken[t] {
-                self.tracks[t].missed += 1;
+        for (track, taken) in self.tracks.iter_mut().zip(&track_taken) {
+            if !taken {
+                track.missed += 1;
             }
         }
         self.tracks.retain(|t| t.missed <= self.config.max_missed_frames);
@@ -191,8 +191,10 @@ impl Tracker {
 /// the live camera) links people through this one call. Detector scores, when present, drive
 /// the two-round association.
 pub fn assign_tracks(tracker: &mut Tracker, observations: &mut [Observation]) {
-    let detections: Vec<Detection> =
-        observations.iter().map(|o| Detection { box_in_image: o.box_in_image, score: o.score, keypoints: Some(o.keypoints_in_image) }).collect();
+    let detections: Vec<Detection> = observations
+        .iter()
+        .map(|o| Detection { box_in_image: o.box_in_image, score: o.score, keypoints: Some(o.keypoints_in_image) })
+        .collect();
     for (o, a) in observations.iter_mut().zip(tracker.update_detections(&detections)) {
         o.track = a.track();
     }

@@ -37,7 +37,7 @@ struct Converter<'f, 'a> {
 
 impl Converter<'_, '_> {
     /// The layer's weights by short name (`kernel`, `gamma`, ...), in Keras's shapes.
-    fn weights(&self, layer: &str) -> Result<HashMap<String, (Vec<usize>, Vec<f32>)>, WeightsError> {
+    fn weights(&self, layer: &str) -> Result<HashMap<String, crate::Weight>, WeightsError> {
         let group = format!("model_weights/{layer}");
         let names = match self.h5.attribute(&group, "weight_names")? {
             AttrValue::Strings(s) => s,
@@ -52,7 +52,15 @@ impl Converter<'_, '_> {
         Ok(out)
     }
 
-    fn conv(&mut self, x: &str, w_oihw: (Vec<usize>, Vec<f32>), bias: Option<Vec<f32>>, strides: [usize; 2], same: bool, group: usize) -> Result<String, WeightsError> {
+    fn conv(
+        &mut self,
+        x: &str,
+        w_oihw: (Vec<usize>, Vec<f32>),
+        bias: Option<Vec<f32>>,
+        strides: [usize; 2],
+        same: bool,
+        group: usize,
+    ) -> Result<String, WeightsError> {
         let o = w_oihw.0.first().copied().unwrap_or(0);
         tf::conv(&mut self.g, x, w_oihw, bias.unwrap_or_else(|| vec![0.0; o]), strides, same, group)
     }
@@ -144,7 +152,9 @@ pub fn keras_to_onnx(hdf5: &[u8]) -> Result<Vec<u8>, WeightsError> {
                 // Depthwise [kh, kw, in, mult] -> [in, mult, kh, kw] = [in * mult, 1, kh, kw]: one group per input channel.
                 let [kh, kw, cin, mult] = [ds[0], ds[1], ds[2], ds[3]];
                 let (_, dw) = tf::permute([kh, kw, cin, mult], d, [2, 3, 0, 1]);
-                let y = c.conv(&x, (vec![cin * mult, 1, kh, kw], dw), None, pair(cfg, "strides", name)?, same, cin).map_err(|e| layout(name, e))?;
+                let y = c
+                    .conv(&x, (vec![cin * mult, 1, kh, kw], dw), None, pair(cfg, "strides", name)?, same, cin)
+                    .map_err(|e| layout(name, e))?;
                 let bias = w.get("bias").map(|(_, b)| b.clone());
                 let y = c.conv(&y, hwio_to_oihw(ps, p), bias, [1, 1], false, 1).map_err(|e| layout(name, e))?;
                 c.activation(&y, cfg.get("activation").and_then(Json::as_str).unwrap_or("linear"), name)?

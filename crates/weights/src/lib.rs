@@ -16,6 +16,9 @@ pub use keras::keras_to_onnx;
 pub use tflite::tflite_to_onnx;
 pub use yolo::yolo_pose_to_onnx;
 
+/// A weight tensor read from a file: its shape and its values, row-major.
+pub type Weight = (Vec<usize>, Vec<f32>);
+
 /// What can go wrong converting weights.
 #[derive(Debug, thiserror::Error)]
 pub enum WeightsError {

@@ -103,13 +103,7 @@ impl Graph {
         for (o, s) in outputs.iter().zip(out_shapes) {
             self.shapes.insert(o.clone(), s);
         }
-        self.nodes.push(Node {
-            op,
-            name,
-            inputs: inputs.iter().map(|s| (*s).to_owned()).collect(),
-            outputs: outputs.clone(),
-            attrs,
-        });
+        self.nodes.push(Node { op, name, inputs: inputs.iter().map(|s| (*s).to_owned()).collect(), outputs: outputs.clone(), attrs });
         outputs
     }
 

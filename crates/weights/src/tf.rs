@@ -36,7 +36,15 @@ pub fn permute(shape: [usize; 4], data: &[f32], perm: [usize; 4]) -> (Vec<usize>
 }
 
 /// A convolution with TensorFlow padding: `x` `[N, C, H, W]`, weights OIHW, `group` groups.
-pub fn conv(g: &mut Graph, x: &str, weights: (Vec<usize>, Vec<f32>), bias: Vec<f32>, strides: [usize; 2], same: bool, group: usize) -> Result<String, WeightsError> {
+pub fn conv(
+    g: &mut Graph,
+    x: &str,
+    weights: (Vec<usize>, Vec<f32>),
+    bias: Vec<f32>,
+    strides: [usize; 2],
+    same: bool,
+    group: usize,
+) -> Result<String, WeightsError> {
     let (ws, w) = weights;
     let s = g.shape(x).to_vec();
     if s.len() != 4 || ws.len() != 4 || ws.contains(&0) || strides.contains(&0) || bias.len() != ws[0] || group == 0 {

@@ -41,9 +41,15 @@ enum Val {
 
 fn constant_data(t: &beckon_formats::TfliteTensor<'_>) -> Option<Vec<f32>> {
     match t.dtype {
-        TfliteType::F32 if !t.data.is_empty() => Some(t.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
-        TfliteType::F16 if !t.data.is_empty() => Some(t.data.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()),
-        TfliteType::I32 if !t.data.is_empty() => Some(t.data.chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32).collect()),
+        TfliteType::F32 if !t.data.is_empty() => {
+            Some(t.data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+        }
+        TfliteType::F16 if !t.data.is_empty() => {
+            Some(t.data.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect())
+        }
+        TfliteType::I32 if !t.data.is_empty() => {
+            Some(t.data.chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32).collect())
+        }
         _ => None,
     }
 }
@@ -56,7 +62,11 @@ struct Converter<'a> {
 
 impl Converter<'_> {
     fn val(&self, op: usize, i: i32) -> Result<Val, WeightsError> {
-        usize::try_from(i).ok().and_then(|i| self.vals.get(&i)).cloned().ok_or_else(|| layout(op, format!("input tensor {i} is not produced earlier")))
+        usize::try_from(i)
+            .ok()
+            .and_then(|i| self.vals.get(&i))
+            .cloned()
+            .ok_or_else(|| layout(op, format!("input tensor {i} is not produced earlier")))
     }
 
     fn nchw(&mut self, op: usize, i: i32) -> Result<String, WeightsError> {
@@ -99,7 +109,16 @@ impl Converter<'_> {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn conv(&mut self, op: usize, x: &str, w: (Vec<usize>, Vec<f32>), b: Vec<f32>, stride: [usize; 2], same: bool, group: usize) -> Result<String, WeightsError> {
+    fn conv(
+        &mut self,
+        op: usize,
+        x: &str,
+        w: (Vec<usize>, Vec<f32>),
+        b: Vec<f32>,
+        stride: [usize; 2],
+        same: bool,
+        group: usize,
+    ) -> Result<String, WeightsError> {
         let s = self.g.shape(x);
         if s.len() != 4 || w.0.len() != 4 || b.len() != w.0[0] || stride.contains(&0) {
             return Err(layout(op, "convolution shapes do not fit"));
@@ -171,7 +190,10 @@ impl Converter<'_> {
                     Val::Nchw(self.activation(k, y, fused)?)
                 }
                 ADD => {
-                    let fused = match op.options { Some(o) => o.int(0, 1, true, 0).map_err(tf)?, None => 0 };
+                    let fused = match op.options {
+                        Some(o) => o.int(0, 1, true, 0).map_err(tf)?,
+                        None => 0,
+                    };
                     let (a, b) = (self.val(k, input(0)?)?, self.val(k, input(1)?)?);
                     let (a, b, nchw) = match (a, b) {
                         (Val::Nchw(a), Val::Nchw(b)) => (a, b, true),
@@ -180,7 +202,11 @@ impl Converter<'_> {
                     let shape = self.g.shape(&a).to_vec();
                     let y = self.g.node("Add", &[&a, &b], vec![], shape);
                     let y = self.activation(k, y, fused)?;
-                    if nchw { Val::Nchw(y) } else { Val::Plain(y) }
+                    if nchw {
+                        Val::Nchw(y)
+                    } else {
+                        Val::Plain(y)
+                    }
                 }
                 RELU => match self.val(k, input(0)?)? {
                     Val::Nchw(x) => Val::Nchw(self.activation(k, x, 1)?),

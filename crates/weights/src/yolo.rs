@@ -30,10 +30,9 @@ fn class_of<'v>(m: &'v Value, path: &str) -> Result<&'v str, WeightsError> {
 /// The submodules of `m`, in registration order, with their names.
 fn children<'v>(m: &'v Value, path: &str) -> Result<Vec<(String, &'v Value)>, WeightsError> {
     match m.get("_modules") {
-        Some(Value::Dict(items)) => items
-            .iter()
-            .map(|(k, v)| Ok((k.as_str().ok_or_else(|| layout(path, "module key is not a str"))?.to_owned(), v)))
-            .collect(),
+        Some(Value::Dict(items)) => {
+            items.iter().map(|(k, v)| Ok((k.as_str().ok_or_else(|| layout(path, "module key is not a str"))?.to_owned(), v))).collect()
+        }
         _ => Err(layout(path, "module has no `_modules`")),
     }
 }
@@ -72,7 +71,7 @@ struct Converter<'a> {
 
 impl Converter<'_> {
     /// A tensor of `_parameters`/`_buffers`, as f32 with its shape; `None` when registered as None.
-    fn tensor(&self, m: &Value, section: &str, name: &str, path: &str) -> Result<Option<(Vec<usize>, Vec<f32>)>, WeightsError> {
+    fn tensor(&self, m: &Value, section: &str, name: &str, path: &str) -> Result<Option<crate::Weight>, WeightsError> {
         match m.get(section).and_then(|s| s.get(name)) {
             Some(Value::Tensor(t)) => {
                 let data = self.ck.tensor_f32(t).map_err(|e| layout(path, format!("{name}: {e}")))?;
@@ -118,7 +117,10 @@ impl Converter<'_> {
         let stride = ints_attr(conv, "stride", path)?;
         let padding = ints_attr(conv, "padding", path)?;
         let dilation = ints_attr(conv, "dilation", path)?;
-        if [stride.len(), padding.len(), dilation.len()] != [2, 2, 2] || stride.iter().chain(&dilation).any(|&v| v < 1) || padding.iter().any(|&v| v < 0) {
+        if [stride.len(), padding.len(), dilation.len()] != [2, 2, 2]
+            || stride.iter().chain(&dilation).any(|&v| v < 1)
+            || padding.iter().any(|&v| v < 0)
+        {
             return Err(layout(path, "conv stride, padding and dilation must be pairs (positive; padding >= 0)"));
         }
         let groups = int_attr(conv, "groups", path)?;
@@ -347,7 +349,7 @@ impl Converter<'_> {
                 _ => Err(layout(path, "Pose head without `stride`")),
             }
         })?;
-        if strides.len() != xs.len() || nk % 3 != 0 {
+        if strides.len() != xs.len() || !nk.is_multiple_of(3) {
             return Err(layout(path, "Pose head levels do not match its inputs"));
         }
         let (cv2, cv3, cv4) = (child(m, "cv2", path)?, child(m, "cv3", path)?, child(m, "cv4", path)?);
@@ -430,7 +432,7 @@ impl Converter<'_> {
 /// Converts an Ultralytics YOLO-pose checkpoint to an ONNX model for square `input_size` inputs
 /// (a multiple of the largest stride, 32): input `images` `[1, 3, S, S]`, output `output0`.
 pub fn yolo_pose_to_onnx(checkpoint: &[u8], input_size: usize) -> Result<Vec<u8>, WeightsError> {
-    if input_size == 0 || input_size % 32 != 0 {
+    if input_size == 0 || !input_size.is_multiple_of(32) {
         return Err(WeightsError::Layout(format!("input size {input_size} is not a positive multiple of 32")));
     }
     let ck = read_torch(checkpoint)?;

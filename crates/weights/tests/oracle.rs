@@ -1,6 +1,7 @@
 //! Oracle: the models converted here from the original package files equal the reference ONNX
 //! exports (made with Ultralytics and tf2onnx) on every image of `../shared/media`, within 1e-3
 //! (relative for pixel-scale values), both run by ONNX Runtime.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use std::path::{Path, PathBuf};
 
@@ -123,7 +124,8 @@ fn converted_blazeface_equals_the_tf2onnx_export() {
     let tfl = std::fs::read(shared.join("models/source/face_detection_short_range.tflite")).unwrap();
     let ours = write_temp("blazeface.onnx", &tflite_to_onnx(&tfl).unwrap());
     let mut ours = OnnxModel::load(&lib, &ours, 1, &[1, 128, 128, 3]).unwrap();
-    let mut reference = OnnxModel::load(&lib, &shared.join("models/reference/mp-face-detection-short-range.onnx"), 1, &[1, 128, 128, 3]).unwrap();
+    let mut reference =
+        OnnxModel::load(&lib, &shared.join("models/reference/mp-face-detection-short-range.onnx"), 1, &[1, 128, 128, 3]).unwrap();
     let mut best_score = f32::MIN;
     for name in IMAGES {
         // The model's input: the frame zero-padded to a square, 128 x 128, x / 127.5 - 1.

@@ -129,7 +129,14 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let r = bench_perceive(&mut p, &img, runs)?;
             if json {
                 let engine = format!("{:?}", perception.engine).to_lowercase();
-                let report = PerceiveJson { image: image.display().to_string(), threads: perception.threads, engine, refine_faces: perception.refine_faces, bench: &r, machine: beckon_core::Machine::this(perception.threads) };
+                let report = PerceiveJson {
+                    image: image.display().to_string(),
+                    threads: perception.threads,
+                    engine,
+                    refine_faces: perception.refine_faces,
+                    bench: &r,
+                    machine: beckon_core::Machine::this(perception.threads),
+                };
                 println!("{}", serde_json::to_string(&report)?);
             } else {
                 println!(
@@ -159,7 +166,12 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             } else {
                 println!(
                     "{} streaming: median {:.1} us, p99 {:.1} us, mean {:.1} us per frame over {} frames, {} thread(s)",
-                    r.arch.name(), r.median_us, r.p99_us, r.mean_us, r.frames, r.threads
+                    r.arch.name(),
+                    r.median_us,
+                    r.p99_us,
+                    r.mean_us,
+                    r.frames,
+                    r.threads
                 );
             }
             Ok(())

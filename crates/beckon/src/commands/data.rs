@@ -111,11 +111,25 @@ fn stats(dir: &Path, json: bool) -> Result<()> {
     writeln!(out, "             {}", by.join(", "))?;
     writeln!(out, "detections   {} ({} intent, {:.1} %)", c.detections, c.intent_detections, pct(c.intent_detections, c.detections))?;
     writeln!(out, "no face      {} ({:.1} %)", c.no_face, pct(c.no_face, c.detections))?;
-    writeln!(out, "tracks       {} ({} of >= 15 frames holding {} detections, {} intent)", c.tracks, c.tracks_min_15, c.detections_in_tracks_min_15, c.intent_detections_in_tracks_min_15)?;
+    writeln!(
+        out,
+        "tracks       {} ({} of >= 15 frames holding {} detections, {} intent)",
+        c.tracks, c.tracks_min_15, c.detections_in_tracks_min_15, c.intent_detections_in_tracks_min_15
+    )?;
     writeln!(out, "untracked    {} (duplicates of a tracked detection, or low-score detections)", c.duplicates)?;
-    writeln!(out, "windows      {} at stride 1 ({} positive, {:.1} %)", report.windows, report.positive_windows, pct(report.positive_windows, report.windows))?;
+    writeln!(
+        out,
+        "windows      {} at stride 1 ({} positive, {:.1} %)",
+        report.windows,
+        report.positive_windows,
+        pct(report.positive_windows, report.windows)
+    )?;
     for (scene, s) in &c.by_scene {
-        writeln!(out, "scene {scene:<6} {} sessions, {} frames, {} detections ({} intent)", s.sessions, s.frames, s.detections, s.intent_detections)?;
+        writeln!(
+            out,
+            "scene {scene:<6} {} sessions, {} frames, {} detections ({} intent)",
+            s.sessions, s.frames, s.detections, s.intent_detections
+        )?;
     }
     if let Some(note) = report.scene_note {
         writeln!(out, "note         {note}")?;

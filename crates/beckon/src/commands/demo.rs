@@ -50,6 +50,14 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         max_frames: args.max_frames,
         summary: Some(args.out.join("summary.json")),
         out_video: Some(args.out.join("annotated.mp4")),
-        perception: PerceptionArgs { models: Some(models), ort_lib: None, size: args.size, score_threshold: 0.25, threads: 1, refine_faces: false, engine: super::perceive::EngineArg::Ort },
+        perception: PerceptionArgs {
+            models: Some(models),
+            ort_lib: None,
+            size: args.size,
+            score_threshold: 0.25,
+            threads: 1,
+            refine_faces: false,
+            engine: super::perceive::EngineArg::Ort,
+        },
     })
 }

@@ -130,7 +130,17 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 only_fold.map(|k| format!(" Only fold {k} of {folds} was run.")).unwrap_or_default()
             );
             let cfgs = configs(&model, &augment, all)?;
-            let run = ProtocolRun { protocol: "cross-subject", note, train_sequences: &seqs, test_sequences: None, splits: &splits, data: facts, seed: model.seed, threads: model.threads, started };
+            let run = ProtocolRun {
+                protocol: "cross-subject",
+                note,
+                train_sequences: &seqs,
+                test_sequences: None,
+                splits: &splits,
+                data: facts,
+                seed: model.seed,
+                threads: model.threads,
+                started,
+            };
             finish(run, &cfgs, &out)
         }
         EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment } } => {
@@ -157,7 +167,17 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             );
             let cfgs = configs(&model, &augment, all)?;
             let splits = [(train_ids, test_ids)];
-            let run = ProtocolRun { protocol: "cross-scene", note, train_sequences: &seqs, test_sequences: other.as_deref(), splits: &splits, data: facts, seed: model.seed, threads: model.threads, started };
+            let run = ProtocolRun {
+                protocol: "cross-scene",
+                note,
+                train_sequences: &seqs,
+                test_sequences: other.as_deref(),
+                splits: &splits,
+                data: facts,
+                seed: model.seed,
+                threads: model.threads,
+                started,
+            };
             finish(run, &cfgs, &out)
         }
     }
@@ -170,15 +190,17 @@ fn finish(run: ProtocolRun<'_>, cfgs: &[ExperimentConfig], out: &Path) -> Result
     let splits = run.splits.len();
     let pb = progress::bar(cfgs.len() * splits, "splits");
     let report = run_protocol(run, cfgs, &mut |key, i, o| {
-        pb.suspend(|| eprintln!(
-            "{key} split {}/{splits}: frame AUROC {:.3}, frame macro-F1 {:.3}, window AUROC {:.3} ({} epochs, {:.0} s)",
-            i + 1,
-            o.frame.auroc,
-            o.frame.macro_f1,
-            o.window.auroc,
-            o.epochs_run,
-            o.train_seconds
-        ));
+        pb.suspend(|| {
+            eprintln!(
+                "{key} split {}/{splits}: frame AUROC {:.3}, frame macro-F1 {:.3}, window AUROC {:.3} ({} epochs, {:.0} s)",
+                i + 1,
+                o.frame.auroc,
+                o.frame.macro_f1,
+                o.window.auroc,
+                o.epochs_run,
+                o.train_seconds
+            )
+        });
         pb.inc(1);
     })?;
     pb.finish_and_clear();

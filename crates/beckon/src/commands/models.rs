@@ -31,7 +31,8 @@ pub fn run(cmd: ModelsCommand) -> Result<()> {
         ModelsCommand::Install(args) => {
             let cache = args.cache.unwrap_or_else(|| ModelsDir::default_location().root().to_owned());
             let cfg = InstallConfig { cache: cache.clone(), python: args.python };
-            let report = install(&cfg, |m| eprintln!("models: {m}")).with_context(|| format!("installing models into {}", cache.display()))?;
+            let report =
+                install(&cfg, |m| eprintln!("models: {m}")).with_context(|| format!("installing models into {}", cache.display()))?;
             for (file, action) in &report.files {
                 println!("{action:>9}  {}", cache.join(file).display());
             }

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use beckon_dataset::{native, Session, SessionMeta, EMOTION_NAMES};
-use beckon_perception::{Engine, ModelsDir, PerceptionConfig, PerceptionError, Perceiver, YoloSize};
+use beckon_perception::{Engine, ModelsDir, Perceiver, PerceptionConfig, PerceptionError, YoloSize};
 use beckon_runtime::sinks::SessionSink;
 use beckon_runtime::{run_frames, Event, LoopConfig, LoopFrame, Pipeline, RunSummary, Sink, SinkError, Step};
 use beckon_sources::Source;
@@ -124,7 +124,10 @@ pub fn perceive(args: PerceiveArgs) -> Result<()> {
                 serde_json::json!({"box": q.person.box_in_image, "score": q.person.score, "keypoints": q.person.keypoints_in_image, "face_box": q.face_box, "emotion": emotion})
             })
             .collect();
-        println!("{}", serde_json::json!({"image": args.image.display().to_string(), "width": img.width(), "height": img.height(), "persons": list}));
+        println!(
+            "{}",
+            serde_json::json!({"image": args.image.display().to_string(), "width": img.width(), "height": img.height(), "persons": list})
+        );
         return Ok(());
     }
     println!("{}: {} x {}, {} person(s)", args.image.display(), img.width(), img.height(), persons.len());
@@ -136,7 +139,13 @@ pub fn perceive(args: PerceiveArgs) -> Result<()> {
         });
         println!(
             "  person {i}: score {:.2}, box [{:.0}, {:.0}, {:.0}, {:.0}], {} visible keypoints, emotion {}",
-            q.person.score, b[0], b[1], b[2], b[3], q.person.keypoints_in_image.iter().filter(|k| k[2] > 0.5).count(), top.unwrap_or_else(|| "none (no face)".into())
+            q.person.score,
+            b[0],
+            b[1],
+            b[2],
+            b[3],
+            q.person.keypoints_in_image.iter().filter(|k| k[2] > 0.5).count(),
+            top.unwrap_or_else(|| "none (no face)".into())
         );
     }
     Ok(())
@@ -195,7 +204,14 @@ pub fn extract(args: ExtractArgs) -> Result<()> {
     let stem = if args.source.is_dir() { args.source.file_name() } else { args.source.file_stem() };
     let id = args.session.clone().unwrap_or_else(|| stem.map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "session".into()));
     let session = Session {
-        meta: SessionMeta { id, scene: None, recorded: None, source: name, image_size: collect.image_size, fps: args.fps.or(summary.source_fps) },
+        meta: SessionMeta {
+            id,
+            scene: None,
+            recorded: None,
+            source: name,
+            image_size: collect.image_size,
+            fps: args.fps.or(summary.source_fps),
+        },
         frames,
     };
     native::write_dataset(&args.out, std::slice::from_ref(&session)).with_context(|| format!("writing {}", args.out.display()))?;

@@ -66,7 +66,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
     let config = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, repeat_for_s: None };
     let name = args.source.display().to_string();
-    let (summary, outcome) = run_frames(&name, &mut || opened.take().map_or_else(|| Source::open(&args.source), Ok), &mut pipeline, &config, &mut sinks);
+    let (summary, outcome) =
+        run_frames(&name, &mut || opened.take().map_or_else(|| Source::open(&args.source), Ok), &mut pipeline, &config, &mut sinks);
     eprintln!("{}", serde_json::to_string(&summary)?);
     Ok(outcome?)
 }

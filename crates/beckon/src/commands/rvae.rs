@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use beckon_evaluation::realism::{self, LatentSource, RealismExperiment, SplitBy, WindowPart};
 use beckon_evaluation::plots;
+use beckon_evaluation::realism::{self, LatentSource, RealismExperiment, SplitBy, WindowPart};
 use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, FRAME_DIMS, POSE_DIMS, WINDOW_LEN};
 use beckon_models::checkpoint::FEATURE_LAYOUT;
 use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeHeader, RVAE_FRAME};
@@ -213,7 +213,20 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             eprintln!("wrote {n} windows to {}", out.display());
             Ok(())
         }
-        RvaeCommand::Realism { data, model, out, epochs, tsne_points, seed, json, blank, observation_noise, latent, split, real_halves } => {
+        RvaeCommand::Realism {
+            data,
+            model,
+            out,
+            epochs,
+            tsne_points,
+            seed,
+            json,
+            blank,
+            observation_noise,
+            latent,
+            split,
+            real_halves,
+        } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions)?;
@@ -232,11 +245,19 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let r = realism::run_experiment(&seqs, &header.standardiser, &rvae, &experiment)?;
             if let Some(sd) = &r.observation_noise_sd {
                 let coords: Vec<f32> = sd.iter().enumerate().filter(|(j, _)| j % 3 != 2).map(|(_, v)| *v).collect();
-                eprintln!("observation noise: coordinate residual sd {:.3}..{:.3}", coords.iter().copied().fold(f32::INFINITY, f32::min), coords.iter().copied().fold(0.0, f32::max));
+                eprintln!(
+                    "observation noise: coordinate residual sd {:.3}..{:.3}",
+                    coords.iter().copied().fold(f32::INFINITY, f32::min),
+                    coords.iter().copied().fold(0.0, f32::max)
+                );
             }
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let (a, b) = (&r.tsne[0].0, &r.tsne[1].0);
-            plots::scatter(&out.join("tsne.png"), &format!("t-SNE of windows: {a} vs {b} (D = {:.3})", r.realism.discriminative_score), &r.tsne)?;
+            plots::scatter(
+                &out.join("tsne.png"),
+                &format!("t-SNE of windows: {a} vs {b} (D = {:.3})", r.realism.discriminative_score),
+                &r.tsne,
+            )?;
             beckon_dataset::io::write_atomic(&out.join("realism.json"), |f| {
                 serde_json::to_writer_pretty(&mut *f, &r)?;
                 writeln!(f)

@@ -36,7 +36,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let facts = TrainingFacts::of(&args.data.display().to_string(), &seqs, &fitted, &cfg);
-    let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::to_value(&facts)?);
+    let header =
+        CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::to_value(&facts)?);
     checkpoint::save(&args.out, &header, &fitted.model)?;
     eprintln!(
         "wrote {} ({} {} on {} windows, {} epochs, tau {:.2})",
