@@ -152,7 +152,15 @@ fn one() -> f64 {
 
 impl Default for RvaeLossConfig {
     fn default() -> Self {
-        Self { alpha_pose: 20.0, alpha_emotion: 10.0, alpha_intent: 1.0, free_bits: 0.1, eta_max: 0.8, warmup_epochs: 5000.0, alpha_face: 1.0 }
+        Self {
+            alpha_pose: 20.0,
+            alpha_emotion: 10.0,
+            alpha_intent: 1.0,
+            free_bits: 0.1,
+            eta_max: 0.8,
+            warmup_epochs: 5000.0,
+            alpha_face: 1.0,
+        }
     }
 }
 
@@ -250,7 +258,10 @@ impl Rvae {
         let (pose, emotion, intent) = reconstruction_terms(&d, &x);
         let kl_d = ((mu.powi_scalar(2) + logvar.clone().exp() - logvar - 1.0) * 0.5).mean_dim(0);
         let kl = kl_d.clamp_min(cfg.free_bits).sum();
-        let mut total = pose.clone() * cfg.alpha_pose + emotion.clone() * cfg.alpha_emotion + intent.clone() * cfg.alpha_intent + kl.clone() * cfg.eta(epoch);
+        let mut total = pose.clone() * cfg.alpha_pose
+            + emotion.clone() * cfg.alpha_emotion
+            + intent.clone() * cfg.alpha_intent
+            + kl.clone() * cfg.eta(epoch);
         let face = match &d.face_logits {
             Some(z) => {
                 // Target: the frame has a face (its emotion vector is not all zero).
@@ -338,4 +349,111 @@ pub fn reconstruction_terms(d: &Decoded, x: &Tensor<3>) -> (Tensor<1>, Tensor<1>
 /// Teacher-forcing masks for a batch: each step reads the truth with probability `p`.
 pub fn teacher_masks(rng: &mut SplitMix64, batch: usize, steps: usize, p: f64) -> Vec<Vec<bool>> {
     (0..batch).map(|_| (0..steps).map(|_| ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64) < p).collect()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::module::Param;
+
+    use super::*;
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
+        t.into_data().try_to_vec::<f32>().unwrap().into_iter().map(f64::from).collect()
+    }
+
+    /// `y = x W + b` in f64, W stored as burn does, `[d_in, d_out]`.
+    fn linear(l: &Linear, x: &[f64]) -> Vec<f64> {
+        let (w, b) = (values(l.weight.val()), values(l.bias.as_ref().unwrap().val()));
+        (0..b.len()).map(|j| b[j] + x.iter().enumerate().map(|(i, v)| v * w[i * b.len() + j]).sum::<f64>()).collect()
+    }
+
+    fn sigmoid64(v: f64) -> f64 {
+        1.0 / (1.0 + (-v).exp())
+    }
+
+    /// PyTorch's GRU cell (reset after the hidden transform), as burn's `Gru` computes it.
+    fn gru_step(g: &Gru, x: &[f64], h: &[f64]) -> Vec<f64> {
+        let gate = |c: &burn::nn::GateController| (linear(&c.input_transform, x), linear(&c.hidden_transform, h));
+        let ((ir, hr), (iz, hz), (inn, hn)) = (gate(&g.reset_gate), gate(&g.update_gate), gate(&g.new_gate));
+        (0..h.len())
+            .map(|j| {
+                let (r, z) = (sigmoid64(ir[j] + hr[j]), sigmoid64(iz[j] + hz[j]));
+                let n = (inn[j] + r * hn[j]).tanh();
+                (1.0 - z) * n + z * h[j]
+            })
+            .collect()
+    }
+
+    /// BatchNorm at inference: running mean and variance, then the affine map.
+    fn batch_norm(bn: &BatchNorm, x: &[f64]) -> Vec<f64> {
+        let (g, b) = (values(bn.gamma.val()), values(bn.beta.val()));
+        let (m, v) = (values(bn.running_mean.value()), values(bn.running_var.value()));
+        x.iter().enumerate().map(|(i, x)| (x - m[i]) / (v[i] + bn.epsilon).sqrt() * g[i] + b[i]).collect()
+    }
+
+    fn relu64(v: Vec<f64>) -> Vec<f64> {
+        v.into_iter().map(|x| x.max(0.0)).collect()
+    }
+
+    fn assert_close(ours: &[f64], want: &[f64], what: &str) {
+        assert_eq!(ours.len(), want.len(), "{what}");
+        let worst = ours.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-4, "{what}: largest difference {worst}");
+    }
+
+    /// The encoder on a 2-frame window and two decoder steps, against the paper's equations
+    /// written out in f64 from the model's own weights (BatchNorm's scale and shift randomised,
+    /// so that it counts).
+    #[test]
+    fn encoder_and_decoder_steps_against_hand_computed_values() {
+        let cfg = RvaeConfig::new().with_d_encoder(6).with_d_decoder(5).with_d_latent(3);
+        let (mut rvae, x, h) = crate::with_seed(11, |dev| {
+            let normal = |n| Tensor::<1>::random([n], Distribution::Normal(0.0, 0.5), dev);
+            let mut rvae = cfg.init(dev);
+            for bn in [&mut rvae.bn1, &mut rvae.bn2, &mut rvae.bn3] {
+                let n = bn.gamma.val().dims()[0];
+                bn.gamma = Param::from_tensor(normal(n) + 1.0);
+                bn.beta = Param::from_tensor(normal(n));
+            }
+            let x = Tensor::<3>::random([1, 2, RVAE_FRAME], Distribution::Normal(0.0, 1.0), dev);
+            let h = Tensor::<2>::random([1, 3], Distribution::Normal(0.0, 1.0), dev);
+            (rvae, x, h)
+        });
+        rvae.dropout = DropoutConfig::new(0.0).init();
+
+        // Encoder: per-frame MLP (Linear, BatchNorm, ReLU) x 3, GRU, last state -> mu, log-variance.
+        let xs = values(x.clone());
+        let mut state = vec![0.0; 6];
+        for frame in xs.chunks(RVAE_FRAME) {
+            let e = relu64(batch_norm(&rvae.bn1, &linear(&rvae.enc1, frame)));
+            let e = relu64(batch_norm(&rvae.bn2, &linear(&rvae.enc2, &e)));
+            let e = relu64(batch_norm(&rvae.bn3, &linear(&rvae.enc3, &e)));
+            state = gru_step(&rvae.enc_gru, &e, &state);
+        }
+        let (mu, logvar) = rvae.encode(x);
+        assert_close(&values(mu), &linear(&rvae.mu, &state), "mu");
+        assert_close(&values(logvar), &linear(&rvae.logvar, &state), "log-variance");
+
+        // Decoder: state from tanh(Linear(h)); step 1 reads an all-zero frame and h; step 2 reads
+        // step 1's frame (linear pose, softmax emotion, sigmoid label) and h.
+        let hs = values(h.clone());
+        let mut s: Vec<f64> = linear(&rvae.dec_init, &hs).into_iter().map(f64::tanh).collect();
+        let mut prev = vec![0.0; RVAE_FRAME];
+        let mut raws = Vec::new();
+        for _ in 0..2 {
+            s = gru_step(&rvae.dec_gru, &[prev.clone(), hs.clone()].concat(), &s);
+            let raw = linear(&rvae.out2, &relu64(linear(&rvae.out1, &s)));
+            let emo: Vec<f64> = raw[POSE..POSE + EMO].iter().map(|v| v.exp()).collect();
+            let sum: f64 = emo.iter().sum();
+            prev = [raw[..POSE].to_vec(), emo.iter().map(|e| e / sum).collect(), vec![sigmoid64(raw[POSE + EMO])]].concat();
+            raws.push(raw);
+        }
+        let d = rvae.decode(h, 2, None);
+        let (pose, emo, label) = (values(d.pose), values(d.emotion_logits), values(d.label_logits));
+        for (t, raw) in raws.iter().enumerate() {
+            assert_close(&pose[t * POSE..(t + 1) * POSE], &raw[..POSE], "pose");
+            assert_close(&emo[t * EMO..(t + 1) * EMO], &raw[POSE..POSE + EMO], "emotion logits");
+            assert_close(&label[t..t + 1], &raw[POSE + EMO..], "label logit");
+        }
+    }
 }
