@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! b"BECKON-CHECKPOINT\n"   magic
-//! u32 LE                   container version (1)
+//! u32 LE                   container version (2; 1 is still read)
 //! u64 LE                   length of the JSON header
 //! JSON header              CheckpointHeader
 //! burnpack bytes           the weights (burn's own format)
@@ -22,7 +22,11 @@ use crate::temporal::{TemporalConfig, TemporalModel};
 use crate::ModelError;
 
 const MAGIC: &[u8] = b"BECKON-CHECKPOINT\n";
-const CONTAINER_VERSION: u32 = 1;
+/// The checkpoint container's version. 2: the model's weights are a `TemporalModel` with one
+/// `Backbone`; 1 (still read): three optional backbones (`TemporalModelV1`).
+pub const CHECKPOINT_VERSION: u32 = 2;
+/// Versions of containers whose layout did not change since version 1 (RVAE files).
+pub(crate) const FIRST_VERSION: u32 = 1;
 
 /// The frame layout this build computes; a checkpoint must name the same.
 pub const FEATURE_LAYOUT: &str =
@@ -81,13 +85,19 @@ impl CheckpointHeader {
 }
 
 /// Writes a container — `magic`, version, JSON header, burnpack weights — to `path`, atomically.
-pub(crate) fn write_container(path: &Path, magic: &[u8], header: &impl Serialize, module: impl Module) -> Result<(), ModelError> {
+pub(crate) fn write_container(
+    path: &Path,
+    magic: &[u8],
+    version: u32,
+    header: &impl Serialize,
+    module: impl Module,
+) -> Result<(), ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let json = serde_json::to_vec(header).map_err(|e| fail(e.to_string()))?;
     let weights = module.into_record().into_bytes().map_err(|e| fail(format!("{e:?}")))?;
     beckon_core::atomic::write_atomic(path, |w| {
         w.write_all(magic)?;
-        w.write_all(&CONTAINER_VERSION.to_le_bytes())?;
+        w.write_all(&version.to_le_bytes())?;
         w.write_all(&(json.len() as u64).to_le_bytes())?;
         w.write_all(&json)?;
         w.write_all(&weights)
@@ -95,9 +105,15 @@ pub(crate) fn write_container(path: &Path, magic: &[u8], header: &impl Serialize
     .map_err(|source| ModelError::Write { path: path.to_owned(), source })
 }
 
-/// Reads a container written by [`write_container`]: the parsed header and the weight bytes
-/// (parse them with [`weights_record`] once the header has been checked).
-pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic: &[u8], what: &str) -> Result<(H, Vec<u8>), ModelError> {
+/// Reads a container written by [`write_container`] in one of the `versions`: its version, the
+/// parsed header and the weight bytes (parse them with [`weights_record`] once the header has
+/// been checked).
+pub(crate) fn read_container<H: serde::de::DeserializeOwned>(
+    path: &Path,
+    magic: &[u8],
+    versions: std::ops::RangeInclusive<u32>,
+    what: &str,
+) -> Result<(u32, H, Vec<u8>), ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
     let rest = bytes.strip_prefix(magic).ok_or_else(|| fail(format!("not a {what} (bad magic)")))?;
@@ -105,8 +121,12 @@ pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic:
         return Err(fail("truncated header".into()));
     }
     let version = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]);
-    if version != CONTAINER_VERSION {
-        return Err(fail(format!("container version {version} is not supported (this build reads {CONTAINER_VERSION})")));
+    if !versions.contains(&version) {
+        return Err(fail(format!(
+            "container version {version} is not supported (this build reads {} to {})",
+            versions.start(),
+            versions.end()
+        )));
     }
     let mut len = [0u8; 8];
     len.copy_from_slice(&rest[4..12]);
@@ -116,7 +136,7 @@ pub(crate) fn read_container<H: serde::de::DeserializeOwned>(path: &Path, magic:
         return Err(fail("truncated header".into()));
     }
     let header: H = serde_json::from_slice(&body[..json_len]).map_err(|e| fail(format!("header: {e}")))?;
-    Ok((header, body[json_len..].to_vec()))
+    Ok((version, header, body[json_len..].to_vec()))
 }
 
 /// burn's record from the weight bytes of a container.
@@ -127,13 +147,14 @@ pub(crate) fn weights_record(path: &Path, weights: Vec<u8>) -> Result<ModuleReco
 
 /// Writes `model` with `header` to `path`, atomically.
 pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Result<(), ModelError> {
-    write_container(path, MAGIC, header, model.clone())
+    write_container(path, MAGIC, CHECKPOINT_VERSION, header, model.clone())
 }
 
 /// Reads a checkpoint and rebuilds its model on the CPU.
 pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
-    let (header, weights): (CheckpointHeader, _) = read_container(path, MAGIC, "Beckon checkpoint")?;
+    let (version, header, weights): (_, CheckpointHeader, _) =
+        read_container(path, MAGIC, FIRST_VERSION..=CHECKPOINT_VERSION, "Beckon checkpoint")?;
     if header.feature_layout != FEATURE_LAYOUT || header.frame_dims != FRAME_DIMS || header.window_len != WINDOW_LEN {
         return Err(fail(format!(
             "feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`",
@@ -150,6 +171,12 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
     let record = weights_record(path, weights)?;
-    let model = header.model.init(&Device::flex()).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?;
+    let device = Device::flex();
+    let model = if version == FIRST_VERSION {
+        let v1 = header.model.init_v1(&device).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?;
+        v1.into_current().ok_or_else(|| fail("weights: a version-1 model needs exactly one backbone".into()))?
+    } else {
+        header.model.init(&device).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?
+    };
     Ok(Checkpoint { header, model })
 }

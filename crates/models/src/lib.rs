@@ -11,10 +11,11 @@ pub mod train;
 pub use checkpoint::{Checkpoint, CheckpointHeader};
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
 pub use rvae_train::{
-    load_rvae, rebalance, rvae_windows, sample_windows, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader, RvaeTrainConfig,
+    load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,
+    RvaeTrainConfig, SampledWindow,
 };
 pub use streaming::Streamer;
-pub use temporal::{Arch, TemporalConfig, TemporalModel};
+pub use temporal::{Arch, Backbone, TemporalConfig, TemporalModel, TransformerBlock};
 pub use train::{predict, train, EpochStats, SplitMix64, TrainConfig, Trained};
 
 /// Why a model could not be trained, saved or loaded.

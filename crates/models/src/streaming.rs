@@ -16,7 +16,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::checkpoint::Checkpoint;
-use crate::temporal::TemporalModel;
+use crate::temporal::{Backbone, TemporalModel};
 
 /// Per-track streaming state.
 #[derive(Debug)]
@@ -63,10 +63,10 @@ impl<'a> Streamer<'a> {
         let frame = v[self.range.clone()].to_vec();
         let t = self.seen;
         self.seen += 1;
-        if self.model.transformer.is_some() {
-            return self.push_window(frame);
+        match &self.model.backbone {
+            Backbone::Transformer(_) => self.push_window(frame),
+            Backbone::Gru(_) | Backbone::Lstm(_) => self.push_recurrent(frame, t),
         }
-        self.push_recurrent(frame, t)
     }
 
     fn push_window(&mut self, frame: Vec<f32>) -> Option<f32> {
@@ -92,19 +92,21 @@ impl<'a> Streamer<'a> {
         let keep: Vec<f32> = (0..n).map(|r| if r == start { 0.0 } else { 1.0 }).collect();
         let keep = Tensor::<2>::from_data(TensorData::new(keep, [n, 1]), &self.device);
         let x = Tensor::<3>::from_data(TensorData::new(frame.repeat(n), [n, 1, d]), &self.device);
-        let states: Tensor<2> = if let Some(gru) = &self.model.gru {
-            let h = self.hidden.take().map(|h| h * keep.clone());
-            let out: Tensor<2> = gru.forward(x, h).reshape([n, gru.d_hidden]);
-            self.hidden = Some(out.clone());
-            out
-        } else if let Some(lstm) = &self.model.lstm {
-            let state = self.lstm.take().map(|s| LstmState::new(s.cell * keep.clone(), s.hidden * keep.clone()));
-            let (_, state) = lstm.forward(x, state);
-            let h = state.hidden.clone();
-            self.lstm = Some(state);
-            h
-        } else {
-            return None;
+        let states: Tensor<2> = match &self.model.backbone {
+            Backbone::Gru(gru) => {
+                let h = self.hidden.take().map(|h| h * keep.clone());
+                let out: Tensor<2> = gru.forward(x, h).reshape([n, gru.d_hidden]);
+                self.hidden = Some(out.clone());
+                out
+            }
+            Backbone::Lstm(lstm) => {
+                let state = self.lstm.take().map(|s| LstmState::new(s.cell * keep.clone(), s.hidden * keep.clone()));
+                let (_, state) = lstm.forward(x, state);
+                let h = state.hidden.clone();
+                self.lstm = Some(state);
+                h
+            }
+            Backbone::Transformer(_) => return None,
         };
         if t + 1 < n {
             return None;

@@ -74,27 +74,32 @@ impl TemporalConfig {
 
     /// Builds a freshly initialised model on `device`.
     pub fn init(&self, device: &Device) -> TemporalModel {
-        let head_in = self.d_hidden;
-        let (gru, lstm, transformer) = match self.arch {
-            Arch::Gru => (Some(GruConfig::new(self.d_input, self.d_hidden, true).init(device)), None, None),
-            Arch::Lstm => (None, Some(LstmConfig::new(self.d_input, self.d_hidden, true).init(device)), None),
-            Arch::Transformer => {
-                let block = TransformerBlock {
-                    embed: LinearConfig::new(self.d_input, self.d_hidden).init(device),
-                    positions: Param::from_tensor(Tensor::random(
-                        [self.window_len, self.d_hidden],
-                        Distribution::Normal(0.0, 0.02),
-                        device,
-                    )),
-                    encoder: TransformerEncoderConfig::new(self.d_hidden, self.d_ff, self.n_heads, 1)
-                        .with_dropout(self.dropout)
-                        .init(device),
-                    norm: LayerNormConfig::new(self.d_hidden).init(device),
-                };
-                (None, None, Some(block))
-            }
-        };
-        TemporalModel { gru, lstm, transformer, head: LinearConfig::new(head_in, 2).init(device) }
+        TemporalModel { backbone: self.init_backbone(device), head: LinearConfig::new(self.d_hidden, 2).init(device) }
+    }
+
+    /// The backbone alone (initialised before the head, so a seed gives the same weights as
+    /// version-1 models did).
+    fn init_backbone(&self, device: &Device) -> Backbone {
+        match self.arch {
+            Arch::Gru => Backbone::Gru(GruConfig::new(self.d_input, self.d_hidden, true).init(device)),
+            Arch::Lstm => Backbone::Lstm(LstmConfig::new(self.d_input, self.d_hidden, true).init(device)),
+            Arch::Transformer => Backbone::Transformer(TransformerBlock {
+                embed: LinearConfig::new(self.d_input, self.d_hidden).init(device),
+                positions: Param::from_tensor(Tensor::random([self.window_len, self.d_hidden], Distribution::Normal(0.0, 0.02), device)),
+                encoder: TransformerEncoderConfig::new(self.d_hidden, self.d_ff, self.n_heads, 1).with_dropout(self.dropout).init(device),
+                norm: LayerNormConfig::new(self.d_hidden).init(device),
+            }),
+        }
+    }
+
+    /// A model in the layout of version-1 checkpoints, to load their weights into.
+    pub(crate) fn init_v1(&self, device: &Device) -> TemporalModelV1 {
+        let head = |d| LinearConfig::new(self.d_hidden, 2).init(d);
+        match self.init_backbone(device) {
+            Backbone::Gru(g) => TemporalModelV1 { gru: Some(g), lstm: None, transformer: None, head: head(device) },
+            Backbone::Lstm(l) => TemporalModelV1 { gru: None, lstm: Some(l), transformer: None, head: head(device) },
+            Backbone::Transformer(t) => TemporalModelV1 { gru: None, lstm: None, transformer: Some(t), head: head(device) },
+        }
     }
 }
 
@@ -111,15 +116,46 @@ pub struct TransformerBlock {
     pub norm: LayerNorm,
 }
 
-/// A per-frame intent classifier over windows. Exactly one backbone is present.
+impl TransformerBlock {
+    /// `[batch, seq, d_input]` -> `[batch, seq, d_model]`, attending over the whole window.
+    pub fn seq(&self, x: Tensor<3>) -> Tensor<3> {
+        let [_, seq, _] = x.dims();
+        #[allow(clippy::single_range_in_vec_init)] // burn slices take one range per dimension
+        let positions = self.positions.val().slice([0..seq]).unsqueeze_dim::<3>(0);
+        let h = self.embed.forward(x) + positions;
+        self.norm.forward(self.encoder.forward(TransformerEncoderInput::new(h)))
+    }
+}
+
+/// One of the paper's three backbones. Recurrent ones also step frame by frame (see
+/// [`crate::Streamer`]); all of them map a window at once with [`Backbone::seq`].
+#[derive(Module, Debug)]
+#[allow(clippy::large_enum_variant)] // one backbone per model, made once: boxing would buy nothing
+pub enum Backbone {
+    /// One GRU layer.
+    Gru(Gru),
+    /// One LSTM layer.
+    Lstm(Lstm),
+    /// Embedding, positions, one encoder block, LayerNorm.
+    Transformer(TransformerBlock),
+}
+
+impl Backbone {
+    /// Hidden states for every frame: `[batch, seq, d_input]` -> `[batch, seq, d_hidden]`.
+    pub fn seq(&self, x: Tensor<3>) -> Tensor<3> {
+        match self {
+            Backbone::Gru(gru) => gru.forward(x, None),
+            Backbone::Lstm(lstm) => lstm.forward(x, None).0,
+            Backbone::Transformer(t) => t.seq(x),
+        }
+    }
+}
+
+/// A per-frame intent classifier over windows: a backbone and a linear head.
 #[derive(Module, Debug)]
 pub struct TemporalModel {
-    /// GRU backbone.
-    pub gru: Option<Gru>,
-    /// LSTM backbone.
-    pub lstm: Option<Lstm>,
-    /// Transformer backbone.
-    pub transformer: Option<TransformerBlock>,
+    /// The backbone.
+    pub backbone: Backbone,
     /// Hidden -> 2 logits (no intent, intent).
     pub head: Linear,
 }
@@ -130,20 +166,7 @@ impl TemporalModel {
     /// - `x`: `[batch, seq, d_input]` standardised frame vectors.
     /// - returns `[batch, seq, 2]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let hidden = if let Some(gru) = &self.gru {
-            gru.forward(x, None)
-        } else if let Some(lstm) = &self.lstm {
-            lstm.forward(x, None).0
-        } else if let Some(t) = &self.transformer {
-            let [_, seq, _] = x.dims();
-            #[allow(clippy::single_range_in_vec_init)] // burn slices take one range per dimension
-            let positions = t.positions.val().slice([0..seq]).unsqueeze_dim::<3>(0);
-            let h = t.embed.forward(x) + positions;
-            t.norm.forward(t.encoder.forward(TransformerEncoderInput::new(h)))
-        } else {
-            unreachable!("TemporalConfig::init always builds one backbone")
-        };
-        self.head.forward(hidden)
+        self.head.forward(self.backbone.seq(x))
     }
 
     /// Intent probability for every frame, `[batch, seq]`.
@@ -151,6 +174,29 @@ impl TemporalModel {
         let logits = self.forward(x);
         let [b, t, _] = logits.dims();
         softmax(logits, 2).slice([0..b, 0..t, 1..2]).reshape([b, t])
+    }
+}
+
+/// The layout of version-1 checkpoints: three optional backbones, exactly one present. Kept only
+/// to read those files; [`TemporalModelV1::into_current`] moves the weights over.
+#[derive(Module, Debug)]
+pub(crate) struct TemporalModelV1 {
+    gru: Option<Gru>,
+    lstm: Option<Lstm>,
+    transformer: Option<TransformerBlock>,
+    head: Linear,
+}
+
+impl TemporalModelV1 {
+    /// The same model in the current layout; `None` unless exactly one backbone is present.
+    pub(crate) fn into_current(self) -> Option<TemporalModel> {
+        let backbone = match (self.gru, self.lstm, self.transformer) {
+            (Some(g), None, None) => Backbone::Gru(g),
+            (None, Some(l), None) => Backbone::Lstm(l),
+            (None, None, Some(t)) => Backbone::Transformer(t),
+            _ => return None,
+        };
+        Some(TemporalModel { backbone, head: self.head })
     }
 }
 

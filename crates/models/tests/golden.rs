@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use beckon_models::{Arch, TemporalConfig, TemporalModel};
+use beckon_models::{Arch, Backbone, TemporalConfig, TemporalModel};
 use burn::module::Param;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -89,7 +89,7 @@ fn lstm_model_against_pytorch() {
     let h = p["lstm.weight_hh_l0"].shape[1];
     let d = p["lstm.weight_ih_l0"].shape[1];
     let mut model = TemporalConfig::new(Arch::Lstm, d, h).init(&Device::flex());
-    let lstm = model.lstm.as_mut().unwrap();
+    let Backbone::Lstm(lstm) = &mut model.backbone else { panic!("an LSTM model") };
     // PyTorch stacks the gates as (input, forget, cell, output), each h rows.
     let forget = lstm.forget_gate.as_mut().unwrap();
     for (gate, k) in [(&mut lstm.input_gate, 0), (forget, 1), (&mut lstm.cell_gate, 2), (&mut lstm.output_gate, 3)] {
@@ -110,7 +110,7 @@ fn transformer_model_against_pytorch() {
     let (ff, window) = (p["encoder.linear1.weight"].shape[0], p["positions"].shape[0]);
     let cfg = TemporalConfig::new(Arch::Transformer, d, m).with_d_ff(ff).with_n_heads(2).with_window_len(window).with_dropout(0.0);
     let mut model = cfg.init(&Device::flex());
-    let t = model.transformer.as_mut().unwrap();
+    let Backbone::Transformer(t) = &mut model.backbone else { panic!("a Transformer model") };
     set_linear(&mut t.embed, &p["embed.weight"], &p["embed.bias"], 0..m);
     t.positions = Param::from_tensor(tensor(p["positions"].values.clone(), [window, m]));
     let layer = &mut t.encoder.layers[0];

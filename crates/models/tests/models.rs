@@ -21,7 +21,7 @@ fn burn_gru_follows_pytorch_equations() {
     let (model, x) = beckon_models::with_seed(3, |dev| {
         (TemporalConfig::new(Arch::Gru, d, h).init(dev), Tensor::<3>::random([1, t, d], Distribution::Normal(0.0, 1.0), dev))
     });
-    let gru = model.gru.as_ref().unwrap();
+    let beckon_models::Backbone::Gru(gru) = &model.backbone else { panic!("a GRU model") };
     let ours = values(gru.forward(x.clone(), None));
     let xs = values(x);
     let lin = |l: &burn::nn::Linear| (values(l.weight.val()), values(l.bias.as_ref().unwrap().val()));
@@ -97,6 +97,37 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     assert!(checkpoint::load(&dir.join("cut.bkn")).is_err());
     std::fs::write(dir.join("x.bkn"), b"PK\x03\x04 not ours").unwrap();
     assert!(checkpoint::load(&dir.join("x.bkn")).unwrap_err().to_string().contains("bad magic"));
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// `models/default.bkn` was written in container version 1 (three optional backbones): it still
+/// loads, and written again as version 2 (one `Backbone`) it gives bit-identical outputs.
+#[test]
+fn version_1_checkpoints_load_and_resave_as_version_2_with_the_same_weights() {
+    let v1 = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default.bkn");
+    let bytes = std::fs::read(v1).unwrap();
+    let version_at = b"BECKON-CHECKPOINT\n".len();
+    assert_eq!(&bytes[version_at..version_at + 4], &1u32.to_le_bytes(), "the committed default is a version-1 file");
+    let old = checkpoint::load(std::path::Path::new(v1)).unwrap();
+    let dir = std::env::temp_dir().join(format!("beckon-v2-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("v2.bkn");
+    checkpoint::save(&path, &old.header, &old.model).unwrap();
+    let written = std::fs::read(&path).unwrap();
+    assert_eq!(&written[version_at..version_at + 4], &checkpoint::CHECKPOINT_VERSION.to_le_bytes());
+    let new = checkpoint::load(&path).unwrap();
+    assert_eq!(new.header, old.header);
+    let seqs = toy_sequences();
+    let b = batch(&seqs, &windows(&seqs, 1), &old.header.standardiser, old.header.features);
+    let (p_old, p_new) = (predict(&old.model, &b), predict(&new.model, &b));
+    assert!(!p_old.is_empty());
+    assert_eq!(p_old.iter().map(|p| p.to_bits()).collect::<Vec<_>>(), p_new.iter().map(|p| p.to_bits()).collect::<Vec<_>>());
+    // A version this build does not know is refused by number.
+    let mut future = written;
+    future[version_at..version_at + 4].copy_from_slice(&9u32.to_le_bytes());
+    std::fs::write(dir.join("v9.bkn"), &future).unwrap();
+    let e = checkpoint::load(&dir.join("v9.bkn")).unwrap_err().to_string();
+    assert!(e.contains("container version 9"), "{e}");
     std::fs::remove_dir_all(dir).unwrap();
 }
 
