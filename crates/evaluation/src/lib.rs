@@ -39,6 +39,9 @@ pub enum EvalError {
     /// The realism score's inputs do not fit together.
     #[error("realism: {0}")]
     Realism(String),
+    /// A record could not be turned into JSON.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
     /// A protocol's sessions could not be chosen.
     #[error("{0}")]
     Sessions(String),

@@ -473,3 +473,52 @@ pub fn run_protocol(
         seconds: run.started.elapsed().as_secs_f64(),
     })
 }
+
+/// What `rvae train` records in an RVAE file's header about its training.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RvaeTrainingFacts {
+    /// The dataset folder.
+    pub data: String,
+    /// Training windows.
+    pub windows: usize,
+    /// Step between them.
+    pub stride: usize,
+    /// Training settings.
+    pub settings: RvaeTrainConfig,
+    /// The last epoch's losses.
+    #[serde(rename = "final")]
+    pub last: Option<RvaeEpoch>,
+    /// Seconds of training.
+    pub seconds: f64,
+}
+
+/// Fits MINT-RVAE on every window (at `stride`) of `sequences`, standardised by a standardiser
+/// fitted on the same sequences: the model and the header its file is saved with.
+pub fn fit_rvae(
+    data: &str,
+    sequences: &[TrackSequence],
+    stride: usize,
+    model: &RvaeConfig,
+    train: &RvaeTrainConfig,
+    on_epoch: &mut dyn FnMut(&RvaeEpoch),
+) -> Result<(beckon_models::RvaeHeader, beckon_models::Rvae), EvalError> {
+    let st = Standardiser::fit(sequences.iter().flat_map(|s| &s.features))?;
+    let b = batch(sequences, &windows(sequences, stride), &st, FeatureSet::Multimodal);
+    let (rvae, history) = train_rvae(model, &rvae_windows(&b)?, train, on_epoch)?;
+    let facts = RvaeTrainingFacts {
+        data: data.to_owned(),
+        windows: b.len(),
+        stride,
+        settings: train.clone(),
+        last: history.last().cloned(),
+        seconds: history.iter().map(|e| e.seconds).sum(),
+    };
+    let training = serde_json::to_value(&facts)?;
+    let header = beckon_models::RvaeHeader {
+        model: model.clone(),
+        standardiser: st,
+        feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT.to_owned(),
+        training,
+    };
+    Ok((header, rvae))
+}

@@ -10,7 +10,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{read_container, weights_record, write_container};
+use crate::checkpoint::{read_container, weights_record, write_container, FIRST_VERSION};
 use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
 use crate::train::SplitMix64;
 use crate::ModelError;
@@ -401,12 +401,12 @@ fn rvae_config_with_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<R
 
 /// Saves an RVAE, atomically.
 pub fn save_rvae(path: &Path, header: &RvaeHeader, model: &Rvae) -> Result<(), ModelError> {
-    write_container(path, RVAE_MAGIC, header, model.clone())
+    write_container(path, RVAE_MAGIC, FIRST_VERSION, header, model.clone())
 }
 
 /// Loads an RVAE.
 pub fn load_rvae(path: &Path) -> Result<(RvaeHeader, Rvae), ModelError> {
-    let (header, weights): (RvaeHeader, _) = read_container(path, RVAE_MAGIC, "Beckon RVAE")?;
+    let (_, header, weights): (_, RvaeHeader, _) = read_container(path, RVAE_MAGIC, FIRST_VERSION..=FIRST_VERSION, "Beckon RVAE")?;
     if header.feature_layout != crate::checkpoint::FEATURE_LAYOUT {
         return Err(ModelError::Checkpoint(
             path.display().to_string(),
@@ -420,4 +420,52 @@ pub fn load_rvae(path: &Path) -> Result<(RvaeHeader, Rvae), ModelError> {
         .try_load_record(record)
         .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights: {e:?}")))?;
     Ok((header, model.valid()))
+}
+
+/// One frame of `rvae sample`'s output.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SampledFrame {
+    /// The 51 pose values as generated, in the standardised space.
+    pub pose_standardised: Vec<f32>,
+    /// The same with the standardiser undone: u, v in the person box (eq. 1), confidences.
+    pub pose_in_box: Vec<f32>,
+    /// The 7 emotion probabilities.
+    pub emotion: Vec<f32>,
+    /// The intent label, 0 or 1.
+    pub label: u8,
+}
+
+/// One window of `rvae sample`'s output (a JSON line).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SampledWindow {
+    /// Its index.
+    pub window: usize,
+    /// Its 15 frames.
+    pub frames: Vec<SampledFrame>,
+}
+
+/// Sampled windows `[n * 15 * 59]` as records, pose also in box coordinates.
+pub fn sampled_records(standardiser: &Standardiser, windows: &[f32]) -> Vec<SampledWindow> {
+    windows
+        .chunks_exact(WINDOW_LEN * RVAE_FRAME)
+        .enumerate()
+        .map(|(window, win)| SampledWindow {
+            window,
+            frames: win
+                .chunks_exact(RVAE_FRAME)
+                .map(|z| {
+                    let mut v = [0f32; FRAME_DIMS];
+                    v.copy_from_slice(&z[..FRAME_DIMS]);
+                    let pose_standardised = v[..POSE_DIMS].to_vec();
+                    standardiser.invert(&mut v);
+                    SampledFrame {
+                        pose_standardised,
+                        pose_in_box: v[..POSE_DIMS].to_vec(),
+                        emotion: v[POSE_DIMS..].to_vec(),
+                        label: z[FRAME_DIMS] as u8,
+                    }
+                })
+                .collect(),
+        })
+        .collect()
 }

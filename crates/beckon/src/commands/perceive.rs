@@ -112,22 +112,43 @@ fn read_image(path: &Path) -> Result<image::RgbImage> {
     Ok(img.to_rgb8())
 }
 
+/// `perceive --json` (fields in alphabetical order, as the output has always had them).
+#[derive(Debug, serde::Serialize)]
+struct PerceiveJson {
+    height: u32,
+    image: String,
+    persons: Vec<PersonJson>,
+    width: u32,
+}
+
+/// One person of `perceive --json`, in image pixels.
+#[derive(Debug, serde::Serialize)]
+struct PersonJson {
+    #[serde(rename = "box")]
+    box_in_image: [f32; 4],
+    emotion: Option<std::collections::BTreeMap<&'static str, f32>>,
+    face_box: Option<[f32; 4]>,
+    keypoints: [[f32; 3]; beckon_core::KEYPOINTS],
+    score: f32,
+}
+
 pub fn perceive(args: PerceiveArgs) -> Result<()> {
     let img = read_image(&args.image)?;
     let mut p = args.perception.perceiver()?;
     let persons = p.perceive(&img).with_context(|| args.image.display().to_string())?;
     if args.json {
-        let list: Vec<serde_json::Value> = persons
+        let persons = persons
             .iter()
-            .map(|q| {
-                let emotion = q.emotion.map(|e| EMOTION_NAMES.iter().zip(e).map(|(n, v)| ((*n).to_owned(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>());
-                serde_json::json!({"box": q.person.box_in_image, "score": q.person.score, "keypoints": q.person.keypoints_in_image, "face_box": q.face_box, "emotion": emotion})
+            .map(|q| PersonJson {
+                box_in_image: q.person.box_in_image,
+                emotion: q.emotion.map(|e| EMOTION_NAMES.into_iter().zip(e).collect()),
+                face_box: q.face_box,
+                keypoints: q.person.keypoints_in_image,
+                score: q.person.score,
             })
             .collect();
-        println!(
-            "{}",
-            serde_json::json!({"image": args.image.display().to_string(), "width": img.width(), "height": img.height(), "persons": list})
-        );
+        let report = PerceiveJson { height: img.height(), image: args.image.display().to_string(), persons, width: img.width() };
+        println!("{}", serde_json::to_string(&report)?);
         return Ok(());
     }
     println!("{}: {} x {}, {} person(s)", args.image.display(), img.width(), img.height(), persons.len());

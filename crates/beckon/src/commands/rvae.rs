@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use beckon_evaluation::plots;
+use beckon_evaluation::protocol::fit_rvae;
 use beckon_evaluation::realism::{self, LatentSource, RealismExperiment, SplitBy, WindowPart};
-use beckon_features::{batch, track_sequences, windows, FeatureSet, Standardiser, FRAME_DIMS, POSE_DIMS, WINDOW_LEN};
-use beckon_models::checkpoint::FEATURE_LAYOUT;
-use beckon_models::{load_rvae, rvae_windows, sample_windows, save_rvae, train_rvae, RvaeHeader, RVAE_FRAME};
+use beckon_features::track_sequences;
+use beckon_models::{load_rvae, sample_windows, sampled_records, save_rvae};
 use clap::Subcommand;
 
 use super::data::load;
@@ -168,44 +168,23 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             beckon_models::set_threads(threads);
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions).with_context(|| format!("{}: the RVAE needs labelled data", data.display()))?;
-            let st = Standardiser::fit(seqs.iter().flat_map(|s| &s.features))?;
-            let b = batch(&seqs, &windows(&seqs, stride), &st, FeatureSet::Multimodal);
             let tc = rvae.train_config(seed);
-            let cfg = rvae.model_config();
             let pb = progress::bar(tc.epochs, "epochs");
-            let (model, history) = train_rvae(&cfg, &rvae_windows(&b)?, &tc, &mut |e| {
+            let (header, model) = fit_rvae(&data.display().to_string(), &seqs, stride, &rvae.model_config(), &tc, &mut |e| {
                 pb.set_position(e.epoch as u64);
                 pb.set_message(format!("loss {:.3}", e.total));
             })?;
             pb.finish_and_clear();
-            let last = history.last().cloned();
-            let header = RvaeHeader {
-                model: cfg,
-                standardiser: st,
-                feature_layout: FEATURE_LAYOUT.to_owned(),
-                training: serde_json::json!({"data": data.display().to_string(), "windows": b.len(), "stride": stride, "settings": tc, "final": last,
-                    "seconds": history.iter().map(|e| e.seconds).sum::<f64>()}),
-            };
             save_rvae(&out, &header, &model)?;
-            eprintln!("wrote {} (RVAE on {} windows, {} epochs)", out.display(), b.len(), history.len());
+            eprintln!("wrote {} (RVAE on {} windows, {} epochs)", out.display(), header.training["windows"], tc.epochs);
             Ok(())
         }
         RvaeCommand::Sample { model, n, out, seed } => {
             let (header, rvae) = load_rvae(&model)?;
             let w = sample_windows(&rvae, n, seed);
             beckon_dataset::io::write_atomic(&out, |f| {
-                for (i, win) in w.chunks_exact(WINDOW_LEN * RVAE_FRAME).enumerate() {
-                    let frames: Vec<serde_json::Value> = win
-                        .chunks_exact(RVAE_FRAME)
-                        .map(|z| {
-                            let mut v = [0f32; FRAME_DIMS];
-                            v.copy_from_slice(&z[..FRAME_DIMS]);
-                            let standardised = v[..POSE_DIMS].to_vec();
-                            header.standardiser.invert(&mut v);
-                            serde_json::json!({"pose_standardised": standardised, "pose_in_box": &v[..POSE_DIMS], "emotion": &v[POSE_DIMS..FRAME_DIMS], "label": z[FRAME_DIMS] as u8})
-                        })
-                        .collect();
-                    serde_json::to_writer(&mut *f, &serde_json::json!({"window": i, "frames": frames}))?;
+                for record in sampled_records(&header.standardiser, &w) {
+                    serde_json::to_writer(&mut *f, &record)?;
                     writeln!(f)?;
                 }
                 Ok(())
