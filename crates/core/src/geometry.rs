@@ -48,26 +48,27 @@ mod tests {
     use super::*;
 
     #[test]
-    fn iou_of_hand_worked_boxes() {
-        // Two 10 x 10 boxes sharing a 5 x 10 strip: 50 / 150.
+    fn iou_by_hand() {
+        // Two 10x10 squares overlapping in a 5x10 strip: 50 / (100 + 100 - 50) = 1/3.
         assert!((iou(&[0.0, 0.0, 10.0, 10.0], &[5.0, 0.0, 15.0, 10.0]) - 1.0 / 3.0).abs() < 1e-6);
-        assert_eq!(iou(&[0.0, 0.0, 1.0, 1.0], &[2.0, 2.0, 3.0, 3.0]), 0.0);
+        assert_eq!(iou(&[0.0, 0.0, 10.0, 10.0], &[20.0, 0.0, 30.0, 10.0]), 0.0);
         assert_eq!(iou(&[0.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0]), 0.0);
     }
 
     #[test]
-    fn oks_is_one_for_the_same_pose_and_needs_three_visible_keypoints() {
-        let mut a = [[0.0f32, 0.0, 0.0]; KEYPOINTS];
-        for (k, kp) in a.iter_mut().enumerate().take(3) {
-            *kp = [k as f32 * 10.0, 5.0, 0.9];
+    fn oks_by_hand() {
+        let p: KeypointsInImage = std::array::from_fn(|k| [(k % 5) as f32 * 4.0, 20.0 + k as f32 * 10.0, 0.9]);
+        assert_eq!(oks(&p, &p, 100.0), Some(1.0));
+        // Nose only moved: d^2 = 25, var = (2 x 0.026)^2, area 100 -> exp(-25 / (200 var)) for one of 17.
+        let mut q = p;
+        q[0][0] += 5.0;
+        let want = (16.0 + (-25.0f32 / (200.0 * 0.052f32.powi(2))).exp()) / 17.0;
+        assert!((oks(&p, &q, 100.0).unwrap_or(0.0) - want).abs() < 1e-6);
+        // Fewer than three keypoints visible in both: no similarity.
+        let mut hidden = p;
+        for k in hidden.iter_mut().skip(2) {
+            k[2] = 0.1;
         }
-        assert_eq!(oks(&a, &a, 100.0), Some(1.0));
-        let mut b = a;
-        b[2][2] = 0.1;
-        assert_eq!(oks(&a, &b, 100.0), None);
-        let mut c = a;
-        c[0][0] += 5.0;
-        let s = oks(&a, &c, 100.0).unwrap_or(1.0);
-        assert!(s < 1.0 && s > 0.0);
+        assert_eq!(oks(&p, &hidden, 100.0), None);
     }
 }

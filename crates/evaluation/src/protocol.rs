@@ -423,7 +423,7 @@ pub struct ProtocolRun<'a> {
     /// Sequences the test sessions are taken from, when another dataset.
     pub test_sequences: Option<&'a [TrackSequence]>,
     /// The splits.
-    pub splits: &'a [Split],
+    pub splits: Vec<Split>,
     /// The data's facts.
     pub data: crate::report::DataFacts,
     /// The seed the folds and models used.
@@ -432,6 +432,66 @@ pub struct ProtocolRun<'a> {
     pub threads: usize,
     /// When the run started (data loading included), for the report's wall time.
     pub started: Instant,
+}
+
+impl<'a> ProtocolRun<'a> {
+    /// The paper's cross-subject protocol: stratified group `folds`-fold by session (only fold
+    /// `only_fold`, 1-based, when given).
+    pub fn cross_subject(
+        sequences: &'a [TrackSequence],
+        data: crate::report::DataFacts,
+        folds: usize,
+        only_fold: Option<usize>,
+        seed: u64,
+        threads: usize,
+        started: Instant,
+    ) -> Result<Self, EvalError> {
+        let mut splits = cross_subject_splits(sequences, folds, seed)?;
+        if let Some(k) = only_fold {
+            if !(1..=folds).contains(&k) {
+                return Err(EvalError::Sessions(format!("--only-fold must be between 1 and {folds}")));
+            }
+            splits = vec![splits.swap_remove(k - 1)];
+        }
+        let note = format!(
+            "Cross-subject: stratified group {folds}-fold by session (the release has no subject ids, so a session stands in for a subject; \
+             one subject may appear in several sessions, which makes this protocol optimistic). Standardiser, model and any tuned threshold \
+             are fitted on the training folds only; every frame of the test fold with a full 15-frame window is scored.{}",
+            only_fold.map(|k| format!(" Only fold {k} of {folds} was run.")).unwrap_or_default()
+        );
+        Ok(Self { protocol: "cross-subject", note, train_sequences: sequences, test_sequences: None, splits, data, seed, threads, started })
+    }
+
+    /// Cross-scene: train on the sessions of `train_scenes`, test on those of `test_scenes`
+    /// (taken from `test_sequences` when given, a second dataset).
+    #[allow(clippy::too_many_arguments)]
+    pub fn cross_scene(
+        sequences: &'a [TrackSequence],
+        test_sequences: Option<&'a [TrackSequence]>,
+        data: crate::report::DataFacts,
+        train_scenes: &[String],
+        test_scenes: &[String],
+        seed: u64,
+        threads: usize,
+        started: Instant,
+    ) -> Result<Self, EvalError> {
+        let train_ids = scene_sessions(sequences, train_scenes);
+        let test_ids = scene_sessions(test_sequences.unwrap_or(sequences), test_scenes);
+        if train_ids.is_empty() {
+            return Err(EvalError::Sessions(format!("{}: no session in scenes {train_scenes:?}", data.dir)));
+        }
+        if test_ids.is_empty() {
+            return Err(EvalError::Sessions(format!("no test session in scenes {test_scenes:?}")));
+        }
+        let note = format!(
+            "Cross-scene: train on scenes {train_scenes:?} ({} sessions), test on scenes {test_scenes:?} ({} sessions). Release scenes are \
+             inferred from recording dates (env1 = 2025-05-07, 07-23, 07-29; env2 = 2025-07-30). One split, so sd is 0.",
+            train_ids.len(),
+            test_ids.len()
+        );
+        let splits = vec![(train_ids, test_ids)];
+        Ok(Self { protocol: "cross-scene", note, train_sequences: sequences, test_sequences, splits, data, seed, threads, started })
+    }
 }
 
 /// Runs every configuration on every split. `progress(config key, split index, outcome)` is

@@ -3,7 +3,7 @@
 //! 20 %; D = |0.5 - accuracy| (0 = indistinguishable).
 
 use beckon_features::{WindowBatch, WINDOW_LEN};
-use beckon_models::{predict, train, Arch, SplitMix64, TemporalConfig, TrainConfig, RVAE_FRAME};
+use beckon_models::{predict, train, Arch, SplitMix64, TemporalConfig, TrainConfig, RVAE_FRAME, RVAE_WINDOW};
 use serde::{Deserialize, Serialize};
 
 use crate::EvalError;
@@ -34,7 +34,7 @@ pub enum RealismSplit<'a> {
 /// Scores `real` against `synthetic` windows (each `[n * 15 * 59]`), using as many of each as the
 /// smaller set has. `epochs` trains the discriminator (GRU, hidden 32).
 pub fn realism(real: &[f32], synthetic: &[f32], epochs: usize, seed: u64, split: RealismSplit<'_>) -> Result<Realism, EvalError> {
-    let per = WINDOW_LEN * RVAE_FRAME;
+    let per = RVAE_WINDOW;
     let (train_items, test_items) = split_windows(real.len() / per, synthetic.len() / per, split, seed)?;
     let n = (real.len() / per).min(synthetic.len() / per);
     let to_batch = |items: &[(bool, usize)]| {
@@ -237,7 +237,7 @@ pub fn blank(windows: &mut [f32], parts: &[WindowPart]) {
 /// Synthetic windows from `latent`, as many as there are `real` ones.
 pub fn synthetic_windows(rvae: &beckon_models::Rvae, real: &[f32], latent: LatentSource, seed: u64) -> Result<Vec<f32>, EvalError> {
     use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
-    let n = real.len() / (WINDOW_LEN * RVAE_FRAME);
+    let n = real.len() / (RVAE_WINDOW);
     Ok(match latent {
         LatentSource::Prior => beckon_models::sample_windows(rvae, n, seed),
         LatentSource::Posterior => decode_latents(rvae, &posterior_means(rvae, real)),
@@ -259,7 +259,7 @@ pub fn session_groups(seqs: &[beckon_features::TrackSequence], wins: &[beckon_fe
 
 /// `real` windows of even-index tracks, of odd-index tracks, and the groups of the even ones.
 fn real_halves_of(real: &[f32], wins: &[beckon_features::WindowRef], groups: &[usize]) -> (Vec<f32>, Vec<f32>, Vec<usize>) {
-    let per = WINDOW_LEN * RVAE_FRAME;
+    let per = RVAE_WINDOW;
     let (mut even, mut odd, mut even_groups) = (Vec::new(), Vec::new(), Vec::new());
     for (i, (w, win)) in wins.iter().zip(real.chunks_exact(per)).enumerate() {
         if w.sequence % 2 == 0 {
@@ -303,7 +303,7 @@ pub fn run_experiment(
     if let Some(sd) = &noise_sd {
         beckon_models::rvae_train::add_observation_noise(&mut synth, sd, x.seed);
     }
-    let per = WINDOW_LEN * RVAE_FRAME;
+    let per = RVAE_WINDOW;
     let n_real = (real.len() / per).min(synth.len() / per);
     blank(&mut real, &x.blank);
     blank(&mut synth, &x.blank);

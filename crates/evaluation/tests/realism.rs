@@ -4,13 +4,13 @@
 
 use beckon_evaluation::realism::{realism, split_windows, RealismSplit};
 use beckon_features::WINDOW_LEN;
-use beckon_models::{SplitMix64, RVAE_FRAME};
+use beckon_models::{SplitMix64, RVAE_FRAME, RVAE_WINDOW};
 
 /// `n` windows of a random walk per value with steps of `step` (standardised-looking).
 fn walks(n: usize, step: f32, seed: u64) -> Vec<f32> {
     let mut rng = SplitMix64::new(seed);
     let mut u = || (rng.next_u64() >> 11) as f32 / (1u64 << 53) as f32 - 0.5;
-    let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+    let mut out = Vec::with_capacity(n * RVAE_WINDOW);
     for _ in 0..n {
         let mut x: Vec<f32> = (0..RVAE_FRAME).map(|_| u()).collect();
         for _ in 0..WINDOW_LEN {

@@ -7,6 +7,8 @@
 //! as the release stores it: the models see "no face" as zeros, not as a guess.
 //! The 34 coordinates are then standardised with statistics of the training split only.
 
+pub mod export;
+
 use beckon_core::{Observation, Session, EMOTIONS, KEYPOINTS};
 use serde::{Deserialize, Serialize};
 
@@ -246,6 +248,13 @@ pub fn windows(sequences: &[TrackSequence], stride: usize) -> Vec<WindowRef> {
 /// The paper's window label: positive when at least 7 of its 15 frames are.
 pub fn window_label(labels: &[bool]) -> bool {
     labels.iter().filter(|&&l| l).count() >= WINDOW_POSITIVE_MIN
+}
+
+/// Stride-1 windows over `sequences`, and how many of them the paper's rule calls positive.
+pub fn window_counts(sequences: &[TrackSequence]) -> (usize, usize) {
+    let w = windows(sequences, 1);
+    let positive = w.iter().filter(|w| window_label(&sequences[w.sequence].labels[w.start..w.start + WINDOW_LEN])).count();
+    (w.len(), positive)
 }
 
 /// Windows as one flat tensor buffer, ready for a model.

@@ -9,7 +9,7 @@ pub mod temporal;
 pub mod train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader};
-pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
+pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{
     load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,
     RvaeTrainConfig, SampledWindow,

@@ -22,6 +22,8 @@ use crate::train::SplitMix64;
 
 /// Values per RVAE frame: 51 pose + 7 emotion + 1 label.
 pub const RVAE_FRAME: usize = 59;
+/// Values per RVAE window: 15 frames of [`RVAE_FRAME`].
+pub const RVAE_WINDOW: usize = beckon_features::WINDOW_LEN * RVAE_FRAME;
 const POSE: usize = 51;
 const EMO: usize = 7;
 

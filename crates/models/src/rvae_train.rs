@@ -11,7 +11,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{read_container, weights_record, write_container, FIRST_VERSION};
-use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME};
+use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 use crate::train::SplitMix64;
 use crate::ModelError;
 
@@ -88,7 +88,7 @@ pub fn rvae_windows(batch: &WindowBatch) -> Result<Vec<f32>, ModelError> {
     if batch.dims != FRAME_DIMS {
         return Err(ModelError::Layout(format!("the RVAE reads all {FRAME_DIMS} frame values, got {}", batch.dims)));
     }
-    let mut out = Vec::with_capacity(batch.len() * WINDOW_LEN * RVAE_FRAME);
+    let mut out = Vec::with_capacity(batch.len() * RVAE_WINDOW);
     for (f, frame) in batch.inputs.chunks_exact(FRAME_DIMS).enumerate() {
         out.extend_from_slice(frame);
         out.push(f32::from(batch.frame_labels[f]));
@@ -103,7 +103,7 @@ pub fn train_rvae(
     tc: &RvaeTrainConfig,
     on_epoch: &mut dyn FnMut(&RvaeEpoch),
 ) -> Result<(Rvae, Vec<RvaeEpoch>), ModelError> {
-    let per = WINDOW_LEN * RVAE_FRAME;
+    let per = RVAE_WINDOW;
     let n = windows.len() / per;
     if n == 0 {
         return Err(ModelError::NoTrainingWindows);
@@ -165,7 +165,7 @@ pub fn train_rvae(
 /// `n` synthetic windows `[n * 15 * 59]` from the prior, seeded.
 pub fn sample_windows(model: &Rvae, n: usize, seed: u64) -> Vec<f32> {
     crate::with_seed(seed, |device| {
-        let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+        let mut out = Vec::with_capacity(n * RVAE_WINDOW);
         let mut left = n;
         while left > 0 {
             let k = left.min(512);
@@ -179,7 +179,7 @@ pub fn sample_windows(model: &Rvae, n: usize, seed: u64) -> Vec<f32> {
 /// Calls `f` on `windows` (`[n * 15 * 59]`) in batches of at most 512, each as its values and
 /// as a tensor `[k, 15, 59]`, inside a fixed seed.
 fn in_window_batches(windows: &[f32], mut f: impl FnMut(&[f32], Tensor<3>)) {
-    let per = WINDOW_LEN * RVAE_FRAME;
+    let per = RVAE_WINDOW;
     crate::with_seed(0, |device| {
         for chunk in windows.chunks(512 * per).filter(|c| c.len() >= per) {
             let chunk = &chunk[..chunk.len() / per * per];
@@ -190,7 +190,7 @@ fn in_window_batches(windows: &[f32], mut f: impl FnMut(&[f32], Tensor<3>)) {
 
 /// Posterior means `[n * d_latent]` of `windows` (`[n * 15 * 59]`).
 pub fn posterior_means(model: &Rvae, windows: &[f32]) -> Vec<f32> {
-    let mut out = Vec::with_capacity(windows.len() / (WINDOW_LEN * RVAE_FRAME) * model.d_latent());
+    let mut out = Vec::with_capacity(windows.len() / (RVAE_WINDOW) * model.d_latent());
     in_window_batches(windows, |_, x| out.extend(model.encode(x).0.into_data().try_to_vec::<f32>().unwrap_or_default()));
     out
 }
@@ -200,7 +200,7 @@ pub fn decode_latents(model: &Rvae, latents: &[f32]) -> Vec<f32> {
     let l = model.d_latent();
     let n = latents.len() / l.max(1);
     crate::with_seed(0, |device| {
-        let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+        let mut out = Vec::with_capacity(n * RVAE_WINDOW);
         for start in (0..n).step_by(512) {
             let k = (n - start).min(512);
             let h = Tensor::<2>::from_data(TensorData::new(latents[start * l..(start + k) * l].to_vec(), [k, l]), device);
@@ -287,7 +287,7 @@ pub fn residual_sd(model: &Rvae, windows: &[f32]) -> Vec<f32> {
     let (mut sum, mut sq, mut count) = (vec![0f64; POSE_DIMS], vec![0f64; POSE_DIMS], 0usize);
     in_window_batches(windows, |chunk, x| {
         let (mu, _) = model.encode(x.clone());
-        let teacher = vec![vec![true; WINDOW_LEN]; chunk.len() / (WINDOW_LEN * RVAE_FRAME)];
+        let teacher = vec![vec![true; WINDOW_LEN]; chunk.len() / (RVAE_WINDOW)];
         let d = model.decode(mu, WINDOW_LEN, Some((&x, &teacher)));
         let pred: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
         for (f, truth) in chunk.chunks_exact(RVAE_FRAME).enumerate() {
@@ -352,7 +352,7 @@ pub fn rebalance(
         let synth = sample_windows(model, k, seed.wrapping_add(round));
         round += 1;
         drawn += k;
-        for w in synth.chunks_exact(WINDOW_LEN * RVAE_FRAME) {
+        for w in synth.chunks_exact(RVAE_WINDOW) {
             let labels: Vec<u8> = w.chunks_exact(RVAE_FRAME).map(|f| u8::from(f[RVAE_FRAME - 1] > 0.5)).collect();
             let pos = labels.iter().filter(|&&l| l == 1).count();
             if pos < WINDOW_POSITIVE_MIN {
@@ -447,7 +447,7 @@ pub struct SampledWindow {
 /// Sampled windows `[n * 15 * 59]` as records, pose also in box coordinates.
 pub fn sampled_records(standardiser: &Standardiser, windows: &[f32]) -> Vec<SampledWindow> {
     windows
-        .chunks_exact(WINDOW_LEN * RVAE_FRAME)
+        .chunks_exact(RVAE_WINDOW)
         .enumerate()
         .map(|(window, win)| SampledWindow {
             window,

@@ -3,6 +3,7 @@
 //! LayerNorm + Linear head). Each maps a window `[batch, 15, D]` to intent logits for every frame,
 //! `[batch, 15, 2]`.
 
+use beckon_features::FeatureSet;
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
@@ -60,13 +61,13 @@ pub struct TemporalConfig {
 impl TemporalConfig {
     /// The paper's sizes: H = 96 for multimodal GRU/LSTM, 256 pose-only, 16 emotion-only;
     /// the Transformer is 256 wide for pose and multimodal (16 for emotion-only).
-    pub fn paper(arch: Arch, d_input: usize) -> Self {
-        let d_hidden = match (arch, d_input) {
-            (_, 7) => 16,
-            (Arch::Transformer, _) => 256,
-            (_, 51) => 256,
-            _ => 96,
+    pub fn paper(arch: Arch, features: FeatureSet) -> Self {
+        let d_hidden = match (arch, features) {
+            (_, FeatureSet::Emotion) => 16,
+            (Arch::Transformer, _) | (_, FeatureSet::Pose) => 256,
+            (_, FeatureSet::Multimodal) => 96,
         };
+        let d_input = features.dims();
         // Four heads must divide the width.
         let n_heads = if d_hidden % 4 == 0 { 4 } else { 1 };
         Self::new(arch, d_input, d_hidden).with_n_heads(n_heads)
@@ -225,7 +226,10 @@ mod tests {
     fn every_arch_gives_a_probability_per_frame() {
         for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {
             let (model, x) = crate::with_seed(7, |dev| {
-                (TemporalConfig::paper(arch, 58).init(dev), Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), dev))
+                (
+                    TemporalConfig::paper(arch, FeatureSet::Multimodal).init(dev),
+                    Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), dev),
+                )
             });
             let p = model.probabilities(x);
             assert_eq!(p.dims(), [3, 15]);

@@ -2,7 +2,7 @@
 //! round-trip and refuse the wrong layout, and streaming that equals window evaluation.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
-use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, FRAME_DIMS};
+use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence};
 use beckon_models::checkpoint::{self, CheckpointHeader};
 use beckon_models::{predict, train, Arch, SplitMix64, Streamer, TemporalConfig, TrainConfig};
 use burn::tensor::{Distribution, Tensor};
@@ -64,7 +64,7 @@ fn trained(arch: Arch) -> (beckon_models::TemporalModel, Standardiser, TemporalC
     let seqs = toy_sequences();
     let st = Standardiser::fit(seqs.iter().flat_map(|s| &s.features)).unwrap();
     let b = batch(&seqs, &windows(&seqs, 2), &st, FeatureSet::Multimodal);
-    let cfg = TemporalConfig::paper(arch, FRAME_DIMS).with_d_ff(64);
+    let cfg = TemporalConfig::paper(arch, FeatureSet::Multimodal).with_d_ff(64);
     let cfg = if arch == Arch::Transformer { TemporalConfig { d_hidden: 32, ..cfg } } else { cfg };
     let t = train(&cfg, &b, None, &TrainConfig { epochs: 3, ..TrainConfig::default() }, &mut |_| {}).unwrap();
     (t.model, st, cfg)

@@ -6,6 +6,7 @@ use beckon_models::rvae::{reconstruction_terms, Decoded};
 use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
 use beckon_models::{
     load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME,
+    RVAE_WINDOW,
 };
 use burn::tensor::{Device, Tensor, TensorData};
 
@@ -66,7 +67,7 @@ fn schedules_follow_the_paper() {
 /// Toy windows: standardised-looking frames, labels all `positive`.
 fn toy(n: usize, positive: bool, seed: u64) -> Vec<f32> {
     let mut rng = SplitMix64::new(seed);
-    let mut out = Vec::with_capacity(n * WINDOW_LEN * RVAE_FRAME);
+    let mut out = Vec::with_capacity(n * RVAE_WINDOW);
     for _ in 0..n * WINDOW_LEN {
         for k in 0..51 {
             out.push(if k % 3 == 2 { 0.9 } else { rng.below(200) as f32 / 100.0 - 1.0 });
@@ -86,7 +87,7 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
     assert_eq!(history.len(), 6);
     assert!(history[5].total < history[0].total, "{:?}", history.iter().map(|e| e.total).collect::<Vec<_>>());
     let w = sample_windows(&model, 5, 9);
-    assert_eq!(w.len(), 5 * WINDOW_LEN * RVAE_FRAME);
+    assert_eq!(w.len(), 5 * RVAE_WINDOW);
     for f in w.chunks_exact(RVAE_FRAME) {
         let emo: f32 = f[51..58].iter().sum();
         assert!((emo - 1.0).abs() < 1e-4);
@@ -179,7 +180,7 @@ fn posterior_means_decode_closer_to_their_windows_than_prior_draws() {
     // Two kinds of toy window, all coordinates at -1 or all at +1: a window's own posterior mean
     // must decode nearer to it than an arbitrary prior draw does.
     let mut data = toy(64, true, 2);
-    for (w, win) in data.chunks_exact_mut(WINDOW_LEN * RVAE_FRAME).enumerate() {
+    for (w, win) in data.chunks_exact_mut(RVAE_WINDOW).enumerate() {
         let c = if w % 2 == 0 { -1.0 } else { 1.0 };
         for f in win.chunks_exact_mut(RVAE_FRAME) {
             (0..17).for_each(|k| {

@@ -81,6 +81,21 @@ pub struct Event {
     pub reason: Option<DisengageReason>,
 }
 
+impl Event {
+    /// An engaged track the tracker forgot, or that was still engaged when the source ended.
+    fn track_lost(track: u32, frame: u64, time_s: f64, last_box: [f32; 4]) -> Self {
+        Self {
+            event: EventKind::Disengage,
+            track,
+            frame,
+            time_s,
+            probability: None,
+            box_in_image: last_box,
+            reason: Some(DisengageReason::TrackLost),
+        }
+    }
+}
+
 /// One track's state in the current frame, for overlays and per-frame records.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrackState {
@@ -202,15 +217,7 @@ impl<'a> IntentRuntime<'a> {
         for id in lost {
             if let Some(t) = self.tracks.remove(&id) {
                 if t.rule.engaged() {
-                    events.push(Event {
-                        event: EventKind::Disengage,
-                        track: id,
-                        frame,
-                        time_s,
-                        probability: None,
-                        box_in_image: t.last_box,
-                        reason: Some(DisengageReason::TrackLost),
-                    });
+                    events.push(Event::track_lost(id, frame, time_s, t.last_box));
                 }
             }
         }
@@ -222,15 +229,7 @@ impl<'a> IntentRuntime<'a> {
         std::mem::take(&mut self.tracks)
             .into_iter()
             .filter(|(_, t)| t.rule.engaged())
-            .map(|(id, t)| Event {
-                event: EventKind::Disengage,
-                track: id,
-                frame,
-                time_s,
-                probability: None,
-                box_in_image: t.last_box,
-                reason: Some(DisengageReason::TrackLost),
-            })
+            .map(|(id, t)| Event::track_lost(id, frame, time_s, t.last_box))
             .collect()
     }
 }

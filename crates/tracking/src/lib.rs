@@ -209,14 +209,6 @@ mod tests {
     }
 
     #[test]
-    fn iou_by_hand() {
-        // Two 10x10 squares overlapping in a 5x10 strip: 50 / (100 + 100 - 50) = 1/3.
-        assert!((iou(&[0.0, 0.0, 10.0, 10.0], &[5.0, 0.0, 15.0, 10.0]) - 1.0 / 3.0).abs() < 1e-6);
-        assert_eq!(iou(&[0.0, 0.0, 10.0, 10.0], &[20.0, 0.0, 30.0, 10.0]), 0.0);
-        assert_eq!(iou(&[0.0, 0.0, 0.0, 0.0], &[0.0, 0.0, 0.0, 0.0]), 0.0);
-    }
-
-    #[test]
     fn two_walkers_keep_their_ids_and_a_gap_is_bridged() {
         let mut tr = Tracker::new(TrackerConfig::default());
         let a = [100.0, 100.0, 200.0, 400.0];
@@ -306,22 +298,5 @@ mod tests {
         let mut boxes_only = Tracker::new(TrackerConfig::default());
         boxes_only.update(&[a.box_in_image, b.box_in_image]);
         assert_eq!(boxes_only.update(&[x.box_in_image, y.box_in_image]), vec![Assignment::Track(2), Assignment::Track(1)]);
-    }
-
-    #[test]
-    fn oks_by_hand() {
-        let p = pose_at(0.0);
-        assert_eq!(oks(&p, &p, 100.0), Some(1.0));
-        // Nose only moved: d^2 = 25, var = (2 x 0.026)^2, area 100 -> exp(-25 / (200 var)) for one of 17.
-        let mut q = p;
-        q[0][0] += 5.0;
-        let want = (16.0 + (-25.0f32 / (200.0 * 0.052f32.powi(2))).exp()) / 17.0;
-        assert!((oks(&p, &q, 100.0).unwrap() - want).abs() < 1e-6);
-        // Fewer than three keypoints visible in both: no similarity.
-        let mut hidden = p;
-        for k in hidden.iter_mut().skip(2) {
-            k[2] = 0.1;
-        }
-        assert_eq!(oks(&p, &hidden, 100.0), None);
     }
 }

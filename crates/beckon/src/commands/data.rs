@@ -4,8 +4,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use beckon_dataset::{native, DatasetSource, DatasetStats, Session, EMOTION_NAMES, KEYPOINT_NAMES};
-use beckon_features::{frame_vector, track_sequences, window_label, windows, WINDOW_LEN};
+use beckon_dataset::{native, DatasetSource, DatasetStats, Session};
+use beckon_features::{track_sequences, window_counts};
 use clap::Subcommand;
 use serde::Serialize;
 
@@ -79,15 +79,8 @@ struct StatsReport {
 fn stats(dir: &Path, json: bool) -> Result<()> {
     let (source, sessions) = load(dir)?;
     let counts = DatasetStats::of(&sessions);
-    let (n_windows, positive) = match track_sequences(&sessions) {
-        Ok(seqs) => {
-            let w = windows(&seqs, 1);
-            let pos = w.iter().filter(|w| window_label(&seqs[w.sequence].labels[w.start..w.start + WINDOW_LEN])).count();
-            (w.len(), pos)
-        }
-        // Unlabelled data (e.g. fresh from `extract`) has windows but no positives to count.
-        Err(_) => (0, 0),
-    };
+    // Unlabelled data (e.g. fresh from `extract`) has no labelled windows to count.
+    let (n_windows, positive) = track_sequences(&sessions).map_or((0, 0), |seqs| window_counts(&seqs));
     let report = StatsReport {
         format: source.format().name(),
         counts,
@@ -137,57 +130,11 @@ fn stats(dir: &Path, json: bool) -> Result<()> {
     Ok(())
 }
 
-/// A CSV field: quoted only when it must be.
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
-    }
-}
-
 fn export(dir: &Path, out: &Path, normalised: bool) -> Result<()> {
     let (_, sessions) = load(dir)?;
-    let mut header = vec!["session", "scene", "track", "frame", "label", "box_x1", "box_y1", "box_x2", "box_y2"]
-        .into_iter()
-        .map(String::from)
-        .collect::<Vec<_>>();
-    for k in KEYPOINT_NAMES {
-        header.extend([format!("{k}_x"), format!("{k}_y"), format!("{k}_conf")]);
-    }
-    header.extend(EMOTION_NAMES.iter().map(|e| format!("emotion_{e}")));
     let mut rows = 0usize;
     beckon_dataset::io::write_atomic(out, |w| {
-        writeln!(w, "{}", header.join(","))?;
-        for s in &sessions {
-            let scene = s.meta.scene.as_deref().unwrap_or("");
-            for frame in &s.frames {
-                for obs in &frame.persons {
-                    let track = obs.track.map(|t| t.to_string()).unwrap_or_default();
-                    let label = obs.label.map(|l| u8::from(l).to_string()).unwrap_or_default();
-                    write!(w, "{},{},{track},{},{label}", csv_field(&s.meta.id), csv_field(scene), frame.frame)?;
-                    for v in obs.box_in_image {
-                        write!(w, ",{v}")?;
-                    }
-                    if normalised {
-                        let v = frame_vector(obs);
-                        for x in &v[..beckon_features::POSE_DIMS] {
-                            write!(w, ",{x}")?;
-                        }
-                    } else {
-                        for kp in &obs.keypoints_in_image {
-                            write!(w, ",{},{},{}", kp[0], kp[1], kp[2])?;
-                        }
-                    }
-                    match obs.emotion {
-                        Some(e) => e.iter().try_for_each(|p| write!(w, ",{p}"))?,
-                        None => write!(w, "{}", ",".repeat(EMOTION_NAMES.len()))?,
-                    }
-                    writeln!(w)?;
-                    rows += 1;
-                }
-            }
-        }
+        rows = beckon_features::export::write_csv(w, &sessions, normalised).map_err(std::io::Error::other)?;
         Ok(())
     })?;
     eprintln!("wrote {rows} rows to {}", out.display());

@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use beckon_evaluation::protocol::{scene_sessions, ProtocolRun};
+use beckon_evaluation::protocol::ProtocolRun;
 use beckon_evaluation::report::{self, DataFacts, TestDataFacts};
-use beckon_evaluation::{cross_subject_splits, run_protocol, ExperimentConfig};
+use beckon_evaluation::{run_protocol, ExperimentConfig};
 use beckon_features::{track_sequences, windows, FeatureSet, TrackSequence};
 use beckon_models::Arch;
 use clap::Subcommand;
@@ -118,30 +118,8 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (facts, seqs) = sequences_of(&data)?;
-            let mut splits = cross_subject_splits(&seqs, folds, model.seed)?;
-            if let Some(k) = only_fold {
-                anyhow::ensure!((1..=folds).contains(&k), "--only-fold must be between 1 and {folds}");
-                splits = vec![splits.swap_remove(k - 1)];
-            }
-            let note = format!(
-                "Cross-subject: stratified group {folds}-fold by session (the release has no subject ids, so a session stands in for a subject; \
-                 one subject may appear in several sessions, which makes this protocol optimistic). Standardiser, model and any tuned threshold \
-                 are fitted on the training folds only; every frame of the test fold with a full 15-frame window is scored.{}",
-                only_fold.map(|k| format!(" Only fold {k} of {folds} was run.")).unwrap_or_default()
-            );
-            let cfgs = configs(&model, &augment, all)?;
-            let run = ProtocolRun {
-                protocol: "cross-subject",
-                note,
-                train_sequences: &seqs,
-                test_sequences: None,
-                splits: &splits,
-                data: facts,
-                seed: model.seed,
-                threads: model.threads,
-                started,
-            };
-            finish(run, &cfgs, &out)
+            let run = ProtocolRun::cross_subject(&seqs, facts, folds, only_fold, model.seed, model.threads, started)?;
+            finish(run, &configs(&model, &augment, all)?, &out)
         }
         EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment } } => {
             beckon_models::set_threads(model.threads);
@@ -155,30 +133,9 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 }
                 None => None,
             };
-            let train_ids = scene_sessions(&seqs, &train_scenes);
-            let test_ids = scene_sessions(other.as_deref().unwrap_or(&seqs), &test_scenes);
-            anyhow::ensure!(!train_ids.is_empty(), "{}: no session in scenes {:?}", data.display(), train_scenes);
-            anyhow::ensure!(!test_ids.is_empty(), "no test session in scenes {:?}", test_scenes);
-            let note = format!(
-                "Cross-scene: train on scenes {train_scenes:?} ({} sessions), test on scenes {test_scenes:?} ({} sessions). Release scenes are \
-                 inferred from recording dates (env1 = 2025-05-07, 07-23, 07-29; env2 = 2025-07-30). One split, so sd is 0.",
-                train_ids.len(),
-                test_ids.len()
-            );
-            let cfgs = configs(&model, &augment, all)?;
-            let splits = [(train_ids, test_ids)];
-            let run = ProtocolRun {
-                protocol: "cross-scene",
-                note,
-                train_sequences: &seqs,
-                test_sequences: other.as_deref(),
-                splits: &splits,
-                data: facts,
-                seed: model.seed,
-                threads: model.threads,
-                started,
-            };
-            finish(run, &cfgs, &out)
+            let run =
+                ProtocolRun::cross_scene(&seqs, other.as_deref(), facts, &train_scenes, &test_scenes, model.seed, model.threads, started)?;
+            finish(run, &configs(&model, &augment, all)?, &out)
         }
     }
 }

@@ -163,7 +163,7 @@ impl RvaeArgs {
 
 impl ModelArgs {
     pub fn experiment(&self, arch: Arch, features: FeatureSet) -> anyhow::Result<ExperimentConfig> {
-        let mut model = TemporalConfig::paper(arch, features.dims()).with_d_ff(self.ff);
+        let mut model = TemporalConfig::paper(arch, features).with_d_ff(self.ff);
         if let Some(h) = self.hidden {
             model.d_hidden = h;
             model.n_heads = if h % 4 == 0 { 4 } else { 1 };
