@@ -3,6 +3,7 @@
 
 pub mod folds;
 pub mod metrics;
+pub mod offline_trials;
 pub mod plots;
 pub mod protocol;
 pub mod realism;

@@ -463,28 +463,33 @@ impl<'a> ProtocolRun<'a> {
     }
 
     /// Cross-scene: train on the sessions of `train_scenes`, test on those of `test_scenes`
-    /// (taken from `test_sequences` when given, a second dataset).
+    /// (taken from `test_sequences` when given, a second dataset; without `test_scenes`, every
+    /// session of that dataset, whatever its scene — one whose scenes are unknown included).
     #[allow(clippy::too_many_arguments)]
     pub fn cross_scene(
         sequences: &'a [TrackSequence],
         test_sequences: Option<&'a [TrackSequence]>,
         data: crate::report::DataFacts,
         train_scenes: &[String],
-        test_scenes: &[String],
+        test_scenes: Option<&[String]>,
         seed: u64,
         threads: usize,
         started: Instant,
     ) -> Result<Self, EvalError> {
         let train_ids = scene_sessions(sequences, train_scenes);
-        let test_ids = scene_sessions(test_sequences.unwrap_or(sequences), test_scenes);
+        let (test_ids, tested) = match (test_scenes, test_sequences) {
+            (Some(scenes), q) => (scene_sessions(q.unwrap_or(sequences), scenes), format!("scenes {scenes:?}")),
+            (None, Some(q)) => (session_counts(q).into_iter().map(|c| c.0).collect(), "every session of the test data".to_owned()),
+            (None, None) => return Err(EvalError::Sessions("cross-scene needs --test-scenes, or --test-data to test on all of it".into())),
+        };
         if train_ids.is_empty() {
             return Err(EvalError::Sessions(format!("{}: no session in scenes {train_scenes:?}", data.dir)));
         }
         if test_ids.is_empty() {
-            return Err(EvalError::Sessions(format!("no test session in scenes {test_scenes:?}")));
+            return Err(EvalError::Sessions(format!("no test session in {tested}")));
         }
         let note = format!(
-            "Cross-scene: train on scenes {train_scenes:?} ({} sessions), test on scenes {test_scenes:?} ({} sessions). Release scenes are \
+            "Cross-scene: train on scenes {train_scenes:?} ({} sessions), test on {tested} ({} sessions). Release scenes are \
              inferred from recording dates (env1 = 2025-05-07, 07-23, 07-29; env2 = 2025-07-30). One split, so sd is 0.",
             train_ids.len(),
             test_ids.len()

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use beckon_evaluation::offline_trials::{run_offline_trials, write_offline_trials, OfflineTrialsConfig, OfflineTrialsReport};
 use beckon_evaluation::protocol::ProtocolRun;
 use beckon_evaluation::report::{self, DataFacts, TestDataFacts};
 use beckon_evaluation::{run_protocol, ExperimentConfig};
@@ -33,9 +34,9 @@ pub enum EvalCommand {
         /// Scenes to train on, comma-separated.
         #[arg(long, value_delimiter = ',', required = true)]
         train_scenes: Vec<String>,
-        /// Scenes to test on, comma-separated.
-        #[arg(long, value_delimiter = ',', required = true)]
-        test_scenes: Vec<String>,
+        /// Scenes to test on, comma-separated [default with --test-data: every session of it].
+        #[arg(long, value_delimiter = ',', required_unless_present = "test_data")]
+        test_scenes: Option<Vec<String>>,
         /// A second dataset to take the test scenes from (default: --data).
         #[arg(long)]
         test_data: Option<PathBuf>,
@@ -46,6 +47,33 @@ pub enum EvalCommand {
     /// is detected when an engage event fires. Confusion matrix (PNG, JSON), accuracy,
     /// precision, recall, F1 and the time to the first engagement per trial.
     Trials(super::trials::TrialsArgs),
+    /// The deployment protocol on recorded sessions: under the cross-subject folds, every
+    /// held-out session is a trial streamed through the live engagement code; a trial is an
+    /// interaction when its labels hold intent and detected when an engage fires. Confusion,
+    /// accuracy, precision, recall and F1 per session and per track, false engagements per
+    /// minute of no-intent tracks, engagement lag against the labelled onset.
+    OfflineTrials {
+        /// Labelled dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// Folds.
+        #[arg(long, default_value_t = 5)]
+        folds: usize,
+        /// Frames per second for times and rates (the release has no timestamps: an assumption).
+        #[arg(long, default_value_t = 10.0)]
+        fps: f64,
+        /// Frames above tau among the last 15 to engage.
+        #[arg(long, default_value_t = 7)]
+        engage_frames: usize,
+        /// An engaged track disengages when at most this many of its last 15 are above tau.
+        #[arg(long, default_value_t = 3)]
+        release_frames: usize,
+        /// Folder for offline_trials.json and offline_trials.md.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        model: ModelArgs,
+    },
 }
 
 /// Flags every protocol takes.
@@ -98,7 +126,15 @@ fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<Experim
 
 fn sequences_of(dir: &Path) -> Result<(DataFacts, Vec<TrackSequence>)> {
     let (source, sessions) = load(dir)?;
-    let seqs = track_sequences(&sessions).with_context(|| format!("{}: evaluation needs labelled data", dir.display()))?;
+    facts_of(dir, &source, &sessions)
+}
+
+fn facts_of(
+    dir: &Path,
+    source: &beckon_dataset::DatasetSource,
+    sessions: &[beckon_dataset::Session],
+) -> Result<(DataFacts, Vec<TrackSequence>)> {
+    let seqs = track_sequences(sessions).with_context(|| format!("{}: evaluation needs labelled data", dir.display()))?;
     let data = DataFacts {
         dir: dir.display().to_string(),
         format: source.format().name().to_owned(),
@@ -114,6 +150,55 @@ fn sequences_of(dir: &Path) -> Result<(DataFacts, Vec<TrackSequence>)> {
 pub fn run(cmd: EvalCommand) -> Result<()> {
     match cmd {
         EvalCommand::Trials(args) => super::trials::run(args),
+        EvalCommand::OfflineTrials { data, folds, fps, engage_frames, release_frames, out, model } => {
+            beckon_models::set_threads(model.threads);
+            let started = Instant::now();
+            let (source, sessions) = load(&data)?;
+            let (facts, seqs) = facts_of(&data, &source, &sessions)?;
+            let cfg = model.experiment(model.arch.into(), model.features.into())?;
+            let splits = beckon_evaluation::cross_subject_splits(&seqs, folds, model.seed)?;
+            let trials_cfg = OfflineTrialsConfig { fps, tau: None, engage_frames, release_frames };
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let pb = progress::bar(splits.len(), "splits");
+            let trials = run_offline_trials(&sessions, &seqs, &splits, &cfg, &trials_cfg, &mut |_| pb.inc(1))?;
+            pb.finish_and_clear();
+            let protocol_note = format!(
+                "Offline trials under the cross-subject stratified group {folds}-fold split by session: per fold, the model is fitted on the \
+                 training sessions (tau = {}), and every test session is streamed through the live engagement rule (engage at >= {engage_frames} \
+                 of 15 frames above tau, release at <= {release_frames}). Times assume {fps} fps.",
+                if cfg.tune_threshold { "tuned on validation sessions" } else { "fixed" }
+            );
+            let report = OfflineTrialsReport {
+                protocol_note,
+                data: facts,
+                seed: model.seed,
+                config: cfg.key(),
+                settings: cfg,
+                trials,
+                machine: beckon_core::Machine::this(model.threads),
+                seconds: started.elapsed().as_secs_f64(),
+            };
+            write_offline_trials(&out, &report)?;
+            let (s, t) = (&report.trials.sessions, &report.trials.tracks);
+            println!(
+                "{}: sessions accuracy {:.3}, precision {:.3}, recall {:.3} (TP {} FP {} TN {} FN {}); tracks accuracy {:.3}, recall {:.3}; \
+                 false engagements {:.3}/min; lag median {} frames -> {}",
+                report.config,
+                s.accuracy,
+                s.precision,
+                s.recall,
+                s.confusion.tp,
+                s.confusion.fp,
+                s.confusion.tn,
+                s.confusion.fn_,
+                t.accuracy,
+                t.recall,
+                report.trials.false_engagements_per_min,
+                s.lag.median_frames.map_or("n/a".into(), |v| v.to_string()),
+                out.display()
+            );
+            Ok(())
+        }
         EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model, augment } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
@@ -133,8 +218,16 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 }
                 None => None,
             };
-            let run =
-                ProtocolRun::cross_scene(&seqs, other.as_deref(), facts, &train_scenes, &test_scenes, model.seed, model.threads, started)?;
+            let run = ProtocolRun::cross_scene(
+                &seqs,
+                other.as_deref(),
+                facts,
+                &train_scenes,
+                test_scenes.as_deref(),
+                model.seed,
+                model.threads,
+                started,
+            )?;
             finish(run, &configs(&model, &augment, all)?, &out)
         }
     }
