@@ -144,6 +144,7 @@ fn train_and_the_protocols_fit_give_the_same_model() {
         tune_threshold: true,
         validation_share: 0.5,
         augment: None,
+        stress: Vec::new(),
     };
     let fitted = beckon_evaluation::fit(&seqs, &cfg, &mut |_| {}).unwrap();
     assert!(!fitted.validation_sessions.is_empty());
@@ -209,5 +210,40 @@ fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
     let o = realism("c", &["--real-halves", "--split", "sessions"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--real-halves"));
     assert!(!out.join("c").exists());
+    std::fs::remove_dir_all(out).unwrap();
+}
+
+/// A dataset whose scenes are unknown can be the test side of cross-scene: without
+/// `--test-scenes`, every session of `--test-data` is tested.
+#[test]
+fn cross_scene_tests_every_session_of_a_dataset_without_scenes() {
+    let out = tmp("cross-scene-any");
+    let other = out.join("other");
+    let o = beckon(&["data", "convert", &fixtures(), "--out", other.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Forget the scenes, as a dataset extracted from a new camera has none.
+    let manifest = other.join("beckon-dataset.json");
+    let mut m: Json = serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    for s in m["sessions"].as_array_mut().unwrap() {
+        s["scene"] = Json::Null;
+    }
+    std::fs::write(&manifest, serde_json::to_string(&m).unwrap()).unwrap();
+    let report = out.join("report");
+    let args = ["eval", "cross-scene", "--data", &fixtures(), "--train-scenes", "env1", "--arch", "gru", "--epochs", "1"];
+    let o = beckon(&[&args[..], &["--test-data", other.to_str().unwrap(), "--out", report.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: Json = serde_json::from_str(&std::fs::read_to_string(report.join("report.json")).unwrap()).unwrap();
+    let split = &r["configs"]["gru/multimodal"]["splits"][0];
+    let tested: Vec<&str> = split["test_sessions"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(tested, ["test:20250507_120000", "test:20250723_093000", "test:20250730_170000"]);
+    // With scenes asked for, the same dataset has none to offer: a one-line error.
+    let o = beckon(
+        &[&args[..], &["--test-data", other.to_str().unwrap(), "--test-scenes", "env2", "--out", report.to_str().unwrap()]].concat(),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no test session in scenes [\"env2\"]"));
+    // Neither --test-scenes nor --test-data: refused by the command line.
+    let o = beckon(&[&args[..], &["--out", report.to_str().unwrap()]].concat());
+    assert_eq!(o.status.code(), Some(2));
     std::fs::remove_dir_all(out).unwrap();
 }

@@ -8,6 +8,7 @@ pub mod plots;
 pub mod protocol;
 pub mod realism;
 pub mod report;
+pub mod stress;
 pub mod trials;
 pub mod tsne;
 

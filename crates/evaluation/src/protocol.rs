@@ -41,6 +41,9 @@ pub struct ExperimentConfig {
     /// MINT-RVAE rebalancing of the training windows, fitted on them alone.
     #[serde(default)]
     pub augment: Option<AugmentConfig>,
+    /// Stress tests: the test side scored again under each (the model is not retrained).
+    #[serde(default)]
+    pub stress: Vec<crate::stress::Stress>,
 }
 
 /// How the RVAE rebalances a split's training windows (paper section IV).
@@ -108,6 +111,9 @@ pub struct SplitOutcome {
     pub train_seconds: f64,
     /// Every epoch.
     pub history: Vec<EpochStats>,
+    /// The same model on the stressed test side, one per configured stress.
+    #[serde(default)]
+    pub stress: Vec<StressOutcome>,
     /// Per scored test frame: probability and label.
     #[serde(skip)]
     pub frame_scores: Vec<(f32, bool)>,
@@ -117,6 +123,41 @@ pub struct SplitOutcome {
     /// Per test track with an intent onset: (frames since onset, probability).
     #[serde(skip)]
     pub onset_curves: Vec<Vec<(i64, f32)>>,
+}
+
+/// A split's test side scored under one stress.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StressOutcome {
+    /// Which.
+    pub stress: crate::stress::Stress,
+    /// Frame-level metrics at the split's threshold.
+    pub frame: LevelMetrics,
+    /// Window-level metrics.
+    pub window: LevelMetrics,
+}
+
+/// Stride-1 windows over `seqs` with `model`'s frame scores and window scores.
+type TestScores = (Vec<beckon_features::WindowRef>, Vec<(f32, bool)>, Vec<(f32, bool)>);
+
+/// Frame and window scores of `model` on stride-1 windows over `seqs`.
+fn test_scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet) -> TestScores {
+    let (w, p) = scores(model, seqs, st, set);
+    let frame_scores = last_frame_scores(seqs, &w, &p);
+    let window_scores = w
+        .iter()
+        .enumerate()
+        .map(|(i, wr)| {
+            (
+                window_score(&p[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]),
+                beckon_features::window_label(&seqs[wr.sequence].labels[wr.start..wr.start + WINDOW_LEN]),
+            )
+        })
+        .collect();
+    (w, frame_scores, window_scores)
+}
+
+fn unzip(v: &[(f32, bool)]) -> (Vec<f32>, Vec<bool>) {
+    v.iter().copied().unzip()
 }
 
 /// Frame-label counts of each session, in first-seen order.
@@ -331,16 +372,16 @@ pub fn run_split(
     let fitted = fit(&train_all, cfg, on_epoch)?;
     let (st, threshold) = (&fitted.standardiser, fitted.threshold);
 
-    let (w, p) = scores(&fitted.model, &test, st, cfg.features);
-    let frame_scores = last_frame_scores(&test, &w, &p);
-    let window_scores: Vec<(f32, bool)> = w
+    let (w, frame_scores, window_scores) = test_scores(&fitted.model, &test, st, cfg.features);
+    // The same model on the test side as another perception stack would give it.
+    let stress = cfg
+        .stress
         .iter()
-        .enumerate()
-        .map(|(i, wr)| {
-            (
-                window_score(&p[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]),
-                beckon_features::window_label(&test[wr.sequence].labels[wr.start..wr.start + WINDOW_LEN]),
-            )
+        .map(|&s| {
+            let stressed = crate::stress::apply(s, &test, cfg.train.seed);
+            let (_, f, w) = test_scores(&fitted.model, &stressed, st, cfg.features);
+            let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
+            StressOutcome { stress: s, frame: level_metrics(&fs, &ft, threshold), window: level_metrics(&ws, &wt, threshold) }
         })
         .collect();
 
@@ -360,9 +401,7 @@ pub fn run_split(
         }
     }
 
-    let split = |v: &[(f32, bool)]| -> (Vec<f32>, Vec<bool>) { v.iter().copied().unzip() };
-    let (fs, ft) = split(&frame_scores);
-    let (ws, wt) = split(&window_scores);
+    let ((fs, ft), (ws, wt)) = (unzip(&frame_scores), unzip(&window_scores));
     Ok(SplitOutcome {
         train_sessions: train_sessions.to_vec(),
         validation_sessions: fitted.validation_sessions,
@@ -381,6 +420,7 @@ pub fn run_split(
         kept_epoch: fitted.kept_epoch,
         train_seconds: fitted.train_seconds,
         history: fitted.history,
+        stress,
         frame_scores,
         window_scores,
         onset_curves,

@@ -77,6 +77,8 @@ pub struct ConfigReport {
     pub window_macro_f1: Summary,
     /// Window-level balanced accuracy.
     pub window_bal_acc: Summary,
+    /// Under each stress test: frame AUROC, and the AUROC lost per split (clean - stressed).
+    pub stress: Vec<StressSummary>,
     /// The experiment settings.
     pub settings: ExperimentConfig,
     /// Each split's details (sessions, threshold, counts, epochs, timings, confusion).
@@ -94,10 +96,37 @@ impl ConfigReport {
             window_auroc: f(&|s| s.window.auroc),
             window_macro_f1: f(&|s| s.window.macro_f1),
             window_bal_acc: f(&|s| s.window.bal_acc),
+            stress: settings
+                .stress
+                .iter()
+                .enumerate()
+                .map(|(k, &stress)| StressSummary {
+                    stress,
+                    frame_auroc: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.frame.auroc)),
+                    frame_auroc_lost: f(&|s| s.frame.auroc - s.stress.get(k).map_or(f64::NAN, |o| o.frame.auroc)),
+                    frame_macro_f1: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.frame.macro_f1)),
+                    window_auroc: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.window.auroc)),
+                })
+                .collect(),
             settings,
             splits,
         }
     }
+}
+
+/// One stress test over the splits.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StressSummary {
+    /// Which.
+    pub stress: crate::stress::Stress,
+    /// Frame AUROC under it.
+    pub frame_auroc: Summary,
+    /// Clean minus stressed frame AUROC, per split (paired).
+    pub frame_auroc_lost: Summary,
+    /// Frame macro-F1 under it, at the split's threshold.
+    pub frame_macro_f1: Summary,
+    /// Window AUROC under it.
+    pub window_auroc: Summary,
 }
 
 /// A whole run of a protocol.
@@ -222,6 +251,26 @@ pub fn markdown(r: &Report) -> String {
                 d(&c.window_auroc, &a.window_auroc),
                 d(&c.window_macro_f1, &a.window_macro_f1)
             );
+        }
+    }
+    let stressed: Vec<_> = r.configs.iter().filter(|(_, c)| !c.stress.is_empty()).collect();
+    if !stressed.is_empty() {
+        let _ = writeln!(md, "\n## Stress tests: the same models on a changed test side\n");
+        let _ = writeln!(md, "| configuration | stress | frame AUROC | AUROC lost (clean - stressed) | frame F1 | window AUROC |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|");
+        for (k, c) in stressed {
+            let _ = writeln!(md, "| {k} | none | {} | — | {} | {} |", cell(&c.frame_auroc), cell(&c.frame_macro_f1), cell(&c.window_auroc));
+            for s in &c.stress {
+                let _ = writeln!(
+                    md,
+                    "| {k} | {} | {} | {} | {} | {} |",
+                    s.stress.name(),
+                    cell(&s.frame_auroc),
+                    cell(&s.frame_auroc_lost),
+                    cell(&s.frame_macro_f1),
+                    cell(&s.window_auroc)
+                );
+            }
         }
     }
     for (k, c) in &r.configs {

@@ -58,6 +58,7 @@ fn config() -> ExperimentConfig {
         tune_threshold: false,
         validation_share: 0.0,
         augment: None,
+        stress: Vec::new(),
     }
 }
 

@@ -43,6 +43,7 @@ fn config() -> ExperimentConfig {
         tune_threshold: false,
         validation_share: 0.0,
         augment: None,
+        stress: Vec::new(),
     }
 }
 
@@ -120,4 +121,44 @@ fn the_rvae_sees_training_sessions_only() {
     let info = out.rebalance.unwrap();
     assert!(info.share_before < 0.5);
     assert!(out.train_windows >= 6 * 26, "real training windows kept");
+}
+
+/// Stress tests score the trained model again on a changed test side: on a toy whose only
+/// signal is the "happy" probability, replacing emotion by its marginal removes the signal,
+/// jittering keypoints does not.
+#[test]
+fn stress_tests_find_what_the_model_leans_on() {
+    use beckon_evaluation::stress::Stress;
+    let mut rng = SplitMix64::new(4);
+    let seqs: Vec<TrackSequence> = (0..12)
+        .map(|s| {
+            let labels: Vec<bool> = (0..40).map(|t| s % 2 == 1 && t >= 20).collect();
+            let features = labels
+                .iter()
+                .map(|&l| {
+                    let mut v = [0f32; FRAME_DIMS];
+                    for x in v.iter_mut().take(beckon_features::POSE_DIMS) {
+                        *x = rng.below(1000) as f32 / 1000.0;
+                    }
+                    let happy = if l { 0.9 } else { 0.1 };
+                    v[beckon_features::POSE_DIMS + 3] = happy;
+                    v[FRAME_DIMS - 1] = 1.0 - happy;
+                    v
+                })
+                .collect();
+            TrackSequence { session: format!("s{s:02}"), scene: None, track: 1, frames: (0..40).collect(), features, labels }
+        })
+        .collect();
+    let base = config();
+    let train = TrainConfig { epochs: 40, ..base.train.clone() };
+    let cfg = ExperimentConfig { stress: vec![Stress::EmotionMarginal, Stress::KeypointJitter], train, ..base };
+    let splits = cross_subject_splits(&seqs, 3, 2).unwrap();
+    let (train, test) = &splits[0];
+    let o = run_split(&seqs, train, test, &cfg, &mut |_| {}).unwrap();
+    assert!(o.frame.auroc > 0.95, "clean {}", o.frame.auroc);
+    assert_eq!(o.stress.iter().map(|s| s.stress).collect::<Vec<_>>(), cfg.stress);
+    assert!(o.stress[0].frame.auroc < 0.75, "emotion marginal {}", o.stress[0].frame.auroc);
+    assert!(o.stress[1].frame.auroc > 0.95, "keypoint jitter {}", o.stress[1].frame.auroc);
+    let report = beckon_evaluation::ConfigReport::new(cfg.clone(), vec![o]);
+    assert!(report.stress[0].frame_auroc_lost.mean > 0.2);
 }

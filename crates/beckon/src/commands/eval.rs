@@ -7,6 +7,7 @@ use anyhow::{Context, Result};
 use beckon_evaluation::offline_trials::{run_offline_trials, write_offline_trials, OfflineTrialsConfig, OfflineTrialsReport};
 use beckon_evaluation::protocol::ProtocolRun;
 use beckon_evaluation::report::{self, DataFacts, TestDataFacts};
+use beckon_evaluation::stress::Stress;
 use beckon_evaluation::{run_protocol, ExperimentConfig};
 use beckon_features::{track_sequences, windows, FeatureSet, TrackSequence};
 use beckon_models::Arch;
@@ -93,11 +94,61 @@ pub struct CommonArgs {
     model: ModelArgs,
     #[command(flatten)]
     augment: AugmentArgs,
+    /// Stress tests: score each split's test side again, with the same model, as another
+    /// perception stack would give it (comma-separated; `all` for every one). report.md gets a
+    /// table of the AUROC lost under each.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    stress: Vec<StressArg>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum StressArg {
+    /// Every one below.
+    All,
+    /// Each face's emotion replaced by the test side's mean emotion.
+    EmotionMarginal,
+    /// Emotion classes rotated by one.
+    EmotionPermuted,
+    /// Emotion probabilities squared and renormalised.
+    EmotionSharpened,
+    /// Emotion probabilities square-rooted and renormalised.
+    EmotionFlattened,
+    /// Keypoint u, v plus Gaussian noise of sd 0.025 box.
+    KeypointJitter,
+    /// Keypoint confidences cubed.
+    ConfidenceWarp,
+}
+
+/// The stresses a flag list names, in report order, each once.
+fn stresses(args: &[StressArg]) -> Vec<Stress> {
+    let named = |s: Stress| {
+        args.iter().any(|a| {
+            *a == StressArg::All
+                || matches!(
+                    (a, s),
+                    (StressArg::EmotionMarginal, Stress::EmotionMarginal)
+                        | (StressArg::EmotionPermuted, Stress::EmotionPermuted)
+                        | (StressArg::EmotionSharpened, Stress::EmotionSharpened)
+                        | (StressArg::EmotionFlattened, Stress::EmotionFlattened)
+                        | (StressArg::KeypointJitter, Stress::KeypointJitter)
+                        | (StressArg::ConfidenceWarp, Stress::ConfidenceWarp)
+                )
+        })
+    };
+    Stress::ALL.into_iter().filter(|&s| named(s)).collect()
 }
 
 /// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per
 /// architecture, plus multimodal+rvae when `--augment rvae` is on.
-fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
+fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool, stress: &[Stress]) -> Result<Vec<ExperimentConfig>> {
+    let mut out = table_one(args, aug, all)?;
+    for c in &mut out {
+        c.stress = stress.to_vec();
+    }
+    Ok(out)
+}
+
+fn table_one(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
     let augment = aug.augment(args.seed);
     if !all {
         let plain = args.experiment(args.arch.into(), args.features.into())?;
@@ -199,14 +250,14 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             );
             Ok(())
         }
-        EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model, augment } } => {
+        EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model, augment, stress } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (facts, seqs) = sequences_of(&data)?;
             let run = ProtocolRun::cross_subject(&seqs, facts, folds, only_fold, model.seed, model.threads, started)?;
-            finish(run, &configs(&model, &augment, all)?, &out)
+            finish(run, &configs(&model, &augment, all, &stresses(&stress))?, &out)
         }
-        EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment } } => {
+        EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment, stress } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let (mut facts, seqs) = sequences_of(&data)?;
@@ -228,7 +279,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 model.threads,
                 started,
             )?;
-            finish(run, &configs(&model, &augment, all)?, &out)
+            finish(run, &configs(&model, &augment, all, &stresses(&stress))?, &out)
         }
     }
 }

@@ -195,6 +195,7 @@ impl ModelArgs {
             tune_threshold: self.tune_threshold,
             validation_share: self.validation_share,
             augment: None,
+            stress: Vec::new(),
         })
     }
 }

@@ -1,0 +1,180 @@
+//! Stress tests at evaluation time: the test side's frame vectors are changed the way another
+//! perception stack would change them, and the same trained model is scored again. How much
+//! AUROC a model loses under each says how much it leans on one emotion model's outputs or one
+//! pose model's calibration — what a new camera and scene would break.
+//!
+//! Transforms act on unstandardised frame vectors (`[u, v, s] x 17`, then 7 emotions), before
+//! the split's standardiser; a frame with no face (all-zero emotion) keeps no face.
+
+use beckon_core::{EMOTIONS, KEYPOINTS};
+use beckon_features::{FrameVector, TrackSequence, POSE_DIMS};
+use beckon_models::SplitMix64;
+use serde::{Deserialize, Serialize};
+
+/// One way of changing the test side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stress {
+    /// Every face's emotion replaced by the test split's mean emotion over frames with a face:
+    /// the emotion carries no information about the frame.
+    EmotionMarginal,
+    /// Emotion classes rotated by one (angry <- disgust, ..., neutral <- angry): a model whose
+    /// classes mean something else.
+    EmotionPermuted,
+    /// Emotion probabilities sharpened (p^2, renormalised): a more confident emotion model.
+    EmotionSharpened,
+    /// Emotion probabilities flattened (p^0.5, renormalised): a less confident one.
+    EmotionFlattened,
+    /// Keypoint u, v jittered by Gaussian noise of sd 0.025 of the box size.
+    KeypointJitter,
+    /// Keypoint confidences warped monotonically, s -> s^3: a pose model calibrated otherwise.
+    ConfidenceWarp,
+}
+
+impl Stress {
+    /// Every stress, in report order.
+    pub const ALL: [Stress; 6] = [
+        Stress::EmotionMarginal,
+        Stress::EmotionPermuted,
+        Stress::EmotionSharpened,
+        Stress::EmotionFlattened,
+        Stress::KeypointJitter,
+        Stress::ConfidenceWarp,
+    ];
+
+    /// The kebab-case name reports and flags use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stress::EmotionMarginal => "emotion-marginal",
+            Stress::EmotionPermuted => "emotion-permuted",
+            Stress::EmotionSharpened => "emotion-sharpened",
+            Stress::EmotionFlattened => "emotion-flattened",
+            Stress::KeypointJitter => "keypoint-jitter",
+            Stress::ConfidenceWarp => "confidence-warp",
+        }
+    }
+}
+
+/// Sd of the keypoint jitter, in box widths / heights.
+pub const JITTER_SD: f32 = 0.025;
+
+fn emotion(v: &mut FrameVector) -> &mut [f32] {
+    &mut v[POSE_DIMS..POSE_DIMS + EMOTIONS]
+}
+
+fn has_face(v: &FrameVector) -> bool {
+    v[POSE_DIMS..POSE_DIMS + EMOTIONS].iter().any(|&p| p > 0.0)
+}
+
+fn power(e: &mut [f32], exponent: f32) {
+    e.iter_mut().for_each(|p| *p = p.powf(exponent));
+    let sum: f32 = e.iter().sum();
+    if sum > 0.0 {
+        e.iter_mut().for_each(|p| *p /= sum);
+    }
+}
+
+/// `sequences` changed by `stress` (seeded where random).
+pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<TrackSequence> {
+    let mut out = sequences.to_vec();
+    let frames = out.iter_mut().flat_map(|s| s.features.iter_mut());
+    match stress {
+        Stress::EmotionMarginal => {
+            let (mut mean, mut n) = ([0f64; EMOTIONS], 0usize);
+            for v in sequences.iter().flat_map(|s| &s.features).filter(|v| has_face(v)) {
+                for (m, p) in mean.iter_mut().zip(&v[POSE_DIMS..POSE_DIMS + EMOTIONS]) {
+                    *m += f64::from(*p);
+                }
+                n += 1;
+            }
+            let mean = mean.map(|m| (m / n.max(1) as f64) as f32);
+            for v in frames.filter(|v| has_face(v)) {
+                emotion(v).copy_from_slice(&mean);
+            }
+        }
+        Stress::EmotionPermuted => frames.for_each(|v| emotion(v).rotate_left(1)),
+        Stress::EmotionSharpened => frames.for_each(|v| power(emotion(v), 2.0)),
+        Stress::EmotionFlattened => frames.for_each(|v| power(emotion(v), 0.5)),
+        Stress::KeypointJitter => {
+            let mut rng = SplitMix64::new(seed ^ 0x0071_77E5);
+            for v in frames {
+                for k in 0..KEYPOINTS {
+                    v[3 * k] += JITTER_SD * rng.normal() as f32;
+                    v[3 * k + 1] += JITTER_SD * rng.normal() as f32;
+                }
+            }
+        }
+        Stress::ConfidenceWarp => frames.for_each(|v| (0..KEYPOINTS).for_each(|k| v[3 * k + 2] = v[3 * k + 2].powi(3))),
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A crafted track: frame 0 has a face (happy 0.6, neutral 0.4), frame 1 has none, frame 2
+    /// has a face (sad 1.0); keypoint k at u = k / 100, v = 0.5, confidence 0.5.
+    fn crafted() -> Vec<TrackSequence> {
+        let frame = |e: [f32; EMOTIONS]| {
+            let mut v = [0f32; beckon_features::FRAME_DIMS];
+            for k in 0..KEYPOINTS {
+                v[3 * k] = k as f32 / 100.0;
+                v[3 * k + 1] = 0.5;
+                v[3 * k + 2] = 0.5;
+            }
+            v[POSE_DIMS..].copy_from_slice(&e);
+            v
+        };
+        let features = vec![frame([0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.4]), frame([0.0; EMOTIONS]), frame([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0])];
+        vec![TrackSequence {
+            session: "s".into(),
+            scene: None,
+            track: 1,
+            frames: vec![0, 1, 2],
+            features,
+            labels: vec![false, false, true],
+        }]
+    }
+
+    fn emo(s: &[TrackSequence], f: usize) -> Vec<f32> {
+        s[0].features[f][POSE_DIMS..].to_vec()
+    }
+
+    #[test]
+    fn emotion_stresses_by_hand_and_missing_faces_stay_missing() {
+        let s = crafted();
+        let m = apply(Stress::EmotionMarginal, &s, 1);
+        assert_eq!(emo(&m, 0), vec![0.0, 0.0, 0.0, 0.3, 0.5, 0.0, 0.2], "mean of the two faces");
+        assert_eq!(emo(&m, 2), emo(&m, 0));
+        assert_eq!(emo(&m, 1), vec![0.0; EMOTIONS], "no face stays no face");
+        let p = apply(Stress::EmotionPermuted, &s, 1);
+        assert_eq!(emo(&p, 0), vec![0.0, 0.0, 0.6, 0.0, 0.0, 0.4, 0.0]);
+        let sharp = apply(Stress::EmotionSharpened, &s, 1);
+        let (h, n) = (0.36f32 / 0.52, 0.16f32 / 0.52);
+        assert!((emo(&sharp, 0)[3] - h).abs() < 1e-6 && (emo(&sharp, 0)[6] - n).abs() < 1e-6);
+        let flat = apply(Stress::EmotionFlattened, &s, 1);
+        let (a, b) = (0.6f32.sqrt(), 0.4f32.sqrt());
+        assert!((emo(&flat, 0)[3] - a / (a + b)).abs() < 1e-6);
+        assert_eq!(emo(&flat, 1), vec![0.0; EMOTIONS]);
+        // Pose untouched by emotion stresses.
+        assert_eq!(m[0].features[0][..POSE_DIMS], s[0].features[0][..POSE_DIMS]);
+    }
+
+    #[test]
+    fn pose_stresses_move_what_they_say_and_nothing_else() {
+        let s = crafted();
+        let w = apply(Stress::ConfidenceWarp, &s, 1);
+        assert!(w[0].features.iter().all(|v| (0..KEYPOINTS).all(|k| v[3 * k + 2] == 0.125 && v[3 * k] == s[0].features[0][3 * k])));
+        let j = apply(Stress::KeypointJitter, &s, 1);
+        assert_eq!(j[0].features[0][2], 0.5, "confidences untouched");
+        assert_eq!(emo(&j, 0), emo(&s, 0));
+        let d: Vec<f32> = (0..3)
+            .flat_map(|f| (0..KEYPOINTS).map(move |k| (f, k)))
+            .map(|(f, k)| j[0].features[f][3 * k] - s[0].features[f][3 * k])
+            .collect();
+        let sd = (d.iter().map(|x| x * x).sum::<f32>() / d.len() as f32).sqrt();
+        assert!(sd > 0.01 && sd < 0.04, "jitter sd {sd}");
+        assert_eq!(apply(Stress::KeypointJitter, &s, 1)[0].features, j[0].features, "seeded");
+    }
+}
