@@ -345,19 +345,5 @@ pub fn offline_trials_markdown(r: &OfflineTrialsReport) -> String {
 
 /// Writes `offline_trials.json` and `offline_trials.md` into `out`, each atomically.
 pub fn write_offline_trials(out: &std::path::Path, r: &OfflineTrialsReport) -> Result<(), EvalError> {
-    let write_err = |path: &std::path::Path| {
-        let path = path.to_owned();
-        move |source| EvalError::Write { path, source }
-    };
-    std::fs::create_dir_all(out).map_err(write_err(out))?;
-    let path = out.join("offline_trials.json");
-    beckon_core::atomic::write_atomic(&path, |w| {
-        serde_json::to_writer_pretty(&mut *w, r)?;
-        writeln!(w)
-    })
-    .map_err(write_err(&path))?;
-    let path = out.join("offline_trials.md");
-    let md = offline_trials_markdown(r);
-    beckon_core::atomic::write_atomic(&path, |w| w.write_all(md.as_bytes())).map_err(write_err(&path))?;
-    Ok(())
+    crate::report::write_json_and_markdown(out, "offline_trials", r, &offline_trials_markdown(r))
 }

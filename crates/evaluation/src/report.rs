@@ -179,23 +179,28 @@ pub fn table(r: &Report) -> String {
     md
 }
 
-/// Writes `report.json`, `report.md` and the plots (precision/recall vs tau, onset-aligned
-/// probability, a confusion matrix per configuration) into `out`, each atomically.
-pub fn write_report(out: &Path, report: &Report) -> Result<(), EvalError> {
+/// Writes `STEM.json` (pretty) and `STEM.md` into `out` (created if missing), each atomically:
+/// every report of the evaluation goes out this way.
+pub fn write_json_and_markdown(out: &Path, stem: &str, value: &impl Serialize, md: &str) -> Result<(), EvalError> {
     let write_err = |path: &Path| {
         let path = path.to_owned();
         move |source| EvalError::Write { path, source }
     };
     std::fs::create_dir_all(out).map_err(write_err(out))?;
-    let path = out.join("report.json");
+    let path = out.join(format!("{stem}.json"));
     beckon_core::atomic::write_atomic(&path, |w| {
-        serde_json::to_writer_pretty(&mut *w, report)?;
+        serde_json::to_writer_pretty(&mut *w, value)?;
         writeln!(w)
     })
     .map_err(write_err(&path))?;
-    let md = markdown(report);
-    let path = out.join("report.md");
-    beckon_core::atomic::write_atomic(&path, |w| w.write_all(md.as_bytes())).map_err(write_err(&path))?;
+    let path = out.join(format!("{stem}.md"));
+    beckon_core::atomic::write_atomic(&path, |w| w.write_all(md.as_bytes())).map_err(write_err(&path))
+}
+
+/// Writes `report.json`, `report.md` and the plots (precision/recall vs tau, onset-aligned
+/// probability, a confusion matrix per configuration) into `out`, each atomically.
+pub fn write_report(out: &Path, report: &Report) -> Result<(), EvalError> {
+    write_json_and_markdown(out, "report", report, &markdown(report))?;
     let mut curves = Vec::new();
     let mut onsets = Vec::new();
     for (key, c) in &report.configs {

@@ -66,18 +66,9 @@ pub enum TrialsError {
     /// The perception models could not be loaded.
     #[error(transparent)]
     Perception(#[from] beckon_perception::PerceptionError),
-    /// The report could not be written.
-    #[error("{}: {source}", path.display())]
-    Write {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        #[source]
-        source: std::io::Error,
-    },
-    /// The confusion plot.
+    /// The report or its plot could not be written.
     #[error(transparent)]
-    Plot(#[from] crate::EvalError),
+    Report(#[from] crate::EvalError),
 }
 
 /// Reads a trials CSV: rows `video,label` with label `interaction` or `no_interaction`; an
@@ -297,17 +288,7 @@ pub fn trials_markdown(r: &TrialsReport) -> String {
 
 /// Writes `trials.json`, `trials.md` and `confusion.png` into `out` (each atomically).
 pub fn write_trials_report(out: &Path, r: &TrialsReport) -> Result<(), TrialsError> {
-    let write_err = |path: &Path| {
-        let path = path.to_owned();
-        move |source| TrialsError::Write { path, source }
-    };
-    std::fs::create_dir_all(out).map_err(write_err(out))?;
-    let json = serde_json::to_string_pretty(r).map_err(|e| write_err(out)(e.into()))?;
-    let path = out.join("trials.json");
-    beckon_core::atomic::write_atomic(&path, |w| writeln!(w, "{json}")).map_err(write_err(&path))?;
-    let path = out.join("trials.md");
-    let md = trials_markdown(r);
-    beckon_core::atomic::write_atomic(&path, |w| write!(w, "{md}")).map_err(write_err(&path))?;
+    crate::report::write_json_and_markdown(out, "trials", r, &trials_markdown(r))?;
     crate::plots::confusion(&out.join("confusion.png"), "Trials: engage event vs label", &r.confusion())?;
     Ok(())
 }
