@@ -145,6 +145,7 @@ fn train_and_the_protocols_fit_give_the_same_model() {
         validation_share: 0.5,
         augment: None,
         stress: Vec::new(),
+        calibrate: false,
     };
     let fitted = beckon_evaluation::fit(&seqs, &cfg, &mut |_| {}).unwrap();
     assert!(!fitted.validation_sessions.is_empty());

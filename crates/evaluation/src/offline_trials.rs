@@ -223,7 +223,8 @@ pub fn run_offline_trials(
         let fitted = fit(&train, cfg, &mut |_| {})?;
         let tau = trials.tau.unwrap_or(fitted.threshold);
         split_thresholds.push(tau);
-        let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, tau, serde_json::Value::Null);
+        let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, tau, serde_json::Value::Null);
+        header.temperature = fitted.temperature.map(|t| t as f32);
         let checkpoint = Checkpoint { header, model: fitted.model };
         let rule = EngagementConfig { tau, engage_frames: trials.engage_frames, release_frames: trials.release_frames };
         for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {

@@ -145,6 +145,26 @@ pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)
     })
 }
 
+/// A reliability diagram: observed intent share against mean predicted probability per bin,
+/// with the diagonal of perfect calibration; bins with no frames are left out.
+pub fn reliability(path: &Path, title: &str, bins: &[crate::calibration::ReliabilityBin]) -> Result<(), EvalError> {
+    atomic_png(path, (600, 600), |root| {
+        let mut chart = chart(root, title, 18, 0f64..1f64, 0f64..1.02f64)?;
+        chart
+            .configure_mesh()
+            .x_desc("mean predicted p(intent)")
+            .y_desc("observed share of intent frames")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart.draw_series(LineSeries::new([(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.4).stroke_width(1))).map_err(|e| e.to_string())?;
+        let pts: Vec<(f64, f64)> = bins.iter().filter(|b| b.count > 0).map(|b| (b.mean_predicted, b.observed)).collect();
+        let c = COLOURS[0];
+        chart.draw_series(LineSeries::new(pts.clone(), c.stroke_width(2))).map_err(|e| e.to_string())?;
+        chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, c.filled()))).map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
 /// A 2 x 2 confusion matrix with counts and row shares.
 pub fn confusion(path: &Path, title: &str, c: &Confusion) -> Result<(), EvalError> {
     atomic_png(path, (520, 520), |root| {

@@ -44,6 +44,9 @@ pub struct ExperimentConfig {
     /// Stress tests: the test side scored again under each (the model is not retrained).
     #[serde(default)]
     pub stress: Vec<crate::stress::Stress>,
+    /// Fit a temperature on the validation sessions and score calibrated probabilities.
+    #[serde(default)]
+    pub calibrate: bool,
 }
 
 /// How the RVAE rebalances a split's training windows (paper section IV).
@@ -67,7 +70,7 @@ impl ExperimentConfig {
     }
 
     fn needs_validation(&self) -> bool {
-        self.validation_share > 0.0 && (self.tune_threshold || self.train.patience.is_some())
+        self.validation_share > 0.0 && (self.tune_threshold || self.train.patience.is_some() || self.calibrate)
     }
 }
 
@@ -114,6 +117,12 @@ pub struct SplitOutcome {
     /// The same model on the stressed test side, one per configured stress.
     #[serde(default)]
     pub stress: Vec<StressOutcome>,
+    /// Expected calibration error (15 bins) of the scored test frames.
+    #[serde(default)]
+    pub frame_ece: f64,
+    /// The temperature the probabilities were scaled by, with `calibrate`.
+    #[serde(default)]
+    pub temperature: Option<f64>,
     /// Per scored test frame: probability and label.
     #[serde(skip)]
     pub frame_scores: Vec<(f32, bool)>,
@@ -139,9 +148,13 @@ pub struct StressOutcome {
 /// Stride-1 windows over `seqs` with `model`'s frame scores and window scores.
 type TestScores = (Vec<beckon_features::WindowRef>, Vec<(f32, bool)>, Vec<(f32, bool)>);
 
-/// Frame and window scores of `model` on stride-1 windows over `seqs`.
-fn test_scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet) -> TestScores {
-    let (w, p) = scores(model, seqs, st, set);
+/// Frame and window scores of `model` on stride-1 windows over `seqs` (temperature-scaled
+/// when `temperature` is given).
+fn test_scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet, temperature: Option<f64>) -> TestScores {
+    let (w, mut p) = scores(model, seqs, st, set);
+    if let Some(t) = temperature {
+        p.iter_mut().for_each(|v| *v = crate::calibration::apply_temperature(*v, t));
+    }
     let frame_scores = last_frame_scores(seqs, &w, &p);
     let window_scores = w
         .iter()
@@ -231,6 +244,8 @@ pub struct Fitted {
     pub standardiser: Standardiser,
     /// The threshold: tuned on the validation sessions, or the configured tau.
     pub threshold: f32,
+    /// Temperature scaling fitted on the validation sessions, with `calibrate`.
+    pub temperature: Option<f64>,
     /// Sessions held out for validation (empty unless tuning or early stopping needs them).
     pub validation_sessions: Vec<String>,
     /// Training windows per epoch (synthetic ones included).
@@ -284,16 +299,25 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
     let trained = train(&cfg.model, &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
     let train_seconds = started.elapsed().as_secs_f64();
 
-    let threshold = if cfg.tune_threshold && !valid.is_empty() {
+    // Calibrated first, so that a tuned threshold applies to the probabilities the robot sees.
+    let valid_scores = (!valid.is_empty() && (cfg.tune_threshold || cfg.calibrate)).then(|| {
         let (w, p) = scores(&trained.model, &valid, &st, cfg.features);
-        tune_threshold(&last_frame_scores(&valid, &w, &p))
-    } else {
-        cfg.tau
+        last_frame_scores(&valid, &w, &p)
+    });
+    let temperature = valid_scores.as_ref().filter(|_| cfg.calibrate).map(|s| crate::calibration::fit_temperature(s));
+    let threshold = match (&valid_scores, cfg.tune_threshold) {
+        (Some(s), true) => {
+            let calibrated: Vec<(f32, bool)> =
+                s.iter().map(|&(p, t)| (temperature.map_or(p, |tt| crate::calibration::apply_temperature(p, tt)), t)).collect();
+            tune_threshold(&calibrated)
+        }
+        _ => cfg.tau,
     };
     Ok(Fitted {
         model: trained.model,
         standardiser: st,
         threshold,
+        temperature,
         validation_sessions,
         train_windows: train_b.len(),
         rebalance: rebalance_info,
@@ -372,14 +396,14 @@ pub fn run_split(
     let fitted = fit(&train_all, cfg, on_epoch)?;
     let (st, threshold) = (&fitted.standardiser, fitted.threshold);
 
-    let (w, frame_scores, window_scores) = test_scores(&fitted.model, &test, st, cfg.features);
+    let (w, frame_scores, window_scores) = test_scores(&fitted.model, &test, st, cfg.features, fitted.temperature);
     // The same model on the test side as another perception stack would give it.
     let stress = cfg
         .stress
         .iter()
         .map(|&s| {
             let stressed = crate::stress::apply(s, &test, cfg.train.seed);
-            let (_, f, w) = test_scores(&fitted.model, &stressed, st, cfg.features);
+            let (_, f, w) = test_scores(&fitted.model, &stressed, st, cfg.features, fitted.temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
             StressOutcome { stress: s, frame: level_metrics(&fs, &ft, threshold), window: level_metrics(&ws, &wt, threshold) }
         })
@@ -421,6 +445,8 @@ pub fn run_split(
         train_seconds: fitted.train_seconds,
         history: fitted.history,
         stress,
+        frame_ece: crate::calibration::ece(&frame_scores, crate::calibration::ECE_BINS),
+        temperature: fitted.temperature,
         frame_scores,
         window_scores,
         onset_curves,

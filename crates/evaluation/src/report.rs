@@ -77,6 +77,8 @@ pub struct ConfigReport {
     pub window_macro_f1: Summary,
     /// Window-level balanced accuracy.
     pub window_bal_acc: Summary,
+    /// Expected calibration error (15 bins) of the scored test frames.
+    pub frame_ece: Summary,
     /// Under each stress test: frame AUROC, and the AUROC lost per split (clean - stressed).
     pub stress: Vec<StressSummary>,
     /// The experiment settings.
@@ -96,6 +98,7 @@ impl ConfigReport {
             window_auroc: f(&|s| s.window.auroc),
             window_macro_f1: f(&|s| s.window.macro_f1),
             window_bal_acc: f(&|s| s.window.bal_acc),
+            frame_ece: f(&|s| s.frame_ece),
             stress: settings
                 .stress
                 .iter()
@@ -211,6 +214,14 @@ pub fn write_report(out: &Path, report: &Report) -> Result<(), EvalError> {
         for s in &c.splits {
             total.add(&s.frame.confusion);
         }
+        let scores: Vec<(f32, bool)> = c.splits.iter().flat_map(|s| s.frame_scores.iter().copied()).collect();
+        let bins = crate::calibration::reliability(&scores, crate::calibration::ECE_BINS);
+        let name = format!("reliability_{}.png", key.replace('/', "_"));
+        plots::reliability(
+            &out.join(name),
+            &format!("{key}: reliability, all splits (ECE {:.3})", crate::calibration::ece(&scores, crate::calibration::ECE_BINS)),
+            &bins,
+        )?;
         let file = format!("confusion_{}.png", key.replace('/', "_"));
         plots::confusion(&out.join(file), &format!("{key}: frames, all splits"), &total)?;
     }
@@ -257,6 +268,15 @@ pub fn markdown(r: &Report) -> String {
                 d(&c.window_macro_f1, &a.window_macro_f1)
             );
         }
+    }
+    let _ = writeln!(
+        md,
+        "\n## Calibration\n\nExpected calibration error of the scored test frames (15 equal-width bins; `reliability_*.png`).\n"
+    );
+    let _ = writeln!(md, "| configuration | frame ECE | temperature (per split) |\n|---|---|---|");
+    for (k, c) in &r.configs {
+        let temps: Vec<String> = c.splits.iter().map(|s| s.temperature.map_or("—".into(), |t| format!("{t:.2}"))).collect();
+        let _ = writeln!(md, "| {k} | {} | {} |", cell(&c.frame_ece), temps.join(", "));
     }
     let stressed: Vec<_> = r.configs.iter().filter(|(_, c)| !c.stress.is_empty()).collect();
     if !stressed.is_empty() {

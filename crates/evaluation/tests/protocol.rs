@@ -44,6 +44,7 @@ fn config() -> ExperimentConfig {
         validation_share: 0.0,
         augment: None,
         stress: Vec::new(),
+        calibrate: false,
     }
 }
 

@@ -51,6 +51,10 @@ pub struct CheckpointHeader {
     pub threshold: f32,
     /// Free-form facts about the training run (data, sessions, seed, epochs, ...).
     pub training: serde_json::Value,
+    /// Temperature scaling fitted on validation sessions (`None`: uncalibrated; files written
+    /// before it have none). Streamed probabilities are `sigmoid(logit(p) / T)`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature: Option<f32>,
 }
 
 /// A loaded checkpoint.
@@ -80,6 +84,7 @@ impl CheckpointHeader {
             standardiser,
             threshold,
             training,
+            temperature: None,
         }
     }
 }
@@ -170,6 +175,9 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
         )));
     }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
+    if let Some(t) = header.temperature.filter(|t| !(t.is_finite() && *t > 0.0)) {
+        return Err(fail(format!("temperature {t} is not a positive number")));
+    }
     let record = weights_record(path, weights)?;
     let device = Device::flex();
     let model = if version == FIRST_VERSION {

@@ -18,12 +18,20 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::checkpoint::Checkpoint;
 use crate::temporal::{Backbone, TemporalModel};
 
+/// `p` with its logit divided by `temperature`: temperature scaling, monotone, so rankings and
+/// AUROC stay as they are.
+pub fn temperature_scaled(p: f32, temperature: f64) -> f32 {
+    let p = f64::from(p).clamp(1e-7, 1.0 - 1e-7);
+    (1.0 / (1.0 + (-(p / (1.0 - p)).ln() / temperature).exp())) as f32
+}
+
 /// Per-track streaming state.
 #[derive(Debug)]
 pub struct Streamer<'a> {
     model: &'a TemporalModel,
     standardiser: &'a Standardiser,
     range: std::ops::Range<usize>,
+    temperature: Option<f32>,
     /// Frames pushed so far.
     seen: usize,
     /// Transformer: the last 15 selected, standardised frames.
@@ -42,6 +50,7 @@ impl<'a> Streamer<'a> {
             model: &checkpoint.model,
             standardiser: &checkpoint.header.standardiser,
             range: checkpoint.header.features.range(),
+            temperature: checkpoint.header.temperature,
             seen: 0,
             ring: VecDeque::with_capacity(WINDOW_LEN),
             hidden: None,
@@ -55,9 +64,18 @@ impl<'a> Streamer<'a> {
         self.seen
     }
 
-    /// Pushes the frame vector of the track's newest observation and returns its probability,
-    /// or `None` until 15 frames have been seen (no full window yet).
+    /// Pushes the frame vector of the track's newest observation and returns its probability
+    /// (temperature-scaled when the checkpoint carries a temperature), or `None` until 15
+    /// frames have been seen (no full window yet).
     pub fn push(&mut self, raw: &FrameVector) -> Option<f32> {
+        let p = self.push_raw(raw)?;
+        Some(match self.temperature {
+            Some(t) => temperature_scaled(p, f64::from(t)),
+            None => p,
+        })
+    }
+
+    fn push_raw(&mut self, raw: &FrameVector) -> Option<f32> {
         let mut v = *raw;
         self.standardiser.apply(&mut v);
         let frame = v[self.range.clone()].to_vec();

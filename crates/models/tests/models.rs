@@ -151,6 +151,28 @@ fn streaming_gives_the_evaluated_probability_of_every_frame() {
     }
 }
 
+/// A checkpoint's temperature scales what the streamer emits, and only that: the same frames
+/// give sigmoid(logit(p) / T) of the uncalibrated probabilities.
+#[test]
+fn a_checkpoint_temperature_calibrates_streamed_probabilities() {
+    let (model, st, cfg) = trained(Arch::Gru);
+    let header = CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null);
+    let plain = beckon_models::Checkpoint { header: header.clone(), model: model.clone() };
+    let hot = beckon_models::Checkpoint { header: CheckpointHeader { temperature: Some(2.0), ..header }, model };
+    let seqs = toy_sequences();
+    let (mut a, mut b) = (Streamer::new(&plain), Streamer::new(&hot));
+    let mut checked = 0;
+    for v in &seqs[1].features {
+        if let (Some(p), Some(q)) = (a.push(v), b.push(v)) {
+            assert_eq!(q, beckon_models::temperature_scaled(p, 2.0));
+            // T > 1 pulls probabilities toward one half.
+            assert!((q - 0.5).abs() <= (p - 0.5).abs() + 1e-6);
+            checked += 1;
+        }
+    }
+    assert!(checked > 0);
+}
+
 #[test]
 fn same_seed_same_weights() {
     let a = trained(Arch::Gru).0;

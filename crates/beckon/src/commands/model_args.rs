@@ -81,6 +81,10 @@ pub struct ModelArgs {
     /// Pick tau on the validation sessions (max frame macro-F1) instead of using --tau.
     #[arg(long)]
     pub tune_threshold: bool,
+    /// Fit a temperature on the validation sessions (minimum log-loss) and use calibrated
+    /// probabilities: scored by the evaluation, stored in the checkpoint, streamed by `run`.
+    #[arg(long)]
+    pub calibrate: bool,
     /// Decision threshold on the per-frame probability.
     #[arg(long, default_value_t = 0.5)]
     pub tau: f32,
@@ -171,6 +175,9 @@ impl ModelArgs {
         if self.tune_threshold && self.validation_share <= 0.0 {
             anyhow::bail!("--tune-threshold needs --validation-share > 0 (e.g. 0.2)");
         }
+        if self.calibrate && self.validation_share <= 0.0 {
+            anyhow::bail!("--calibrate needs --validation-share > 0 (e.g. 0.2)");
+        }
         if self.patience.is_some() && self.validation_share <= 0.0 {
             anyhow::bail!("--patience needs --validation-share > 0 (e.g. 0.2)");
         }
@@ -196,6 +203,7 @@ impl ModelArgs {
             validation_share: self.validation_share,
             augment: None,
             stress: Vec::new(),
+            calibrate: self.calibrate,
         })
     }
 }

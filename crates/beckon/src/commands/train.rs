@@ -36,8 +36,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let facts = TrainingFacts::of(&args.data.display().to_string(), &seqs, &fitted, &cfg);
-    let header =
+    let mut header =
         CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::to_value(&facts)?);
+    header.temperature = fitted.temperature.map(|t| t as f32);
     checkpoint::save(&args.out, &header, &fitted.model)?;
     eprintln!(
         "wrote {} ({} {} on {} windows, {} epochs, tau {:.2})",
