@@ -5,8 +5,6 @@ use std::path::Path;
 
 use crate::DatasetError;
 
-pub use beckon_core::atomic::temporary_for;
-
 /// Writes `path` by filling a temporary file beside it and renaming it into place, so a crash
 /// or a full disk leaves the old file (or none), never a truncated one.
 pub fn write_atomic(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), DatasetError> {

@@ -79,8 +79,7 @@ impl LagSummary {
     fn of(lags: &[i64], fps: f64) -> Self {
         let mut v: Vec<f64> = lags.iter().map(|&l| l as f64).collect();
         v.sort_by(f64::total_cmp);
-        let q = |p: f64| (!v.is_empty()).then(|| v[((v.len() - 1) as f64 * p).round() as usize]);
-        let (m, p90) = (q(0.5), q(0.9));
+        let (m, p90) = (beckon_runtime::bench::nearest_rank(&v, 0.5), beckon_runtime::bench::nearest_rank(&v, 0.9));
         Self { n: v.len(), median_frames: m, p90_frames: p90, median_s: m.map(|x| x / fps), p90_s: p90.map(|x| x / fps) }
     }
 }
@@ -106,7 +105,7 @@ impl LevelOutcome {
     fn of(detected: impl Iterator<Item = bool>, truth: impl Iterator<Item = bool>, lags: &[i64], fps: f64) -> Self {
         let c = Confusion::of(detected, truth);
         Self {
-            confusion: TrialCounts { tp: c.tp, fp: c.fp, tn: c.tn, fn_: c.fn_ },
+            confusion: c.into(),
             accuracy: c.accuracy(),
             precision: c.precision(),
             recall: c.recall(),
@@ -216,10 +215,7 @@ pub fn run_offline_trials(
 ) -> Result<OfflineTrials, EvalError> {
     let (mut session_trials, mut track_trials, mut split_thresholds) = (Vec::new(), Vec::new(), Vec::new());
     for (i, (train_ids, test_ids)) in splits.iter().enumerate() {
-        if let Some(s) = train_ids.iter().find(|s| test_ids.contains(s)) {
-            return Err(EvalError::Leak(s.clone()));
-        }
-        let train: Vec<_> = sequences.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
+        let (train, _) = crate::protocol::split_sides(sequences, train_ids, test_ids)?;
         let fitted = fit(&train, cfg, &mut |_| {})?;
         let tau = trials.tau.unwrap_or(fitted.threshold);
         split_thresholds.push(tau);

@@ -191,6 +191,18 @@ pub fn session_counts(sequences: &[TrackSequence]) -> Vec<(String, ClassCounts)>
     out
 }
 
+/// The training and test sequences of a split; a session on both sides is an error.
+pub(crate) fn split_sides(
+    sequences: &[TrackSequence],
+    train_sessions: &[String],
+    test_sessions: &[String],
+) -> Result<(Vec<TrackSequence>, Vec<TrackSequence>), EvalError> {
+    if let Some(s) = train_sessions.iter().find(|s| test_sessions.contains(s)) {
+        return Err(EvalError::Leak(s.clone()));
+    }
+    Ok((subset(sequences, train_sessions), subset(sequences, test_sessions)))
+}
+
 fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence> {
     sequences.iter().filter(|s| sessions.contains(&s.session)).cloned().collect()
 }
@@ -388,11 +400,7 @@ pub fn run_split(
     cfg: &ExperimentConfig,
     on_epoch: &mut dyn FnMut(&EpochStats),
 ) -> Result<SplitOutcome, EvalError> {
-    if let Some(s) = train_sessions.iter().find(|s| test_sessions.contains(s)) {
-        return Err(EvalError::Leak(s.clone()));
-    }
-    let train_all = subset(sequences, train_sessions);
-    let test = subset(sequences, test_sessions);
+    let (train_all, test) = split_sides(sequences, train_sessions, test_sessions)?;
     let fitted = fit(&train_all, cfg, on_epoch)?;
     let (st, threshold) = (&fitted.standardiser, fitted.threshold);
 

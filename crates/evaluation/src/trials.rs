@@ -174,6 +174,12 @@ pub struct TrialsReport {
     pub machine: Machine,
 }
 
+impl From<Confusion> for TrialCounts {
+    fn from(c: Confusion) -> Self {
+        Self { tp: c.tp, fp: c.fp, tn: c.tn, fn_: c.fn_ }
+    }
+}
+
 impl TrialsReport {
     /// The confusion as the metrics module counts it.
     pub fn confusion(&self) -> Confusion {
@@ -237,7 +243,14 @@ pub fn run_trials<'c>(
         let mut recorder = EngageRecorder::default();
         let loop_config = LoopConfig { max_frames: config.max_frames, ..LoopConfig::default() };
         let name = trial.video.display().to_string();
-        let (summary, result) = run_frames(&name, &mut || Source::open(&trial.video), &mut pipeline, &loop_config, &mut [&mut recorder]);
+        let (summary, result) = run_frames(
+            &name,
+            Source::open(&trial.video).map_err(RunError::from)?,
+            &mut || Source::open(&trial.video),
+            &mut pipeline,
+            &loop_config,
+            &mut [&mut recorder],
+        );
         result?;
         let outcome = TrialOutcome {
             video: name,
@@ -257,7 +270,7 @@ pub fn run_trials<'c>(
         model: config.model.display().to_string(),
         tau: config.tau,
         size: config.size,
-        confusion: TrialCounts { tp: c.tp, fp: c.fp, tn: c.tn, fn_: c.fn_ },
+        confusion: c.into(),
         accuracy: c.accuracy(),
         precision: c.precision(),
         recall: c.recall(),

@@ -25,13 +25,17 @@ pub struct Quantiles {
     pub p99: Option<f64>,
 }
 
+/// The nearest-rank `p` quantile of ascending `sorted` values; `None` when there are none.
+pub fn nearest_rank(sorted: &[f64], p: f64) -> Option<f64> {
+    sorted.get(((sorted.len().max(1) - 1) as f64 * p).round() as usize).copied()
+}
+
 impl Quantiles {
     /// Of `values`.
     pub fn of(values: &[f64]) -> Self {
         let mut v = values.to_vec();
         v.sort_by(f64::total_cmp);
-        let q = |p: f64| v.get(((v.len().max(1) - 1) as f64 * p).round() as usize).copied();
-        Self { median: q(0.5), p99: q(0.99) }
+        Self { median: nearest_rank(&v, 0.5), p99: nearest_rank(&v, 0.99) }
     }
 }
 

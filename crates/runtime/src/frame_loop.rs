@@ -118,12 +118,15 @@ pub trait Sink {
     fn finish(&mut self, final_events: &[Event], summary: &RunSummary) -> Result<(), SinkError>;
 }
 
-/// Runs `pipeline` over the frames `open` gives, handing every processed frame to each sink in
-/// order. Returns the summary, and the error that ended the run early, if any; the sinks are
-/// finished in both cases (the first sink error at finishing is returned when the run was fine).
+/// Runs `pipeline` over the frames of `source` (opened by the caller, so that a bad source fails
+/// before any output exists; `reopen` gives the next pass when `repeat_for_s` asks for one),
+/// handing every processed frame to each sink in order. Returns the summary, and the error that
+/// ended the run early, if any; the sinks are finished in both cases (the first sink error at
+/// finishing is returned when the run was fine).
 pub fn run_frames(
     source_name: &str,
-    open: &mut dyn FnMut() -> Result<Source, SourceError>,
+    source: Source,
+    reopen: &mut dyn FnMut() -> Result<Source, SourceError>,
     pipeline: &mut Pipeline<'_>,
     config: &LoopConfig,
     sinks: &mut [&mut dyn Sink],
@@ -145,8 +148,12 @@ pub fn run_frames(
     let mut outcome: Result<(), RunError> = (|| {
         // Index and clock carry on across passes.
         let (mut index_offset, mut time_offset) = (0u64, 0.0f64);
+        let mut first = Some(source);
         loop {
-            let mut source = open()?;
+            let mut source = match first.take() {
+                Some(s) => s,
+                None => reopen()?,
+            };
             summary.source_fps = source.fps();
             let mut pass_end = (0u64, 0.0f64);
             loop {

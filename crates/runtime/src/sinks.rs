@@ -143,12 +143,14 @@ pub struct VideoSink {
     path: PathBuf,
     tau: f32,
     writer: Option<VideoWriter>,
+    /// The frame being annotated, reused so that no frame allocates.
+    canvas: image::RgbImage,
 }
 
 impl VideoSink {
     /// A video to `path`, the intent bars ticked at `tau`.
     pub fn new(path: &Path, tau: f32) -> Self {
-        Self { path: path.to_owned(), tau, writer: None }
+        Self { path: path.to_owned(), tau, writer: None, canvas: image::RgbImage::new(0, 0) }
     }
 }
 
@@ -163,9 +165,14 @@ impl Sink for VideoSink {
                 frame.source_fps.unwrap_or(25.0),
             )?),
         };
-        let mut image = frame.image.clone();
-        draw_overlay(&mut image, &step.observations, &step.states, self.tau);
-        Ok(writer.write(&image)?)
+        // Same size as the last frame: copy into the buffer (a clone would allocate each frame).
+        if self.canvas.dimensions() == frame.image.dimensions() {
+            self.canvas.copy_from_slice(frame.image.as_raw());
+        } else {
+            self.canvas = frame.image.clone();
+        }
+        draw_overlay(&mut self.canvas, &step.observations, &step.states, self.tau);
+        Ok(writer.write(&self.canvas)?)
     }
 
     fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {

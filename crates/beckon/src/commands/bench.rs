@@ -107,7 +107,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let mut sink = BenchSink::default();
             let config = LoopConfig { max_frames: None, realtime, repeat_for_s: seconds };
             let name = source.display().to_string();
-            let (summary, outcome) = run_frames(&name, &mut || Source::open(&source), &mut pipeline, &config, &mut [&mut sink]);
+            let (summary, outcome) =
+                run_frames(&name, Source::open(&source)?, &mut || Source::open(&source), &mut pipeline, &config, &mut [&mut sink]);
             outcome?;
             let r = sink.report(&summary, perception.size.yolo().pixels(), perception.threads, realtime);
             if json {

@@ -119,23 +119,25 @@ enum StressArg {
     ConfidenceWarp,
 }
 
+impl StressArg {
+    /// The stress the flag names (`None` for `all`).
+    fn stress(self) -> Option<Stress> {
+        Some(match self {
+            StressArg::All => return None,
+            StressArg::EmotionMarginal => Stress::EmotionMarginal,
+            StressArg::EmotionPermuted => Stress::EmotionPermuted,
+            StressArg::EmotionSharpened => Stress::EmotionSharpened,
+            StressArg::EmotionFlattened => Stress::EmotionFlattened,
+            StressArg::KeypointJitter => Stress::KeypointJitter,
+            StressArg::ConfidenceWarp => Stress::ConfidenceWarp,
+        })
+    }
+}
+
 /// The stresses a flag list names, in report order, each once.
 fn stresses(args: &[StressArg]) -> Vec<Stress> {
-    let named = |s: Stress| {
-        args.iter().any(|a| {
-            *a == StressArg::All
-                || matches!(
-                    (a, s),
-                    (StressArg::EmotionMarginal, Stress::EmotionMarginal)
-                        | (StressArg::EmotionPermuted, Stress::EmotionPermuted)
-                        | (StressArg::EmotionSharpened, Stress::EmotionSharpened)
-                        | (StressArg::EmotionFlattened, Stress::EmotionFlattened)
-                        | (StressArg::KeypointJitter, Stress::KeypointJitter)
-                        | (StressArg::ConfidenceWarp, Stress::ConfidenceWarp)
-                )
-        })
-    };
-    Stress::ALL.into_iter().filter(|&s| named(s)).collect()
+    let all = args.contains(&StressArg::All);
+    Stress::ALL.into_iter().filter(|s| all || args.iter().any(|a| a.stress() == Some(*s))).collect()
 }
 
 /// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per

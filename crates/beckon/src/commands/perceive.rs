@@ -211,14 +211,13 @@ impl Sink for ProgressSink {
 pub fn extract(args: ExtractArgs) -> Result<()> {
     let source = Source::open_with_fps(&args.source, args.fps)?;
     let total = args.max_frames.or(source.len_hint()).unwrap_or(0);
-    let mut opened = Some(source);
     let mut pipeline = Pipeline::perception_only(args.perception.perceiver()?);
     let mut collect = SessionSink::default();
     let mut progress = ProgressSink(progress::bar(total, "frames"));
     let config = LoopConfig { max_frames: args.max_frames, ..LoopConfig::default() };
     let name = args.source.display().to_string();
-    let open = &mut || opened.take().map_or_else(|| Source::open_with_fps(&args.source, args.fps), Ok);
-    let (summary, outcome) = run_frames(&name, open, &mut pipeline, &config, &mut [&mut collect, &mut progress]);
+    let reopen = &mut || Source::open_with_fps(&args.source, args.fps);
+    let (summary, outcome) = run_frames(&name, source, reopen, &mut pipeline, &config, &mut [&mut collect, &mut progress]);
     outcome?;
     let frames = collect.frames;
     anyhow::ensure!(!frames.is_empty(), "{}: no frames", args.source.display());

@@ -52,7 +52,7 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> Result<()> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
     // The source opens before any output is created: a bad source leaves nothing behind.
-    let mut opened = Some(Source::open(&args.source)?);
+    let source = Source::open(&args.source)?;
     let tau = args.tau.unwrap_or(ckpt.header.threshold);
     let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau));
     // Outputs open before the first frame, so a bad path fails before any work.
@@ -66,8 +66,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
     let config = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, repeat_for_s: None };
     let name = args.source.display().to_string();
-    let (summary, outcome) =
-        run_frames(&name, &mut || opened.take().map_or_else(|| Source::open(&args.source), Ok), &mut pipeline, &config, &mut sinks);
+    let (summary, outcome) = run_frames(&name, source, &mut || Source::open(&args.source), &mut pipeline, &config, &mut sinks);
     eprintln!("{}", serde_json::to_string(&summary)?);
     Ok(outcome?)
 }
