@@ -146,6 +146,8 @@ fn train_and_the_protocols_fit_give_the_same_model() {
         augment: None,
         stress: Vec::new(),
         calibrate: false,
+        tune_rule: false,
+        remedies: Vec::new(),
     };
     let fitted = beckon_evaluation::fit(&seqs, &cfg, &mut |_| {}).unwrap();
     assert!(!fitted.validation_sessions.is_empty());

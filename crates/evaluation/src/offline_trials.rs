@@ -9,8 +9,10 @@
 //! the engagement's lead or lag against the labelled onset (negative: before the onset).
 
 use beckon_core::Session;
+use beckon_features::{FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
-use beckon_runtime::{EngagementConfig, Event, EventKind, IntentRuntime};
+use beckon_models::TemporalModel;
+use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, EventKind, IntentRuntime, Transition, FORGET_AFTER_FRAMES};
 use serde::Serialize;
 
 use crate::metrics::Confusion;
@@ -18,8 +20,11 @@ use crate::protocol::{fit, ExperimentConfig, Split};
 use crate::trials::TrialCounts;
 use crate::EvalError;
 
+/// The frame rate assumed for times and rates where recordings carry none (the release).
+pub const ASSUMED_FPS: f64 = 10.0;
+
 /// One session as a trial.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct SessionTrial {
     /// Session id.
     pub session: String,
@@ -39,12 +44,12 @@ pub struct SessionTrial {
     pub onset_frame: Option<u32>,
     /// First engage minus onset, in frames (interaction sessions that engaged).
     pub lag_frames: Option<i64>,
-    /// Frames in the session.
+    /// Frames with a labelled, tracked person.
     pub frames: usize,
 }
 
 /// One track as a trial.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct TrackTrial {
     /// Session id.
     pub session: String,
@@ -120,10 +125,6 @@ impl LevelOutcome {
 pub struct OfflineTrials {
     /// The frame rate used for times (the release has no timestamps).
     pub fps: f64,
-    /// The engagement rule (tau per split is the fitted threshold unless set).
-    pub engage_frames: usize,
-    /// Frames above tau at or below which an engaged track disengages.
-    pub release_frames: usize,
     /// Session-level outcome.
     pub sessions: LevelOutcome,
     /// Track-level outcome.
@@ -136,8 +137,8 @@ pub struct OfflineTrials {
     pub session_trials: Vec<SessionTrial>,
     /// Every track.
     pub track_trials: Vec<TrackTrial>,
-    /// The threshold of each split.
-    pub split_thresholds: Vec<f32>,
+    /// The engagement rule of each split.
+    pub split_rules: Vec<EngagementConfig>,
 }
 
 /// Streams `session` through a fresh `IntentRuntime` of `checkpoint` with `rule`: its events
@@ -155,38 +156,151 @@ pub fn stream_session(checkpoint: &Checkpoint, rule: EngagementConfig, session: 
     events
 }
 
-/// Scores one session's events against its labels.
-fn score_session(session: &Session, split: usize, events: &[Event]) -> (SessionTrial, Vec<TrackTrial>) {
-    let engages: Vec<&Event> = events.iter().filter(|e| e.event == EventKind::Engage).collect();
-    let mut tracks = Vec::new();
-    for track in session.tracks() {
-        let onset = track.observations.iter().find(|(_, o)| o.label == Some(true)).map(|(f, _)| *f);
-        let first = engages.iter().find(|e| e.track == track.id).map(|e| e.frame as u32);
-        tracks.push(TrackTrial {
-            session: session.meta.id.clone(),
-            track: track.id,
-            intent: onset.is_some(),
-            engaged: first.is_some(),
-            frames: track.observations.len(),
-            lag_frames: onset.zip(first).map(|(o, f)| i64::from(f) - i64::from(o)),
-        });
+/// Per step of each sequence, the probability the live runtime gives it (`None` for the first
+/// 14 steps of each live stretch, which have no full window yet): the batch scores of windows
+/// that never cross a gap the runtime forgets a track over, so equal to what `Streamer` streams.
+pub fn live_probabilities(
+    model: &TemporalModel,
+    seqs: &[TrackSequence],
+    st: &Standardiser,
+    set: FeatureSet,
+    temperature: Option<f64>,
+) -> Vec<Vec<Option<f32>>> {
+    let (mut pieces, mut owner) = (Vec::new(), Vec::new());
+    for (i, s) in seqs.iter().enumerate() {
+        for r in live_stretches(&s.frames, FORGET_AFTER_FRAMES) {
+            pieces.push(TrackSequence {
+                session: s.session.clone(),
+                scene: s.scene.clone(),
+                track: s.track,
+                frames: s.frames[r.clone()].to_vec(),
+                features: s.features[r.clone()].to_vec(),
+                labels: s.labels[r.clone()].to_vec(),
+            });
+            owner.push((i, r.start));
+        }
     }
-    let onset = session.frames.iter().find(|f| f.persons.iter().any(|o| o.label == Some(true))).map(|f| f.frame);
-    let first = engages.first().map(|e| e.frame as u32);
-    let no_intent: Vec<u32> = tracks.iter().filter(|t| !t.intent).map(|t| t.track).collect();
-    let trial = SessionTrial {
-        session: session.meta.id.clone(),
-        split,
-        interaction: onset.is_some(),
-        detected: first.is_some(),
-        engagements: engages.len(),
-        false_engagements: engages.iter().filter(|e| no_intent.contains(&e.track)).count(),
-        first_engage_frame: first,
-        onset_frame: onset,
-        lag_frames: onset.zip(first).map(|(o, f)| i64::from(f) - i64::from(o)),
-        frames: session.frames.len(),
+    let (w, p) = crate::protocol::scores(model, &pieces, st, set);
+    let mut out: Vec<Vec<Option<f32>>> = seqs.iter().map(|s| vec![None; s.frames.len()]).collect();
+    for (k, wr) in w.iter().enumerate() {
+        let (i, offset) = owner[wr.sequence];
+        let v = p[k * WINDOW_LEN + WINDOW_LEN - 1];
+        out[i][offset + wr.start + WINDOW_LEN - 1] = Some(temperature.map_or(v, |t| crate::calibration::apply_temperature(v, t)));
+    }
+    out
+}
+
+/// The frames at which `seq` engages under `rule`, given its live probabilities: the runtime's
+/// rule state, restarted with each live stretch as the runtime restarts it.
+pub fn engage_frames(seq: &TrackSequence, probs: &[Option<f32>], rule: &EngagementConfig) -> Vec<u32> {
+    let mut out = Vec::new();
+    for r in live_stretches(&seq.frames, FORGET_AFTER_FRAMES) {
+        let mut state = Engagement::default();
+        for i in r {
+            if probs[i].is_some_and(|p| state.update(p, rule) == Some(Transition::Engage)) {
+                out.push(seq.frames[i]);
+            }
+        }
+    }
+    out
+}
+
+/// Scores trials: each sequence with the frames it engaged at. A session is an interaction when
+/// any of its frames is labelled intent; sessions in first-seen order, tested in `split`.
+pub fn score_trials(seqs: &[TrackSequence], engages: &[Vec<u32>], split: usize) -> (Vec<SessionTrial>, Vec<TrackTrial>) {
+    let tracks: Vec<TrackTrial> = seqs
+        .iter()
+        .zip(engages)
+        .map(|(s, e)| {
+            let onset = s.labels.iter().position(|&l| l).map(|i| s.frames[i]);
+            TrackTrial {
+                session: s.session.clone(),
+                track: s.track,
+                intent: onset.is_some(),
+                engaged: !e.is_empty(),
+                frames: s.frames.len(),
+                lag_frames: onset.zip(e.first()).map(|(o, &f)| i64::from(f) - i64::from(o)),
+            }
+        })
+        .collect();
+    let mut sessions: Vec<&str> = seqs.iter().map(|s| s.session.as_str()).collect();
+    sessions.dedup();
+    let trials = sessions
+        .into_iter()
+        .map(|id| {
+            let of = || seqs.iter().zip(engages).zip(&tracks).filter(move |((s, _), _)| s.session == id);
+            let onset = of().filter_map(|((s, _), _)| s.labels.iter().position(|&l| l).map(|i| s.frames[i])).min();
+            let first = of().filter_map(|((_, e), _)| e.first().copied()).min();
+            let mut frames: Vec<u32> = of().flat_map(|((s, _), _)| s.frames.iter().copied()).collect();
+            frames.sort_unstable();
+            frames.dedup();
+            SessionTrial {
+                session: id.to_owned(),
+                split,
+                interaction: onset.is_some(),
+                detected: first.is_some(),
+                engagements: of().map(|((_, e), _)| e.len()).sum(),
+                false_engagements: of().filter(|(_, t)| !t.intent).map(|((_, e), _)| e.len()).sum(),
+                first_engage_frame: first,
+                onset_frame: onset,
+                lag_frames: onset.zip(first).map(|(o, f)| i64::from(f) - i64::from(o)),
+                frames: frames.len(),
+            }
+        })
+        .collect();
+    (trials, tracks)
+}
+
+/// The trials of `seqs` under `rule`, scored from their live probabilities (see
+/// [`live_probabilities`]): what streaming every session through the runtime gives, without
+/// streaming (the test `replayed_trials_equal_streamed_trials` holds the two together).
+pub fn replay_trials(
+    seqs: &[TrackSequence],
+    probs: &[Vec<Option<f32>>],
+    rule: &EngagementConfig,
+    split: usize,
+) -> (Vec<SessionTrial>, Vec<TrackTrial>) {
+    let engages: Vec<Vec<u32>> = seqs.iter().zip(probs).map(|(s, p)| engage_frames(s, p, rule)).collect();
+    score_trials(seqs, &engages, split)
+}
+
+/// The candidate rules [`tune_rule`] ranks: tau 0.30..=0.90 in steps of 0.05, 5, 7, 9 or 11 of
+/// 15 frames to engage, release at 1, 3 or 5 (below the engage level).
+pub fn rule_grid() -> Vec<EngagementConfig> {
+    let mut out = Vec::new();
+    for engage_frames in [5, 7, 9, 11] {
+        for release_frames in [1, 3, 5].into_iter().filter(|&r| r < engage_frames) {
+            for t in 6..=18 {
+                out.push(EngagementConfig { tau: t as f32 / 20.0, engage_frames, release_frames });
+            }
+        }
+    }
+    out
+}
+
+/// The engagement rule for a model, chosen on validation sessions (never a test fold) by a rule
+/// declared before any result was seen: highest session-level trial accuracy; among those, the
+/// highest track-level accuracy; then the fewest false engagements per minute; then the
+/// candidate closest to `preferred` (the paper's rule at the model's threshold): fewest changes
+/// to engage frames, then release, then tau.
+pub fn tune_rule(seqs: &[TrackSequence], probs: &[Vec<Option<f32>>], preferred: EngagementConfig, fps: f64) -> EngagementConfig {
+    let distance = |r: &EngagementConfig| {
+        (r.engage_frames.abs_diff(preferred.engage_frames), r.release_frames.abs_diff(preferred.release_frames), (r.tau - preferred.tau).abs())
     };
-    (trial, tracks)
+    let mut grid = rule_grid();
+    grid.push(preferred);
+    grid.sort_by(|a, b| distance(a).partial_cmp(&distance(b)).unwrap_or(std::cmp::Ordering::Equal));
+    let mut best: Option<((f64, f64, f64), EngagementConfig)> = None;
+    for rule in grid {
+        let (s, t) = replay_trials(seqs, probs, &rule, 0);
+        let o = summarise(s, t, vec![rule], fps);
+        let key = (o.sessions.accuracy, o.tracks.accuracy, -o.false_engagements_per_min);
+        // Strictly better only: ties keep the candidate nearer the preferred rule.
+        if best.as_ref().is_none_or(|(k, _)| key > *k) {
+            best = Some((key, rule));
+        }
+    }
+    best.map_or(preferred, |(_, r)| r)
 }
 
 /// How the offline trials run.
@@ -194,54 +308,74 @@ fn score_session(session: &Session, split: usize, events: &[Event]) -> (SessionT
 pub struct OfflineTrialsConfig {
     /// Frames per second for times and rates.
     pub fps: f64,
-    /// Fixed tau for every split; `None`: the split's fitted threshold.
+    /// Fixed tau for every split; `None`: the split's rule (tuned, or the paper's at the fitted
+    /// threshold).
     pub tau: Option<f32>,
-    /// Frames above tau among the last 15 to engage.
-    pub engage_frames: usize,
-    /// An engaged track disengages at or below this many.
-    pub release_frames: usize,
+    /// Frames above tau among the last 15 to engage; `None`: the split's rule.
+    pub engage_frames: Option<usize>,
+    /// An engaged track disengages at or below this many; `None`: the split's rule.
+    pub release_frames: Option<usize>,
+}
+
+impl OfflineTrialsConfig {
+    /// `rule` with this configuration's overrides.
+    pub fn rule(&self, rule: EngagementConfig) -> EngagementConfig {
+        EngagementConfig {
+            tau: self.tau.unwrap_or(rule.tau),
+            engage_frames: self.engage_frames.unwrap_or(rule.engage_frames),
+            release_frames: self.release_frames.unwrap_or(rule.release_frames),
+        }
+    }
 }
 
 /// Runs the offline trials of `cfg` on `splits` (sessions by id): per split, `fit` on the
 /// training sessions (the one training path), then every test session streamed through the live
-/// engagement code. `progress(split index)` is called after each split.
+/// engagement code, frame by frame. `progress(split index)` is called after each split.
 pub fn run_offline_trials(
     sessions: &[Session],
-    sequences: &[beckon_features::TrackSequence],
+    sequences: &[TrackSequence],
     splits: &[Split],
     cfg: &ExperimentConfig,
     trials: &OfflineTrialsConfig,
     progress: &mut dyn FnMut(usize),
 ) -> Result<OfflineTrials, EvalError> {
-    let (mut session_trials, mut track_trials, mut split_thresholds) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut session_trials, mut track_trials, mut split_rules) = (Vec::new(), Vec::new(), Vec::new());
     for (i, (train_ids, test_ids)) in splits.iter().enumerate() {
-        let (train, _) = crate::protocol::split_sides(sequences, train_ids, test_ids)?;
+        let (train, test) = crate::protocol::split_sides(sequences, train_ids, test_ids)?;
         let fitted = fit(&train, cfg, &mut |_| {})?;
-        let tau = trials.tau.unwrap_or(fitted.threshold);
-        split_thresholds.push(tau);
-        let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, tau, serde_json::Value::Null);
-        header.temperature = fitted.temperature.map(|t| t as f32);
-        let checkpoint = Checkpoint { header, model: fitted.model };
-        let rule = EngagementConfig { tau, engage_frames: trials.engage_frames, release_frames: trials.release_frames };
-        for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
-            let events = stream_session(&checkpoint, rule, session, trials.fps);
-            let (trial, tracks) = score_session(session, i + 1, &events);
-            session_trials.push(trial);
-            track_trials.extend(tracks);
+        let rule = trials.rule(fitted.rule());
+        if let Some(problem) = rule.problem() {
+            return Err(EvalError::Sessions(format!("engagement rule: {problem}")));
         }
+        split_rules.push(rule);
+        let mut header =
+            CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::Value::Null);
+        header.temperature = fitted.temperature.map(|t| t as f32);
+        header.engagement = Some(rule);
+        let checkpoint = Checkpoint { header, model: fitted.model };
+        let mut engages: Vec<Vec<u32>> = vec![Vec::new(); test.len()];
+        for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
+            for e in stream_session(&checkpoint, rule, session, trials.fps).iter().filter(|e| e.event == EventKind::Engage) {
+                if let Some(k) = test.iter().position(|s| s.session == session.meta.id && s.track == e.track) {
+                    engages[k].push(e.frame as u32);
+                }
+            }
+        }
+        let (s, t) = score_trials(&test, &engages, i + 1);
+        session_trials.extend(s);
+        track_trials.extend(t);
         progress(i);
     }
-    Ok(summarise(session_trials, track_trials, split_thresholds, trials))
+    Ok(summarise(session_trials, track_trials, split_rules, trials.fps))
 }
 
 /// The report of scored trials.
 pub fn summarise(
     session_trials: Vec<SessionTrial>,
     track_trials: Vec<TrackTrial>,
-    split_thresholds: Vec<f32>,
-    cfg: &OfflineTrialsConfig,
+    split_rules: Vec<EngagementConfig>,
+    fps: f64,
 ) -> OfflineTrials {
-    let fps = cfg.fps;
     let session_lags: Vec<i64> = session_trials.iter().filter_map(|t| t.lag_frames).collect();
     let track_lags: Vec<i64> = track_trials.iter().filter_map(|t| t.lag_frames).collect();
     let no_intent_frames: usize = track_trials.iter().filter(|t| !t.intent).map(|t| t.frames).sum();
@@ -249,8 +383,6 @@ pub fn summarise(
     let false_engagements: usize = session_trials.iter().map(|t| t.false_engagements).sum();
     OfflineTrials {
         fps,
-        engage_frames: cfg.engage_frames,
-        release_frames: cfg.release_frames,
         sessions: LevelOutcome::of(
             session_trials.iter().map(|t| t.detected),
             session_trials.iter().map(|t| t.interaction),
@@ -262,7 +394,7 @@ pub fn summarise(
         no_intent_track_minutes: minutes,
         session_trials,
         track_trials,
-        split_thresholds,
+        split_rules,
     }
 }
 
@@ -315,6 +447,9 @@ pub fn offline_trials_markdown(r: &OfflineTrialsReport) -> String {
             f(l.lag.p90_frames)
         );
     }
+    let rules: Vec<String> =
+        t.split_rules.iter().map(|r| format!("tau {:.2}, engage {}/15, release {}/15", r.tau, r.engage_frames, r.release_frames)).collect();
+    let _ = writeln!(md, "\nEngagement rule per split: {}.", rules.join("; "));
     let _ = writeln!(
         md,
         "\nFalse engagements: {:.3} per minute of observed no-intent tracks ({:.1} minutes at {} fps).",

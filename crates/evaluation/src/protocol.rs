@@ -47,6 +47,13 @@ pub struct ExperimentConfig {
     /// Fit a temperature on the validation sessions and score calibrated probabilities.
     #[serde(default)]
     pub calibrate: bool,
+    /// Choose the engagement rule (tau, frames to engage, release) on the validation sessions
+    /// by their trial outcome ([`crate::offline_trials::tune_rule`]).
+    #[serde(default)]
+    pub tune_rule: bool,
+    /// Training-time remedies against another perception stack (beyond the paper).
+    #[serde(default)]
+    pub remedies: Vec<crate::stress::Remedy>,
 }
 
 /// How the RVAE rebalances a split's training windows (paper section IV).
@@ -65,12 +72,13 @@ pub struct AugmentConfig {
 impl ExperimentConfig {
     /// The configuration key used in reports, e.g. `transformer/multimodal`.
     pub fn key(&self) -> String {
-        let suffix = if self.augment.is_some() { "+rvae" } else { "" };
-        format!("{}/{}{suffix}", self.arch.name(), self.features.name())
+        let rvae = if self.augment.is_some() { "+rvae" } else { "" };
+        let robust = if self.remedies.is_empty() { "" } else { "+robust" };
+        format!("{}/{}{rvae}{robust}", self.arch.name(), self.features.name())
     }
 
     fn needs_validation(&self) -> bool {
-        self.validation_share > 0.0 && (self.tune_threshold || self.train.patience.is_some() || self.calibrate)
+        self.validation_share > 0.0 && (self.tune_threshold || self.train.patience.is_some() || self.calibrate || self.tune_rule)
     }
 }
 
@@ -123,6 +131,12 @@ pub struct SplitOutcome {
     /// The temperature the probabilities were scaled by, with `calibrate`.
     #[serde(default)]
     pub temperature: Option<f64>,
+    /// The engagement rule the test sessions were played through.
+    pub rule: beckon_models::EngagementConfig,
+    /// Every test session as an offline trial under `rule`.
+    pub session_trials: Vec<crate::offline_trials::SessionTrial>,
+    /// Every test track as a trial.
+    pub track_trials: Vec<crate::offline_trials::TrackTrial>,
     /// Per scored test frame: probability and label.
     #[serde(skip)]
     pub frame_scores: Vec<(f32, bool)>,
@@ -258,6 +272,8 @@ pub struct Fitted {
     pub threshold: f32,
     /// Temperature scaling fitted on the validation sessions, with `calibrate`.
     pub temperature: Option<f64>,
+    /// The engagement rule chosen on the validation sessions, with `tune_rule`.
+    pub tuned_rule: Option<beckon_models::EngagementConfig>,
     /// Sessions held out for validation (empty unless tuning or early stopping needs them).
     pub validation_sessions: Vec<String>,
     /// Training windows per epoch (synthetic ones included).
@@ -291,6 +307,7 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
 
     // Fitted on the training side only.
     let st = Standardiser::fit(inner.iter().flat_map(|s| &s.features))?;
+    let inner = if cfg.remedies.is_empty() { inner } else { crate::stress::remedy(&inner, &cfg.remedies, cfg.train.seed) };
     let train_w = windows(&inner, cfg.train_stride);
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);
     let (mut rebalance_info, mut rvae_final, mut rvae_sessions, mut rvae_seconds) = (None, None, Vec::new(), None);
@@ -325,11 +342,17 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
         }
         _ => cfg.tau,
     };
+    let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
+        let probs = crate::offline_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
+        // Ranking by false engagements per minute does not depend on the frame rate.
+        crate::offline_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), crate::offline_trials::ASSUMED_FPS)
+    });
     Ok(Fitted {
         model: trained.model,
         standardiser: st,
         threshold,
         temperature,
+        tuned_rule,
         validation_sessions,
         train_windows: train_b.len(),
         rebalance: rebalance_info,
@@ -340,6 +363,13 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
         kept_epoch: trained.kept_epoch,
         train_seconds,
     })
+}
+
+impl Fitted {
+    /// The engagement rule for this model: the tuned one, else the paper's at the threshold.
+    pub fn rule(&self) -> beckon_models::EngagementConfig {
+        self.tuned_rule.unwrap_or_else(|| beckon_models::EngagementConfig::paper(self.threshold))
+    }
 }
 
 /// What `beckon train` records in a checkpoint's header about its training.
@@ -417,6 +447,11 @@ pub fn run_split(
         })
         .collect();
 
+    // The test sessions as trials of the live rule.
+    let rule = fitted.rule();
+    let probs = crate::offline_trials::live_probabilities(&fitted.model, &test, st, cfg.features, fitted.temperature);
+    let (session_trials, track_trials) = crate::offline_trials::replay_trials(&test, &probs, &rule, 0);
+
     // Onset-aligned curves: tracks whose label turns from 0 to 1.
     let mut onset_curves = Vec::new();
     let mut cursor = 0;
@@ -455,6 +490,9 @@ pub fn run_split(
         stress,
         frame_ece: crate::calibration::ece(&frame_scores, crate::calibration::ECE_BINS),
         temperature: fitted.temperature,
+        rule,
+        session_trials,
+        track_trials,
         frame_scores,
         window_scores,
         onset_curves,

@@ -81,6 +81,9 @@ pub struct ConfigReport {
     pub frame_ece: Summary,
     /// Under each stress test: frame AUROC, and the AUROC lost per split (clean - stressed).
     pub stress: Vec<StressSummary>,
+    /// Every test session and track as an offline trial of the live rule, pooled over splits
+    /// (rates at [`crate::offline_trials::ASSUMED_FPS`] when recordings have no timestamps).
+    pub trials: crate::offline_trials::OfflineTrials,
     /// The experiment settings.
     pub settings: ExperimentConfig,
     /// Each split's details (sessions, threshold, counts, epochs, timings, confusion).
@@ -111,6 +114,16 @@ impl ConfigReport {
                     window_auroc: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.window.auroc)),
                 })
                 .collect(),
+            trials: crate::offline_trials::summarise(
+                splits
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(i, s)| s.session_trials.iter().map(move |t| crate::offline_trials::SessionTrial { split: i + 1, ..t.clone() }))
+                    .collect(),
+                splits.iter().flat_map(|s| s.track_trials.iter().cloned()).collect(),
+                splits.iter().map(|s| s.rule).collect(),
+                crate::offline_trials::ASSUMED_FPS,
+            ),
             settings,
             splits,
         }
@@ -278,6 +291,35 @@ pub fn markdown(r: &Report) -> String {
         let temps: Vec<String> = c.splits.iter().map(|s| s.temperature.map_or("—".into(), |t| format!("{t:.2}"))).collect();
         let _ = writeln!(md, "| {k} | {} | {} |", cell(&c.frame_ece), temps.join(", "));
     }
+    let _ = writeln!(
+        md,
+        "\n## Offline trials\n\nEvery test session is a trial of the live engagement rule (detected: an engage fired; interaction: its labels hold \
+         intent), pooled over splits; false engagements per minute of observed no-intent tracks at {} fps.\n",
+        crate::offline_trials::ASSUMED_FPS
+    );
+    let _ = writeln!(md, "| configuration | sessions TP/FP/TN/FN | accuracy | precision | recall | F1 | track accuracy | track recall | false engagements / min | rule per split |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
+    for (k, c) in &r.configs {
+        let (t, s) = (&c.trials, &c.trials.sessions);
+        let rules: Vec<String> = t.split_rules.iter().map(|r| format!("{:.2}/{}/{}", r.tau, r.engage_frames, r.release_frames)).collect();
+        let _ = writeln!(
+            md,
+            "| {k} | {}/{}/{}/{} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",
+            s.confusion.tp,
+            s.confusion.fp,
+            s.confusion.tn,
+            s.confusion.fn_,
+            s.accuracy,
+            s.precision,
+            s.recall,
+            s.f1,
+            t.tracks.accuracy,
+            t.tracks.recall,
+            t.false_engagements_per_min,
+            rules.join(", ")
+        );
+    }
+    let _ = writeln!(md, "\nRule: tau / frames of 15 to engage / release at.");
     let stressed: Vec<_> = r.configs.iter().filter(|(_, c)| !c.stress.is_empty()).collect();
     if !stressed.is_empty() {
         let _ = writeln!(md, "\n## Stress tests: the same models on a changed test side\n");

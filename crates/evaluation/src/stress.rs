@@ -109,6 +109,72 @@ pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<Trac
     out
 }
 
+/// A training-time remedy: training tracks changed the way another perception stack might
+/// change them, so the model cannot lean on one stack's particulars. Each changed track draws
+/// its own strength, held for the whole track (a stack's bias is steady, not frame noise).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Remedy {
+    /// Another emotion model: probabilities tempered by T (log-uniform in [1/2, 2]), mixed
+    /// toward uniform by a share in [0, 1/2), and each face dropped to "no face" with
+    /// probability 0.1.
+    EmotionModel,
+    /// Another pose model's calibration: confidences s -> s^g, g log-uniform in [1/3, 3].
+    ConfidenceWarp,
+    /// Another pose model's precision: keypoint u, v plus Gaussian noise of sd drawn uniformly
+    /// in [0, 0.03] of the box.
+    KeypointJitter,
+}
+
+impl Remedy {
+    /// Every remedy.
+    pub const ALL: [Remedy; 3] = [Remedy::EmotionModel, Remedy::ConfidenceWarp, Remedy::KeypointJitter];
+}
+
+/// Share of training tracks a remedy changes (the rest stay as recorded).
+pub const REMEDY_SHARE: f64 = 0.5;
+
+/// `sequences` with `remedies` applied, each to a seeded random half of the tracks.
+pub fn remedy(sequences: &[TrackSequence], remedies: &[Remedy], seed: u64) -> Vec<TrackSequence> {
+    let mut rng = SplitMix64::new(seed ^ 0x4E3E_D1E5);
+    let mut out = sequences.to_vec();
+    let log_uniform = |rng: &mut SplitMix64, lo: f64, hi: f64| (lo.ln() + rng.open_unit() * (hi.ln() - lo.ln())).exp();
+    for s in &mut out {
+        for &r in remedies {
+            if rng.open_unit() >= REMEDY_SHARE {
+                continue;
+            }
+            match r {
+                Remedy::EmotionModel => {
+                    let (t, mix) = (log_uniform(&mut rng, 0.5, 2.0) as f32, (0.5 * rng.open_unit()) as f32);
+                    for v in s.features.iter_mut().filter(|v| has_face(v)) {
+                        if rng.open_unit() < 0.1 {
+                            emotion(v).fill(0.0);
+                            continue;
+                        }
+                        power(emotion(v), 1.0 / t);
+                        emotion(v).iter_mut().for_each(|p| *p = (1.0 - mix) * *p + mix / EMOTIONS as f32);
+                    }
+                }
+                Remedy::ConfidenceWarp => {
+                    let g = log_uniform(&mut rng, 1.0 / 3.0, 3.0) as f32;
+                    s.features.iter_mut().for_each(|v| (0..KEYPOINTS).for_each(|k| v[3 * k + 2] = v[3 * k + 2].powf(g)));
+                }
+                Remedy::KeypointJitter => {
+                    let sd = 0.03 * rng.open_unit() as f32;
+                    for v in &mut s.features {
+                        for k in 0..KEYPOINTS {
+                            v[3 * k] += sd * rng.normal() as f32;
+                            v[3 * k + 1] += sd * rng.normal() as f32;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,5 +242,28 @@ mod tests {
         let sd = (d.iter().map(|x| x * x).sum::<f32>() / d.len() as f32).sqrt();
         assert!(sd > 0.01 && sd < 0.04, "jitter sd {sd}");
         assert_eq!(apply(Stress::KeypointJitter, &s, 1)[0].features, j[0].features, "seeded");
+    }
+
+    #[test]
+    fn remedies_change_about_half_the_tracks_and_keep_faces_valid() {
+        let base = crafted();
+        let many: Vec<TrackSequence> = (0..200).map(|i| TrackSequence { track: i, ..base[0].clone() }).collect();
+        let r = remedy(&many, &[Remedy::EmotionModel], 9);
+        let changed = r.iter().zip(&many).filter(|(a, b)| a.features != b.features).count();
+        assert!((70..=130).contains(&changed), "{changed} of 200 changed");
+        for s in &r {
+            assert_eq!(s.labels, base[0].labels, "labels untouched");
+            assert_eq!(s.features[1][POSE_DIMS..], [0.0; EMOTIONS], "no face stays no face");
+            for v in &s.features {
+                let sum: f32 = v[POSE_DIMS..].iter().sum();
+                assert!(sum == 0.0 || (sum - 1.0).abs() < 1e-5, "emotion sums to {sum}");
+                assert_eq!(v[..POSE_DIMS], base[0].features[0][..POSE_DIMS], "pose untouched");
+            }
+        }
+        let w = remedy(&many, &[Remedy::ConfidenceWarp], 9);
+        let monotone = w.iter().all(|s| s.features.iter().all(|v| (0..KEYPOINTS).all(|k| v[3 * k + 2] > 0.0 && v[3 * k + 2] < 1.0)));
+        assert!(monotone, "a warp of 0.5 stays inside (0, 1)");
+        assert_eq!(remedy(&many, &Remedy::ALL, 9), remedy(&many, &Remedy::ALL, 9), "seeded");
+        assert_ne!(remedy(&many, &Remedy::ALL, 9), remedy(&many, &Remedy::ALL, 10));
     }
 }

@@ -3,8 +3,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_core::{Frame, Observation, Session, SessionMeta};
-use beckon_evaluation::offline_trials::{run_offline_trials, OfflineTrialsConfig};
-use beckon_evaluation::{cross_subject_splits, ExperimentConfig};
+use beckon_evaluation::offline_trials::{
+    live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, stream_session, tune_rule, OfflineTrialsConfig,
+};
+use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
+use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
+use beckon_models::EngagementConfig;
+use beckon_runtime::EventKind;
 use beckon_features::{track_sequences, FeatureSet, FRAME_DIMS};
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
 
@@ -60,6 +65,8 @@ fn config() -> ExperimentConfig {
         augment: None,
         stress: Vec::new(),
         calibrate: false,
+        tune_rule: false,
+        remedies: Vec::new(),
     }
 }
 
@@ -68,7 +75,7 @@ fn trial_accounting_at_the_extremes_of_tau() {
     let sessions = sessions();
     let seqs = track_sequences(&sessions).unwrap();
     let splits = cross_subject_splits(&seqs, 3, 1).unwrap();
-    let trials = |tau| OfflineTrialsConfig { fps: 10.0, tau: Some(tau), engage_frames: 7, release_frames: 3 };
+    let trials = |tau| OfflineTrialsConfig { fps: 10.0, tau: Some(tau), engage_frames: Some(7), release_frames: Some(3) };
 
     let all = run_offline_trials(&sessions, &seqs, &splits, &config(), &trials(0.0), &mut |_| {}).unwrap();
     assert_eq!(all.session_trials.len(), 6, "every session is tested once");
@@ -91,4 +98,73 @@ fn trial_accounting_at_the_extremes_of_tau() {
     assert_eq!((c.tp, c.fp, c.tn, c.fn_), (0, 0, 3, 3));
     assert_eq!(none.false_engagements_per_min, 0.0);
     assert_eq!(none.sessions.lag.n, 0);
+}
+
+/// The shared release, where it is beside the checkout (CI has it).
+fn release() -> Option<Vec<Session>> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mint-rvae/Env1_2");
+    if !dir.is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "CI must have ../shared/data/mint-rvae/Env1_2 beside the checkout");
+        eprintln!("skipping: {} not found", dir.display());
+        return None;
+    }
+    Some(beckon_dataset::DatasetSource::open(&dir).unwrap().load_all(|_| {}).unwrap())
+}
+
+#[test]
+fn replayed_trials_equal_streamed_trials() {
+    // Real sessions (tracks with gaps the runtime forgets over, a second person), a real model:
+    // what every protocol report computes from batch scores must be what `run` would do.
+    let Some(sessions) = release() else { return };
+    let seqs = track_sequences(&sessions).unwrap();
+    let ids: Vec<String> = sessions.iter().map(|s| s.meta.id.clone()).collect();
+    let (train_ids, test_ids) = (&ids[..40], &ids[40..]);
+    let train: Vec<_> = seqs.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
+    let test: Vec<_> = seqs.iter().filter(|s| test_ids.contains(&s.session)).cloned().collect();
+    let gaps = test.iter().filter(|s| beckon_runtime::live_stretches(&s.frames, beckon_runtime::FORGET_AFTER_FRAMES).len() > 1).count();
+    assert!(gaps > 0, "the test side has tracks the runtime restarts");
+    let cfg = ExperimentConfig { train: TrainConfig { epochs: 3, seed: 5, ..TrainConfig::default() }, ..config() };
+    let fitted = fit(&train, &cfg, &mut |_| {}).unwrap();
+    let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
+    let checkpoint = Checkpoint { header, model: fitted.model.clone() };
+    let probs = live_probabilities(&fitted.model, &test, &fitted.standardiser, cfg.features, None);
+    let mut engaged_somewhere = 0;
+    for rule in [EngagementConfig::paper(0.3), EngagementConfig::paper(0.5), EngagementConfig { tau: 0.6, engage_frames: 5, release_frames: 1 }] {
+        let mut engages = vec![Vec::new(); test.len()];
+        for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
+            for e in stream_session(&checkpoint, rule, session, 10.0).iter().filter(|e| e.event == EventKind::Engage) {
+                let k = test.iter().position(|s| s.session == session.meta.id && s.track == e.track).unwrap();
+                engages[k].push(e.frame as u32);
+            }
+        }
+        let streamed = score_trials(&test, &engages, 0);
+        let replayed = replay_trials(&test, &probs, &rule, 0);
+        assert_eq!(replayed, streamed, "rule {rule:?}");
+        engaged_somewhere += streamed.0.iter().filter(|t| t.detected).count();
+    }
+    assert!(engaged_somewhere > 0, "the comparison saw engagements");
+}
+
+#[test]
+fn the_rule_is_tuned_by_the_declared_ranking() {
+    // One no-intent track whose probability sits at 0.55 and one intent track at 0.8 from its
+    // onset: any tau in [0.55, 0.8) separates them; ties go to the candidate nearest the paper's
+    // rule at the preferred tau (0.5 -> 0.55 is nearest).
+    let sessions = sessions();
+    let seqs: Vec<_> = track_sequences(&sessions).unwrap().into_iter().filter(|s| s.session == "s0" || s.session == "s2").collect();
+    let probs: Vec<Vec<Option<f32>>> = seqs
+        .iter()
+        .map(|s| {
+            s.labels.iter().enumerate().map(|(i, &l)| (i >= 14).then_some(if s.track == 2 { 0.55 } else if l { 0.8 } else { 0.1 })).collect()
+        })
+        .collect();
+    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 10.0);
+    assert_eq!((rule.engage_frames, rule.release_frames), (7, 3));
+    assert!((rule.tau - 0.55).abs() < 1e-6, "{rule:?}");
+    let (s, t) = replay_trials(&seqs, &probs, &rule, 0);
+    assert!(s.iter().all(|t| t.detected == t.interaction) && t.iter().all(|t| t.engaged == t.intent));
+    // At the paper's 0.5 the passer-by engages: tuning changed the outcome.
+    let (_, t) = replay_trials(&seqs, &probs, &EngagementConfig::paper(0.5), 0);
+    assert!(t.iter().any(|t| t.engaged && !t.intent));
+    assert!(rule_grid().iter().all(|r| r.problem().is_none()));
 }

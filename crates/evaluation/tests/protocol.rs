@@ -45,6 +45,8 @@ fn config() -> ExperimentConfig {
         augment: None,
         stress: Vec::new(),
         calibrate: false,
+        tune_rule: false,
+        remedies: Vec::new(),
     }
 }
 

@@ -18,6 +18,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device};
 use serde::{Deserialize, Serialize};
 
+use crate::engagement::EngagementConfig;
 use crate::temporal::{TemporalConfig, TemporalModel};
 use crate::ModelError;
 
@@ -55,6 +56,10 @@ pub struct CheckpointHeader {
     /// before it have none). Streamed probabilities are `sigmoid(logit(p) / T)`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature: Option<f32>,
+    /// The engagement rule chosen for this model on validation sessions (`None`: the paper's
+    /// rule at `threshold`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub engagement: Option<EngagementConfig>,
 }
 
 /// A loaded checkpoint.
@@ -85,7 +90,15 @@ impl CheckpointHeader {
             threshold,
             training,
             temperature: None,
+            engagement: None,
         }
+    }
+
+    /// The engagement rule a runtime of this checkpoint uses: the stored one, else the
+    /// paper's at the threshold; `tau` overrides the threshold of either.
+    pub fn engagement_rule(&self, tau: Option<f32>) -> EngagementConfig {
+        let rule = self.engagement.unwrap_or_else(|| EngagementConfig::paper(self.threshold));
+        EngagementConfig { tau: tau.unwrap_or(rule.tau), ..rule }
     }
 }
 
@@ -177,6 +190,9 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
     if let Some(t) = header.temperature.filter(|t| !(t.is_finite() && *t > 0.0)) {
         return Err(fail(format!("temperature {t} is not a positive number")));
+    }
+    if let Some(problem) = header.engagement.as_ref().and_then(EngagementConfig::problem) {
+        return Err(fail(format!("engagement rule: {problem}")));
     }
     let record = weights_record(path, weights)?;
     let device = Device::flex();

@@ -2,6 +2,7 @@
 //! Transformer (section V.A), their training, streaming inference, and checkpoints.
 
 pub mod checkpoint;
+pub mod engagement;
 pub mod rvae;
 pub mod rvae_train;
 pub mod streaming;
@@ -9,6 +10,7 @@ pub mod temporal;
 pub mod train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader};
+pub use engagement::{Engagement, EngagementConfig, Transition};
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{
     load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,

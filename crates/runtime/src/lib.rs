@@ -11,33 +11,16 @@ pub mod overlay;
 pub mod pipeline;
 pub mod sinks;
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 
 pub use frame_loop::{run_frames, LoopConfig, LoopFrame, RunError, RunSummary, Sink, SinkError};
 pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_core::Observation;
-use beckon_features::{frame_vector, WINDOW_LEN, WINDOW_POSITIVE_MIN};
+use beckon_features::frame_vector;
+pub use beckon_models::engagement::{Engagement, EngagementConfig, Transition};
 use beckon_models::{Checkpoint, Streamer};
 use serde::Serialize;
-
-/// The engagement rule.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EngagementConfig {
-    /// Probability threshold (default: the checkpoint's).
-    pub tau: f32,
-    /// Frames above tau among the last 15 to engage (the paper: 7).
-    pub engage_frames: usize,
-    /// An engaged track disengages when at most this many of its last 15 are above tau.
-    pub release_frames: usize,
-}
-
-impl EngagementConfig {
-    /// The paper's rule at `tau`, releasing at 3 of 15.
-    pub fn paper(tau: f32) -> Self {
-        Self { tau, engage_frames: WINDOW_POSITIVE_MIN, release_frames: 3 }
-    }
-}
 
 /// What happened to a track's engagement. Serialised as `"engage"` / `"disengage"`: the
 /// JSON-lines event format is a public contract.
@@ -110,47 +93,6 @@ pub struct TrackState {
     pub box_in_image: [f32; 4],
 }
 
-/// The engagement rule's state for one track: which of the last 15 probabilities were above tau.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
-pub struct Engagement {
-    above: VecDeque<bool>,
-    engaged: bool,
-}
-
-/// A change of engagement.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Transition {
-    /// The rule fired.
-    Engage,
-    /// Intent fell below the release level.
-    Disengage,
-}
-
-impl Engagement {
-    /// Whether the track is engaged.
-    pub fn engaged(&self) -> bool {
-        self.engaged
-    }
-
-    /// Takes one frame's probability.
-    pub fn update(&mut self, p: f32, rule: &EngagementConfig) -> Option<Transition> {
-        if self.above.len() == WINDOW_LEN {
-            self.above.pop_front();
-        }
-        self.above.push_back(p > rule.tau);
-        let n = self.above.iter().filter(|&&a| a).count();
-        if !self.engaged && n >= rule.engage_frames {
-            self.engaged = true;
-            Some(Transition::Engage)
-        } else if self.engaged && n <= rule.release_frames {
-            self.engaged = false;
-            Some(Transition::Disengage)
-        } else {
-            None
-        }
-    }
-}
-
 struct PerTrack<'a> {
     streamer: Streamer<'a>,
     rule: Engagement,
@@ -167,6 +109,28 @@ pub struct IntentRuntime<'a> {
     pub forget_after: u64,
 }
 
+/// Frames a track may go unseen before the runtime drops it: when it comes back (under the
+/// same id) it starts afresh, with a new window and no engagement.
+pub const FORGET_AFTER_FRAMES: u64 = 5;
+
+/// The stretches of one track the runtime streams as one, given the frames it was seen in
+/// (ascending): a new stretch starts after a gap of more than `forget_after` frames. Offline
+/// scoring cuts tracks here so that it sees exactly the windows the runtime sees.
+pub fn live_stretches(frames: &[u32], forget_after: u64) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..frames.len() {
+        if u64::from(frames[i]).saturating_sub(u64::from(frames[i - 1])) > forget_after {
+            out.push(start..i);
+            start = i;
+        }
+    }
+    if !frames.is_empty() {
+        out.push(start..frames.len());
+    }
+    out
+}
+
 impl std::fmt::Debug for IntentRuntime<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("IntentRuntime")
@@ -179,7 +143,7 @@ impl std::fmt::Debug for IntentRuntime<'_> {
 impl<'a> IntentRuntime<'a> {
     /// A runtime for `checkpoint` with `rule`.
     pub fn new(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
-        Self { checkpoint, rule, tracks: BTreeMap::new(), forget_after: 5 }
+        Self { checkpoint, rule, tracks: BTreeMap::new(), forget_after: FORGET_AFTER_FRAMES }
     }
 
     /// Feeds one frame's tracked observations (those without a track are ignored) and returns
@@ -189,6 +153,14 @@ impl<'a> IntentRuntime<'a> {
         let mut states = Vec::new();
         for obs in observations {
             let Some(id) = obs.track else { continue };
+            // Back after longer than the tracker's memory: the old stretch ended unseen. This
+            // does not depend on which frames in between were fed.
+            if let Some(old) = self.tracks.get(&id).filter(|t| frame.saturating_sub(t.seen_frame) > self.forget_after) {
+                if old.rule.engaged() {
+                    events.push(Event::track_lost(id, frame, time_s, old.last_box));
+                }
+                self.tracks.remove(&id);
+            }
             let ckpt = self.checkpoint;
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
                 streamer: Streamer::new(ckpt),
@@ -263,26 +235,10 @@ mod tests {
     }
 
     #[test]
-    fn engages_at_seven_of_fifteen_and_releases_with_hysteresis() {
-        let rule = EngagementConfig::paper(0.5);
-        let mut e = Engagement::default();
-        // Frames above tau interleaved with lows.
-        let seq = [0.9, 0.1, 0.9, 0.9, 0.2, 0.9, 0.9, 0.3, 0.9, 0.95];
-        let fired: Vec<Option<Transition>> = seq.iter().map(|&p| e.update(p, &rule)).collect();
-        // The 7th value above 0.5 (at index 9) engages: ">= 7 of the last 15", not consecutive.
-        assert_eq!(fired.iter().position(|t| t.is_some()), Some(9));
-        assert_eq!(fired[9], Some(Transition::Engage));
-        // Exactly tau is not above it.
-        let mut f = Engagement::default();
-        assert!((0..15).all(|_| f.update(0.5, &rule).is_none()));
-        // Hysteresis: lows must push the count down to 3 before release.
-        let mut lows = 0;
-        while e.update(0.0, &rule) != Some(Transition::Disengage) {
-            lows += 1;
-            assert!(lows < 15);
-        }
-        // 7 above in the window at engagement; after k more lows the oldest highs drop out.
-        assert!(e.above.iter().filter(|&&a| a).count() <= 3);
-        assert!(!e.engaged());
+    fn stretches_split_where_the_runtime_forgets() {
+        assert_eq!(live_stretches(&[], 5), Vec::<std::ops::Range<usize>>::new());
+        // 9 - 4 = 5 frames is within memory; 15 - 9 = 6 is not.
+        assert_eq!(live_stretches(&[3, 4, 9, 15, 16], 5), vec![0..3, 3..5]);
+        assert_eq!(live_stretches(&[0, 6, 12], 5), vec![0..1, 1..2, 2..3]);
     }
 }

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result};
 use beckon_core::models_dir::cache_dir;
 use beckon_runtime::bench::{bench_perceive, bench_stream, untrained_checkpoint, write_synthetic_clip, BenchSink, Quantiles};
-use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline};
+use beckon_runtime::{run_frames, LoopConfig, Pipeline};
 use beckon_sources::Source;
 use clap::Subcommand;
 
@@ -103,7 +103,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 None => synthetic_clip(people)?,
             };
             let ckpt = beckon_models::checkpoint::load(&model)?;
-            let mut pipeline = Pipeline::new(&ckpt, perception.perceiver()?, EngagementConfig::paper(ckpt.header.threshold));
+            let mut pipeline = Pipeline::new(&ckpt, perception.perceiver()?, ckpt.header.engagement_rule(None));
             let mut sink = BenchSink::default();
             let config = LoopConfig { max_frames: None, realtime, repeat_for_s: seconds };
             let name = source.display().to_string();

@@ -63,12 +63,14 @@ pub enum EvalCommand {
         /// Frames per second for times and rates (the release has no timestamps: an assumption).
         #[arg(long, default_value_t = 10.0)]
         fps: f64,
-        /// Frames above tau among the last 15 to engage.
-        #[arg(long, default_value_t = 7)]
-        engage_frames: usize,
-        /// An engaged track disengages when at most this many of its last 15 are above tau.
-        #[arg(long, default_value_t = 3)]
-        release_frames: usize,
+        /// Frames above tau among the last 15 to engage [default: the split's rule: tuned with
+        /// --tune-rule, else the paper's 7].
+        #[arg(long)]
+        engage_frames: Option<usize>,
+        /// An engaged track disengages when at most this many of its last 15 are above tau
+        /// [default: the split's rule: tuned with --tune-rule, else 3].
+        #[arg(long)]
+        release_frames: Option<usize>,
         /// Folder for offline_trials.json and offline_trials.md.
         #[arg(long)]
         out: PathBuf,
@@ -217,9 +219,10 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             pb.finish_and_clear();
             let protocol_note = format!(
                 "Offline trials under the cross-subject stratified group {folds}-fold split by session: per fold, the model is fitted on the \
-                 training sessions (tau = {}), and every test session is streamed through the live engagement rule (engage at >= {engage_frames} \
-                 of 15 frames above tau, release at <= {release_frames}). Times assume {fps} fps.",
-                if cfg.tune_threshold { "tuned on validation sessions" } else { "fixed" }
+                 training sessions (tau {}; engagement rule {}), and every test session is streamed frame by frame through the live \
+                 engagement code (the rule of each split is in the table). Times assume {fps} fps.",
+                if cfg.tune_threshold { "tuned on validation sessions" } else { "fixed" },
+                if cfg.tune_rule { "tuned on validation sessions" } else { "the paper's unless set" }
             );
             let report = OfflineTrialsReport {
                 protocol_note,

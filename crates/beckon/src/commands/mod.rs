@@ -11,3 +11,12 @@ pub mod run;
 pub mod rvae;
 pub mod train;
 pub mod trials;
+
+/// The engagement rule `run` and `eval trials` use: the checkpoint's, with `--tau` if given.
+fn engagement_rule(ckpt: &beckon_models::Checkpoint, tau: Option<f32>) -> anyhow::Result<beckon_models::EngagementConfig> {
+    let rule = ckpt.header.engagement_rule(tau);
+    match rule.problem() {
+        Some(problem) => anyhow::bail!("--tau: {problem}"),
+        None => Ok(rule),
+    }
+}

@@ -1,5 +1,6 @@
 //! Flags shared by `train` and `eval`: the model and how it is trained.
 
+use beckon_evaluation::stress::Remedy;
 use beckon_evaluation::ExperimentConfig;
 use beckon_features::FeatureSet;
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
@@ -85,6 +86,15 @@ pub struct ModelArgs {
     /// probabilities: scored by the evaluation, stored in the checkpoint, streamed by `run`.
     #[arg(long)]
     pub calibrate: bool,
+    /// Choose the engagement rule (tau, frames to engage, release) on the validation sessions by
+    /// their trial outcome: highest session accuracy, then track accuracy, then fewest false
+    /// engagements; stored in the checkpoint and used by `run`.
+    #[arg(long)]
+    pub tune_rule: bool,
+    /// Training-time remedies against another perception stack, comma-separated (`all` for
+    /// every one): each changes a seeded half of the training tracks (see the README).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub remedies: Vec<RemedyArg>,
     /// Decision threshold on the per-frame probability.
     #[arg(long, default_value_t = 0.5)]
     pub tau: f32,
@@ -94,6 +104,30 @@ pub struct ModelArgs {
     /// Worker threads for tensor kernels.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RemedyArg {
+    /// Every one below.
+    All,
+    /// Another emotion model: tempered, mixed toward uniform, faces dropped.
+    EmotionModel,
+    /// Another pose model's confidence calibration: s -> s^g.
+    ConfidenceWarp,
+    /// Another pose model's precision: keypoints jittered.
+    KeypointJitter,
+}
+
+impl RemedyArg {
+    /// The remedies a flag list names, each once, in a fixed order.
+    fn remedies(args: &[RemedyArg]) -> Vec<Remedy> {
+        let named = |r: Remedy| match r {
+            Remedy::EmotionModel => RemedyArg::EmotionModel,
+            Remedy::ConfidenceWarp => RemedyArg::ConfidenceWarp,
+            Remedy::KeypointJitter => RemedyArg::KeypointJitter,
+        };
+        Remedy::ALL.into_iter().filter(|&r| args.contains(&RemedyArg::All) || args.contains(&named(r))).collect()
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -175,6 +209,9 @@ impl ModelArgs {
         if self.tune_threshold && self.validation_share <= 0.0 {
             anyhow::bail!("--tune-threshold needs --validation-share > 0 (e.g. 0.2)");
         }
+        if self.tune_rule && self.validation_share <= 0.0 {
+            anyhow::bail!("--tune-rule needs --validation-share > 0 (e.g. 0.2)");
+        }
         if self.calibrate && self.validation_share <= 0.0 {
             anyhow::bail!("--calibrate needs --validation-share > 0 (e.g. 0.2)");
         }
@@ -204,6 +241,8 @@ impl ModelArgs {
             augment: None,
             stress: Vec::new(),
             calibrate: self.calibrate,
+            tune_rule: self.tune_rule,
+            remedies: RemedyArg::remedies(&self.remedies),
         })
     }
 }

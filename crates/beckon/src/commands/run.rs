@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
-use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, Sink};
+use beckon_runtime::{run_frames, LoopConfig, Pipeline, Sink};
 use beckon_sources::Source;
 use clap::Args;
 
@@ -31,7 +31,7 @@ pub struct RunArgs {
     /// rather than queue them.
     #[arg(long)]
     pub realtime: bool,
-    /// Decision threshold [default: the checkpoint's].
+    /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long)]
     pub tau: Option<f32>,
     /// Stop after this many frames.
@@ -53,8 +53,9 @@ pub fn run(args: RunArgs) -> Result<()> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
     // The source opens before any output is created: a bad source leaves nothing behind.
     let source = Source::open(&args.source)?;
-    let tau = args.tau.unwrap_or(ckpt.header.threshold);
-    let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau));
+    let rule = super::engagement_rule(&ckpt, args.tau)?;
+    let tau = rule.tau;
+    let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, rule);
     // Outputs open before the first frame, so a bad path fails before any work.
     let mut events = EventsSink::open(&LinesTarget::parse(&args.events))?;
     let mut frames = args.frames.as_deref().map(FramesSink::open).transpose()?;

@@ -35,19 +35,22 @@ pub fn run(args: TrainArgs) -> Result<()> {
         pb.set_message(format!("loss {:.4}", e.train_loss));
     })?;
     pb.finish_and_clear();
+    let rule = fitted.rule();
     let facts = TrainingFacts::of(&args.data.display().to_string(), &seqs, &fitted, &cfg);
     let mut header =
         CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::to_value(&facts)?);
     header.temperature = fitted.temperature.map(|t| t as f32);
+    header.engagement = fitted.tuned_rule;
     checkpoint::save(&args.out, &header, &fitted.model)?;
     eprintln!(
-        "wrote {} ({} {} on {} windows, {} epochs, tau {:.2})",
+        "wrote {} ({} {} on {} windows, {} epochs, tau {:.2}; engagement rule {:?})",
         args.out.display(),
         cfg.arch.name(),
         cfg.features.name(),
         facts.train_windows,
         facts.epochs_run,
-        fitted.threshold
+        fitted.threshold,
+        rule
     );
     Ok(())
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use beckon_evaluation::trials::{read_trials, run_trials, write_trials_report, TrialLabel, TrialsConfig};
-use beckon_runtime::{EngagementConfig, Pipeline};
+use beckon_runtime::Pipeline;
 use clap::Args;
 
 use super::perceive::PerceptionArgs;
@@ -19,7 +19,7 @@ pub struct TrialsArgs {
     /// Intent checkpoint.
     #[arg(long, default_value = "models/default.bkn")]
     pub model: PathBuf,
-    /// Decision threshold [default: the checkpoint's].
+    /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long)]
     pub tau: Option<f32>,
     /// Stop each trial after this many frames.
@@ -35,7 +35,8 @@ pub struct TrialsArgs {
 pub fn run(args: TrialsArgs) -> Result<()> {
     let trials = read_trials(&args.trials)?;
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
-    let tau = args.tau.unwrap_or(ckpt.header.threshold);
+    let rule = super::engagement_rule(&ckpt, args.tau)?;
+    let tau = rule.tau;
     let config = TrialsConfig {
         trials_file: args.trials.clone(),
         model: args.model.clone(),
@@ -48,7 +49,7 @@ pub fn run(args: TrialsArgs) -> Result<()> {
     let report = run_trials(
         &trials,
         &config,
-        &mut || Ok(Pipeline::new(&ckpt, args.perception.perceiver()?, EngagementConfig::paper(tau))),
+        &mut || Ok(Pipeline::new(&ckpt, args.perception.perceiver()?, rule)),
         &mut |k, t| {
             let label = if t.label == TrialLabel::Interaction { "interaction" } else { "no_interaction" };
             eprintln!("trial {}/{n}: {} ({label}): {}", k + 1, t.video, if t.detected { "engaged" } else { "no engagement" });

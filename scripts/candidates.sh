@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The default model's candidates, each under every protocol the rule in models/README.md reads:
+# cross-subject 5-fold (with offline trials, calibration and every stress test in one report)
+# and cross-scene in both directions, for seeds 42, 1 and 2. Two runs at a time, one thread
+# each. Then scripts/candidates_table.py OUT prints the table.
+#
+#   bash scripts/candidates.sh [OUT]      (default results/candidates; ~1.5 h on two cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-results/candidates}
+BECKON=${BECKON:-${CARGO_TARGET_DIR:-target}/release/beckon}
+DATA=${DATA:-../shared/data/mint-rvae/Env1_2}
+mkdir -p "$OUT"
+
+# name=flags, in the order they run (the long Transformer runs first)
+CANDIDATES=(
+  "transformer-multimodal=--arch transformer --features multimodal"
+  "gru-multimodal=--arch gru --features multimodal"
+  "gru-multimodal-robust=--arch gru --features multimodal --remedies all"
+  "gru-pose=--arch gru --features pose"
+)
+COMMON="--validation-share 0.2 --tune-rule --calibrate --threads 1"
+
+jobs=()
+for seed in 42 1 2; do
+  for c in "${CANDIDATES[@]}"; do
+    name=${c%%=*}
+    flags="${c#*=} $COMMON --seed $seed"
+    jobs+=("eval cross-subject --data $DATA $flags --stress all --out $OUT/$name/s$seed/cross-subject")
+    jobs+=("eval cross-scene --data $DATA --train-scenes env1 --test-scenes env2 $flags --out $OUT/$name/s$seed/env1-env2")
+    jobs+=("eval cross-scene --data $DATA --train-scenes env2 --test-scenes env1 $flags --out $OUT/$name/s$seed/env2-env1")
+  done
+done
+
+run() {
+  local dir=${1##*--out }
+  [ -f "$dir/report.json" ] && return 0 # finished before: resume
+  mkdir -p "$dir"
+  # shellcheck disable=SC2086
+  "$BECKON" $1 >"$dir/stdout.txt" 2>"$dir/stderr.txt" || echo "failed: $1" >&2
+}
+export -f run
+export BECKON
+printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} bash -c 'run "$@"' _ {}
+echo "done: python3 scripts/candidates_table.py $OUT"
