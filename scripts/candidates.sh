@@ -4,7 +4,8 @@
 # and cross-scene in both directions, for seeds 42, 1 and 2. Two runs at a time, one thread
 # each. Then scripts/candidates_table.py OUT prints the table.
 #
-#   bash scripts/candidates.sh [OUT]      (default results/candidates; ~1.5 h on two cores)
+#   bash scripts/candidates.sh [OUT]      (default results/candidates; ~2 h on two cores)
+#   ONLY_ABLATIONS=1 bash scripts/candidates.sh [OUT]   (the ablations alone)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-results/candidates}
@@ -19,11 +20,16 @@ CANDIDATES=(
   "gru-multimodal-robust=--arch gru --features multimodal --remedies all"
   "gru-pose=--arch gru --features pose"
 )
+# Measured beside them but not candidates of this round's rule (added after it was declared).
+ABLATIONS=(
+  "gru-multimodal-geometry=--arch gru --features multimodal-geometry"
+)
+[ "${ONLY_ABLATIONS:-}" = 1 ] && CANDIDATES=()
 COMMON="--validation-share 0.2 --tune-rule --calibrate --threads 1"
 
 jobs=()
 for seed in 42 1 2; do
-  for c in "${CANDIDATES[@]}"; do
+  for c in "${CANDIDATES[@]}" "${ABLATIONS[@]}"; do
     name=${c%%=*}
     flags="${c#*=} $COMMON --seed $seed"
     jobs+=("eval cross-subject --data $DATA $flags --stress all --out $OUT/$name/s$seed/cross-subject")

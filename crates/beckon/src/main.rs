@@ -2,6 +2,7 @@
 
 mod commands;
 mod progress;
+mod signals;
 
 use clap::{Parser, Subcommand};
 
@@ -27,7 +28,9 @@ enum Command {
     /// engage/disengage events (and, with --out-video, an annotated video).
     ///
     /// Exit codes: 0 when the source ends normally, 1 on an error (bad source, model or frame;
-    /// events written so far are flushed and kept), 2 on a wrong command line.
+    /// events written so far are flushed and kept), 2 on a wrong command line, 130 after
+    /// SIGINT (Ctrl-C) and 143 after SIGTERM: the run ended cleanly at the next frame, every
+    /// output complete (engaged tracks disengage). A second signal ends it at once.
     Run(commands::run::RunArgs),
     /// The live pipeline on the sample video with the default model: events, per-frame
     /// records, a summary and the annotated video in results/demo/.
@@ -69,7 +72,10 @@ fn main() -> std::process::ExitCode {
         Command::Rvae(cmd) => commands::rvae::run(cmd),
     };
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) => match signals::stopped_by() {
+            Some(signal) => std::process::ExitCode::from(128u8.saturating_add(signal)),
+            None => std::process::ExitCode::SUCCESS,
+        },
         Err(e) => {
             // One line: the context chain joined, naming the file, frame and field at fault.
             eprintln!("beckon: error: {e:#}");

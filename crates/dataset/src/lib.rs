@@ -88,6 +88,16 @@ impl DatasetSource {
         &self.root
     }
 
+    /// Every file the dataset is read from (an output must not overwrite one).
+    pub fn files(&self) -> Vec<PathBuf> {
+        match &self.manifest {
+            Some(m) => {
+                std::iter::once(self.root.join(native::MANIFEST)).chain(m.sessions.iter().map(|s| self.root.join(&s.file))).collect()
+            }
+            None => self.release_files.clone(),
+        }
+    }
+
     /// The format found.
     pub fn format(&self) -> DatasetFormat {
         self.format

@@ -148,7 +148,7 @@ pub fn stream_session(checkpoint: &Checkpoint, rule: EngagementConfig, session: 
     let mut events = Vec::new();
     let time = |f: &beckon_core::Frame| f.time_s.unwrap_or(f64::from(f.frame) / fps);
     for frame in &session.frames {
-        let (e, _) = runtime.step(u64::from(frame.frame), time(frame), &frame.persons);
+        let (e, _) = runtime.step(u64::from(frame.frame), time(frame), &frame.persons, session.meta.image_size);
         events.extend(e);
     }
     let (last, t) = session.frames.last().map_or((0, 0.0), |f| (u64::from(f.frame), time(f)));
@@ -285,7 +285,11 @@ pub fn rule_grid() -> Vec<EngagementConfig> {
 /// to engage frames, then release, then tau.
 pub fn tune_rule(seqs: &[TrackSequence], probs: &[Vec<Option<f32>>], preferred: EngagementConfig, fps: f64) -> EngagementConfig {
     let distance = |r: &EngagementConfig| {
-        (r.engage_frames.abs_diff(preferred.engage_frames), r.release_frames.abs_diff(preferred.release_frames), (r.tau - preferred.tau).abs())
+        (
+            r.engage_frames.abs_diff(preferred.engage_frames),
+            r.release_frames.abs_diff(preferred.release_frames),
+            (r.tau - preferred.tau).abs(),
+        )
     };
     let mut grid = rule_grid();
     grid.push(preferred);

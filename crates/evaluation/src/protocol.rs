@@ -312,6 +312,13 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);
     let (mut rebalance_info, mut rvae_final, mut rvae_sessions, mut rvae_seconds) = (None, None, Vec::new(), None);
     if let Some(aug) = &cfg.augment {
+        if cfg.features.range().end > beckon_features::MULTIMODAL_DIMS {
+            return Err(EvalError::Sessions(format!(
+                "MINT-RVAE generates the paper's {} values; it cannot rebalance `{}` windows",
+                beckon_features::MULTIMODAL_DIMS,
+                cfg.features.name()
+            )));
+        }
         // Fitted on this split's training windows only: the test side never reaches it.
         let full = batch(&inner, &train_w, &st, FeatureSet::Multimodal);
         let (rvae, history) = train_rvae(&aug.model, &rvae_windows(&full)?, &aug.train, &mut |_| {})?;
@@ -345,7 +352,12 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
     let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
         let probs = crate::offline_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
         // Ranking by false engagements per minute does not depend on the frame rate.
-        crate::offline_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), crate::offline_trials::ASSUMED_FPS)
+        crate::offline_trials::tune_rule(
+            &valid,
+            &probs,
+            beckon_models::EngagementConfig::paper(threshold),
+            crate::offline_trials::ASSUMED_FPS,
+        )
     });
     Ok(Fitted {
         model: trained.model,
@@ -694,7 +706,7 @@ pub fn fit_rvae(
     let header = beckon_models::RvaeHeader {
         model: model.clone(),
         standardiser: st,
-        feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT.to_owned(),
+        feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT_V1.to_owned(),
         training,
     };
     Ok((header, rvae))

@@ -118,7 +118,9 @@ impl ConfigReport {
                 splits
                     .iter()
                     .enumerate()
-                    .flat_map(|(i, s)| s.session_trials.iter().map(move |t| crate::offline_trials::SessionTrial { split: i + 1, ..t.clone() }))
+                    .flat_map(|(i, s)| {
+                        s.session_trials.iter().map(move |t| crate::offline_trials::SessionTrial { split: i + 1, ..t.clone() })
+                    })
                     .collect(),
                 splits.iter().flat_map(|s| s.track_trials.iter().cloned()).collect(),
                 splits.iter().map(|s| s.rule).collect(),

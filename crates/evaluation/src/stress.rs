@@ -189,7 +189,7 @@ mod tests {
                 v[3 * k + 1] = 0.5;
                 v[3 * k + 2] = 0.5;
             }
-            v[POSE_DIMS..].copy_from_slice(&e);
+            v[POSE_DIMS..POSE_DIMS + EMOTIONS].copy_from_slice(&e);
             v
         };
         let features = vec![frame([0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.4]), frame([0.0; EMOTIONS]), frame([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0])];
@@ -204,7 +204,7 @@ mod tests {
     }
 
     fn emo(s: &[TrackSequence], f: usize) -> Vec<f32> {
-        s[0].features[f][POSE_DIMS..].to_vec()
+        s[0].features[f][POSE_DIMS..POSE_DIMS + EMOTIONS].to_vec()
     }
 
     #[test]
@@ -253,9 +253,9 @@ mod tests {
         assert!((70..=130).contains(&changed), "{changed} of 200 changed");
         for s in &r {
             assert_eq!(s.labels, base[0].labels, "labels untouched");
-            assert_eq!(s.features[1][POSE_DIMS..], [0.0; EMOTIONS], "no face stays no face");
+            assert_eq!(s.features[1][POSE_DIMS..POSE_DIMS + EMOTIONS], [0.0; EMOTIONS], "no face stays no face");
             for v in &s.features {
-                let sum: f32 = v[POSE_DIMS..].iter().sum();
+                let sum: f32 = v[POSE_DIMS..POSE_DIMS + EMOTIONS].iter().sum();
                 assert!(sum == 0.0 || (sum - 1.0).abs() < 1e-5, "emotion sums to {sum}");
                 assert_eq!(v[..POSE_DIMS], base[0].features[0][..POSE_DIMS], "pose untouched");
             }

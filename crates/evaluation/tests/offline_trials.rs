@@ -7,11 +7,11 @@ use beckon_evaluation::offline_trials::{
     live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, stream_session, tune_rule, OfflineTrialsConfig,
 };
 use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
+use beckon_features::{track_sequences, FeatureSet, MULTIMODAL_DIMS};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
 use beckon_models::EngagementConfig;
-use beckon_runtime::EventKind;
-use beckon_features::{track_sequences, FeatureSet, FRAME_DIMS};
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
+use beckon_runtime::EventKind;
 
 fn person(track: u32, x: f32, label: bool) -> Observation {
     let keypoints = std::array::from_fn(|k| [x + 10.0 + k as f32, 50.0 + 8.0 * k as f32, 0.9]);
@@ -56,7 +56,7 @@ fn config() -> ExperimentConfig {
     ExperimentConfig {
         arch: Arch::Gru,
         features: FeatureSet::Multimodal,
-        model: TemporalConfig::new(Arch::Gru, FRAME_DIMS, 8),
+        model: TemporalConfig::new(Arch::Gru, MULTIMODAL_DIMS, 8),
         train: TrainConfig { epochs: 1, seed: 3, ..TrainConfig::default() },
         train_stride: 5,
         tau: 0.5,
@@ -129,7 +129,9 @@ fn replayed_trials_equal_streamed_trials() {
     let checkpoint = Checkpoint { header, model: fitted.model.clone() };
     let probs = live_probabilities(&fitted.model, &test, &fitted.standardiser, cfg.features, None);
     let mut engaged_somewhere = 0;
-    for rule in [EngagementConfig::paper(0.3), EngagementConfig::paper(0.5), EngagementConfig { tau: 0.6, engage_frames: 5, release_frames: 1 }] {
+    for rule in
+        [EngagementConfig::paper(0.3), EngagementConfig::paper(0.5), EngagementConfig { tau: 0.6, engage_frames: 5, release_frames: 1 }]
+    {
         let mut engages = vec![Vec::new(); test.len()];
         for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
             for e in stream_session(&checkpoint, rule, session, 10.0).iter().filter(|e| e.event == EventKind::Engage) {
@@ -155,7 +157,19 @@ fn the_rule_is_tuned_by_the_declared_ranking() {
     let probs: Vec<Vec<Option<f32>>> = seqs
         .iter()
         .map(|s| {
-            s.labels.iter().enumerate().map(|(i, &l)| (i >= 14).then_some(if s.track == 2 { 0.55 } else if l { 0.8 } else { 0.1 })).collect()
+            s.labels
+                .iter()
+                .enumerate()
+                .map(|(i, &l)| {
+                    (i >= 14).then_some(if s.track == 2 {
+                        0.55
+                    } else if l {
+                        0.8
+                    } else {
+                        0.1
+                    })
+                })
+                .collect()
         })
         .collect();
     let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 10.0);

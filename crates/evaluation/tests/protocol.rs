@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_evaluation::{cross_subject_splits, run_split, ExperimentConfig};
-use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS};
+use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS, MULTIMODAL_DIMS};
 use beckon_models::{Arch, SplitMix64, TemporalConfig, TrainConfig};
 
 /// `n` sessions of one 40-frame track each; in odd sessions intent starts at frame 20 and
@@ -18,7 +18,8 @@ fn sessions(n: usize, offset: f32) -> Vec<TrackSequence> {
                 .iter()
                 .map(|&l| {
                     let mut v = [0f32; FRAME_DIMS];
-                    for x in v.iter_mut() {
+                    // The paper's 58 only: the geometry values stay zero.
+                    for x in v[..MULTIMODAL_DIMS].iter_mut() {
                         *x = (rng.below(1000) as f32 / 1000.0) * 0.2 + offset;
                     }
                     if l {
@@ -36,7 +37,7 @@ fn config() -> ExperimentConfig {
     ExperimentConfig {
         arch: Arch::Gru,
         features: FeatureSet::Multimodal,
-        model: TemporalConfig::new(Arch::Gru, FRAME_DIMS, 16),
+        model: TemporalConfig::new(Arch::Gru, MULTIMODAL_DIMS, 16),
         train: TrainConfig { epochs: 15, seed: 5, ..TrainConfig::default() },
         train_stride: 1,
         tau: 0.5,
@@ -145,7 +146,7 @@ fn stress_tests_find_what_the_model_leans_on() {
                     }
                     let happy = if l { 0.9 } else { 0.1 };
                     v[beckon_features::POSE_DIMS + 3] = happy;
-                    v[FRAME_DIMS - 1] = 1.0 - happy;
+                    v[MULTIMODAL_DIMS - 1] = 1.0 - happy;
                     v
                 })
                 .collect();

@@ -14,8 +14,16 @@ use serde::{Deserialize, Serialize};
 
 /// Pose values per frame: 17 keypoints x (u, v, s).
 pub const POSE_DIMS: usize = 3 * KEYPOINTS;
+/// The paper's values per frame (D = 58): pose, then emotion.
+pub const MULTIMODAL_DIMS: usize = POSE_DIMS + EMOTIONS;
+/// Beyond the paper, after the 58: the box in the image, its motion, the head's yaw
+/// (see [`set_geometry`]).
+pub const GEOMETRY_DIMS: usize = 6;
 /// Values per frame vector.
-pub const FRAME_DIMS: usize = POSE_DIMS + EMOTIONS;
+pub const FRAME_DIMS: usize = MULTIMODAL_DIMS + GEOMETRY_DIMS;
+/// Frames a track may go unseen and still be the same stretch: the live runtime forgets it
+/// after this, and motion features restart from zero.
+pub const TRACK_MEMORY_FRAMES: u64 = 5;
 /// Coordinates (u and v of every keypoint) that the standardiser touches.
 pub const COORD_DIMS: usize = 2 * KEYPOINTS;
 /// Frames per window.
@@ -36,6 +44,10 @@ pub enum FeatureSet {
     Emotion,
     /// All 58.
     Multimodal,
+    /// Beyond the paper: the 58 and the 6 geometry values (box in the image, its motion, head
+    /// yaw).
+    #[serde(rename = "multimodal-geometry")]
+    MultimodalGeometry,
 }
 
 impl FeatureSet {
@@ -48,8 +60,9 @@ impl FeatureSet {
     pub fn range(self) -> std::ops::Range<usize> {
         match self {
             FeatureSet::Pose => 0..POSE_DIMS,
-            FeatureSet::Emotion => POSE_DIMS..FRAME_DIMS,
-            FeatureSet::Multimodal => 0..FRAME_DIMS,
+            FeatureSet::Emotion => POSE_DIMS..MULTIMODAL_DIMS,
+            FeatureSet::Multimodal => 0..MULTIMODAL_DIMS,
+            FeatureSet::MultimodalGeometry => 0..FRAME_DIMS,
         }
     }
 
@@ -59,6 +72,7 @@ impl FeatureSet {
             FeatureSet::Pose => "pose",
             FeatureSet::Emotion => "emotion",
             FeatureSet::Multimodal => "multimodal",
+            FeatureSet::MultimodalGeometry => "multimodal-geometry",
         }
     }
 }
@@ -68,7 +82,8 @@ pub const fn keypoint_index(k: usize) -> usize {
     3 * k
 }
 
-/// Eqs. (1)-(3): the frame vector of one observation.
+/// Eqs. (1)-(3): the frame vector of one observation, geometry left at zero (see
+/// [`frame_vector_in`]).
 pub fn frame_vector(obs: &Observation) -> FrameVector {
     let [x1, y1, x2, y2] = obs.box_in_image;
     let (w, h) = (x2 - x1, y2 - y1);
@@ -80,9 +95,52 @@ pub fn frame_vector(obs: &Observation) -> FrameVector {
         v[i + 2] = c;
     }
     if let Some(e) = obs.emotion {
-        v[POSE_DIMS..].copy_from_slice(&e);
+        v[POSE_DIMS..MULTIMODAL_DIMS].copy_from_slice(&e);
     }
     v
+}
+
+/// The whole frame vector of `obs` on a track whose previous observation, `frames_ago` frames
+/// before, was `previous` (`None` at a track's start or after more than
+/// [`TRACK_MEMORY_FRAMES`]), in an image of `image_size` (width, height; `None`: unknown, the
+/// geometry stays zero). Training data and the live runtime both build vectors here.
+pub fn frame_vector_in(obs: &Observation, previous: Option<(&Observation, u32)>, image_size: Option<[u32; 2]>) -> FrameVector {
+    let mut v = frame_vector(obs);
+    if let Some(size) = image_size {
+        set_geometry(&mut v, obs, previous, size);
+    }
+    v
+}
+
+/// Rates are clipped to this (a tracker switching people makes the box jump).
+const RATE_CLIP: f32 = 2.0;
+/// Keypoints below this confidence do not give a head yaw.
+const YAW_MIN_CONFIDENCE: f32 = 0.3;
+
+/// Writes the geometry values (indices 58..64), what box normalisation throws away and a camera
+/// change should not break: box height over image height (distance); box centre x over image
+/// width and centre y over image height, each minus 0.5 (where in view); the per-frame rates
+/// of the height and of the centre x, times 10 and clipped to [-2, 2] (approach and passing
+/// by; 0 without a previous observation); and head yaw, the nose's x minus the eyes' midpoint,
+/// over the eye distance, clipped to [-2, 2] (0 unless nose and both eyes have confidence
+/// >= 0.3).
+pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<(&Observation, u32)>, image_size: [u32; 2]) {
+    let (w_img, h_img) = (image_size[0].max(1) as f32, image_size[1].max(1) as f32);
+    let place = |b: [f32; 4]| ((b[3] - b[1]) / h_img, (b[0] + b[2]) / 2.0 / w_img - 0.5, (b[1] + b[3]) / 2.0 / h_img - 0.5);
+    let (h, cx, cy) = place(obs.box_in_image);
+    let (dh, dcx) = previous.filter(|&(_, ago)| ago >= 1).map_or((0.0, 0.0), |(p, ago)| {
+        let (ph, pcx, _) = place(p.box_in_image);
+        let rate = |now: f32, before: f32| (10.0 * (now - before) / ago as f32).clamp(-RATE_CLIP, RATE_CLIP);
+        (rate(h, ph), rate(cx, pcx))
+    });
+    let [nose, left_eye, right_eye] = [0, 1, 2].map(|k| obs.keypoints_in_image[k]);
+    let eye_distance = (left_eye[0] - right_eye[0]).abs();
+    let yaw = if [nose, left_eye, right_eye].iter().all(|k| k[2] >= YAW_MIN_CONFIDENCE) && eye_distance > 1e-3 {
+        ((nose[0] - (left_eye[0] + right_eye[0]) / 2.0) / eye_distance).clamp(-2.0, 2.0)
+    } else {
+        0.0
+    };
+    v[MULTIMODAL_DIMS..].copy_from_slice(&[h, cx, cy, dh, dcx, yaw]);
 }
 
 /// Why features could not be built.
@@ -210,11 +268,14 @@ pub fn track_sequences(sessions: &[Session]) -> Result<Vec<TrackSequence>, Featu
                 features: Vec::with_capacity(track.observations.len()),
                 labels: Vec::with_capacity(track.observations.len()),
             };
+            let mut previous: Option<(u32, &Observation)> = None;
             for (frame, obs) in track.observations {
                 let label = obs.label.ok_or_else(|| FeatureError::Unlabelled { session: s.meta.id.clone(), frame, track: track.id })?;
+                let before = previous.map(|(f, p)| (p, frame.saturating_sub(f))).filter(|&(_, ago)| u64::from(ago) <= TRACK_MEMORY_FRAMES);
                 seq.frames.push(frame);
-                seq.features.push(frame_vector(obs));
+                seq.features.push(frame_vector_in(obs, before, s.meta.image_size));
                 seq.labels.push(label);
+                previous = Some((frame, obs));
             }
             out.push(seq);
         }
@@ -323,13 +384,37 @@ mod tests {
         let v = frame_vector(&obs([100.0, 50.0, 300.0, 450.0], Some(e)));
         assert_eq!(&v[9..12], &[0.15, 0.15, 0.53]);
         assert_eq!(&v[0..3], &[0.0, 0.0, 0.5]);
-        assert_eq!(&v[POSE_DIMS..], &e);
+        assert_eq!(&v[POSE_DIMS..MULTIMODAL_DIMS], &e);
         // A keypoint at (0, 0), as undetected ones are stored, falls far outside the box.
         let mut o = obs([100.0, 50.0, 300.0, 450.0], None);
         o.keypoints_in_image[0] = [0.0, 0.0, 0.1];
         let v = frame_vector(&o);
         assert_eq!(&v[0..2], &[-0.5, -0.125]);
-        assert_eq!(&v[POSE_DIMS..], &[0.0; 7], "no face is all zeros");
+        assert_eq!(&v[POSE_DIMS..MULTIMODAL_DIMS], &[0.0; 7], "no face is all zeros");
+        assert_eq!(&v[MULTIMODAL_DIMS..], &[0.0; GEOMETRY_DIMS], "no geometry without the image");
+    }
+
+    #[test]
+    fn geometry_by_hand() {
+        // 640 x 480 image; box (100, 50)-(300, 450): height 400 / 480, centre (200, 250).
+        let mut now = obs([100.0, 50.0, 300.0, 450.0], None);
+        // Nose at x 215, eyes at 200 and 220 (confidences 0.5..0.52): yaw (215 - 210) / 20.
+        now.keypoints_in_image[0][0] = 215.0;
+        now.keypoints_in_image[1][0] = 200.0;
+        now.keypoints_in_image[2][0] = 220.0;
+        // Two frames before, the box was 40 px shorter and 20 px further left.
+        let before = obs([80.0, 90.0, 280.0, 450.0], None);
+        let v = frame_vector_in(&now, Some((&before, 2)), Some([640, 480]));
+        let want =
+            [400.0 / 480.0, 200.0 / 640.0 - 0.5, 250.0 / 480.0 - 0.5, 10.0 * (40.0 / 480.0) / 2.0, 10.0 * (20.0 / 640.0) / 2.0, 0.25];
+        for (got, want) in v[MULTIMODAL_DIMS..].iter().zip(want) {
+            assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+        }
+        assert_eq!(v[..MULTIMODAL_DIMS], frame_vector(&now)[..MULTIMODAL_DIMS], "the paper's 58 unchanged");
+        // No previous: no motion; a low-confidence eye: no yaw.
+        now.keypoints_in_image[1][2] = 0.1;
+        let v = frame_vector_in(&now, None, Some([640, 480]));
+        assert_eq!((v[MULTIMODAL_DIMS + 3], v[MULTIMODAL_DIMS + 4], v[MULTIMODAL_DIMS + 5]), (0.0, 0.0, 0.0));
     }
 
     #[test]

@@ -12,7 +12,7 @@
 
 use std::path::Path;
 
-use beckon_features::{FeatureSet, Standardiser, FRAME_DIMS, WINDOW_LEN};
+use beckon_features::{FeatureSet, Standardiser, FRAME_DIMS, MULTIMODAL_DIMS, WINDOW_LEN};
 use burn::module::Module;
 use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device};
@@ -29,8 +29,13 @@ pub const CHECKPOINT_VERSION: u32 = 2;
 /// Versions of containers whose layout did not change since version 1 (RVAE files).
 pub(crate) const FIRST_VERSION: u32 = 1;
 
-/// The frame layout this build computes; a checkpoint must name the same.
-pub const FEATURE_LAYOUT: &str =
+/// The frame layout this build computes; a checkpoint must name it, or the first 58 values of
+/// it ([`FEATURE_LAYOUT_V1`], for models that read no more).
+pub const FEATURE_LAYOUT: &str = "beckon-frame-v2: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
+     (angry..neutral), no face = zeros, then box height / image height, box centre x / width - 0.5, centre y / height - 0.5, \
+     10 x their per-frame rates of height and centre x, head yaw";
+/// The paper's 58 values, as checkpoints before the geometry values name them.
+pub const FEATURE_LAYOUT_V1: &str =
     "beckon-frame-v1: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities (angry..neutral), no face = zeros";
 
 /// Everything but the weights.
@@ -173,7 +178,13 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let (version, header, weights): (_, CheckpointHeader, _) =
         read_container(path, MAGIC, FIRST_VERSION..=CHECKPOINT_VERSION, "Beckon checkpoint")?;
-    if header.feature_layout != FEATURE_LAYOUT || header.frame_dims != FRAME_DIMS || header.window_len != WINDOW_LEN {
+    let layout_ok = match header.feature_layout.as_str() {
+        FEATURE_LAYOUT => header.frame_dims == FRAME_DIMS,
+        // The first 58 values of today's layout are v1's: a model reading no more still fits.
+        FEATURE_LAYOUT_V1 => header.frame_dims == MULTIMODAL_DIMS && header.features.range().end <= MULTIMODAL_DIMS,
+        _ => false,
+    };
+    if !layout_ok || header.window_len != WINDOW_LEN {
         return Err(fail(format!(
             "feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`",
             header.feature_layout, header.frame_dims, header.window_len

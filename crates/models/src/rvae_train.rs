@@ -3,7 +3,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use beckon_features::{FeatureSet, Standardiser, WindowBatch, FRAME_DIMS, POSE_DIMS, WINDOW_LEN, WINDOW_POSITIVE_MIN};
+use beckon_features::{FeatureSet, Standardiser, WindowBatch, FRAME_DIMS, MULTIMODAL_DIMS, POSE_DIMS, WINDOW_LEN, WINDOW_POSITIVE_MIN};
 use burn::module::Module;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -85,11 +85,11 @@ pub struct RvaeEpoch {
 
 /// RVAE windows: multimodal (58) standardised frames plus the frame label, `[n * 15 * 59]`.
 pub fn rvae_windows(batch: &WindowBatch) -> Result<Vec<f32>, ModelError> {
-    if batch.dims != FRAME_DIMS {
-        return Err(ModelError::Layout(format!("the RVAE reads all {FRAME_DIMS} frame values, got {}", batch.dims)));
+    if batch.dims != MULTIMODAL_DIMS {
+        return Err(ModelError::Layout(format!("the RVAE reads the {MULTIMODAL_DIMS} multimodal frame values, got {}", batch.dims)));
     }
     let mut out = Vec::with_capacity(batch.len() * RVAE_WINDOW);
-    for (f, frame) in batch.inputs.chunks_exact(FRAME_DIMS).enumerate() {
+    for (f, frame) in batch.inputs.chunks_exact(MULTIMODAL_DIMS).enumerate() {
         out.extend_from_slice(frame);
         out.push(f32::from(batch.frame_labels[f]));
     }
@@ -407,7 +407,7 @@ pub fn save_rvae(path: &Path, header: &RvaeHeader, model: &Rvae) -> Result<(), M
 /// Loads an RVAE.
 pub fn load_rvae(path: &Path) -> Result<(RvaeHeader, Rvae), ModelError> {
     let (_, header, weights): (_, RvaeHeader, _) = read_container(path, RVAE_MAGIC, FIRST_VERSION..=FIRST_VERSION, "Beckon RVAE")?;
-    if header.feature_layout != crate::checkpoint::FEATURE_LAYOUT {
+    if header.feature_layout != crate::checkpoint::FEATURE_LAYOUT_V1 {
         return Err(ModelError::Checkpoint(
             path.display().to_string(),
             format!("feature layout `{}` differs from this build's", header.feature_layout),
@@ -455,14 +455,14 @@ pub fn sampled_records(standardiser: &Standardiser, windows: &[f32]) -> Vec<Samp
                 .chunks_exact(RVAE_FRAME)
                 .map(|z| {
                     let mut v = [0f32; FRAME_DIMS];
-                    v.copy_from_slice(&z[..FRAME_DIMS]);
+                    v[..MULTIMODAL_DIMS].copy_from_slice(&z[..MULTIMODAL_DIMS]);
                     let pose_standardised = v[..POSE_DIMS].to_vec();
                     standardiser.invert(&mut v);
                     SampledFrame {
                         pose_standardised,
                         pose_in_box: v[..POSE_DIMS].to_vec(),
-                        emotion: v[POSE_DIMS..].to_vec(),
-                        label: z[FRAME_DIMS] as u8,
+                        emotion: v[POSE_DIMS..MULTIMODAL_DIMS].to_vec(),
+                        label: z[MULTIMODAL_DIMS] as u8,
                     }
                 })
                 .collect(),

@@ -60,12 +60,13 @@ pub struct TemporalConfig {
 
 impl TemporalConfig {
     /// The paper's sizes: H = 96 for multimodal GRU/LSTM, 256 pose-only, 16 emotion-only;
-    /// the Transformer is 256 wide for pose and multimodal (16 for emotion-only).
+    /// the Transformer is 256 wide for pose and multimodal (16 for emotion-only). With the
+    /// geometry values (beyond the paper), the multimodal sizes.
     pub fn paper(arch: Arch, features: FeatureSet) -> Self {
         let d_hidden = match (arch, features) {
             (_, FeatureSet::Emotion) => 16,
             (Arch::Transformer, _) | (_, FeatureSet::Pose) => 256,
-            (_, FeatureSet::Multimodal) => 96,
+            (_, FeatureSet::Multimodal | FeatureSet::MultimodalGeometry) => 96,
         };
         let d_input = features.dims();
         // Four heads must divide the width.

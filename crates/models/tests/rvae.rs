@@ -1,7 +1,7 @@
 //! MINT-RVAE: the loss terms by hand, the schedules, training, sampling, rebalancing, files.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
-use beckon_features::{FeatureSet, WindowBatch, FRAME_DIMS, WINDOW_LEN};
+use beckon_features::{FeatureSet, WindowBatch, MULTIMODAL_DIMS, WINDOW_LEN};
 use beckon_models::rvae::{reconstruction_terms, Decoded};
 use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
 use beckon_models::{
@@ -97,7 +97,8 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
     assert_eq!(w, sample_windows(&model, 5, 9), "seeded sampling repeats");
 
     // Rebalancing with a model of all-intent windows lifts a 0 % intent set to the target.
-    let real = WindowBatch { inputs: vec![0.0; 20 * WINDOW_LEN * FRAME_DIMS], frame_labels: vec![0; 20 * WINDOW_LEN], dims: FRAME_DIMS };
+    let real =
+        WindowBatch { inputs: vec![0.0; 20 * WINDOW_LEN * MULTIMODAL_DIMS], frame_labels: vec![0; 20 * WINDOW_LEN], dims: MULTIMODAL_DIMS };
     let (aug, info) = rebalance(&real, FeatureSet::Multimodal, &model, 0.5, 4, 5000);
     assert_eq!(info.share_before, 0.0);
     assert!(info.share_after >= 0.5, "{info:?}");
@@ -110,7 +111,7 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
     let header = RvaeHeader {
         model: RvaeConfig::new(),
         standardiser: st,
-        feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT.into(),
+        feature_layout: beckon_models::checkpoint::FEATURE_LAYOUT_V1.into(),
         training: serde_json::Value::Null,
     };
     save_rvae(&path, &header, &model).unwrap();

@@ -13,8 +13,13 @@ use serde::Serialize;
 
 use crate::{Event, EventKind, Pipeline, Step};
 
+/// A request to stop, set from outside the loop (by a signal handler, hence a static): 0 while
+/// none, else the signal's number. The loop checks it before every frame and ends as if the
+/// source had.
+pub type StopRequest = &'static std::sync::atomic::AtomicUsize;
+
 /// How the loop reads its source.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct LoopConfig {
     /// Stop after this many frames read.
     pub max_frames: Option<usize>,
@@ -23,6 +28,8 @@ pub struct LoopConfig {
     /// Reopen the source at its end until this many seconds have passed (benchmarks of memory
     /// over time); `None`: one pass.
     pub repeat_for_s: Option<f64>,
+    /// End cleanly (sinks finished, engaged tracks disengaged) when this is set.
+    pub stop: Option<StopRequest>,
 }
 
 /// One frame as the sinks see it. Index and time run on across repeated passes.
@@ -59,6 +66,8 @@ pub struct RunSummary {
     pub engagements: usize,
     /// Wall time of the run.
     pub seconds: f64,
+    /// The signal that ended the run early and cleanly (2: SIGINT, 15: SIGTERM), if one did.
+    pub stop_signal: Option<usize>,
 }
 
 /// A sink could not write.
@@ -142,6 +151,7 @@ pub fn run_frames(
         people_seen: 0,
         engagements: 0,
         seconds: 0.0,
+        stop_signal: None,
     };
     let mut people = BTreeSet::new();
     let mut last = (0u64, 0.0f64);
@@ -158,6 +168,10 @@ pub fn run_frames(
             let mut pass_end = (0u64, 0.0f64);
             loop {
                 if config.max_frames.is_some_and(|m| summary.frames_read >= m) {
+                    return Ok(());
+                }
+                if let Some(signal) = config.stop.map(|s| s.load(std::sync::atomic::Ordering::SeqCst)).filter(|&s| s != 0) {
+                    summary.stop_signal = Some(signal);
                     return Ok(());
                 }
                 let t = Instant::now();

@@ -13,11 +13,11 @@ pub mod sinks;
 
 use std::collections::BTreeMap;
 
-pub use frame_loop::{run_frames, LoopConfig, LoopFrame, RunError, RunSummary, Sink, SinkError};
+pub use frame_loop::{run_frames, LoopConfig, LoopFrame, RunError, RunSummary, Sink, SinkError, StopRequest};
 pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_core::Observation;
-use beckon_features::frame_vector;
+use beckon_features::{frame_vector_in, TRACK_MEMORY_FRAMES};
 pub use beckon_models::engagement::{Engagement, EngagementConfig, Transition};
 use beckon_models::{Checkpoint, Streamer};
 use serde::Serialize;
@@ -98,6 +98,8 @@ struct PerTrack<'a> {
     rule: Engagement,
     last_box: [f32; 4],
     seen_frame: u64,
+    /// The last observation, for the motion features.
+    last: Observation,
 }
 
 /// Streaming intent for every track of a source.
@@ -110,8 +112,8 @@ pub struct IntentRuntime<'a> {
 }
 
 /// Frames a track may go unseen before the runtime drops it: when it comes back (under the
-/// same id) it starts afresh, with a new window and no engagement.
-pub const FORGET_AFTER_FRAMES: u64 = 5;
+/// same id) it starts afresh, with a new window, no engagement and no motion.
+pub const FORGET_AFTER_FRAMES: u64 = TRACK_MEMORY_FRAMES;
 
 /// The stretches of one track the runtime streams as one, given the frames it was seen in
 /// (ascending): a new stretch starts after a gap of more than `forget_after` frames. Offline
@@ -146,9 +148,16 @@ impl<'a> IntentRuntime<'a> {
         Self { checkpoint, rule, tracks: BTreeMap::new(), forget_after: FORGET_AFTER_FRAMES }
     }
 
-    /// Feeds one frame's tracked observations (those without a track are ignored) and returns
-    /// the events it caused and the state of every track seen in it.
-    pub fn step(&mut self, frame: u64, time_s: f64, observations: &[Observation]) -> (Vec<Event>, Vec<TrackState>) {
+    /// Feeds one frame's tracked observations (those without a track are ignored) in an image of
+    /// `image_size` (width, height; `None` when unknown: no geometry values) and returns the
+    /// events it caused and the state of every track seen in it.
+    pub fn step(
+        &mut self,
+        frame: u64,
+        time_s: f64,
+        observations: &[Observation],
+        image_size: Option<[u32; 2]>,
+    ) -> (Vec<Event>, Vec<TrackState>) {
         let mut events = Vec::new();
         let mut states = Vec::new();
         for obs in observations {
@@ -162,15 +171,20 @@ impl<'a> IntentRuntime<'a> {
                 self.tracks.remove(&id);
             }
             let ckpt = self.checkpoint;
+            let fresh = !self.tracks.contains_key(&id);
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
                 streamer: Streamer::new(ckpt),
                 rule: Engagement::default(),
                 last_box: obs.box_in_image,
                 seen_frame: frame,
+                last: obs.clone(),
             });
+            let previous = (!fresh).then(|| (&t.last, u32::try_from(frame.saturating_sub(t.seen_frame)).unwrap_or(u32::MAX)));
+            let v = frame_vector_in(obs, previous, image_size);
             t.last_box = obs.box_in_image;
             t.seen_frame = frame;
-            let p = t.streamer.push(&frame_vector(obs));
+            t.last = obs.clone();
+            let p = t.streamer.push(&v);
             if let Some(p) = p {
                 let change = match t.rule.update(p, &self.rule) {
                     Some(Transition::Engage) => Some((EventKind::Engage, None)),

@@ -80,7 +80,7 @@ impl<'a> Pipeline<'a> {
         let tracking_ms = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
         let (events, states) = match self.runtime.as_mut() {
-            Some(r) => r.step(index, time_s, &observations),
+            Some(r) => r.step(index, time_s, &observations, Some([image.width(), image.height()])),
             None => (Vec::new(), Vec::new()),
         };
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;

@@ -15,7 +15,8 @@ use crate::{Event, Step, TrackState};
 pub enum LinesTarget {
     /// Standard output, one flushed line at a time (`-`).
     Stdout,
-    /// A file, complete under its name when the run ends.
+    /// A file, complete under its name when the run ends (a FIFO or device: written in place,
+    /// line by line).
     File(PathBuf),
 }
 
@@ -30,8 +31,9 @@ impl LinesTarget {
     }
 }
 
-/// JSON lines, written through a temporary file that is renamed into place when closed (or
-/// flushed line by line to standard output).
+/// JSON lines, each flushed as it is written: to standard output, to a FIFO or device in place,
+/// or to a temporary beside a regular file that is renamed into place when closed (a symlink's
+/// target is replaced; see [`beckon_core::atomic`]).
 #[derive(Debug)]
 pub struct JsonLines {
     path: PathBuf,
@@ -41,7 +43,7 @@ pub struct JsonLines {
 #[derive(Debug)]
 enum LinesOut {
     Stdout,
-    File { tmp: PathBuf, w: std::io::BufWriter<std::fs::File> },
+    File(beckon_core::atomic::OutputFile),
 }
 
 impl JsonLines {
@@ -50,33 +52,29 @@ impl JsonLines {
         match target {
             LinesTarget::Stdout => Ok(Self { path: PathBuf::from("-"), out: Some(LinesOut::Stdout) }),
             LinesTarget::File(path) => {
-                let not_a_file = || std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path");
-                let tmp = beckon_core::atomic::temporary_for(path).ok_or_else(not_a_file).map_err(SinkError::io(path))?;
-                let f = std::fs::File::create(&tmp).map_err(SinkError::io(path))?;
-                Ok(Self { path: path.clone(), out: Some(LinesOut::File { tmp, w: std::io::BufWriter::new(f) }) })
+                let f = beckon_core::atomic::OutputFile::create(path).map_err(SinkError::io(path))?;
+                Ok(Self { path: path.clone(), out: Some(LinesOut::File(f)) })
             }
         }
     }
 
-    /// Writes one value as a line.
+    /// Writes one value as a line and flushes it.
     pub fn line(&mut self, value: &impl Serialize) -> Result<(), SinkError> {
         let result = serde_json::to_string(value).map_err(std::io::Error::from).and_then(|text| match &mut self.out {
             Some(LinesOut::Stdout) => {
                 let mut out = std::io::stdout().lock();
                 writeln!(out, "{text}").and_then(|()| out.flush())
             }
-            Some(LinesOut::File { w, .. }) => writeln!(w, "{text}"),
+            Some(LinesOut::File(f)) => writeln!(f, "{text}").and_then(|()| f.flush()),
             None => Err(std::io::Error::other("already closed")),
         });
         result.map_err(SinkError::io(&self.path))
     }
 
-    /// Flushes, syncs and renames a file into place; a second call does nothing.
+    /// Syncs and renames a file into place; a second call does nothing.
     pub fn close(&mut self) -> Result<(), SinkError> {
-        if let Some(LinesOut::File { tmp, w }) = self.out.take() {
-            let f = w.into_inner().map_err(|e| SinkError::io(&self.path)(e.into_error()))?;
-            f.sync_all().map_err(SinkError::io(&self.path))?;
-            std::fs::rename(&tmp, &self.path).map_err(SinkError::io(&self.path))?;
+        if let Some(LinesOut::File(mut f)) = self.out.take() {
+            f.commit().map_err(SinkError::io(&self.path))?;
         }
         Ok(())
     }

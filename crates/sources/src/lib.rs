@@ -177,6 +177,9 @@ impl VideoSource {
         if !path.exists() {
             return Err(err(if camera { "no such camera device".into() } else { "no such file".into() }));
         }
+        if path.to_str().is_none() {
+            return Err(err("the path is not valid UTF-8, which FFmpeg needs".into()));
+        }
         ffmpeg::init().map_err(|e| err(e.to_string()))?;
         // FFmpeg's own log would add lines to our one-line errors; we report what matters.
         ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);

@@ -1,9 +1,10 @@
 //! Writing video: RGB frames -> H.264 (libx264, when Debian's FFmpeg has it) or MPEG-4 Part 2,
 //! in the container the file name asks for (`.mp4`, `.mkv`, `.avi`).
 //!
-//! The file is written under a temporary name beside the target and renamed by
-//! [`VideoWriter::finish`]; a writer dropped before that removes its temporary file, so no
-//! half-written video is ever left under the requested name.
+//! A regular file is written under a temporary name beside the target (a symlink's target) and
+//! renamed by [`VideoWriter::finish`]; a writer dropped before that removes its temporary file,
+//! so no half-written video is ever left under the requested name. A FIFO or device at the path
+//! is written in place (Matroska unless the name says otherwise: it needs no seeking).
 
 use std::path::{Path, PathBuf};
 
@@ -15,7 +16,8 @@ use crate::SourceError;
 /// An open video file being written.
 pub struct VideoWriter {
     path: PathBuf,
-    tmp: PathBuf,
+    /// The temporary renamed to `path` at the end (`None`: written in place).
+    tmp: Option<PathBuf>,
     output: ffmpeg::format::context::Output,
     encoder: ffmpeg::encoder::Video,
     scaler: ffmpeg::software::scaling::Context,
@@ -47,10 +49,29 @@ impl VideoWriter {
         if w == 0 || h == 0 {
             return Err(err(path, format!("cannot write {width} x {height} video")));
         }
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("mp4").to_owned();
-        let name = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.{}.part.{ext}", std::process::id()));
-        let mut output = ffmpeg::format::output(&tmp).map_err(|e| err(path, format!("cannot create ({e}); use .mp4, .mkv or .avi")))?;
+        if path.to_str().is_none() {
+            return Err(err(path, "the path is not valid UTF-8, which FFmpeg needs"));
+        }
+        let target = beckon_core::atomic::resolve_output(path).map_err(|e| err(path, e))?;
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        let (tmp, mut output) = match &target {
+            beckon_core::atomic::OutputTarget::Replace(p) => {
+                let ext = ext.unwrap_or_else(|| "mp4".to_owned());
+                let name = p.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let tmp = p.with_file_name(format!(".{name}.{}.part.{ext}", std::process::id()));
+                let output = ffmpeg::format::output(&tmp).map_err(|e| err(path, format!("cannot create ({e}); use .mp4, .mkv or .avi")))?;
+                (Some(tmp), output)
+            }
+            beckon_core::atomic::OutputTarget::WriteThrough(p) => {
+                let format = match ext.as_deref() {
+                    Some("mp4") => "mp4",
+                    Some("avi") => "avi",
+                    _ => "matroska",
+                };
+                (None, ffmpeg::format::output_as(p, format).map_err(|e| err(path, format!("cannot open for writing ({e})")))?)
+            }
+        };
+        let path = target.path();
         let codec = ffmpeg::encoder::find_by_name("libx264")
             .or_else(|| ffmpeg::encoder::find(ffmpeg::codec::Id::MPEG4))
             .ok_or_else(|| err(path, "FFmpeg has neither libx264 nor an MPEG-4 encoder"))?;
@@ -147,7 +168,9 @@ impl VideoWriter {
         self.encoder.send_eof().map_err(|e| err(&self.path, e))?;
         self.drain()?;
         self.output.write_trailer().map_err(|e| err(&self.path, e))?;
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| err(&self.path, e))?;
+        if let Some(tmp) = &self.tmp {
+            std::fs::rename(tmp, &self.path).map_err(|e| err(&self.path, e))?;
+        }
         self.finished = true;
         Ok(())
     }
@@ -155,8 +178,8 @@ impl VideoWriter {
 
 impl Drop for VideoWriter {
     fn drop(&mut self) {
-        if !self.finished {
-            let _ = std::fs::remove_file(&self.tmp);
+        if let Some(tmp) = self.tmp.as_ref().filter(|_| !self.finished) {
+            let _ = std::fs::remove_file(tmp);
         }
     }
 }

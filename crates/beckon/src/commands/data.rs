@@ -130,8 +130,17 @@ fn stats(dir: &Path, json: bool) -> Result<()> {
     Ok(())
 }
 
+/// Refuses an output that is one of the dataset's own files (or its folder).
+fn not_an_input(source: &beckon_dataset::DatasetSource, out: &Path) -> Result<()> {
+    let files = source.files();
+    let mut inputs: Vec<(&str, &Path)> = files.iter().map(|f| ("--data", f.as_path())).collect();
+    inputs.push(("--data", source.root()));
+    beckon_core::atomic::check_outputs(&[("--out", out)], &inputs).map_err(anyhow::Error::msg)
+}
+
 fn export(dir: &Path, out: &Path, normalised: bool) -> Result<()> {
-    let (_, sessions) = load(dir)?;
+    let (source, sessions) = load(dir)?;
+    not_an_input(&source, out)?;
     let mut rows = 0usize;
     beckon_dataset::io::write_atomic(out, |w| {
         rows = beckon_features::export::write_csv(w, &sessions, normalised).map_err(std::io::Error::other)?;
@@ -142,7 +151,8 @@ fn export(dir: &Path, out: &Path, normalised: bool) -> Result<()> {
 }
 
 fn convert(dir: &Path, out: &Path) -> Result<()> {
-    let (_, sessions) = load(dir)?;
+    let (source, sessions) = load(dir)?;
+    not_an_input(&source, out)?;
     native::write_dataset(out, &sessions).with_context(|| format!("writing Beckon dataset to {}", out.display()))?;
     eprintln!("wrote {} sessions to {}", sessions.len(), out.display());
     Ok(())

@@ -28,6 +28,8 @@ pub enum FeaturesArg {
     Pose,
     Emotion,
     Multimodal,
+    /// Beyond the paper: multimodal plus the box in the image, its motion and head yaw.
+    MultimodalGeometry,
 }
 
 impl From<FeaturesArg> for FeatureSet {
@@ -36,6 +38,7 @@ impl From<FeaturesArg> for FeatureSet {
             FeaturesArg::Pose => FeatureSet::Pose,
             FeaturesArg::Emotion => FeatureSet::Emotion,
             FeaturesArg::Multimodal => FeatureSet::Multimodal,
+            FeaturesArg::MultimodalGeometry => FeatureSet::MultimodalGeometry,
         }
     }
 }

@@ -1,6 +1,6 @@
 //! `beckon run`: video or image folder -> tracked people -> streaming intent -> events.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
@@ -56,6 +56,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     let rule = super::engagement_rule(&ckpt, args.tau)?;
     let tau = rule.tau;
     let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, rule);
+    // Outputs that would overwrite each other or an input are refused before anything is written.
+    let mut outputs: Vec<(&str, &Path)> = Vec::new();
+    outputs.extend((args.events != "-").then(|| ("--events", Path::new(&args.events))));
+    outputs.extend(args.frames.as_deref().map(|p| ("--frames", p)));
+    outputs.extend(args.out_video.as_deref().map(|p| ("--out-video", p)));
+    outputs.extend(args.summary.as_deref().map(|p| ("--summary", p)));
+    beckon_core::atomic::check_outputs(&outputs, &[("--source", &args.source), ("--model", &args.model)]).map_err(anyhow::Error::msg)?;
     // Outputs open before the first frame, so a bad path fails before any work.
     let mut events = EventsSink::open(&LinesTarget::parse(&args.events))?;
     let mut frames = args.frames.as_deref().map(FramesSink::open).transpose()?;
@@ -65,7 +72,12 @@ pub fn run(args: RunArgs) -> Result<()> {
     sinks.extend(frames.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(video.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
-    let config = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, repeat_for_s: None };
+    let config = LoopConfig {
+        max_frames: args.max_frames,
+        realtime: args.realtime,
+        repeat_for_s: None,
+        stop: Some(crate::signals::stop_on_signals()?),
+    };
     let name = args.source.display().to_string();
     let (summary, outcome) = run_frames(&name, source, &mut || Source::open(&args.source), &mut pipeline, &config, &mut sinks);
     eprintln!("{}", serde_json::to_string(&summary)?);

@@ -46,15 +46,10 @@ pub fn run(args: TrialsArgs) -> Result<()> {
         max_frames: args.max_frames,
     };
     let n = trials.len();
-    let report = run_trials(
-        &trials,
-        &config,
-        &mut || Ok(Pipeline::new(&ckpt, args.perception.perceiver()?, rule)),
-        &mut |k, t| {
-            let label = if t.label == TrialLabel::Interaction { "interaction" } else { "no_interaction" };
-            eprintln!("trial {}/{n}: {} ({label}): {}", k + 1, t.video, if t.detected { "engaged" } else { "no engagement" });
-        },
-    )?;
+    let report = run_trials(&trials, &config, &mut || Ok(Pipeline::new(&ckpt, args.perception.perceiver()?, rule)), &mut |k, t| {
+        let label = if t.label == TrialLabel::Interaction { "interaction" } else { "no_interaction" };
+        eprintln!("trial {}/{n}: {} ({label}): {}", k + 1, t.video, if t.detected { "engaged" } else { "no engagement" });
+    })?;
     write_trials_report(&args.out, &report)?;
     println!(
         "{} trials: accuracy {:.3}, precision {:.3}, recall {:.3}, F1 {:.3} -> {}",
