@@ -47,5 +47,5 @@ run() {
 }
 export -f run
 export BECKON
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -I{} bash -c 'run "$@"' _ {}
+printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -I{} bash -c 'run "$@"' _ {}
 echo "done: python3 scripts/candidates_table.py $OUT"

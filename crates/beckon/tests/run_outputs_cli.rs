@@ -1,0 +1,152 @@
+//! `beckon run`'s outputs under signals and special files: a Ctrl-C leaves every output
+//! complete; a FIFO, a symlink and a stale temporary at output paths are treated as they should
+//! be; outputs that would overwrite each other are refused. Skipped without ../shared and ONNX
+//! Runtime, required in CI.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
+
+use std::os::unix::fs::FileTypeExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn shared() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+    if dir.join("models/reference").is_dir() && beckon_perception::default_ort_library().is_file() {
+        Some(dir)
+    } else if std::env::var_os("CI").is_some() {
+        panic!("CI needs ../shared and ONNX Runtime (scripts/setup.sh)");
+    } else {
+        None
+    }
+}
+
+/// A scratch folder and a one-epoch GRU trained on the dataset fixtures.
+fn setup(name: &str) -> (PathBuf, PathBuf) {
+    let dir = std::env::temp_dir().join(format!("beckon-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
+    let model = dir.join("m.bkn");
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        .args(["train", "--data", fixtures.to_str().unwrap(), "--arch", "gru", "--epochs", "1", "--out", model.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (dir, model)
+}
+
+/// `beckon run` on vtest at 640 (at 320 its distant people are missed) with tau 0: every track
+/// seen in 21 frames engages.
+fn run_args(shared: &Path, model: &Path) -> Vec<String> {
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    ["run", "--source", &s(&shared.join("media/vtest.avi")), "--model", &s(model), "--models", &s(&shared.join("models/reference"))]
+        .into_iter()
+        .map(str::to_owned)
+        .chain(["--size", "640", "--tau", "0.0"].map(str::to_owned))
+        .collect()
+}
+
+fn json_lines(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn sigint_ends_the_run_cleanly_with_every_output_complete() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("sigint");
+    let (events, frames, video, summary) =
+        (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("out.mkv"), dir.join("summary.json"));
+    let mut args = run_args(&shared, &model);
+    for (flag, p) in [("--events", &events), ("--frames", &frames), ("--out-video", &video), ("--summary", &summary)] {
+        args.extend([flag.to_owned(), p.to_str().unwrap().to_owned()]);
+    }
+    let mut child = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).stderr(Stdio::null()).spawn().unwrap();
+    // Frame records are flushed line by line into the hidden temporary: wait for 40 of them.
+    let tmp = dir.join(format!(".frames.jsonl.{}.tmp", child.id()));
+    let started = Instant::now();
+    while std::fs::read_to_string(&tmp).map_or(0, |t| t.lines().count()) < 40 {
+        assert!(started.elapsed() < Duration::from_secs(120), "the run did not reach 40 frames");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it was stopped");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // SAFETY: sending a signal to our own child process.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "exit code after SIGINT");
+
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!(s["stop_signal"], 2);
+    let processed = s["frames_processed"].as_u64().unwrap();
+    assert!(processed >= 40 && processed < 795, "stopped early: {processed} of vtest's 795 frames");
+    assert_eq!(json_lines(&frames).len() as u64, processed, "a record for every processed frame");
+    // Every engaged track was disengaged at the stop: events come in pairs.
+    let evs = json_lines(&events);
+    let engages = evs.iter().filter(|e| e["event"] == "engage").count();
+    assert!(engages > 0, "tau 0 engages tracks of 21 frames");
+    assert_eq!(engages, evs.iter().filter(|e| e["event"] == "disengage").count());
+    assert_eq!(engages as u64, s["engagements"].as_u64().unwrap());
+    // The video was finalised: it decodes to every processed frame.
+    let mut decoded = beckon_sources::Source::open(&video).unwrap();
+    let mut n = 0;
+    while decoded.next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!(n, processed);
+    let left: Vec<_> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).filter(|n| n.to_string_lossy().starts_with('.')).collect();
+    assert!(left.is_empty(), "temporaries left: {left:?}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn fifos_and_symlinks_at_output_paths_are_written_through() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("special");
+    // Frames into a FIFO another process reads, events through a symlink, and a temporary a
+    // killed run left beside the events' target (PID above Linux's maximum: never running).
+    let fifo = dir.join("frames.fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let target = dir.join("events.jsonl");
+    std::fs::write(&target, b"old\n").unwrap();
+    let link = dir.join("latest.jsonl");
+    std::os::unix::fs::symlink("events.jsonl", &link).unwrap();
+    let stale = dir.join(".events.jsonl.4194304.tmp");
+    std::fs::write(&stale, b"half").unwrap();
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+    };
+    let mut args = run_args(&shared, &model);
+    args.extend(["--max-frames", "60", "--frames", fifo.to_str().unwrap(), "--events", link.to_str().unwrap()].map(str::to_owned));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = reader.join().unwrap();
+    assert_eq!(read.lines().count(), 60, "the FIFO's reader got every frame record");
+    assert!(read.lines().all(|l| serde_json::from_str::<Value>(l).is_ok()));
+    assert!(std::fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo(), "the FIFO is still a FIFO");
+    assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(), "the link is still a link");
+    let evs = json_lines(&target);
+    assert!(!evs.is_empty() && evs.iter().all(|e| e["event"].is_string()), "the link's target holds the events");
+    assert!(!stale.exists(), "the stale temporary was cleaned up");
+
+    // Two outputs to one file, or an output over an input: refused before anything is written.
+    let same = dir.join("same.jsonl");
+    let mut args = run_args(&shared, &model);
+    args.extend(["--events", same.to_str().unwrap(), "--frames", dir.join(".").join("same.jsonl").to_str().unwrap()].map(str::to_owned));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--events and --frames") && err.trim_end().lines().count() == 1, "{err}");
+    assert!(!same.exists());
+    let mut args = run_args(&shared, &model);
+    args.extend(["--summary", model.to_str().unwrap()].map(str::to_owned));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is the input --model"));
+    assert!(beckon_models::checkpoint::load(&model).is_ok(), "the model is untouched");
+    std::fs::remove_dir_all(dir).unwrap();
+}
