@@ -30,7 +30,9 @@ enum Command {
     /// Exit codes: 0 when the source ends normally, 1 on an error (bad source, model or frame;
     /// events written so far are flushed and kept), 2 on a wrong command line, 130 after
     /// SIGINT (Ctrl-C) and 143 after SIGTERM: the run ended cleanly at the next frame, every
-    /// output complete (engaged tracks disengage). A second signal ends it at once.
+    /// output complete (engaged tracks disengage). A second signal ends it at once. 3 when a
+    /// video ended well before the frames its header declares (a warning says so; outputs are
+    /// complete).
     Run(commands::run::RunArgs),
     /// The live pipeline on the sample video with the default model: events, per-frame
     /// records, a summary and the annotated video in results/demo/.
@@ -76,6 +78,7 @@ fn main() -> std::process::ExitCode {
             Some(signal) => std::process::ExitCode::from(128u8.saturating_add(signal)),
             None => std::process::ExitCode::SUCCESS,
         },
+        Err(e) if e.is::<commands::EndedEarly>() => std::process::ExitCode::from(3),
         Err(e) => {
             // One line: the context chain joined, naming the file, frame and field at fault.
             eprintln!("beckon: error: {e:#}");

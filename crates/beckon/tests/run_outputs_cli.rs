@@ -37,14 +37,14 @@ fn setup(name: &str) -> (PathBuf, PathBuf) {
     (dir, model)
 }
 
-/// `beckon run` on vtest at 640 (at 320 its distant people are missed) with tau 0: every track
+/// `beckon run` on vtest at `size` (at 320 its distant people are missed) with tau 0: every track
 /// seen in 21 frames engages.
-fn run_args(shared: &Path, model: &Path) -> Vec<String> {
+fn run_args(shared: &Path, model: &Path, size: &str) -> Vec<String> {
     let s = |p: &Path| p.to_str().unwrap().to_owned();
     ["run", "--source", &s(&shared.join("media/vtest.avi")), "--model", &s(model), "--models", &s(&shared.join("models/reference"))]
         .into_iter()
         .map(str::to_owned)
-        .chain(["--size", "640", "--tau", "0.0"].map(str::to_owned))
+        .chain(["--size", size, "--tau", "0.0"].map(str::to_owned))
         .collect()
 }
 
@@ -58,7 +58,7 @@ fn sigint_ends_the_run_cleanly_with_every_output_complete() {
     let (dir, model) = setup("sigint");
     let (events, frames, video, summary) =
         (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("out.mkv"), dir.join("summary.json"));
-    let mut args = run_args(&shared, &model);
+    let mut args = run_args(&shared, &model, "640");
     for (flag, p) in [("--events", &events), ("--frames", &frames), ("--out-video", &video), ("--summary", &summary)] {
         args.extend([flag.to_owned(), p.to_str().unwrap().to_owned()]);
     }
@@ -120,7 +120,7 @@ fn fifos_and_symlinks_at_output_paths_are_written_through() {
         let fifo = fifo.clone();
         std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
     };
-    let mut args = run_args(&shared, &model);
+    let mut args = run_args(&shared, &model, "640");
     args.extend(["--max-frames", "60", "--frames", fifo.to_str().unwrap(), "--events", link.to_str().unwrap()].map(str::to_owned));
     let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -135,18 +135,47 @@ fn fifos_and_symlinks_at_output_paths_are_written_through() {
 
     // Two outputs to one file, or an output over an input: refused before anything is written.
     let same = dir.join("same.jsonl");
-    let mut args = run_args(&shared, &model);
+    let mut args = run_args(&shared, &model, "640");
     args.extend(["--events", same.to_str().unwrap(), "--frames", dir.join(".").join("same.jsonl").to_str().unwrap()].map(str::to_owned));
     let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--events and --frames") && err.trim_end().lines().count() == 1, "{err}");
     assert!(!same.exists());
-    let mut args = run_args(&shared, &model);
+    let mut args = run_args(&shared, &model, "640");
     args.extend(["--summary", model.to_str().unwrap()].map(str::to_owned));
     let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("is the input --model"));
     assert!(beckon_models::checkpoint::load(&model).is_ok(), "the model is untouched");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn a_cut_video_is_reported_and_realtime_holds_the_source_clock() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("cut");
+    // The first 200 kB of vtest.avi: 6 of the 795 frames its header declares.
+    let cut = dir.join("cut.avi");
+    std::fs::write(&cut, &std::fs::read(shared.join("media/vtest.avi")).unwrap()[..200_000]).unwrap();
+    let events = dir.join("events.jsonl");
+    let mut args = run_args(&shared, &model, "640");
+    args[2] = cut.to_str().unwrap().to_owned();
+    args.extend(["--events".to_owned(), events.to_str().unwrap().to_owned()]);
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+    assert_eq!(o.status.code(), Some(3), "a cut file is not a normal end");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("warning") && err.contains("cut.avi") && err.contains("of the 795 frames"), "{err}");
+    assert!(events.is_file(), "the outputs are complete all the same");
+
+    // vtest plays at 10 fps: 20 frames under --realtime take at least 1.9 s of wall time,
+    // however fast the machine (a lower bound on the clock, not a speed test).
+    let mut args = run_args(&shared, &model, "320");
+    args.extend(["--realtime", "--max-frames", "20"].map(str::to_owned));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: Value = serde_json::from_str(String::from_utf8_lossy(&o.stderr).trim().lines().last().unwrap()).unwrap();
+    assert!(summary["seconds"].as_f64().unwrap() >= 1.9, "{summary}");
+    assert_eq!(summary["source_fps"], 10.0);
     std::fs::remove_dir_all(dir).unwrap();
 }

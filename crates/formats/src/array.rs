@@ -186,9 +186,15 @@ impl NdArray {
         Ok(bytes)
     }
 
-    /// The elements as f64 in storage order (C order unless `fortran_order`). Integers and
-    /// bools convert exactly; 64-bit integers beyond 2^53 round.
+    /// The elements as f64 in C (row-major) order: a Fortran-ordered array is reordered, so
+    /// callers never see column-major data as if it were row-major. Integers and bools convert
+    /// exactly; 64-bit integers beyond 2^53 round.
     pub fn to_f64_vec(&self) -> Result<Vec<f64>, ArrayError> {
+        let stored = self.storage_order_f64()?;
+        Ok(if self.fortran_order && self.shape.len() > 1 { c_order(&stored, &self.shape) } else { stored })
+    }
+
+    fn storage_order_f64(&self) -> Result<Vec<f64>, ArrayError> {
         let bytes = self.raw_checked()?;
         let n = self.dtype.item_size;
         let be = self.dtype.big_endian;
@@ -231,9 +237,43 @@ impl NdArray {
     }
 }
 
+/// `stored` (column-major, of `shape`) in row-major order.
+fn c_order(stored: &[f64], shape: &[usize]) -> Vec<f64> {
+    let mut stride = vec![1usize; shape.len()];
+    for d in 1..shape.len() {
+        stride[d] = stride[d - 1] * shape[d - 1];
+    }
+    let mut index = vec![0usize; shape.len()];
+    let mut out = Vec::with_capacity(stored.len());
+    for _ in 0..stored.len() {
+        out.push(stored[index.iter().zip(&stride).map(|(i, s)| i * s).sum::<usize>()]);
+        // The last axis runs fastest in C order.
+        for d in (0..shape.len()).rev() {
+            index[d] += 1;
+            if index[d] < shape[d] {
+                break;
+            }
+            index[d] = 0;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fortran_ordered_arrays_come_out_in_c_order() {
+        // numpy: np.asfortranarray([[1, 2, 3], [4, 5, 6]]) stores 1 4 2 5 3 6.
+        let raw: Vec<u8> = [1f32, 4.0, 2.0, 5.0, 3.0, 6.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let a = NdArray { dtype: Dtype::from_descr("<f4").unwrap(), shape: vec![2, 3], fortran_order: true, data: ArrayData::Raw(raw) };
+        assert_eq!(a.to_f64_vec().unwrap(), vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        // Three axes: element [i][j][k] sits at i + 2 j + 4 k in storage.
+        let stored: Vec<f64> = (0..8).map(f64::from).collect();
+        let c = c_order(&stored, &[2, 2, 2]);
+        assert_eq!(c, vec![0.0, 4.0, 2.0, 6.0, 1.0, 5.0, 3.0, 7.0]);
+    }
 
     #[test]
     fn descr_round_trips() {

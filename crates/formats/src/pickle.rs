@@ -219,8 +219,8 @@ pub enum PickleErrorKind {
     /// A structure nests too deep or references itself.
     #[error("structure nests deeper than {0} levels (self-referencing?)")]
     TooDeep(usize),
-    /// Shared references would expand to too many values.
-    #[error("structure expands to more than {0} values")]
+    /// Shared references would expand past the memory budget.
+    #[error("structure expands to more than {0} bytes in memory (shared references repeated?)")]
     TooLarge(usize),
     /// An integer that does not fit in 64 bits.
     #[error("integer wider than 64 bits")]
@@ -351,6 +351,9 @@ enum BuiltData {
 
 /// Limits that keep a hostile pickle from exhausting memory or stack.
 const MAX_DEPTH: usize = 200;
+/// Bytes the materialised tree may take per byte of pickle (a value costs its in-memory size;
+/// the release's files need about 3).
+const TREE_BYTES_PER_INPUT_BYTE: usize = 64;
 
 struct Machine<'a> {
     data: &'a [u8],
@@ -388,9 +391,10 @@ fn unpickle_with(data: &[u8], torch: bool) -> Result<Value, PickleError> {
         memo: std::collections::HashMap::new(),
     };
     let root = m.run()?;
-    // Every value the tree can hold was created by an opcode, plus shared references; a budget
-    // proportional to the input bounds what sharing can expand to.
-    let budget = data.len().saturating_mul(16).saturating_add(1024);
+    // Every value the tree can hold was created by an opcode, plus shared references: a memory
+    // budget proportional to the input bounds what sharing can expand to (a 1 MB file whose
+    // frames all point at one memoised dict would otherwise become gigabytes).
+    let budget = data.len().saturating_mul(TREE_BYTES_PER_INPUT_BYTE).saturating_add(1 << 20);
     let mut left = budget;
     m.materialise(root, 0, &mut left, budget).map_err(|kind| PickleError { offset: data.len(), kind })
 }
@@ -991,7 +995,7 @@ impl<'a> Machine<'a> {
         if depth > MAX_DEPTH {
             return Err(PickleErrorKind::TooDeep(MAX_DEPTH));
         }
-        *left = left.checked_sub(1).ok_or(PickleErrorKind::TooLarge(budget))?;
+        *left = left.checked_sub(std::mem::size_of::<Value>()).ok_or(PickleErrorKind::TooLarge(budget))?;
         let all = |ids: &[Id], left: &mut usize| -> Result<Vec<Value>, PickleErrorKind> {
             ids.iter().map(|&c| self.materialise(c, depth + 1, left, budget)).collect()
         };
@@ -1001,11 +1005,11 @@ impl<'a> Machine<'a> {
             Obj::Int(i) => Value::Int(*i),
             Obj::Float(f) => Value::Float(*f),
             Obj::Str(s) => {
-                *left = left.checked_sub(s.len() / 64).ok_or(PickleErrorKind::TooLarge(budget))?;
+                *left = left.checked_sub(s.len()).ok_or(PickleErrorKind::TooLarge(budget))?;
                 Value::Str(s.clone())
             }
             Obj::Bytes(b) => {
-                *left = left.checked_sub(b.len() / 64).ok_or(PickleErrorKind::TooLarge(budget))?;
+                *left = left.checked_sub(b.len()).ok_or(PickleErrorKind::TooLarge(budget))?;
                 Value::Bytes(b.clone())
             }
             Obj::List(v) => Value::List(all(v, left)?),
@@ -1035,7 +1039,7 @@ impl<'a> Machine<'a> {
             Obj::Array { built: Some(a) } => {
                 let data = match &a.data {
                     BuiltData::Raw(b) => {
-                        *left = left.checked_sub(b.len() / 64).ok_or(PickleErrorKind::TooLarge(budget))?;
+                        *left = left.checked_sub(b.len()).ok_or(PickleErrorKind::TooLarge(budget))?;
                         ArrayData::Raw(b.clone())
                     }
                     BuiltData::Objects(list) => match self.materialise(*list, depth + 1, left, budget)? {
@@ -1107,6 +1111,27 @@ mod tests {
         }
         p.push(b'.');
         assert!(matches!(unpickle(&p).unwrap_err().kind, PickleErrorKind::TooLarge(_)));
+        // One memoised 1 kB value referenced 100,000 times: a 200 kB file that would take
+        // 100 MB materialised; the memory budget (64 bytes per input byte) refuses it.
+        let mut p = vec![0x80, 3, b']', b'(', b'B'];
+        p.extend_from_slice(&1024u32.to_le_bytes());
+        p.extend_from_slice(&[7; 1024]);
+        p.extend_from_slice(&[b'q', 0]);
+        for _ in 0..100_000 {
+            p.extend_from_slice(&[b'h', 0]);
+        }
+        p.extend_from_slice(b"e.");
+        assert!(matches!(unpickle(&p).unwrap_err().kind, PickleErrorKind::TooLarge(_)));
+        // A hundred references are fine.
+        let mut p = vec![0x80, 3, b']', b'(', b'B'];
+        p.extend_from_slice(&1024u32.to_le_bytes());
+        p.extend_from_slice(&[7; 1024]);
+        p.extend_from_slice(&[b'q', 0]);
+        for _ in 0..100 {
+            p.extend_from_slice(&[b'h', 0]);
+        }
+        p.extend_from_slice(b"e.");
+        assert!(matches!(unpickle(&p), Ok(Value::List(v)) if v.len() == 101));
     }
 
     #[test]

@@ -32,6 +32,19 @@ pub enum ZipError {
     /// Decompressed bytes do not match the recorded checksum or size.
     #[error("zip member `{0}` is corrupt (CRC-32 or size mismatch)")]
     ChecksumMismatch(String),
+    /// A member declares more bytes than the reader's budget.
+    #[error("zip member `{name}` inflates to {bytes} bytes, more than the {limit}-byte budget")]
+    TooLarge {
+        /// Member name.
+        name: String,
+        /// Its declared size.
+        bytes: u64,
+        /// The budget.
+        limit: u64,
+    },
+    /// Two members share a name.
+    #[error("zip archive has two members named `{0}`")]
+    DuplicateMember(String),
 }
 
 const EOCD_SIGNATURE: u32 = 0x0605_4b50;
@@ -88,6 +101,10 @@ fn corrupt(what: &str) -> ZipError {
     ZipError::Corrupt(what.to_owned())
 }
 
+/// Most bytes one member may inflate to: a `.npz` member of the release is ~100 kB; a member
+/// declaring gigabytes (12.5 MB of deflated zeros can) is refused before any allocation.
+pub const MAX_MEMBER_BYTES: u64 = 512 << 20;
+
 fn to_usize(v: u64, what: &str) -> Result<usize, ZipError> {
     usize::try_from(v).map_err(|_| corrupt(what))
 }
@@ -125,10 +142,15 @@ impl<'a> ZipArchive<'a> {
             return Err(corrupt("entry count exceeds central directory size"));
         }
 
-        let mut entries = Vec::with_capacity(entry_count as usize);
+        let mut entries: Vec<ZipEntry> = Vec::with_capacity(entry_count as usize);
         let mut at = cd_start;
         for _ in 0..entry_count {
-            entries.push(parse_central_record(data, &mut at, cd_end)?);
+            let entry = parse_central_record(data, &mut at, cd_end)?;
+            // Readers disagree on which of two same-named members counts (numpy takes the last).
+            if entries.iter().any(|e| e.name == entry.name) {
+                return Err(ZipError::DuplicateMember(entry.name));
+            }
+            entries.push(entry);
         }
         Ok(Self { data, entries })
     }
@@ -165,6 +187,9 @@ impl<'a> ZipArchive<'a> {
         let bytes: Cow<'a, [u8]> = match entry.method {
             0 => Cow::Borrowed(raw),
             8 => {
+                if entry.uncompressed_size > MAX_MEMBER_BYTES {
+                    return Err(ZipError::TooLarge { name: entry.name.clone(), bytes: entry.uncompressed_size, limit: MAX_MEMBER_BYTES });
+                }
                 let limit = to_usize(entry.uncompressed_size, "member size")?;
                 let out = miniz_oxide::inflate::decompress_to_vec_with_limit(raw, limit)
                     .map_err(|_| ZipError::ChecksumMismatch(entry.name.clone()))?;
@@ -298,5 +323,30 @@ mod tests {
             let r = ZipArchive::parse(&z[..cut]).and_then(|a| a.read("a.npy").map(|b| b.into_owned()));
             assert!(r.is_err(), "cut at {cut} was accepted");
         }
+    }
+
+    #[test]
+    fn a_member_declaring_gigabytes_and_duplicate_names_are_refused() {
+        // A deflated member whose central record declares 4 GB: refused before inflating.
+        let mut z = stored_zip("a.npy", b"abc");
+        let cd = z.windows(4).position(|w| w == CENTRAL_SIGNATURE.to_le_bytes()).unwrap();
+        z[cd + 10..cd + 12].copy_from_slice(&8u16.to_le_bytes()); // method: deflate
+        z[cd + 24..cd + 28].copy_from_slice(&0xF000_0000u32.to_le_bytes()); // uncompressed size: 4 GB
+        let archive = ZipArchive::parse(&z).unwrap();
+        let e = archive.read("a.npy").unwrap_err();
+        assert!(matches!(e, ZipError::TooLarge { .. }), "{e}");
+        // The same member twice.
+        let one = stored_zip("a.npy", b"abc");
+        let eocd = find_eocd(&one).unwrap();
+        let cd_start = u32_at(&one, eocd + 16).unwrap() as usize;
+        let record = one[cd_start..eocd].to_vec();
+        let mut two = one[..eocd].to_vec();
+        two.extend_from_slice(&record);
+        let mut end = one[eocd..].to_vec();
+        end[8..10].copy_from_slice(&2u16.to_le_bytes());
+        end[10..12].copy_from_slice(&2u16.to_le_bytes());
+        end[12..16].copy_from_slice(&(2 * record.len() as u32).to_le_bytes());
+        two.extend_from_slice(&end);
+        assert!(matches!(ZipArchive::parse(&two), Err(ZipError::DuplicateMember(n)) if n == "a.npy"));
     }
 }

@@ -198,6 +198,11 @@ pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
             header.features.dims()
         )));
     }
+    // Sizes are checked before anything is allocated: a header declaring d_hidden = 2^40 is an
+    // error, not an allocation abort.
+    if let Some(problem) = header.model.problem() {
+        return Err(fail(format!("model: {problem}")));
+    }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
     if let Some(t) = header.temperature.filter(|t| !(t.is_finite() && *t > 0.0)) {
         return Err(fail(format!("temperature {t} is not a positive number")));

@@ -29,6 +29,9 @@ pub enum ModelError {
     /// Inputs do not match the model.
     #[error("feature layout mismatch: {0}")]
     Layout(String),
+    /// Sizes or settings that cannot train or hold a model.
+    #[error("model settings: {0}")]
+    Config(String),
     /// The loss became NaN or infinite.
     #[error("training diverged at epoch {0} (loss is not finite)")]
     Diverged(usize),

@@ -58,7 +58,30 @@ pub struct TemporalConfig {
     pub dropout: f64,
 }
 
+/// Largest width a checkpoint may declare: far above any model here, far below what would
+/// exhaust memory before the weights are even read.
+pub const MAX_WIDTH: usize = 8192;
+
 impl TemporalConfig {
+    /// Why these sizes cannot make a model, if they cannot: zero or absurd widths, heads that
+    /// do not divide the width, a dropout outside [0, 1).
+    pub fn problem(&self) -> Option<String> {
+        let widths = [("d_input", self.d_input), ("d_hidden", self.d_hidden), ("d_ff", self.d_ff), ("n_heads", self.n_heads)];
+        if let Some((name, v)) = widths.iter().find(|(_, v)| !(1..=MAX_WIDTH).contains(v)) {
+            return Some(format!("{name} = {v} is not in 1..={MAX_WIDTH}"));
+        }
+        if self.arch == Arch::Transformer && self.d_hidden % self.n_heads != 0 {
+            return Some(format!("{} heads do not divide d_hidden {}", self.n_heads, self.d_hidden));
+        }
+        if self.window_len != beckon_features::WINDOW_LEN {
+            return Some(format!("window_len {} is not {}", self.window_len, beckon_features::WINDOW_LEN));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Some(format!("dropout {} is not in [0, 1)", self.dropout));
+        }
+        None
+    }
+
     /// The paper's sizes: H = 96 for multimodal GRU/LSTM, 256 pose-only, 16 emotion-only;
     /// the Transformer is 256 wide for pose and multimodal (16 for emotion-only). With the
     /// geometry values (beyond the paper), the multimodal sizes.

@@ -156,6 +156,19 @@ pub fn train(
     if train.is_empty() {
         return Err(ModelError::NoTrainingWindows);
     }
+    if let Some(problem) = model_cfg.problem() {
+        return Err(ModelError::Config(problem));
+    }
+    if cfg.epochs == 0
+        || cfg.batch_size == 0
+        || !(cfg.learning_rate.is_finite() && cfg.learning_rate > 0.0)
+        || !(cfg.weight_decay.is_finite() && cfg.weight_decay >= 0.0)
+    {
+        return Err(ModelError::Config(format!(
+            "epochs {}, batch {}, learning rate {}, weight decay {}: each must be positive (weight decay at least 0)",
+            cfg.epochs, cfg.batch_size, cfg.learning_rate, cfg.weight_decay
+        )));
+    }
     if train.dims != model_cfg.d_input {
         return Err(ModelError::Layout(format!(
             "training windows have {} values per frame, the model expects {}",

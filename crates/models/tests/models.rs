@@ -95,6 +95,26 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     assert!(e.contains("feature layout"), "{e}");
     std::fs::write(dir.join("cut.bkn"), &bytes[..bytes.len() / 2]).unwrap();
     assert!(checkpoint::load(&dir.join("cut.bkn")).is_err());
+    // A header whose sizes would exhaust memory, or whose rule cannot work: refused before any
+    // allocation.
+    let with_header = |edit: &dyn Fn(&mut serde_json::Value)| {
+        let magic = b"BECKON-CHECKPOINT\n".len();
+        let len = u64::from_le_bytes(bytes[magic + 4..magic + 12].try_into().unwrap()) as usize;
+        let mut h: serde_json::Value = serde_json::from_slice(&bytes[magic + 12..magic + 12 + len]).unwrap();
+        edit(&mut h);
+        let json = serde_json::to_vec(&h).unwrap();
+        let mut out = bytes[..magic + 4].to_vec();
+        out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+        out.extend_from_slice(&json);
+        out.extend_from_slice(&bytes[magic + 12 + len..]);
+        out
+    };
+    std::fs::write(dir.join("huge.bkn"), with_header(&|h| h["model"]["d_hidden"] = serde_json::json!(1u64 << 40))).unwrap();
+    let e = checkpoint::load(&dir.join("huge.bkn")).unwrap_err().to_string();
+    assert!(e.contains("d_hidden") && e.contains("huge.bkn"), "{e}");
+    let bad_rule = with_header(&|h| h["engagement"] = serde_json::json!({"tau": 0.5, "engage_frames": 3, "release_frames": 5}));
+    std::fs::write(dir.join("rule.bkn"), bad_rule).unwrap();
+    assert!(checkpoint::load(&dir.join("rule.bkn")).unwrap_err().to_string().contains("engagement rule"));
     std::fs::write(dir.join("x.bkn"), b"PK\x03\x04 not ours").unwrap();
     assert!(checkpoint::load(&dir.join("x.bkn")).unwrap_err().to_string().contains("bad magic"));
     std::fs::remove_dir_all(dir).unwrap();

@@ -23,7 +23,8 @@ pub type StopRequest = &'static std::sync::atomic::AtomicUsize;
 pub struct LoopConfig {
     /// Stop after this many frames read.
     pub max_frames: Option<usize>,
-    /// Behave like a live camera: drop a frame when the pipeline is behind the source's clock.
+    /// Behave like a live camera: hold the source's clock (wait for a frame's time) and drop a
+    /// frame when the pipeline is behind it.
     pub realtime: bool,
     /// Reopen the source at its end until this many seconds have passed (benchmarks of memory
     /// over time); `None`: one pass.
@@ -68,6 +69,11 @@ pub struct RunSummary {
     pub seconds: f64,
     /// The signal that ended the run early and cleanly (2: SIGINT, 15: SIGTERM), if one did.
     pub stop_signal: Option<usize>,
+    /// Frames the source's header declares, when it does.
+    pub frames_declared: Option<usize>,
+    /// The source ended well before the frames its header declares (a truncated or damaged
+    /// file): `run` warns and exits with 3.
+    pub ended_early: bool,
 }
 
 /// A sink could not write.
@@ -152,6 +158,8 @@ pub fn run_frames(
         engagements: 0,
         seconds: 0.0,
         stop_signal: None,
+        frames_declared: None,
+        ended_early: false,
     };
     let mut people = BTreeSet::new();
     let mut last = (0u64, 0.0f64);
@@ -165,7 +173,9 @@ pub fn run_frames(
                 None => reopen()?,
             };
             summary.source_fps = source.fps();
+            summary.frames_declared = source.len_hint();
             let mut pass_end = (0u64, 0.0f64);
+            let mut read_in_pass = 0usize;
             loop {
                 if config.max_frames.is_some_and(|m| summary.frames_read >= m) {
                     return Ok(());
@@ -178,8 +188,15 @@ pub fn run_frames(
                 let Some(f) = source.next_frame()? else { break };
                 let decode_ms = t.elapsed().as_secs_f64() * 1e3;
                 summary.frames_read += 1;
+                read_in_pass += 1;
                 let (index, time_s) = (index_offset + f.index as u64, time_offset + f.time_s);
                 pass_end = (f.index as u64 + 1, f.time_s);
+                // Realtime holds the source's clock: a file is not read faster than it plays...
+                let ahead_s = time_s - started.elapsed().as_secs_f64();
+                if config.realtime && ahead_s > 0.0 {
+                    std::thread::sleep(std::time::Duration::from_secs_f64(ahead_s));
+                }
+                // ...and a frame the pipeline is already late for is dropped, as a camera would.
                 if config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + 1e-3 {
                     summary.frames_dropped += 1;
                     continue;
@@ -201,6 +218,10 @@ pub fn run_frames(
                 if config.repeat_for_s.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {
                     return Ok(());
                 }
+            }
+            // The source said it had more: tolerate a header off by 1 % (+1), not a cut file.
+            if let Some(declared) = summary.frames_declared {
+                summary.ended_early |= read_in_pass + declared / 100 + 1 < declared;
             }
             index_offset += pass_end.0;
             time_offset += pass_end.1 + 1.0 / summary.source_fps.unwrap_or(30.0);

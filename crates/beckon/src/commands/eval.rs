@@ -22,7 +22,7 @@ pub enum EvalCommand {
     /// Stratified group k-fold with sessions as groups (the release has no subject ids).
     CrossSubject {
         /// Folds.
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = super::values::at_least_two)]
         folds: usize,
         /// Run only this fold (1-based) of the k, e.g. for a quick or expensive comparison.
         #[arg(long)]
@@ -58,18 +58,18 @@ pub enum EvalCommand {
         #[arg(long)]
         data: PathBuf,
         /// Folds.
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = super::values::at_least_two)]
         folds: usize,
         /// Frames per second for times and rates (the release has no timestamps: an assumption).
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, value_parser = super::values::positive)]
         fps: f64,
         /// Frames above tau among the last 15 to engage [default: the split's rule: tuned with
         /// --tune-rule, else the paper's 7].
-        #[arg(long)]
+        #[arg(long, value_parser = super::values::window_frames)]
         engage_frames: Option<usize>,
         /// An engaged track disengages when at most this many of its last 15 are above tau
         /// [default: the split's rule: tuned with --tune-rule, else 3].
-        #[arg(long)]
+        #[arg(long, value_parser = super::values::window_frames)]
         release_frames: Option<usize>,
         /// Folder for offline_trials.json and offline_trials.md.
         #[arg(long)]

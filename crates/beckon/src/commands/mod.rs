@@ -11,6 +11,7 @@ pub mod run;
 pub mod rvae;
 pub mod train;
 pub mod trials;
+pub mod values;
 
 /// The engagement rule `run` and `eval trials` use: the checkpoint's, with `--tau` if given.
 fn engagement_rule(ckpt: &beckon_models::Checkpoint, tau: Option<f32>) -> anyhow::Result<beckon_models::EngagementConfig> {
@@ -20,3 +21,16 @@ fn engagement_rule(ckpt: &beckon_models::Checkpoint, tau: Option<f32>) -> anyhow
         None => Ok(rule),
     }
 }
+
+/// `run`'s source ended before the frames its header declares: every output is complete, the
+/// exit code (3) says the input was not.
+#[derive(Debug)]
+pub struct EndedEarly;
+
+impl std::fmt::Display for EndedEarly {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the source ended early")
+    }
+}
+
+impl std::error::Error for EndedEarly {}

@@ -54,33 +54,33 @@ pub struct ModelArgs {
     pub features: FeaturesArg,
     /// Hidden size / Transformer width [default: the paper's: 96 GRU/LSTM multimodal, 256 pose
     /// and Transformer, 16 emotion-only].
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::at_least_one)]
     pub hidden: Option<usize>,
     /// Transformer feed-forward width (the paper does not state it).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = super::values::at_least_one)]
     pub ff: usize,
     /// Training epochs.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = super::values::at_least_one)]
     pub epochs: usize,
     /// Windows per batch.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = super::values::at_least_one)]
     pub batch_size: usize,
     /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = 1e-3, value_parser = super::values::positive)]
     pub lr: f64,
     /// L2 weight decay.
-    #[arg(long, default_value_t = 1e-5)]
+    #[arg(long, default_value_t = 1e-5, value_parser = super::values::non_negative)]
     pub weight_decay: f64,
     /// Step between training windows; 1 is the paper's (every window). Evaluation always
     /// scores every frame.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = super::values::at_least_one)]
     pub train_stride: usize,
     /// Stop when the validation loss has not improved for this many epochs (needs
     /// --validation-share > 0); keeps the best epoch.
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::at_least_one)]
     pub patience: Option<usize>,
     /// Share of training sessions held out for validation (early stopping, threshold tuning).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::share)]
     pub validation_share: f64,
     /// Pick tau on the validation sessions (max frame macro-F1) instead of using --tau.
     #[arg(long)]
@@ -99,13 +99,13 @@ pub struct ModelArgs {
     #[arg(long, value_enum, value_delimiter = ',')]
     pub remedies: Vec<RemedyArg>,
     /// Decision threshold on the per-frame probability.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::values::probability)]
     pub tau: f32,
     /// Seed of initialisation, dropout, shuffling and folds.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
     /// Worker threads for tensor kernels.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::values::at_least_one)]
     pub threads: usize,
 }
 
@@ -149,7 +149,7 @@ pub struct AugmentArgs {
     pub augment: Vec<AugmentArg>,
     /// With --augment rvae: add synthetic intent windows until this share of training frames
     /// is intent.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::values::share)]
     pub target_share: f64,
     #[command(flatten)]
     pub rvae: RvaeArgs,
@@ -160,7 +160,7 @@ pub struct AugmentArgs {
 pub struct RvaeArgs {
     /// RVAE epochs; the KL warm-up and teacher-forcing schedules are scaled to keep the paper's
     /// shape (E_warm = 5000 x epochs / 700).
-    #[arg(long, default_value_t = 120)]
+    #[arg(long, default_value_t = 120, value_parser = super::values::at_least_one)]
     pub rvae_epochs: usize,
     /// The paper's preset instead: 700 epochs, E_warm 5000 (about 2 h per fold here).
     #[arg(long)]

@@ -57,10 +57,10 @@ pub struct PerceptionArgs {
     #[arg(long, value_enum, default_value = "640")]
     pub size: SizeArg,
     /// Least person score kept.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, value_parser = super::values::probability)]
     pub score_threshold: f32,
     /// Intra-op threads per model (ONNX Runtime; tract runs single-threaded).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::values::at_least_one)]
     pub threads: usize,
     /// The inference engine.
     #[arg(long, value_enum, default_value = "ort")]
@@ -184,7 +184,7 @@ pub struct ExtractArgs {
     #[arg(long)]
     pub session: Option<String>,
     /// Frames per second of an image folder, for frame times (a video's own rate is used).
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::positive)]
     pub fps: Option<f64>,
     /// Stop after this many frames.
     #[arg(long)]

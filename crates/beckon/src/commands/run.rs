@@ -27,15 +27,15 @@ pub struct RunArgs {
     /// Also write one JSON line per frame with every track's probability and state.
     #[arg(long)]
     pub frames: Option<PathBuf>,
-    /// Behave like a live camera: when perception falls behind the source's clock, drop frames
-    /// rather than queue them.
+    /// Behave like a live camera: hold the source's clock (a file plays at its own rate, not
+    /// faster) and, when perception falls behind it, drop frames rather than queue them.
     #[arg(long)]
     pub realtime: bool,
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::probability)]
     pub tau: Option<f32>,
     /// Stop after this many frames.
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::at_least_one)]
     pub max_frames: Option<usize>,
     /// Also write the annotated video here (.mp4, .mkv or .avi; H.264 when FFmpeg has libx264,
     /// else MPEG-4): boxes, skeletons and an intent bar per person, grey for low intent, yellow
@@ -81,5 +81,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     let name = args.source.display().to_string();
     let (summary, outcome) = run_frames(&name, source, &mut || Source::open(&args.source), &mut pipeline, &config, &mut sinks);
     eprintln!("{}", serde_json::to_string(&summary)?);
-    Ok(outcome?)
+    outcome?;
+    if summary.ended_early {
+        eprintln!(
+            "beckon: warning: {name}: the source ended after {} of the {} frames its header declares (truncated or damaged?)",
+            summary.frames_read,
+            summary.frames_declared.unwrap_or(0)
+        );
+        return Err(super::EndedEarly.into());
+    }
+    Ok(())
 }

@@ -20,7 +20,7 @@ pub struct TrialsArgs {
     #[arg(long, default_value = "models/default.bkn")]
     pub model: PathBuf,
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::probability)]
     pub tau: Option<f32>,
     /// Stop each trial after this many frames.
     #[arg(long)]

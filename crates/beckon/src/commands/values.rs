@@ -1,0 +1,100 @@
+//! Value parsers for numeric flags: a number that cannot mean anything (NaN, a negative rate, a
+//! zero batch) is refused on the command line with clap's one-line usage error (exit 2), never
+//! passed on to fail deep inside, or silently.
+
+fn number<T: std::str::FromStr>(s: &str) -> Result<T, String>
+where
+    T::Err: std::fmt::Display,
+{
+    s.trim().parse::<T>().map_err(|e| format!("`{s}`: {e}"))
+}
+
+/// A probability in [0, 1].
+pub fn probability(s: &str) -> Result<f32, String> {
+    let v: f32 = number(s)?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s} is not a probability in [0, 1]"))
+    }
+}
+
+/// A share in [0, 1] as f64.
+pub fn share(s: &str) -> Result<f64, String> {
+    let v: f64 = number(s)?;
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s} is not a share in [0, 1]"))
+    }
+}
+
+/// A finite number above zero.
+pub fn positive(s: &str) -> Result<f64, String> {
+    let v: f64 = number(s)?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{s} must be a finite number above 0"))
+    }
+}
+
+/// A finite number of at least zero.
+pub fn non_negative(s: &str) -> Result<f64, String> {
+    let v: f64 = number(s)?;
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{s} must be a finite number of at least 0"))
+    }
+}
+
+/// A count of at least one.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    let v: usize = number(s)?;
+    if v >= 1 {
+        Ok(v)
+    } else {
+        Err("must be at least 1".to_owned())
+    }
+}
+
+/// At least two (folds).
+pub fn at_least_two(s: &str) -> Result<usize, String> {
+    let v: usize = number(s)?;
+    if v >= 2 {
+        Ok(v)
+    } else {
+        Err("must be at least 2".to_owned())
+    }
+}
+
+/// Frames of a 15-frame window: 0 to 15.
+pub fn window_frames(s: &str) -> Result<usize, String> {
+    let v: usize = number(s)?;
+    if v <= beckon_features::WINDOW_LEN {
+        Ok(v)
+    } else {
+        Err(format!("{v} is more than the {}-frame window", beckon_features::WINDOW_LEN))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn meaningless_numbers_are_refused() {
+        for bad in ["nan", "inf", "2", "-5", "x"] {
+            assert!(probability(bad).is_err(), "{bad}");
+        }
+        assert_eq!(probability("0.5"), Ok(0.5));
+        for bad in ["nan", "0", "-1e-3", "inf"] {
+            assert!(positive(bad).is_err(), "{bad}");
+        }
+        assert!(non_negative("0").is_ok() && non_negative("-0.1").is_err() && non_negative("NaN").is_err());
+        assert!(at_least_one("0").is_err() && at_least_one("-1").is_err() && at_least_one("3") == Ok(3));
+        assert!(at_least_two("1").is_err() && window_frames("16").is_err() && window_frames("15") == Ok(15));
+        assert!(share("0.2") == Ok(0.2) && share("1.5").is_err());
+    }
+}
