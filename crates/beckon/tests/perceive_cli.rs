@@ -358,8 +358,11 @@ fn a_damaged_or_cut_video_is_read_to_its_end_without_a_panic() {
             frames.to_str().unwrap(),
         ]);
         let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(0), "{}: {err}", video.display());
-        let summary: Value = serde_json::from_str(err.trim()).unwrap();
+        // Read to its end, outputs complete, and reported as cut: a warning and exit 3.
+        assert_eq!(o.status.code(), Some(3), "{}: {err}", video.display());
+        assert!(err.contains("warning") && err.contains("frames its header declares"), "{err}");
+        let summary: Value = serde_json::from_str(err.lines().next().unwrap()).unwrap();
+        assert_eq!(summary["ended_early"], true);
         let n = std::fs::read_to_string(&frames).unwrap().lines().count();
         assert_eq!(n as u64, summary["frames_processed"].as_u64().unwrap());
         counts.push(n);

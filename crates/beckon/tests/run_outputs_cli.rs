@@ -79,7 +79,7 @@ fn sigint_ends_the_run_cleanly_with_every_output_complete() {
     let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
     assert_eq!(s["stop_signal"], 2);
     let processed = s["frames_processed"].as_u64().unwrap();
-    assert!(processed >= 40 && processed < 795, "stopped early: {processed} of vtest's 795 frames");
+    assert!((40..795).contains(&processed), "stopped early: {processed} of vtest's 795 frames");
     assert_eq!(json_lines(&frames).len() as u64, processed, "a record for every processed frame");
     // Every engaged track was disengaged at the stop: events come in pairs.
     let evs = json_lines(&events);

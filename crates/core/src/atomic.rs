@@ -167,6 +167,45 @@ pub fn write_atomic(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::R
     out.commit()
 }
 
+/// Moves a finished file `staged` to `dest` by the module's rules: renamed over a regular file
+/// (a symlink's target), copied into a FIFO or device, copied atomically across file systems.
+pub fn commit_file(staged: &Path, dest: &Path) -> std::io::Result<()> {
+    let copy = |w: &mut dyn Write| std::io::copy(&mut std::fs::File::open(staged)?, w).map(|_| ());
+    match resolve_output(dest)? {
+        OutputTarget::Replace(p) => {
+            if std::fs::rename(staged, &p).is_err() {
+                write_atomic(&p, copy)?;
+                std::fs::remove_file(staged)?;
+            }
+            Ok(())
+        }
+        OutputTarget::WriteThrough(p) => {
+            write_atomic(&p, copy)?;
+            std::fs::remove_file(staged)
+        }
+    }
+}
+
+/// Writes several files as one: `fill` writes them into a hidden staging folder inside `dir`,
+/// and only when all of it succeeded is each moved to its name in `dir`. A failure part-way (a
+/// full disk) leaves nothing under a final name, and no staging folder.
+pub fn write_staged<E: From<std::io::Error>>(dir: &Path, fill: impl FnOnce(&Path) -> Result<(), E>) -> Result<(), E> {
+    std::fs::create_dir_all(dir)?;
+    let staging = dir.join(format!(".staging.{}.tmp", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir(&staging)?;
+    let result = fill(&staging).and_then(|()| {
+        let mut names: Vec<_> = std::fs::read_dir(&staging)?.map(|e| e.map(|e| e.file_name())).collect::<Result<_, _>>()?;
+        names.sort();
+        for name in names {
+            commit_file(&staging.join(&name), &dir.join(&name))?;
+        }
+        Ok(())
+    });
+    let _ = std::fs::remove_dir_all(&staging);
+    result
+}
+
 /// Refuses outputs that would destroy each other or an input of the same command: two outputs
 /// resolving to the same file, or an output that is an input. `outputs` and `inputs` are
 /// `(flag, path)`; the error names both flags.
@@ -283,6 +322,27 @@ mod tests {
         assert!(e.contains("--out") && e.contains("--data"), "{e}");
         assert!(check_outputs(&[("--events", Path::new("/dev/null")), ("--frames", Path::new("/dev/null"))], &[]).is_ok());
         assert!(check_outputs(&[("--events", &a), ("--frames", &dir.join("b.jsonl"))], &[("--data", &input)]).is_ok());
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn staged_files_appear_together_or_not_at_all() {
+        let dir = scratch("staged");
+        std::fs::write(dir.join("report.json"), b"old").unwrap();
+        let failed: Result<(), std::io::Error> = write_staged(&dir, |d| {
+            std::fs::write(d.join("report.json"), b"new")?;
+            Err(std::io::Error::other("disk full"))
+        });
+        assert!(failed.is_err());
+        assert_eq!(std::fs::read(dir.join("report.json")).unwrap(), b"old", "nothing moved");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "no staging folder left");
+        write_staged::<std::io::Error>(&dir, |d| {
+            std::fs::write(d.join("report.json"), b"new")?;
+            std::fs::write(d.join("report.md"), b"md")
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(dir.join("report.json")).unwrap(), b"new");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 2);
         std::fs::remove_dir_all(dir).unwrap();
     }
 }

@@ -124,6 +124,22 @@ pub fn read_session(dir: &Path, entry: &ManifestSession) -> Result<Session, Data
 /// Writes `sessions` as a Beckon dataset in `dir` (created if needed). Every observation is
 /// checked first, so nothing is written for bad data.
 pub fn write_dataset(dir: &Path, sessions: &[Session]) -> Result<(), DatasetError> {
+    if dir.exists() {
+        return write_dataset_into(dir, sessions);
+    }
+    // A new folder is written beside its name and renamed into place: a failure part-way leaves
+    // no half-written dataset under the name.
+    let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let staging = dir.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    let result = write_dataset_into(&staging, sessions).and_then(|()| std::fs::rename(&staging, dir).map_err(|e| DatasetError::io(dir, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&staging);
+    }
+    result
+}
+
+fn write_dataset_into(dir: &Path, sessions: &[Session]) -> Result<(), DatasetError> {
     let manifest_path = dir.join(MANIFEST);
     let mut seen = std::collections::HashSet::new();
     for s in sessions {

@@ -479,7 +479,7 @@ pub fn offline_trials_markdown(r: &OfflineTrialsReport) -> String {
     md
 }
 
-/// Writes `offline_trials.json` and `offline_trials.md` into `out`, each atomically.
+/// Writes `offline_trials.json` and `offline_trials.md` into `out`, both or neither.
 pub fn write_offline_trials(out: &std::path::Path, r: &OfflineTrialsReport) -> Result<(), EvalError> {
-    crate::report::write_json_and_markdown(out, "offline_trials", r, &offline_trials_markdown(r))
+    crate::report::staged(out, |dir| crate::report::write_json_and_markdown(dir, "offline_trials", r, &offline_trials_markdown(r)))
 }

@@ -216,8 +216,30 @@ pub fn write_json_and_markdown(out: &Path, stem: &str, value: &impl Serialize, m
 }
 
 /// Writes `report.json`, `report.md` and the plots (precision/recall vs tau, onset-aligned
-/// probability, a confusion matrix per configuration) into `out`, each atomically.
+/// probability, a confusion matrix per configuration) into `out`, all or none.
 pub fn write_report(out: &Path, report: &Report) -> Result<(), EvalError> {
+    staged(out, |dir| write_report_files(dir, report))
+}
+
+/// Writes a report's files as one (see [`beckon_core::atomic::write_staged`]): all of them under
+/// their names in `out`, or none.
+pub fn staged(out: &Path, fill: impl FnOnce(&Path) -> Result<(), EvalError>) -> Result<(), EvalError> {
+    let fail = |source| EvalError::Write { path: out.to_owned(), source };
+    let mut inner: Option<EvalError> = None;
+    let result = beckon_core::atomic::write_staged(out, |dir| {
+        fill(dir).map_err(|e| {
+            inner = Some(e);
+            std::io::Error::other("report not written")
+        })
+    });
+    match (result, inner) {
+        (Err(_), Some(e)) => Err(e),
+        (Err(e), None) => Err(fail(e)),
+        (Ok(()), _) => Ok(()),
+    }
+}
+
+fn write_report_files(out: &Path, report: &Report) -> Result<(), EvalError> {
     write_json_and_markdown(out, "report", report, &markdown(report))?;
     let mut curves = Vec::new();
     let mut onsets = Vec::new();

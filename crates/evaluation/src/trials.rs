@@ -299,10 +299,12 @@ pub fn trials_markdown(r: &TrialsReport) -> String {
     md
 }
 
-/// Writes `trials.json`, `trials.md` and `confusion.png` into `out` (each atomically).
+/// Writes `trials.json`, `trials.md` and `confusion.png` into `out`, all or none.
 pub fn write_trials_report(out: &Path, r: &TrialsReport) -> Result<(), TrialsError> {
-    crate::report::write_json_and_markdown(out, "trials", r, &trials_markdown(r))?;
-    crate::plots::confusion(&out.join("confusion.png"), "Trials: engage event vs label", &r.confusion())?;
+    crate::report::staged(out, |dir| {
+        crate::report::write_json_and_markdown(dir, "trials", r, &trials_markdown(r))?;
+        crate::plots::confusion(&dir.join("confusion.png"), "Trials: engage event vs label", &r.confusion())
+    })?;
     Ok(())
 }
 

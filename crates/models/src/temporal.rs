@@ -70,7 +70,7 @@ impl TemporalConfig {
         if let Some((name, v)) = widths.iter().find(|(_, v)| !(1..=MAX_WIDTH).contains(v)) {
             return Some(format!("{name} = {v} is not in 1..={MAX_WIDTH}"));
         }
-        if self.arch == Arch::Transformer && self.d_hidden % self.n_heads != 0 {
+        if self.arch == Arch::Transformer && !self.d_hidden.is_multiple_of(self.n_heads) {
             return Some(format!("{} heads do not divide d_hidden {}", self.n_heads, self.d_hidden));
         }
         if self.window_len != beckon_features::WINDOW_LEN {

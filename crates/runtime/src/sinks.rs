@@ -182,16 +182,19 @@ impl Sink for VideoSink {
     }
 }
 
-/// The run's summary as pretty JSON, written atomically at the end.
+/// The run's summary as pretty JSON, written at the end into an output opened at the start (so
+/// a folder that cannot be written fails before the run, not after it).
 #[derive(Debug)]
 pub struct SummarySink {
     path: PathBuf,
+    out: Option<beckon_core::atomic::OutputFile>,
 }
 
 impl SummarySink {
-    /// The summary to `path`.
-    pub fn new(path: &Path) -> Self {
-        Self { path: path.to_owned() }
+    /// The summary to `path`; its temporary is created now.
+    pub fn open(path: &Path) -> Result<Self, SinkError> {
+        let out = beckon_core::atomic::OutputFile::create(path).map_err(SinkError::io(path))?;
+        Ok(Self { path: path.to_owned(), out: Some(out) })
     }
 }
 
@@ -201,11 +204,12 @@ impl Sink for SummarySink {
     }
 
     fn finish(&mut self, _: &[Event], summary: &RunSummary) -> Result<(), SinkError> {
-        beckon_core::atomic::write_atomic(&self.path, |w| {
-            serde_json::to_writer_pretty(&mut *w, summary)?;
-            writeln!(w)
-        })
-        .map_err(SinkError::io(&self.path))
+        let Some(mut out) = self.out.take() else { return Ok(()) };
+        serde_json::to_writer_pretty(&mut out, summary)
+            .map_err(std::io::Error::from)
+            .and_then(|()| writeln!(out))
+            .and_then(|()| out.commit())
+            .map_err(SinkError::io(&self.path))
     }
 }
 

@@ -67,7 +67,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut events = EventsSink::open(&LinesTarget::parse(&args.events))?;
     let mut frames = args.frames.as_deref().map(FramesSink::open).transpose()?;
     let mut video = args.out_video.as_deref().map(|p| VideoSink::new(p, tau));
-    let mut summary_file = args.summary.as_deref().map(SummarySink::new);
+    let mut summary_file = args.summary.as_deref().map(SummarySink::open).transpose()?;
     let mut sinks: Vec<&mut dyn Sink> = vec![&mut events];
     sinks.extend(frames.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(video.as_mut().map(|s| s as &mut dyn Sink));
