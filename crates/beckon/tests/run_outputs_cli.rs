@@ -167,6 +167,14 @@ fn a_cut_video_is_reported_and_realtime_holds_the_source_clock() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("warning") && err.contains("cut.avi") && err.contains("of the 795 frames"), "{err}");
     assert!(events.is_file(), "the outputs are complete all the same");
+    // A file whose name looks like an FFmpeg protocol is read as the file it is.
+    std::fs::copy(&cut, dir.join("concat:missing.avi|other.avi")).unwrap();
+    let mut args = run_args(&shared, &model, "320");
+    args[2] = "concat:missing.avi|other.avi".to_owned();
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).current_dir(&dir).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("of the 795 frames"), "{err}");
 
     // vtest plays at 10 fps: 20 frames under --realtime take at least 1.9 s of wall time,
     // however fast the machine (a lower bound on the clock, not a speed test).

@@ -54,21 +54,30 @@ pub fn resolve_output(path: &Path) -> std::io::Result<OutputTarget> {
 }
 
 /// The temporary a write to `path` goes through: `.NAME.PID.tmp` in the same folder (a rename
-/// is atomic only within one file system).
+/// is atomic only within one file system); for a name too long to take the additions (file
+/// names stop at 255 bytes), `.HASH.PID.tmp` with a hash of the name.
 pub fn temporary_for(path: &Path) -> Option<PathBuf> {
-    let mut name = std::ffi::OsString::from(".");
-    name.push(path.file_name()?);
-    name.push(format!(".{}.tmp", std::process::id()));
-    Some(path.with_file_name(name))
+    Some(path.with_file_name(format!("{}{}.tmp", temporary_prefix(path)?, std::process::id())))
+}
+
+/// `.NAME.` or `.HASH.`: what every temporary of a write to `path` starts with.
+fn temporary_prefix(path: &Path) -> Option<String> {
+    let name = path.file_name()?.to_string_lossy().into_owned();
+    // 255 bytes less ".", ".", a PID of up to 10 digits and ".tmp".
+    if name.len() <= 255 - 16 {
+        return Some(format!(".{name}."));
+    }
+    // FNV-1a: stable across runs, so the next run finds a killed run's temporary.
+    let hash = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+    Some(format!(".{hash:016x}."))
 }
 
 /// Removes temporaries of writes to `path` left by Beckon processes that no longer run (killed
 /// before they could rename or remove them). Best effort: what cannot be removed stays.
 pub fn remove_stale_temporaries(path: &Path) {
-    let (Some(dir), Some(name)) = (path.parent(), path.file_name().and_then(|n| n.to_str())) else { return };
+    let (Some(dir), Some(prefix)) = (path.parent(), temporary_prefix(path)) else { return };
     let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
     let Ok(entries) = std::fs::read_dir(dir) else { return };
-    let prefix = format!(".{name}.");
     for entry in entries.flatten() {
         let file = entry.file_name();
         let Some(pid) = file.to_str().and_then(|f| f.strip_prefix(&prefix)).and_then(|rest| rest.strip_suffix(".tmp")) else { continue };
@@ -307,6 +316,12 @@ mod tests {
         }
         remove_stale_temporaries(&path);
         assert!(!dead.exists() && mine.exists() && other.exists());
+        // A name of 250 bytes still gets a temporary within the 255-byte limit, and writes.
+        let long = dir.join("x".repeat(250));
+        let tmp = temporary_for(&long).unwrap();
+        assert!(tmp.file_name().unwrap().len() <= 255 && tmp.parent() == long.parent());
+        write_atomic(&long, |w| w.write_all(b"ok")).unwrap();
+        assert_eq!(std::fs::read(&long).unwrap(), b"ok");
         std::fs::remove_dir_all(dir).unwrap();
     }
 

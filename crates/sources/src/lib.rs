@@ -193,7 +193,12 @@ impl VideoSource {
                 .map_err(|e| err(format!("cannot open the camera ({e})")))?
                 .input()
         } else {
-            ffmpeg::format::input(&path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?
+            // A path is a file: `concat:a|b` or `http:...` in a name is not a protocol, and a
+            // playlist may not pull in anything but local files.
+            let mut options = ffmpeg::Dictionary::new();
+            options.set("protocol_whitelist", "file");
+            let local = format!("file:{}", path.display());
+            ffmpeg::format::input_with_dictionary(&local, options).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?
         };
         let stream = input.streams().best(ffmpeg::media::Type::Video).ok_or_else(|| err("no video stream".into()))?;
         let index = stream.index();
