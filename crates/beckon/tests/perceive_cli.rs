@@ -2,21 +2,13 @@
 //! ONNX Runtime, required in CI).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
-use std::path::{Path, PathBuf};
+mod common;
+use common::shared;
+
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
-
-fn shared() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
-    if dir.join("models/reference").is_dir() && beckon_perception::default_ort_library().is_file() {
-        Some(dir)
-    } else if std::env::var_os("CI").is_some() {
-        panic!("CI needs ../shared and ONNX Runtime (scripts/setup.sh)");
-    } else {
-        None
-    }
-}
 
 fn beckon(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap()

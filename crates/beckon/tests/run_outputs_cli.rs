@@ -4,23 +4,15 @@
 //! Runtime, required in CI.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
+mod common;
+use common::shared;
+
 use std::os::unix::fs::FileTypeExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-
-fn shared() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
-    if dir.join("models/reference").is_dir() && beckon_perception::default_ort_library().is_file() {
-        Some(dir)
-    } else if std::env::var_os("CI").is_some() {
-        panic!("CI needs ../shared and ONNX Runtime (scripts/setup.sh)");
-    } else {
-        None
-    }
-}
 
 /// A scratch folder and a one-epoch GRU trained on the dataset fixtures.
 fn setup(name: &str) -> (PathBuf, PathBuf) {

@@ -1111,26 +1111,20 @@ mod tests {
         }
         p.push(b'.');
         assert!(matches!(unpickle(&p).unwrap_err().kind, PickleErrorKind::TooLarge(_)));
-        // One memoised 1 kB value referenced 100,000 times: a 200 kB file that would take
-        // 100 MB materialised; the memory budget (64 bytes per input byte) refuses it.
-        let mut p = vec![0x80, 3, b']', b'(', b'B'];
-        p.extend_from_slice(&1024u32.to_le_bytes());
-        p.extend_from_slice(&[7; 1024]);
-        p.extend_from_slice(&[b'q', 0]);
-        for _ in 0..100_000 {
-            p.extend_from_slice(&[b'h', 0]);
-        }
-        p.extend_from_slice(b"e.");
-        assert!(matches!(unpickle(&p).unwrap_err().kind, PickleErrorKind::TooLarge(_)));
-        // A hundred references are fine.
-        let mut p = vec![0x80, 3, b']', b'(', b'B'];
-        p.extend_from_slice(&1024u32.to_le_bytes());
-        p.extend_from_slice(&[7; 1024]);
-        p.extend_from_slice(&[b'q', 0]);
-        for _ in 0..100 {
-            p.extend_from_slice(&[b'h', 0]);
-        }
-        p.extend_from_slice(b"e.");
+        // One memoised 1 kB value referenced n times in a list.
+        let referenced = |n: usize| {
+            let mut p = vec![0x80, 3, b']', b'(', b'B'];
+            p.extend_from_slice(&1024u32.to_le_bytes());
+            p.extend_from_slice(&[7; 1024]);
+            p.extend_from_slice(&[b'q', 0]);
+            (0..n).for_each(|_| p.extend_from_slice(&[b'h', 0]));
+            p.extend_from_slice(b"e.");
+            p
+        };
+        // 100,000 times: a 200 kB file that would take 100 MB materialised; the memory budget
+        // (64 bytes per input byte) refuses it. A hundred times is fine.
+        assert!(matches!(unpickle(&referenced(100_000)).unwrap_err().kind, PickleErrorKind::TooLarge(_)));
+        let p = referenced(100);
         assert!(matches!(unpickle(&p), Ok(Value::List(v)) if v.len() == 101));
     }
 

@@ -9,24 +9,27 @@ where
     s.trim().parse::<T>().map_err(|e| format!("`{s}`: {e}"))
 }
 
-/// A probability in [0, 1].
-pub fn probability(s: &str) -> Result<f32, String> {
-    let v: f32 = number(s)?;
-    if (0.0..=1.0).contains(&v) {
+/// `s` as a number in [0, 1] (`what` names it in the error).
+fn unit<T: std::str::FromStr + PartialOrd + From<u8>>(s: &str, what: &str) -> Result<T, String>
+where
+    T::Err: std::fmt::Display,
+{
+    let v: T = number(s)?;
+    if v >= T::from(0) && v <= T::from(1) {
         Ok(v)
     } else {
-        Err(format!("{s} is not a probability in [0, 1]"))
+        Err(format!("{s} is not a {what} in [0, 1]"))
     }
+}
+
+/// A probability in [0, 1].
+pub fn probability(s: &str) -> Result<f32, String> {
+    unit(s, "probability")
 }
 
 /// A share in [0, 1] as f64.
 pub fn share(s: &str) -> Result<f64, String> {
-    let v: f64 = number(s)?;
-    if (0.0..=1.0).contains(&v) {
-        Ok(v)
-    } else {
-        Err(format!("{s} is not a share in [0, 1]"))
-    }
+    unit(s, "share")
 }
 
 /// A finite number above zero.
