@@ -104,8 +104,9 @@ pub struct ModelArgs {
     /// Seed of initialisation, dropout, shuffling and folds.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
-    /// Worker threads for tensor kernels.
-    #[arg(long, default_value_t = 1, value_parser = super::values::at_least_one)]
+    /// Worker threads for tensor kernels [default: the cores this process may use]. The same
+    /// data, seed and thread count give the same numbers bit for bit.
+    #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::at_least_one)]
     pub threads: usize,
 }
 

@@ -9,6 +9,11 @@ where
     s.trim().parse::<T>().map_err(|e| format!("`{s}`: {e}"))
 }
 
+/// The cores this process may use (1 when unknown): the default worker threads.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+}
+
 /// `s` as a number in [0, 1] (`what` names it in the error).
 fn unit<T: std::str::FromStr + PartialOrd + From<u8>>(s: &str, what: &str) -> Result<T, String>
 where
