@@ -120,14 +120,15 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
-/// `models/default.bkn` was written in container version 1 (three optional backbones): it still
-/// loads, and written again as version 2 (one `Backbone`) it gives bit-identical outputs.
+/// The default model of earlier releases (`tests/fixtures/transformer-v1.bkn`, the weights that
+/// were `models/default.bkn`) was written in container version 1 (three optional backbones): it
+/// still loads, and written again as version 2 (one `Backbone`) it gives bit-identical outputs.
 #[test]
 fn version_1_checkpoints_load_and_resave_as_version_2_with_the_same_weights() {
-    let v1 = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/default.bkn");
+    let v1 = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/transformer-v1.bkn");
     let bytes = std::fs::read(v1).unwrap();
     let version_at = b"BECKON-CHECKPOINT\n".len();
-    assert_eq!(&bytes[version_at..version_at + 4], &1u32.to_le_bytes(), "the committed default is a version-1 file");
+    assert_eq!(&bytes[version_at..version_at + 4], &1u32.to_le_bytes(), "the fixture is a version-1 file");
     let old = checkpoint::load(std::path::Path::new(v1)).unwrap();
     let dir = std::env::temp_dir().join(format!("beckon-v2-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
