@@ -23,6 +23,7 @@ CANDIDATES=(
 # Measured beside them but not candidates of this round's rule (added after it was declared).
 ABLATIONS=(
   "gru-multimodal-geometry=--arch gru --features multimodal-geometry"
+  "gru-pose-mask=--arch gru --features pose --mask-below 0.5"
 )
 [ "${ONLY_ABLATIONS:-}" = 1 ] && CANDIDATES=()
 COMMON="--validation-share 0.2 --tune-rule --calibrate --threads 1"

@@ -148,6 +148,7 @@ fn train_and_the_protocols_fit_give_the_same_model() {
         calibrate: false,
         tune_rule: false,
         remedies: Vec::new(),
+        mask_below: None,
     };
     let fitted = beckon_evaluation::fit(&seqs, &cfg, &mut |_| {}).unwrap();
     assert!(!fitted.validation_sessions.is_empty());

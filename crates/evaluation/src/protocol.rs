@@ -54,6 +54,10 @@ pub struct ExperimentConfig {
     /// Training-time remedies against another perception stack (beyond the paper).
     #[serde(default)]
     pub remedies: Vec<crate::stress::Remedy>,
+    /// Mask keypoints below this confidence to the box centre (see
+    /// [`Standardiser::mask_below`]); stored with the standardiser, so `run` does the same.
+    #[serde(default)]
+    pub mask_below: Option<f32>,
 }
 
 /// How the RVAE rebalances a split's training windows (paper section IV).
@@ -74,7 +78,8 @@ impl ExperimentConfig {
     pub fn key(&self) -> String {
         let rvae = if self.augment.is_some() { "+rvae" } else { "" };
         let robust = if self.remedies.is_empty() { "" } else { "+robust" };
-        format!("{}/{}{rvae}{robust}", self.arch.name(), self.features.name())
+        let masked = if self.mask_below.is_some() { "+mask" } else { "" };
+        format!("{}/{}{rvae}{robust}{masked}", self.arch.name(), self.features.name())
     }
 
     fn needs_validation(&self) -> bool {
@@ -306,7 +311,7 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
     let valid = subset(sequences, &validation_sessions);
 
     // Fitted on the training side only.
-    let st = Standardiser::fit(inner.iter().flat_map(|s| &s.features))?;
+    let st = Standardiser::fit_masked(inner.iter().flat_map(|s| &s.features), cfg.mask_below)?;
     let inner = if cfg.remedies.is_empty() { inner } else { crate::stress::remedy(&inner, &cfg.remedies, cfg.train.seed) };
     let train_w = windows(&inner, cfg.train_stride);
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);

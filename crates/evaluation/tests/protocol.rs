@@ -48,6 +48,7 @@ fn config() -> ExperimentConfig {
         calibrate: false,
         tune_rule: false,
         remedies: Vec::new(),
+        mask_below: None,
     }
 }
 

@@ -162,6 +162,9 @@ pub enum FeatureError {
     /// A saved standardiser has the wrong size.
     #[error("standardiser holds {0} means and {1} deviations, expected {COORD_DIMS} each")]
     BadStandardiser(usize, usize),
+    /// A saved standardiser's mask threshold is not a confidence.
+    #[error("standardiser masks below confidence {0}, which is not in [0, 1]")]
+    BadMask(String),
 }
 
 /// Per-coordinate mean and standard deviation of the normalised keypoint coordinates, fitted on
@@ -175,6 +178,24 @@ pub struct Standardiser {
     pub sd: Vec<f32>,
     /// Frames it was fitted on.
     pub fitted_frames: usize,
+    /// Beyond the paper: keypoints whose confidence is below this have their coordinates
+    /// masked to the box centre (0.5, 0.5) before standardising — an undetected keypoint's
+    /// (0, 0) pixel otherwise normalises to far outside the box — and the confidence stays as
+    /// the indicator. `None`: coordinates as recorded (the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mask_below: Option<f32>,
+}
+
+/// Masks the coordinates of keypoints whose confidence is below `below` to the box centre.
+fn mask(v: &mut FrameVector, below: Option<f32>) {
+    let Some(t) = below else { return };
+    for k in 0..KEYPOINTS {
+        let i = keypoint_index(k);
+        if v[i + 2] < t {
+            v[i] = 0.5;
+            v[i + 1] = 0.5;
+        }
+    }
 }
 
 /// Position in a frame vector of standardised coordinate `j` (0..34).
@@ -185,12 +206,20 @@ const fn coord_index(j: usize) -> usize {
 impl Standardiser {
     /// Fits on frame vectors (accumulated in f64, so the order of frames hardly matters).
     pub fn fit<'a>(frames: impl IntoIterator<Item = &'a FrameVector>) -> Result<Self, FeatureError> {
+        Self::fit_masked(frames, None)
+    }
+
+    /// As [`fit`](Self::fit), on frames masked as [`Standardiser::mask_below`] says.
+    pub fn fit_masked<'a>(frames: impl IntoIterator<Item = &'a FrameVector>, mask_below: Option<f32>) -> Result<Self, FeatureError> {
         let mut n = 0usize;
         let mut sum = [0f64; COORD_DIMS];
         let mut sum_sq = [0f64; COORD_DIMS];
         // Two passes would be more exact; shifting by the first frame keeps one pass stable.
         let mut shift: Option<[f64; COORD_DIMS]> = None;
         for f in frames {
+            let mut masked = *f;
+            mask(&mut masked, mask_below);
+            let f = &masked;
             let s = shift.get_or_insert_with(|| std::array::from_fn(|j| f64::from(f[coord_index(j)])));
             for j in 0..COORD_DIMS {
                 let d = f64::from(f[coord_index(j)]) - s[j];
@@ -210,7 +239,7 @@ impl Standardiser {
             let s = var.sqrt();
             sd.push(if s > 1e-12 { s as f32 } else { 1.0 });
         }
-        Ok(Self { mean, sd, fitted_frames: n })
+        Ok(Self { mean, sd, fitted_frames: n, mask_below })
     }
 
     /// Checks a loaded standardiser's sizes.
@@ -218,11 +247,15 @@ impl Standardiser {
         if self.mean.len() != COORD_DIMS || self.sd.len() != COORD_DIMS {
             return Err(FeatureError::BadStandardiser(self.mean.len(), self.sd.len()));
         }
+        if let Some(t) = self.mask_below.filter(|t| !(0.0..=1.0).contains(t)) {
+            return Err(FeatureError::BadMask(t.to_string()));
+        }
         Ok(())
     }
 
-    /// Standardises the coordinates of `v` in place.
+    /// Standardises the coordinates of `v` in place (masked first, when on).
     pub fn apply(&self, v: &mut FrameVector) {
+        mask(v, self.mask_below);
         for j in 0..COORD_DIMS {
             let i = coord_index(j);
             v[i] = (v[i] - self.mean[j]) / self.sd[j];
@@ -437,6 +470,14 @@ mod tests {
         st.invert(&mut x);
         assert!((x[0] - 0.2).abs() < 1e-6);
         assert_eq!(Standardiser::fit(std::iter::empty()), Err(FeatureError::EmptyFit));
+        // Masked: keypoint 0 of `a` (confidence 0.9) stays, of `b` (confidence 0) moves to the
+        // box centre before the statistics and before standardising.
+        let m = Standardiser::fit_masked([&a, &b], Some(0.5)).unwrap();
+        assert!((m.mean[0] - 0.35).abs() < 1e-6, "mean of 0.2 and the masked 0.5: {}", m.mean[0]);
+        let mut y = b;
+        m.apply(&mut y);
+        assert!((y[0] - (0.5 - m.mean[0]) / m.sd[0]).abs() < 1e-6);
+        assert_eq!(y[2], 0.0, "the confidence stays as the indicator");
     }
 
     #[test]

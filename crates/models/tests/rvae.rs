@@ -107,7 +107,7 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
 
     // Saved and loaded, the model draws the same windows.
     let path = std::env::temp_dir().join(format!("beckon-rvae-{}.rvae", std::process::id()));
-    let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1 };
+    let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1, mask_below: None };
     let header = RvaeHeader {
         model: RvaeConfig::new(),
         standardiser: st,
@@ -149,7 +149,7 @@ fn the_face_head_learns_when_faces_are_missing() {
 
 #[test]
 fn headers_written_before_the_face_head_still_load() {
-    let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1 };
+    let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1, mask_below: None };
     let header = RvaeHeader { model: RvaeConfig::new(), standardiser: st, feature_layout: "x".into(), training: serde_json::Value::Null };
     let mut v = serde_json::to_value(&header).unwrap();
     assert_eq!(v["model"]["face_head"], false);

@@ -277,7 +277,7 @@ pub struct StreamBench {
 pub fn untrained_checkpoint(arch: Arch) -> Checkpoint {
     let cfg = TemporalConfig::paper(arch, FeatureSet::Multimodal);
     let model = beckon_models::with_seed(1, |d| cfg.init(d));
-    let st = Standardiser { mean: vec![0.0; COORD_DIMS], sd: vec![1.0; COORD_DIMS], fitted_frames: 0 };
+    let st = Standardiser { mean: vec![0.0; COORD_DIMS], sd: vec![1.0; COORD_DIMS], fitted_frames: 0, mask_below: None };
     Checkpoint { header: CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null), model }
 }
 

@@ -98,6 +98,11 @@ pub struct ModelArgs {
     /// every one): each changes a seeded half of the training tracks (see the README).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub remedies: Vec<RemedyArg>,
+    /// Beyond the paper: mask keypoints whose confidence is below this to the box centre (the
+    /// release's undetected keypoints sit at pixel (0, 0), confidence <= 0.5); the confidence
+    /// stays as the indicator. Stored in the checkpoint's standardiser.
+    #[arg(long, value_parser = super::values::probability)]
+    pub mask_below: Option<f32>,
     /// Decision threshold on the per-frame probability.
     #[arg(long, default_value_t = 0.5, value_parser = super::values::probability)]
     pub tau: f32,
@@ -247,6 +252,7 @@ impl ModelArgs {
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
             remedies: RemedyArg::remedies(&self.remedies),
+            mask_below: self.mask_below,
         })
     }
 }
