@@ -135,20 +135,14 @@ fn train_and_the_protocols_fit_give_the_same_model() {
     let seqs = beckon_features::track_sequences(&sessions).unwrap();
     let t = &c.header.training;
     let cfg = beckon_evaluation::ExperimentConfig {
-        arch: c.header.model.arch,
-        features: c.header.features,
-        model: c.header.model.clone(),
-        train: serde_json::from_value(t["settings"].clone()).unwrap(),
-        train_stride: t["train_stride"].as_u64().unwrap() as usize,
-        tau: 0.5,
         tune_threshold: true,
         validation_share: 0.5,
-        augment: None,
-        stress: Vec::new(),
-        calibrate: false,
-        tune_rule: false,
-        remedies: Vec::new(),
-        mask_below: None,
+        ..beckon_evaluation::ExperimentConfig::new(
+            c.header.model.clone(),
+            c.header.features,
+            serde_json::from_value(t["settings"].clone()).unwrap(),
+            t["train_stride"].as_u64().unwrap() as usize,
+        )
     };
     let fitted = beckon_evaluation::fit(&seqs, &cfg, &mut |_| {}).unwrap();
     assert!(!fitted.validation_sessions.is_empty());

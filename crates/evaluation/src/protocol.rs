@@ -74,6 +74,28 @@ pub struct AugmentConfig {
 }
 
 impl ExperimentConfig {
+    /// The paper's plain setting for `model` reading `features`: tau 0.5 fixed, no validation
+    /// split, no rebalancing, stress, calibration, rule tuning, remedies or mask. Change a
+    /// field to turn one on.
+    pub fn new(model: TemporalConfig, features: FeatureSet, train: TrainConfig, train_stride: usize) -> Self {
+        Self {
+            arch: model.arch,
+            features,
+            model,
+            train,
+            train_stride,
+            tau: 0.5,
+            tune_threshold: false,
+            validation_share: 0.0,
+            augment: None,
+            stress: Vec::new(),
+            calibrate: false,
+            tune_rule: false,
+            remedies: Vec::new(),
+            mask_below: None,
+        }
+    }
+
     /// The configuration key used in reports, e.g. `transformer/multimodal`.
     pub fn key(&self) -> String {
         let rvae = if self.augment.is_some() { "+rvae" } else { "" };

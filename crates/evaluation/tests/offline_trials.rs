@@ -53,22 +53,8 @@ fn sessions() -> Vec<Session> {
 }
 
 fn config() -> ExperimentConfig {
-    ExperimentConfig {
-        arch: Arch::Gru,
-        features: FeatureSet::Multimodal,
-        model: TemporalConfig::new(Arch::Gru, MULTIMODAL_DIMS, 8),
-        train: TrainConfig { epochs: 1, seed: 3, ..TrainConfig::default() },
-        train_stride: 5,
-        tau: 0.5,
-        tune_threshold: false,
-        validation_share: 0.0,
-        augment: None,
-        stress: Vec::new(),
-        calibrate: false,
-        tune_rule: false,
-        remedies: Vec::new(),
-        mask_below: None,
-    }
+    let train = TrainConfig { epochs: 1, seed: 3, ..TrainConfig::default() };
+    ExperimentConfig::new(TemporalConfig::new(Arch::Gru, MULTIMODAL_DIMS, 8), FeatureSet::Multimodal, train, 5)
 }
 
 #[test]

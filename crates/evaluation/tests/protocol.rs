@@ -34,22 +34,8 @@ fn sessions(n: usize, offset: f32) -> Vec<TrackSequence> {
 }
 
 fn config() -> ExperimentConfig {
-    ExperimentConfig {
-        arch: Arch::Gru,
-        features: FeatureSet::Multimodal,
-        model: TemporalConfig::new(Arch::Gru, MULTIMODAL_DIMS, 16),
-        train: TrainConfig { epochs: 15, seed: 5, ..TrainConfig::default() },
-        train_stride: 1,
-        tau: 0.5,
-        tune_threshold: false,
-        validation_share: 0.0,
-        augment: None,
-        stress: Vec::new(),
-        calibrate: false,
-        tune_rule: false,
-        remedies: Vec::new(),
-        mask_below: None,
-    }
+    let train = TrainConfig { epochs: 15, seed: 5, ..TrainConfig::default() };
+    ExperimentConfig::new(TemporalConfig::new(Arch::Gru, MULTIMODAL_DIMS, 16), FeatureSet::Multimodal, train, 1)
 }
 
 #[test]

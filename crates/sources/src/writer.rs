@@ -53,24 +53,26 @@ impl VideoWriter {
             return Err(err(path, "the path is not valid UTF-8, which FFmpeg needs"));
         }
         let target = beckon_core::atomic::resolve_output(path).map_err(|e| err(path, e))?;
+        // The container from the name (FFmpeg's format names are the extensions but for
+        // Matroska); without one, MP4 for a file and Matroska, which needs no seeking, for a
+        // FIFO or device.
         let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-        let (tmp, mut output) = match &target {
+        let (tmp, at) = match &target {
             beckon_core::atomic::OutputTarget::Replace(p) => {
-                let ext = ext.unwrap_or_else(|| "mp4".to_owned());
-                let name = p.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                let tmp = p.with_file_name(format!(".{name}.{}.part.{ext}", std::process::id()));
-                let output = ffmpeg::format::output(&tmp).map_err(|e| err(path, format!("cannot create ({e}); use .mp4, .mkv or .avi")))?;
-                (Some(tmp), output)
+                beckon_core::atomic::remove_stale_temporaries(p);
+                let tmp = beckon_core::atomic::temporary_for(p).ok_or_else(|| err(path, "not a file path"))?;
+                (Some(tmp.clone()), tmp)
             }
-            beckon_core::atomic::OutputTarget::WriteThrough(p) => {
-                let format = match ext.as_deref() {
-                    Some("mp4") => "mp4",
-                    Some("avi") => "avi",
-                    _ => "matroska",
-                };
-                (None, ffmpeg::format::output_as(p, format).map_err(|e| err(path, format!("cannot open for writing ({e})")))?)
-            }
+            beckon_core::atomic::OutputTarget::WriteThrough(p) => (None, p.clone()),
         };
+        let format = match ext.as_deref() {
+            Some("mkv") => "matroska",
+            Some(other) => other,
+            None if tmp.is_some() => "mp4",
+            None => "matroska",
+        };
+        let mut output =
+            ffmpeg::format::output_as(&at, format).map_err(|e| err(path, format!("cannot create ({e}); use .mp4, .mkv or .avi")))?;
         let path = target.path();
         let codec = ffmpeg::encoder::find_by_name("libx264")
             .or_else(|| ffmpeg::encoder::find(ffmpeg::codec::Id::MPEG4))

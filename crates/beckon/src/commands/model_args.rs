@@ -215,44 +215,36 @@ impl ModelArgs {
             model.d_hidden = h;
             model.n_heads = if h % 4 == 0 { 4 } else { 1 };
         }
-        if self.tune_threshold && self.validation_share <= 0.0 {
-            anyhow::bail!("--tune-threshold needs --validation-share > 0 (e.g. 0.2)");
-        }
-        if self.tune_rule && self.validation_share <= 0.0 {
-            anyhow::bail!("--tune-rule needs --validation-share > 0 (e.g. 0.2)");
-        }
-        if self.calibrate && self.validation_share <= 0.0 {
-            anyhow::bail!("--calibrate needs --validation-share > 0 (e.g. 0.2)");
-        }
-        if self.patience.is_some() && self.validation_share <= 0.0 {
-            anyhow::bail!("--patience needs --validation-share > 0 (e.g. 0.2)");
+        let uses_validation = [
+            ("--tune-threshold", self.tune_threshold),
+            ("--tune-rule", self.tune_rule),
+            ("--calibrate", self.calibrate),
+            ("--patience", self.patience.is_some()),
+        ];
+        if let Some((flag, _)) = uses_validation.iter().find(|(_, on)| *on && self.validation_share <= 0.0) {
+            anyhow::bail!("{flag} needs --validation-share > 0 (e.g. 0.2)");
         }
         if !(0.0..0.9).contains(&self.validation_share) {
             anyhow::bail!("--validation-share must be in [0, 0.9)");
         }
+        let train = TrainConfig {
+            epochs: self.epochs,
+            batch_size: self.batch_size,
+            learning_rate: self.lr,
+            weight_decay: self.weight_decay,
+            seed: self.seed,
+            patience: self.patience,
+            ..TrainConfig::default()
+        };
         Ok(ExperimentConfig {
-            arch,
-            features,
-            model,
-            train: TrainConfig {
-                epochs: self.epochs,
-                batch_size: self.batch_size,
-                learning_rate: self.lr,
-                weight_decay: self.weight_decay,
-                seed: self.seed,
-                patience: self.patience,
-                ..TrainConfig::default()
-            },
-            train_stride: self.train_stride.max(1),
             tau: self.tau,
             tune_threshold: self.tune_threshold,
             validation_share: self.validation_share,
-            augment: None,
-            stress: Vec::new(),
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
             remedies: RemedyArg::remedies(&self.remedies),
             mask_below: self.mask_below,
+            ..ExperimentConfig::new(model, features, train, self.train_stride.max(1))
         })
     }
 }
