@@ -4,7 +4,7 @@
 # is there.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --tests
 # The gate: formatting (rustfmt.toml) and clippy with every warning an error ([workspace.lints]).
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --release --locked -- -D warnings

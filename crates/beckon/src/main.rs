@@ -34,6 +34,11 @@ enum Command {
     /// video ended well before the frames its header declares (a warning says so; outputs are
     /// complete).
     Run(commands::run::RunArgs),
+    /// Replay a recorded session (the release or a Beckon dataset) through the live runtime:
+    /// each track's streaming probability, the engagement rule's events and the recording's
+    /// labels, drawn on a canvas of the session's image size (--out-video, --serve). Exit codes
+    /// as for `run`.
+    Replay(commands::replay::ReplayArgs),
     /// The live pipeline on the sample video with the default model: events, per-frame
     /// records, a summary and the annotated video in results/demo/.
     Demo(commands::demo::DemoArgs),
@@ -65,6 +70,7 @@ fn main() -> std::process::ExitCode {
         Command::Data(cmd) => commands::data::run(cmd),
         Command::Train(args) => commands::train::run(args),
         Command::Run(args) => commands::run::run(args),
+        Command::Replay(args) => commands::replay::replay(args),
         Command::Demo(args) => commands::demo::demo(args),
         Command::Perceive(args) => commands::perceive::perceive(args),
         Command::Extract(args) => commands::perceive::extract(args),

@@ -6,6 +6,7 @@
 pub mod error;
 pub mod io;
 pub mod native;
+pub mod onset;
 pub mod release;
 pub mod stats;
 
@@ -126,6 +127,26 @@ impl DatasetSource {
             None => {
                 let path = self.release_files.get(i).ok_or_else(|| DatasetError::file(&self.root, format!("no session {i}")))?;
                 release::read_release_session(path, self.tracker)
+            }
+        }
+    }
+
+    /// The session ids, in dataset order (without reading the sessions).
+    pub fn session_ids(&self) -> Vec<String> {
+        match &self.manifest {
+            Some(m) => m.sessions.iter().map(|s| s.meta.id.clone()).collect(),
+            None => self.release_files.iter().map(|p| release::id_from_name(p).0).collect(),
+        }
+    }
+
+    /// Loads the session called `id`; an unknown id is an error that lists a few known ones.
+    pub fn find(&self, id: &str) -> Result<Session, DatasetError> {
+        let ids = self.session_ids();
+        match ids.iter().position(|i| i == id) {
+            Some(i) => self.load(i),
+            None => {
+                let some: Vec<&str> = ids.iter().take(3).map(String::as_str).collect();
+                Err(DatasetError::file(&self.root, format!("no session `{id}` (it has {}: {}, ...)", ids.len(), some.join(", "))))
             }
         }
     }

@@ -30,7 +30,7 @@ pub fn release_scene(date: &str) -> Option<&'static str> {
 }
 
 /// Session id and ISO recording time from a release file name.
-fn id_from_name(path: &Path) -> (String, Option<String>, Option<String>) {
+pub(crate) fn id_from_name(path: &Path) -> (String, Option<String>, Option<String>) {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let id = stem.strip_prefix("feature_session_").unwrap_or(&stem).to_owned();
     let b = id.as_bytes();

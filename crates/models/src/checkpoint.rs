@@ -105,6 +105,13 @@ impl CheckpointHeader {
         let rule = self.engagement.unwrap_or_else(|| EngagementConfig::paper(self.threshold));
         EngagementConfig { tau: tau.unwrap_or(rule.tau), ..rule }
     }
+
+    /// The sessions held out of training as validation (empty when none were, or the file
+    /// does not say).
+    pub fn validation_sessions(&self) -> Vec<String> {
+        let listed = self.training.get("validation_sessions").and_then(|v| v.as_array());
+        listed.map(|ids| ids.iter().filter_map(|id| id.as_str().map(str::to_owned)).collect()).unwrap_or_default()
+    }
 }
 
 /// Writes a container — `magic`, version, JSON header, burnpack weights — to `path`, atomically.

@@ -201,11 +201,14 @@ pub fn run_frames(
                     summary.frames_dropped += 1;
                     continue;
                 }
-                let mut step = pipeline.step(&f.image, index, time_s).map_err(|source| RunError::Perception {
-                    source_name: source_name.to_owned(),
-                    frame: index,
-                    source,
-                })?;
+                let mut step = match f.observations {
+                    Some(observed) => pipeline.step_observed(observed, [f.image.width(), f.image.height()], index, time_s),
+                    None => pipeline.step(&f.image, index, time_s).map_err(|source| RunError::Perception {
+                        source_name: source_name.to_owned(),
+                        frame: index,
+                        source,
+                    })?,
+                };
                 step.times.decode_ms = decode_ms;
                 people.extend(step.observations.iter().filter_map(|o| o.track));
                 summary.engagements += step.events.iter().filter(|e| e.event == EventKind::Engage).count();

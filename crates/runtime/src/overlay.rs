@@ -1,5 +1,6 @@
 //! The annotated frame: per person the box, the skeleton and an intent bar, coloured like the
-//! paper's deployment figure — grey for low intent, yellow for transitional, green for intent.
+//! paper's deployment figure — grey for low intent, yellow for transitional, green for intent —
+//! and, for a recorded session, its label as a band under the box.
 
 use beckon_core::Observation;
 use image::{Rgb, RgbImage};
@@ -12,6 +13,11 @@ pub const LOW: Rgb<u8> = Rgb([160, 160, 160]);
 pub const TRANSITIONAL: Rgb<u8> = Rgb([240, 200, 0]);
 /// Green: the track is engaged.
 pub const INTENT: Rgb<u8> = Rgb([0, 200, 70]);
+
+/// Blue band under a box: the recording labels this person as intending to interact (replay).
+pub const LABEL_INTENT: Rgb<u8> = Rgb([60, 140, 255]);
+/// Dark band under a box: labelled without intent.
+pub const LABEL_NONE: Rgb<u8> = Rgb([70, 70, 70]);
 
 /// COCO skeleton: pairs of keypoint indices.
 const LIMBS: [(usize, usize); 16] = [
@@ -134,6 +140,11 @@ pub fn draw_overlay(img: &mut RgbImage, observations: &[Observation], states: &[
                     line(img, (p[0], p[1]), (q[0], q[1]), 2, colour);
                 }
             }
+            // A recorded session's label, as a band under the box (live frames have none).
+            if let Some(label) = o.label {
+                let by = y1.round() as i64 + 3;
+                fill(img, x0.round() as i64, by, x1.round() as i64, by + 5, if label { LABEL_INTENT } else { LABEL_NONE });
+            }
         }
         // The intent bar above the box: dark background, filled to p, a tick at tau.
         let (bx0, bx1) = (x0.round() as i64, x1.round() as i64);
@@ -177,6 +188,20 @@ mod tests {
         assert_eq!(*img.get_pixel(20, 12), INTENT, "bar filled at p = 1");
         assert_eq!(*img.get_pixel(30, 12), Rgb([255, 255, 255]), "the tick at tau");
         assert_eq!(*img.get_pixel(30, 60), Rgb([0, 0, 0]), "inside is untouched");
+        // A labelled observation gets its band under the box.
+        let mut obs = beckon_core::Observation {
+            track: Some(7),
+            box_in_image: [10.0, 20.0, 50.0, 90.0],
+            score: None,
+            keypoints_in_image: [[0.0; 3]; beckon_core::KEYPOINTS],
+            emotion: None,
+            label: Some(true),
+        };
+        draw_overlay(&mut img, std::slice::from_ref(&obs), &[state(Some(1.0), true)], 0.5);
+        assert_eq!(*img.get_pixel(30, 95), LABEL_INTENT);
+        obs.label = Some(false);
+        draw_overlay(&mut img, &[obs], &[state(Some(1.0), true)], 0.5);
+        assert_eq!(*img.get_pixel(30, 95), LABEL_NONE);
         // Boxes partly or wholly outside, and non-finite keypoints, are clipped, not panics.
         let mut far = state(Some(0.7), false);
         far.box_in_image = [-50.0, -40.0, 500.0, 1e12];

@@ -47,10 +47,10 @@ pub struct Step {
     pub times: StepTimes,
 }
 
-/// Perceiver, tracker and (unless perception only) intent runtime, stepped one frame at a time.
+/// Perceiver and tracker (absent when replaying recorded observations) and intent runtime
+/// (absent when perception only), stepped one frame at a time.
 pub struct Pipeline<'a> {
-    perceiver: Perceiver,
-    tracker: Tracker,
+    perception: Option<(Perceiver, Tracker)>,
     runtime: Option<IntentRuntime<'a>>,
 }
 
@@ -63,33 +63,51 @@ impl std::fmt::Debug for Pipeline<'_> {
 impl<'a> Pipeline<'a> {
     /// A pipeline with the default tracker.
     pub fn new(checkpoint: &'a Checkpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
-        Self { perceiver, tracker: Tracker::new(TrackerConfig::default()), runtime: Some(IntentRuntime::new(checkpoint, rule)) }
+        Self { perception: Some((perceiver, Tracker::new(TrackerConfig::default()))), runtime: Some(IntentRuntime::new(checkpoint, rule)) }
+    }
+
+    /// The intent runtime alone, for sources that carry tracked observations (`beckon replay`):
+    /// an image without them is an error.
+    pub fn recorded(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
+        Self { perception: None, runtime: Some(IntentRuntime::new(checkpoint, rule)) }
     }
 
     /// Perception and tracking only (`beckon extract`): no model, no events, no states.
     pub fn perception_only(perceiver: Perceiver) -> Self {
-        Self { perceiver, tracker: Tracker::new(TrackerConfig::default()), runtime: None }
+        Self { perception: Some((perceiver, Tracker::new(TrackerConfig::default()))), runtime: None }
     }
 
     /// One frame (`index` from 0, `time_s` from the start of the source).
     pub fn step(&mut self, image: &RgbImage, index: u64, time_s: f64) -> Result<Step, PerceptionError> {
-        let (persons, ms) = self.perceiver.perceive_timed(image)?;
+        let Some((perceiver, tracker)) = self.perception.as_mut() else {
+            return Err(PerceptionError::Image(format!("frame {index}: an image without recorded people, and no perception models")));
+        };
+        let (persons, ms) = perceiver.perceive_timed(image)?;
         let t = Instant::now();
         let mut observations: Vec<Observation> = persons.iter().map(|p| p.observation()).collect();
-        assign_tracks(&mut self.tracker, &mut observations);
+        assign_tracks(tracker, &mut observations);
         let tracking_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut step = self.intent(observations, [image.width(), image.height()], index, time_s);
+        step.times.pose_ms = ms.pose_ms;
+        step.times.face_emotion_ms = ms.face_emotion_ms;
+        step.times.tracking_ms = tracking_ms;
+        Ok(step)
+    }
+
+    /// One frame whose people are already perceived and tracked (a recorded session), in an
+    /// image of `image_size` (width, height): from here on it is the live code.
+    pub fn step_observed(&mut self, observations: Vec<Observation>, image_size: [u32; 2], index: u64, time_s: f64) -> Step {
+        self.intent(observations, image_size, index, time_s)
+    }
+
+    fn intent(&mut self, observations: Vec<Observation>, image_size: [u32; 2], index: u64, time_s: f64) -> Step {
         let t = Instant::now();
         let (events, states) = match self.runtime.as_mut() {
-            Some(r) => r.step(index, time_s, &observations, Some([image.width(), image.height()])),
+            Some(r) => r.step(index, time_s, &observations, Some(image_size)),
             None => (Vec::new(), Vec::new()),
         };
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Ok(Step {
-            observations,
-            events,
-            states,
-            times: StepTimes { decode_ms: 0.0, pose_ms: ms.pose_ms, face_emotion_ms: ms.face_emotion_ms, tracking_ms, intent_ms },
-        })
+        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() } }
     }
 
     /// The source ended (or failed) after frame `index`: engaged tracks disengage.

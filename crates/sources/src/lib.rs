@@ -1,6 +1,8 @@
-//! Where frames come from: a video file (decoded by FFmpeg) or a folder of PNG/JPEG images.
+//! Where frames come from: a video file (decoded by FFmpeg), a folder of PNG/JPEG images, or a
+//! recorded session's tracked observations (replay).
 //! Each frame is an RGB image with its time in seconds from the start.
 
+pub mod recorded;
 pub mod writer;
 
 use std::path::{Path, PathBuf};
@@ -8,6 +10,7 @@ use std::path::{Path, PathBuf};
 use ffmpeg_next as ffmpeg;
 
 use image::RgbImage;
+pub use recorded::Recorded;
 pub use writer::VideoWriter;
 
 /// Why a source could not be opened or read.
@@ -42,6 +45,9 @@ pub struct SourceFrame {
     pub time_s: f64,
     /// The pixels.
     pub image: RgbImage,
+    /// Tracked people already known for this frame (a recorded session): perception and
+    /// tracking are skipped. `None` from cameras, videos and images.
+    pub observations: Option<Vec<beckon_core::Observation>>,
 }
 
 /// A source of frames.
@@ -50,6 +56,8 @@ pub enum Source {
     Video(Box<VideoSource>),
     /// A folder of images.
     Images(ImageFolder),
+    /// A recorded session's tracked observations on a blank canvas.
+    Recorded(Recorded),
 }
 
 impl std::fmt::Debug for Source {
@@ -57,6 +65,7 @@ impl std::fmt::Debug for Source {
         match self {
             Source::Video(v) => write!(f, "Video({})", v.path.display()),
             Source::Images(i) => write!(f, "Images({})", i.dir.display()),
+            Source::Recorded(r) => write!(f, "Recorded({})", r.id()),
         }
     }
 }
@@ -81,6 +90,7 @@ impl Source {
         match self {
             Source::Video(v) => v.fps,
             Source::Images(i) => i.fps,
+            Source::Recorded(r) => Some(r.fps()),
         }
     }
 
@@ -89,6 +99,7 @@ impl Source {
         match self {
             Source::Video(v) => v.frames_hint,
             Source::Images(i) => Some(i.files.len()),
+            Source::Recorded(r) => Some(r.len()),
         }
     }
 
@@ -97,6 +108,7 @@ impl Source {
         match self {
             Source::Video(v) => v.next_frame(),
             Source::Images(i) => i.next_frame(),
+            Source::Recorded(r) => Ok(r.next_frame()),
         }
     }
 }
@@ -141,7 +153,7 @@ impl ImageFolder {
         if img.width() == 0 || img.height() == 0 {
             return Err(SourceError::Frame { path: path.clone(), frame: index, detail: "image is 0 x 0 pixels".into() });
         }
-        Ok(Some(SourceFrame { index, time_s: index as f64 / self.fps.unwrap_or(1.0), image: img.to_rgb8() }))
+        Ok(Some(SourceFrame { index, time_s: index as f64 / self.fps.unwrap_or(1.0), image: img.to_rgb8(), observations: None }))
     }
 }
 
@@ -266,7 +278,7 @@ impl VideoSource {
                 }
                 None => self.index as f64 / self.fps.unwrap_or(25.0),
             };
-            self.pending.push_back(SourceFrame { index: self.index, time_s, image });
+            self.pending.push_back(SourceFrame { index: self.index, time_s, image, observations: None });
             self.index += 1;
         }
         Ok(())

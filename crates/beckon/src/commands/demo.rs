@@ -1,16 +1,22 @@
-//! `beckon demo`: the live pipeline on the sample video with the default model.
+//! `beckon demo`: the live pipeline on the sample video with the default model, then a replay
+//! of a recorded session in which a person approaches and engages.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
 
 use super::perceive::{PerceptionArgs, SizeArg};
-use super::run::{run, RunArgs};
+use super::replay::{replay_session, ReplayArgs};
+use super::run::{run, OutputArgs, RunArgs};
+
+/// Observations of "no intent" a demo onset must follow (3 s at the release's assumed 10 fps).
+const DEMO_LEAD_FRAMES: usize = 30;
 
 #[derive(Debug, Args)]
 pub struct DemoArgs {
-    /// Folder for events.jsonl, frames.jsonl, summary.json and annotated.mp4.
+    /// Folder for events.jsonl, frames.jsonl, summary.json and annotated.mp4 (the video), and
+    /// replay.mp4, replay-events.jsonl and replay-summary.json (the replay).
     #[arg(long, default_value = "results/demo")]
     pub out: PathBuf,
     /// Intent checkpoint.
@@ -24,12 +30,18 @@ pub struct DemoArgs {
     /// the cache with apt-get download + dpkg-deb -x when missing].
     #[arg(long)]
     pub source: Option<PathBuf>,
-    /// Stop after this many frames.
+    /// Stop the video after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
     /// YOLO input size (480: vtest.avi's small people are mostly missed at 320).
     #[arg(long, value_enum, default_value = "480")]
     pub size: SizeArg,
+    /// The recorded sessions to choose the replay from (skipped when the folder is missing):
+    /// of the model's validation sessions (never trained on), the one with the clearest
+    /// labelled onset — the longest run of frames labelled with intent that follows at least
+    /// 30 frames of the same person labelled without.
+    #[arg(long, default_value = "../shared/data/mint-rvae/Env1_2")]
+    pub data: PathBuf,
 }
 
 pub fn demo(args: DemoArgs) -> Result<()> {
@@ -40,16 +52,21 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     };
     std::fs::create_dir_all(&args.out).with_context(|| args.out.display().to_string())?;
     eprintln!("demo: {} with {} -> {}", source.display(), args.model.display(), args.out.display());
+    let out = |name: &str| args.out.join(name);
     run(RunArgs {
         source,
-        model: args.model,
-        events: args.out.join("events.jsonl").display().to_string(),
-        frames: Some(args.out.join("frames.jsonl")),
+        model: args.model.clone(),
+        outputs: OutputArgs {
+            events: out("events.jsonl").display().to_string(),
+            frames: Some(out("frames.jsonl")),
+            out_video: Some(out("annotated.mp4")),
+            summary: Some(out("summary.json")),
+            serve: None,
+            wait_for_viewer: false,
+        },
         realtime: false,
         tau: None,
         max_frames: args.max_frames,
-        summary: Some(args.out.join("summary.json")),
-        out_video: Some(args.out.join("annotated.mp4")),
         perception: PerceptionArgs {
             models: Some(models),
             ort_lib: None,
@@ -59,5 +76,49 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             refine_faces: false,
             engine: super::perceive::EngineArg::Ort,
         },
-    })
+    })?;
+    if !args.data.is_dir() {
+        eprintln!("demo: {} is missing: no replay", args.data.display());
+        return Ok(());
+    }
+    let session = demo_session(&args.data, &args.model)?;
+    eprintln!("demo: replaying session {session} of {} -> {}", args.data.display(), out("replay.mp4").display());
+    let summary = replay_session(&ReplayArgs {
+        data: args.data.clone(),
+        session,
+        model: args.model.clone(),
+        outputs: OutputArgs {
+            events: out("replay-events.jsonl").display().to_string(),
+            frames: None,
+            out_video: Some(out("replay.mp4")),
+            summary: Some(out("replay-summary.json")),
+            serve: None,
+            wait_for_viewer: false,
+        },
+        fps: beckon_evaluation::offline_trials::ASSUMED_FPS,
+        realtime: false,
+        tau: None,
+    })?;
+    eprintln!("demo: the replay engaged {} time(s)", summary.engagements);
+    Ok(())
+}
+
+/// The session the demo replays, by the rule of `--data`'s help.
+fn demo_session(data: &Path, model: &Path) -> Result<String> {
+    let ckpt = beckon_models::checkpoint::load(model)?;
+    let dataset = beckon_dataset::DatasetSource::open(data)?;
+    let mut ids = ckpt.header.validation_sessions();
+    if ids.is_empty() {
+        eprintln!("demo: {} lists no validation sessions: choosing from all of {}", model.display(), data.display());
+        ids = dataset.session_ids();
+    }
+    let sessions = ids.iter().map(|id| dataset.find(id)).collect::<Result<Vec<_>, _>>()?;
+    let onset = beckon_dataset::onset::clearest_onset(&sessions, DEMO_LEAD_FRAMES)
+        .with_context(|| format!("{}: no session has a labelled onset of intent to replay", data.display()))?;
+    let id = ids[onset.session].clone();
+    eprintln!(
+        "demo: clearest onset: session {id}, person {} from frame {} ({} frames without intent before, {} with)",
+        onset.track, onset.frame, onset.lead, onset.intent
+    );
+    Ok(id)
 }

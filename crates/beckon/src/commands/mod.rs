@@ -7,6 +7,7 @@ pub mod eval;
 pub mod model_args;
 pub mod models;
 pub mod perceive;
+pub mod replay;
 pub mod run;
 pub mod rvae;
 pub mod train;

@@ -1,14 +1,46 @@
-//! `beckon run`: video or image folder -> tracked people -> streaming intent -> events.
+//! `beckon run`: video or image folder -> tracked people -> streaming intent -> events; and the
+//! outputs it shares with `beckon replay`.
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
-use beckon_runtime::{run_frames, LoopConfig, Pipeline, Sink};
-use beckon_sources::Source;
+use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, RunSummary, Sink};
+use beckon_serve::{LiveView, ServeConfig};
+use beckon_sources::{Source, SourceError};
 use clap::Args;
 
 use super::perceive::PerceptionArgs;
+
+/// The outputs of a run, each a sink of the one frame loop.
+#[derive(Debug, Args)]
+pub struct OutputArgs {
+    /// JSON-lines events (`engage` / `disengage` with track, frame, time_s, probability, box):
+    /// a file (written through a temporary file, complete when the run ends) or `-` for
+    /// standard output, one flushed line per event.
+    #[arg(long, default_value = "-")]
+    pub events: String,
+    /// Also write one JSON line per frame with every track's probability and state.
+    #[arg(long)]
+    pub frames: Option<PathBuf>,
+    /// Also write the annotated video here (.mp4, .mkv or .avi; H.264 when FFmpeg has libx264,
+    /// else MPEG-4): boxes, skeletons and an intent bar per person, grey for low intent, yellow
+    /// transitional, green engaged; the bar's white tick marks tau. Processed frames only.
+    #[arg(long)]
+    pub out_video: Option<PathBuf>,
+    /// Also write the run's summary (frames, dropped, fps, people, engagements) as JSON here.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Serve a live view to a browser at this address [bare flag: 127.0.0.1:8080; port 0: any
+    /// free port]. The address served is printed on standard error. Listening on anything but
+    /// loopback only when such an address is given.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    pub serve: Option<SocketAddr>,
+    /// With --serve: start processing only once a browser has connected.
+    #[arg(long, requires = "serve")]
+    pub wait_for_viewer: bool,
+}
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -19,14 +51,8 @@ pub struct RunArgs {
     /// Intent checkpoint from `beckon train`.
     #[arg(long)]
     pub model: PathBuf,
-    /// JSON-lines events (`engage` / `disengage` with track, frame, time_s, probability, box):
-    /// a file (written through a temporary file, complete when the run ends) or `-` for
-    /// standard output, one flushed line per event.
-    #[arg(long, default_value = "-")]
-    pub events: String,
-    /// Also write one JSON line per frame with every track's probability and state.
-    #[arg(long)]
-    pub frames: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
     /// Behave like a live camera: hold the source's clock (a file plays at its own rate, not
     /// faster) and, when perception falls behind it, drop frames rather than queue them.
     #[arg(long)]
@@ -37,14 +63,6 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long, value_parser = super::values::at_least_one)]
     pub max_frames: Option<usize>,
-    /// Also write the annotated video here (.mp4, .mkv or .avi; H.264 when FFmpeg has libx264,
-    /// else MPEG-4): boxes, skeletons and an intent bar per person, grey for low intent, yellow
-    /// transitional, green engaged; the bar's white tick marks tau. Processed frames only.
-    #[arg(long)]
-    pub out_video: Option<PathBuf>,
-    /// Also write the run's summary (frames, dropped, fps, people, engagements) as JSON here.
-    #[arg(long)]
-    pub summary: Option<PathBuf>,
     #[command(flatten)]
     pub perception: PerceptionArgs,
 }
@@ -54,32 +72,59 @@ pub fn run(args: RunArgs) -> Result<()> {
     // The source opens before any output is created: a bad source leaves nothing behind.
     let source = Source::open(&args.source)?;
     let rule = super::engagement_rule(&ckpt, args.tau)?;
-    let tau = rule.tau;
     let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, rule);
+    let name = args.source.display().to_string();
+    let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];
+    let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, repeat_for_s: None, stop: None };
+    run_outputs(&name, source, &mut || Source::open(&args.source), &mut pipeline, rule, &args.outputs, &inputs, looping).map(|_| ())
+}
+
+/// Runs the frame loop into the sinks `outputs` asks for, after checking that no output would
+/// overwrite another or one of `inputs`; prints the summary line on standard error. SIGINT and
+/// SIGTERM end it cleanly.
+#[allow(clippy::too_many_arguments)]
+pub fn run_outputs(
+    name: &str,
+    source: Source,
+    reopen: &mut dyn FnMut() -> Result<Source, SourceError>,
+    pipeline: &mut Pipeline<'_>,
+    rule: EngagementConfig,
+    outputs: &OutputArgs,
+    inputs: &[(&str, &Path)],
+    looping: LoopConfig,
+) -> Result<RunSummary> {
     // Outputs that would overwrite each other or an input are refused before anything is written.
-    let mut outputs: Vec<(&str, &Path)> = Vec::new();
-    outputs.extend((args.events != "-").then(|| ("--events", Path::new(&args.events))));
-    outputs.extend(args.frames.as_deref().map(|p| ("--frames", p)));
-    outputs.extend(args.out_video.as_deref().map(|p| ("--out-video", p)));
-    outputs.extend(args.summary.as_deref().map(|p| ("--summary", p)));
-    beckon_core::atomic::check_outputs(&outputs, &[("--source", &args.source), ("--model", &args.model)]).map_err(anyhow::Error::msg)?;
+    let mut paths: Vec<(&str, &Path)> = Vec::new();
+    paths.extend((outputs.events != "-").then(|| ("--events", Path::new(&outputs.events))));
+    paths.extend(outputs.frames.as_deref().map(|p| ("--frames", p)));
+    paths.extend(outputs.out_video.as_deref().map(|p| ("--out-video", p)));
+    paths.extend(outputs.summary.as_deref().map(|p| ("--summary", p)));
+    beckon_core::atomic::check_outputs(&paths, inputs).map_err(anyhow::Error::msg)?;
+    let stop = crate::signals::stop_on_signals()?;
     // Outputs open before the first frame, so a bad path fails before any work.
-    let mut events = EventsSink::open(&LinesTarget::parse(&args.events))?;
-    let mut frames = args.frames.as_deref().map(FramesSink::open).transpose()?;
-    let mut video = args.out_video.as_deref().map(|p| VideoSink::new(p, tau));
-    let mut summary_file = args.summary.as_deref().map(SummarySink::open).transpose()?;
+    let mut events = EventsSink::open(&LinesTarget::parse(&outputs.events))?;
+    let mut frames = outputs.frames.as_deref().map(FramesSink::open).transpose()?;
+    let mut video = outputs.out_video.as_deref().map(|p| VideoSink::new(p, rule.tau));
+    let mut summary_file = outputs.summary.as_deref().map(SummarySink::open).transpose()?;
+    let mut view = match outputs.serve {
+        Some(addr) => {
+            let view = LiveView::start(&ServeConfig { addr, source: name.to_owned(), rule })?;
+            eprintln!("beckon: live view at http://{}/", view.local_addr());
+            if outputs.wait_for_viewer {
+                eprintln!("beckon: waiting for a browser to connect");
+                view.wait_for_viewer(Some(stop));
+            }
+            Some(view)
+        }
+        None => None,
+    };
     let mut sinks: Vec<&mut dyn Sink> = vec![&mut events];
     sinks.extend(frames.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(video.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
-    let config = LoopConfig {
-        max_frames: args.max_frames,
-        realtime: args.realtime,
-        repeat_for_s: None,
-        stop: Some(crate::signals::stop_on_signals()?),
-    };
-    let name = args.source.display().to_string();
-    let (summary, outcome) = run_frames(&name, source, &mut || Source::open(&args.source), &mut pipeline, &config, &mut sinks);
+    sinks.extend(view.as_mut().map(|s| s as &mut dyn Sink));
+    let config = LoopConfig { stop: Some(stop), ..looping };
+    let (summary, outcome) = run_frames(name, source, reopen, pipeline, &config, &mut sinks);
     eprintln!("{}", serde_json::to_string(&summary)?);
     outcome?;
     if summary.ended_early {
@@ -90,5 +135,5 @@ pub fn run(args: RunArgs) -> Result<()> {
         );
         return Err(super::EndedEarly.into());
     }
-    Ok(())
+    Ok(summary)
 }

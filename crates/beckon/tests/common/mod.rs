@@ -1,6 +1,10 @@
-//! What the CLI tests share.
+//! What the CLI tests share (each test binary uses some of it).
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
 
 /// `../shared` beside the checkout, with the reference models and ONNX Runtime; `None` skips
 /// the test on a developer machine without them (CI must have them).
@@ -13,4 +17,34 @@ pub fn shared() -> Option<PathBuf> {
     } else {
         None
     }
+}
+
+/// A scratch folder and a one-epoch GRU trained on the dataset fixtures.
+pub fn setup(name: &str) -> (PathBuf, PathBuf) {
+    let dir = std::env::temp_dir().join(format!("beckon-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
+    let model = dir.join("m.bkn");
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        .args(["train", "--data", fixtures.to_str().unwrap(), "--arch", "gru", "--epochs", "1", "--out", model.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (dir, model)
+}
+
+/// `beckon run` on vtest at `size` (at 320 its distant people are missed) with tau 0: every track
+/// seen in 21 frames engages.
+pub fn run_args(shared: &Path, model: &Path, size: &str) -> Vec<String> {
+    let s = |p: &Path| p.to_str().unwrap().to_owned();
+    ["run", "--source", &s(&shared.join("media/vtest.avi")), "--model", &s(model), "--models", &s(&shared.join("models/reference"))]
+        .into_iter()
+        .map(str::to_owned)
+        .chain(["--size", size, "--tau", "0.0"].map(str::to_owned))
+        .collect()
+}
+
+pub fn json_lines(path: &Path) -> Vec<Value> {
+    std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }

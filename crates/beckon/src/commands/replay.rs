@@ -1,0 +1,58 @@
+//! `beckon replay`: a recorded session's tracked people through the live runtime, drawn on a
+//! canvas of the session's image size, with the recording's labels as a band.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use beckon_runtime::{LoopConfig, Pipeline, RunSummary};
+use beckon_sources::{Recorded, Source};
+use clap::Args;
+
+use super::run::{run_outputs, OutputArgs};
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// A dataset folder: the MINT-RVAE release or a Beckon dataset.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The session's id (`beckon data stats` lists them), e.g. 20250507_143013.
+    #[arg(long)]
+    pub session: String,
+    /// Intent checkpoint.
+    #[arg(long, default_value = "models/default.bkn")]
+    pub model: PathBuf,
+    #[command(flatten)]
+    pub outputs: OutputArgs,
+    /// Frames per second of a session without a rate of its own (the release has none).
+    #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::positive)]
+    pub fps: f64,
+    /// Play at the session's rate rather than as fast as possible (for watching with --serve).
+    #[arg(long)]
+    pub realtime: bool,
+    /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
+    #[arg(long, value_parser = super::values::probability)]
+    pub tau: Option<f32>,
+}
+
+pub fn replay(args: ReplayArgs) -> Result<()> {
+    replay_session(&args).map(|_| ())
+}
+
+/// Replays `args.session` into the outputs `args` names; the run's summary.
+pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
+    let ckpt = beckon_models::checkpoint::load(&args.model)?;
+    let data = beckon_dataset::DatasetSource::open(&args.data)?;
+    let session = data.find(&args.session)?;
+    let rule = super::engagement_rule(&ckpt, args.tau)?;
+    let mut pipeline = Pipeline::recorded(&ckpt, rule);
+    let name = format!("{} session {}", args.data.display(), args.session);
+    let files = data.files();
+    let mut inputs: Vec<(&str, &std::path::Path)> = files.iter().map(|f| ("--data", f.as_path())).collect();
+    inputs.push(("--model", args.model.as_path()));
+    let source = Source::Recorded(Recorded::new(session.clone(), args.fps));
+    let looping = LoopConfig { max_frames: None, realtime: args.realtime, repeat_for_s: None, stop: None };
+    let fps = args.fps;
+    let mut reopen = move || Ok(Source::Recorded(Recorded::new(session.clone(), fps)));
+    run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping)
+        .with_context(|| format!("replay of session {}", args.session))
+}

@@ -1,0 +1,316 @@
+//! The live view in a real browser: `beckon run --serve 127.0.0.1:0` on vtest, loaded in
+//! headless Chromium driven over the DevTools protocol. The screenshot must show a frame that is
+//! not blank, a person's box in a state colour and a drawn intent line; the WebSocket messages
+//! parse as the documented JSON; a second viewer that connects and leaves mid-run changes
+//! nothing in the events. Loopback only. Skipped without ../shared, ONNX Runtime or Chromium,
+//! all required in CI (scripts/setup.sh installs Debian's chromium).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
+
+mod common;
+use common::{run_args, setup, shared};
+
+use std::io::{BufRead, BufReader};
+use std::net::TcpStream;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use serde_json::{json, Value};
+use tungstenite::stream::MaybeTlsStream;
+use tungstenite::{Message, WebSocket};
+
+/// Frames of vtest the served run processes: long enough for the page to draw a chart and for
+/// a second viewer to come and go while it runs.
+const FRAMES: &str = "120";
+
+/// The overlay's state colours (grey is left out: the street has grey everywhere).
+const TRANSITIONAL: [u8; 3] = [240, 200, 0];
+const INTENT: [u8; 3] = [0, 200, 70];
+/// The page's chart palette (page.html).
+const PALETTE: [[u8; 3]; 8] = [
+    [0x1f, 0x77, 0xb4],
+    [0xff, 0x7f, 0x0e],
+    [0xd6, 0x27, 0x28],
+    [0x94, 0x67, 0xbd],
+    [0x17, 0xbe, 0xcf],
+    [0xe3, 0x77, 0xc2],
+    [0x8c, 0x56, 0x4b],
+    [0xbc, 0xbd, 0x22],
+];
+
+fn chromium() -> Option<PathBuf> {
+    let candidates = std::env::var_os("BECKON_CHROMIUM")
+        .map(PathBuf::from)
+        .into_iter()
+        .chain(["/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome"].map(PathBuf::from));
+    let found = candidates.into_iter().find(|p| p.is_file());
+    if found.is_none() && std::env::var_os("CI").is_some() {
+        panic!("CI needs Chromium (scripts/setup.sh installs Debian's chromium)");
+    }
+    found
+}
+
+/// Lines of a child's stderr, read on a thread.
+fn lines_of(child: &mut Child) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn wait_for_line(rx: &mpsc::Receiver<String>, prefix: &str, what: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match rx.recv_timeout(left) {
+            Ok(line) => {
+                if let Some(i) = line.find(prefix) {
+                    return line[i + prefix.len()..].trim().to_owned();
+                }
+            }
+            Err(e) => panic!("no `{prefix}` from {what}: {e}"),
+        }
+    }
+}
+
+/// Ends a child and everything it started (Chromium's helpers) when dropped, also on a panic.
+struct KillOnDrop(Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        // SAFETY: signalling the process group our own child leads.
+        unsafe { libc::kill(-(self.0.id() as libc::pid_t), libc::SIGKILL) };
+        let _ = self.0.wait();
+    }
+}
+
+fn connect(url: &str) -> WebSocket<MaybeTlsStream<TcpStream>> {
+    let (ws, _) = tungstenite::connect(url).unwrap();
+    if let MaybeTlsStream::Plain(s) = ws.get_ref() {
+        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    }
+    ws
+}
+
+/// A DevTools-protocol client on one page (flat session).
+struct Page {
+    ws: WebSocket<MaybeTlsStream<TcpStream>>,
+    session: String,
+    next: u64,
+}
+
+impl Page {
+    fn call_in(ws: &mut WebSocket<MaybeTlsStream<TcpStream>>, next: &mut u64, session: Option<&str>, method: &str, params: Value) -> Value {
+        *next += 1;
+        let mut msg = json!({"id": *next, "method": method, "params": params});
+        if let Some(s) = session {
+            msg["sessionId"] = json!(s);
+        }
+        ws.send(Message::text(msg.to_string())).unwrap();
+        loop {
+            let Message::Text(reply) = ws.read().unwrap() else { continue };
+            let reply: Value = serde_json::from_str(reply.as_str()).unwrap();
+            if reply["id"] == json!(*next) {
+                assert!(reply.get("error").is_none(), "{method}: {reply}");
+                return reply["result"].clone();
+            }
+        }
+    }
+
+    fn open(browser_url: &str, width: u32, height: u32) -> Self {
+        let mut ws = connect(browser_url);
+        let mut next = 0;
+        let target = Self::call_in(&mut ws, &mut next, None, "Target.createTarget", json!({"url": "about:blank"}));
+        let attached =
+            Self::call_in(&mut ws, &mut next, None, "Target.attachToTarget", json!({"targetId": target["targetId"], "flatten": true}));
+        let session = attached["sessionId"].as_str().unwrap().to_owned();
+        let mut page = Self { ws, session, next };
+        page.call("Emulation.setDeviceMetricsOverride", json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}));
+        page
+    }
+
+    fn call(&mut self, method: &str, params: Value) -> Value {
+        let session = self.session.clone();
+        Self::call_in(&mut self.ws, &mut self.next, Some(&session), method, params)
+    }
+
+    /// Evaluates a JavaScript expression that returns JSON text, and parses it.
+    fn eval(&mut self, expression: &str) -> Value {
+        let r = self.call("Runtime.evaluate", json!({"expression": expression, "returnByValue": true}));
+        r["result"]["value"].as_str().map_or(Value::Null, |text| serde_json::from_str(text).unwrap())
+    }
+
+    fn wait_for(&mut self, what: &str, done: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + Duration::from_secs(120);
+        loop {
+            let stats = self.eval("JSON.stringify(window.beckonView ? window.beckonView.stats() : null)");
+            if done(&stats) {
+                return stats;
+            }
+            assert!(Instant::now() < deadline, "the page never showed {what}: {stats}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+fn near(p: &image::Rgba<u8>, c: [u8; 3], tolerance: i32) -> bool {
+    (0..3).all(|i| (i32::from(p[i]) - i32::from(c[i])).abs() <= tolerance)
+}
+
+/// Pixels of `img` inside `rect` ([x, y, w, h] in CSS pixels at scale 1) for which `keep` holds.
+fn count_in(img: &image::RgbaImage, rect: &Value, mut keep: impl FnMut(&image::Rgba<u8>) -> bool) -> usize {
+    let r: Vec<u32> = rect.as_array().unwrap().iter().map(|v| v.as_f64().unwrap().round() as u32).collect();
+    let mut n = 0;
+    for y in r[1]..(r[1] + r[3]).min(img.height()) {
+        for x in r[0]..(r[0] + r[2]).min(img.width()) {
+            n += usize::from(keep(img.get_pixel(x, y)));
+        }
+    }
+    n
+}
+
+/// Checks a `frame` message against the documented fields and types.
+fn check_frame_message(m: &Value) {
+    assert_eq!(m["type"], "frame");
+    assert!(m["frame"].is_u64() && m["time_s"].is_f64(), "{m}");
+    for key in ["decode_ms", "pose_ms", "face_emotion_ms", "tracking_ms", "intent_ms", "total_ms"] {
+        assert!(m["times"][key].is_f64(), "times.{key} in {m}");
+    }
+    assert!(m["fps"].is_null() || m["fps"].is_f64(), "{m}");
+    for t in m["tracks"].as_array().unwrap() {
+        assert!(t["track"].is_u64() && t["engaged"].is_boolean() && t["box"].as_array().unwrap().len() == 4, "{t}");
+        assert!(t["probability"].is_null() || (0.0..=1.0).contains(&t["probability"].as_f64().unwrap()), "{t}");
+    }
+    for e in m["events"].as_array().unwrap() {
+        assert!(["engage", "disengage"].contains(&e["event"].as_str().unwrap()), "{e}");
+    }
+}
+
+fn served_run(shared: &Path, model: &Path, events: &Path, summary: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_beckon"));
+    cmd.args(run_args(shared, model, "640")).args(["--max-frames", FRAMES, "--events", events.to_str().unwrap()]);
+    cmd.args(["--summary", summary.to_str().unwrap()]);
+    cmd
+}
+
+#[test]
+fn the_live_view_draws_in_chromium_and_viewers_change_nothing() {
+    let Some(shared) = shared() else { return };
+    let Some(chromium) = chromium() else {
+        eprintln!("skipped: no Chromium");
+        return;
+    };
+    let (dir, model) = setup("live-view");
+
+    // The same run without a viewer: the events a served run must reproduce.
+    let (reference, reference_summary) = (dir.join("reference.jsonl"), dir.join("reference-summary.json"));
+    let o = served_run(&shared, &model, &reference, &reference_summary).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let (events, summary) = (dir.join("events.jsonl"), dir.join("summary.json"));
+    let mut run = served_run(&shared, &model, &events, &summary)
+        .args(["--serve", "127.0.0.1:0", "--wait-for-viewer"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let run_lines = lines_of(&mut run);
+    let addr = wait_for_line(&run_lines, "live view at http://", "beckon").trim_end_matches('/').to_owned();
+    assert!(addr.starts_with("127.0.0.1:"), "{addr}");
+
+    let profile = dir.join("chromium-profile");
+    let mut browser = Command::new(&chromium)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--remote-debugging-port=0"])
+        .args(["--no-first-run", "--no-default-browser-check", "--disable-background-networking", "--disable-component-update"])
+        .args(["--disable-sync", "--remote-allow-origins=*"])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg("about:blank")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .process_group(0)
+        .spawn()
+        .unwrap();
+    let browser_lines = lines_of(&mut browser);
+    let browser = KillOnDrop(browser);
+    let devtools = wait_for_line(&browser_lines, "DevTools listening on ", "chromium");
+    assert!(devtools.starts_with("ws://127.0.0.1:"), "{devtools}");
+
+    let mut page = Page::open(&devtools, 1400, 900);
+    page.call("Page.navigate", json!({"url": format!("http://{addr}/")}));
+    let stats = page.wait_for("a frame and an intent line", |s| s["frames"].as_u64() >= Some(1) && s["chartPoints"].as_u64() >= Some(10));
+    eprintln!("page after its first chart: {stats}");
+
+    // A second viewer comes mid-run, reads the documented messages and leaves.
+    let mut viewer = connect(&format!("ws://{addr}/ws"));
+    let mut seen = (false, 0usize, 0usize); // hello, frame messages, JPEGs
+    while seen.1 < 3 || seen.2 < 1 {
+        match viewer.read().unwrap() {
+            Message::Text(text) => {
+                let m: Value = serde_json::from_str(text.as_str()).unwrap();
+                match m["type"].as_str().unwrap() {
+                    "hello" => {
+                        assert!(!seen.0 && seen.1 == 0, "hello comes first, once");
+                        assert!(m["rule"]["tau"].is_f64() && m["rule"]["engage_frames"].is_u64() && m["history_s"].is_f64(), "{m}");
+                        seen.0 = true;
+                    }
+                    "frame" => {
+                        check_frame_message(&m);
+                        seen.1 += 1;
+                    }
+                    other => panic!("the second viewer came mid-run but got `{other}`: {m}"),
+                }
+            }
+            Message::Binary(jpeg) => {
+                let img = image::load_from_memory_with_format(&jpeg, image::ImageFormat::Jpeg).unwrap();
+                assert_eq!((img.width(), img.height()), (768, 576), "vtest's frame size");
+                seen.2 += 1;
+            }
+            _ => {}
+        }
+    }
+    assert!(seen.0);
+    viewer.close(None).unwrap();
+    drop(viewer);
+
+    // The screenshot: where the page says its canvases are.
+    let rects = page.eval(
+        "JSON.stringify(['frame', 'chart'].map((id) => { const r = document.getElementById(id).getBoundingClientRect(); \
+         return [r.x, r.y, r.width, r.height]; }))",
+    );
+    let shot = page.call("Page.captureScreenshot", json!({"format": "png"}));
+    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().unwrap()).unwrap();
+    std::fs::write(dir.join("live-view.png"), &png).unwrap();
+    if let Some(keep) = std::env::var_os("BECKON_SCREENSHOT") {
+        std::fs::write(keep, &png).unwrap();
+    }
+    let img = image::load_from_memory(&png).unwrap().to_rgba8();
+    let mut colours = std::collections::HashSet::new();
+    count_in(&img, &rects[0], |p| colours.insert([p[0] / 8, p[1] / 8, p[2] / 8]));
+    assert!(colours.len() > 200, "the frame canvas is blank: {} colours", colours.len());
+    let boxes = count_in(&img, &rects[0], |p| near(p, TRANSITIONAL, 40) || near(p, INTENT, 40));
+    assert!(boxes >= 30, "no box in a state colour on the frame ({boxes} pixels)");
+    let line = count_in(&img, &rects[1], |p| PALETTE.iter().any(|&c| near(p, c, 30)));
+    assert!(line >= 20, "no intent line on the chart ({line} pixels)");
+
+    // The run ends by itself; the page says so; the events are those of the unwatched run.
+    let status = run.wait().unwrap();
+    assert!(status.success(), "the served run failed");
+    let stats = page.wait_for("the end of the run", |s| s["ended"] == json!(true));
+    let banner = page.eval("JSON.stringify(document.getElementById('banner').textContent)");
+    assert!(banner.as_str().unwrap().starts_with("Run ended"), "{banner}");
+    eprintln!("page at the end: {stats}");
+    assert_eq!(std::fs::read_to_string(&events).unwrap(), std::fs::read_to_string(&reference).unwrap(), "viewers changed the events");
+    let fps = |p: &Path| serde_json::from_str::<Value>(&std::fs::read_to_string(p).unwrap()).unwrap()["achieved_fps"].clone();
+    eprintln!("pipeline fps: unwatched {}, watched {}", fps(&reference_summary), fps(&summary));
+
+    drop(browser);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,70 @@
+//! `beckon replay` on a session of the authors' release: the events are those of streaming the
+//! session through the intent runtime frame by frame (the live code from tracked observations
+//! on), every frame is drawn with the recording's label band, and an unknown session is one
+//! line naming it. Skipped without ../shared, required in CI.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
+
+mod common;
+use common::{json_lines, shared};
+
+use std::path::Path;
+use std::process::Command;
+
+/// The session `beckon demo` replays (its rule picks it from the default model's validation
+/// sessions; see `crates/beckon/src/commands/demo.rs`).
+const SESSION: &str = "20250723_162041";
+
+#[test]
+fn replay_streams_the_live_runtime_and_draws_the_labels() {
+    let Some(shared) = shared() else { return };
+    let data = shared.join("data/mint-rvae/Env1_2");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+    let dir = std::env::temp_dir().join(format!("beckon-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (events, frames, video) = (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("replay.mkv"));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        .args(["replay", "--data", data.to_str().unwrap(), "--session", SESSION, "--model", model.to_str().unwrap()])
+        .args(["--events", events.to_str().unwrap(), "--frames", frames.to_str().unwrap(), "--out-video", video.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    let dataset = beckon_dataset::DatasetSource::open(&data).unwrap();
+    let session = dataset.find(SESSION).unwrap();
+    let ckpt = beckon_models::checkpoint::load(&model).unwrap();
+    let streamed = beckon_evaluation::offline_trials::stream_session(
+        &ckpt,
+        ckpt.header.engagement_rule(None),
+        &session,
+        beckon_evaluation::offline_trials::ASSUMED_FPS,
+    );
+    // As text: both sides print the same f32s the same way.
+    let expected: String = streamed.iter().map(|e| serde_json::to_string(e).unwrap() + "\n").collect();
+    assert_eq!(std::fs::read_to_string(&events).unwrap(), expected, "replay's events are the streamed session's");
+    assert!(json_lines(&events).iter().any(|e| e["event"] == "engage"), "the demo session engages");
+    assert_eq!(json_lines(&frames).len(), session.frames.len(), "one record per recorded frame");
+
+    // The video: every frame at the session's size; a labelled-intent frame shows the band.
+    let mut decoded = beckon_sources::Source::open(&video).unwrap();
+    let onset = session.frames.iter().position(|f| f.persons.iter().any(|p| p.label == Some(true))).unwrap();
+    let mut n = 0;
+    while let Some(f) = decoded.next_frame().unwrap() {
+        assert_eq!(f.image.dimensions(), (640, 480));
+        if n == onset + 5 {
+            let blue = f.image.pixels().filter(|p| p[2] > 200 && p[0] < 110 && (110..=170).contains(&p[1])).count();
+            assert!(blue > 30, "the label band is drawn ({blue} pixels)");
+        }
+        n += 1;
+    }
+    assert_eq!(n, session.frames.len());
+
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        .args(["replay", "--data", data.to_str().unwrap(), "--session", "20990101_000000", "--events", "-"])
+        .args(["--model", model.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(err.trim().lines().count() == 1 && err.contains("no session `20990101_000000`"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,466 @@
+//! The live view (`beckon run --serve`, `beckon replay --serve`): a [`Sink`] of the one frame
+//! loop that serves one page, the annotated frame as JPEG and the run's state as JSON over a
+//! WebSocket.
+//!
+//! Serving never slows the pipeline: the frame loop only serialises a small JSON message per
+//! frame and, while someone watches, offers a copy of the frame at most [`MAX_VIEW_FPS`] times a
+//! second. Drawing and JPEG encoding happen on an encoder thread of their own, HTTP and
+//! WebSockets on a current-thread tokio runtime of its own. Every client reads from bounded
+//! broadcast queues: a slow or stalled client misses the oldest messages (frames first), and
+//! nothing it does reaches the loop.
+//!
+//! ## Messages on `/ws`
+//! Text messages are JSON objects with a `type`:
+//! - `hello` (first, once): `source`, `rule` (`tau`, `engage_frames`, `release_frames`),
+//!   `history_s` (how far back the `frame` messages that follow reach);
+//! - `frame` (one per processed frame, the last [`HISTORY_S`] seconds replayed on connect):
+//!   `frame`, `time_s`, `tracks` (as `--frames` writes them: `track`, `probability`, `engaged`,
+//!   `box`), `events` (as `--events` writes them), `fps` (the pipeline's, over the last 30
+//!   frames), `times` (per-stage milliseconds: `decode_ms`, `pose_ms`, `face_emotion_ms`,
+//!   `tracking_ms`, `intent_ms`, `total_ms`);
+//! - `end` (last): `events` (the tracks still engaged at the end disengage) and `summary` (as
+//!   `--summary` writes it); the server then closes the socket.
+//!
+//! Binary messages are JPEG images of the annotated frame (the overlay of `--out-video`).
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use axum::body::Bytes;
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::response::{Html, IntoResponse};
+use axum::routing::get;
+use axum::Router;
+use beckon_core::Observation;
+use beckon_runtime::overlay::draw_overlay;
+use beckon_runtime::{EngagementConfig, Event, LoopFrame, RunSummary, Sink, SinkError, Step, StepTimes, StopRequest, TrackState};
+use image::RgbImage;
+use serde::Serialize;
+use tokio::sync::broadcast;
+
+/// The page, shipped inside the binary: no CDN, no build step.
+const PAGE: &str = include_str!("page.html");
+
+/// Frames per second the view is sent at most: enough to watch, cheap to encode.
+pub const MAX_VIEW_FPS: f64 = 15.0;
+
+/// Seconds of `frame` messages a client gets on connecting (the page's chart span).
+pub const HISTORY_S: f64 = 30.0;
+
+/// JPEG quality of the view's frames.
+const JPEG_QUALITY: u8 = 80;
+
+/// Queue lengths per client: frames are big and only the newest matters; states are small and
+/// a client should not lose them to a short stall (30 s at 30 fps).
+const FRAME_QUEUE: usize = 2;
+const STATE_QUEUE: usize = 1024;
+
+/// How long the end of a run waits for clients to take the `end` message before closing.
+const END_GRACE: Duration = Duration::from_secs(2);
+
+/// The server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// Binding the address failed.
+    #[error("--serve {addr}: {source}")]
+    Bind {
+        /// The address asked for.
+        addr: SocketAddr,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A thread or the runtime could not start.
+    #[error("--serve: {0}")]
+    Start(#[source] std::io::Error),
+}
+
+/// What the live view shows besides the frames.
+#[derive(Debug, Clone)]
+pub struct ServeConfig {
+    /// Where to listen (port 0: any free port; see [`LiveView::local_addr`]).
+    pub addr: SocketAddr,
+    /// The source's name, shown on the page.
+    pub source: String,
+    /// The engagement rule in use (its tau is drawn on the chart and the bars).
+    pub rule: EngagementConfig,
+}
+
+#[derive(Serialize)]
+struct Hello<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    source: &'a str,
+    rule: &'a EngagementConfig,
+    history_s: f64,
+}
+
+#[derive(Serialize)]
+struct Times {
+    decode_ms: f64,
+    pose_ms: f64,
+    face_emotion_ms: f64,
+    tracking_ms: f64,
+    intent_ms: f64,
+    total_ms: f64,
+}
+
+impl From<&StepTimes> for Times {
+    fn from(t: &StepTimes) -> Self {
+        Self {
+            decode_ms: t.decode_ms,
+            pose_ms: t.pose_ms,
+            face_emotion_ms: t.face_emotion_ms,
+            tracking_ms: t.tracking_ms,
+            intent_ms: t.intent_ms,
+            total_ms: t.total_ms(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct FrameMessage<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    frame: u64,
+    time_s: f64,
+    tracks: &'a [TrackState],
+    events: &'a [Event],
+    fps: Option<f64>,
+    times: Times,
+}
+
+#[derive(Serialize)]
+struct EndMessage<'a> {
+    #[serde(rename = "type")]
+    kind: &'static str,
+    events: &'a [Event],
+    summary: &'a RunSummary,
+}
+
+/// A frame waiting for the encoder (the newest replaces an older one not yet taken).
+struct Pending {
+    image: RgbImage,
+    observations: Vec<Observation>,
+    states: Vec<TrackState>,
+}
+
+#[derive(Default)]
+struct Slot {
+    pending: Option<Pending>,
+    closed: bool,
+}
+
+struct Shared {
+    clients: AtomicUsize,
+    hello: Utf8Bytes,
+    tau: f32,
+    slot: Mutex<Slot>,
+    wake: Condvar,
+    frames: broadcast::Sender<Bytes>,
+    states: broadcast::Sender<Utf8Bytes>,
+    history: Mutex<History>,
+}
+
+/// What a client that connects late is sent first.
+#[derive(Default)]
+struct History {
+    /// The last [`HISTORY_S`] seconds (source time) of `frame` messages.
+    frames: VecDeque<(f64, Utf8Bytes)>,
+    /// The `end` message, once the run has ended.
+    end: Option<Utf8Bytes>,
+}
+
+/// A lock that a panicked holder did not leave unusable (the data are plain values).
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Counts a connected client while it lives.
+struct ClientGuard(Arc<Shared>);
+
+impl ClientGuard {
+    fn new(shared: Arc<Shared>) -> Self {
+        shared.clients.fetch_add(1, Ordering::SeqCst);
+        Self(shared)
+    }
+}
+
+impl Drop for ClientGuard {
+    fn drop(&mut self) {
+        self.0.clients.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+/// The running server; as a [`Sink`] it takes the loop's frames. Finishing it (or dropping it)
+/// sends `end`, gives clients [`END_GRACE`] to take it, and stops the server and its threads.
+pub struct LiveView {
+    shared: Arc<Shared>,
+    addr: SocketAddr,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    server: Option<JoinHandle<()>>,
+    encoder: Option<JoinHandle<()>>,
+    /// Wall times of the last frames, for the pipeline's fps.
+    recent: VecDeque<Instant>,
+    last_offer: Option<Instant>,
+}
+
+impl std::fmt::Debug for LiveView {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveView").field("addr", &self.addr).finish_non_exhaustive()
+    }
+}
+
+impl LiveView {
+    /// Binds `config.addr` and starts serving (the page at `/`, the WebSocket at `/ws`).
+    pub fn start(config: &ServeConfig) -> Result<Self, ServeError> {
+        let listener = std::net::TcpListener::bind(config.addr).map_err(|source| ServeError::Bind { addr: config.addr, source })?;
+        let addr = listener.local_addr().map_err(ServeError::Start)?;
+        listener.set_nonblocking(true).map_err(ServeError::Start)?;
+        let hello = Hello { kind: "hello", source: &config.source, rule: &config.rule, history_s: HISTORY_S };
+        let hello = serde_json::to_string(&hello).map_err(|e| ServeError::Start(e.into()))?;
+        let shared = Arc::new(Shared {
+            clients: AtomicUsize::new(0),
+            hello: Utf8Bytes::from(hello),
+            tau: config.rule.tau,
+            slot: Mutex::new(Slot::default()),
+            wake: Condvar::new(),
+            frames: broadcast::channel(FRAME_QUEUE).0,
+            states: broadcast::channel(STATE_QUEUE).0,
+            history: Mutex::new(History::default()),
+        });
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build().map_err(ServeError::Start)?;
+        let (shutdown, stopped) = tokio::sync::oneshot::channel::<()>();
+        let app = Router::new().route("/", get(page)).route("/ws", get(upgrade)).with_state(Arc::clone(&shared));
+        let server = std::thread::Builder::new()
+            .name("beckon-serve".into())
+            .spawn(move || {
+                runtime.block_on(async move {
+                    let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
+                    let serving = axum::serve(listener, app).with_graceful_shutdown(async {
+                        let _ = stopped.await;
+                    });
+                    let _ = serving.await;
+                });
+                // Dropping the runtime cancels what is left (a socket still open after the grace).
+            })
+            .map_err(ServeError::Start)?;
+        let for_encoder = Arc::clone(&shared);
+        let encoder = std::thread::Builder::new().name("beckon-view-jpeg".into()).spawn(move || encode_frames(&for_encoder));
+        let encoder = match encoder {
+            Ok(e) => e,
+            Err(e) => {
+                let _ = shutdown.send(());
+                let _ = server.join();
+                return Err(ServeError::Start(e));
+            }
+        };
+        Ok(Self {
+            shared,
+            addr,
+            shutdown: Some(shutdown),
+            server: Some(server),
+            encoder: Some(encoder),
+            recent: VecDeque::new(),
+            last_offer: None,
+        })
+    }
+
+    /// The address listened on (with the port chosen when 0 was asked for).
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Clients connected now.
+    pub fn clients(&self) -> usize {
+        self.shared.clients.load(Ordering::SeqCst)
+    }
+
+    /// Blocks until a client connects (true) or `stop` is set (false).
+    pub fn wait_for_viewer(&self, stop: Option<StopRequest>) -> bool {
+        loop {
+            if self.clients() > 0 {
+                return true;
+            }
+            if stop.is_some_and(|s| s.load(Ordering::SeqCst) != 0) {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn publish(&self, time_s: f64, text: String) {
+        let text = Utf8Bytes::from(text);
+        {
+            let mut history = lock(&self.shared.history);
+            history.frames.push_back((time_s, text.clone()));
+            while history.frames.front().is_some_and(|(t, _)| *t < time_s - HISTORY_S) {
+                history.frames.pop_front();
+            }
+        }
+        // No receiver is fine: nobody is watching.
+        let _ = self.shared.states.send(text);
+    }
+
+    /// Ends the view once: `end` to every client, a short grace, then the server stops.
+    fn close(&mut self, end: Option<String>) {
+        let Some(shutdown) = self.shutdown.take() else { return };
+        if let Some(end) = end {
+            let end = Utf8Bytes::from(end);
+            lock(&self.shared.history).end = Some(end.clone());
+            let _ = self.shared.states.send(end);
+            let deadline = Instant::now() + END_GRACE;
+            while self.clients() > 0 && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        lock(&self.shared.slot).closed = true;
+        self.shared.wake.notify_all();
+        let _ = shutdown.send(());
+        for thread in [self.encoder.take(), self.server.take()].into_iter().flatten() {
+            let _ = thread.join();
+        }
+    }
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        self.close(None);
+    }
+}
+
+impl Sink for LiveView {
+    fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        let now = Instant::now();
+        self.recent.push_back(now);
+        if self.recent.len() > 30 {
+            self.recent.pop_front();
+        }
+        let fps = match (self.recent.front(), self.recent.len()) {
+            (Some(first), n) if n > 1 => Some((n - 1) as f64 / now.duration_since(*first).as_secs_f64().max(1e-9)),
+            _ => None,
+        };
+        let message = FrameMessage {
+            kind: "frame",
+            frame: frame.index,
+            time_s: frame.time_s,
+            tracks: &step.states,
+            events: &step.events,
+            fps,
+            times: Times::from(&step.times),
+        };
+        let text = serde_json::to_string(&message).map_err(|e| SinkError::Io { path: "--serve".into(), source: e.into() })?;
+        self.publish(frame.time_s, text);
+        // Pixels only while someone watches, and no more often than the view is sent.
+        let due = self.last_offer.is_none_or(|t| now.duration_since(t).as_secs_f64() >= 1.0 / MAX_VIEW_FPS);
+        if self.clients() > 0 && due {
+            self.last_offer = Some(now);
+            let mut slot = lock(&self.shared.slot);
+            slot.pending =
+                Some(Pending { image: frame.image.clone(), observations: step.observations.clone(), states: step.states.clone() });
+            drop(slot);
+            self.shared.wake.notify_one();
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, final_events: &[Event], summary: &RunSummary) -> Result<(), SinkError> {
+        let end = EndMessage { kind: "end", events: final_events, summary };
+        let end = serde_json::to_string(&end).map_err(|e| SinkError::Io { path: "--serve".into(), source: e.into() })?;
+        self.close(Some(end));
+        Ok(())
+    }
+}
+
+/// The encoder thread: draws and encodes the newest pending frame, until closed.
+fn encode_frames(shared: &Shared) {
+    loop {
+        let pending = {
+            let mut slot = lock(&shared.slot);
+            while slot.pending.is_none() && !slot.closed {
+                slot = shared.wake.wait(slot).unwrap_or_else(PoisonError::into_inner);
+            }
+            match slot.pending.take() {
+                Some(p) if !slot.closed => p,
+                _ => return,
+            }
+        };
+        let Pending { mut image, observations, states } = pending;
+        draw_overlay(&mut image, &observations, &states, shared.tau);
+        let mut jpeg = Vec::with_capacity(64 * 1024);
+        let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY);
+        if image.write_with_encoder(encoder).is_ok() {
+            let _ = shared.frames.send(Bytes::from(jpeg));
+        }
+    }
+}
+
+async fn page() -> impl IntoResponse {
+    Html(PAGE)
+}
+
+async fn upgrade(ws: WebSocketUpgrade, State(shared): State<Arc<Shared>>) -> impl IntoResponse {
+    ws.on_upgrade(move |socket| client(socket, shared))
+}
+
+/// One client: `hello`, the recent history, then live messages until `end` or it leaves.
+async fn client(mut ws: WebSocket, shared: Arc<Shared>) {
+    let _counted = ClientGuard::new(Arc::clone(&shared));
+    // Subscribed before the history is read, so nothing falls between (a repeat is possible:
+    // the page ignores a frame it has).
+    let mut states = shared.states.subscribe();
+    let mut frames = shared.frames.subscribe();
+    let (backlog, ended) = {
+        let history = lock(&shared.history);
+        (history.frames.iter().map(|(_, m)| m.clone()).collect::<Vec<_>>(), history.end.clone())
+    };
+    if ws.send(Message::Text(shared.hello.clone())).await.is_err() {
+        return;
+    }
+    for m in backlog {
+        if ws.send(Message::Text(m)).await.is_err() {
+            return;
+        }
+    }
+    if let Some(end) = ended {
+        let _ = ws.send(Message::Text(end)).await;
+        let _ = ws.send(Message::Close(None)).await;
+        return;
+    }
+    loop {
+        tokio::select! {
+            state = states.recv() => match state {
+                Ok(text) => {
+                    let end = text.as_str().starts_with(r#"{"type":"end""#);
+                    if ws.send(Message::Text(text)).await.is_err() {
+                        return;
+                    }
+                    if end {
+                        let _ = ws.send(Message::Close(None)).await;
+                        return;
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => return,
+            },
+            jpeg = frames.recv() => match jpeg {
+                Ok(bytes) => {
+                    if ws.send(Message::Binary(bytes)).await.is_err() {
+                        return;
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => return,
+            },
+            incoming = ws.recv() => match incoming {
+                Some(Ok(Message::Close(_))) | Some(Err(_)) | None => return,
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+}
