@@ -111,6 +111,23 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     assert_eq!(c.header.model.d_input, 51);
     assert_eq!(c.header.model.d_hidden, 256, "the paper's pose-only width");
     assert_eq!(c.header.training["epochs_run"], 2);
+    // The same training again writes the same bytes (burn's random parameter ids are numbered).
+    let again = out.join("again.bkn");
+    let o = beckon(&[
+        "train",
+        "--data",
+        &fixtures(),
+        "--arch",
+        "lstm",
+        "--features",
+        "pose",
+        "--epochs",
+        "2",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::fs::read(&again).unwrap() == std::fs::read(&ckpt).unwrap(), "two identical trainings, two different files");
 
     let o = beckon(&["train", "--data", &fixtures(), "--tune-threshold", "--out", out.join("x.bkn").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));

@@ -114,6 +114,42 @@ impl CheckpointHeader {
     }
 }
 
+/// Gives the parameters of a module the ids 0, 1, 2, ... in the order burn visits them.
+struct NumberedIds(u64);
+
+impl NumberedIds {
+    fn next(&mut self) -> burn::module::ParamId {
+        self.0 += 1;
+        burn::module::ParamId::from(self.0 - 1)
+    }
+}
+
+impl burn::module::ModuleMapper for NumberedIds {
+    fn map_float<const D: usize>(
+        &mut self,
+        mut param: burn::module::Param<burn::tensor::Tensor<D>>,
+    ) -> burn::module::Param<burn::tensor::Tensor<D>> {
+        param.id = self.next();
+        param
+    }
+
+    fn map_int<const D: usize>(
+        &mut self,
+        mut param: burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Int>>,
+    ) -> burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Int>> {
+        param.id = self.next();
+        param
+    }
+
+    fn map_bool<const D: usize>(
+        &mut self,
+        mut param: burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Bool>>,
+    ) -> burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Bool>> {
+        param.id = self.next();
+        param
+    }
+}
+
 /// Writes a container — `magic`, version, JSON header, burnpack weights — to `path`, atomically.
 pub(crate) fn write_container(
     path: &Path,
@@ -124,6 +160,9 @@ pub(crate) fn write_container(
 ) -> Result<(), ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let json = serde_json::to_vec(header).map_err(|e| fail(e.to_string()))?;
+    // burn draws every parameter's id at random; numbered in module order instead, identical
+    // training writes identical files.
+    let module = module.map(&mut NumberedIds(0));
     let weights = module.into_record().into_bytes().map_err(|e| fail(format!("{e:?}")))?;
     beckon_core::atomic::write_atomic(path, |w| {
         w.write_all(magic)?;
