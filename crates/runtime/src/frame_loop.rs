@@ -31,6 +31,18 @@ pub struct LoopConfig {
     pub repeat_for_s: Option<f64>,
     /// End cleanly (sinks finished, engaged tracks disengaged) when this is set.
     pub stop: Option<StopRequest>,
+    /// When the source fails (an unplugged camera), or a source of unknown length ends, reopen
+    /// it instead of ending the run (`None`: a fault ends the run with its error).
+    pub reconnect: Option<Reconnect>,
+}
+
+/// How a faulty source is reopened.
+#[derive(Debug, Clone, Copy)]
+pub struct Reconnect {
+    /// Time between attempts to reopen.
+    pub every: std::time::Duration,
+    /// Told each fault and each return, for a log line (the loop itself prints nothing).
+    pub notify: fn(&str),
 }
 
 /// One frame as the sinks see it. Index and time run on across repeated passes.
@@ -74,6 +86,8 @@ pub struct RunSummary {
     /// The source ended well before the frames its header declares (a truncated or damaged
     /// file): `run` warns and exits with 3.
     pub ended_early: bool,
+    /// Times the source was lost and reopened (`--reconnect`).
+    pub reconnects: usize,
 }
 
 /// A sink could not write.
@@ -133,6 +147,25 @@ pub trait Sink {
     fn finish(&mut self, final_events: &[Event], summary: &RunSummary) -> Result<(), SinkError>;
 }
 
+/// Calls `reopen` every `r.every` until it gives a source; `None` when a stop request comes first.
+fn reopen_until_back(reopen: &mut dyn FnMut() -> Result<Source, SourceError>, r: &Reconnect, stop: Option<StopRequest>) -> Option<Source> {
+    let mut told = false;
+    loop {
+        if stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst) != 0) {
+            return None;
+        }
+        match reopen() {
+            Ok(s) => return Some(s),
+            Err(e) if !told => {
+                (r.notify)(&format!("{e} (still trying)"));
+                told = true;
+            }
+            Err(_) => {}
+        }
+        std::thread::sleep(r.every);
+    }
+}
+
 /// Runs `pipeline` over the frames of `source` (opened by the caller, so that a bad source fails
 /// before any output exists; `reopen` gives the next pass when `repeat_for_s` asks for one),
 /// handing every processed frame to each sink in order. Returns the summary, and the error that
@@ -160,6 +193,7 @@ pub fn run_frames(
         stop_signal: None,
         frames_declared: None,
         ended_early: false,
+        reconnects: 0,
     };
     let mut people = BTreeSet::new();
     let mut last = (0u64, 0.0f64);
@@ -167,10 +201,27 @@ pub fn run_frames(
         // Index and clock carry on across passes.
         let (mut index_offset, mut time_offset) = (0u64, 0.0f64);
         let mut first = Some(source);
+        // Set while the source is lost: when it was lost, on the wall clock.
+        let mut lost_at: Option<Instant> = None;
         loop {
-            let mut source = match first.take() {
-                Some(s) => s,
-                None => reopen()?,
+            let mut source = match (first.take(), lost_at, config.reconnect) {
+                (Some(s), _, _) => s,
+                (None, Some(since), Some(r)) => {
+                    let Some(s) = reopen_until_back(reopen, &r, config.stop) else {
+                        summary.stop_signal = config.stop.map(|s| s.load(std::sync::atomic::Ordering::SeqCst)).filter(|&s| s != 0);
+                        return Ok(());
+                    };
+                    // The frames the outage would have had count, so the runtime forgets the
+                    // people it was tracking (they may be gone) instead of joining two moments.
+                    let outage_s = since.elapsed().as_secs_f64();
+                    index_offset += (outage_s * s.fps().unwrap_or(30.0)).round() as u64;
+                    time_offset += outage_s;
+                    summary.reconnects += 1;
+                    (r.notify)(&format!("{source_name}: the source is back after {outage_s:.1} s"));
+                    lost_at = None;
+                    s
+                }
+                (None, _, _) => reopen()?,
             };
             summary.source_fps = source.fps();
             summary.frames_declared = source.len_hint();
@@ -185,7 +236,23 @@ pub fn run_frames(
                     return Ok(());
                 }
                 let t = Instant::now();
-                let Some(f) = source.next_frame()? else { break };
+                let next = match (source.next_frame(), config.reconnect) {
+                    (Ok(f), _) => f,
+                    (Err(e), Some(r)) => {
+                        (r.notify)(&format!("{e}: the source is lost; reopening every {:.1} s", r.every.as_secs_f64()));
+                        lost_at = Some(Instant::now());
+                        break;
+                    }
+                    (Err(e), None) => return Err(e.into()),
+                };
+                let Some(f) = next else {
+                    // A live source (no length) that ends has gone away too.
+                    if let (Some(r), None) = (config.reconnect, source.len_hint()) {
+                        (r.notify)(&format!("{source_name}: the source ended; reopening every {:.1} s", r.every.as_secs_f64()));
+                        lost_at = Some(Instant::now());
+                    }
+                    break;
+                };
                 let decode_ms = t.elapsed().as_secs_f64() * 1e3;
                 summary.frames_read += 1;
                 read_in_pass += 1;
@@ -228,6 +295,9 @@ pub fn run_frames(
             }
             index_offset += pass_end.0;
             time_offset += pass_end.1 + 1.0 / summary.source_fps.unwrap_or(30.0);
+            if lost_at.is_some() {
+                continue;
+            }
             if config.repeat_for_s.is_none_or(|s| started.elapsed().as_secs_f64() >= s) || pass_end.0 == 0 {
                 return Ok(());
             }
@@ -246,4 +316,112 @@ pub fn run_frames(
         }
     }
     (summary, outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use beckon_core::{Frame, Observation, Session, SessionMeta, KEYPOINTS};
+    use beckon_sources::Recorded;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    fn checkpoint() -> beckon_models::Checkpoint {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+        beckon_models::checkpoint::load(&path).unwrap()
+    }
+
+    /// 30 frames of one person standing still.
+    fn recorded() -> Source {
+        let person = Observation {
+            track: Some(1),
+            box_in_image: [100.0, 50.0, 200.0, 400.0],
+            score: None,
+            keypoints_in_image: [[150.0, 200.0, 0.9]; KEYPOINTS],
+            emotion: None,
+            label: None,
+        };
+        let frames = (0..30).map(|f| Frame { frame: f, time_s: None, persons: vec![person.clone()] }).collect();
+        let meta = SessionMeta { id: "s".into(), scene: None, recorded: None, source: "t".into(), image_size: Some([640, 480]), fps: None };
+        Source::Recorded(Recorded::new(Session { meta, frames }, 10.0))
+    }
+
+    /// A folder whose only frame is not an image: reading it fails, as an unplugged camera does.
+    fn failing(name: &str) -> (PathBuf, Source) {
+        let dir = std::env::temp_dir().join(format!("beckon-loop-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("0000.png"), b"not a png").unwrap();
+        let source = Source::open(&dir).unwrap();
+        (dir, source)
+    }
+
+    #[derive(Default)]
+    struct Indices(Vec<u64>);
+
+    impl Sink for Indices {
+        fn frame(&mut self, frame: &LoopFrame<'_>, _: &Step) -> Result<(), SinkError> {
+            self.0.push(frame.index);
+            Ok(())
+        }
+        fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+            Ok(())
+        }
+    }
+
+    static NOTES: AtomicUsize = AtomicUsize::new(0);
+
+    #[test]
+    fn a_lost_source_ends_the_run_or_with_reconnect_comes_back() {
+        let ckpt = checkpoint();
+        let rule = ckpt.header.engagement_rule(None);
+        // Without --reconnect the fault is the run's error, after the sinks are finished.
+        let (dir, source) = failing("plain");
+        let mut pipeline = Pipeline::recorded(&ckpt, rule);
+        let (summary, outcome) = run_frames("cam", source, &mut || Ok(recorded()), &mut pipeline, &LoopConfig::default(), &mut []);
+        assert!(matches!(outcome, Err(RunError::Source(SourceError::Frame { .. }))), "{outcome:?}");
+        assert_eq!(summary.frames_processed, 0);
+
+        // With it: two attempts find nothing (the device is gone), the third gets it back.
+        let (_, source) = failing("plain");
+        let mut attempts = 0;
+        let mut reopen = || {
+            attempts += 1;
+            if attempts <= 2 {
+                Err(SourceError::Open { path: "cam".into(), detail: "no such device".into() })
+            } else {
+                Ok(recorded())
+            }
+        };
+        let config = LoopConfig {
+            reconnect: Some(Reconnect {
+                every: std::time::Duration::from_millis(20),
+                notify: |_| {
+                    NOTES.fetch_add(1, Ordering::SeqCst);
+                },
+            }),
+            ..LoopConfig::default()
+        };
+        let mut pipeline = Pipeline::recorded(&ckpt, rule);
+        let mut seen = Indices::default();
+        let (summary, outcome) = run_frames("cam", source, &mut reopen, &mut pipeline, &config, &mut [&mut seen]);
+        outcome.unwrap();
+        assert_eq!(summary.reconnects, 1);
+        assert_eq!(summary.frames_processed, 30, "every frame of the returned source");
+        // Lost, still trying (told once), back.
+        assert_eq!(NOTES.load(Ordering::SeqCst), 3);
+        assert_eq!(attempts, 3);
+        assert!(seen.0.windows(2).all(|w| w[1] == w[0] + 1), "indices run on");
+
+        // Ctrl-C while waiting for the device ends the run cleanly.
+        static STOP: AtomicUsize = AtomicUsize::new(0);
+        let (_, source) = failing("plain");
+        let mut never = || {
+            STOP.store(2, Ordering::SeqCst);
+            Err(SourceError::Open { path: "cam".into(), detail: "no such device".into() })
+        };
+        let config = LoopConfig { stop: Some(&STOP), ..config };
+        let (summary, outcome) = run_frames("cam", source, &mut never, &mut pipeline, &config, &mut []);
+        outcome.unwrap();
+        assert_eq!((summary.stop_signal, summary.reconnects), (Some(2), 0));
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

@@ -105,7 +105,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let ckpt = beckon_models::checkpoint::load(&model)?;
             let mut pipeline = Pipeline::new(&ckpt, perception.perceiver()?, ckpt.header.engagement_rule(None));
             let mut sink = BenchSink::default();
-            let config = LoopConfig { max_frames: None, realtime, repeat_for_s: seconds, stop: None };
+            let config = LoopConfig { max_frames: None, realtime, repeat_for_s: seconds, stop: None, reconnect: None };
             let name = source.display().to_string();
             let (summary, outcome) =
                 run_frames(&name, Source::open(&source)?, &mut || Source::open(&source), &mut pipeline, &config, &mut [&mut sink]);

@@ -67,6 +67,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         realtime: false,
         tau: None,
         max_frames: args.max_frames,
+        reconnect: None,
         perception: PerceptionArgs {
             models: Some(models),
             ort_lib: None,

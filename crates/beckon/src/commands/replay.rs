@@ -50,7 +50,7 @@ pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
     let mut inputs: Vec<(&str, &std::path::Path)> = files.iter().map(|f| ("--data", f.as_path())).collect();
     inputs.push(("--model", args.model.as_path()));
     let source = Source::Recorded(Recorded::new(session.clone(), args.fps));
-    let looping = LoopConfig { max_frames: None, realtime: args.realtime, repeat_for_s: None, stop: None };
+    let looping = LoopConfig { realtime: args.realtime, ..LoopConfig::default() };
     let fps = args.fps;
     let mut reopen = move || Ok(Source::Recorded(Recorded::new(session.clone(), fps)));
     run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping)

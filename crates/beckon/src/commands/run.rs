@@ -3,10 +3,11 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::Result;
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
-use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, RunSummary, Sink};
+use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, Reconnect, RunSummary, Sink};
 use beckon_serve::{LiveView, ServeConfig};
 use beckon_sources::{Source, SourceError};
 use clap::Args;
@@ -63,6 +64,12 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long, value_parser = super::values::at_least_one)]
     pub max_frames: Option<usize>,
+    /// When the source fails (a camera unplugged) — or a camera's stream ends — say so on
+    /// standard error and reopen it every this many seconds until it is back, then go on
+    /// (`"reconnects"` in the summary; the people tracked before are forgotten). Without it a
+    /// fault ends the run with exit code 1. A file that fails is reopened from its start.
+    #[arg(long, value_name = "SECONDS", num_args = 0..=1, default_missing_value = "1", value_parser = super::values::positive)]
+    pub reconnect: Option<f64>,
     #[command(flatten)]
     pub perception: PerceptionArgs,
 }
@@ -75,7 +82,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     let mut pipeline = Pipeline::new(&ckpt, args.perception.perceiver()?, rule);
     let name = args.source.display().to_string();
     let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];
-    let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, repeat_for_s: None, stop: None };
+    let reconnect = args.reconnect.map(|s| Reconnect { every: Duration::from_secs_f64(s), notify: |m| eprintln!("beckon: {m}") });
+    let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, reconnect, ..LoopConfig::default() };
     run_outputs(&name, source, &mut || Source::open(&args.source), &mut pipeline, rule, &args.outputs, &inputs, looping).map(|_| ())
 }
 
