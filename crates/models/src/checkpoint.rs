@@ -183,8 +183,19 @@ pub(crate) fn read_container<H: serde::de::DeserializeOwned>(
     versions: std::ops::RangeInclusive<u32>,
     what: &str,
 ) -> Result<(u32, H, Vec<u8>), ModelError> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))?;
+    parse_container(path, &bytes, magic, versions, what)
+}
+
+/// As [`read_container`], on the bytes of the file `path` names (for errors only).
+pub(crate) fn parse_container<H: serde::de::DeserializeOwned>(
+    path: &Path,
+    bytes: &[u8],
+    magic: &[u8],
+    versions: std::ops::RangeInclusive<u32>,
+    what: &str,
+) -> Result<(u32, H, Vec<u8>), ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
-    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
     let rest = bytes.strip_prefix(magic).ok_or_else(|| fail(format!("not a {what} (bad magic)")))?;
     if rest.len() < 12 {
         return Err(fail("truncated header".into()));
@@ -221,9 +232,16 @@ pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Re
 
 /// Reads a checkpoint and rebuilds its model on the CPU.
 pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
+    let bytes = std::fs::read(path).map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))?;
+    load_bytes(path, &bytes)
+}
+
+/// As [`load`], from the bytes of a checkpoint file (`path` only names it in errors); the
+/// entry point of the `bkn` fuzz target.
+pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
     let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
     let (version, header, weights): (_, CheckpointHeader, _) =
-        read_container(path, MAGIC, FIRST_VERSION..=CHECKPOINT_VERSION, "Beckon checkpoint")?;
+        parse_container(path, bytes, MAGIC, FIRST_VERSION..=CHECKPOINT_VERSION, "Beckon checkpoint")?;
     let layout_ok = match header.feature_layout.as_str() {
         FEATURE_LAYOUT => header.frame_dims == FRAME_DIMS,
         // The first 58 values of today's layout are v1's: a model reading no more still fits.
