@@ -15,7 +15,9 @@ pub struct ReplayArgs {
     /// A dataset folder: the MINT-RVAE release or a Beckon dataset.
     #[arg(long)]
     pub data: PathBuf,
-    /// The session's id (`beckon data stats` lists them), e.g. 20250507_143013.
+    /// The session's id: for the release, the file name without `feature_session_` and
+    /// `.npz` (e.g. 20250507_143013); for a Beckon dataset, its manifest's id. An unknown id is
+    /// an error that names a few known ones.
     #[arg(long)]
     pub session: String,
     /// Intent checkpoint.
