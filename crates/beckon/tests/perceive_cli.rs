@@ -259,6 +259,16 @@ fn demo_runs_the_default_model_on_the_sample_video() {
         n += 1;
     }
     assert_eq!(n, 25);
+    // The second part: the release session with the clearest onset, replayed to an engagement.
+    let replay: Value = serde_json::from_str(&std::fs::read_to_string(out.join("replay-summary.json")).unwrap()).unwrap();
+    assert!(replay["engagements"].as_u64().unwrap() >= 1, "the demo's replay shows an engagement: {replay}");
+    let mut video = beckon_sources::Source::open(&out.join("replay.mp4")).unwrap();
+    let mut n = 0;
+    while video.next_frame().unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!(n as u64, replay["frames_processed"].as_u64().unwrap());
+    assert!(std::fs::read_to_string(out.join("replay-events.jsonl")).unwrap().contains(r#""event":"engage""#));
     std::fs::remove_dir_all(out).unwrap();
 }
 
