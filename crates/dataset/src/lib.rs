@@ -146,7 +146,8 @@ impl DatasetSource {
             Some(i) => self.load(i),
             None => {
                 let some: Vec<&str> = ids.iter().take(3).map(String::as_str).collect();
-                Err(DatasetError::file(&self.root, format!("no session `{id}` (it has {}: {}, ...)", ids.len(), some.join(", "))))
+                let more = if ids.len() > some.len() { ", ..." } else { "" };
+                Err(DatasetError::file(&self.root, format!("no session `{id}` (it has {}: {}{more})", ids.len(), some.join(", "))))
             }
         }
     }
