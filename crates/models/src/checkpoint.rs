@@ -118,35 +118,33 @@ impl CheckpointHeader {
 struct NumberedIds(u64);
 
 impl NumberedIds {
-    fn next(&mut self) -> burn::module::ParamId {
+    fn next<T: burn::module::ParameterValue>(&mut self, mut param: burn::module::Param<T>) -> burn::module::Param<T> {
+        param.id = burn::module::ParamId::from(self.0);
         self.0 += 1;
-        burn::module::ParamId::from(self.0 - 1)
+        param
     }
 }
 
 impl burn::module::ModuleMapper for NumberedIds {
     fn map_float<const D: usize>(
         &mut self,
-        mut param: burn::module::Param<burn::tensor::Tensor<D>>,
+        param: burn::module::Param<burn::tensor::Tensor<D>>,
     ) -> burn::module::Param<burn::tensor::Tensor<D>> {
-        param.id = self.next();
-        param
+        self.next(param)
     }
 
     fn map_int<const D: usize>(
         &mut self,
-        mut param: burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Int>>,
+        param: burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Int>>,
     ) -> burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Int>> {
-        param.id = self.next();
-        param
+        self.next(param)
     }
 
     fn map_bool<const D: usize>(
         &mut self,
-        mut param: burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Bool>>,
+        param: burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Bool>>,
     ) -> burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Bool>> {
-        param.id = self.next();
-        param
+        self.next(param)
     }
 }
 

@@ -147,11 +147,16 @@ pub trait Sink {
     fn finish(&mut self, final_events: &[Event], summary: &RunSummary) -> Result<(), SinkError>;
 }
 
+/// The signal a stop request carries, if one has come.
+fn requested(stop: Option<StopRequest>) -> Option<usize> {
+    stop.map(|s| s.load(std::sync::atomic::Ordering::SeqCst)).filter(|&s| s != 0)
+}
+
 /// Calls `reopen` every `r.every` until it gives a source; `None` when a stop request comes first.
 fn reopen_until_back(reopen: &mut dyn FnMut() -> Result<Source, SourceError>, r: &Reconnect, stop: Option<StopRequest>) -> Option<Source> {
     let mut told = false;
     loop {
-        if stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::SeqCst) != 0) {
+        if requested(stop).is_some() {
             return None;
         }
         match reopen() {
@@ -208,7 +213,7 @@ pub fn run_frames(
                 (Some(s), _, _) => s,
                 (None, Some(since), Some(r)) => {
                     let Some(s) = reopen_until_back(reopen, &r, config.stop) else {
-                        summary.stop_signal = config.stop.map(|s| s.load(std::sync::atomic::Ordering::SeqCst)).filter(|&s| s != 0);
+                        summary.stop_signal = requested(config.stop);
                         return Ok(());
                     };
                     // The frames the outage would have had count, so the runtime forgets the
@@ -231,7 +236,7 @@ pub fn run_frames(
                 if config.max_frames.is_some_and(|m| summary.frames_read >= m) {
                     return Ok(());
                 }
-                if let Some(signal) = config.stop.map(|s| s.load(std::sync::atomic::Ordering::SeqCst)).filter(|&s| s != 0) {
+                if let Some(signal) = requested(config.stop) {
                     summary.stop_signal = Some(signal);
                     return Ok(());
                 }

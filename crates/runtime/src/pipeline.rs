@@ -12,8 +12,8 @@ use image::RgbImage;
 
 use crate::{EngagementConfig, Event, IntentRuntime, TrackState};
 
-/// Milliseconds per stage for one frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// Milliseconds per stage for one frame (serialised by the live view under these names).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StepTimes {
     /// Reading and decoding the frame (set by the frame loop; 0 when stepped directly).
     pub decode_ms: f64,

@@ -101,26 +101,10 @@ struct Hello<'a> {
 }
 
 #[derive(Serialize)]
-struct Times {
-    decode_ms: f64,
-    pose_ms: f64,
-    face_emotion_ms: f64,
-    tracking_ms: f64,
-    intent_ms: f64,
+struct Times<'a> {
+    #[serde(flatten)]
+    stages: &'a StepTimes,
     total_ms: f64,
-}
-
-impl From<&StepTimes> for Times {
-    fn from(t: &StepTimes) -> Self {
-        Self {
-            decode_ms: t.decode_ms,
-            pose_ms: t.pose_ms,
-            face_emotion_ms: t.face_emotion_ms,
-            tracking_ms: t.tracking_ms,
-            intent_ms: t.intent_ms,
-            total_ms: t.total_ms(),
-        }
-    }
 }
 
 #[derive(Serialize)]
@@ -132,7 +116,7 @@ struct FrameMessage<'a> {
     tracks: &'a [TrackState],
     events: &'a [Event],
     fps: Option<f64>,
-    times: Times,
+    times: Times<'a>,
 }
 
 #[derive(Serialize)]
@@ -352,10 +336,9 @@ impl Sink for LiveView {
             tracks: &step.states,
             events: &step.events,
             fps,
-            times: Times::from(&step.times),
+            times: Times { stages: &step.times, total_ms: step.times.total_ms() },
         };
-        let text = serde_json::to_string(&message).map_err(|e| SinkError::Io { path: "--serve".into(), source: e.into() })?;
-        self.publish(frame.time_s, text);
+        self.publish(frame.time_s, json(&message)?);
         // Pixels only while someone watches, and no more often than the view is sent.
         let due = self.last_offer.is_none_or(|t| now.duration_since(t).as_secs_f64() >= 1.0 / MAX_VIEW_FPS);
         if self.clients() > 0 && due {
@@ -371,10 +354,13 @@ impl Sink for LiveView {
 
     fn finish(&mut self, final_events: &[Event], summary: &RunSummary) -> Result<(), SinkError> {
         let end = EndMessage { kind: "end", events: final_events, summary };
-        let end = serde_json::to_string(&end).map_err(|e| SinkError::Io { path: "--serve".into(), source: e.into() })?;
-        self.close(Some(end));
+        self.close(Some(json(&end)?));
         Ok(())
     }
+}
+
+fn json(message: &impl Serialize) -> Result<String, SinkError> {
+    serde_json::to_string(message).map_err(|e| SinkError::Io { path: "--serve".into(), source: e.into() })
 }
 
 /// The encoder thread: draws and encodes the newest pending frame, until closed.

@@ -52,13 +52,14 @@ impl Recorded {
     }
 
     pub(crate) fn next_frame(&mut self) -> Option<SourceFrame> {
-        let f = self.session.frames.get(self.next)?;
+        let f = self.session.frames.get_mut(self.next)?;
         self.next += 1;
         Some(SourceFrame {
             index: f.frame as usize,
             time_s: f.time_s.unwrap_or(f64::from(f.frame) / self.fps),
             image: RgbImage::from_pixel(self.size[0], self.size[1], CANVAS),
-            observations: Some(f.persons.clone()),
+            // Each frame is played once: its people move to the loop rather than being copied.
+            observations: Some(std::mem::take(&mut f.persons)),
         })
     }
 }

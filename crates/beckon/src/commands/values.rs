@@ -59,21 +59,20 @@ pub fn non_negative(s: &str) -> Result<f64, String> {
 
 /// A count of at least one.
 pub fn at_least_one(s: &str) -> Result<usize, String> {
-    let v: usize = number(s)?;
-    if v >= 1 {
-        Ok(v)
-    } else {
-        Err("must be at least 1".to_owned())
-    }
+    at_least(s, 1)
 }
 
 /// At least two (folds).
 pub fn at_least_two(s: &str) -> Result<usize, String> {
+    at_least(s, 2)
+}
+
+fn at_least(s: &str, min: usize) -> Result<usize, String> {
     let v: usize = number(s)?;
-    if v >= 2 {
+    if v >= min {
         Ok(v)
     } else {
-        Err("must be at least 2".to_owned())
+        Err(format!("must be at least {min}"))
     }
 }
 
