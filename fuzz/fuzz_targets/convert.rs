@@ -6,5 +6,5 @@ use libfuzzer_sys::fuzz_target;
 fuzz_target!(|data: &[u8]| {
     let _ = beckon_weights::tflite_to_onnx(data);
     let _ = beckon_weights::keras_to_onnx(data);
-    let _ = beckon_weights::yolo_pose_to_onnx(data, 64);
+    let _ = beckon_weights::yolo_pose_to_onnx(data, 64, 64);
 });

@@ -156,6 +156,8 @@ pub struct TrialsReport {
     pub tau: f32,
     /// YOLO input side.
     pub size: u32,
+    /// How frames were padded for YOLO (`fitted` or `square`).
+    pub yolo_input: &'static str,
     /// Counts.
     pub confusion: TrialCounts,
     /// Trial-level accuracy.
@@ -222,6 +224,8 @@ pub struct TrialsConfig {
     pub tau: f32,
     /// YOLO input side (for the report).
     pub size: u32,
+    /// How frames are padded for YOLO (for the report).
+    pub yolo_input: beckon_perception::YoloShape,
     /// Intra-op threads (for the report).
     pub threads: usize,
     /// Stop each trial after this many frames.
@@ -270,6 +274,7 @@ pub fn run_trials<'c>(
         model: config.model.display().to_string(),
         tau: config.tau,
         size: config.size,
+        yolo_input: config.yolo_input.name(),
         confusion: c.into(),
         accuracy: c.accuracy(),
         precision: c.precision(),

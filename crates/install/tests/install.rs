@@ -40,8 +40,14 @@ fn install_is_idempotent_and_remakes_what_is_damaged() {
         converted,
         [
             "yolo11n-pose-320.onnx",
+            "yolo11n-pose-320x256.onnx",
+            "yolo11n-pose-320x192.onnx",
             "yolo11n-pose-480.onnx",
+            "yolo11n-pose-480x384.onnx",
+            "yolo11n-pose-480x288.onnx",
             "yolo11n-pose-640.onnx",
+            "yolo11n-pose-640x480.onnx",
+            "yolo11n-pose-640x384.onnx",
             "fer-emotion-mini-xception.onnx",
             "mp-face-detection-short-range.onnx"
         ]

@@ -2,6 +2,7 @@
 //! Resampling is bilinear with half-pixel centres, as OpenCV's `INTER_LINEAR` (which the
 //! reference pipeline used) does for both up- and down-scaling.
 
+use beckon_core::models_dir::YoloInput;
 use image::RgbImage;
 
 /// Where the image sits inside the letterboxed square.
@@ -38,23 +39,30 @@ fn tap(d: usize, src: usize, dst: usize) -> (usize, usize, f32) {
     (i0, i1, (f - i0 as f64).clamp(0.0, 1.0) as f32)
 }
 
-/// Ultralytics' letterbox: scale by r = min(S/h, S/w) to (round(w r), round(h r)), pad with
-/// 114 centred (left = round((S - nw)/2 - 0.1), top alike). Returns `[3, S, S]` RGB / 255.
+/// Ultralytics' letterbox into `s` x `s`; see [`letterbox_into`].
 pub fn letterbox(image: &RgbImage, s: u32) -> (Vec<f32>, Letterbox) {
+    letterbox_into(image, YoloInput::square(s))
+}
+
+/// Ultralytics' letterbox into `input` (W x H): scale by r = min(H/h, W/w) to (round(w r),
+/// round(h r)), pad with 114 centred (left = round((W - nw)/2 - 0.1), top alike). Returns
+/// `[3, H, W]` RGB / 255.
+pub fn letterbox_into(image: &RgbImage, input: YoloInput) -> (Vec<f32>, Letterbox) {
     let (w, h) = image.dimensions();
-    let r = (s as f64 / h as f64).min(s as f64 / w as f64);
-    let nw = (round_half_even(w as f64 * r) as u32).clamp(1, s);
-    let nh = (round_half_even(h as f64 * r) as u32).clamp(1, s);
-    let left = round_half_even((s - nw) as f64 / 2.0 - 0.1).max(0.0) as u32;
-    let top = round_half_even((s - nh) as f64 / 2.0 - 0.1).max(0.0) as u32;
-    let plane = (s * s) as usize;
+    let (sw, sh) = (input.width, input.height);
+    let r = (sh as f64 / h as f64).min(sw as f64 / w as f64);
+    let nw = (round_half_even(w as f64 * r) as u32).clamp(1, sw);
+    let nh = (round_half_even(h as f64 * r) as u32).clamp(1, sh);
+    let left = round_half_even((sw - nw) as f64 / 2.0 - 0.1).max(0.0) as u32;
+    let top = round_half_even((sh - nh) as f64 / 2.0 - 0.1).max(0.0) as u32;
+    let plane = (sw * sh) as usize;
     let mut out = vec![114.0 / 255.0; 3 * plane];
     // Every output value is an 8-bit level / 255: one table, the same values as dividing each.
     let level: [f32; 256] = std::array::from_fn(|v| (v as f64 / 255.0) as f32);
     let xs: Vec<(usize, usize, f32)> = (0..nw as usize).map(|x| tap(x, w as usize, nw as usize)).collect();
     let raw = image.as_raw();
     let row_len = w as usize * 3;
-    let (s, top, left, nw) = (s as usize, top as usize, left as usize, nw as usize);
+    let (sw, top, left, nw) = (sw as usize, top as usize, left as usize, nw as usize);
     // Separable: each needed source row is interpolated horizontally once (interleaved RGB),
     // then rows are blended vertically in contiguous loops the compiler vectorises. Same
     // arithmetic per value as the direct form, so the same bits.
@@ -90,7 +98,7 @@ pub fn letterbox(image: &RgbImage, s: u32) -> (Vec<f32>, Letterbox) {
             // enough to that rounding (half to even, as numpy) to move keypoints by pixels.
             *l = (t * (1.0 - fy) + b * fy).round_ties_even().clamp(0.0, 255.0) as u8;
         }
-        let o_row = (top + y) * s + left;
+        let o_row = (top + y) * sw + left;
         for c in 0..3 {
             let dst = &mut out[c * plane + o_row..c * plane + o_row + nw];
             for (d, px) in dst.iter_mut().zip(levels.chunks_exact(3)) {
@@ -152,6 +160,29 @@ mod tests {
         assert_eq!(lb.image_from_letterbox(160.0, 160.0), (320.0, 240.0));
         assert_eq!(round_half_even(2.5), 2.0);
         assert_eq!(round_half_even(3.5), 4.0);
+    }
+
+    #[test]
+    fn fitted_letterbox_pads_only_to_the_stride() {
+        // 1280 x 720 into 640 x 384: r = 0.5, 640 x 360, top = round(12 - 0.1) = 12, 12 below.
+        let img = RgbImage::from_pixel(1280, 720, image::Rgb([0, 0, 255]));
+        let (data, lb) = letterbox_into(&img, YoloInput { width: 640, height: 384 });
+        assert_eq!(data.len(), 3 * 640 * 384);
+        assert_eq!((lb.ratio, lb.left, lb.top), (0.5, 0.0, 12.0));
+        let (plane, blue) = (640 * 384, 2 * 640 * 384);
+        assert_eq!(data[blue + 11 * 640], 114.0 / 255.0, "padding above");
+        assert_eq!(data[blue + 12 * 640], 1.0, "first image row");
+        assert_eq!(data[blue + 371 * 640 + 639], 1.0, "last image row, last column");
+        assert_eq!(data[blue + 372 * 640], 114.0 / 255.0, "padding below");
+        assert_eq!(data[plane + 200 * 640], 0.0, "green inside");
+        // A 640 x 480 frame fills 640 x 480 exactly, as the square's middle rows.
+        let img = RgbImage::from_fn(640, 480, |x, y| image::Rgb([(x % 256) as u8, (y % 256) as u8, 7]));
+        let (fitted, lb) = letterbox_into(&img, YoloInput { width: 640, height: 480 });
+        assert_eq!((lb.ratio, lb.left, lb.top), (1.0, 0.0, 0.0));
+        let (square, _) = letterbox(&img, 640);
+        for c in 0..3 {
+            assert_eq!(fitted[c * 640 * 480..(c + 1) * 640 * 480], square[c * 640 * 640 + 80 * 640..c * 640 * 640 + 560 * 640]);
+        }
     }
 
     #[test]

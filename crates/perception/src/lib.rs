@@ -18,7 +18,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
 use ort::value::Tensor;
 
-pub use yolo::{Person, YoloSize};
+pub use yolo::{Person, YoloShape, YoloSize};
 
 /// Why perception could not run.
 #[derive(Debug, thiserror::Error)]
@@ -45,7 +45,7 @@ pub enum PerceptionError {
 }
 
 /// The models folder layout is the core vocabulary's (one owner for perception and install).
-pub use beckon_core::models_dir::{cache_dir, default_ort_library, ModelsDir};
+pub use beckon_core::models_dir::{cache_dir, default_ort_library, ModelsDir, YoloInput};
 
 /// One model output: its shape and its values, row-major.
 pub type OutputTensor = (Vec<i64>, Vec<f32>);
@@ -208,8 +208,10 @@ pub struct PerceptionConfig {
     pub models: PathBuf,
     /// The engine (ONNX Runtime with its library, or tract).
     pub engine: Engine,
-    /// YOLO input size.
+    /// YOLO input size (the long side).
     pub size: YoloSize,
+    /// Whether the frame is padded to the square or only to the stride.
+    pub shape: YoloShape,
     /// Intra-op threads per model.
     pub threads: usize,
     /// Least person score kept (the reference: 0.25).
@@ -244,9 +246,27 @@ impl PersonPerception {
     }
 }
 
+/// The YOLO input `config` gives a `width` x `height` frame (see [`Perceiver::yolo_input_for`]).
+pub fn yolo_input(config: &PerceptionConfig, width: u32, height: u32) -> YoloInput {
+    let square = YoloInput::square(config.size.pixels());
+    match config.shape {
+        YoloShape::Square => square,
+        YoloShape::Fitted => {
+            let fitted = YoloInput::fitted(config.size.pixels(), width, height);
+            if ModelsDir::at(&config.models).yolo_for(fitted).is_file() {
+                fitted
+            } else {
+                square
+            }
+        }
+    }
+}
+
 /// The per-frame perception pipeline.
 pub struct Perceiver {
     yolo: OnnxModel,
+    /// The input `yolo` was converted for.
+    yolo_input: YoloInput,
     emotion: OnnxModel,
     blazeface: Option<OnnxModel>,
     config: PerceptionConfig,
@@ -279,14 +299,32 @@ impl Perceiver {
     /// Loads the runtime and the models of `config`.
     pub fn new(config: PerceptionConfig) -> Result<Self, PerceptionError> {
         let (e, t) = (&config.engine, config.threads);
-        let s = config.size.pixels() as usize;
-        let yolo = OnnxModel::load(e, &ModelsDir::at(&config.models).yolo(config.size.pixels()), t, &[1, 3, s, s])?;
+        // The square always exists; a fitted input is loaded at the first frame of its shape.
+        let yolo_input = YoloInput::square(config.size.pixels());
+        let yolo = Self::load_yolo(&config, yolo_input)?;
         let emotion = OnnxModel::load(e, &ModelsDir::at(&config.models).emotion(), t, &[1, 64, 64, 1])?;
         let blazeface = match config.refine_faces {
             true => Some(OnnxModel::load(e, &ModelsDir::at(&config.models).blazeface(), t, &[1, face::INPUT, face::INPUT, 3])?),
             false => None,
         };
-        Ok(Self { yolo, emotion, blazeface, config })
+        Ok(Self { yolo, yolo_input, emotion, blazeface, config })
+    }
+
+    fn load_yolo(config: &PerceptionConfig, input: YoloInput) -> Result<OnnxModel, PerceptionError> {
+        let dims = [1, 3, input.height as usize, input.width as usize];
+        OnnxModel::load(&config.engine, &ModelsDir::at(&config.models).yolo_for(input), config.threads, &dims)
+    }
+
+    /// The YOLO input of the last frame (the square until the first frame).
+    pub fn yolo_input(&self) -> YoloInput {
+        self.yolo_input
+    }
+
+    /// The input for a `width` x `height` frame: with [`YoloShape::Fitted`] the fitted one when
+    /// the models folder has its file (an install converts 4:3 and 16:9 landscape), else the
+    /// square (portrait and other aspects; a folder such as ../shared/models/reference).
+    pub fn yolo_input_for(&self, width: u32, height: u32) -> YoloInput {
+        yolo_input(&self.config, width, height)
     }
 
     /// The configuration.
@@ -299,9 +337,13 @@ impl Perceiver {
         if image.width() == 0 || image.height() == 0 {
             return Err(PerceptionError::Image(format!("image is {} x {} pixels", image.width(), image.height())));
         }
-        let s = self.config.size.pixels();
-        let (input, letterbox) = image_ops::letterbox(image, s);
-        let (dims, data) = self.yolo.run(&[1, 3, s as usize, s as usize], input)?;
+        let wanted = self.yolo_input_for(image.width(), image.height());
+        if wanted != self.yolo_input {
+            self.yolo = Self::load_yolo(&self.config, wanted)?;
+            self.yolo_input = wanted;
+        }
+        let (input, letterbox) = image_ops::letterbox_into(image, wanted);
+        let (dims, data) = self.yolo.run(&[1, 3, wanted.height as usize, wanted.width as usize], input)?;
         if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 || data.len() != 56 * dims[2] as usize {
             let path = self.yolo.path().to_owned();
             return Err(PerceptionError::Model { path, detail: format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]") });

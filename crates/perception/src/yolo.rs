@@ -34,6 +34,28 @@ impl YoloSize {
     }
 }
 
+/// How a frame is letterboxed for YOLO.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum YoloShape {
+    /// Padded to the `size` x `size` square, as Ultralytics' ONNX export expects.
+    #[default]
+    Square,
+    /// Padded only up to a multiple of the stride (640 x 480 stays 640 x 480): Ultralytics' own
+    /// inference with PyTorch weights, a quarter fewer pixels than the square for 4:3 frames.
+    /// Faster, and it finds fewer small people (docs/results.md).
+    Fitted,
+}
+
+impl YoloShape {
+    /// As `--yolo-input` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            YoloShape::Fitted => "fitted",
+            YoloShape::Square => "square",
+        }
+    }
+}
+
 /// One detected person, in image pixels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Person {

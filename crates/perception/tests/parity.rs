@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, Perceiver, PerceptionConfig, YoloSize};
+use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, Perceiver, PerceptionConfig, YoloShape, YoloSize};
 use serde_json::Value;
 
 fn shared() -> Option<PathBuf> {
@@ -31,6 +31,7 @@ fn perceiver_on(shared: &Path, size: YoloSize, engine: Engine) -> Perceiver {
         models: shared.join("models/reference"),
         engine,
         size,
+        shape: YoloShape::Square,
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
@@ -143,6 +144,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         models: dir.clone(),
         engine: Engine::Ort { library: default_ort_library() },
         size: YoloSize::S320,
+        shape: YoloShape::Square,
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
@@ -157,6 +159,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         models: dir.clone(),
         engine: Engine::Ort { library: default_ort_library() },
         size: YoloSize::S320,
+        shape: YoloShape::Square,
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
@@ -175,6 +178,7 @@ fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
         models: shared.join("models/reference"),
         engine: Engine::Ort { library: default_ort_library() },
         size: YoloSize::S640,
+        shape: YoloShape::Square,
         threads: 1,
         score_threshold: 0.25,
         refine_faces: true,

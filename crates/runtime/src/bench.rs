@@ -7,7 +7,7 @@ use beckon_core::Machine;
 use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
 use beckon_models::checkpoint::CheckpointHeader;
 use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
-use beckon_perception::{Perceiver, PerceptionError};
+use beckon_perception::{Perceiver, PerceptionConfig, PerceptionError};
 use beckon_sources::{SourceError, VideoWriter};
 use image::RgbImage;
 use serde::Serialize;
@@ -76,8 +76,10 @@ pub struct StageQuantiles {
 pub struct RunBench {
     /// The source.
     pub source: String,
-    /// YOLO input side in pixels.
+    /// YOLO input size (the long side) in pixels.
     pub size: u32,
+    /// The YOLO input the first frame got, `WxH` (see `--yolo-input`).
+    pub yolo_input: Option<String>,
     /// Intra-op threads (per perception worker).
     pub threads: usize,
     /// Perception workers (frames perceived at once).
@@ -118,6 +120,7 @@ pub struct BenchSink {
     started: Instant,
     times: [Vec<f64>; 7],
     persons: usize,
+    frame_size: Option<(u32, u32)>,
     rss_start_mb: f64,
     rss_over_time: Vec<[f64; 2]>,
     next_sample_s: f64,
@@ -129,6 +132,7 @@ impl Default for BenchSink {
             started: Instant::now(),
             times: Default::default(),
             persons: 0,
+            frame_size: None,
             rss_start_mb: f64::NAN,
             rss_over_time: Vec::new(),
             next_sample_s: 0.0,
@@ -137,13 +141,16 @@ impl Default for BenchSink {
 }
 
 impl BenchSink {
-    /// The report, once the loop has run (`size` and `threads` as configured).
-    pub fn report(&self, summary: &RunSummary, size: u32, threads: usize, workers: usize, realtime: bool) -> RunBench {
+    /// The report, once the loop has run with perception `config` on `workers` workers.
+    pub fn report(&self, summary: &RunSummary, config: &PerceptionConfig, workers: usize, realtime: bool) -> RunBench {
+        let (size, threads) = (config.size.pixels(), config.threads);
+        let yolo_input = self.frame_size.map(|(w, h)| beckon_perception::yolo_input(config, w, h).to_string());
         let (rss_end_mb, peak_rss_mb) = memory_mb();
         let [decode, pose, face_emotion, tracking, intent, total, latency] = self.times.each_ref().map(|v| Quantiles::of(v));
         RunBench {
             source: summary.source.clone(),
             size,
+            yolo_input,
             threads,
             workers,
             realtime,
@@ -164,7 +171,8 @@ impl BenchSink {
 }
 
 impl Sink for BenchSink {
-    fn frame(&mut self, _: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+    fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
+        self.frame_size.get_or_insert(frame.image.dimensions());
         let t = step.times;
         for (v, x) in
             self.times.iter_mut().zip([t.decode_ms, t.pose_ms, t.face_emotion_ms, t.tracking_ms, t.intent_ms, t.total_ms(), t.latency_ms])
@@ -214,6 +222,8 @@ pub struct PerceiveBench {
     pub runs: usize,
     /// YOLO input side.
     pub size: u32,
+    /// The YOLO input, `WxH`.
+    pub yolo_input: String,
     /// Stage times in milliseconds.
     pub stages_ms: PerceiveStages,
 }
@@ -238,10 +248,11 @@ pub fn bench_perceive(perceiver: &mut Perceiver, image: &RgbImage, runs: usize) 
     }
     let runs = runs.max(1);
     let side = perceiver.config().size.pixels();
+    let input = perceiver.yolo_input_for(image.width(), image.height());
     let (mut letterbox, mut pose, mut total) = (Vec::with_capacity(runs), Vec::with_capacity(runs), Vec::with_capacity(runs));
     for _ in 0..runs {
         let t = Instant::now();
-        std::hint::black_box(beckon_perception::image_ops::letterbox(image, side));
+        std::hint::black_box(beckon_perception::image_ops::letterbox_into(image, input));
         letterbox.push(t.elapsed().as_secs_f64() * 1e3);
         let t = Instant::now();
         std::hint::black_box(perceiver.detect(image)?);
@@ -254,6 +265,7 @@ pub fn bench_perceive(perceiver: &mut Perceiver, image: &RgbImage, runs: usize) 
     Ok(PerceiveBench {
         runs,
         size: side,
+        yolo_input: input.to_string(),
         stages_ms: PerceiveStages {
             letterbox: Quantiles::of(&letterbox),
             pose: Quantiles::of(&pose),

@@ -338,7 +338,7 @@ impl Converter<'_> {
     }
 
     /// The Pose head on the feature maps `xs`: `[1, 4 + nc + 3 K, N]`.
-    fn pose_head(&mut self, m: &Value, xs: &[String], input_size: usize, path: &str) -> Result<String, WeightsError> {
+    fn pose_head(&mut self, m: &Value, xs: &[String], (width, height): (usize, usize), path: &str) -> Result<String, WeightsError> {
         let nc = int_attr(m, "nc", path)? as usize;
         let reg_max = int_attr(m, "reg_max", path)? as usize;
         let nk = int_attr(m, "nk", path)? as usize;
@@ -362,8 +362,8 @@ impl Converter<'_> {
             let k = self.module(level(&cv4, i, "cv4", path)?, x, &format!("{path}.cv4.{i}"))?;
             let shape = self.g.shape(x).to_vec();
             let (h, w) = (shape[2], shape[3]);
-            if (h as f32 * strides[i]) as usize != input_size {
-                return Err(layout(path, format!("level {i}: {h} rows x stride {} != input {input_size}", strides[i])));
+            if (h as f32 * strides[i]) as usize != height || (w as f32 * strides[i]) as usize != width {
+                return Err(layout(path, format!("level {i}: {w} x {h} cells x stride {} != input {width} x {height}", strides[i])));
             }
             boxes.push(self.reshape(&b, &[1, 4 * reg_max, h * w]));
             classes.push(self.reshape(&c, &[1, nc, h * w]));
@@ -429,11 +429,15 @@ impl Converter<'_> {
     }
 }
 
-/// Converts an Ultralytics YOLO-pose checkpoint to an ONNX model for square `input_size` inputs
-/// (a multiple of the largest stride, 32): input `images` `[1, 3, S, S]`, output `output0`.
-pub fn yolo_pose_to_onnx(checkpoint: &[u8], input_size: usize) -> Result<Vec<u8>, WeightsError> {
-    if input_size == 0 || !input_size.is_multiple_of(32) {
-        return Err(WeightsError::Layout(format!("input size {input_size} is not a positive multiple of 32")));
+/// Converts an Ultralytics YOLO-pose checkpoint to an ONNX model for `width` x `height` inputs
+/// (each a multiple of the largest stride, 32): input `images` `[1, 3, height, width]`, output
+/// `output0` `[1, 56, N]` with N = the anchors of the three levels (8400 at 640 x 640, 6300 at
+/// 640 x 480).
+pub fn yolo_pose_to_onnx(checkpoint: &[u8], width: usize, height: usize) -> Result<Vec<u8>, WeightsError> {
+    for (side, v) in [("width", width), ("height", height)] {
+        if v == 0 || !v.is_multiple_of(32) {
+            return Err(WeightsError::Layout(format!("input {side} {v} is not a positive multiple of 32")));
+        }
     }
     let ck = read_torch(checkpoint)?;
     let model = ck.root.get("model").ok_or_else(|| layout("checkpoint", "no `model` entry"))?;
@@ -442,7 +446,7 @@ pub fn yolo_pose_to_onnx(checkpoint: &[u8], input_size: usize) -> Result<Vec<u8>
         return Err(layout("model", format!("task is `{task}`, not `pose`")));
     }
     let mut c = Converter { ck: &ck, g: Graph::default() };
-    let x = c.g.input("images", &[1, 3, input_size, input_size]);
+    let x = c.g.input("images", &[1, 3, height, width]);
     let layers = child(model, "model", "model")?;
     let mut outs: Vec<String> = Vec::new();
     let mut last = x;
@@ -467,13 +471,15 @@ pub fn yolo_pose_to_onnx(checkpoint: &[u8], input_size: usize) -> Result<Vec<u8>
                 let d = int_attr(layer, "d", &path)? as usize;
                 c.concat(&sources, d)
             }
-            "Pose" => c.pose_head(layer, &sources, input_size, &path)?,
+            "Pose" => c.pose_head(layer, &sources, (width, height), &path)?,
             _ => c.module(layer, &sources[0], &path)?,
         };
         outs.push(y.clone());
         last = y;
     }
     c.g.output("output0", &last);
-    let doc = format!("YOLO-pose converted by beckon-weights from an Ultralytics checkpoint; input {input_size}");
+    // Squares keep the description they always had, so their files (and hashes) are unchanged.
+    let input = if width == height { width.to_string() } else { format!("{width}x{height}") };
+    let doc = format!("YOLO-pose converted by beckon-weights from an Ultralytics checkpoint; input {input}");
     Ok(c.g.encode("yolo_pose", &doc))
 }

@@ -74,7 +74,7 @@ fn the_converted_models_decode_to_a_connected_graph() {
         let path = entry.unwrap().path();
         let bytes = std::fs::read(&path).unwrap();
         let onnx = match path.extension().and_then(|e| e.to_str()) {
-            Some("pt") => beckon_weights::yolo_pose_to_onnx(&bytes, 320),
+            Some("pt") => beckon_weights::yolo_pose_to_onnx(&bytes, 320, 320),
             Some("hdf5") | Some("h5") => beckon_weights::keras_to_onnx(&bytes),
             Some("tflite") => beckon_weights::tflite_to_onnx(&bytes),
             _ => continue,

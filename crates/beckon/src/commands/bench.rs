@@ -138,14 +138,14 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let (summary, outcome) =
                 run_frames(&name, Source::open(&source)?, &mut || Source::open(&source), &mut pipeline, &config, &mut [&mut sink]);
             outcome?;
-            let r = sink.report(&summary, perception.size.yolo().pixels(), perception.threads, perception.workers, realtime);
+            let r = sink.report(&summary, &perception.config(), perception.workers, realtime);
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 let s = r.stages_ms;
                 println!(
                     "{} frames ({} dropped) in {:.1} s at {}: {:.1} fps, {:.1} people/frame; latency p50 {:.1} ms, p99 {:.1} ms; median ms: decode {:.1}, pose {:.1}, face+emotion {:.1}, tracking {:.2}, intent {:.2}; RSS {:.0} -> {:.0} MB, peak {:.0} MB ({} worker(s) x {} thread(s))",
-                    r.frames, r.dropped, r.seconds, r.size, r.fps, r.people_per_frame,
+                    r.frames, r.dropped, r.seconds, r.yolo_input.as_deref().unwrap_or("-"), r.fps, r.people_per_frame,
                     ms(r.latency_ms), r.latency_ms.p99.unwrap_or(f64::NAN),
                     ms(s.decode), ms(s.pose), ms(s.face_emotion), ms(s.tracking), ms(s.intent),
                     r.rss_start_mb, r.rss_end_mb, r.peak_rss_mb, r.workers, r.threads
@@ -170,8 +170,9 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
                 println!(
-                    "perception at {}: letterbox+pose+decode {:.1} ms (p99 {:.1}; letterbox alone {:.2}), face+emotion {:.1} ms, whole step {:.1} ms (p99 {:.1}), {} thread(s), {} runs",
+                    "perception at {} ({}): letterbox+pose+decode {:.1} ms (p99 {:.1}; letterbox alone {:.2}), face+emotion {:.1} ms, whole step {:.1} ms (p99 {:.1}), {} thread(s), {} runs",
                     r.size,
+                    r.yolo_input,
                     ms(r.stages_ms.pose),
                     r.stages_ms.pose.p99.unwrap_or(f64::NAN),
                     ms(r.stages_ms.letterbox),

@@ -75,6 +75,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             models: Some(models),
             ort_lib: None,
             size: args.size,
+            yolo_input: super::perceive::ShapeArg::Square,
             score_threshold: 0.25,
             threads: 1,
             refine_faces: false,

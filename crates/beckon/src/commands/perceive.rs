@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use beckon_dataset::{native, Session, SessionMeta, EMOTION_NAMES};
-use beckon_perception::{Engine, ModelsDir, Perceiver, PerceptionConfig, PerceptionError, YoloSize};
+use beckon_perception::{Engine, ModelsDir, Perceiver, PerceptionConfig, PerceptionError, YoloShape, YoloSize};
 use beckon_runtime::sinks::SessionSink;
 use beckon_runtime::{run_frames, Event, LoopConfig, LoopFrame, Pipeline, RunSummary, Sink, SinkError, Step};
 use beckon_sources::Source;
@@ -20,6 +20,16 @@ pub enum SizeArg {
     S480,
     #[value(name = "640")]
     S640,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ShapeArg {
+    /// Pad to the --size square (Ultralytics' ONNX export).
+    Square,
+    /// Pad only to a multiple of 32: a 640 x 480 frame stays 640 x 480 at --size 640
+    /// (Ultralytics' own inference with PyTorch weights; 1.3x the frame rate at 640, and it
+    /// finds fewer small, distant people); the square when the models folder has no such file.
+    Fitted,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -44,8 +54,9 @@ impl SizeArg {
 /// Where the models and ONNX Runtime are.
 #[derive(Debug, Clone, Args)]
 pub struct PerceptionArgs {
-    /// Folder with yolo11n-pose-{320,480,640}.onnx and fer-emotion-mini-xception.onnx, as
-    /// `beckon models install` fills it (or ../shared/models/reference, which has no 480)
+    /// Folder with yolo11n-pose-{320,480,640}.onnx (and the fitted yolo11n-pose-WxH.onnx) and
+    /// fer-emotion-mini-xception.onnx, as `beckon models install` fills it (or
+    /// ../shared/models/reference, which has no 480 and no fitted inputs)
     /// [default: $BECKON_MODELS, else ~/.cache/beckon/models].
     #[arg(long)]
     pub models: Option<PathBuf>,
@@ -53,9 +64,12 @@ pub struct PerceptionArgs {
     /// models folder's].
     #[arg(long)]
     pub ort_lib: Option<PathBuf>,
-    /// YOLO input size.
+    /// YOLO input size (the frame's long side).
     #[arg(long, value_enum, default_value = "640")]
     pub size: SizeArg,
+    /// How the frame is padded for YOLO.
+    #[arg(long, value_enum, default_value = "square")]
+    pub yolo_input: ShapeArg,
     /// Least person score kept.
     #[arg(long, default_value_t = 0.25, value_parser = super::values::probability)]
     pub score_threshold: f32,
@@ -88,6 +102,10 @@ impl PerceptionArgs {
             },
             models: models.root().to_owned(),
             size: self.size.yolo(),
+            shape: match self.yolo_input {
+                ShapeArg::Fitted => YoloShape::Fitted,
+                ShapeArg::Square => YoloShape::Square,
+            },
             threads: self.threads,
             score_threshold: self.score_threshold,
             refine_faces: self.refine_faces,
