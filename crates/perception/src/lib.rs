@@ -265,8 +265,9 @@ pub fn yolo_input(config: &PerceptionConfig, width: u32, height: u32) -> YoloInp
 /// The per-frame perception pipeline.
 pub struct Perceiver {
     yolo: OnnxModel,
-    /// The input `yolo` was converted for.
+    /// The input `yolo` was converted for, and the frame size that chose it.
     yolo_input: YoloInput,
+    chosen_for: Option<(u32, u32)>,
     emotion: OnnxModel,
     blazeface: Option<OnnxModel>,
     config: PerceptionConfig,
@@ -307,7 +308,7 @@ impl Perceiver {
             true => Some(OnnxModel::load(e, &ModelsDir::at(&config.models).blazeface(), t, &[1, face::INPUT, face::INPUT, 3])?),
             false => None,
         };
-        Ok(Self { yolo, yolo_input, emotion, blazeface, config })
+        Ok(Self { yolo, yolo_input, chosen_for: None, emotion, blazeface, config })
     }
 
     fn load_yolo(config: &PerceptionConfig, input: YoloInput) -> Result<OnnxModel, PerceptionError> {
@@ -337,11 +338,16 @@ impl Perceiver {
         if image.width() == 0 || image.height() == 0 {
             return Err(PerceptionError::Image(format!("image is {} x {} pixels", image.width(), image.height())));
         }
-        let wanted = self.yolo_input_for(image.width(), image.height());
-        if wanted != self.yolo_input {
-            self.yolo = Self::load_yolo(&self.config, wanted)?;
-            self.yolo_input = wanted;
+        // The input is chosen again only when the frame size changes (no file check per frame).
+        if self.chosen_for != Some(image.dimensions()) {
+            let wanted = self.yolo_input_for(image.width(), image.height());
+            if wanted != self.yolo_input {
+                self.yolo = Self::load_yolo(&self.config, wanted)?;
+                self.yolo_input = wanted;
+            }
+            self.chosen_for = Some(image.dimensions());
         }
+        let wanted = self.yolo_input;
         let (input, letterbox) = image_ops::letterbox_into(image, wanted);
         let (dims, data) = self.yolo.run(&[1, 3, wanted.height as usize, wanted.width as usize], input)?;
         if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 || data.len() != 56 * dims[2] as usize {
