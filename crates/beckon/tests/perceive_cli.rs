@@ -237,6 +237,29 @@ fn run_streams_a_video_into_events_and_frame_records() {
 }
 
 #[test]
+fn yolo_input_fitted_runs_a_4_3_image_at_640_x_480_and_square_at_640_x_640() {
+    // The default models folder (scripts/test.sh installs it, fitted inputs included).
+    let Some(shared) = shared() else { return };
+    let image = shared.join("media/basketball1.png");
+    let input = |extra: &[&str]| -> String {
+        let mut args = vec!["bench", "perceive", image.to_str().unwrap(), "--runs", "1", "--json"];
+        args.extend_from_slice(extra);
+        let o = beckon(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+        v["yolo_input"].as_str().unwrap().to_owned()
+    };
+    assert_eq!(input(&[]), "640x640");
+    assert_eq!(input(&["--yolo-input", "fitted"]), "640x480");
+    assert_eq!(input(&["--yolo-input", "fitted", "--size", "480"]), "480x384");
+    // A folder without fitted files falls back to the square.
+    let reference = shared.join("models/reference");
+    assert_eq!(input(&["--yolo-input", "fitted", "--models", reference.to_str().unwrap()]), "640x640");
+    let o = beckon(&["perceive", image.to_str().unwrap(), "--yolo-input", "round"]);
+    assert_eq!(o.status.code(), Some(2), "a value outside the set is a usage error");
+}
+
+#[test]
 fn demo_runs_the_default_model_on_the_sample_video() {
     let Some(shared) = shared() else { return };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
