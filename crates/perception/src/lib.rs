@@ -347,9 +347,9 @@ impl Perceiver {
             }
             self.chosen_for = Some(image.dimensions());
         }
-        let wanted = self.yolo_input;
-        let (input, letterbox) = image_ops::letterbox_into(image, wanted);
-        let (dims, data) = self.yolo.run(&[1, 3, wanted.height as usize, wanted.width as usize], input)?;
+        let shape = self.yolo_input;
+        let (input, letterbox) = image_ops::letterbox_into(image, shape);
+        let (dims, data) = self.yolo.run(&[1, 3, shape.height as usize, shape.width as usize], input)?;
         if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 || data.len() != 56 * dims[2] as usize {
             let path = self.yolo.path().to_owned();
             return Err(PerceptionError::Model { path, detail: format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]") });

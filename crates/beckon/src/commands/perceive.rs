@@ -102,13 +102,18 @@ impl PerceptionArgs {
             },
             models: models.root().to_owned(),
             size: self.size.yolo(),
-            shape: match self.yolo_input {
-                ShapeArg::Fitted => YoloShape::Fitted,
-                ShapeArg::Square => YoloShape::Square,
-            },
+            shape: self.shape(),
             threads: self.threads,
             score_threshold: self.score_threshold,
             refine_faces: self.refine_faces,
+        }
+    }
+
+    /// How frames are padded for YOLO.
+    pub fn shape(&self) -> YoloShape {
+        match self.yolo_input {
+            ShapeArg::Fitted => YoloShape::Fitted,
+            ShapeArg::Square => YoloShape::Square,
         }
     }
 

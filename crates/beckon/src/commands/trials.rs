@@ -42,7 +42,7 @@ pub fn run(args: TrialsArgs) -> Result<()> {
         model: args.model.clone(),
         tau,
         size: args.perception.size.yolo().pixels(),
-        yolo_input: args.perception.config().shape,
+        yolo_input: args.perception.shape(),
         threads: args.perception.threads,
         max_frames: args.max_frames,
     };
