@@ -3,6 +3,7 @@
 
 pub mod checkpoint;
 pub mod engagement;
+mod gru_train;
 pub mod rvae;
 pub mod rvae_train;
 pub mod streaming;

@@ -6,10 +6,10 @@
 use beckon_features::FeatureSet;
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
+use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput, TransformerEncoderLayer};
 use burn::nn::{Gru, GruConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Lstm, LstmConfig};
-use burn::tensor::activation::softmax;
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::activation::{quiet_softmax, softmax};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 /// Which temporal backbone.
@@ -150,6 +150,80 @@ impl TransformerBlock {
         let h = self.embed.forward(x) + positions;
         self.norm.forward(self.encoder.forward(TransformerEncoderInput::new(h)))
     }
+
+    /// [`TransformerBlock::seq`] for training: the same layers with dropout from `drop`.
+    pub(crate) fn seq_train(&self, x: Tensor<3>, drop: &mut DropoutMasks) -> Tensor<3> {
+        let [_, seq, _] = x.dims();
+        #[allow(clippy::single_range_in_vec_init)] // burn slices take one range per dimension
+        let positions = self.positions.val().slice([0..seq]).unsqueeze_dim::<3>(0);
+        let h = self.embed.forward(x) + positions;
+        let h = self.encoder.layers.iter().fold(h, |h, layer| encoder_layer_train(layer, h, drop));
+        self.norm.forward(h)
+    }
+}
+
+/// Dropout for training, drawn from a seeded SplitMix64: 16 bits a value. burn's `Dropout` draws
+/// each mask value as an `f32` sample of its ChaCha generator, which took ~12 % of a Transformer
+/// epoch here; the mask is the same kind (keep with probability 1 - p, scaled by 1 / (1 - p)).
+#[derive(Debug, Clone)]
+pub(crate) struct DropoutMasks {
+    rng: crate::train::SplitMix64,
+}
+
+impl DropoutMasks {
+    pub(crate) fn new(seed: u64) -> Self {
+        Self { rng: crate::train::SplitMix64::new(seed) }
+    }
+
+    /// `x` with each value kept with probability `1 - prob` and scaled by `1 / (1 - prob)`.
+    fn apply<const D: usize>(&mut self, x: Tensor<D>, prob: f64) -> Tensor<D> {
+        if prob <= 0.0 {
+            return x;
+        }
+        let keep = 1.0 - prob;
+        let (threshold, scale) = ((keep * 65536.0).round() as u64, (1.0 / keep) as f32);
+        let dims = x.dims();
+        let n = dims.iter().product::<usize>();
+        let mut mask = Vec::with_capacity(n + 3);
+        while mask.len() < n {
+            let mut bits = self.rng.next_u64();
+            for _ in 0..4 {
+                mask.push(if bits & 0xFFFF < threshold { scale } else { 0.0 });
+                bits >>= 16;
+            }
+        }
+        mask.truncate(n);
+        let mask = Tensor::from_data(TensorData::new(mask, dims), &x.device());
+        x * mask
+    }
+}
+
+/// burn's encoder layer (post- or pre-norm as configured), step for step, with its dropouts
+/// drawn by `drop`.
+fn encoder_layer_train(layer: &TransformerEncoderLayer, x: Tensor<3>, drop: &mut DropoutMasks) -> Tensor<3> {
+    let residual = if layer.norm_first { layer.norm_2.forward(x.clone()) } else { x.clone() };
+    let mha = &layer.mha;
+    let [b, s, d] = residual.dims();
+    let heads = |l: &Linear| l.forward(residual.clone()).reshape([b, s, mha.n_heads, mha.d_k]).swap_dims(1, 2);
+    let (q, k, v) = (heads(&mha.query), heads(&mha.key), heads(&mha.value));
+    let scores = q.matmul(k.transpose()).div_scalar((mha.d_k as f32).sqrt());
+    let weights = if mha.quiet_softmax { quiet_softmax(scores, 3) } else { softmax(scores, 3) };
+    let context = drop.apply(weights, mha.dropout.prob).matmul(v).swap_dims(1, 2).reshape([b, s, d]);
+    let mut x = x + drop.apply(mha.output.forward(context), layer.dropout.prob);
+    let residual = if layer.norm_first {
+        layer.norm_1.forward(x.clone())
+    } else {
+        x = layer.norm_1.forward(x);
+        x.clone()
+    };
+    let ff = &layer.pwff;
+    let inner = drop.apply(ff.activation.forward(ff.linear_inner.forward(residual)), ff.dropout.prob);
+    let x = x + drop.apply(ff.linear_outer.forward(inner), layer.dropout.prob);
+    if layer.norm_first {
+        x
+    } else {
+        layer.norm_2.forward(x)
+    }
 }
 
 /// One of the paper's three backbones. Recurrent ones also step frame by frame (see
@@ -194,6 +268,14 @@ impl TemporalModel {
         self.head.forward(self.backbone.seq(x))
     }
 
+    /// [`TemporalModel::forward`] for training, dropout drawn from `drop`.
+    pub(crate) fn forward_train(&self, x: Tensor<3>, drop: &mut DropoutMasks) -> Tensor<3> {
+        match &self.backbone {
+            Backbone::Transformer(t) => self.head.forward(t.seq_train(x, drop)),
+            _ => self.forward(x),
+        }
+    }
+
     /// Intent probability for every frame, `[batch, seq]`.
     pub fn probabilities(&self, x: Tensor<3>) -> Tensor<2> {
         let logits = self.forward(x);
@@ -232,30 +314,62 @@ mod tests {
     /// Parameter counts worked out by hand from each layer's definition.
     #[test]
     fn parameter_counts() {
-        let dev = Device::flex();
+        // Under the lock: initialising draws from burn's generator (see `with_seed`).
+        crate::with_seed(0, parameter_counts_on);
+    }
+
+    fn parameter_counts_on(dev: &Device) {
         // GRU: 3 gates x (input D->H with bias + hidden H->H with bias) + head H->2.
         let gru = |d: usize, h: usize| 3 * (d * h + h + h * h + h) + (h * 2 + 2);
-        assert_eq!(TemporalConfig::new(Arch::Gru, 58, 96).init(&dev).num_params(), gru(58, 96));
+        assert_eq!(TemporalConfig::new(Arch::Gru, 58, 96).init(dev).num_params(), gru(58, 96));
         // LSTM: 4 gates.
         let lstm = |d: usize, h: usize| 4 * (d * h + h + h * h + h) + (h * 2 + 2);
-        assert_eq!(TemporalConfig::new(Arch::Lstm, 7, 16).init(&dev).num_params(), lstm(7, 16));
+        assert_eq!(TemporalConfig::new(Arch::Lstm, 7, 16).init(dev).num_params(), lstm(7, 16));
         // Transformer: embed D->M, positions 15 x M, attention 4 x (M->M + bias), FF M->F->M,
         // two LayerNorms in the block + one after it (gamma and beta each), head M->2.
         let (d, m, f) = (58, 256, 256);
         let want = (d * m + m) + 15 * m + 4 * (m * m + m) + (m * f + f + f * m + m) + 3 * 2 * m + (m * 2 + 2);
-        assert_eq!(TemporalConfig::new(Arch::Transformer, d, m).init(&dev).num_params(), want);
+        assert_eq!(TemporalConfig::new(Arch::Transformer, d, m).init(dev).num_params(), want);
+    }
+
+    /// The training forward is burn's encoder step for step: without dropout, its outputs.
+    #[test]
+    fn the_training_forward_is_burns_encoder_without_dropout() {
+        crate::with_seed(3, |dev| {
+            let model = TemporalConfig::new(Arch::Transformer, 5, 8).with_n_heads(2).with_d_ff(12).with_dropout(0.0).init(dev);
+            let x = Tensor::<3>::random([3, 15, 5], Distribution::Normal(0.0, 1.0), dev);
+            let want = model.forward(x.clone()).into_data().try_to_vec::<f32>().unwrap_or_default();
+            let got = model.forward_train(x, &mut DropoutMasks::new(1)).into_data().try_to_vec::<f32>().unwrap_or_default();
+            assert_eq!(got.len(), 3 * 15 * 2);
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g - w).abs() < 1e-6, "{g} vs burn's {w}");
+            }
+        });
+    }
+
+    #[test]
+    fn dropout_masks_keep_the_right_share_scaled_and_repeat_under_a_seed() {
+        let dev = Device::flex();
+        let ones = || Tensor::<2>::ones([200, 500], &dev);
+        let values = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        let a = values(DropoutMasks::new(9).apply(ones(), 0.1));
+        let dropped = a.iter().filter(|&&v| v == 0.0).count() as f64 / a.len() as f64;
+        assert!((dropped - 0.1).abs() < 0.005, "dropped {dropped}");
+        assert!(a.iter().all(|&v| v == 0.0 || (v - 1.0 / 0.9).abs() < 1e-6));
+        assert_eq!(a, values(DropoutMasks::new(9).apply(ones(), 0.1)));
+        assert_ne!(a, values(DropoutMasks::new(10).apply(ones(), 0.1)));
+        assert_eq!(values(DropoutMasks::new(9).apply(ones(), 0.0)), vec![1.0; 100_000]);
     }
 
     #[test]
     fn every_arch_gives_a_probability_per_frame() {
         for arch in [Arch::Gru, Arch::Lstm, Arch::Transformer] {
-            let (model, x) = crate::with_seed(7, |dev| {
-                (
-                    TemporalConfig::paper(arch, FeatureSet::Multimodal).init(dev),
-                    Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), dev),
-                )
+            // burn draws a weight when it is first read: the forward runs under the lock too,
+            // or its draws would land in another test's seeded sequence.
+            let p = crate::with_seed(7, |dev| {
+                let model = TemporalConfig::paper(arch, FeatureSet::Multimodal).init(dev);
+                model.probabilities(Tensor::<3>::random([3, 15, 58], Distribution::Normal(0.0, 1.0), dev))
             });
-            let p = model.probabilities(x);
             assert_eq!(p.dims(), [3, 15]);
             let v: Vec<f32> = p.into_data().try_to_vec::<f32>().unwrap();
             assert!(v.iter().all(|p| (0.0..=1.0).contains(p)), "{arch:?}");

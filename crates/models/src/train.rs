@@ -5,13 +5,14 @@ use std::time::Instant;
 
 use beckon_features::{WindowBatch, WINDOW_LEN};
 use burn::module::Module;
-use burn::nn::loss::CrossEntropyLossConfig;
+use burn::nn::loss::{CrossEntropyLoss, CrossEntropyLossConfig};
 use burn::optim::decay::WeightDecayConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::temporal::{TemporalConfig, TemporalModel};
+use crate::gru_train::GruTrainer;
+use crate::temporal::{Arch, DropoutMasks, TemporalConfig, TemporalModel};
 use crate::ModelError;
 
 /// How to train.
@@ -175,7 +176,72 @@ pub fn train(
             train.dims, model_cfg.d_input
         )));
     }
-    crate::with_seed(cfg.seed, |device| train_seeded(model_cfg, train, valid, cfg, on_epoch, device))
+    crate::with_seed(cfg.seed, |device| train_seeded(model_cfg, train, valid, cfg, on_epoch, device, Engine::Fastest))
+}
+
+/// What an optimiser step runs on. Every model can train through burn's autodiff; the GRU
+/// trains through the hand-written step of [`crate::gru_train`] (same equations, same Adam,
+/// several times faster here), which the epoch loop cannot tell apart.
+/// Which implementation trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Engine {
+    /// The hand-written step where there is one (the GRU), burn's autodiff elsewhere.
+    Fastest,
+    /// burn's autodiff for every model (kept to test the hand-written step against).
+    #[cfg_attr(not(test), allow(dead_code))]
+    Burn,
+}
+
+#[allow(clippy::large_enum_variant)] // one per training run: boxing would buy nothing
+enum Learner {
+    Burn { model: Option<TemporalModel>, optim: ModuleOptimizer, loss_fn: CrossEntropyLoss, dropout: DropoutMasks },
+    Gru(GruTrainer),
+}
+
+impl Learner {
+    fn new(model_cfg: &TemporalConfig, cfg: &TrainConfig, ad: &Device, engine: Engine) -> Self {
+        let model = model_cfg.init(ad);
+        if engine == Engine::Fastest && model_cfg.arch == Arch::Gru {
+            // burn draws a weight's initial values when the weight is first read. One forward
+            // reads them in the order burn's own training did, so a seed keeps its weights.
+            let _ = model.forward(Tensor::zeros([1, WINDOW_LEN, model_cfg.d_input], ad));
+            if let Some(gru) = GruTrainer::of(&model.valid(), cfg.adam_epsilon, cfg.weight_decay as f32) {
+                return Learner::Gru(gru);
+            }
+        }
+        let optim = AdamConfig::new()
+            .with_epsilon(cfg.adam_epsilon)
+            .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)))
+            .init();
+        let dropout = DropoutMasks::new(cfg.seed ^ 0xD0_0D0F_BEC0);
+        Learner::Burn { model: Some(model), optim, loss_fn: CrossEntropyLossConfig::new().init(ad), dropout }
+    }
+
+    /// One step on windows `idx`; the batch's mean per-frame loss before it.
+    fn step(&mut self, train: &WindowBatch, idx: &[usize], learning_rate: f64, ad: &Device) -> f32 {
+        match self {
+            Learner::Gru(gru) => gru.step(train, idx, learning_rate),
+            Learner::Burn { model, optim, loss_fn, dropout } => {
+                let Some(m) = model.take() else { return f32::NAN };
+                let (x, y) = tensors(train, idx, ad);
+                let logits = m.forward_train(x, dropout);
+                let [b, t, c] = logits.dims();
+                let loss = loss_fn.forward(logits.reshape([b * t, c]), y);
+                let value: f32 = loss.clone().into_scalar();
+                let grads = GradientsParams::from_grads(loss.backward(), &m);
+                *model = Some(optim.step(learning_rate, m, grads));
+                value
+            }
+        }
+    }
+
+    /// The inference copy of the current weights.
+    fn model(&self, device: &Device) -> Option<TemporalModel> {
+        match self {
+            Learner::Gru(gru) => Some(gru.model(device)),
+            Learner::Burn { model, .. } => model.as_ref().map(|m| m.valid()),
+        }
+    }
 }
 
 fn train_seeded(
@@ -185,15 +251,14 @@ fn train_seeded(
     cfg: &TrainConfig,
     on_epoch: &mut dyn FnMut(&EpochStats),
     device: &Device,
+    engine: Engine,
 ) -> Result<Trained, ModelError> {
     let device = device.clone();
     let ad = device.clone().autodiff();
-    let mut model = model_cfg.init(&ad);
-    let mut optim =
-        AdamConfig::new().with_epsilon(cfg.adam_epsilon).with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32))).init();
-    let loss_fn = CrossEntropyLossConfig::new().init(&ad);
+    let mut learner = Learner::new(model_cfg, cfg, &ad, engine);
     let mut rng = SplitMix64::new(cfg.seed ^ 0x005E_ED0F_BEC0);
     let mut order: Vec<usize> = (0..train.len()).collect();
+    let lost = || ModelError::Config("the model was lost in a training step".into());
 
     let mut history = Vec::with_capacity(cfg.epochs);
     let mut best: Option<(f64, usize, TemporalModel)> = None;
@@ -202,21 +267,14 @@ fn train_seeded(
         rng.shuffle(&mut order);
         let mut total = 0.0;
         for chunk in order.chunks(cfg.batch_size.max(1)) {
-            let (x, y) = tensors(train, chunk, &ad);
-            let logits = model.forward(x);
-            let [b, t, c] = logits.dims();
-            let loss = loss_fn.forward(logits.reshape([b * t, c]), y);
-            let value: f32 = loss.clone().into_scalar();
-            total += f64::from(value) * chunk.len() as f64;
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optim.step(cfg.learning_rate, model, grads);
+            total += f64::from(learner.step(train, chunk, cfg.learning_rate, &ad)) * chunk.len() as f64;
         }
         let train_loss = total / train.len() as f64;
         if !train_loss.is_finite() {
             return Err(ModelError::Diverged(epoch));
         }
         let valid_loss = match valid {
-            Some(v) if !v.is_empty() => Some(mean_loss(&model.valid(), v, &device)?),
+            Some(v) if !v.is_empty() => Some(mean_loss(&learner.model(&device).ok_or_else(lost)?, v, &device)?),
             _ => None,
         };
         let stats = EpochStats { epoch, train_loss, valid_loss, seconds: started.elapsed().as_secs_f64() };
@@ -226,7 +284,7 @@ fn train_seeded(
         if let (Some(patience), Some(vl)) = (cfg.patience, valid_loss) {
             let improved = best.as_ref().is_none_or(|(b, _, _)| vl < *b);
             if improved {
-                best = Some((vl, epoch, model.valid()));
+                best = Some((vl, epoch, learner.model(&device).ok_or_else(lost)?));
             } else if best.as_ref().is_some_and(|(_, e, _)| epoch - e >= patience) {
                 break;
             }
@@ -234,7 +292,7 @@ fn train_seeded(
     }
     let (model, kept_epoch) = match best {
         Some((_, epoch, m)) => (m, epoch),
-        None => (model.valid(), history.len()),
+        None => (learner.model(&device).ok_or_else(lost)?, history.len()),
     };
     Ok(Trained { model, history, kept_epoch })
 }
@@ -255,6 +313,45 @@ pub fn predict(model: &TemporalModel, batch: &WindowBatch) -> Vec<f32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::tensor::Distribution;
+
+    /// Whole epochs, shuffling and a validation split included: the hand-written GRU step and
+    /// burn's autodiff start from the same weights and stay together (rounding apart).
+    #[test]
+    fn the_hand_written_gru_trains_as_burn_does() {
+        let (d, n) = (6, 150);
+        let inputs: Vec<f32> = crate::with_seed(2, |dev| {
+            Tensor::<1>::random([n * WINDOW_LEN * d], Distribution::Normal(0.0, 1.0), dev)
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap_or_default()
+        });
+        // Intent follows the first value, so there is something to learn.
+        let frame_labels = inputs.chunks(d).map(|f| u8::from(f[0] > 0.3)).collect();
+        let all = WindowBatch { inputs, frame_labels, dims: d };
+        let (model_cfg, cfg) = (
+            TemporalConfig::new(Arch::Gru, d, 8),
+            TrainConfig { epochs: 4, batch_size: 16, learning_rate: 1e-2, seed: 3, ..TrainConfig::default() },
+        );
+        let run = |engine| {
+            let mut epochs = Vec::new();
+            let trained = crate::with_seed(cfg.seed, |dev| {
+                train_seeded(&model_cfg, &all, Some(&all), &cfg, &mut |e| epochs.push(e.clone()), dev, engine)
+            });
+            let trained = trained.unwrap_or_else(|e| panic!("{e}"));
+            (epochs, predict(&trained.model, &all))
+        };
+        let ((fast, p_fast), (burn, p_burn)) = (run(Engine::Fastest), run(Engine::Burn));
+        assert_eq!(fast.len(), 4);
+        assert!(fast[3].train_loss < 0.8 * fast[0].train_loss, "learns: {fast:?}");
+        for (f, b) in fast.iter().zip(&burn) {
+            assert!((f.train_loss - b.train_loss).abs() < 1e-4, "epoch {}: {} vs burn's {}", f.epoch, f.train_loss, b.train_loss);
+            let (fv, bv) = (f.valid_loss.unwrap_or(f64::NAN), b.valid_loss.unwrap_or(f64::NAN));
+            assert!((fv - bv).abs() < 1e-4, "epoch {}: validation {fv} vs burn's {bv}", f.epoch);
+        }
+        let worst = p_fast.iter().zip(&p_burn).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-3, "probabilities differ by up to {worst}");
+    }
 
     #[test]
     fn splitmix_is_the_published_sequence() {

@@ -1,0 +1,650 @@
+//! The GRU's training step written out by hand: forward, backpropagation through the 15 frames,
+//! per-frame cross-entropy and Adam, on flat buffers.
+//!
+//! Why: profiling one epoch of GRU-96 on burn's Flex backend put ~40 % of the time in scalar
+//! `tanhf`/`expf` (burn's autodiff evaluates each activation again in the backward pass, libm one
+//! value at a time), ~12 % in allocation and ~6 % in copies, and only ~20 % in matrix products.
+//! Here the three gates' weights are joined, so a frame is one product for the hidden state
+//! (the input's is one product for all frames), the activations are kept from the forward pass
+//! and computed by a polynomial `exp` the compiler vectorises, and the buffers are reused.
+//!
+//! The equations are burn's `Gru` with `reset_after` (PyTorch's form) and a linear head:
+//! z = σ(x·Wxz + bxz + h·Whz + bhz), r likewise,
+//! n = tanh(x·Wxn + bxn + r ⊙ (h·Whn + bhn)), h' = (1 - z) ⊙ n + z ⊙ h, logits = h'·Wo + bo;
+//! the optimiser is burn's Adam with L2 weight decay, step for step (the parity test holds the
+//! two to one step of burn's own autodiff training).
+
+use beckon_features::{WindowBatch, WINDOW_LEN};
+use burn::module::Param;
+use burn::nn::Linear;
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::temporal::{Backbone, TemporalModel};
+
+/// Where each weight sits in the flat parameter vector.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    d: usize,
+    h: usize,
+}
+
+impl Layout {
+    /// Sizes, in order: `wx [d][3h]`, `wh [h][3h]`, `bx [3h]`, `bh [3h]`, `wo [h][2]`, `bo [2]`.
+    fn sizes(self) -> [usize; 6] {
+        let g = 3 * self.h;
+        [self.d * g, self.h * g, g, g, 2 * self.h, 2]
+    }
+
+    fn len(self) -> usize {
+        self.sizes().iter().sum()
+    }
+}
+
+/// The six weights of a flat vector, borrowed apart.
+struct Parts<T> {
+    wx: T,
+    wh: T,
+    bx: T,
+    bh: T,
+    wo: T,
+    bo: T,
+}
+
+fn parts(v: &[f32], layout: Layout) -> Parts<&[f32]> {
+    let [a, b, c, d, e, _] = layout.sizes();
+    let (wx, v) = v.split_at(a);
+    let (wh, v) = v.split_at(b);
+    let (bx, v) = v.split_at(c);
+    let (bh, v) = v.split_at(d);
+    let (wo, bo) = v.split_at(e);
+    Parts { wx, wh, bx, bh, wo, bo }
+}
+
+fn parts_mut(v: &mut [f32], layout: Layout) -> Parts<&mut [f32]> {
+    let [a, b, c, d, e, _] = layout.sizes();
+    let (wx, v) = v.split_at_mut(a);
+    let (wh, v) = v.split_at_mut(b);
+    let (bx, v) = v.split_at_mut(c);
+    let (bh, v) = v.split_at_mut(d);
+    let (wo, bo) = v.split_at_mut(e);
+    Parts { wx, wh, bx, bh, wo, bo }
+}
+
+/// burn's Adam (`AdamConfig` with a `WeightDecayConfig`), the same operations in the same
+/// order, in `f32` as burn computes them.
+#[derive(Debug, Clone)]
+struct Adam {
+    beta_1: f32,
+    beta_2: f32,
+    epsilon: f32,
+    weight_decay: f32,
+    time: i32,
+    moment_1: Vec<f32>,
+    moment_2: Vec<f32>,
+}
+
+impl Adam {
+    fn step(&mut self, learning_rate: f64, params: &mut [f32], grads: &[f32]) {
+        self.time += 1;
+        let bias_correction2_sqrt = (1.0 - self.beta_2.powi(self.time)).sqrt();
+        let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(self.time));
+        let (b1, b2, f1, f2) = (self.beta_1, self.beta_2, 1.0 - self.beta_1, 1.0 - self.beta_2);
+        let (eps, wd, lr) = (self.epsilon * bias_correction2_sqrt, self.weight_decay, learning_rate as f32);
+        for (((w, &g), m1), m2) in params.iter_mut().zip(grads).zip(&mut self.moment_1).zip(&mut self.moment_2) {
+            let g = *w * wd + g;
+            *m1 = *m1 * b1 + g * f1;
+            *m2 = *m2 * b2 + (g * g) * f2;
+            *w -= (*m1 * combined_factor) / (m2.sqrt() + eps) * lr;
+        }
+    }
+}
+
+/// Buffers of one step, kept between steps (their sizes change only with the batch's).
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// `[15][n][d]` inputs, frame-major.
+    x: Vec<f32>,
+    /// `[15][n]` labels.
+    y: Vec<usize>,
+    /// `[15][n][3h]` input products plus biases.
+    gx: Vec<f32>,
+    /// `[n][3h]` hidden products plus biases, one frame.
+    gh: Vec<f32>,
+    /// `[16][n][h]` hidden states, the first all zeros.
+    hs: Vec<f32>,
+    /// `[15][n][h]` each: update gate, reset gate, candidate, and the candidate's hidden product.
+    z: Vec<f32>,
+    r: Vec<f32>,
+    n: Vec<f32>,
+    ghn: Vec<f32>,
+    /// `[15][n][2]` logits, then their gradient.
+    logits: Vec<f32>,
+    /// `[15][n][h]` the head's gradient on the hidden states.
+    dhs: Vec<f32>,
+    /// `[n][h]` the gradient carried back one frame.
+    dh: Vec<f32>,
+    /// `[15][n][3h]` the gates' pre-activation gradient on the input side.
+    dgx: Vec<f32>,
+    /// `[15][n][3h]` the same on the hidden side.
+    dgh: Vec<f32>,
+}
+
+/// A GRU + head being trained by hand.
+#[derive(Debug, Clone)]
+pub(crate) struct GruTrainer {
+    layout: Layout,
+    params: Vec<f32>,
+    grads: Vec<f32>,
+    adam: Adam,
+    scratch: Scratch,
+    /// The model the weights came from: its structure, for [`GruTrainer::model`].
+    template: TemporalModel,
+}
+
+/// Values of a tensor, or `None` if it does not hold `f32`.
+fn values<const D: usize>(t: Tensor<D>) -> Option<Vec<f32>> {
+    t.into_data().try_to_vec::<f32>().ok()
+}
+
+fn bias(l: &Linear, n: usize) -> Option<Vec<f32>> {
+    l.bias.as_ref().map_or_else(|| Some(vec![0.0; n]), |b| values(b.val()))
+}
+
+impl GruTrainer {
+    /// A trainer starting from `model`'s weights, or `None` if this step does not compute
+    /// `model` (not a GRU, other activations, reset before the product, a clip, no biases).
+    pub(crate) fn of(model: &TemporalModel, adam_epsilon: f32, weight_decay: f32) -> Option<Self> {
+        use burn::nn::activation::Activation;
+        let Backbone::Gru(gru) = &model.backbone else { return None };
+        let plain = matches!(gru.gate_activation, Activation::Sigmoid(_)) && matches!(gru.hidden_activation, Activation::Tanh(_));
+        let gates = [&gru.update_gate, &gru.reset_gate, &gru.new_gate];
+        let biased = gates.iter().all(|g| g.input_transform.bias.is_some() && g.hidden_transform.bias.is_some());
+        if !plain || !gru.reset_after || gru.clip.is_some() || !biased || model.head.bias.is_none() {
+            return None;
+        }
+        let h = gru.d_hidden;
+        let wx = Tensor::cat(gates.iter().map(|g| g.input_transform.weight.val()).collect(), 1);
+        let wh = Tensor::cat(gates.iter().map(|g| g.hidden_transform.weight.val()).collect(), 1);
+        let [d, _] = wx.dims();
+        let layout = Layout { d, h };
+        let mut params = Vec::with_capacity(layout.len());
+        params.extend(values(wx)?);
+        params.extend(values(wh)?);
+        for g in gates {
+            params.extend(bias(&g.input_transform, h)?);
+        }
+        for g in gates {
+            params.extend(bias(&g.hidden_transform, h)?);
+        }
+        params.extend(values(model.head.weight.val())?);
+        params.extend(bias(&model.head, 2)?);
+        if params.len() != layout.len() || model.head.weight.val().dims() != [h, 2] {
+            return None;
+        }
+        let n = params.len();
+        let adam = Adam {
+            beta_1: 0.9,
+            beta_2: 0.999,
+            epsilon: adam_epsilon,
+            weight_decay,
+            time: 0,
+            moment_1: vec![0.0; n],
+            moment_2: vec![0.0; n],
+        };
+        Some(Self { layout, params, grads: vec![0.0; n], adam, scratch: Scratch::default(), template: model.clone() })
+    }
+
+    /// The current weights as a burn model on `device` (the template's structure).
+    pub(crate) fn model(&self, device: &Device) -> TemporalModel {
+        let Layout { d, h } = self.layout;
+        let p = parts(&self.params, self.layout);
+        let mut model = self.template.clone();
+        let tensor2 =
+            |v: Vec<f32>, rows: usize, cols: usize| Param::from_tensor(Tensor::from_data(TensorData::new(v, [rows, cols]), device));
+        let tensor1 = |v: &[f32]| Param::from_tensor(Tensor::from_data(TensorData::new(v.to_vec(), [v.len()]), device));
+        // Column block `k` of a `[rows][3h]` matrix.
+        let block = |m: &[f32], rows: usize, k: usize| -> Vec<f32> {
+            m.chunks(3 * h).take(rows).flat_map(|row| row[k * h..(k + 1) * h].to_vec()).collect()
+        };
+        if let Backbone::Gru(gru) = &mut model.backbone {
+            let gates = [&mut gru.update_gate, &mut gru.reset_gate, &mut gru.new_gate];
+            for (k, g) in gates.into_iter().enumerate() {
+                g.input_transform.weight = tensor2(block(p.wx, d, k), d, h);
+                g.hidden_transform.weight = tensor2(block(p.wh, h, k), h, h);
+                g.input_transform.bias = Some(tensor1(&p.bx[k * h..(k + 1) * h]));
+                g.hidden_transform.bias = Some(tensor1(&p.bh[k * h..(k + 1) * h]));
+            }
+        }
+        model.head.weight = tensor2(p.wo.to_vec(), h, 2);
+        model.head.bias = Some(tensor1(p.bo));
+        model
+    }
+
+    /// One optimiser step on windows `idx` of `batch`; returns the batch's mean per-frame
+    /// cross-entropy before the step.
+    pub(crate) fn step(&mut self, batch: &WindowBatch, idx: &[usize], learning_rate: f64) -> f32 {
+        let loss = self.loss_and_grads(batch, idx);
+        self.adam.step(learning_rate, &mut self.params, &self.grads);
+        loss
+    }
+
+    /// Forward and backward: fills `self.grads` with the gradient of the mean per-frame
+    /// cross-entropy over windows `idx` and returns that loss.
+    fn loss_and_grads(&mut self, batch: &WindowBatch, idx: &[usize]) -> f32 {
+        let Layout { d, h } = self.layout;
+        let (n, t_len, g3) = (idx.len(), WINDOW_LEN, 3 * self.layout.h);
+        let rows = n * t_len;
+        let s = &mut self.scratch;
+        let p = parts(&self.params, self.layout);
+
+        // Frame-major copies of the windows: frame t of every window is one matrix.
+        s.x.clear();
+        s.y.clear();
+        for t in 0..t_len {
+            for &i in idx {
+                let at = i * t_len + t;
+                s.x.extend_from_slice(&batch.inputs[at * d..(at + 1) * d]);
+                s.y.push(usize::from(batch.frame_labels[at]));
+            }
+        }
+
+        // Forward.
+        s.gx.resize(rows * g3, 0.0);
+        matmul(&mut s.gx, View::rows(&s.x, rows, d), View::rows(p.wx, d, g3), false);
+        add_rows(&mut s.gx, p.bx);
+        s.hs.resize((t_len + 1) * n * h, 0.0);
+        s.hs[..n * h].fill(0.0);
+        for v in [&mut s.z, &mut s.r, &mut s.n, &mut s.ghn] {
+            v.resize(rows * h, 0.0);
+        }
+        s.gh.resize(n * g3, 0.0);
+        let frame = |t: usize, width: usize| t * n * width..(t + 1) * n * width;
+        for t in 0..t_len {
+            let (before, after) = s.hs.split_at_mut((t + 1) * n * h);
+            let (prev, next) = (&before[t * n * h..], &mut after[..n * h]);
+            matmul(&mut s.gh, View::rows(prev, n, h), View::rows(p.wh, h, g3), false);
+            add_rows(&mut s.gh, p.bh);
+            let f = frame(t, h);
+            let gates = Gates { z: &mut s.z[f.clone()], r: &mut s.r[f.clone()], n: &mut s.n[f.clone()], ghn: &mut s.ghn[f] };
+            gates_forward(h, &s.gx[frame(t, g3)], &s.gh, prev, next, gates);
+        }
+        let hidden = &s.hs[n * h..];
+        s.logits.resize(rows * 2, 0.0);
+        matmul(&mut s.logits, View::rows(hidden, rows, h), View::rows(p.wo, h, 2), false);
+        add_rows(&mut s.logits, p.bo);
+        let loss = cross_entropy_grad(&mut s.logits, &s.y);
+        let dlogits = &s.logits;
+
+        // Backward.
+        let g = parts_mut(&mut self.grads, self.layout);
+        matmul(g.wo, View::rows(hidden, rows, h).t(), View::rows(dlogits, rows, 2), false);
+        column_sums(dlogits, g.bo);
+        s.dhs.resize(rows * h, 0.0);
+        matmul(&mut s.dhs, View::rows(dlogits, rows, 2), View::rows(p.wo, h, 2).t(), false);
+        s.dh.clear();
+        s.dh.resize(n * h, 0.0);
+        s.dgx.resize(rows * g3, 0.0);
+        s.dgh.resize(rows * g3, 0.0);
+        for t in (0..t_len).rev() {
+            let f = frame(t, h);
+            for (dh, d_out) in s.dh.iter_mut().zip(&s.dhs[f.clone()]) {
+                *dh += d_out;
+            }
+            let prev = &s.hs[t * n * h..(t + 1) * n * h];
+            let gates = Gates { z: &mut s.z[f.clone()], r: &mut s.r[f.clone()], n: &mut s.n[f.clone()], ghn: &mut s.ghn[f] };
+            let dgh = &mut s.dgh[frame(t, g3)];
+            gates_backward(h, gates, prev, &mut s.dh, &mut s.dgx[frame(t, g3)], dgh);
+            matmul(&mut s.dh, View::rows(dgh, n, g3), View::rows(p.wh, h, g3).t(), true);
+        }
+        // The weights' gradients once for all frames: one large product each, not 15 small.
+        let prevs = &s.hs[..rows * h];
+        matmul(g.wh, View::rows(prevs, rows, h).t(), View::rows(&s.dgh, rows, g3), false);
+        column_sums(&s.dgh, g.bh);
+        matmul(g.wx, View::rows(&s.x, rows, d).t(), View::rows(&s.dgx, rows, g3), false);
+        column_sums(&s.dgx, g.bx);
+        loss
+    }
+}
+
+/// One frame's kept activations, `[n][h]` each.
+struct Gates<'a> {
+    z: &'a mut [f32],
+    r: &'a mut [f32],
+    n: &'a mut [f32],
+    ghn: &'a mut [f32],
+}
+
+/// The gates of one frame from its products (`gx`, `gh`: `[n][3h]`, biases in), `prev` and
+/// `next` hidden states `[n][h]`.
+fn gates_forward(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mut [f32], gates: Gates) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (just checked), all the function needs.
+        unsafe { gates_forward_avx2(h, gx, gh, prev, next, gates) };
+        return;
+    }
+    gates_forward_plain(h, gx, gh, prev, next, gates);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gates_forward_avx2(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mut [f32], gates: Gates) {
+    gates_forward_plain(h, gx, gh, prev, next, gates);
+}
+
+#[inline(always)]
+fn gates_forward_plain(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mut [f32], g: Gates) {
+    let rows = gx.chunks_exact(3 * h).zip(gh.chunks_exact(3 * h)).zip(prev.chunks_exact(h)).zip(next.chunks_exact_mut(h));
+    let kept = g.z.chunks_exact_mut(h).zip(g.r.chunks_exact_mut(h)).zip(g.n.chunks_exact_mut(h)).zip(g.ghn.chunks_exact_mut(h));
+    for ((((gx, gh), prev), next), (((z, r), n), ghn)) in rows.zip(kept) {
+        let (gxz, gxr, gxn) = (&gx[..h], &gx[h..2 * h], &gx[2 * h..3 * h]);
+        let (ghz, ghr, ghnn) = (&gh[..h], &gh[h..2 * h], &gh[2 * h..3 * h]);
+        let (prev, next, z, r, n, ghn) = (&prev[..h], &mut next[..h], &mut z[..h], &mut r[..h], &mut n[..h], &mut ghn[..h]);
+        for k in 0..h {
+            let zk = sigmoid(gxz[k] + ghz[k]);
+            let rk = sigmoid(gxr[k] + ghr[k]);
+            let nk = tanh(gxn[k] + rk * ghnn[k]);
+            z[k] = zk;
+            r[k] = rk;
+            n[k] = nk;
+            ghn[k] = ghnn[k];
+            next[k] = nk * (1.0 - zk) + zk * prev[k];
+        }
+    }
+}
+
+/// One frame back: `dh` (`[n][h]`, the loss's gradient on this frame's output) becomes its
+/// part through the update gate's carry (`dh ⊙ z`); the gates' pre-activation gradients go to
+/// `dgx` (input side) and `dgh` (hidden side, `[n][3h]`), whose product with the hidden weights
+/// the caller adds to `dh`.
+fn gates_backward(h: usize, gates: Gates, prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU has AVX2 and FMA (just checked), all the function needs.
+        unsafe { gates_backward_avx2(h, gates, prev, dh, dgx, dgh) };
+        return;
+    }
+    gates_backward_plain(h, gates, prev, dh, dgx, dgh);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn gates_backward_avx2(h: usize, gates: Gates, prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
+    gates_backward_plain(h, gates, prev, dh, dgx, dgh);
+}
+
+#[inline(always)]
+fn gates_backward_plain(h: usize, g: Gates, prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
+    let kept = g.z.chunks_exact(h).zip(g.r.chunks_exact(h)).zip(g.n.chunks_exact(h)).zip(g.ghn.chunks_exact(h));
+    let rows = prev.chunks_exact(h).zip(dh.chunks_exact_mut(h)).zip(dgx.chunks_exact_mut(3 * h)).zip(dgh.chunks_exact_mut(3 * h));
+    for ((((z, r), n), ghn), (((prev, dh), dgx), dgh)) in kept.zip(rows) {
+        let (z, r, n, ghn, prev, dh) = (&z[..h], &r[..h], &n[..h], &ghn[..h], &prev[..h], &mut dh[..h]);
+        let (dgx, dgh) = (&mut dgx[..3 * h], &mut dgh[..3 * h]);
+        for k in 0..h {
+            let d = dh[k];
+            let dn = d * (1.0 - z[k]);
+            let dz = d * (prev[k] - n[k]);
+            let da_n = dn * (1.0 - n[k] * n[k]);
+            let da_z = dz * z[k] * (1.0 - z[k]);
+            let da_r = da_n * ghn[k] * r[k] * (1.0 - r[k]);
+            dgx[k] = da_z;
+            dgx[h + k] = da_r;
+            dgx[2 * h + k] = da_n;
+            dgh[k] = da_z;
+            dgh[h + k] = da_r;
+            dgh[2 * h + k] = da_n * r[k];
+            dh[k] = d * z[k];
+        }
+    }
+}
+
+/// `logits` (`[rows][2]`) becomes the gradient of the mean cross-entropy against `labels`;
+/// returns that mean.
+fn cross_entropy_grad(logits: &mut [f32], labels: &[usize]) -> f32 {
+    let scale = 1.0 / labels.len().max(1) as f32;
+    let mut total = 0.0f64;
+    for (l, &y) in logits.chunks_exact_mut(2).zip(labels) {
+        let m = l[0].max(l[1]);
+        let (e0, e1) = ((l[0] - m).exp(), (l[1] - m).exp());
+        let lse = m + (e0 + e1).ln();
+        total += f64::from(lse - l[y.min(1)]);
+        let sum = e0 + e1;
+        l[0] = (e0 / sum - if y == 0 { 1.0 } else { 0.0 }) * scale;
+        l[1] = (e1 / sum - if y == 0 { 0.0 } else { 1.0 }) * scale;
+    }
+    (total * f64::from(scale)) as f32
+}
+
+/// σ(x) through [`exp`], saturating cleanly at both ends.
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+/// tanh(x) = 2σ(2x) - 1: within a few 1e-8 of libm's (absolute), exact at ±1.
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    2.0 / (1.0 + exp(-2.0 * x)) - 1.0
+}
+
+/// e^x to about one unit in the last place: x = k·ln 2 + r with |r| <= ln 2 / 2, a degree-7
+/// polynomial for e^r (Cephes' expf coefficients), 2^k from the exponent bits. Branch-free, so
+/// loops over it vectorise. Clamped to [-87, 88] (no infinities, no denormals); NaN stays NaN.
+#[inline(always)]
+fn exp(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 88.0);
+    let k = (x * std::f32::consts::LOG2_E + 0.5).floor();
+    let r = x - k * LN2_HI - k * LN2_LO;
+    let mut p = 1.987_569_1e-4;
+    p = p * r + 1.398_2e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.5;
+    let e_r = p * r * r + r + 1.0;
+    // 2^k from k's integer in the low bits of k + 1.5·2^23 (k is in [-126, 127] after the
+    // clamp, a normal power of two): integer lanes, where `k as i32` (saturating) would make
+    // the compiler leave the vector registers for every element.
+    const MAGIC: f32 = 12_582_912.0;
+    let k_bits = (k + MAGIC).to_bits().wrapping_sub(MAGIC.to_bits()).wrapping_add(127) << 23;
+    e_r * f32::from_bits(k_bits)
+}
+
+fn add_rows(m: &mut [f32], bias: &[f32]) {
+    for row in m.chunks_exact_mut(bias.len()) {
+        for (v, b) in row.iter_mut().zip(bias) {
+            *v += b;
+        }
+    }
+}
+
+fn column_sums(m: &[f32], out: &mut [f32]) {
+    out.fill(0.0);
+    for row in m.chunks_exact(out.len()) {
+        for (o, v) in out.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+}
+
+/// A matrix in a slice: `rows x cols`, element (i, j) at `i * row_stride + j * col_stride`.
+#[derive(Clone, Copy)]
+struct View<'a> {
+    data: &'a [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: usize,
+    col_stride: usize,
+}
+
+impl<'a> View<'a> {
+    /// Row-major `rows x cols`.
+    fn rows(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        Self { data, rows, cols, row_stride: cols, col_stride: 1 }
+    }
+
+    /// The transpose, without moving anything.
+    fn t(self) -> Self {
+        Self { rows: self.cols, cols: self.rows, row_stride: self.col_stride, col_stride: self.row_stride, ..self }
+    }
+
+    fn fits(&self) -> bool {
+        self.rows == 0 || self.cols == 0 || (self.rows - 1) * self.row_stride + (self.cols - 1) * self.col_stride < self.data.len()
+    }
+}
+
+/// `out = a · b`, or `out += a · b` with `accumulate`; `out` is row-major `a.rows x b.cols`.
+/// One thread, so the sums' order, and the result, do not depend on the machine's cores.
+fn matmul(out: &mut [f32], a: View, b: View, accumulate: bool) {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    // Shapes come from the trainer's own layout, never from input: a mismatch is a bug here.
+    assert!(b.rows == k && out.len() == m * n && a.fits() && b.fits(), "matmul shapes: {m}x{k} · {}x{n} into {}", b.rows, out.len());
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            out.fill(0.0);
+        }
+        return;
+    }
+    let stride = |s: usize| s as isize;
+    // SAFETY: the three views lie inside their slices (checked above), `out` is exactly
+    // m x n row-major and borrowed mutably alone, and `gemm` reads `out` only with `read_dst`.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            stride(n),
+            accumulate,
+            a.data.as_ptr(),
+            stride(a.col_stride),
+            stride(a.row_stride),
+            b.data.as_ptr(),
+            stride(b.col_stride),
+            stride(b.row_stride),
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::temporal::{Arch, TemporalConfig};
+    use burn::module::Module;
+    use burn::nn::loss::CrossEntropyLossConfig;
+    use burn::optim::decay::WeightDecayConfig;
+    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::tensor::{Distribution, Int};
+
+    #[test]
+    fn exp_is_within_two_ulps_of_libm_and_saturates() {
+        let mut worst = 0.0f32;
+        for i in -8700..=8800 {
+            let x = i as f32 * 0.01;
+            let rel = ((exp(x) - x.exp()) / x.exp()).abs();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 2.5e-7, "worst relative error {worst}");
+        assert!(sigmoid(-200.0) < 1e-37 && sigmoid(200.0) == 1.0);
+        assert!((tanh(0.3) - 0.3f32.tanh()).abs() < 1e-7 && tanh(50.0) == 1.0 && tanh(-50.0) == -1.0);
+        assert!(exp(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn matmul_handles_transposed_views() {
+        // a: 2x3, b: 3x2 stored transposed (2x3).
+        let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let bt = [1.0, 0.0, -1.0, 2.0, 1.0, 0.5];
+        let mut out = [0.0; 4];
+        matmul(&mut out, View::rows(&a, 2, 3), View::rows(&bt, 2, 3).t(), false);
+        assert_eq!(out, [-2.0, 5.5, -2.0, 16.0]);
+        matmul(&mut out, View::rows(&a, 2, 3), View::rows(&bt, 2, 3).t(), true);
+        assert_eq!(out, [-4.0, 11.0, -4.0, 32.0]);
+    }
+
+    /// Random windows with mixed labels.
+    fn windows(n: usize, d: usize, device: &Device) -> WindowBatch {
+        let inputs = values(Tensor::<1>::random([n * WINDOW_LEN * d], Distribution::Normal(0.0, 1.0), device)).unwrap_or_default();
+        let frame_labels = (0..n * WINDOW_LEN).map(|i| u8::from((i * 7 + i / 5) % 3 == 0)).collect();
+        WindowBatch { inputs, frame_labels, dims: d }
+    }
+
+    fn flat(model: &TemporalModel) -> Vec<f32> {
+        GruTrainer::of(model, 1e-8, 0.0).map(|t| t.params).unwrap_or_default()
+    }
+
+    /// burn's gradients of `model`'s weights in the trainer's flat layout.
+    fn burn_grads(model: &TemporalModel, grads: &burn::tensor::Gradients) -> Vec<f32> {
+        let Backbone::Gru(gru) = &model.backbone else { return Vec::new() };
+        let gates = [&gru.update_gate, &gru.reset_gate, &gru.new_gate];
+        let grad2 = |p: &Param<Tensor<2>>| p.val().grad(grads).unwrap_or_else(|| p.val().zeros_like());
+        let grad1 = |l: &Linear| l.bias.as_ref().and_then(|b| b.val().grad(grads)).and_then(values).unwrap_or_default();
+        let mut out = values(Tensor::cat(gates.iter().map(|g| grad2(&g.input_transform.weight)).collect(), 1)).unwrap_or_default();
+        out.extend(values(Tensor::cat(gates.iter().map(|g| grad2(&g.hidden_transform.weight)).collect(), 1)).unwrap_or_default());
+        out.extend(gates.iter().flat_map(|g| grad1(&g.input_transform)));
+        out.extend(gates.iter().flat_map(|g| grad1(&g.hidden_transform)));
+        out.extend(values(grad2(&model.head.weight)).unwrap_or_default());
+        out.extend(grad1(&model.head));
+        out
+    }
+
+    /// Three Adam steps by hand and by burn's autodiff from the same weights on the same
+    /// batches: the losses and every weight after each step agree.
+    #[test]
+    fn steps_match_burns_autodiff_training() {
+        crate::with_seed(7, |device| {
+            let ad = device.clone().autodiff();
+            let (d, h) = (5, 6);
+            let mut model = TemporalConfig::new(Arch::Gru, d, h).init(&ad);
+            let mut ours = GruTrainer::of(&model.valid(), 1e-8, 1e-5).expect("a plain GRU");
+            let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(Some(WeightDecayConfig::new(1e-5))).init();
+            let batch = windows(9, d, device);
+            let loss_fn = CrossEntropyLossConfig::new().init(&ad);
+            for (step, idx) in [vec![0, 3, 5, 8], vec![1, 2, 4], vec![8, 7, 6, 0, 2]].iter().enumerate() {
+                let x: Vec<f32> = idx.iter().flat_map(|&i| batch.inputs[i * WINDOW_LEN * d..(i + 1) * WINDOW_LEN * d].to_vec()).collect();
+                let y: Vec<i64> = idx
+                    .iter()
+                    .flat_map(|&i| batch.frame_labels[i * WINDOW_LEN..(i + 1) * WINDOW_LEN].iter().map(|&l| i64::from(l)))
+                    .collect();
+                let x = Tensor::<3>::from_data(TensorData::new(x, [idx.len(), WINDOW_LEN, d]), &ad);
+                let y = Tensor::<1, Int>::from_data(TensorData::new(y, [idx.len() * WINDOW_LEN]), &ad);
+                let logits = model.forward(x).reshape([idx.len() * WINDOW_LEN, 2]);
+                let loss = loss_fn.forward(logits, y);
+                let want_loss: f32 = loss.clone().into_scalar();
+                let raw = loss.backward();
+                // Adam is blind to a gradient's scale, so the gradients are compared first.
+                let want_grads = burn_grads(&model, &raw);
+                let grads = GradientsParams::from_grads(raw, &model);
+                model = optim.step(1e-2, model, grads);
+
+                let got_loss = ours.loss_and_grads(&batch, idx);
+                assert!((got_loss - want_loss).abs() < 1e-6, "step {step}: loss {got_loss} vs burn's {want_loss}");
+                assert_eq!(ours.grads.len(), want_grads.len());
+                for (j, (g, w)) in ours.grads.iter().zip(&want_grads).enumerate() {
+                    assert!((g - w).abs() <= 1e-6 + 1e-4 * w.abs(), "step {step}: gradient {j}: {g} vs burn's {w}");
+                }
+                ours.adam.step(1e-2, &mut ours.params, &ours.grads);
+                let (got, want) = (ours.params.clone(), flat(&model.valid()));
+                assert_eq!(got.len(), want.len());
+                let worst = got.iter().zip(&want).map(|(g, w)| (g - w).abs()).fold(0.0f32, f32::max);
+                assert!(worst < 2e-6, "step {step}: weights differ by up to {worst}");
+            }
+            // The weights written back into a burn model give that model's own outputs.
+            let back = ours.model(device);
+            assert_eq!(flat(&back), ours.params);
+            assert_eq!(back.num_params(), model.valid().num_params());
+        });
+    }
+}
