@@ -80,6 +80,6 @@ pub fn bench_train(
         epoch_s,
         epoch_s_median: median,
         windows_per_s: b.len() as f64 / median,
-        backend: "burn 0.22.1 Flex (CPU)",
+        backend: beckon_models::training_backend(arch),
     })
 }

@@ -16,9 +16,9 @@
 
 use beckon_features::{WindowBatch, WINDOW_LEN};
 use burn::module::Param;
-use burn::nn::Linear;
 use burn::tensor::{Device, Tensor, TensorData};
 
+use crate::streaming::GruStep;
 use crate::temporal::{Backbone, TemporalModel};
 
 /// Where each weight sits in the flat parameter vector.
@@ -141,44 +141,22 @@ pub(crate) struct GruTrainer {
     template: TemporalModel,
 }
 
-/// Values of a tensor, or `None` if it does not hold `f32`.
-fn values<const D: usize>(t: Tensor<D>) -> Option<Vec<f32>> {
-    t.into_data().try_to_vec::<f32>().ok()
-}
-
-fn bias(l: &Linear, n: usize) -> Option<Vec<f32>> {
-    l.bias.as_ref().map_or_else(|| Some(vec![0.0; n]), |b| values(b.val()))
-}
-
 impl GruTrainer {
     /// A trainer starting from `model`'s weights, or `None` if this step does not compute
     /// `model` (not a GRU, other activations, reset before the product, a clip, no biases).
     pub(crate) fn of(model: &TemporalModel, adam_epsilon: f32, weight_decay: f32) -> Option<Self> {
-        use burn::nn::activation::Activation;
         let Backbone::Gru(gru) = &model.backbone else { return None };
-        let plain = matches!(gru.gate_activation, Activation::Sigmoid(_)) && matches!(gru.hidden_activation, Activation::Tanh(_));
+        // The streaming step reads the same weights in the same layout; on top of what it
+        // computes, this step needs every bias present (it writes them all back) and no clip.
         let gates = [&gru.update_gate, &gru.reset_gate, &gru.new_gate];
         let biased = gates.iter().all(|g| g.input_transform.bias.is_some() && g.hidden_transform.bias.is_some());
-        if !plain || !gru.reset_after || gru.clip.is_some() || !biased || model.head.bias.is_none() {
+        if gru.clip.is_some() || !biased || model.head.bias.is_none() {
             return None;
         }
-        let h = gru.d_hidden;
-        let wx = Tensor::cat(gates.iter().map(|g| g.input_transform.weight.val()).collect(), 1);
-        let wh = Tensor::cat(gates.iter().map(|g| g.hidden_transform.weight.val()).collect(), 1);
-        let [d, _] = wx.dims();
-        let layout = Layout { d, h };
-        let mut params = Vec::with_capacity(layout.len());
-        params.extend(values(wx)?);
-        params.extend(values(wh)?);
-        for g in gates {
-            params.extend(bias(&g.input_transform, h)?);
-        }
-        for g in gates {
-            params.extend(bias(&g.hidden_transform, h)?);
-        }
-        params.extend(values(model.head.weight.val())?);
-        params.extend(bias(&model.head, 2)?);
-        if params.len() != layout.len() || model.head.weight.val().dims() != [h, 2] {
+        let w = GruStep::of(gru, &model.head)?;
+        let layout = Layout { d: w.d_in, h: w.h };
+        let params: Vec<f32> = [w.wx, w.wh, w.bx, w.bh, w.head_w, w.head_b].concat();
+        if params.len() != layout.len() {
             return None;
         }
         let n = params.len();
@@ -544,9 +522,14 @@ mod tests {
     use crate::temporal::{Arch, TemporalConfig};
     use burn::module::Module;
     use burn::nn::loss::CrossEntropyLossConfig;
+    use burn::nn::Linear;
     use burn::optim::decay::WeightDecayConfig;
     use burn::optim::{AdamConfig, GradientsParams};
     use burn::tensor::{Distribution, Int};
+
+    fn values<const D: usize>(t: Tensor<D>) -> Option<Vec<f32>> {
+        t.into_data().try_to_vec::<f32>().ok()
+    }
 
     #[test]
     fn exp_is_within_two_ulps_of_libm_and_saturates() {

@@ -32,20 +32,20 @@ pub fn temperature_scaled(p: f32, temperature: f64) -> f32 {
 /// with `reset_after` (PyTorch's form): z = σ(x·Wxz + bxz + h·Whz + bhz), r likewise,
 /// n = tanh(x·Wxn + bxn + r ⊙ (h·Whn + bhn)), h' = (1 - z) ⊙ n + z ⊙ h.
 #[derive(Debug, Clone)]
-struct GruStep {
-    d_in: usize,
-    h: usize,
+pub(crate) struct GruStep {
+    pub(crate) d_in: usize,
+    pub(crate) h: usize,
     /// `[d_in][3h]`: the input weights of z, r and n side by side.
-    wx: Vec<f32>,
+    pub(crate) wx: Vec<f32>,
     /// `[h][3h]`: the hidden weights of z, r and n side by side.
-    wh: Vec<f32>,
+    pub(crate) wh: Vec<f32>,
     /// `[3h]` each.
-    bx: Vec<f32>,
-    bh: Vec<f32>,
-    clip: Option<f32>,
+    pub(crate) bx: Vec<f32>,
+    pub(crate) bh: Vec<f32>,
+    pub(crate) clip: Option<f32>,
     /// The head: `[h][2]` and `[2]`.
-    head_w: Vec<f32>,
-    head_b: Vec<f32>,
+    pub(crate) head_w: Vec<f32>,
+    pub(crate) head_b: Vec<f32>,
 }
 
 /// The linear head's probability of intent for one hidden state: softmax over the two logits,
@@ -70,7 +70,7 @@ fn bias_of(l: &burn::nn::Linear, n: usize) -> Vec<f32> {
 impl GruStep {
     /// `None` for a GRU this step does not compute (other activations, reset before the
     /// product): the streamer then steps burn's module.
-    fn of(gru: &burn::nn::gru::Gru, head: &burn::nn::Linear) -> Option<Self> {
+    pub(crate) fn of(gru: &burn::nn::gru::Gru, head: &burn::nn::Linear) -> Option<Self> {
         use burn::nn::activation::Activation;
         let plain = matches!(gru.gate_activation, Activation::Sigmoid(_)) && matches!(gru.hidden_activation, Activation::Tanh(_));
         if !plain || !gru.reset_after {

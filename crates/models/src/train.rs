@@ -179,9 +179,14 @@ pub fn train(
     crate::with_seed(cfg.seed, |device| train_seeded(model_cfg, train, valid, cfg, on_epoch, device, Engine::Fastest))
 }
 
-/// What an optimiser step runs on. Every model can train through burn's autodiff; the GRU
-/// trains through the hand-written step of [`crate::gru_train`] (same equations, same Adam,
-/// several times faster here), which the epoch loop cannot tell apart.
+/// What trains a model of `arch` (for benchmark records).
+pub fn training_backend(arch: Arch) -> &'static str {
+    match arch {
+        Arch::Gru => "Beckon's GRU step by hand (gemm 0.19, one thread)",
+        Arch::Lstm | Arch::Transformer => "burn 0.22.1 Flex autodiff (CPU)",
+    }
+}
+
 /// Which implementation trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Engine {
@@ -192,6 +197,9 @@ enum Engine {
     Burn,
 }
 
+/// What an optimiser step runs on. Every model can train through burn's autodiff; the GRU
+/// trains through the hand-written step of [`crate::gru_train`] (same equations, same Adam,
+/// several times faster here), which the epoch loop cannot tell apart.
 #[allow(clippy::large_enum_variant)] // one per training run: boxing would buy nothing
 enum Learner {
     Burn { model: Option<TemporalModel>, optim: ModuleOptimizer, loss_fn: CrossEntropyLoss, dropout: DropoutMasks },
