@@ -140,7 +140,10 @@ fn cyclone_dds_decodes_what_the_json_lines_say() {
         .filter(|(t, _)| t.ends_with("/roi"))
         .flat_map(|(t, v)| v.as_array().unwrap().iter().map(|m| (t.clone(), m.clone())).collect::<Vec<_>>())
         .collect();
-    assert!(rois.len() > 50, "{} roi messages", rois.len());
+    // Counts relative to what the run perceived: with `--realtime` a slow host skips source
+    // frames, and a late reader misses a new body's first volatile messages.
+    let boxes: usize = records.iter().map(|r| r["tracks"].as_array().map_or(0, Vec::len)).sum();
+    assert!(rois.len() > 10 && 3 * rois.len() >= boxes, "{} roi messages of {boxes} boxes", rois.len());
     for (t, m) in &rois {
         let body = t.trim_start_matches("/humans/bodies/").trim_end_matches("/roi");
         let roi = [f32_of(&m["xmin"]), f32_of(&m["ymin"]), f32_of(&m["xmax"]), f32_of(&m["ymax"])];
@@ -165,7 +168,7 @@ fn cyclone_dds_decodes_what_the_json_lines_say() {
     // The tracked lists: the frame's tracks, then empty at the end.
     for (t, prefix) in [("/humans/bodies/tracked", 'b'), ("/humans/persons/tracked", 'p')] {
         let lists = topic(t);
-        assert!(lists.len() > 40, "{t}: {} lists", lists.len());
+        assert!(lists.len() > 10 && 2 * lists.len() >= records.len(), "{t}: {} lists of {} frames", lists.len(), records.len());
         let (last, rest) = lists.split_last().unwrap();
         assert!(last["ids"].as_array().unwrap().is_empty(), "{t} ends empty");
         for m in rest {
@@ -192,7 +195,7 @@ fn cyclone_dds_decodes_what_the_json_lines_say() {
             skeletons += 1;
         }
     }
-    assert!(skeletons > 50, "{skeletons} skeletons");
+    assert!(skeletons > 10 && 3 * skeletons >= boxes, "{skeletons} skeletons of {boxes} boxes");
 
     // Engagement levels are the frame's phases; some person is ENGAGED.
     let mut levels = BTreeSet::new();
