@@ -108,15 +108,14 @@ struct Scratch {
     y: Vec<usize>,
     /// `[15][n][3h]` input products plus biases.
     gx: Vec<f32>,
-    /// `[n][3h]` hidden products plus biases, one frame.
+    /// `[15][n][3h]` hidden products plus biases (the candidate's part is needed backward).
     gh: Vec<f32>,
     /// `[16][n][h]` hidden states, the first all zeros.
     hs: Vec<f32>,
-    /// `[15][n][h]` each: update gate, reset gate, candidate, and the candidate's hidden product.
+    /// `[15][n][h]` each: update gate, reset gate, candidate.
     z: Vec<f32>,
     r: Vec<f32>,
     n: Vec<f32>,
-    ghn: Vec<f32>,
     /// `[15][n][2]` logits, then their gradient.
     logits: Vec<f32>,
     /// `[15][n][h]` the head's gradient on the hidden states.
@@ -232,19 +231,20 @@ impl GruTrainer {
         add_rows(&mut s.gx, p.bx);
         s.hs.resize((t_len + 1) * n * h, 0.0);
         s.hs[..n * h].fill(0.0);
-        for v in [&mut s.z, &mut s.r, &mut s.n, &mut s.ghn] {
+        for v in [&mut s.z, &mut s.r, &mut s.n] {
             v.resize(rows * h, 0.0);
         }
-        s.gh.resize(n * g3, 0.0);
+        s.gh.resize(rows * g3, 0.0);
         let frame = |t: usize, width: usize| t * n * width..(t + 1) * n * width;
         for t in 0..t_len {
             let (before, after) = s.hs.split_at_mut((t + 1) * n * h);
             let (prev, next) = (&before[t * n * h..], &mut after[..n * h]);
-            matmul(&mut s.gh, View::rows(prev, n, h), View::rows(p.wh, h, g3), false);
-            add_rows(&mut s.gh, p.bh);
+            let gh = &mut s.gh[frame(t, g3)];
+            matmul(gh, View::rows(prev, n, h), View::rows(p.wh, h, g3), false);
+            add_rows(gh, p.bh);
             let f = frame(t, h);
-            let gates = Gates { z: &mut s.z[f.clone()], r: &mut s.r[f.clone()], n: &mut s.n[f.clone()], ghn: &mut s.ghn[f] };
-            gates_forward(h, &s.gx[frame(t, g3)], &s.gh, prev, next, gates);
+            let gates = Gates { z: &mut s.z[f.clone()], r: &mut s.r[f.clone()], n: &mut s.n[f] };
+            gates_forward(h, &s.gx[frame(t, g3)], gh, prev, next, gates);
         }
         let hidden = &s.hs[n * h..];
         s.logits.resize(rows * 2, 0.0);
@@ -269,9 +269,9 @@ impl GruTrainer {
                 *dh += d_out;
             }
             let prev = &s.hs[t * n * h..(t + 1) * n * h];
-            let gates = Gates { z: &mut s.z[f.clone()], r: &mut s.r[f.clone()], n: &mut s.n[f.clone()], ghn: &mut s.ghn[f] };
+            let gates = Gates { z: &mut s.z[f.clone()], r: &mut s.r[f.clone()], n: &mut s.n[f] };
             let dgh = &mut s.dgh[frame(t, g3)];
-            gates_backward(h, gates, prev, &mut s.dh, &mut s.dgx[frame(t, g3)], dgh);
+            gates_backward(h, gates, &s.gh[frame(t, g3)], prev, &mut s.dh, &mut s.dgx[frame(t, g3)], dgh);
             matmul(&mut s.dh, View::rows(dgh, n, g3), View::rows(p.wh, h, g3).t(), true);
         }
         // The weights' gradients once for all frames: one large product each, not 15 small.
@@ -289,7 +289,6 @@ struct Gates<'a> {
     z: &'a mut [f32],
     r: &'a mut [f32],
     n: &'a mut [f32],
-    ghn: &'a mut [f32],
 }
 
 /// The gates of one frame from its products (`gx`, `gh`: `[n][3h]`, biases in), `prev` and
@@ -313,11 +312,11 @@ fn gates_forward_avx2(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mut
 #[inline(always)]
 fn gates_forward_plain(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mut [f32], g: Gates) {
     let rows = gx.chunks_exact(3 * h).zip(gh.chunks_exact(3 * h)).zip(prev.chunks_exact(h)).zip(next.chunks_exact_mut(h));
-    let kept = g.z.chunks_exact_mut(h).zip(g.r.chunks_exact_mut(h)).zip(g.n.chunks_exact_mut(h)).zip(g.ghn.chunks_exact_mut(h));
-    for ((((gx, gh), prev), next), (((z, r), n), ghn)) in rows.zip(kept) {
+    let kept = g.z.chunks_exact_mut(h).zip(g.r.chunks_exact_mut(h)).zip(g.n.chunks_exact_mut(h));
+    for ((((gx, gh), prev), next), ((z, r), n)) in rows.zip(kept) {
         let (gxz, gxr, gxn) = (&gx[..h], &gx[h..2 * h], &gx[2 * h..3 * h]);
         let (ghz, ghr, ghnn) = (&gh[..h], &gh[h..2 * h], &gh[2 * h..3 * h]);
-        let (prev, next, z, r, n, ghn) = (&prev[..h], &mut next[..h], &mut z[..h], &mut r[..h], &mut n[..h], &mut ghn[..h]);
+        let (prev, next, z, r, n) = (&prev[..h], &mut next[..h], &mut z[..h], &mut r[..h], &mut n[..h]);
         for k in 0..h {
             let zk = sigmoid(gxz[k] + ghz[k]);
             let rk = sigmoid(gxr[k] + ghr[k]);
@@ -325,7 +324,6 @@ fn gates_forward_plain(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mu
             z[k] = zk;
             r[k] = rk;
             n[k] = nk;
-            ghn[k] = ghnn[k];
             next[k] = nk * (1.0 - zk) + zk * prev[k];
         }
     }
@@ -334,29 +332,29 @@ fn gates_forward_plain(h: usize, gx: &[f32], gh: &[f32], prev: &[f32], next: &mu
 /// One frame back: `dh` (`[n][h]`, the loss's gradient on this frame's output) becomes its
 /// part through the update gate's carry (`dh ⊙ z`); the gates' pre-activation gradients go to
 /// `dgx` (input side) and `dgh` (hidden side, `[n][3h]`), whose product with the hidden weights
-/// the caller adds to `dh`.
-fn gates_backward(h: usize, gates: Gates, prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
+/// the caller adds to `dh`. `gh` is the frame's hidden products (`[n][3h]`, biases in).
+fn gates_backward(h: usize, gates: Gates, gh: &[f32], prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA (just checked), all the function needs.
-        unsafe { gates_backward_avx2(h, gates, prev, dh, dgx, dgh) };
+        unsafe { gates_backward_avx2(h, gates, gh, prev, dh, dgx, dgh) };
         return;
     }
-    gates_backward_plain(h, gates, prev, dh, dgx, dgh);
+    gates_backward_plain(h, gates, gh, prev, dh, dgx, dgh);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn gates_backward_avx2(h: usize, gates: Gates, prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
-    gates_backward_plain(h, gates, prev, dh, dgx, dgh);
+fn gates_backward_avx2(h: usize, gates: Gates, gh: &[f32], prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
+    gates_backward_plain(h, gates, gh, prev, dh, dgx, dgh);
 }
 
 #[inline(always)]
-fn gates_backward_plain(h: usize, g: Gates, prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
-    let kept = g.z.chunks_exact(h).zip(g.r.chunks_exact(h)).zip(g.n.chunks_exact(h)).zip(g.ghn.chunks_exact(h));
+fn gates_backward_plain(h: usize, g: Gates, gh: &[f32], prev: &[f32], dh: &mut [f32], dgx: &mut [f32], dgh: &mut [f32]) {
+    let kept = g.z.chunks_exact(h).zip(g.r.chunks_exact(h)).zip(g.n.chunks_exact(h)).zip(gh.chunks_exact(3 * h));
     let rows = prev.chunks_exact(h).zip(dh.chunks_exact_mut(h)).zip(dgx.chunks_exact_mut(3 * h)).zip(dgh.chunks_exact_mut(3 * h));
-    for ((((z, r), n), ghn), (((prev, dh), dgx), dgh)) in kept.zip(rows) {
-        let (z, r, n, ghn, prev, dh) = (&z[..h], &r[..h], &n[..h], &ghn[..h], &prev[..h], &mut dh[..h]);
+    for ((((z, r), n), gh), (((prev, dh), dgx), dgh)) in kept.zip(rows) {
+        let (z, r, n, ghn, prev, dh) = (&z[..h], &r[..h], &n[..h], &gh[2 * h..3 * h], &prev[..h], &mut dh[..h]);
         let (dgx, dgh) = (&mut dgx[..3 * h], &mut dgh[..3 * h]);
         for k in 0..h {
             let d = dh[k];
