@@ -18,6 +18,7 @@ use beckon_features::{WindowBatch, WINDOW_LEN};
 use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
 
+use crate::hand::{add_rows, column_sums, cross_entropy_grad, matmul, sigmoid, tanh, Adam, View};
 use crate::streaming::GruStep;
 use crate::temporal::{Backbone, TemporalModel};
 
@@ -68,35 +69,6 @@ fn parts_mut(v: &mut [f32], layout: Layout) -> Parts<&mut [f32]> {
     let (bh, v) = v.split_at_mut(d);
     let (wo, bo) = v.split_at_mut(e);
     Parts { wx, wh, bx, bh, wo, bo }
-}
-
-/// burn's Adam (`AdamConfig` with a `WeightDecayConfig`), the same operations in the same
-/// order, in `f32` as burn computes them.
-#[derive(Debug, Clone)]
-struct Adam {
-    beta_1: f32,
-    beta_2: f32,
-    epsilon: f32,
-    weight_decay: f32,
-    time: i32,
-    moment_1: Vec<f32>,
-    moment_2: Vec<f32>,
-}
-
-impl Adam {
-    fn step(&mut self, learning_rate: f64, params: &mut [f32], grads: &[f32]) {
-        self.time += 1;
-        let bias_correction2_sqrt = (1.0 - self.beta_2.powi(self.time)).sqrt();
-        let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(self.time));
-        let (b1, b2, f1, f2) = (self.beta_1, self.beta_2, 1.0 - self.beta_1, 1.0 - self.beta_2);
-        let (eps, wd, lr) = (self.epsilon * bias_correction2_sqrt, self.weight_decay, learning_rate as f32);
-        for (((w, &g), m1), m2) in params.iter_mut().zip(grads).zip(&mut self.moment_1).zip(&mut self.moment_2) {
-            let g = *w * wd + g;
-            *m1 = *m1 * b1 + g * f1;
-            *m2 = *m2 * b2 + (g * g) * f2;
-            *w -= (*m1 * combined_factor) / (m2.sqrt() + eps) * lr;
-        }
-    }
 }
 
 /// Buffers of one step, kept between steps (their sizes change only with the batch's).
@@ -159,15 +131,7 @@ impl GruTrainer {
             return None;
         }
         let n = params.len();
-        let adam = Adam {
-            beta_1: 0.9,
-            beta_2: 0.999,
-            epsilon: adam_epsilon,
-            weight_decay,
-            time: 0,
-            moment_1: vec![0.0; n],
-            moment_2: vec![0.0; n],
-        };
+        let adam = Adam::new(n, adam_epsilon, weight_decay);
         Some(Self { layout, params, grads: vec![0.0; n], adam, scratch: Scratch::default(), template: model.clone() })
     }
 
@@ -374,146 +338,6 @@ fn gates_backward_plain(h: usize, g: Gates, gh: &[f32], prev: &[f32], dh: &mut [
     }
 }
 
-/// `logits` (`[rows][2]`) becomes the gradient of the mean cross-entropy against `labels`;
-/// returns that mean.
-fn cross_entropy_grad(logits: &mut [f32], labels: &[usize]) -> f32 {
-    let scale = 1.0 / labels.len().max(1) as f32;
-    let mut total = 0.0f64;
-    for (l, &y) in logits.chunks_exact_mut(2).zip(labels) {
-        let m = l[0].max(l[1]);
-        let (e0, e1) = ((l[0] - m).exp(), (l[1] - m).exp());
-        let lse = m + (e0 + e1).ln();
-        total += f64::from(lse - l[y.min(1)]);
-        let sum = e0 + e1;
-        l[0] = (e0 / sum - if y == 0 { 1.0 } else { 0.0 }) * scale;
-        l[1] = (e1 / sum - if y == 0 { 0.0 } else { 1.0 }) * scale;
-    }
-    (total * f64::from(scale)) as f32
-}
-
-/// σ(x) through [`exp`], saturating cleanly at both ends.
-#[inline(always)]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + exp(-x))
-}
-
-/// tanh(x) = 2σ(2x) - 1: within a few 1e-8 of libm's (absolute), exact at ±1.
-#[inline(always)]
-fn tanh(x: f32) -> f32 {
-    2.0 / (1.0 + exp(-2.0 * x)) - 1.0
-}
-
-/// e^x to about one unit in the last place: x = k·ln 2 + r with |r| <= ln 2 / 2, a degree-7
-/// polynomial for e^r (Cephes' expf coefficients), 2^k from the exponent bits. Branch-free, so
-/// loops over it vectorise. Clamped to [-87, 88] (no infinities, no denormals); NaN stays NaN.
-#[inline(always)]
-fn exp(x: f32) -> f32 {
-    const LN2_HI: f32 = 0.693_359_4;
-    const LN2_LO: f32 = -2.121_944_4e-4;
-    let x = x.clamp(-87.0, 88.0);
-    let k = (x * std::f32::consts::LOG2_E + 0.5).floor();
-    let r = x - k * LN2_HI - k * LN2_LO;
-    let mut p = 1.987_569_1e-4;
-    p = p * r + 1.398_2e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.5;
-    let e_r = p * r * r + r + 1.0;
-    // 2^k from k's integer in the low bits of k + 1.5·2^23 (k is in [-126, 127] after the
-    // clamp, a normal power of two): integer lanes, where `k as i32` (saturating) would make
-    // the compiler leave the vector registers for every element.
-    const MAGIC: f32 = 12_582_912.0;
-    let k_bits = (k + MAGIC).to_bits().wrapping_sub(MAGIC.to_bits()).wrapping_add(127) << 23;
-    e_r * f32::from_bits(k_bits)
-}
-
-fn add_rows(m: &mut [f32], bias: &[f32]) {
-    for row in m.chunks_exact_mut(bias.len()) {
-        for (v, b) in row.iter_mut().zip(bias) {
-            *v += b;
-        }
-    }
-}
-
-fn column_sums(m: &[f32], out: &mut [f32]) {
-    out.fill(0.0);
-    for row in m.chunks_exact(out.len()) {
-        for (o, v) in out.iter_mut().zip(row) {
-            *o += v;
-        }
-    }
-}
-
-/// A matrix in a slice: `rows x cols`, element (i, j) at `i * row_stride + j * col_stride`.
-#[derive(Clone, Copy)]
-struct View<'a> {
-    data: &'a [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
-    col_stride: usize,
-}
-
-impl<'a> View<'a> {
-    /// Row-major `rows x cols`.
-    fn rows(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        Self { data, rows, cols, row_stride: cols, col_stride: 1 }
-    }
-
-    /// The transpose, without moving anything.
-    fn t(self) -> Self {
-        Self { rows: self.cols, cols: self.rows, row_stride: self.col_stride, col_stride: self.row_stride, ..self }
-    }
-
-    fn fits(&self) -> bool {
-        self.rows == 0 || self.cols == 0 || (self.rows - 1) * self.row_stride + (self.cols - 1) * self.col_stride < self.data.len()
-    }
-}
-
-/// `out = a · b`, or `out += a · b` with `accumulate`; `out` is row-major `a.rows x b.cols`.
-/// One thread, so the sums' order, and the result, do not depend on the machine's cores.
-fn matmul(out: &mut [f32], a: View, b: View, accumulate: bool) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
-    // Shapes come from the trainer's own layout, never from input: a mismatch is a bug here.
-    assert!(b.rows == k && out.len() == m * n && a.fits() && b.fits(), "matmul shapes: {m}x{k} · {}x{n} into {}", b.rows, out.len());
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !accumulate {
-            out.fill(0.0);
-        }
-        return;
-    }
-    let stride = |s: usize| s as isize;
-    // SAFETY: the three views lie inside their slices (checked above), `out` is exactly
-    // m x n row-major and borrowed mutably alone, and `gemm` reads `out` only with `read_dst`.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            out.as_mut_ptr(),
-            1,
-            stride(n),
-            accumulate,
-            a.data.as_ptr(),
-            stride(a.col_stride),
-            stride(a.row_stride),
-            b.data.as_ptr(),
-            stride(b.col_stride),
-            stride(b.row_stride),
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -527,32 +351,6 @@ mod tests {
 
     fn values<const D: usize>(t: Tensor<D>) -> Option<Vec<f32>> {
         t.into_data().try_to_vec::<f32>().ok()
-    }
-
-    #[test]
-    fn exp_is_within_two_ulps_of_libm_and_saturates() {
-        let mut worst = 0.0f32;
-        for i in -8700..=8800 {
-            let x = i as f32 * 0.01;
-            let rel = ((exp(x) - x.exp()) / x.exp()).abs();
-            worst = worst.max(rel);
-        }
-        assert!(worst < 2.5e-7, "worst relative error {worst}");
-        assert!(sigmoid(-200.0) < 1e-37 && sigmoid(200.0) == 1.0);
-        assert!((tanh(0.3) - 0.3f32.tanh()).abs() < 1e-7 && tanh(50.0) == 1.0 && tanh(-50.0) == -1.0);
-        assert!(exp(f32::NAN).is_nan());
-    }
-
-    #[test]
-    fn matmul_handles_transposed_views() {
-        // a: 2x3, b: 3x2 stored transposed (2x3).
-        let a = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        let bt = [1.0, 0.0, -1.0, 2.0, 1.0, 0.5];
-        let mut out = [0.0; 4];
-        matmul(&mut out, View::rows(&a, 2, 3), View::rows(&bt, 2, 3).t(), false);
-        assert_eq!(out, [-2.0, 5.5, -2.0, 16.0]);
-        matmul(&mut out, View::rows(&a, 2, 3), View::rows(&bt, 2, 3).t(), true);
-        assert_eq!(out, [-4.0, 11.0, -4.0, 32.0]);
     }
 
     /// Random windows with mixed labels.

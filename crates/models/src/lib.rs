@@ -4,11 +4,13 @@
 pub mod checkpoint;
 pub mod engagement;
 mod gru_train;
+mod hand;
 pub mod rvae;
 pub mod rvae_train;
 pub mod streaming;
 pub mod temporal;
 pub mod train;
+mod transformer_train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader};
 pub use engagement::{Engagement, EngagementConfig, EngagementPhase, Transition};

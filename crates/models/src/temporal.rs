@@ -175,16 +175,18 @@ impl DropoutMasks {
         Self { rng: crate::train::SplitMix64::new(seed) }
     }
 
-    /// `x` with each value kept with probability `1 - prob` and scaled by `1 / (1 - prob)`.
-    fn apply<const D: usize>(&mut self, x: Tensor<D>, prob: f64) -> Tensor<D> {
+    /// A mask of `n` values, each `1 / (1 - prob)` with probability `1 - prob`, else 0, into
+    /// `mask`; `false` (and nothing drawn) when `prob` is 0. The hand-written Transformer step
+    /// draws its masks here too, in the same order, so the two trainings see the same masks.
+    #[inline(always)]
+    pub(crate) fn fill(&mut self, n: usize, prob: f64, mask: &mut Vec<f32>) -> bool {
+        mask.clear();
         if prob <= 0.0 {
-            return x;
+            return false;
         }
         let keep = 1.0 - prob;
         let (threshold, scale) = ((keep * 65536.0).round() as u64, (1.0 / keep) as f32);
-        let dims = x.dims();
-        let n = dims.iter().product::<usize>();
-        let mut mask = Vec::with_capacity(n + 3);
+        mask.reserve(n + 3);
         while mask.len() < n {
             let mut bits = self.rng.next_u64();
             for _ in 0..4 {
@@ -193,6 +195,16 @@ impl DropoutMasks {
             }
         }
         mask.truncate(n);
+        true
+    }
+
+    /// `x` with each value kept with probability `1 - prob` and scaled by `1 / (1 - prob)`.
+    fn apply<const D: usize>(&mut self, x: Tensor<D>, prob: f64) -> Tensor<D> {
+        let dims = x.dims();
+        let mut mask = Vec::new();
+        if !self.fill(dims.iter().product::<usize>(), prob, &mut mask) {
+            return x;
+        }
         let mask = Tensor::from_data(TensorData::new(mask, dims), &x.device());
         x * mask
     }

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::gru_train::GruTrainer;
 use crate::temporal::{Arch, DropoutMasks, TemporalConfig, TemporalModel};
+use crate::transformer_train::TransformerTrainer;
 use crate::ModelError;
 
 /// How to train.
@@ -183,45 +184,54 @@ pub fn train(
 pub fn training_backend(arch: Arch) -> &'static str {
     match arch {
         Arch::Gru => "Beckon's GRU step by hand (gemm 0.19, one thread)",
-        Arch::Lstm | Arch::Transformer => "burn 0.22.1 Flex autodiff (CPU)",
+        Arch::Transformer => "Beckon's Transformer step by hand (gemm 0.19, one thread)",
+        Arch::Lstm => "burn 0.22.1 Flex autodiff (CPU)",
     }
 }
 
 /// Which implementation trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Engine {
-    /// The hand-written step where there is one (the GRU), burn's autodiff elsewhere.
+    /// The hand-written step where there is one (GRU, Transformer), burn's autodiff elsewhere.
     Fastest,
     /// burn's autodiff for every model (kept to test the hand-written step against).
     #[cfg_attr(not(test), allow(dead_code))]
     Burn,
 }
 
-/// What an optimiser step runs on. Every model can train through burn's autodiff; the GRU
-/// trains through the hand-written step of [`crate::gru_train`] (same equations, same Adam,
-/// several times faster here), which the epoch loop cannot tell apart.
+/// What an optimiser step runs on. Every model can train through burn's autodiff; the GRU and
+/// the Transformer train through the hand-written steps of [`crate::gru_train`] and
+/// [`crate::transformer_train`] (same equations, same Adam, same dropout masks, several times
+/// faster here), which the epoch loop cannot tell apart.
 #[allow(clippy::large_enum_variant)] // one per training run: boxing would buy nothing
 enum Learner {
     Burn { model: Option<TemporalModel>, optim: ModuleOptimizer, loss_fn: CrossEntropyLoss, dropout: DropoutMasks },
     Gru(GruTrainer),
+    Transformer(TransformerTrainer),
 }
 
 impl Learner {
     fn new(model_cfg: &TemporalConfig, cfg: &TrainConfig, ad: &Device, engine: Engine) -> Self {
         let model = model_cfg.init(ad);
-        if engine == Engine::Fastest && model_cfg.arch == Arch::Gru {
+        let dropout = DropoutMasks::new(cfg.seed ^ 0xD0_0D0F_BEC0);
+        let (epsilon, decay) = (cfg.adam_epsilon, cfg.weight_decay as f32);
+        if engine == Engine::Fastest && model_cfg.arch != Arch::Lstm {
             // burn draws a weight's initial values when the weight is first read. One forward
-            // reads them in the order burn's own training did, so a seed keeps its weights.
-            let _ = model.forward(Tensor::zeros([1, WINDOW_LEN, model_cfg.d_input], ad));
-            if let Some(gru) = GruTrainer::of(&model.valid(), cfg.adam_epsilon, cfg.weight_decay as f32) {
+            // (its dropout from a throwaway generator, not burn's) reads them in the order
+            // burn's own training did, so a seed keeps its weights.
+            let _ = model.forward_train(Tensor::zeros([1, WINDOW_LEN, model_cfg.d_input], ad), &mut DropoutMasks::new(0));
+            let valid = model.valid();
+            if let Some(gru) = GruTrainer::of(&valid, epsilon, decay) {
                 return Learner::Gru(gru);
+            }
+            if let Some(t) = TransformerTrainer::of(&valid, epsilon, decay, dropout.clone()) {
+                return Learner::Transformer(t);
             }
         }
         let optim = AdamConfig::new()
             .with_epsilon(cfg.adam_epsilon)
             .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)))
             .init();
-        let dropout = DropoutMasks::new(cfg.seed ^ 0xD0_0D0F_BEC0);
         Learner::Burn { model: Some(model), optim, loss_fn: CrossEntropyLossConfig::new().init(ad), dropout }
     }
 
@@ -229,6 +239,7 @@ impl Learner {
     fn step(&mut self, train: &WindowBatch, idx: &[usize], learning_rate: f64, ad: &Device) -> f32 {
         match self {
             Learner::Gru(gru) => gru.step(train, idx, learning_rate),
+            Learner::Transformer(t) => t.step(train, idx, learning_rate),
             Learner::Burn { model, optim, loss_fn, dropout } => {
                 let Some(m) = model.take() else { return f32::NAN };
                 let (x, y) = tensors(train, idx, ad);
@@ -247,6 +258,7 @@ impl Learner {
     fn model(&self, device: &Device) -> Option<TemporalModel> {
         match self {
             Learner::Gru(gru) => Some(gru.model(device)),
+            Learner::Transformer(t) => Some(t.model(device)),
             Learner::Burn { model, .. } => model.as_ref().map(|m| m.valid()),
         }
     }
@@ -323,11 +335,11 @@ mod tests {
     use super::*;
     use burn::tensor::Distribution;
 
-    /// Whole epochs, shuffling and a validation split included: the hand-written GRU step and
-    /// burn's autodiff start from the same weights and stay together (rounding apart).
-    #[test]
-    fn the_hand_written_gru_trains_as_burn_does() {
-        let (d, n) = (6, 150);
+    /// Whole epochs, shuffling and a validation split included: the hand-written step and burn's
+    /// autodiff start from the same weights (and, for the Transformer, draw the same dropout
+    /// masks) and stay together, rounding apart. Returns the hand-written run's epochs.
+    fn trains_as_burn_does(model_cfg: TemporalConfig, tolerance: f64) -> Vec<EpochStats> {
+        let (d, n) = (model_cfg.d_input, 150);
         let inputs: Vec<f32> = crate::with_seed(2, |dev| {
             Tensor::<1>::random([n * WINDOW_LEN * d], Distribution::Normal(0.0, 1.0), dev)
                 .into_data()
@@ -337,10 +349,7 @@ mod tests {
         // Intent follows the first value, so there is something to learn.
         let frame_labels = inputs.chunks(d).map(|f| u8::from(f[0] > 0.3)).collect();
         let all = WindowBatch { inputs, frame_labels, dims: d };
-        let (model_cfg, cfg) = (
-            TemporalConfig::new(Arch::Gru, d, 8),
-            TrainConfig { epochs: 4, batch_size: 16, learning_rate: 1e-2, seed: 3, ..TrainConfig::default() },
-        );
+        let cfg = TrainConfig { epochs: 4, batch_size: 16, learning_rate: 1e-2, seed: 3, ..TrainConfig::default() };
         let run = |engine| {
             let mut epochs = Vec::new();
             let trained = crate::with_seed(cfg.seed, |dev| {
@@ -351,14 +360,28 @@ mod tests {
         };
         let ((fast, p_fast), (burn, p_burn)) = (run(Engine::Fastest), run(Engine::Burn));
         assert_eq!(fast.len(), 4);
-        assert!(fast[3].train_loss < 0.8 * fast[0].train_loss, "learns: {fast:?}");
         for (f, b) in fast.iter().zip(&burn) {
-            assert!((f.train_loss - b.train_loss).abs() < 1e-4, "epoch {}: {} vs burn's {}", f.epoch, f.train_loss, b.train_loss);
+            assert!((f.train_loss - b.train_loss).abs() < tolerance, "epoch {}: {} vs burn's {}", f.epoch, f.train_loss, b.train_loss);
             let (fv, bv) = (f.valid_loss.unwrap_or(f64::NAN), b.valid_loss.unwrap_or(f64::NAN));
-            assert!((fv - bv).abs() < 1e-4, "epoch {}: validation {fv} vs burn's {bv}", f.epoch);
+            assert!((fv - bv).abs() < tolerance, "epoch {}: validation {fv} vs burn's {bv}", f.epoch);
         }
         let worst = p_fast.iter().zip(&p_burn).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-        assert!(worst < 1e-3, "probabilities differ by up to {worst}");
+        assert!(f64::from(worst) < 10.0 * tolerance, "probabilities differ by up to {worst}");
+        fast
+    }
+
+    #[test]
+    fn the_hand_written_gru_trains_as_burn_does() {
+        let fast = trains_as_burn_does(TemporalConfig::new(Arch::Gru, 6, 8), 1e-4);
+        assert!(fast[3].train_loss < 0.8 * fast[0].train_loss, "learns: {fast:?}");
+    }
+
+    /// With dropout (0.1, the default): both draw the same masks.
+    #[test]
+    fn the_hand_written_transformer_trains_as_burn_does() {
+        let model_cfg = TemporalConfig::new(Arch::Transformer, 6, 16).with_d_ff(24).with_n_heads(4);
+        let fast = trains_as_burn_does(model_cfg, 1e-4);
+        assert!(fast[3].train_loss < 0.8 * fast[0].train_loss, "learns: {fast:?}");
     }
 
     #[test]
