@@ -651,33 +651,45 @@ impl<'a> ProtocolRun<'a> {
 }
 
 /// Runs every configuration on every split. `progress(config key, split index, outcome)` is
-/// called after each split.
+/// called after each split. The splits of a configuration run side by side on rayon's pool
+/// (`--threads` of them at once): each trains from its own seed with generators of its own, so
+/// its numbers are the same whatever ran beside it, and the outcomes stay in split order.
 pub fn run_protocol(
     run: ProtocolRun<'_>,
     cfgs: &[ExperimentConfig],
-    progress: &mut dyn FnMut(&str, usize, &SplitOutcome),
+    progress: &mut (dyn FnMut(&str, usize, &SplitOutcome) + Send),
 ) -> Result<crate::Report, EvalError> {
+    use rayon::prelude::*;
+    let progress = std::sync::Mutex::new(progress);
     let mut configs = std::collections::BTreeMap::new();
     for cfg in cfgs {
-        let mut outcomes = Vec::new();
-        for (i, (train_ids, test_ids)) in run.splits.iter().enumerate() {
-            let outcome = match run.test_sequences {
-                None => run_split(run.train_sequences, train_ids, test_ids, cfg, &mut |_| {})?,
-                Some(test_sequences) => {
-                    // Test sessions from another dataset: both sides in one list with distinct ids.
-                    let mut all = subset(run.train_sequences, train_ids);
-                    let renamed: Vec<String> = test_ids.iter().map(|s| format!("test:{s}")).collect();
-                    all.extend(subset(test_sequences, test_ids).into_iter().map(|mut s| {
-                        s.session = format!("test:{}", s.session);
-                        s
-                    }));
-                    run_split(&all, train_ids, &renamed, cfg, &mut |_| {})?
+        let key = cfg.key();
+        let outcomes = run
+            .splits
+            .par_iter()
+            .enumerate()
+            .map(|(i, (train_ids, test_ids))| {
+                let outcome = match run.test_sequences {
+                    None => run_split(run.train_sequences, train_ids, test_ids, cfg, &mut |_| {})?,
+                    Some(test_sequences) => {
+                        // Test sessions from another dataset: both sides in one list with distinct ids.
+                        let mut all = subset(run.train_sequences, train_ids);
+                        let renamed: Vec<String> = test_ids.iter().map(|s| format!("test:{s}")).collect();
+                        all.extend(subset(test_sequences, test_ids).into_iter().map(|mut s| {
+                            s.session = format!("test:{}", s.session);
+                            s
+                        }));
+                        run_split(&all, train_ids, &renamed, cfg, &mut |_| {})?
+                    }
+                };
+                // A progress line is only a report: a poisoned lock (a panicking printer) skips it.
+                if let Ok(mut p) = progress.lock() {
+                    p(&key, i, &outcome);
                 }
-            };
-            progress(&cfg.key(), i, &outcome);
-            outcomes.push(outcome);
-        }
-        configs.insert(cfg.key(), crate::ConfigReport::new(cfg.clone(), outcomes));
+                Ok(outcome)
+            })
+            .collect::<Result<Vec<_>, EvalError>>()?;
+        configs.insert(key, crate::ConfigReport::new(cfg.clone(), outcomes));
     }
     Ok(crate::Report {
         protocol: run.protocol.to_owned(),

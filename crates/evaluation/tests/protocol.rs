@@ -2,7 +2,8 @@
 //! of a test fold reaches the standardiser or the model, and a learnable signal is learnt.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
-use beckon_evaluation::{cross_subject_splits, run_split, ExperimentConfig};
+use beckon_evaluation::protocol::ProtocolRun;
+use beckon_evaluation::{cross_subject_splits, run_protocol, run_split, DataFacts, ExperimentConfig};
 use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS, MULTIMODAL_DIMS};
 use beckon_models::{Arch, SplitMix64, TemporalConfig, TrainConfig};
 
@@ -66,6 +67,44 @@ fn a_learnable_signal_is_learnt_and_runs_repeat_bit_for_bit() {
     assert_eq!(a.test_windows, 26 * test.len());
     let b = run_split(&seqs, &train, &test, &config(), &mut |_| {}).unwrap();
     assert_eq!(a.frame_scores, b.frame_scores, "same seed, same numbers");
+}
+
+/// Folds side by side on two threads give, fold for fold, the numbers they give one at a time:
+/// nothing random is shared between trainings (the Transformer's dropout included).
+#[test]
+fn folds_side_by_side_give_the_numbers_they_give_alone() {
+    let seqs = sessions(12, 0.0);
+    let transformer = TemporalConfig::new(Arch::Transformer, MULTIMODAL_DIMS, 16).with_d_ff(16);
+    let cfgs = [
+        config(),
+        ExperimentConfig::new(transformer, FeatureSet::Multimodal, TrainConfig { epochs: 4, seed: 5, ..TrainConfig::default() }, 1),
+    ];
+    let run_on = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let facts = DataFacts {
+                dir: "synthetic".into(),
+                format: "synthetic".into(),
+                frames: 12 * 40,
+                sessions: 12,
+                test_data: None,
+                tracks: 12,
+                windows_stride_1: 12 * 26,
+            };
+            let run = ProtocolRun::cross_subject(&seqs, facts, 3, None, 1, threads, std::time::Instant::now()).unwrap();
+            run_protocol(run, &cfgs, &mut |_, _, _| {}).unwrap()
+        })
+    };
+    let (alone, side_by_side) = (run_on(1), run_on(2));
+    assert_eq!(alone.configs.len(), 2);
+    for (key, a) in &alone.configs {
+        let b = &side_by_side.configs[key];
+        assert_eq!(a.splits.len(), 3);
+        for (i, (x, y)) in a.splits.iter().zip(&b.splits).enumerate() {
+            assert_eq!(x.test_sessions, y.test_sessions, "{key} split {i}: in split order");
+            assert_eq!(x.frame_scores, y.frame_scores, "{key} split {i}");
+        }
+    }
 }
 
 #[test]

@@ -58,9 +58,10 @@ pub fn set_threads(threads: usize) {
     let _ = rayon::ThreadPoolBuilder::new().num_threads(threads.max(1)).build_global();
 }
 
-/// burn seeds one process-wide generator, so two threads initialising or training at once would
-/// interleave their random draws. Everything random in Beckon runs under this lock: the same seed
-/// then gives the same numbers, bit for bit, whatever else the process does.
+/// burn seeds one process-wide generator, so two threads drawing from it at once would
+/// interleave their draws. Every draw from it in Beckon runs under this lock (training only
+/// initialises under it; its later randomness has generators of its own): the same seed then
+/// gives the same numbers, bit for bit, whatever else the process does.
 static RNG_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Runs `f` with burn's generator seeded with `seed` and held for this thread alone.

@@ -177,7 +177,23 @@ pub fn train(
             train.dims, model_cfg.d_input
         )));
     }
-    crate::with_seed(cfg.seed, |device| train_seeded(model_cfg, train, valid, cfg, on_epoch, device, Engine::Fastest))
+    train_with(model_cfg, train, valid, cfg, on_epoch, Engine::Fastest)
+}
+
+/// [`train`] on `engine`. Only the initial weights come from burn's seeded generator, so only
+/// they are drawn under [`crate::with_seed`]'s lock: shuffling and dropout have generators of
+/// their own, and trainings on several threads (folds side by side) do not wait for each other.
+fn train_with(
+    model_cfg: &TemporalConfig,
+    train: &WindowBatch,
+    valid: Option<&WindowBatch>,
+    cfg: &TrainConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+    engine: Engine,
+) -> Result<Trained, ModelError> {
+    let (learner, device) =
+        crate::with_seed(cfg.seed, |device| (Learner::new(model_cfg, cfg, &device.clone().autodiff(), engine), device.clone()));
+    run_epochs(learner, train, valid, cfg, on_epoch, &device)
 }
 
 /// What trains a model of `arch` (for benchmark records).
@@ -215,11 +231,12 @@ impl Learner {
         let model = model_cfg.init(ad);
         let dropout = DropoutMasks::new(cfg.seed ^ 0xD0_0D0F_BEC0);
         let (epsilon, decay) = (cfg.adam_epsilon, cfg.weight_decay as f32);
+        // burn draws a weight's initial values when the weight is first read. One forward (its
+        // dropout from a throwaway generator, not burn's) reads them all now, in the order
+        // burn's own first training step did: a seed keeps its weights, and nothing after this
+        // draws from burn's generator.
+        let _ = model.forward_train(Tensor::zeros([1, WINDOW_LEN, model_cfg.d_input], ad), &mut DropoutMasks::new(0));
         if engine == Engine::Fastest && model_cfg.arch != Arch::Lstm {
-            // burn draws a weight's initial values when the weight is first read. One forward
-            // (its dropout from a throwaway generator, not burn's) reads them in the order
-            // burn's own training did, so a seed keeps its weights.
-            let _ = model.forward_train(Tensor::zeros([1, WINDOW_LEN, model_cfg.d_input], ad), &mut DropoutMasks::new(0));
             let valid = model.valid();
             if let Some(gru) = GruTrainer::of(&valid, epsilon, decay) {
                 return Learner::Gru(gru);
@@ -264,18 +281,16 @@ impl Learner {
     }
 }
 
-fn train_seeded(
-    model_cfg: &TemporalConfig,
+fn run_epochs(
+    mut learner: Learner,
     train: &WindowBatch,
     valid: Option<&WindowBatch>,
     cfg: &TrainConfig,
     on_epoch: &mut dyn FnMut(&EpochStats),
     device: &Device,
-    engine: Engine,
 ) -> Result<Trained, ModelError> {
     let device = device.clone();
     let ad = device.clone().autodiff();
-    let mut learner = Learner::new(model_cfg, cfg, &ad, engine);
     let mut rng = SplitMix64::new(cfg.seed ^ 0x005E_ED0F_BEC0);
     let mut order: Vec<usize> = (0..train.len()).collect();
     let lost = || ModelError::Config("the model was lost in a training step".into());
@@ -352,9 +367,7 @@ mod tests {
         let cfg = TrainConfig { epochs: 4, batch_size: 16, learning_rate: 1e-2, seed: 3, ..TrainConfig::default() };
         let run = |engine| {
             let mut epochs = Vec::new();
-            let trained = crate::with_seed(cfg.seed, |dev| {
-                train_seeded(&model_cfg, &all, Some(&all), &cfg, &mut |e| epochs.push(e.clone()), dev, engine)
-            });
+            let trained = train_with(&model_cfg, &all, Some(&all), &cfg, &mut |e| epochs.push(e.clone()), engine);
             let trained = trained.unwrap_or_else(|e| panic!("{e}"));
             (epochs, predict(&trained.model, &all))
         };
