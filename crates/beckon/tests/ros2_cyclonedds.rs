@@ -19,6 +19,11 @@ use std::process::{Command, Stdio};
 
 use serde_json::Value;
 
+/// The two tests take turns: each runs `beckon run --realtime` at 640, and side by side on two
+/// cores each perceived half the frames (the rest dropped, as a live source drops them), too few
+/// for a track to reach ENGAGED.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// vtest.avi's frame size.
 const WIDTH: f32 = 768.0;
 const HEIGHT: f32 = 576.0;
@@ -82,6 +87,7 @@ fn level_of(phase: &str) -> u64 {
 #[test]
 fn cyclone_dds_decodes_what_the_json_lines_say() {
     let (Some(shared), Some(python)) = (shared(), cyclone_python()) else { return };
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let (dir, model) = setup("ros2");
     let s = |p: &Path| p.to_str().unwrap().to_owned();
     let (frames, events, received) = (dir.join("frames.jsonl"), dir.join("events.jsonl"), dir.join("received.json"));
@@ -257,6 +263,7 @@ fn cyclone_dds_decodes_what_the_json_lines_say() {
 #[test]
 fn with_only_a_loopback_that_is_down_it_runs_and_ctrl_c_ends_it_cleanly() {
     let (Some(shared), Some(_)) = (shared(), cyclone_python()) else { return };
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let (dir, model) = setup("ros2-lo");
     let mut args = run_args(&shared, &model, "320");
     args.extend(["--max-frames", "400", "--ros2", "--events", dir.join("events.jsonl").to_str().unwrap()].map(str::to_owned));

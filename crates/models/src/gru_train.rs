@@ -18,7 +18,7 @@ use beckon_features::{WindowBatch, WINDOW_LEN};
 use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::hand::{add_rows, column_sums, cross_entropy_grad, matmul, sigmoid, tanh, Adam, View};
+use crate::hand::{add_rows, column_sums, cross_entropy_grad, matmul, sigmoid, tanh, HandTrainer, View, Weights};
 use crate::streaming::GruStep;
 use crate::temporal::{Backbone, TemporalModel};
 
@@ -104,9 +104,7 @@ struct Scratch {
 #[derive(Debug, Clone)]
 pub(crate) struct GruTrainer {
     layout: Layout,
-    params: Vec<f32>,
-    grads: Vec<f32>,
-    adam: Adam,
+    weights: Weights,
     scratch: Scratch,
     /// The model the weights came from: its structure, for [`GruTrainer::model`].
     template: TemporalModel,
@@ -130,15 +128,20 @@ impl GruTrainer {
         if params.len() != layout.len() {
             return None;
         }
-        let n = params.len();
-        let adam = Adam::new(n, adam_epsilon, weight_decay);
-        Some(Self { layout, params, grads: vec![0.0; n], adam, scratch: Scratch::default(), template: model.clone() })
+        let weights = Weights::new(params, adam_epsilon, weight_decay);
+        Some(Self { layout, weights, scratch: Scratch::default(), template: model.clone() })
+    }
+}
+
+impl HandTrainer for GruTrainer {
+    fn weights(&mut self) -> &mut Weights {
+        &mut self.weights
     }
 
     /// The current weights as a burn model on `device` (the template's structure).
-    pub(crate) fn model(&self, device: &Device) -> TemporalModel {
+    fn model(&self, device: &Device) -> TemporalModel {
         let Layout { d, h } = self.layout;
-        let p = parts(&self.params, self.layout);
+        let p = parts(&self.weights.params, self.layout);
         let mut model = self.template.clone();
         let tensor2 =
             |v: Vec<f32>, rows: usize, cols: usize| Param::from_tensor(Tensor::from_data(TensorData::new(v, [rows, cols]), device));
@@ -161,22 +164,14 @@ impl GruTrainer {
         model
     }
 
-    /// One optimiser step on windows `idx` of `batch`; returns the batch's mean per-frame
-    /// cross-entropy before the step.
-    pub(crate) fn step(&mut self, batch: &WindowBatch, idx: &[usize], learning_rate: f64) -> f32 {
-        let loss = self.loss_and_grads(batch, idx);
-        self.adam.step(learning_rate, &mut self.params, &self.grads);
-        loss
-    }
-
-    /// Forward and backward: fills `self.grads` with the gradient of the mean per-frame
+    /// Forward and backward: fills `self.weights.grads` with the gradient of the mean per-frame
     /// cross-entropy over windows `idx` and returns that loss.
     fn loss_and_grads(&mut self, batch: &WindowBatch, idx: &[usize]) -> f32 {
         let Layout { d, h } = self.layout;
         let (n, t_len, g3) = (idx.len(), WINDOW_LEN, 3 * self.layout.h);
         let rows = n * t_len;
         let s = &mut self.scratch;
-        let p = parts(&self.params, self.layout);
+        let p = parts(&self.weights.params, self.layout);
 
         // Frame-major copies of the windows: frame t of every window is one matrix.
         s.x.clear();
@@ -218,7 +213,7 @@ impl GruTrainer {
         let dlogits = &s.logits;
 
         // Backward.
-        let g = parts_mut(&mut self.grads, self.layout);
+        let g = parts_mut(&mut self.weights.grads, self.layout);
         matmul(g.wo, View::rows(hidden, rows, h).t(), View::rows(dlogits, rows, 2), false);
         column_sums(dlogits, g.bo);
         s.dhs.resize(rows * h, 0.0);
@@ -361,7 +356,7 @@ mod tests {
     }
 
     fn flat(model: &TemporalModel) -> Vec<f32> {
-        GruTrainer::of(model, 1e-8, 0.0).map(|t| t.params).unwrap_or_default()
+        GruTrainer::of(model, 1e-8, 0.0).map(|t| t.weights.params).unwrap_or_default()
     }
 
     /// burn's gradients of `model`'s weights in the trainer's flat layout.
@@ -410,19 +405,19 @@ mod tests {
 
                 let got_loss = ours.loss_and_grads(&batch, idx);
                 assert!((got_loss - want_loss).abs() < 1e-6, "step {step}: loss {got_loss} vs burn's {want_loss}");
-                assert_eq!(ours.grads.len(), want_grads.len());
-                for (j, (g, w)) in ours.grads.iter().zip(&want_grads).enumerate() {
+                assert_eq!(ours.weights.grads.len(), want_grads.len());
+                for (j, (g, w)) in ours.weights.grads.iter().zip(&want_grads).enumerate() {
                     assert!((g - w).abs() <= 1e-6 + 1e-4 * w.abs(), "step {step}: gradient {j}: {g} vs burn's {w}");
                 }
-                ours.adam.step(1e-2, &mut ours.params, &ours.grads);
-                let (got, want) = (ours.params.clone(), flat(&model.valid()));
+                ours.weights.descend(1e-2);
+                let (got, want) = (ours.weights.params.clone(), flat(&model.valid()));
                 assert_eq!(got.len(), want.len());
                 let worst = got.iter().zip(&want).map(|(g, w)| (g - w).abs()).fold(0.0f32, f32::max);
                 assert!(worst < 2e-6, "step {step}: weights differ by up to {worst}");
             }
             // The weights written back into a burn model give that model's own outputs.
             let back = ours.model(device);
-            assert_eq!(flat(&back), ours.params);
+            assert_eq!(flat(&back), ours.weights.params);
             assert_eq!(back.num_params(), model.valid().num_params());
         });
     }

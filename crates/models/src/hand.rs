@@ -2,6 +2,50 @@
 //! matrix products on `gemm` (one thread), a vectorisable `exp` and what is built on it, the
 //! per-frame cross-entropy and burn's Adam, on flat `f32` buffers.
 
+use beckon_features::WindowBatch;
+use burn::tensor::Device;
+
+use crate::temporal::TemporalModel;
+
+/// A hand-written model's weights as one flat vector, their gradient and the optimiser's state.
+#[derive(Debug, Clone)]
+pub(crate) struct Weights {
+    pub(crate) params: Vec<f32>,
+    pub(crate) grads: Vec<f32>,
+    pub(crate) adam: Adam,
+}
+
+impl Weights {
+    pub(crate) fn new(params: Vec<f32>, adam_epsilon: f32, weight_decay: f32) -> Self {
+        let n = params.len();
+        Self { params, grads: vec![0.0; n], adam: Adam::new(n, adam_epsilon, weight_decay) }
+    }
+
+    /// One Adam step on the gradient in `grads`.
+    pub(crate) fn descend(&mut self, learning_rate: f64) {
+        self.adam.step(learning_rate, &mut self.params, &self.grads);
+    }
+}
+
+/// A training step written out by hand, as the epoch loop sees it.
+pub(crate) trait HandTrainer {
+    /// Forward and backward: fills the gradient of the mean per-frame cross-entropy over
+    /// windows `idx` of `batch` and returns that loss.
+    fn loss_and_grads(&mut self, batch: &WindowBatch, idx: &[usize]) -> f32;
+
+    fn weights(&mut self) -> &mut Weights;
+
+    /// The current weights as a burn model on `device`.
+    fn model(&self, device: &Device) -> TemporalModel;
+
+    /// One optimiser step on windows `idx`; the batch's mean per-frame loss before it.
+    fn step(&mut self, batch: &WindowBatch, idx: &[usize], learning_rate: f64) -> f32 {
+        let loss = self.loss_and_grads(batch, idx);
+        self.weights().descend(learning_rate);
+        loss
+    }
+}
+
 /// burn's Adam (`AdamConfig` with a `WeightDecayConfig`), the same operations in the same
 /// order, in `f32` as burn computes them.
 #[derive(Debug, Clone)]

@@ -12,6 +12,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::gru_train::GruTrainer;
+use crate::hand::HandTrainer;
 use crate::temporal::{Arch, DropoutMasks, TemporalConfig, TemporalModel};
 use crate::transformer_train::TransformerTrainer;
 use crate::ModelError;
@@ -219,11 +220,16 @@ enum Engine {
 /// the Transformer train through the hand-written steps of [`crate::gru_train`] and
 /// [`crate::transformer_train`] (same equations, same Adam, same dropout masks, several times
 /// faster here), which the epoch loop cannot tell apart.
-#[allow(clippy::large_enum_variant)] // one per training run: boxing would buy nothing
+#[allow(clippy::large_enum_variant)] // one per training run: boxing burn's would buy nothing
 enum Learner {
-    Burn { model: Option<TemporalModel>, optim: ModuleOptimizer, loss_fn: CrossEntropyLoss, dropout: DropoutMasks },
-    Gru(GruTrainer),
-    Transformer(TransformerTrainer),
+    Burn {
+        model: Option<TemporalModel>,
+        optim: ModuleOptimizer,
+        loss_fn: CrossEntropyLoss,
+        dropout: DropoutMasks,
+    },
+    /// The GRU's or the Transformer's hand-written step.
+    Hand(Box<dyn HandTrainer>),
 }
 
 impl Learner {
@@ -239,10 +245,10 @@ impl Learner {
         if engine == Engine::Fastest && model_cfg.arch != Arch::Lstm {
             let valid = model.valid();
             if let Some(gru) = GruTrainer::of(&valid, epsilon, decay) {
-                return Learner::Gru(gru);
+                return Learner::Hand(Box::new(gru));
             }
             if let Some(t) = TransformerTrainer::of(&valid, epsilon, decay, dropout.clone()) {
-                return Learner::Transformer(t);
+                return Learner::Hand(Box::new(t));
             }
         }
         let optim = AdamConfig::new()
@@ -255,8 +261,7 @@ impl Learner {
     /// One step on windows `idx`; the batch's mean per-frame loss before it.
     fn step(&mut self, train: &WindowBatch, idx: &[usize], learning_rate: f64, ad: &Device) -> f32 {
         match self {
-            Learner::Gru(gru) => gru.step(train, idx, learning_rate),
-            Learner::Transformer(t) => t.step(train, idx, learning_rate),
+            Learner::Hand(hand) => hand.step(train, idx, learning_rate),
             Learner::Burn { model, optim, loss_fn, dropout } => {
                 let Some(m) = model.take() else { return f32::NAN };
                 let (x, y) = tensors(train, idx, ad);
@@ -274,8 +279,7 @@ impl Learner {
     /// The inference copy of the current weights.
     fn model(&self, device: &Device) -> Option<TemporalModel> {
         match self {
-            Learner::Gru(gru) => Some(gru.model(device)),
-            Learner::Transformer(t) => Some(t.model(device)),
+            Learner::Hand(hand) => Some(hand.model(device)),
             Learner::Burn { model, .. } => model.as_ref().map(|m| m.valid()),
         }
     }

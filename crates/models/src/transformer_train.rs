@@ -22,7 +22,9 @@ use burn::module::Param;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::hand::{add_rows, column_sums, cross_entropy_grad, dot, exp, gelu, gelu_grad, matmul, matmul_strided, sum, Adam, View};
+use crate::hand::{
+    add_rows, column_sums, cross_entropy_grad, dot, exp, gelu, gelu_grad, matmul, matmul_strided, sum, HandTrainer, View, Weights,
+};
 use crate::temporal::{Backbone, DropoutMasks, TemporalModel};
 
 /// burn's LayerNorm epsilon, which every norm of these models keeps (their configs do not set it).
@@ -184,9 +186,7 @@ struct Scratch {
 pub(crate) struct TransformerTrainer {
     layout: Layout,
     drops: Drops,
-    params: Vec<f32>,
-    grads: Vec<f32>,
-    adam: Adam,
+    weights: Weights,
     dropout: DropoutMasks,
     scratch: Scratch,
     /// The model the weights came from: its structure, for [`TransformerTrainer::model`].
@@ -267,13 +267,10 @@ impl TransformerTrainer {
         let params = pieces.concat();
         let drops =
             Drops { attention: mha.dropout.prob, attention_out: layer.dropout.prob, inner: ff.dropout.prob, outer: layer.dropout.prob };
-        let n = params.len();
         Some(Self {
             layout,
             drops,
-            params,
-            grads: vec![0.0; n],
-            adam: Adam::new(n, adam_epsilon, weight_decay),
+            weights: Weights::new(params, adam_epsilon, weight_decay),
             dropout,
             scratch: Scratch::default(),
             template: model.clone(),
@@ -281,11 +278,17 @@ impl TransformerTrainer {
     }
 
     fn part(&self, w: Part) -> &[f32] {
-        &self.params[self.layout.range(w)]
+        &self.weights.params[self.layout.range(w)]
+    }
+}
+
+impl HandTrainer for TransformerTrainer {
+    fn weights(&mut self) -> &mut Weights {
+        &mut self.weights
     }
 
     /// The current weights as a burn model on `device` (the template's structure).
-    pub(crate) fn model(&self, device: &Device) -> TemporalModel {
+    fn model(&self, device: &Device) -> TemporalModel {
         let Layout { d_in, d, d_ff, .. } = self.layout;
         let mut model = self.template.clone();
         let t2 = |w: Part, rows: usize, cols: usize| {
@@ -323,15 +326,7 @@ impl TransformerTrainer {
         model
     }
 
-    /// One optimiser step on windows `idx` of `batch`; returns the batch's mean per-frame
-    /// cross-entropy before the step.
-    pub(crate) fn step(&mut self, batch: &WindowBatch, idx: &[usize], learning_rate: f64) -> f32 {
-        let loss = self.loss_and_grads(batch, idx);
-        self.adam.step(learning_rate, &mut self.params, &self.grads);
-        loss
-    }
-
-    /// Forward and backward: fills `self.grads` with the gradient of the mean per-frame
+    /// Forward and backward: fills `self.weights.grads` with the gradient of the mean per-frame
     /// cross-entropy over windows `idx` (dropout drawn anew) and returns that loss.
     fn loss_and_grads(&mut self, batch: &WindowBatch, idx: &[usize]) -> f32 {
         // The element-wise loops (norms, GELU, softmax, masks) compiled for AVX2 where the CPU
@@ -344,7 +339,9 @@ impl TransformerTrainer {
         }
         self.loss_and_grads_plain(batch, idx)
     }
+}
 
+impl TransformerTrainer {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn loss_and_grads_avx2(&mut self, batch: &WindowBatch, idx: &[usize]) -> f32 {
@@ -358,7 +355,8 @@ impl TransformerTrainer {
         let rows = n * t_len;
         let d_k = d / heads;
         let scale = (d_k as f32).sqrt();
-        let Self { layout, drops, params, grads, dropout, scratch: s, .. } = self;
+        let Self { layout, drops, weights, dropout, scratch: s, .. } = self;
+        let (params, grads) = (&weights.params, &mut weights.grads);
         let p = |w: Part| &params[layout.range(w)];
 
         s.x.clear();
@@ -659,7 +657,7 @@ mod tests {
     }
 
     fn flat(model: &TemporalModel) -> Vec<f32> {
-        TransformerTrainer::of(model, 1e-8, 0.0, DropoutMasks::new(0)).map(|t| t.params).unwrap_or_default()
+        TransformerTrainer::of(model, 1e-8, 0.0, DropoutMasks::new(0)).map(|t| t.weights.params).unwrap_or_default()
     }
 
     /// burn's gradients in the trainer's flat layout: the same walk over the modules as
@@ -724,12 +722,12 @@ mod tests {
                     let got_loss = ours.loss_and_grads(&batch, idx);
                     let at = format!("dropout {dropout}, step {step}");
                     assert!((got_loss - want_loss).abs() < 1e-5, "{at}: loss {got_loss} vs burn's {want_loss}");
-                    assert_eq!(ours.grads.len(), want_grads.len(), "{at}");
-                    for (j, (g, w)) in ours.grads.iter().zip(&want_grads).enumerate() {
-                        assert!((g - w).abs() <= 1e-6 + 1e-3 * w.abs(), "{at}: gradient {j}: {g} vs burn's {w}");
+                    assert_eq!(ours.weights.grads.len(), want_grads.len(), "{at}");
+                    for (j, (g, w)) in ours.weights.grads.iter().zip(&want_grads).enumerate() {
+                        assert!((g - w).abs() <= 1e-6 + 1e-4 * w.abs(), "{at}: gradient {j}: {g} vs burn's {w}");
                     }
-                    ours.adam.step(1e-2, &mut ours.params, &ours.grads);
-                    let (got, want) = (ours.params.clone(), flat(&model.valid()));
+                    ours.weights.descend(1e-2);
+                    let (got, want) = (ours.weights.params.clone(), flat(&model.valid()));
                     assert_eq!(got.len(), want.len());
                     // The key bias adds one constant to a row of scores, which softmax removes:
                     // its gradient is zero but for rounding (checked above to 1e-6), and Adam
@@ -741,7 +739,7 @@ mod tests {
                     assert!(worst < 2e-6, "{at}: weights differ by up to {worst} at {j} ({which:?})");
                 }
                 let back = ours.model(device);
-                assert_eq!(flat(&back), ours.params);
+                assert_eq!(flat(&back), ours.weights.params);
                 assert_eq!(back.num_params(), model.valid().num_params());
             });
         }

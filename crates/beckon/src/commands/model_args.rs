@@ -109,8 +109,9 @@ pub struct ModelArgs {
     /// Seed of initialisation, dropout, shuffling and folds.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
-    /// Worker threads for tensor kernels [default: the cores this process may use]. The same
-    /// data, seed and thread count give the same numbers bit for bit.
+    /// Worker threads for tensor kernels, and for `eval` the folds trained side by side
+    /// [default: the cores this process may use]. The same data, seed and thread count give the
+    /// same numbers bit for bit.
     #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::at_least_one)]
     pub threads: usize,
 }
