@@ -342,17 +342,9 @@ mod tests {
     use burn::nn::Linear;
     use burn::optim::decay::WeightDecayConfig;
     use burn::optim::{AdamConfig, GradientsParams};
-    use burn::tensor::{Distribution, Int};
 
     fn values<const D: usize>(t: Tensor<D>) -> Option<Vec<f32>> {
         t.into_data().try_to_vec::<f32>().ok()
-    }
-
-    /// Random windows with mixed labels.
-    fn windows(n: usize, d: usize, device: &Device) -> WindowBatch {
-        let inputs = values(Tensor::<1>::random([n * WINDOW_LEN * d], Distribution::Normal(0.0, 1.0), device)).unwrap_or_default();
-        let frame_labels = (0..n * WINDOW_LEN).map(|i| u8::from((i * 7 + i / 5) % 3 == 0)).collect();
-        WindowBatch { inputs, frame_labels, dims: d }
     }
 
     fn flat(model: &TemporalModel) -> Vec<f32> {
@@ -384,16 +376,10 @@ mod tests {
             let mut model = TemporalConfig::new(Arch::Gru, d, h).init(&ad);
             let mut ours = GruTrainer::of(&model.valid(), 1e-8, 1e-5).expect("a plain GRU");
             let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(Some(WeightDecayConfig::new(1e-5))).init();
-            let batch = windows(9, d, device);
+            let batch = crate::hand::tests::random_windows(9, d, device);
             let loss_fn = CrossEntropyLossConfig::new().init(&ad);
             for (step, idx) in [vec![0, 3, 5, 8], vec![1, 2, 4], vec![8, 7, 6, 0, 2]].iter().enumerate() {
-                let x: Vec<f32> = idx.iter().flat_map(|&i| batch.inputs[i * WINDOW_LEN * d..(i + 1) * WINDOW_LEN * d].to_vec()).collect();
-                let y: Vec<i64> = idx
-                    .iter()
-                    .flat_map(|&i| batch.frame_labels[i * WINDOW_LEN..(i + 1) * WINDOW_LEN].iter().map(|&l| i64::from(l)))
-                    .collect();
-                let x = Tensor::<3>::from_data(TensorData::new(x, [idx.len(), WINDOW_LEN, d]), &ad);
-                let y = Tensor::<1, Int>::from_data(TensorData::new(y, [idx.len() * WINDOW_LEN]), &ad);
+                let (x, y) = crate::train::tensors(&batch, idx, &ad);
                 let logits = model.forward(x).reshape([idx.len() * WINDOW_LEN, 2]);
                 let loss = loss_fn.forward(logits, y);
                 let want_loss: f32 = loss.clone().into_scalar();

@@ -295,7 +295,7 @@ pub(crate) fn gelu_grad(x: f32) -> f32 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     #[test]
@@ -375,5 +375,17 @@ mod tests {
             1.0 - (-a * a).exp() / std::f64::consts::PI.sqrt() / f
         };
         v.copysign(x)
+    }
+
+    /// `n` random windows of `d` values a frame, with mixed labels: the hand-written steps' tests.
+    pub(crate) fn random_windows(n: usize, d: usize, device: &Device) -> WindowBatch {
+        use beckon_features::WINDOW_LEN;
+        use burn::tensor::{Distribution, Tensor};
+        let inputs = Tensor::<1>::random([n * WINDOW_LEN * d], Distribution::Normal(0.0, 1.0), device)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        let frame_labels = (0..n * WINDOW_LEN).map(|i| u8::from((i * 7 + i / 5) % 3 == 0)).collect();
+        WindowBatch { inputs, frame_labels, dims: d }
     }
 }

@@ -119,7 +119,7 @@ impl SplitMix64 {
 }
 
 /// Windows `idx` of `batch` as an input tensor `[n, 15, dims]` and targets `[n * 15]`.
-fn tensors(batch: &WindowBatch, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<1, Int>) {
+pub(crate) fn tensors(batch: &WindowBatch, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<1, Int>) {
     let per = WINDOW_LEN * batch.dims;
     let mut x = Vec::with_capacity(idx.len() * per);
     let mut y = Vec::with_capacity(idx.len() * WINDOW_LEN);

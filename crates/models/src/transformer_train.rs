@@ -462,11 +462,7 @@ impl TransformerTrainer {
         layer_norm_backward(&s.dy, &s.norm, p(Part::NormG), d, &mut s.dx, &mut grads[norm_pair(Part::NormG, Part::NormB)]);
         layer_norm_backward(&s.dx, &s.norm2, p(Part::Norm2G), d, &mut s.dy, &mut grads[norm_pair(Part::Norm2G, Part::Norm2B)]);
         // dy: the gradient on x2's sum. Through the feed-forward (dx: its part on x1).
-        if drop_outer {
-            product_into(&mut s.dx, &s.dy, &s.mask_outer);
-        } else {
-            s.dx.clone_from(&s.dy);
-        }
+        dropped_into(&mut s.dx, &s.dy, drop_outer.then_some(&s.mask_outer[..]));
         matmul(&mut grads[r(Part::OuterW)], View::rows(&s.inner_dropped, rows, d_ff).t(), View::rows(&s.dx, rows, d), false);
         column_sums(&s.dx, &mut grads[r(Part::OuterB)]);
         s.dinner.resize(rows * d_ff, 0.0);
@@ -483,11 +479,7 @@ impl TransformerTrainer {
         matmul(&mut s.dy, View::rows(&s.dinner, rows, d_ff), View::rows(p(Part::InnerW), d, d_ff).t(), true);
         layer_norm_backward(&s.dy, &s.norm1, p(Part::Norm1G), d, &mut s.dh, &mut grads[norm_pair(Part::Norm1G, Part::Norm1B)]);
         // dh: the gradient on x1's sum, h's residual part already in. Through the attention.
-        if drop_out {
-            product_into(&mut s.dx, &s.dh, &s.mask_out);
-        } else {
-            s.dx.clone_from(&s.dh);
-        }
+        dropped_into(&mut s.dx, &s.dh, drop_out.then_some(&s.mask_out[..]));
         matmul(&mut grads[r(Part::OutW)], View::rows(&s.ctx, rows, d).t(), View::rows(&s.dx, rows, d), false);
         column_sums(&s.dx, &mut grads[r(Part::OutB)]);
         s.dctx.resize(rows * d, 0.0);
@@ -545,6 +537,18 @@ fn product_into(out: &mut Vec<f32>, a: &[f32], b: &[f32]) {
     out.resize(a.len(), 0.0);
     for ((o, x), y) in out.iter_mut().zip(a).zip(b) {
         *o = x * y;
+    }
+}
+
+/// `out = g ⊙ mask`, or `g` itself without dropout.
+#[inline(always)]
+fn dropped_into(out: &mut Vec<f32>, g: &[f32], mask: Option<&[f32]>) {
+    match mask {
+        Some(mask) => product_into(out, g, mask),
+        None => {
+            out.clear();
+            out.extend_from_slice(g);
+        }
     }
 }
 
@@ -645,16 +649,6 @@ mod tests {
     use burn::nn::loss::CrossEntropyLossConfig;
     use burn::optim::decay::WeightDecayConfig;
     use burn::optim::{AdamConfig, GradientsParams};
-    use burn::tensor::{Distribution, Int};
-
-    fn windows(n: usize, d: usize, device: &Device) -> WindowBatch {
-        let inputs = Tensor::<1>::random([n * WINDOW_LEN * d], Distribution::Normal(0.0, 1.0), device)
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
-        let frame_labels = (0..n * WINDOW_LEN).map(|i| u8::from((i * 7 + i / 5) % 3 == 0)).collect();
-        WindowBatch { inputs, frame_labels, dims: d }
-    }
 
     fn flat(model: &TemporalModel) -> Vec<f32> {
         TransformerTrainer::of(model, 1e-8, 0.0, DropoutMasks::new(0)).map(|t| t.weights.params).unwrap_or_default()
@@ -700,17 +694,10 @@ mod tests {
                 let _ = model.forward_train(Tensor::zeros([1, WINDOW_LEN, d_in], &ad), &mut DropoutMasks::new(99));
                 let mut ours = TransformerTrainer::of(&model.valid(), 1e-8, 1e-5, DropoutMasks::new(5)).expect("a plain Transformer");
                 let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(Some(WeightDecayConfig::new(1e-5))).init();
-                let batch = windows(9, d_in, device);
+                let batch = crate::hand::tests::random_windows(9, d_in, device);
                 let loss_fn = CrossEntropyLossConfig::new().init(&ad);
                 for (step, idx) in [vec![0, 3, 5, 8], vec![1, 2, 4], vec![8, 7, 6, 0, 2]].iter().enumerate() {
-                    let per = WINDOW_LEN * d_in;
-                    let x: Vec<f32> = idx.iter().flat_map(|&i| batch.inputs[i * per..(i + 1) * per].to_vec()).collect();
-                    let y: Vec<i64> = idx
-                        .iter()
-                        .flat_map(|&i| batch.frame_labels[i * WINDOW_LEN..(i + 1) * WINDOW_LEN].iter().map(|&l| i64::from(l)))
-                        .collect();
-                    let x = Tensor::<3>::from_data(TensorData::new(x, [idx.len(), WINDOW_LEN, d_in]), &ad);
-                    let y = Tensor::<1, Int>::from_data(TensorData::new(y, [idx.len() * WINDOW_LEN]), &ad);
+                    let (x, y) = crate::train::tensors(&batch, idx, &ad);
                     let logits = model.forward_train(x, &mut burn_drop).reshape([idx.len() * WINDOW_LEN, 2]);
                     let loss = loss_fn.forward(logits, y);
                     let want_loss: f32 = loss.clone().into_scalar();
