@@ -153,10 +153,14 @@ fn a_cut_video_is_reported_and_realtime_holds_the_source_clock() {
 fn two_perception_workers_give_the_same_events_and_frames_as_one() {
     let Some(shared) = shared() else { return };
     let (dir, model) = setup("workers");
-    let run = |workers: &str| {
-        let (events, frames) = (dir.join(format!("events-{workers}.jsonl")), dir.join(format!("frames-{workers}.jsonl")));
+    let run = |workers: &str, windows: Option<&str>| {
+        let tag = format!("{workers}-{}", windows.unwrap_or("whole"));
+        let (events, frames) = (dir.join(format!("events-{tag}.jsonl")), dir.join(format!("frames-{tag}.jsonl")));
         let mut args = run_args(&shared, &model, "640");
         args.extend(["--max-frames", "120", "--threads", "1", "--workers", workers].map(str::to_owned));
+        if let Some(n) = windows {
+            args.extend(["--pose-windows".to_owned(), n.to_owned()]);
+        }
         args.extend([
             "--events".to_owned(),
             events.to_str().unwrap().to_owned(),
@@ -167,10 +171,17 @@ fn two_perception_workers_give_the_same_events_and_frames_as_one() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         (std::fs::read_to_string(events).unwrap(), std::fs::read_to_string(frames).unwrap())
     };
-    let (one, two) = (run("1"), run("2"));
+    let (one, two) = (run("1", None), run("2", None));
     // Tau 0: every track of 21 frames engages, so the events say something.
     assert!(one.0.contains("\"engage\""), "{}", one.0);
     assert_eq!(one.1.lines().count(), 120);
     assert_eq!(one, two, "frames are perceived two at a time but tracked and scored in order");
+    // Pose on windows between whole frames: windows come from the people of two frames before
+    // whatever the worker count, so one, two and three workers agree again.
+    let windowed = run("1", Some("4"));
+    assert_ne!(windowed.1, one.1, "windows were used: keypoints move by fractions of a pixel");
+    assert_eq!(windowed.1.lines().count(), 120);
+    assert_eq!(run("2", Some("4")), windowed);
+    assert_eq!(run("3", Some("4")), windowed);
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -48,21 +48,51 @@ pub fn letterbox(image: &RgbImage, s: u32) -> (Vec<f32>, Letterbox) {
 /// round(h r)), pad with 114 centred (left = round((W - nw)/2 - 0.1), top alike). Returns
 /// `[3, H, W]` RGB / 255.
 pub fn letterbox_into(image: &RgbImage, input: YoloInput) -> (Vec<f32>, Letterbox) {
-    let (w, h) = image.dimensions();
+    let lb = letterbox_geometry(image.dimensions(), input);
+    (letterbox_window(image, input, [0, 0, input.width, input.height]), lb)
+}
+
+/// Where a `(w, h)` image sits in the letterbox of `input` (no pixels computed).
+pub fn letterbox_geometry((w, h): (u32, u32), input: YoloInput) -> Letterbox {
+    let (r, _, left, top) = scaled((w, h), input);
+    Letterbox { ratio: r as f32, left: left as f32, top: top as f32, image_size: (w, h) }
+}
+
+/// The scale, the resized size and the padding left and top, in integers where they are.
+fn scaled((w, h): (u32, u32), input: YoloInput) -> (f64, (u32, u32), u32, u32) {
     let (sw, sh) = (input.width, input.height);
-    let r = (sh as f64 / h as f64).min(sw as f64 / w as f64);
+    let r = (sh as f64 / h.max(1) as f64).min(sw as f64 / w.max(1) as f64);
     let nw = (round_half_even(w as f64 * r) as u32).clamp(1, sw);
     let nh = (round_half_even(h as f64 * r) as u32).clamp(1, sh);
     let left = round_half_even((sw - nw) as f64 / 2.0 - 0.1).max(0.0) as u32;
     let top = round_half_even((sh - nh) as f64 / 2.0 - 0.1).max(0.0) as u32;
-    let plane = (sw * sh) as usize;
+    (r, (nw, nh), left, top)
+}
+
+/// The `[x, y, width, height]` window of the image's letterbox into `input`, as `[3, height,
+/// width]`: the same values [`letterbox_into`] puts there, computing only the window's pixels.
+pub fn letterbox_window(image: &RgbImage, input: YoloInput, [wx, wy, ww, wh]: [u32; 4]) -> Vec<f32> {
+    let (w, h) = image.dimensions();
+    let (_, (nw, nh), left, top) = scaled((w, h), input);
+    let (left, top) = (left as usize, top as usize);
+    let (ww, wh, wx, wy) = (ww as usize, wh as usize, wx as usize, wy as usize);
+    let plane = ww * wh;
     let mut out = vec![114.0 / 255.0; 3 * plane];
+    if w == 0 || h == 0 {
+        return out;
+    }
+    // Resized columns and rows that fall inside the window.
+    let cols = left.max(wx)..(left + nw as usize).min(wx + ww);
+    let rows = top.max(wy)..(top + nh as usize).min(wy + wh);
+    if cols.is_empty() || rows.is_empty() {
+        return out;
+    }
     // Every output value is an 8-bit level / 255: one table, the same values as dividing each.
     let level: [f32; 256] = std::array::from_fn(|v| (v as f64 / 255.0) as f32);
-    let xs: Vec<(usize, usize, f32)> = (0..nw as usize).map(|x| tap(x, w as usize, nw as usize)).collect();
+    let xs: Vec<(usize, usize, f32)> = cols.clone().map(|x| tap(x - left, w as usize, nw as usize)).collect();
     let raw = image.as_raw();
     let row_len = w as usize * 3;
-    let (sw, top, left, nw) = (sw as usize, top as usize, left as usize, nw as usize);
+    let n = xs.len();
     // Separable: each needed source row is interpolated horizontally once (interleaved RGB),
     // then rows are blended vertically in contiguous loops the compiler vectorises. Same
     // arithmetic per value as the direct form, so the same bits.
@@ -75,11 +105,11 @@ pub fn letterbox_into(image: &RgbImage, input: YoloInput) -> (Vec<f32>, Letterbo
             }
         }
     };
-    let (mut h0, mut h1) = (vec![0f32; nw * 3], vec![0f32; nw * 3]);
+    let (mut h0, mut h1) = (vec![0f32; n * 3], vec![0f32; n * 3]);
     let (mut have0, mut have1) = (usize::MAX, usize::MAX);
-    let mut levels = vec![0u8; nw * 3];
-    for y in 0..nh as usize {
-        let (y0, y1, fy) = tap(y, h as usize, nh as usize);
+    let mut levels = vec![0u8; n * 3];
+    for y in rows {
+        let (y0, y1, fy) = tap(y - top, h as usize, nh as usize);
         if have0 != y0 {
             if have1 == y0 {
                 std::mem::swap(&mut h0, &mut h1);
@@ -98,15 +128,15 @@ pub fn letterbox_into(image: &RgbImage, input: YoloInput) -> (Vec<f32>, Letterbo
             // enough to that rounding (half to even, as numpy) to move keypoints by pixels.
             *l = (t * (1.0 - fy) + b * fy).round_ties_even().clamp(0.0, 255.0) as u8;
         }
-        let o_row = (top + y) * sw + left;
+        let o_row = (y - wy) * ww + (cols.start - wx);
         for c in 0..3 {
-            let dst = &mut out[c * plane + o_row..c * plane + o_row + nw];
+            let dst = &mut out[c * plane + o_row..c * plane + o_row + n];
             for (d, px) in dst.iter_mut().zip(levels.chunks_exact(3)) {
                 *d = level[usize::from(px[c])];
             }
         }
     }
-    (out, Letterbox { ratio: r as f32, left: left as f32, top: top as f32, image_size: (w, h) })
+    out
 }
 
 /// The emotion model's input `[64, 64, 1]`: a square crop around the face box centre with side
@@ -160,6 +190,30 @@ mod tests {
         assert_eq!(lb.image_from_letterbox(160.0, 160.0), (320.0, 240.0));
         assert_eq!(round_half_even(2.5), 2.0);
         assert_eq!(round_half_even(3.5), 4.0);
+    }
+
+    #[test]
+    fn a_window_of_the_letterbox_is_the_letterbox_cut() {
+        let image = RgbImage::from_fn(97, 61, |x, y| image::Rgb([(x * 7 % 256) as u8, (y * 13 % 256) as u8, ((x + y) % 256) as u8]));
+        let input = YoloInput::square(64);
+        let (whole, _) = letterbox_into(&image, input);
+        // Windows in the padding, across the edge of the image, and inside it.
+        for [x, y, w, h] in [[0, 0, 16, 8], [10, 5, 32, 20], [30, 20, 34, 44], [63, 63, 1, 1]] {
+            let window = letterbox_window(&image, input, [x, y, w, h]);
+            let (plane, wp) = ((w * h) as usize, 64 * 64);
+            for c in 0..3 {
+                for row in 0..h as usize {
+                    for col in 0..w as usize {
+                        let want = whole[c * wp + (y as usize + row) * 64 + x as usize + col];
+                        assert_eq!(
+                            window[c * plane + row * w as usize + col].to_bits(),
+                            want.to_bits(),
+                            "window {x},{y} at {c},{row},{col}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -7,6 +7,7 @@
 
 pub mod face;
 pub mod image_ops;
+pub mod windows;
 pub mod yolo;
 
 use std::path::{Path, PathBuf};
@@ -18,6 +19,7 @@ use ort::session::builder::GraphOptimizationLevel;
 use ort::session::Session;
 use ort::value::Tensor;
 
+pub use windows::{Looked, Looking, Regions};
 pub use yolo::{Person, YoloShape, YoloSize};
 
 /// Why perception could not run.
@@ -219,6 +221,9 @@ pub struct PerceptionConfig {
     /// Refine each keypoint face box with BlazeFace before the emotion model (one more model
     /// run per person; falls back to the keypoint box when BlazeFace finds no face).
     pub refine_faces: bool,
+    /// Which frames YOLO sees whole; between them, windows around earlier people (the frame
+    /// loop chooses them, [`windows::regions_for`]).
+    pub looking: Looking,
 }
 
 /// One person as perception reports it, positions in image pixels.
@@ -268,6 +273,9 @@ pub struct Perceiver {
     /// The input `yolo` was converted for, and the frame size that chose it.
     yolo_input: YoloInput,
     chosen_for: Option<(u32, u32)>,
+    /// Models for windows ([`Regions::Around`]) by input shape, loaded at first use: every
+    /// shape the models folder has a file for.
+    window_models: Option<Vec<(YoloInput, Option<OnnxModel>)>>,
     emotion: OnnxModel,
     blazeface: Option<OnnxModel>,
     config: PerceptionConfig,
@@ -308,7 +316,7 @@ impl Perceiver {
             true => Some(OnnxModel::load(e, &ModelsDir::at(&config.models).blazeface(), t, &[1, face::INPUT, face::INPUT, 3])?),
             false => None,
         };
-        Ok(Self { yolo, yolo_input, chosen_for: None, emotion, blazeface, config })
+        Ok(Self { yolo, yolo_input, chosen_for: None, window_models: None, emotion, blazeface, config })
     }
 
     fn load_yolo(config: &PerceptionConfig, input: YoloInput) -> Result<OnnxModel, PerceptionError> {
@@ -335,6 +343,13 @@ impl Perceiver {
 
     /// YOLO-pose on one image: persons with score above the threshold, after NMS, in image pixels.
     pub fn detect(&mut self, image: &RgbImage) -> Result<Vec<Person>, PerceptionError> {
+        Ok(self.detect_in(image, &Regions::Frame)?.0)
+    }
+
+    /// YOLO-pose where `regions` says: the whole frame, or windows of its letterboxed input
+    /// around earlier people ([`windows::plan`]; the whole frame when they do not pay). Also
+    /// returns how many windows ran (0: the whole frame).
+    pub fn detect_in(&mut self, image: &RgbImage, regions: &Regions) -> Result<(Vec<Person>, usize), PerceptionError> {
         if image.width() == 0 || image.height() == 0 {
             return Err(PerceptionError::Image(format!("image is {} x {} pixels", image.width(), image.height())));
         }
@@ -348,13 +363,73 @@ impl Perceiver {
             self.chosen_for = Some(image.dimensions());
         }
         let shape = self.yolo_input;
-        let (input, letterbox) = image_ops::letterbox_into(image, shape);
-        let (dims, data) = self.yolo.run(&[1, 3, shape.height as usize, shape.width as usize], input)?;
-        if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 || data.len() != 56 * dims[2] as usize {
-            let path = self.yolo.path().to_owned();
-            return Err(PerceptionError::Model { path, detail: format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]") });
+        let letterbox = image_ops::letterbox_geometry(image.dimensions(), shape);
+        let plan = match regions {
+            Regions::Frame => None,
+            Regions::Around(boxes) => windows::plan(boxes, &letterbox, shape, &self.window_shapes()),
+        };
+        let threshold = self.config.score_threshold;
+        let Some(plan) = plan else {
+            let (input, _) = image_ops::letterbox_into(image, shape);
+            let (dims, data) = self.yolo.run(&[1, 3, shape.height as usize, shape.width as usize], input)?;
+            let n = anchors(&self.yolo, &dims, data.len())?;
+            return Ok((yolo::decode(&data, n, &letterbox, threshold, 0.7), 0));
+        };
+        let mut outputs = Vec::with_capacity(plan.len());
+        for w in &plan {
+            // Only the window's pixels of the letterbox: the values the whole frame has there.
+            let cut = image_ops::letterbox_window(image, shape, [w.left, w.top, w.shape.width, w.shape.height]);
+            let model = self.window_model(w.shape)?;
+            let (dims, data) = model.run(&[1, 3, w.shape.height as usize, w.shape.width as usize], cut)?;
+            let n = anchors(model, &dims, data.len())?;
+            outputs.push((data, n, *w));
         }
-        Ok(yolo::decode(&data, dims[2] as usize, &letterbox, self.config.score_threshold, 0.7))
+        // Edges inside the image cut people; edges on the padding or the image border do not.
+        let (right, bottom) =
+            (letterbox.left + image.width() as f32 * letterbox.ratio, letterbox.top + image.height() as f32 * letterbox.ratio);
+        let views: Vec<yolo::WindowOutput<'_>> = outputs
+            .iter()
+            .map(|(data, n, w)| {
+                let (l, t) = (w.left as f32, w.top as f32);
+                let (ww, wh) = (w.shape.width as f32, w.shape.height as f32);
+                let inner = |cuts: bool, at: f32| cuts.then_some(at);
+                yolo::WindowOutput {
+                    data,
+                    n: *n,
+                    offset: (l, t),
+                    inner_edges: [
+                        inner(l > letterbox.left + 1.0, 0.0),
+                        inner(t > letterbox.top + 1.0, 0.0),
+                        inner(l + ww < right - 1.0, ww),
+                        inner(t + wh < bottom - 1.0, wh),
+                    ],
+                }
+            })
+            .collect();
+        Ok((yolo::decode_windows(&views, &letterbox, threshold, 0.7), plan.len()))
+    }
+
+    /// Window shapes with a model in the models folder.
+    fn window_shapes(&mut self) -> Vec<YoloInput> {
+        let models = ModelsDir::at(&self.config.models);
+        let loaded = self.window_models.get_or_insert_with(|| {
+            beckon_core::models_dir::installed_yolo_inputs()
+                .into_iter()
+                .filter(|&s| models.yolo_for(s).is_file())
+                .map(|s| (s, None))
+                .collect()
+        });
+        loaded.iter().map(|(s, _)| *s).collect()
+    }
+
+    fn window_model(&mut self, shape: YoloInput) -> Result<&mut OnnxModel, PerceptionError> {
+        let config = &self.config;
+        let missing = || PerceptionError::Image(format!("no {shape} window model"));
+        let entry = self.window_models.as_mut().and_then(|m| m.iter_mut().find(|(s, _)| *s == shape)).ok_or_else(missing)?;
+        if entry.1.is_none() {
+            entry.1 = Some(Self::load_yolo(config, shape)?);
+        }
+        entry.1.as_mut().ok_or_else(missing)
     }
 
     /// Emotion probabilities of the face in `face_box` (image pixels).
@@ -387,8 +462,13 @@ impl Perceiver {
     /// As [`Perceiver::perceive`], with the time the pose stage (letterbox, YOLO, decode) and
     /// the face + emotion stage took, in milliseconds.
     pub fn perceive_timed(&mut self, image: &RgbImage) -> Result<(Vec<PersonPerception>, StageMs), PerceptionError> {
+        self.perceive_in(image, &Regions::Frame)
+    }
+
+    /// As [`Perceiver::perceive_timed`], pose where `regions` says ([`Perceiver::detect_in`]).
+    pub fn perceive_in(&mut self, image: &RgbImage, regions: &Regions) -> Result<(Vec<PersonPerception>, StageMs), PerceptionError> {
         let t0 = std::time::Instant::now();
-        let persons = self.detect(image)?;
+        let (persons, pose_windows) = self.detect_in(image, regions)?;
         let pose_ms = t0.elapsed().as_secs_f64() * 1e3;
         let t1 = std::time::Instant::now();
         let out = persons
@@ -405,7 +485,7 @@ impl Perceiver {
                 Ok(PersonPerception { person, face_box, emotion })
             })
             .collect::<Result<Vec<_>, PerceptionError>>()?;
-        Ok((out, StageMs { pose_ms, face_emotion_ms: t1.elapsed().as_secs_f64() * 1e3 }))
+        Ok((out, StageMs { pose_ms, face_emotion_ms: t1.elapsed().as_secs_f64() * 1e3, pose_windows }))
     }
 }
 
@@ -416,4 +496,15 @@ pub struct StageMs {
     pub pose_ms: f64,
     /// Face boxes and emotion for every person.
     pub face_emotion_ms: f64,
+    /// Windows YOLO ran on (0: the whole frame).
+    pub pose_windows: usize,
+}
+
+/// Anchors of a YOLO-pose output of shape `dims` with `len` values: `[1, 56, N]` or an error.
+fn anchors(model: &OnnxModel, dims: &[i64], len: usize) -> Result<usize, PerceptionError> {
+    if dims.len() != 3 || dims[0] != 1 || dims[1] != 56 || len != 56 * dims[2].max(0) as usize {
+        let path = model.path().to_owned();
+        return Err(PerceptionError::Model { path, detail: format!("output shape {dims:?} is not YOLO-pose's [1, 56, N]") });
+    }
+    Ok(dims[2] as usize)
 }

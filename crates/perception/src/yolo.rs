@@ -69,16 +69,49 @@ pub struct Person {
 
 /// Decodes `[56, n]` row-major outputs.
 pub fn decode(data: &[f32], n: usize, lb: &Letterbox, score_threshold: f32, nms_iou: f32) -> Vec<Person> {
-    let at = |c: usize, i: usize| data.get(c * n + i).copied().unwrap_or(0.0);
-    let mut candidates: Vec<(f32, usize, [f32; 4])> = (0..n)
-        .filter(|&i| at(4, i) > score_threshold)
-        .map(|i| {
-            let (cx, cy, w, h) = (at(0, i), at(1, i), at(2, i), at(3, i));
-            (at(4, i), i, [cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0])
-        })
-        .collect();
+    decode_windows(&[WindowOutput { data, n, offset: (0.0, 0.0), inner_edges: [None; 4] }], lb, score_threshold, nms_iou)
+}
+
+/// One YOLO run's `[56, n]` outputs on a window of the letterboxed input.
+#[derive(Debug, Clone, Copy)]
+pub struct WindowOutput<'a> {
+    /// The outputs, row-major.
+    pub data: &'a [f32],
+    /// Anchors.
+    pub n: usize,
+    /// The window's left and top in letterbox pixels.
+    pub offset: (f32, f32),
+    /// The window's left, top, right and bottom edges (window pixels) that cut through the
+    /// image: a box reaching one is a person the window cut, dropped (the whole frame finds them).
+    pub inner_edges: [Option<f32>; 4],
+}
+
+/// A box this close to a cutting edge (pixels) counts as cut.
+const CUT_PX: f32 = 2.0;
+
+/// Decodes the outputs of several windows together: candidates of every window (boxes that
+/// reach a cutting edge dropped), then one score threshold, greedy NMS and map back, as for
+/// the whole frame.
+pub fn decode_windows(windows: &[WindowOutput<'_>], lb: &Letterbox, score_threshold: f32, nms_iou: f32) -> Vec<Person> {
+    let at = |w: &WindowOutput<'_>, c: usize, i: usize| w.data.get(c * w.n + i).copied().unwrap_or(0.0);
+    let mut candidates: Vec<(f32, (usize, usize), [f32; 4])> = Vec::new();
+    for (k, w) in windows.iter().enumerate() {
+        for i in (0..w.n).filter(|&i| at(w, 4, i) > score_threshold) {
+            let (cx, cy, bw, bh) = (at(w, 0, i), at(w, 1, i), at(w, 2, i), at(w, 3, i));
+            let b = [cx - bw / 2.0, cy - bh / 2.0, cx + bw / 2.0, cy + bh / 2.0];
+            let cut = w
+                .inner_edges
+                .iter()
+                .enumerate()
+                .any(|(e, edge)| edge.is_some_and(|edge| if e < 2 { b[e] <= edge + CUT_PX } else { b[e] >= edge - CUT_PX }));
+            if !cut {
+                let (ox, oy) = w.offset;
+                candidates.push((at(w, 4, i), (k, i), [b[0] + ox, b[1] + oy, b[2] + ox, b[3] + oy]));
+            }
+        }
+    }
     candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    let mut kept: Vec<(f32, usize, [f32; 4])> = Vec::new();
+    let mut kept: Vec<(f32, (usize, usize), [f32; 4])> = Vec::new();
     for c in candidates {
         if kept.iter().all(|k| iou(&k.2, &c.2) <= nms_iou) {
             kept.push(c);
@@ -93,14 +126,16 @@ pub fn decode(data: &[f32], n: usize, lb: &Letterbox, score_threshold: f32, nms_
         (x.clamp(0.0, w), y.clamp(0.0, h))
     };
     kept.into_iter()
-        .map(|(score, i, b)| {
+        .map(|(score, (k, i), b)| {
+            let win = &windows[k];
             let (x1, y1) = clip(b[0], b[1]);
             let (x2, y2) = clip(b[2], b[3]);
             // Keypoints are not clipped (Ultralytics leaves them; a wrist may lie below the frame).
             let mut kps = [[0f32; 3]; KEYPOINTS];
-            for (k, kp) in kps.iter_mut().enumerate() {
-                let (x, y) = lb.image_from_letterbox(at(5 + 3 * k, i), at(6 + 3 * k, i));
-                *kp = [x, y, at(7 + 3 * k, i)];
+            for (j, kp) in kps.iter_mut().enumerate() {
+                let (x, y) = (at(win, 5 + 3 * j, i) + win.offset.0, at(win, 6 + 3 * j, i) + win.offset.1);
+                let (x, y) = lb.image_from_letterbox(x, y);
+                *kp = [x, y, at(win, 7 + 3 * j, i)];
             }
             Person { box_in_image: [x1, y1, x2, y2], score, keypoints_in_image: kps }
         })
@@ -134,5 +169,40 @@ mod tests {
         // Box (80, 60)-(120, 140) in letterbox pixels -> ((x - 0) / 0.5, (y - 40) / 0.5).
         assert_eq!(p[0].box_in_image, [160.0, 40.0, 240.0, 200.0]);
         assert_eq!(p[0].keypoints_in_image[0], [200.0, 60.0, 0.95]);
+    }
+
+    #[test]
+    fn windows_shift_back_drop_cut_people_and_share_one_nms() {
+        let n = 2;
+        // Window A at (100, 50): a person at (40, 60) in window pixels, and one cut by its
+        // right edge (x2 = 120 + 10 >= 128 - 2).
+        let mut a = vec![0f32; 56 * n];
+        let mut b = vec![0f32; 56];
+        let set = |d: &mut Vec<f32>, n: usize, c: usize, i: usize, v: f32| d[c * n + i] = v;
+        for (i, cx, score) in [(0, 40.0, 0.9), (1, 120.0, 0.95)] {
+            set(&mut a, n, 0, i, cx);
+            set(&mut a, n, 1, i, 60.0);
+            set(&mut a, n, 2, i, 20.0);
+            set(&mut a, n, 3, i, 40.0);
+            set(&mut a, n, 4, i, score);
+            set(&mut a, n, 5, i, cx);
+            set(&mut a, n, 6, i, 50.0);
+            set(&mut a, n, 7, i, 0.9);
+        }
+        // Window B at (120, 50) sees the first person again, a little lower in score.
+        for (c, v) in [(0, 20.0), (1, 60.0), (2, 20.0), (3, 40.0), (4, 0.8), (5, 20.0), (6, 50.0), (7, 0.9)] {
+            set(&mut b, 1, c, 0, v);
+        }
+        let lb = Letterbox { ratio: 1.0, left: 0.0, top: 0.0, image_size: (640, 480) };
+        let wa = WindowOutput { data: &a, n, offset: (100.0, 50.0), inner_edges: [None, None, Some(128.0), None] };
+        let wb = WindowOutput { data: &b, n: 1, offset: (120.0, 50.0), inner_edges: [None; 4] };
+        let p = decode_windows(&[wa, wb], &lb, 0.25, 0.7);
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert_eq!(p[0].score, 0.9);
+        assert_eq!(p[0].box_in_image, [130.0, 90.0, 150.0, 130.0]);
+        assert_eq!(p[0].keypoints_in_image[0], [140.0, 100.0, 0.9]);
+        // Without the cutting edge the cut person (score 0.95) comes first.
+        let wa = WindowOutput { inner_edges: [None; 4], ..wa };
+        assert_eq!(decode_windows(&[wa, wb], &lb, 0.25, 0.7)[0].score, 0.95);
     }
 }

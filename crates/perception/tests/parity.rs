@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, Perceiver, PerceptionConfig, YoloShape, YoloSize};
+use beckon_perception::{default_ort_library, face_box_from_keypoints, Engine, Perceiver, PerceptionConfig, Regions, YoloShape, YoloSize};
 use serde_json::Value;
 
 fn shared() -> Option<PathBuf> {
@@ -35,6 +35,7 @@ fn perceiver_on(shared: &Path, size: YoloSize, engine: Engine) -> Perceiver {
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
+        looking: beckon_perception::Looking::WholeFrames,
     })
     .unwrap()
 }
@@ -148,6 +149,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
+        looking: beckon_perception::Looking::WholeFrames,
     })
     .unwrap();
     let img = image::RgbImage::new(64, 48);
@@ -163,6 +165,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
+        looking: beckon_perception::Looking::WholeFrames,
     })
     .unwrap_err()
     .to_string();
@@ -182,6 +185,7 @@ fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
         threads: 1,
         score_threshold: 0.25,
         refine_faces: true,
+        looking: beckon_perception::Looking::WholeFrames,
     })
     .unwrap();
     let img = image::open(shared.join("media/astronaut.png")).unwrap().to_rgb8();
@@ -195,4 +199,50 @@ fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
     assert!(inter / union > 0.7, "face {face:?} vs reference {want:?}");
     let happy = persons[0].emotion.unwrap()[3];
     assert!(happy > 0.99, "happy {happy} (keypoint box alone: 0.96)");
+}
+
+#[test]
+fn windows_around_people_find_them_as_the_whole_frame_does() {
+    // Windows are cut from the whole frame's letterboxed input, so each person found by the
+    // whole frame is found again, at the same scale; what changes is the context the network
+    // sees beyond the window: 4 px for visible keypoints (one was 3.0 px off here), 8 for others.
+    let Some(shared) = shared() else { return };
+    let mut p = perceiver(&shared, YoloSize::S640);
+    let mut windowed = 0;
+    // Besides the images themselves, the people of two of them small on a larger canvas.
+    let open = |name: &str| image::open(shared.join("media").join(name)).unwrap().to_rgb8();
+    let mut small = image::RgbImage::from_pixel(640, 480, image::Rgb([120, 120, 120]));
+    for (name, side, x, y) in [("basketball1.png", 200, 40, 200), ("astronaut.png", 160, 420, 60)] {
+        let person = image::imageops::resize(&open(name), side, side, image::imageops::FilterType::Triangle);
+        image::imageops::replace(&mut small, &person, x, y);
+    }
+    let images = ["astronaut.png", "messi5.jpg", "basketball1.png", "small people"]
+        .map(|n| (n, if n == "small people" { small.clone() } else { open(n) }));
+    for (name, img) in images {
+        let all = p.detect(&img).unwrap();
+        let boxes: Vec<[f32; 4]> = all.iter().map(|q| q.box_in_image).collect();
+        let whole: Vec<_> = all.into_iter().filter(|q| q.score > 0.4).collect();
+        let (found, windows) = p.detect_in(&img, &Regions::Around(boxes)).unwrap();
+        windowed += usize::from(windows > 0);
+        for q in &whole {
+            let best = found
+                .iter()
+                .min_by(|a, b| {
+                    beckon_core::iou(&b.box_in_image, &q.box_in_image).total_cmp(&beckon_core::iou(&a.box_in_image, &q.box_in_image))
+                })
+                .unwrap_or_else(|| panic!("{name}: no one found in {windows} windows"));
+            for (x, y) in best.box_in_image.iter().zip(&q.box_in_image) {
+                assert!((x - y).abs() <= 3.0, "{name} ({windows} windows): box {:?} vs {:?}", best.box_in_image, q.box_in_image);
+            }
+            for (k, (a, b)) in best.keypoints_in_image.iter().zip(&q.keypoints_in_image).enumerate() {
+                let off = (a[0] - b[0]).abs().max((a[1] - b[1]).abs());
+                let bound = if b[2] > 0.5 { 4.0 } else { 8.0 };
+                assert!(off <= bound, "{name} ({windows} windows): keypoint {k} {a:?} vs {b:?}");
+            }
+        }
+        eprintln!("{name}: {} whole-frame people, {} in {windows} windows", whole.len(), found.iter().filter(|q| q.score > 0.4).count());
+    }
+    assert!(windowed >= 1, "no image was perceived in windows");
+    // Nobody to look around: the whole frame.
+    assert_eq!(p.detect_in(&small, &Regions::Around(Vec::new())).unwrap().1, 0);
 }

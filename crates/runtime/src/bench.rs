@@ -7,7 +7,7 @@ use beckon_core::Machine;
 use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
 use beckon_models::checkpoint::CheckpointHeader;
 use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
-use beckon_perception::{Perceiver, PerceptionConfig, PerceptionError};
+use beckon_perception::{Looked, Looking, Perceiver, PerceptionConfig, PerceptionError};
 use beckon_sources::{SourceError, VideoWriter};
 use image::RgbImage;
 use serde::Serialize;
@@ -96,6 +96,10 @@ pub struct RunBench {
     pub fps: f64,
     /// Detections per processed frame.
     pub people_per_frame: f64,
+    /// `--pose-windows N` (null: every frame whole).
+    pub pose_windows_every: Option<u32>,
+    /// Share of processed frames whose pose ran on windows (the rest whole).
+    pub windowed_share: f64,
     /// Stage times.
     pub stages_ms: StageQuantiles,
     /// Latency from the start of a frame's read to its probability and events, in ms: with one
@@ -120,6 +124,7 @@ pub struct BenchSink {
     started: Instant,
     times: [Vec<f64>; 7],
     persons: usize,
+    windowed: usize,
     frame_size: Option<(u32, u32)>,
     rss_start_mb: f64,
     rss_over_time: Vec<[f64; 2]>,
@@ -132,6 +137,7 @@ impl Default for BenchSink {
             started: Instant::now(),
             times: Default::default(),
             persons: 0,
+            windowed: 0,
             frame_size: None,
             rss_start_mb: f64::NAN,
             rss_over_time: Vec::new(),
@@ -159,6 +165,11 @@ impl BenchSink {
             seconds: summary.seconds,
             fps: summary.achieved_fps,
             people_per_frame: self.persons as f64 / summary.frames_processed.max(1) as f64,
+            pose_windows_every: match config.looking {
+                beckon_perception::Looking::Windows { whole_every } => Some(whole_every),
+                beckon_perception::Looking::WholeFrames => None,
+            },
+            windowed_share: self.windowed as f64 / summary.frames_processed.max(1) as f64,
             stages_ms: StageQuantiles { decode, pose, face_emotion, tracking, intent, total },
             latency_ms: latency,
             rss_start_mb: self.rss_start_mb,
@@ -180,6 +191,7 @@ impl Sink for BenchSink {
             v.push(x);
         }
         self.persons += step.observations.len();
+        self.windowed += usize::from(step.pose_windows > 0);
         if self.times[0].len() == 1 {
             self.rss_start_mb = memory_mb().0;
         }
@@ -329,4 +341,130 @@ pub fn bench_stream(checkpoint: &Checkpoint, frames: usize, threads: usize) -> S
         mean_us: us.iter().sum::<f64>() / us.len() as f64,
         machine: Machine::this(threads),
     }
+}
+
+/// What `beckon bench windows` prints: pose on windows ([`Looking::Windows`]) against the
+/// whole frame on the same frames.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WindowsBench {
+    /// The source.
+    pub source: String,
+    /// Whole frames this many frames apart.
+    pub whole_every: u32,
+    /// Frames compared.
+    pub frames: usize,
+    /// Share of frames the windowed run perceived in windows.
+    pub windowed_share: f64,
+    /// People the whole frame found with score > 0.5, over all frames.
+    pub people: usize,
+    /// Share of them the windowed run found too (a box with IoU >= 0.5).
+    pub recall: f64,
+    /// Windowed detections (score > 0.5) with no whole-frame match (IoU >= 0.5, any score), per frame.
+    pub extra_per_frame: f64,
+    /// Keypoint distance (px) between matched people, keypoints the whole frame sees (> 0.5).
+    pub keypoint_px: Spread,
+    /// The same as a share of the whole frame's box height.
+    pub keypoint_of_box: Spread,
+    /// |confidence difference| over all 17 keypoints of matched people.
+    pub confidence_diff: Spread,
+    /// Pose stage per frame, ms: whole frames and the windowed run.
+    pub pose_ms_whole: Quantiles,
+    /// The windowed run's pose stage, ms.
+    pub pose_ms_windowed: Quantiles,
+    /// Where it ran.
+    pub machine: Machine,
+}
+
+/// Median, 95th percentile and mean of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    /// 50th percentile.
+    pub median: Option<f64>,
+    /// 95th percentile (nearest rank).
+    pub p95: Option<f64>,
+    /// Mean.
+    pub mean: Option<f64>,
+}
+
+impl Spread {
+    fn of(values: &[f64]) -> Self {
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let mean = (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        Self { median: nearest_rank(&v, 0.5), p95: nearest_rank(&v, 0.95), mean }
+    }
+}
+
+/// Perceives each of `frames` whole with `whole` and, with `windowed`, as the frame loop does
+/// under `looking` (windows around the people of [`LAG_FRAMES`] frames before), and compares.
+pub fn bench_windows(
+    source_name: &str,
+    whole: &mut Perceiver,
+    windowed: &mut Perceiver,
+    looking: Looking,
+    frames: &mut dyn Iterator<Item = Result<RgbImage, SourceError>>,
+) -> Result<WindowsBench, crate::RunError> {
+    use beckon_perception::windows::{regions_for, LAG_FRAMES};
+    let mut looked: std::collections::VecDeque<Looked> = std::collections::VecDeque::new();
+    let (mut n, mut windowed_frames, mut people, mut found, mut extra) = (0usize, 0usize, 0usize, 0usize, 0usize);
+    let (mut px, mut of_box, mut conf, mut t_whole, mut t_win) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (k, image) in frames.enumerate() {
+        let image = image?;
+        let before = (looked.len() as u64 == LAG_FRAMES).then(|| &looked[0]);
+        let regions = regions_for(looking, k as u64, before);
+        let t = Instant::now();
+        let fail = |source| crate::RunError::Perception { source_name: source_name.to_owned(), frame: k as u64, source };
+        let truth = whole.detect(&image).map_err(fail)?;
+        t_whole.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        let (got, windows) = windowed.detect_in(&image, &regions).map_err(fail)?;
+        t_win.push(t.elapsed().as_secs_f64() * 1e3);
+        n += 1;
+        windowed_frames += usize::from(windows > 0);
+        fn best<'p>(q: &[f32; 4], among: &'p [beckon_perception::Person]) -> Option<(f32, &'p beckon_perception::Person)> {
+            among
+                .iter()
+                .map(|p| (beckon_core::iou(q, &p.box_in_image), p))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+                .filter(|(iou, _)| *iou >= 0.5)
+        }
+        for t in truth.iter().filter(|p| p.score > 0.5) {
+            people += 1;
+            let Some((_, g)) = best(&t.box_in_image, &got) else { continue };
+            found += 1;
+            let height = f64::from((t.box_in_image[3] - t.box_in_image[1]).max(1.0));
+            for (a, b) in t.keypoints_in_image.iter().zip(&g.keypoints_in_image) {
+                conf.push(f64::from((a[2] - b[2]).abs()));
+                if a[2] > 0.5 {
+                    let d = f64::from((a[0] - b[0]).hypot(a[1] - b[1]));
+                    px.push(d);
+                    of_box.push(d / height);
+                }
+            }
+        }
+        extra += got.iter().filter(|g| g.score > 0.5 && best(&g.box_in_image, &truth).is_none()).count();
+        looked.push_back(Looked { boxes: got.iter().map(|p| p.box_in_image).collect(), windows, given: regions.boxes() });
+        if looked.len() as u64 > LAG_FRAMES {
+            looked.pop_front();
+        }
+    }
+    let whole_every = match looking {
+        Looking::Windows { whole_every } => whole_every,
+        Looking::WholeFrames => 1,
+    };
+    Ok(WindowsBench {
+        source: source_name.to_owned(),
+        whole_every,
+        frames: n,
+        windowed_share: windowed_frames as f64 / n.max(1) as f64,
+        people,
+        recall: found as f64 / people.max(1) as f64,
+        extra_per_frame: extra as f64 / n.max(1) as f64,
+        keypoint_px: Spread::of(&px),
+        keypoint_of_box: Spread::of(&of_box),
+        confidence_diff: Spread::of(&conf),
+        pose_ms_whole: Quantiles::of(&t_whole),
+        pose_ms_windowed: Quantiles::of(&t_win),
+        machine: Machine::this(whole.config().threads),
+    })
 }

@@ -9,7 +9,8 @@ use std::time::Instant;
 
 use beckon_core::Observation;
 use beckon_models::Checkpoint;
-use beckon_perception::{Perceiver, PerceptionError};
+use beckon_perception::windows::{regions_for, LAG_FRAMES};
+use beckon_perception::{Looked, Looking, Perceiver, PerceptionError, Regions};
 use beckon_sources::SourceFrame;
 use beckon_tracking::{assign_tracks, Tracker, TrackerConfig};
 use image::RgbImage;
@@ -53,6 +54,8 @@ pub struct Step {
     pub states: Vec<TrackState>,
     /// Stage times.
     pub times: StepTimes,
+    /// Windows pose ran on (0: the whole frame, or no perception).
+    pub pose_windows: usize,
 }
 
 /// Perceiver and tracker (absent when replaying recorded observations) and intent runtime
@@ -67,6 +70,11 @@ pub struct Pipeline<'a> {
     /// several at once, tracked and scored in order.
     pool: Option<Pool>,
     runtime: Option<IntentRuntime<'a>>,
+    /// Which frames pose sees whole ([`Looking`]), and what the last frames' pose gave, by
+    /// the order frames were perceived in.
+    looking: Looking,
+    looked: VecDeque<(u64, Looked)>,
+    perceived: u64,
 }
 
 /// A frame read from the source, handed to [`Pipeline::push`].
@@ -99,11 +107,23 @@ pub struct Done {
 
 type Perceived = (RgbImage, Result<(Vec<beckon_perception::PersonPerception>, beckon_perception::StageMs), PerceptionError>);
 
+/// A frame for a worker and where to look in it.
+type Job = (RgbImage, Regions);
+
+/// A frame in a worker's hands: its place in perception order and the boxes it was given.
+#[derive(Debug)]
+struct InFlight {
+    submitted: Submitted,
+    worker: usize,
+    order: u64,
+    given: usize,
+}
+
 /// Perceivers on threads of their own, fed round robin; results are taken back in order.
 struct Pool {
-    workers: Vec<(mpsc::Sender<RgbImage>, mpsc::Receiver<Perceived>, JoinHandle<()>)>,
-    /// Frames in flight, oldest first, with the worker that has each.
-    in_flight: VecDeque<(Submitted, usize)>,
+    workers: Vec<(mpsc::Sender<Job>, mpsc::Receiver<Perceived>, JoinHandle<()>)>,
+    /// Frames in flight, oldest first.
+    in_flight: VecDeque<InFlight>,
     next: usize,
 }
 
@@ -111,13 +131,13 @@ impl Pool {
     fn new(perceivers: Vec<Perceiver>) -> Result<Self, PerceptionError> {
         let mut workers = Vec::new();
         for (k, mut perceiver) in perceivers.into_iter().enumerate() {
-            let (tx, jobs) = mpsc::channel::<RgbImage>();
+            let (tx, jobs) = mpsc::channel::<Job>();
             let (done, rx) = mpsc::channel::<Perceived>();
             let handle = std::thread::Builder::new()
                 .name(format!("beckon-perceive-{k}"))
                 .spawn(move || {
-                    for image in jobs {
-                        let r = perceiver.perceive_timed(&image);
+                    for (image, regions) in jobs {
+                        let r = perceiver.perceive_in(&image, &regions);
                         if done.send((image, r)).is_err() {
                             break;
                         }
@@ -149,12 +169,19 @@ impl std::fmt::Debug for Pipeline<'_> {
 impl<'a> Pipeline<'a> {
     /// A pipeline with the default tracker.
     pub fn new(checkpoint: &'a Checkpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
+        let looking = perceiver.config().looking;
         Self {
             perceiver: Some(perceiver),
             tracker: Some(Tracker::new(TrackerConfig::default())),
             pool: None,
             runtime: Some(IntentRuntime::new(checkpoint, rule)),
+            ..Self::bare(looking)
         }
+    }
+
+    /// No stage at all yet.
+    fn bare(looking: Looking) -> Self {
+        Self { perceiver: None, tracker: None, pool: None, runtime: None, looking, looked: VecDeque::new(), perceived: 0 }
     }
 
     /// A pipeline whose perception runs on one thread per perceiver, several frames at once
@@ -168,24 +195,28 @@ impl<'a> Pipeline<'a> {
         match perceivers.len() {
             0 => Err(PerceptionError::Image("no perceiver".into())),
             1 => Ok(Self::new(checkpoint, perceivers.remove(0), rule)),
-            _ => Ok(Self {
-                perceiver: None,
-                tracker: Some(Tracker::new(TrackerConfig::default())),
-                pool: Some(Pool::new(perceivers)?),
-                runtime: Some(IntentRuntime::new(checkpoint, rule)),
-            }),
+            _ => {
+                let looking = perceivers[0].config().looking;
+                Ok(Self {
+                    tracker: Some(Tracker::new(TrackerConfig::default())),
+                    pool: Some(Pool::new(perceivers)?),
+                    runtime: Some(IntentRuntime::new(checkpoint, rule)),
+                    ..Self::bare(looking)
+                })
+            }
         }
     }
 
     /// The intent runtime alone, for sources that carry tracked observations (`beckon replay`):
     /// an image without them is an error.
     pub fn recorded(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
-        Self { perceiver: None, tracker: None, pool: None, runtime: Some(IntentRuntime::new(checkpoint, rule)) }
+        Self { runtime: Some(IntentRuntime::new(checkpoint, rule)), ..Self::bare(Looking::WholeFrames) }
     }
 
     /// Perception and tracking only (`beckon extract`): no model, no events, no states.
     pub fn perception_only(perceiver: Perceiver) -> Self {
-        Self { perceiver: Some(perceiver), tracker: Some(Tracker::new(TrackerConfig::default())), pool: None, runtime: None }
+        let looking = perceiver.config().looking;
+        Self { perceiver: Some(perceiver), tracker: Some(Tracker::new(TrackerConfig::default())), ..Self::bare(looking) }
     }
 
     /// Takes the next frame and returns the frames finished by now, in order: the frame itself
@@ -198,15 +229,30 @@ impl<'a> Pipeline<'a> {
             done.push(self.finish_one(submitted, None)?);
             return Ok(done);
         };
+        let _ = pool;
+        let order = self.perceived;
+        self.perceived += 1;
+        let mut done = Vec::new();
+        // Windows need the frame LAG_FRAMES before finished (with more workers than that,
+        // fewer frames are in flight).
+        if self.looking != Looking::WholeFrames {
+            while self.pool.as_ref().and_then(|p| p.in_flight.front()).is_some_and(|f| f.order + LAG_FRAMES <= order) {
+                done.push(self.take_oldest()?);
+            }
+        }
+        let regions = self.regions_for(order);
+        let Some(pool) = self.pool.as_mut() else {
+            return Err(PerceptionError::Image(format!("frame {}: no perception workers", submitted.index)));
+        };
         let k = pool.next;
         pool.next = (k + 1) % pool.workers.len();
         let mut submitted = submitted;
         let image = std::mem::take(&mut submitted.frame.image);
-        if pool.workers[k].0.send(image).is_err() {
+        let given = regions.boxes();
+        if pool.workers[k].0.send((image, regions)).is_err() {
             return Err(PerceptionError::Image(format!("frame {}: perception worker {k} stopped", submitted.index)));
         }
-        pool.in_flight.push_back((submitted, k));
-        let mut done = Vec::new();
+        pool.in_flight.push_back(InFlight { submitted, worker: k, order, given });
         while self.pool.as_ref().is_some_and(|p| p.in_flight.len() >= p.workers.len()) {
             done.push(self.take_oldest()?);
         }
@@ -223,7 +269,7 @@ impl<'a> Pipeline<'a> {
     }
 
     fn take_oldest(&mut self) -> Result<Done, PerceptionError> {
-        let Some((mut submitted, k)) = self.pool.as_mut().and_then(|p| p.in_flight.pop_front()) else {
+        let Some(InFlight { mut submitted, worker: k, order, given }) = self.pool.as_mut().and_then(|p| p.in_flight.pop_front()) else {
             return Err(PerceptionError::Image("no frame in flight".into()));
         };
         let received = self.pool.as_ref().and_then(|p| p.workers[k].1.recv().ok());
@@ -231,7 +277,27 @@ impl<'a> Pipeline<'a> {
             return Err(PerceptionError::Image(format!("frame {}: perception worker {k} stopped", submitted.index)));
         };
         submitted.frame.image = image;
-        self.finish_one(submitted, Some(perceived?))
+        let done = self.finish_one(submitted, Some(perceived?))?;
+        self.remember(order, &done.step, given);
+        Ok(done)
+    }
+
+    /// Where the frame perceived `order`-th looks ([`regions_for`]).
+    fn regions_for(&self, order: u64) -> Regions {
+        let before = order.checked_sub(LAG_FRAMES).and_then(|o| self.looked.iter().find(|(k, _)| *k == o)).map(|(_, l)| l);
+        regions_for(self.looking, order, before)
+    }
+
+    /// Keeps what the frame perceived `order`-th gave, for the frames after it.
+    fn remember(&mut self, order: u64, step: &Step, given: usize) {
+        if self.looking == Looking::WholeFrames {
+            return;
+        }
+        let boxes = step.observations.iter().map(|o| o.box_in_image).collect();
+        self.looked.push_back((order, Looked { boxes, windows: step.pose_windows, given }));
+        while self.looked.len() as u64 > LAG_FRAMES {
+            self.looked.pop_front();
+        }
     }
 
     /// Tracking and intent for a frame perceived by a worker (`perceived`), else the whole step.
@@ -253,7 +319,7 @@ impl<'a> Pipeline<'a> {
 
     /// One frame (`index` from 0, `time_s` from the start of the source).
     pub fn step(&mut self, image: &RgbImage, index: u64, time_s: f64) -> Result<Step, PerceptionError> {
-        let Some(perceiver) = self.perceiver.as_mut() else {
+        if self.perceiver.is_none() {
             if self.pool.is_some() {
                 // The workers have the perceivers: through them, waiting for this frame.
                 let frame = SourceFrame { index: index as usize, time_s, image: image.clone(), observations: None };
@@ -262,9 +328,18 @@ impl<'a> Pipeline<'a> {
                 return done.pop().map(|d| d.step).ok_or_else(|| PerceptionError::Image(format!("frame {index}: not perceived")));
             }
             return Err(PerceptionError::Image(format!("frame {index}: an image without recorded people, and no perception models")));
+        }
+        let order = self.perceived;
+        self.perceived += 1;
+        let regions = self.regions_for(order);
+        let given = regions.boxes();
+        let Some(perceiver) = self.perceiver.as_mut() else {
+            return Err(PerceptionError::Image(format!("frame {index}: no perception models")));
         };
-        let (persons, ms) = perceiver.perceive_timed(image)?;
-        self.track_and_score(image, persons, ms, index, time_s)
+        let (persons, ms) = perceiver.perceive_in(image, &regions)?;
+        let step = self.track_and_score(image, persons, ms, index, time_s)?;
+        self.remember(order, &step, given);
+        Ok(step)
     }
 
     fn track_and_score(
@@ -286,6 +361,7 @@ impl<'a> Pipeline<'a> {
         step.times.pose_ms = ms.pose_ms;
         step.times.face_emotion_ms = ms.face_emotion_ms;
         step.times.tracking_ms = tracking_ms;
+        step.pose_windows = ms.pose_windows;
         Ok(step)
     }
 
@@ -302,7 +378,7 @@ impl<'a> Pipeline<'a> {
             None => (Vec::new(), Vec::new()),
         };
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() } }
+        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0 }
     }
 
     /// The source ended (or failed) after frame `index`: engaged tracks disengage.

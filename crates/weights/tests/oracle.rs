@@ -137,6 +137,7 @@ fn a_fitted_perceiver_loads_the_frames_input_and_falls_back_to_the_square() {
         threads: 1,
         score_threshold: 0.25,
         refine_faces: false,
+        looking: beckon_perception::Looking::WholeFrames,
     };
     let mut fitted = Perceiver::new(config(YoloShape::Fitted)).unwrap();
     assert_eq!(fitted.yolo_input(), YoloInput::square(640), "the square until a frame says otherwise");

@@ -54,6 +54,24 @@ pub enum BenchCommand {
         #[command(flatten)]
         perception: super::perceive::PerceptionArgs,
     },
+    /// Pose on windows around tracked people (`--pose-windows N`) against the whole frame, on
+    /// the same frames: share of frames in windows, recall of the whole frame's people (score
+    /// above 0.5, matched at IoU 0.5 or more), extra detections, keypoint distance (px and
+    /// share of box height) and confidence difference of matched people, pose ms of each. Each
+    /// frame is perceived twice.
+    Windows {
+        /// A video file or frame folder [default: ../shared/media/vtest.avi].
+        #[arg(long, default_value = "../shared/media/vtest.avi")]
+        source: std::path::PathBuf,
+        /// At most this many frames from the start.
+        #[arg(long, default_value_t = 300, value_parser = super::values::at_least_one)]
+        frames: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        perception: super::perceive::PerceptionArgs,
+    },
     /// Training throughput of the paper's multimodal models (Transformer 256 wide, GRU 96; batch
     /// 64, Adam) on every window of a dataset: seconds per epoch and windows per second, one JSON
     /// line per model in the shape of ../shared/reference/torch_train_bench.py's, for
@@ -144,11 +162,35 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             } else {
                 let s = r.stages_ms;
                 println!(
-                    "{} frames ({} dropped) in {:.1} s at {}: {:.1} fps, {:.1} people/frame; latency p50 {:.1} ms, p99 {:.1} ms; median ms: decode {:.1}, pose {:.1}, face+emotion {:.1}, tracking {:.2}, intent {:.2}; RSS {:.0} -> {:.0} MB, peak {:.0} MB ({} worker(s) x {} thread(s))",
-                    r.frames, r.dropped, r.seconds, r.yolo_input.as_deref().unwrap_or("-"), r.fps, r.people_per_frame,
+                    "{} frames ({} dropped) in {:.1} s at {}: {:.1} fps, {:.1} people/frame, {:.0} % of frames in pose windows; latency p50 {:.1} ms, p99 {:.1} ms; median ms: decode {:.1}, pose {:.1}, face+emotion {:.1}, tracking {:.2}, intent {:.2}; RSS {:.0} -> {:.0} MB, peak {:.0} MB ({} worker(s) x {} thread(s))",
+                    r.frames, r.dropped, r.seconds, r.yolo_input.as_deref().unwrap_or("-"), r.fps, r.people_per_frame, 100.0 * r.windowed_share,
                     ms(r.latency_ms), r.latency_ms.p99.unwrap_or(f64::NAN),
                     ms(s.decode), ms(s.pose), ms(s.face_emotion), ms(s.tracking), ms(s.intent),
                     r.rss_start_mb, r.rss_end_mb, r.peak_rss_mb, r.workers, r.threads
+                );
+            }
+            Ok(())
+        }
+        BenchCommand::Windows { source, frames, json, perception } => {
+            let looking = perception.config().looking;
+            anyhow::ensure!(looking != beckon_perception::Looking::WholeFrames, "bench windows needs --pose-windows N");
+            let whole_config =
+                beckon_perception::PerceptionConfig { looking: beckon_perception::Looking::WholeFrames, ..perception.config() };
+            let mut whole = beckon_perception::Perceiver::new(whole_config)?;
+            let mut windowed = perception.perceiver()?;
+            let mut src = Source::open(&source)?;
+            let mut images = std::iter::from_fn(|| src.next_frame().transpose()).take(frames).map(|f| f.map(|f| f.image));
+            let name = source.display().to_string();
+            let r = beckon_runtime::bench::bench_windows(&name, &mut whole, &mut windowed, looking, &mut images)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                let m = |s: beckon_runtime::bench::Spread| (s.median.unwrap_or(f64::NAN), s.p95.unwrap_or(f64::NAN));
+                let ((kp, kp95), (kb, kb95), (c, c95)) = (m(r.keypoint_px), m(r.keypoint_of_box), m(r.confidence_diff));
+                println!(
+                    "{} frames of {}, whole every {}: {:.0} % in windows; recall {:.3} of {} people, {:.3} extra per frame; keypoints {:.2} px median / {:.2} p95 ({:.4} / {:.4} of box height); |confidence diff| {:.3} / {:.3}; pose median {:.1} ms whole vs {:.1} ms windowed",
+                    r.frames, r.source, r.whole_every, 100.0 * r.windowed_share, r.recall, r.people, r.extra_per_frame,
+                    kp, kp95, kb, kb95, c, c95, ms(r.pose_ms_whole), ms(r.pose_ms_windowed)
                 );
             }
             Ok(())

@@ -79,6 +79,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             score_threshold: 0.25,
             threads: 1,
             refine_faces: false,
+            pose_windows: None,
             engine: super::perceive::EngineArg::Ort,
             workers: 1,
         },

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use beckon_dataset::{native, Session, SessionMeta, EMOTION_NAMES};
-use beckon_perception::{Engine, ModelsDir, Perceiver, PerceptionConfig, PerceptionError, YoloShape, YoloSize};
+use beckon_perception::{Engine, Looking, ModelsDir, Perceiver, PerceptionConfig, PerceptionError, YoloShape, YoloSize};
 use beckon_runtime::sinks::SessionSink;
 use beckon_runtime::{run_frames, Event, LoopConfig, LoopFrame, Pipeline, RunSummary, Sink, SinkError, Step};
 use beckon_sources::Source;
@@ -89,6 +89,15 @@ pub struct PerceptionArgs {
     /// `beckon models install` converts from mediapipe) before the emotion model.
     #[arg(long)]
     pub refine_faces: bool,
+    /// Pose on windows around tracked people: YOLO sees every N-th frame whole, and frames in
+    /// between only in windows of the same letterboxed input (any shape the models folder has
+    /// a model for, the cheapest that holds them) around the people of two frames before
+    /// (whole again when nobody was there, when a window lost someone, or when the windows
+    /// would cost 3/4 of the frame). A newcomer is found within N frames. Off by
+    /// default (every frame whole); costs measured in docs/results.md. On `run`, `bench run`,
+    /// `eval trials` and `extract`; stills are always whole.
+    #[arg(long, value_name = "N", value_parser = super::values::at_least_one)]
+    pub pose_windows: Option<usize>,
 }
 
 impl PerceptionArgs {
@@ -106,6 +115,10 @@ impl PerceptionArgs {
             threads: self.threads,
             score_threshold: self.score_threshold,
             refine_faces: self.refine_faces,
+            looking: match self.pose_windows {
+                Some(n) => Looking::Windows { whole_every: u32::try_from(n).unwrap_or(u32::MAX) },
+                None => Looking::WholeFrames,
+            },
         }
     }
 
