@@ -35,6 +35,19 @@ def iou(a, b):
     return inter / union if union > 0 else 0.0
 
 
+def match(pa, pb):
+    """Greedy matching of two frames' persons by box IoU (>= 0.5, best first): (iou, i, j)."""
+    pairs = sorted(((iou(x["box"], y["box"]), i, j) for i, x in enumerate(pa) for j, y in enumerate(pb)), reverse=True)
+    used_a, used_b, out = set(), set(), []
+    for o, i, j in pairs:
+        if o < 0.5 or i in used_a or j in used_b:
+            continue
+        used_a.add(i)
+        used_b.add(j)
+        out.append((o, i, j))
+    return out
+
+
 def quantile(v, q):
     if not v:
         return None
@@ -59,13 +72,9 @@ def main():
     for f in common:
         pa, pb = a[f], b[f]
         n_a, n_b = n_a + len(pa), n_b + len(pb)
-        pairs = sorted(((iou(x["box"], y["box"]), i, j) for i, x in enumerate(pa) for j, y in enumerate(pb)), reverse=True)
-        used_a, used_b = set(), set()
+        pairs = match(pa, pb)
+        used_a = {i for _, i, _ in pairs}
         for o, i, j in pairs:
-            if o < 0.5 or i in used_a or j in used_b:
-                continue
-            used_a.add(i)
-            used_b.add(j)
             matched += 1
             ious.append(o)
             h = max(1.0, pa[i]["box"][3] - pa[i]["box"][1])

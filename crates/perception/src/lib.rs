@@ -406,7 +406,12 @@ impl Perceiver {
                 }
             })
             .collect();
-        Ok((yolo::decode_windows(&views, &letterbox, threshold, 0.7), plan.len()))
+        let found = yolo::decode_windows(&views, &letterbox, threshold, 0.7);
+        let boxes = match regions {
+            Regions::Around(boxes) => boxes.as_slice(),
+            Regions::Frame => &[],
+        };
+        Ok((windows::near_given(found, boxes), plan.len()))
     }
 
     /// Window shapes with a model in the models folder.

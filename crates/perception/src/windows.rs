@@ -4,6 +4,7 @@
 //! fraction of the pixels. Which frames get windows is the frame loop's choice.
 
 use crate::image_ops::Letterbox;
+use crate::yolo::Person;
 use beckon_core::models_dir::YoloInput;
 
 /// Where YOLO-pose looks in one frame.
@@ -140,6 +141,23 @@ pub fn plan(boxes_in_image: &[[f32; 4]], lb: &Letterbox, input: YoloInput, shape
     (cost < budget).then_some(windows)
 }
 
+/// The people of `found` whose box centre lies in one of `given` (image pixels) widened by the
+/// margin: windows re-find the people they were planned around; anyone else in them (a
+/// passer-by at a window's edge, a low-score figure the whole frame did not report) waits for
+/// the next whole frame, so no track starts from a window.
+pub fn near_given(found: Vec<Person>, given: &[[f32; 4]]) -> Vec<Person> {
+    found
+        .into_iter()
+        .filter(|p| {
+            let (cx, cy) = ((p.box_in_image[0] + p.box_in_image[2]) / 2.0, (p.box_in_image[1] + p.box_in_image[3]) / 2.0);
+            given.iter().any(|g| {
+                let (mx, my) = (MARGIN_SHARE * (g[2] - g[0]) + MARGIN_PX, MARGIN_SHARE * (g[3] - g[1]) + MARGIN_PX);
+                cx >= g[0] - mx && cx <= g[2] + mx && cy >= g[1] - my && cy <= g[3] + my
+            })
+        })
+        .collect()
+}
+
 /// Origin of a `side` window over `[lo, hi]` within `0..extent`: centred, then snapped to the
 /// stride when the snapped window still covers the span.
 fn place(lo: f32, hi: f32, side: u32, extent: u32) -> u32 {
@@ -249,6 +267,16 @@ mod tests {
         assert_eq!(w.len(), 1);
         assert_eq!(w[0].shape, YoloInput { width: 640, height: 384 });
         assert_eq!(plan(&[[f32::NAN, 0.0, 1.0, 1.0]], &lb(), YoloInput::square(640), &SIDES), None);
+    }
+
+    #[test]
+    fn windows_keep_only_people_near_the_boxes_they_were_given() {
+        let person = |b: [f32; 4]| Person { box_in_image: b, score: 0.9, keypoints_in_image: [[0.0; 3]; beckon_core::KEYPOINTS] };
+        let given = [[100.0, 100.0, 140.0, 200.0]];
+        // Moved right by 30 px: the centre (150) is within 140 + 0.15 * 40 + 16 = 162.
+        let moved = person([130.0, 100.0, 170.0, 200.0]);
+        let stranger = person([300.0, 100.0, 340.0, 200.0]);
+        assert_eq!(near_given(vec![moved.clone(), stranger], &given), vec![moved]);
     }
 
     #[test]

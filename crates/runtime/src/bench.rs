@@ -7,7 +7,7 @@ use beckon_core::Machine;
 use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
 use beckon_models::checkpoint::CheckpointHeader;
 use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
-use beckon_perception::{Looked, Looking, Perceiver, PerceptionConfig, PerceptionError};
+use beckon_perception::{Looking, Perceiver, PerceptionConfig, PerceptionError};
 use beckon_sources::{SourceError, VideoWriter};
 use image::RgbImage;
 use serde::Serialize;
@@ -395,42 +395,35 @@ impl Spread {
     }
 }
 
-/// Perceives each of `frames` whole with `whole` and, with `windowed`, as the frame loop does
-/// under `looking` (windows around the people of [`LAG_FRAMES`] frames before), and compares.
+/// Perceives each of `frames` whole with `whole` and through `windowed`, a perception-only
+/// [`crate::Pipeline`] whose perceiver looks by `looking` (windows around the people it tracked
+/// [`beckon_perception::windows::LAG_FRAMES`] frames before), and compares them.
 pub fn bench_windows(
     source_name: &str,
     whole: &mut Perceiver,
-    windowed: &mut Perceiver,
+    windowed: &mut crate::Pipeline<'_>,
     looking: Looking,
     frames: &mut dyn Iterator<Item = Result<RgbImage, SourceError>>,
 ) -> Result<WindowsBench, crate::RunError> {
-    use beckon_perception::windows::{regions_for, LAG_FRAMES};
-    let mut looked: std::collections::VecDeque<Looked> = std::collections::VecDeque::new();
     let (mut n, mut windowed_frames, mut people, mut found, mut extra) = (0usize, 0usize, 0usize, 0usize, 0usize);
     let (mut px, mut of_box, mut conf, mut t_whole, mut t_win) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for (k, image) in frames.enumerate() {
         let image = image?;
-        let before = (looked.len() as u64 == LAG_FRAMES).then(|| &looked[0]);
-        let regions = regions_for(looking, k as u64, before);
-        let t = Instant::now();
         let fail = |source| crate::RunError::Perception { source_name: source_name.to_owned(), frame: k as u64, source };
+        let t = Instant::now();
         let truth = whole.detect(&image).map_err(fail)?;
         t_whole.push(t.elapsed().as_secs_f64() * 1e3);
-        let t = Instant::now();
-        let (got, windows) = windowed.detect_in(&image, &regions).map_err(fail)?;
-        t_win.push(t.elapsed().as_secs_f64() * 1e3);
+        let step = windowed.step(&image, k as u64, 0.0).map_err(fail)?;
+        t_win.push(step.times.pose_ms);
+        let got = &step.observations;
         n += 1;
-        windowed_frames += usize::from(windows > 0);
-        fn best<'p>(q: &[f32; 4], among: &'p [beckon_perception::Person]) -> Option<(f32, &'p beckon_perception::Person)> {
-            among
-                .iter()
-                .map(|p| (beckon_core::iou(q, &p.box_in_image), p))
-                .max_by(|a, b| a.0.total_cmp(&b.0))
-                .filter(|(iou, _)| *iou >= 0.5)
+        windowed_frames += usize::from(step.pose_windows > 0);
+        fn best<'p, T>(q: &[f32; 4], among: &'p [T], b: impl Fn(&T) -> [f32; 4]) -> Option<(f32, &'p T)> {
+            among.iter().map(|p| (beckon_core::iou(q, &b(p)), p)).max_by(|a, b| a.0.total_cmp(&b.0)).filter(|(iou, _)| *iou >= 0.5)
         }
         for t in truth.iter().filter(|p| p.score > 0.5) {
             people += 1;
-            let Some((_, g)) = best(&t.box_in_image, &got) else { continue };
+            let Some((_, g)) = best(&t.box_in_image, got, |o| o.box_in_image) else { continue };
             found += 1;
             let height = f64::from((t.box_in_image[3] - t.box_in_image[1]).max(1.0));
             for (a, b) in t.keypoints_in_image.iter().zip(&g.keypoints_in_image) {
@@ -442,11 +435,7 @@ pub fn bench_windows(
                 }
             }
         }
-        extra += got.iter().filter(|g| g.score > 0.5 && best(&g.box_in_image, &truth).is_none()).count();
-        looked.push_back(Looked { boxes: got.iter().map(|p| p.box_in_image).collect(), windows, given: regions.boxes() });
-        if looked.len() as u64 > LAG_FRAMES {
-            looked.pop_front();
-        }
+        extra += got.iter().filter(|g| g.score.unwrap_or(1.0) > 0.5 && best(&g.box_in_image, &truth, |p| p.box_in_image).is_none()).count();
     }
     let whole_every = match looking {
         Looking::Windows { whole_every } => whole_every,

@@ -293,7 +293,9 @@ impl<'a> Pipeline<'a> {
         if self.looking == Looking::WholeFrames {
             return;
         }
-        let boxes = step.observations.iter().map(|o| o.box_in_image).collect();
+        // Tracked people only: a detection no track took (a duplicate, a low-score figure that
+        // started nothing) is left to the next whole frame.
+        let boxes = step.observations.iter().filter(|o| o.track.is_some()).map(|o| o.box_in_image).collect();
         self.looked.push_back((order, Looked { boxes, windows: step.pose_windows, given }));
         while self.looked.len() as u64 > LAG_FRAMES {
             self.looked.pop_front();

@@ -177,7 +177,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let whole_config =
                 beckon_perception::PerceptionConfig { looking: beckon_perception::Looking::WholeFrames, ..perception.config() };
             let mut whole = beckon_perception::Perceiver::new(whole_config)?;
-            let mut windowed = perception.perceiver()?;
+            let mut windowed = Pipeline::perception_only(perception.perceiver()?);
             let mut src = Source::open(&source)?;
             let mut images = std::iter::from_fn(|| src.next_frame().transpose()).take(frames).map(|f| f.map(|f| f.image));
             let name = source.display().to_string();
