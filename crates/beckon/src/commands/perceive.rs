@@ -91,7 +91,7 @@ pub struct PerceptionArgs {
     pub refine_faces: bool,
     /// Pose on windows around tracked people: YOLO sees every N-th frame whole, and frames in
     /// between only in windows of the same letterboxed input (any shape the models folder has
-    /// a model for, the cheapest that holds them) around the people of two frames before
+    /// a model for, the cheapest that holds them) around the people tracked two frames before
     /// (whole again when nobody was there, when a window lost someone, or when the windows
     /// would cost 3/4 of the frame). A newcomer is found within N frames. Off by
     /// default (every frame whole); costs measured in docs/results.md. On `run`, `bench run`,
