@@ -19,9 +19,8 @@ use std::process::{Command, Stdio};
 
 use serde_json::Value;
 
-/// The two tests take turns: each runs `beckon run --realtime` at 640, and side by side on two
-/// cores each perceived half the frames (the rest dropped, as a live source drops them), too few
-/// for a track to reach ENGAGED.
+/// The two tests take turns: each runs `beckon run`, and side by side on two cores each would
+/// run at half speed.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// vtest.avi's frame size.
@@ -92,15 +91,16 @@ fn cyclone_dds_decodes_what_the_json_lines_say() {
     let s = |p: &Path| p.to_str().unwrap().to_owned();
     let (frames, events, received) = (dir.join("frames.jsonl"), dir.join("events.jsonl"), dir.join("received.json"));
     let subscriber = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/subscriber.py");
-    // vtest at its own 10 fps for 10 s: the late subscriber joins at the first engagement (frame
-    // ~21) with seconds to go; tau 0 makes every track of 21 frames engage.
+    // Every frame perceived (no --realtime: a slow host then drops frames and no track reaches
+    // ENGAGED, as it did on a host at ~8 fps): 120 vtest frames take 6 s at this machine's best
+    // ~20 fps, so the late subscriber, who joins at the first engagement (frame ~21), has ~5 s
+    // to go; tau 0 makes every track of 21 frames engage.
     let mut beckon = vec![env!("CARGO_BIN_EXE_beckon").to_owned()];
     beckon.extend(run_args(&shared, &model, "640"));
     beckon.extend(
         [
-            "--realtime",
             "--max-frames",
-            "80",
+            "120",
             "--frames",
             &s(&frames),
             "--events",
@@ -146,8 +146,8 @@ fn cyclone_dds_decodes_what_the_json_lines_say() {
         .filter(|(t, _)| t.ends_with("/roi"))
         .flat_map(|(t, v)| v.as_array().unwrap().iter().map(|m| (t.clone(), m.clone())).collect::<Vec<_>>())
         .collect();
-    // Counts relative to what the run perceived: with `--realtime` a slow host skips source
-    // frames, and a late reader misses a new body's first volatile messages.
+    // Counts relative to what the run perceived: a late reader misses a new body's first
+    // volatile messages.
     let boxes: usize = records.iter().map(|r| r["tracks"].as_array().map_or(0, Vec::len)).sum();
     assert!(rois.len() > 10 && 3 * rois.len() >= boxes, "{} roi messages of {boxes} boxes", rois.len());
     for (t, m) in &rois {

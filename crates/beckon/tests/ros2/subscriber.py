@@ -4,8 +4,9 @@ hri_msgs types declared by hand under ROS 2's DDS type names, reading the mangle
 (Cyclone's reader of the built-in discovery topics is not used: it crashed in 11.0.1).
 
 Once the first ENGAGE_WITH intent arrives, a second, late participant subscribes to the latched
-topics of the persons tracked at that moment (it must get their last values). Ends when the
-tracked bodies are published empty after being non-empty (Beckon's end), or after --timeout.
+topics of the persons tracked at that moment (it must get their last values). Ends 1.5 s
+after the tracked bodies are published empty after being non-empty (Beckon's end), or after
+--timeout.
 Writes everything received, as JSON, to --out.
 
 Usage: subscriber.py --domain N --out received.json [--timeout S]
@@ -165,11 +166,16 @@ def main():
     seen_bodies = False
     ended = False
     deadline = time.time() + args.timeout
-    while time.time() < deadline and not ended:
+    # The end's messages travel on several topics in no order DDS promises: after the empty
+    # tracked list, keep reading past Beckon's one-second END_GRACE (a retransmission comes late).
+    drain_until = None
+    while time.time() < deadline and (drain_until is None or time.time() < drain_until):
         for topic, d in early.poll():
             if topic == "/humans/bodies/tracked":
                 seen_bodies |= bool(d["ids"])
-                ended = seen_bodies and not d["ids"]
+                if seen_bodies and not d["ids"] and not ended:
+                    ended = True
+                    drain_until = time.time() + 1.5
                 for b in d["ids"]:
                     for name, kind in PER_BODY.items():
                         early.follow(f"/humans/bodies/{b}/{name}", kind, STREAM)
