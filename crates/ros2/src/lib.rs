@@ -31,9 +31,9 @@
 //! messages are dropped (counted in [`Ros2Stats`]) — never the latched values, the `UNKNOWN` of a
 //! forgotten person or the intents, which wait for the next frame that gets through. Writers
 //! never wait for a subscriber (a full reliable send window fails the one message, counted), so
-//! no subscriber, a slow one or no network only costs messages. At the end the tracked lists
-//! are published empty, every person `UNKNOWN`, and the participant stays [`END_GRACE`] for
-//! reliable retransmissions before it is shut down.
+//! no subscriber, a slow one or no network only costs messages. At the end every person is
+//! published `UNKNOWN`, then the tracked lists empty, and the participant stays [`END_GRACE`]
+//! for reliable retransmissions before it is shut down.
 
 pub mod convert;
 pub mod msgs;
@@ -328,16 +328,17 @@ impl Messages {
     pub fn finish(&mut self, time_s: f64) -> FrameMessages {
         let header = self.header(time_s);
         let mut out = FrameMessages::default();
+        // Everyone's UNKNOWN is sent before the empty lists, which a subscriber may take as the end.
+        let tracks: BTreeSet<u32> = self.known.keys().copied().collect();
+        for track in tracks {
+            self.forget(track, &header, &mut out);
+        }
         for topic in TRACKED_TOPICS {
             out.must.push(Outgoing::new(
                 topic.into(),
                 Durability::Stream,
                 Payload::Ids(IdsList { header: header.clone(), ids: Vec::new() }),
             ));
-        }
-        let tracks: BTreeSet<u32> = self.known.keys().copied().collect();
-        for track in tracks {
-            self.forget(track, &header, &mut out);
         }
         out
     }
@@ -600,13 +601,14 @@ mod tests {
         assert!(matches!(&out.must[0].payload, Payload::Engagement(l) if l.level == 0));
         assert_eq!(out.retire, PersonTopics::of(2).all());
 
-        // The end: nobody tracked, everyone left UNKNOWN.
+        // The end: everyone left UNKNOWN, then nobody tracked.
         let end = m.finish(9.0);
         assert_eq!(
             topics(&end.must),
-            ["/humans/bodies/tracked", "/humans/persons/tracked", "/humans/faces/tracked", "/humans/persons/p00001/engagement_status"]
+            ["/humans/persons/p00001/engagement_status", "/humans/bodies/tracked", "/humans/persons/tracked", "/humans/faces/tracked"]
         );
-        assert!(matches!(&end.must[0].payload, Payload::Ids(l) if l.ids.is_empty()));
+        assert!(matches!(&end.must[0].payload, Payload::Engagement(l) if l.level == 0));
+        assert!(matches!(&end.must[1].payload, Payload::Ids(l) if l.ids.is_empty()));
         assert_eq!(end.retire, PersonTopics::of(1).all());
     }
 
