@@ -23,6 +23,12 @@ impl Letterbox {
     pub fn image_from_letterbox(&self, x: f32, y: f32) -> (f32, f32) {
         ((x - self.left) / self.ratio, (y - self.top) / self.ratio)
     }
+
+    /// The image's extent in letterbox pixels, `[left, top, right, bottom]`.
+    pub fn content(&self) -> [f32; 4] {
+        let (w, h) = (self.image_size.0 as f32 * self.ratio, self.image_size.1 as f32 * self.ratio);
+        [self.left, self.top, self.left + w, self.top + h]
+    }
 }
 
 /// Python's `round`: halves go to the even neighbour (the reference pipeline is Python).

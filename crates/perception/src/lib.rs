@@ -365,12 +365,12 @@ impl Perceiver {
         let shape = self.yolo_input;
         let letterbox = image_ops::letterbox_geometry(image.dimensions(), shape);
         let plan = match regions {
+            Regions::Around(boxes) => windows::plan(boxes, &letterbox, shape, &self.window_shapes()).map(|plan| (plan, boxes)),
             Regions::Frame => None,
-            Regions::Around(boxes) => windows::plan(boxes, &letterbox, shape, &self.window_shapes()),
         };
         let threshold = self.config.score_threshold;
-        let Some(plan) = plan else {
-            let (input, _) = image_ops::letterbox_into(image, shape);
+        let Some((plan, given)) = plan else {
+            let input = image_ops::letterbox_window(image, shape, [0, 0, shape.width, shape.height]);
             let (dims, data) = self.yolo.run(&[1, 3, shape.height as usize, shape.width as usize], input)?;
             let n = anchors(&self.yolo, &dims, data.len())?;
             return Ok((yolo::decode(&data, n, &letterbox, threshold, 0.7), 0));
@@ -385,8 +385,7 @@ impl Perceiver {
             outputs.push((data, n, *w));
         }
         // Edges inside the image cut people; edges on the padding or the image border do not.
-        let (right, bottom) =
-            (letterbox.left + image.width() as f32 * letterbox.ratio, letterbox.top + image.height() as f32 * letterbox.ratio);
+        let [left, top, right, bottom] = letterbox.content();
         let views: Vec<yolo::WindowOutput<'_>> = outputs
             .iter()
             .map(|(data, n, w)| {
@@ -398,8 +397,8 @@ impl Perceiver {
                     n: *n,
                     offset: (l, t),
                     inner_edges: [
-                        inner(l > letterbox.left + 1.0, 0.0),
-                        inner(t > letterbox.top + 1.0, 0.0),
+                        inner(l > left + 1.0, 0.0),
+                        inner(t > top + 1.0, 0.0),
                         inner(l + ww < right - 1.0, ww),
                         inner(t + wh < bottom - 1.0, wh),
                     ],
@@ -407,11 +406,7 @@ impl Perceiver {
             })
             .collect();
         let found = yolo::decode_windows(&views, &letterbox, threshold, 0.7);
-        let boxes = match regions {
-            Regions::Around(boxes) => boxes.as_slice(),
-            Regions::Frame => &[],
-        };
-        Ok((windows::near_given(found, boxes), plan.len()))
+        Ok((windows::near_given(found, given), plan.len()))
     }
 
     /// Window shapes with a model in the models folder.

@@ -76,17 +76,14 @@ pub fn plan(boxes_in_image: &[[f32; 4]], lb: &Letterbox, input: YoloInput, shape
     if boxes_in_image.is_empty() || shapes.is_empty() {
         return None;
     }
-    // The image's extent inside the letterbox.
-    let (iw, ih) = (lb.image_size.0 as f32 * lb.ratio, lb.image_size.1 as f32 * lb.ratio);
-    let content = [lb.left, lb.top, lb.left + iw, lb.top + ih];
+    let content = lb.content();
     let mut regions: Vec<[f32; 4]> = boxes_in_image
         .iter()
         .filter(|b| b.iter().all(|v| v.is_finite()))
         .map(|b| {
             let [x1, y1, x2, y2] = b.map(|v| v * lb.ratio);
-            let (x1, y1, x2, y2) = (x1 + lb.left, y1 + lb.top, x2 + lb.left, y2 + lb.top);
-            let (mx, my) = (MARGIN_SHARE * (x2 - x1) + MARGIN_PX, MARGIN_SHARE * (y2 - y1) + MARGIN_PX);
-            [(x1 - mx).max(content[0]), (y1 - my).max(content[1]), (x2 + mx).min(content[2]), (y2 + my).min(content[3])]
+            let [x1, y1, x2, y2] = widened([x1 + lb.left, y1 + lb.top, x2 + lb.left, y2 + lb.top]);
+            [x1.max(content[0]), y1.max(content[1]), x2.min(content[2]), y2.min(content[3])]
         })
         .filter(|r| r[2] > r[0] && r[3] > r[1])
         .collect();
@@ -94,40 +91,24 @@ pub fn plan(boxes_in_image: &[[f32; 4]], lb: &Letterbox, input: YoloInput, shape
         return None;
     }
     regions.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    // Greedy, in left-to-right order: a region joins the first group it is cheaper with.
-    let mut groups: Vec<([f32; 4], YoloInput)> = Vec::new();
-    for r in regions {
-        let own = shape_for(&r)?;
-        let joined = groups.iter_mut().find_map(|(g, shape)| {
-            let u = [g[0].min(r[0]), g[1].min(r[1]), g[2].max(r[2]), g[3].max(r[3])];
-            let both = shape_for(&u)?;
-            (area(both) <= area(*shape) + area(own)).then(|| (*g, *shape) = (u, both))
-        });
-        if joined.is_none() {
-            groups.push((r, own));
-        }
-    }
-    // A merge can make a group overlap the next: merge again until nothing changes.
-    let mut merged = true;
-    while merged {
-        merged = false;
-        'outer: for i in 0..groups.len() {
+    // Each region its own window, then, in left-to-right order, the first pair whose one window
+    // costs no more than their two is merged, until no pair is.
+    let mut groups: Vec<([f32; 4], YoloInput)> = regions.into_iter().map(|r| Some((r, shape_for(&r)?))).collect::<Option<_>>()?;
+    'merging: loop {
+        for i in 0..groups.len() {
             for j in i + 1..groups.len() {
-                let (g, h) = (groups[i].0, groups[j].0);
-                let u = [g[0].min(h[0]), g[1].min(h[1]), g[2].max(h[2]), g[3].max(h[3])];
+                let u = union(&groups[i].0, &groups[j].0);
                 if let Some(both) = shape_for(&u).filter(|&b| area(b) <= area(groups[i].1) + area(groups[j].1)) {
                     groups[i] = (u, both);
                     groups.remove(j);
-                    merged = true;
-                    break 'outer;
+                    continue 'merging;
                 }
             }
         }
+        break;
     }
     // One window around everyone can beat the pairwise groups (three people in a row).
-    let all = groups.iter().fold([f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY], |u, (g, _)| {
-        [u[0].min(g[0]), u[1].min(g[1]), u[2].max(g[2]), u[3].max(g[3])]
-    });
+    let all = groups.iter().fold([f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY], |u, (g, _)| union(&u, g));
     if let Some(one) = shape_for(&all).filter(|&o| area(o) < groups.iter().map(|(_, s)| area(*s)).sum::<u32>()) {
         groups = vec![(all, one)];
     }
@@ -150,12 +131,21 @@ pub fn near_given(found: Vec<Person>, given: &[[f32; 4]]) -> Vec<Person> {
         .into_iter()
         .filter(|p| {
             let (cx, cy) = ((p.box_in_image[0] + p.box_in_image[2]) / 2.0, (p.box_in_image[1] + p.box_in_image[3]) / 2.0);
-            given.iter().any(|g| {
-                let (mx, my) = (MARGIN_SHARE * (g[2] - g[0]) + MARGIN_PX, MARGIN_SHARE * (g[3] - g[1]) + MARGIN_PX);
-                cx >= g[0] - mx && cx <= g[2] + mx && cy >= g[1] - my && cy <= g[3] + my
-            })
+            // The margin in image pixels here: the check is coarse on purpose.
+            given.iter().map(|g| widened(*g)).any(|g| cx >= g[0] && cx <= g[2] && cy >= g[1] && cy <= g[3])
         })
         .collect()
+}
+
+/// `b` with the margin on every side ([`MARGIN_SHARE`] of its size + [`MARGIN_PX`]).
+fn widened(b: [f32; 4]) -> [f32; 4] {
+    let (mx, my) = (MARGIN_SHARE * (b[2] - b[0]) + MARGIN_PX, MARGIN_SHARE * (b[3] - b[1]) + MARGIN_PX);
+    [b[0] - mx, b[1] - my, b[2] + mx, b[3] + my]
+}
+
+/// The smallest box holding `a` and `b`.
+fn union(a: &[f32; 4], b: &[f32; 4]) -> [f32; 4] {
+    [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])]
 }
 
 /// Origin of a `side` window over `[lo, hi]` within `0..extent`: centred, then snapped to the
@@ -166,7 +156,7 @@ fn place(lo: f32, hi: f32, side: u32, extent: u32) -> u32 {
     let covers = |o: u32| o as f32 <= lo.floor() && (o + side) as f32 >= hi.ceil();
     let down = centred / STRIDE * STRIDE;
     let up = (down + STRIDE).min(max_origin);
-    [down, up].into_iter().filter(|&o| o <= max_origin).find(|&o| covers(o)).unwrap_or(centred)
+    [down, up].into_iter().find(|&o| covers(o)).unwrap_or(centred)
 }
 
 /// Which frames YOLO sees whole (`--pose-windows`).
@@ -181,6 +171,16 @@ pub enum Looking {
         /// Whole frames are this many frames apart (at least 1; 1 is every frame).
         whole_every: u32,
     },
+}
+
+impl Looking {
+    /// `N` of `--pose-windows N`; `None` when every frame is whole.
+    pub fn whole_every(self) -> Option<u32> {
+        match self {
+            Looking::Windows { whole_every } => Some(whole_every),
+            Looking::WholeFrames => None,
+        }
+    }
 }
 
 /// Windows come from the people of this many frames before: with two frames perceived at once

@@ -7,7 +7,7 @@ use beckon_core::Machine;
 use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
 use beckon_models::checkpoint::CheckpointHeader;
 use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
-use beckon_perception::{Looking, Perceiver, PerceptionConfig, PerceptionError};
+use beckon_perception::{Perceiver, PerceptionConfig, PerceptionError};
 use beckon_sources::{SourceError, VideoWriter};
 use image::RgbImage;
 use serde::Serialize;
@@ -165,10 +165,7 @@ impl BenchSink {
             seconds: summary.seconds,
             fps: summary.achieved_fps,
             people_per_frame: self.persons as f64 / summary.frames_processed.max(1) as f64,
-            pose_windows_every: match config.looking {
-                beckon_perception::Looking::Windows { whole_every } => Some(whole_every),
-                beckon_perception::Looking::WholeFrames => None,
-            },
+            pose_windows_every: config.looking.whole_every(),
             windowed_share: self.windowed as f64 / summary.frames_processed.max(1) as f64,
             stages_ms: StageQuantiles { decode, pose, face_emotion, tracking, intent, total },
             latency_ms: latency,
@@ -343,7 +340,7 @@ pub fn bench_stream(checkpoint: &Checkpoint, frames: usize, threads: usize) -> S
     }
 }
 
-/// What `beckon bench windows` prints: pose on windows ([`Looking::Windows`]) against the
+/// What `beckon bench windows` prints: pose on windows ([`beckon_perception::Looking::Windows`]) against the
 /// whole frame on the same frames.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct WindowsBench {
@@ -396,13 +393,12 @@ impl Spread {
 }
 
 /// Perceives each of `frames` whole with `whole` and through `windowed`, a perception-only
-/// [`crate::Pipeline`] whose perceiver looks by `looking` (windows around the people it tracked
+/// [`crate::Pipeline`] whose perceiver looks by its [`beckon_perception::Looking`] (windows around the people it tracked
 /// [`beckon_perception::windows::LAG_FRAMES`] frames before), and compares them.
 pub fn bench_windows(
     source_name: &str,
     whole: &mut Perceiver,
     windowed: &mut crate::Pipeline<'_>,
-    looking: Looking,
     frames: &mut dyn Iterator<Item = Result<RgbImage, SourceError>>,
 ) -> Result<WindowsBench, crate::RunError> {
     let (mut n, mut windowed_frames, mut people, mut found, mut extra) = (0usize, 0usize, 0usize, 0usize, 0usize);
@@ -437,13 +433,9 @@ pub fn bench_windows(
         }
         extra += got.iter().filter(|g| g.score.unwrap_or(1.0) > 0.5 && best(&g.box_in_image, &truth, |p| p.box_in_image).is_none()).count();
     }
-    let whole_every = match looking {
-        Looking::Windows { whole_every } => whole_every,
-        Looking::WholeFrames => 1,
-    };
     Ok(WindowsBench {
         source: source_name.to_owned(),
-        whole_every,
+        whole_every: windowed.looking().whole_every().unwrap_or(1),
         frames: n,
         windowed_share: windowed_frames as f64 / n.max(1) as f64,
         people,

@@ -219,28 +219,31 @@ impl<'a> Pipeline<'a> {
         Self { perceiver: Some(perceiver), tracker: Some(Tracker::new(TrackerConfig::default())), ..Self::bare(looking) }
     }
 
+    /// Which frames pose sees whole.
+    pub fn looking(&self) -> Looking {
+        self.looking
+    }
+
     /// Takes the next frame and returns the frames finished by now, in order: the frame itself
     /// with one perceiver (or recorded people), else the oldest in flight once every worker
     /// has one.
     pub fn push(&mut self, submitted: Submitted) -> Result<Vec<Done>, PerceptionError> {
-        let Some(pool) = self.pool.as_mut().filter(|_| submitted.frame.observations.is_none()) else {
+        if self.pool.is_none() || submitted.frame.observations.is_some() {
             // Recorded frames never overtake frames in flight.
             let mut done = self.flush()?;
             done.push(self.finish_one(submitted, None)?);
             return Ok(done);
-        };
-        let _ = pool;
-        let order = self.perceived;
-        self.perceived += 1;
+        }
         let mut done = Vec::new();
         // Windows need the frame LAG_FRAMES before finished (with more workers than that,
         // fewer frames are in flight).
         if self.looking != Looking::WholeFrames {
+            let order = self.perceived;
             while self.pool.as_ref().and_then(|p| p.in_flight.front()).is_some_and(|f| f.order + LAG_FRAMES <= order) {
                 done.push(self.take_oldest()?);
             }
         }
-        let regions = self.regions_for(order);
+        let (order, regions) = self.next_regions();
         let Some(pool) = self.pool.as_mut() else {
             return Err(PerceptionError::Image(format!("frame {}: no perception workers", submitted.index)));
         };
@@ -282,10 +285,12 @@ impl<'a> Pipeline<'a> {
         Ok(done)
     }
 
-    /// Where the frame perceived `order`-th looks ([`regions_for`]).
-    fn regions_for(&self, order: u64) -> Regions {
+    /// The next frame's place in perception order and where it looks ([`regions_for`]).
+    fn next_regions(&mut self) -> (u64, Regions) {
+        let order = self.perceived;
+        self.perceived += 1;
         let before = order.checked_sub(LAG_FRAMES).and_then(|o| self.looked.iter().find(|(k, _)| *k == o)).map(|(_, l)| l);
-        regions_for(self.looking, order, before)
+        (order, regions_for(self.looking, order, before))
     }
 
     /// Keeps what the frame perceived `order`-th gave, for the frames after it.
@@ -331,13 +336,9 @@ impl<'a> Pipeline<'a> {
             }
             return Err(PerceptionError::Image(format!("frame {index}: an image without recorded people, and no perception models")));
         }
-        let order = self.perceived;
-        self.perceived += 1;
-        let regions = self.regions_for(order);
+        let (order, regions) = self.next_regions();
         let given = regions.boxes();
-        let Some(perceiver) = self.perceiver.as_mut() else {
-            return Err(PerceptionError::Image(format!("frame {index}: no perception models")));
-        };
+        let perceiver = self.perceiver.as_mut().ok_or_else(|| PerceptionError::Image(format!("frame {index}: no perception models")))?;
         let (persons, ms) = perceiver.perceive_in(image, &regions)?;
         let step = self.track_and_score(image, persons, ms, index, time_s)?;
         self.remember(order, &step, given);

@@ -172,8 +172,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             Ok(())
         }
         BenchCommand::Windows { source, frames, json, perception } => {
-            let looking = perception.config().looking;
-            anyhow::ensure!(looking != beckon_perception::Looking::WholeFrames, "bench windows needs --pose-windows N");
+            anyhow::ensure!(perception.pose_windows.is_some(), "bench windows needs --pose-windows N");
             let whole_config =
                 beckon_perception::PerceptionConfig { looking: beckon_perception::Looking::WholeFrames, ..perception.config() };
             let mut whole = beckon_perception::Perceiver::new(whole_config)?;
@@ -181,7 +180,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let mut src = Source::open(&source)?;
             let mut images = std::iter::from_fn(|| src.next_frame().transpose()).take(frames).map(|f| f.map(|f| f.image));
             let name = source.display().to_string();
-            let r = beckon_runtime::bench::bench_windows(&name, &mut whole, &mut windowed, looking, &mut images)?;
+            let r = beckon_runtime::bench::bench_windows(&name, &mut whole, &mut windowed, &mut images)?;
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
