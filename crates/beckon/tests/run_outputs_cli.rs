@@ -153,11 +153,11 @@ fn a_cut_video_is_reported_and_realtime_holds_the_source_clock() {
 fn two_perception_workers_give_the_same_events_and_frames_as_one() {
     let Some(shared) = shared() else { return };
     let (dir, model) = setup("workers");
-    let run = |workers: &str, windows: Option<&str>| {
-        let tag = format!("{workers}-{}", windows.unwrap_or("whole"));
+    let run_every = |workers: &str, windows: Option<&str>, every: &str| {
+        let tag = format!("{workers}-{}-{every}", windows.unwrap_or("whole"));
         let (events, frames) = (dir.join(format!("events-{tag}.jsonl")), dir.join(format!("frames-{tag}.jsonl")));
         let mut args = run_args(&shared, &model, "640");
-        args.extend(["--max-frames", "120", "--threads", "1", "--workers", workers].map(str::to_owned));
+        args.extend(["--max-frames", "120", "--threads", "1", "--workers", workers, "--perceive-every", every].map(str::to_owned));
         if let Some(n) = windows {
             args.extend(["--pose-windows".to_owned(), n.to_owned()]);
         }
@@ -171,6 +171,7 @@ fn two_perception_workers_give_the_same_events_and_frames_as_one() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         (std::fs::read_to_string(events).unwrap(), std::fs::read_to_string(frames).unwrap())
     };
+    let run = |workers: &str, windows: Option<&str>| run_every(workers, windows, "1");
     let (one, two) = (run("1", None), run("2", None));
     // Tau 0: every track of 21 frames engages, so the events say something.
     assert!(one.0.contains("\"engage\""), "{}", one.0);
@@ -183,5 +184,27 @@ fn two_perception_workers_give_the_same_events_and_frames_as_one() {
     assert_eq!(windowed.1.lines().count(), 120);
     assert_eq!(run("2", Some("4")), windowed);
     assert_eq!(run("3", Some("4")), windowed);
+    // Perceiving every other frame: odd frames repeat the even frame's tracks (boxes as they
+    // were), marked held; the events still come, and any worker count agrees.
+    let every = run_every("1", None, "2");
+    let records: Vec<serde_json::Value> = every.1.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(records.len(), 120);
+    for (f, r) in records.iter().enumerate() {
+        assert_eq!(r["held"].as_bool().unwrap_or(false), f % 2 == 1, "frame {f}: {r}");
+        if f % 2 == 1 {
+            let boxes = |r: &serde_json::Value| {
+                r["tracks"].as_array().unwrap().iter().map(|t| (t["track"].clone(), t["box"].clone())).collect::<Vec<_>>()
+            };
+            let before = boxes(&records[f - 1]);
+            assert_eq!(boxes(r), before, "frame {f} holds frame {}'s people: {r}", f - 1);
+        }
+    }
+    assert!(records.iter().skip(30).step_by(2).any(|r| !r["tracks"].as_array().unwrap().is_empty()), "people were held");
+    assert!(every.0.contains("\"engage\""), "{}", every.0);
+    assert_ne!(every.1, one.1);
+    assert_eq!(run_every("2", None, "2"), every);
+    assert_eq!(run_every("3", None, "2"), every);
+    let both = run_every("1", Some("4"), "3");
+    assert_eq!(run_every("2", Some("4"), "3"), both, "windows and held frames together");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -29,17 +29,26 @@ pub enum Stress {
     KeypointJitter,
     /// Keypoint confidences warped monotonically, s -> s^3: a pose model calibrated otherwise.
     ConfidenceWarp,
+    /// Perception on every second frame only (`--perceive-every 2`): each frame between
+    /// repeats the features of the track's last perceived frame.
+    #[serde(rename = "perceive-every-2")]
+    PerceiveEvery2,
+    /// The same on every third frame (`--perceive-every 3`).
+    #[serde(rename = "perceive-every-3")]
+    PerceiveEvery3,
 }
 
 impl Stress {
     /// Every stress, in report order.
-    pub const ALL: [Stress; 6] = [
+    pub const ALL: [Stress; 8] = [
         Stress::EmotionMarginal,
         Stress::EmotionPermuted,
         Stress::EmotionSharpened,
         Stress::EmotionFlattened,
         Stress::KeypointJitter,
         Stress::ConfidenceWarp,
+        Stress::PerceiveEvery2,
+        Stress::PerceiveEvery3,
     ];
 
     /// The kebab-case name reports and flags use.
@@ -51,6 +60,8 @@ impl Stress {
             Stress::EmotionFlattened => "emotion-flattened",
             Stress::KeypointJitter => "keypoint-jitter",
             Stress::ConfidenceWarp => "confidence-warp",
+            Stress::PerceiveEvery2 => "perceive-every-2",
+            Stress::PerceiveEvery3 => "perceive-every-3",
         }
     }
 }
@@ -105,8 +116,41 @@ pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<Trac
             }
         }
         Stress::ConfidenceWarp => frames.for_each(|v| (0..KEYPOINTS).for_each(|k| v[3 * k + 2] = v[3 * k + 2].powi(3))),
+        Stress::PerceiveEvery2 => return hold_between_perceived(sequences, 2),
+        Stress::PerceiveEvery3 => return hold_between_perceived(sequences, 3),
     }
     out
+}
+
+/// The steps the live pipeline gives each track when only frames `f % every == 0` are
+/// perceived (`--perceive-every`, [`beckon_runtime::IntentRuntime::repeat`]): a track seen at
+/// a perceived frame has that frame's vector on it and on the `every - 1` frames after (up to
+/// the last frame anyone is seen in its session), whether or not it was there; a step on a
+/// frame between whose track was not seen at the perceived frame is gone. Labels stay each
+/// frame's own, or the perceived frame's where the track was not there. Motion values (the
+/// geometry set) are the recorded per-frame ones, where live they span the perceived frames.
+fn hold_between_perceived(sequences: &[TrackSequence], every: u32) -> Vec<TrackSequence> {
+    let mut ends: std::collections::HashMap<&str, u32> = std::collections::HashMap::new();
+    for s in sequences {
+        let end = ends.entry(s.session.as_str()).or_default();
+        *end = s.frames.last().map_or(*end, |&f| f.max(*end));
+    }
+    sequences
+        .iter()
+        .map(|s| {
+            let end = ends.get(s.session.as_str()).copied().unwrap_or(0);
+            let mut out = TrackSequence { frames: Vec::new(), features: Vec::new(), labels: Vec::new(), ..s.clone() };
+            for (i, &f) in s.frames.iter().enumerate().filter(|(_, &f)| f % every == 0) {
+                for h in f..=f.saturating_add(every - 1).min(end.max(f)) {
+                    let own = s.frames[i..].iter().take(every as usize).position(|&g| g == h);
+                    out.frames.push(h);
+                    out.features.push(s.features[i]);
+                    out.labels.push(own.map_or(s.labels[i], |j| s.labels[i + j]));
+                }
+            }
+            out
+        })
+        .collect()
 }
 
 /// A training-time remedy: training tracks changed the way another perception stack might
@@ -242,6 +286,31 @@ mod tests {
         let sd = (d.iter().map(|x| x * x).sum::<f32>() / d.len() as f32).sqrt();
         assert!(sd > 0.01 && sd < 0.04, "jitter sd {sd}");
         assert_eq!(apply(Stress::KeypointJitter, &s, 1)[0].features, j[0].features, "seeded");
+    }
+
+    #[test]
+    fn perceiving_every_kth_frame_repeats_the_last_perceived_step() {
+        let mut s = crafted();
+        // Frames 0, 1, 2, then a gap: 5 (not perceived, 4 unseen), 6 (perceived), 7.
+        s[0].frames = vec![0, 1, 2, 5, 6, 7];
+        let extra = s[0].features.clone();
+        s[0].features.extend(extra);
+        for (i, v) in s[0].features.iter_mut().enumerate() {
+            v[0] = i as f32;
+        }
+        s[0].labels = vec![false, false, true, true, true, false];
+        let firsts = |t: &[TrackSequence]| t[0].features.iter().map(|v| v[0]).collect::<Vec<_>>();
+        let two = apply(Stress::PerceiveEvery2, &s, 1);
+        // 3 is held from 2 though the track was not there; 5 is gone (4 did not see it).
+        assert_eq!(two[0].frames, vec![0, 1, 2, 3, 6, 7]);
+        assert_eq!(firsts(&two), vec![0.0, 0.0, 2.0, 2.0, 4.0, 4.0]);
+        assert_eq!(two[0].features[1], s[0].features[0], "the whole vector is held");
+        assert_eq!(two[0].labels, vec![false, false, true, true, true, false], "own labels; 3 takes 2's");
+        let three = apply(Stress::PerceiveEvery3, &s, 1);
+        // 6 is held on 7, not past the session's last frame (7).
+        assert_eq!(three[0].frames, vec![0, 1, 2, 6, 7]);
+        assert_eq!(firsts(&three), vec![0.0, 0.0, 0.0, 4.0, 4.0]);
+        assert_eq!(three[0].labels, vec![false, false, true, true, false]);
     }
 
     #[test]

@@ -6,12 +6,13 @@ use beckon_core::{Frame, Observation, Session, SessionMeta};
 use beckon_evaluation::offline_trials::{
     live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, stream_session, tune_rule, OfflineTrialsConfig,
 };
+use beckon_evaluation::stress::{apply, Stress};
 use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
 use beckon_features::{track_sequences, FeatureSet, MULTIMODAL_DIMS};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
 use beckon_models::EngagementConfig;
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
-use beckon_runtime::EventKind;
+use beckon_runtime::{EventKind, IntentRuntime};
 
 fn person(track: u32, x: f32, label: bool) -> Observation {
     let keypoints = std::array::from_fn(|k| [x + 10.0 + k as f32, 50.0 + 8.0 * k as f32, 0.9]);
@@ -132,6 +133,58 @@ fn replayed_trials_equal_streamed_trials() {
         engaged_somewhere += streamed.0.iter().filter(|t| t.detected).count();
     }
     assert!(engaged_somewhere > 0, "the comparison saw engagements");
+}
+
+#[test]
+fn perceiving_every_other_frame_live_is_the_perceive_every_2_stress() {
+    // What `eval --stress perceive-every-2` scores must be what `run --perceive-every 2` gives:
+    // the runtime perceives the even frames and repeats their people on the odd ones.
+    let Some(sessions) = release() else { return };
+    let seqs = track_sequences(&sessions).unwrap();
+    let ids: Vec<String> = sessions.iter().map(|s| s.meta.id.clone()).collect();
+    let (train_ids, test_ids) = (&ids[..40], &ids[40..]);
+    let train: Vec<_> = seqs.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
+    let test: Vec<_> = seqs.iter().filter(|s| test_ids.contains(&s.session)).cloned().collect();
+    let cfg = ExperimentConfig { train: TrainConfig { epochs: 2, seed: 5, ..TrainConfig::default() }, ..config() };
+    let fitted = fit(&train, &cfg, &mut |_| {}).unwrap();
+    let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
+    let checkpoint = Checkpoint { header, model: fitted.model.clone() };
+    let held = apply(Stress::PerceiveEvery2, &test, 0);
+    let probs = live_probabilities(&fitted.model, &held, &fitted.standardiser, cfg.features, None);
+
+    let mut live = std::collections::HashMap::new();
+    for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
+        let mut runtime = IntentRuntime::new(&checkpoint, EngagementConfig::paper(0.5));
+        let mut last = Vec::new();
+        for frame in &session.frames {
+            let (f, t) = (u64::from(frame.frame), f64::from(frame.frame) / 10.0);
+            let (_, states) = if f % 2 == 0 {
+                last.clone_from(&frame.persons);
+                runtime.step(f, t, &frame.persons, session.meta.image_size)
+            } else {
+                runtime.repeat(f, t, &last)
+            };
+            for s in states {
+                live.insert((session.meta.id.clone(), s.track, frame.frame), s.probability);
+            }
+        }
+    }
+    let (mut scored, mut moved) = (0, 0);
+    for ((h, p), t) in held.iter().zip(&probs).zip(&test) {
+        moved += usize::from(h.features != t.features);
+        for (f, p) in h.frames.iter().zip(p) {
+            let l = live.get(&(h.session.clone(), h.track, *f)).copied();
+            let Some(l) = l else { panic!("session {}, track {}, frame {f}: not live", h.session, h.track) };
+            assert_eq!(l.is_some(), p.is_some(), "session {}, track {}, frame {f}", h.session, h.track);
+            if let (Some(l), Some(p)) = (l, p) {
+                assert!((l - p).abs() < 1e-5, "session {}, track {}, frame {f}: live {l} vs stressed {p}", h.session, h.track);
+                scored += 1;
+            }
+        }
+    }
+    let steps: usize = held.iter().map(|h| h.frames.len()).sum();
+    assert!(scored > 1000 && moved > 10, "{scored} scored, {moved} tracks changed");
+    assert!(live.len() >= steps && live.len() <= steps + 2 * test.len(), "live {} vs stressed {steps} steps", live.len());
 }
 
 #[test]

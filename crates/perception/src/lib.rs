@@ -224,6 +224,9 @@ pub struct PerceptionConfig {
     /// Which frames YOLO sees whole; between them, windows around earlier people (the frame
     /// loop chooses them, [`windows::regions_for`]).
     pub looking: Looking,
+    /// Perceive every this many frames (1: every frame); the frame loop repeats the last
+    /// perceived frame's people on the frames between.
+    pub perceive_every: u32,
 }
 
 /// One person as perception reports it, positions in image pixels.

@@ -36,6 +36,7 @@ fn perceiver_on(shared: &Path, size: YoloSize, engine: Engine) -> Perceiver {
         score_threshold: 0.25,
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
+        perceive_every: 1,
     })
     .unwrap()
 }
@@ -150,6 +151,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         score_threshold: 0.25,
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
+        perceive_every: 1,
     })
     .unwrap();
     let img = image::RgbImage::new(64, 48);
@@ -166,6 +168,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         score_threshold: 0.25,
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
+        perceive_every: 1,
     })
     .unwrap_err()
     .to_string();
@@ -186,6 +189,7 @@ fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
         score_threshold: 0.25,
         refine_faces: true,
         looking: beckon_perception::Looking::WholeFrames,
+        perceive_every: 1,
     })
     .unwrap();
     let img = image::open(shared.join("media/astronaut.png")).unwrap().to_rgb8();

@@ -505,7 +505,7 @@ mod tests {
     }
 
     fn step(observations: Vec<Observation>, states: Vec<TrackState>, events: Vec<Event>) -> Step {
-        Step { observations, events, states, times: StepTimes { pose_ms: 100.0, ..StepTimes::default() }, pose_windows: 0 }
+        Step { observations, events, states, times: StepTimes { pose_ms: 100.0, ..StepTimes::default() }, pose_windows: 0, held: false }
     }
 
     fn topics(v: &[Outgoing]) -> Vec<&str> {

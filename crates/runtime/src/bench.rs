@@ -100,7 +100,12 @@ pub struct RunBench {
     pub pose_windows_every: Option<u32>,
     /// Share of processed frames whose pose ran on windows (the rest whole).
     pub windowed_share: f64,
-    /// Stage times.
+    /// `--perceive-every K` (1: every frame perceived).
+    pub perceive_every: u32,
+    /// Share of processed frames not perceived (their people held from the last perceived).
+    pub held_share: f64,
+    /// Stage times, each over the frames that ran the stage (pose, face + emotion and
+    /// tracking skip the held frames; the total is each frame's work).
     pub stages_ms: StageQuantiles,
     /// Latency from the start of a frame's read to its probability and events, in ms: with one
     /// perception worker the frame's stage total; with several (`--workers`), frames overlap,
@@ -125,6 +130,7 @@ pub struct BenchSink {
     times: [Vec<f64>; 7],
     persons: usize,
     windowed: usize,
+    held: usize,
     frame_size: Option<(u32, u32)>,
     rss_start_mb: f64,
     rss_over_time: Vec<[f64; 2]>,
@@ -138,6 +144,7 @@ impl Default for BenchSink {
             times: Default::default(),
             persons: 0,
             windowed: 0,
+            held: 0,
             frame_size: None,
             rss_start_mb: f64::NAN,
             rss_over_time: Vec::new(),
@@ -167,6 +174,8 @@ impl BenchSink {
             people_per_frame: self.persons as f64 / summary.frames_processed.max(1) as f64,
             pose_windows_every: config.looking.whole_every(),
             windowed_share: self.windowed as f64 / summary.frames_processed.max(1) as f64,
+            perceive_every: config.perceive_every,
+            held_share: self.held as f64 / summary.frames_processed.max(1) as f64,
             stages_ms: StageQuantiles { decode, pose, face_emotion, tracking, intent, total },
             latency_ms: latency,
             rss_start_mb: self.rss_start_mb,
@@ -182,13 +191,20 @@ impl Sink for BenchSink {
     fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
         self.frame_size.get_or_insert(frame.image.dimensions());
         let t = step.times;
-        for (v, x) in
-            self.times.iter_mut().zip([t.decode_ms, t.pose_ms, t.face_emotion_ms, t.tracking_ms, t.intent_ms, t.total_ms(), t.latency_ms])
+        let perceived = !step.held;
+        for ((v, x), ran) in self
+            .times
+            .iter_mut()
+            .zip([t.decode_ms, t.pose_ms, t.face_emotion_ms, t.tracking_ms, t.intent_ms, t.total_ms(), t.latency_ms])
+            .zip([true, perceived, perceived, perceived, true, true, true])
         {
-            v.push(x);
+            if ran {
+                v.push(x);
+            }
         }
         self.persons += step.observations.len();
         self.windowed += usize::from(step.pose_windows > 0);
+        self.held += usize::from(step.held);
         if self.times[0].len() == 1 {
             self.rss_start_mb = memory_mb().0;
         }
@@ -340,18 +356,23 @@ pub fn bench_stream(checkpoint: &Checkpoint, frames: usize, threads: usize) -> S
     }
 }
 
-/// What `beckon bench windows` prints: pose on windows ([`beckon_perception::Looking::Windows`]) against the
-/// whole frame on the same frames.
+/// What `beckon bench windows` prints: pose on windows ([`beckon_perception::Looking::Windows`])
+/// and frames held between perceived ones (`--perceive-every`) against the whole frame
+/// perceived on the same frames.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct WindowsBench {
     /// The source.
     pub source: String,
     /// Whole frames this many frames apart.
     pub whole_every: u32,
+    /// Frames perceived this many frames apart.
+    pub perceive_every: u32,
     /// Frames compared.
     pub frames: usize,
     /// Share of frames the windowed run perceived in windows.
     pub windowed_share: f64,
+    /// Share of frames it did not perceive (held).
+    pub held_share: f64,
     /// People the whole frame found with score > 0.5, over all frames.
     pub people: usize,
     /// Share of them the windowed run found too (a box with IoU >= 0.5).
@@ -362,6 +383,9 @@ pub struct WindowsBench {
     pub keypoint_px: Spread,
     /// The same as a share of the whole frame's box height.
     pub keypoint_of_box: Spread,
+    /// Keypoint distance (px) on the held frames only: how far people moved since the last
+    /// perceived frame.
+    pub held_keypoint_px: Spread,
     /// |confidence difference| over all 17 keypoints of matched people.
     pub confidence_diff: Spread,
     /// Pose stage per frame, ms: whole frames and the windowed run.
@@ -401,8 +425,9 @@ pub fn bench_windows(
     windowed: &mut crate::Pipeline<'_>,
     frames: &mut dyn Iterator<Item = Result<RgbImage, SourceError>>,
 ) -> Result<WindowsBench, crate::RunError> {
-    let (mut n, mut windowed_frames, mut people, mut found, mut extra) = (0usize, 0usize, 0usize, 0usize, 0usize);
+    let (mut n, mut windowed_frames, mut held_frames, mut people, mut found, mut extra) = (0usize, 0usize, 0usize, 0usize, 0usize, 0usize);
     let (mut px, mut of_box, mut conf, mut t_whole, mut t_win) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut held_px = Vec::new();
     for (k, image) in frames.enumerate() {
         let image = image?;
         let fail = |source| crate::RunError::Perception { source_name: source_name.to_owned(), frame: k as u64, source };
@@ -410,10 +435,13 @@ pub fn bench_windows(
         let truth = whole.detect(&image).map_err(fail)?;
         t_whole.push(t.elapsed().as_secs_f64() * 1e3);
         let step = windowed.step(&image, k as u64, 0.0).map_err(fail)?;
-        t_win.push(step.times.pose_ms);
+        if !step.held {
+            t_win.push(step.times.pose_ms);
+        }
         let got = &step.observations;
         n += 1;
         windowed_frames += usize::from(step.pose_windows > 0);
+        held_frames += usize::from(step.held);
         fn best<'p, T>(q: &[f32; 4], among: &'p [T], b: impl Fn(&T) -> [f32; 4]) -> Option<(f32, &'p T)> {
             among.iter().map(|p| (beckon_core::iou(q, &b(p)), p)).max_by(|a, b| a.0.total_cmp(&b.0)).filter(|(iou, _)| *iou >= 0.5)
         }
@@ -428,6 +456,9 @@ pub fn bench_windows(
                     let d = f64::from((a[0] - b[0]).hypot(a[1] - b[1]));
                     px.push(d);
                     of_box.push(d / height);
+                    if step.held {
+                        held_px.push(d);
+                    }
                 }
             }
         }
@@ -436,13 +467,16 @@ pub fn bench_windows(
     Ok(WindowsBench {
         source: source_name.to_owned(),
         whole_every: windowed.looking().whole_every().unwrap_or(1),
+        perceive_every: windowed.perceive_every(),
         frames: n,
         windowed_share: windowed_frames as f64 / n.max(1) as f64,
+        held_share: held_frames as f64 / n.max(1) as f64,
         people,
         recall: found as f64 / people.max(1) as f64,
         extra_per_frame: extra as f64 / n.max(1) as f64,
         keypoint_px: Spread::of(&px),
         keypoint_of_box: Spread::of(&of_box),
+        held_keypoint_px: Spread::of(&held_px),
         confidence_diff: Spread::of(&conf),
         pose_ms_whole: Quantiles::of(&t_whole),
         pose_ms_windowed: Quantiles::of(&t_win),

@@ -99,9 +99,37 @@ struct PerTrack<'a> {
     streamer: Streamer<'a>,
     rule: Engagement,
     last_box: [f32; 4],
+    /// The last frame it was in, perceived or held.
     seen_frame: u64,
-    /// The last observation, for the motion features.
+    /// The last perceived observation and its frame, for the motion features.
     last: Observation,
+    last_frame: u64,
+    /// Its frame vector, which frames not perceived repeat.
+    last_vector: beckon_features::FrameVector,
+}
+
+impl PerTrack<'_> {
+    /// Streams `v` and applies the rule: the frame's probability, and the event it caused.
+    fn score(
+        &mut self,
+        v: &beckon_features::FrameVector,
+        rule: &EngagementConfig,
+        id: u32,
+        frame: u64,
+        time_s: f64,
+        box_in_image: [f32; 4],
+    ) -> (TrackState, Option<Event>) {
+        let p = self.streamer.push(v);
+        let event = p.and_then(|p| {
+            let (event, reason) = match self.rule.update(p, rule)? {
+                Transition::Engage => (EventKind::Engage, None),
+                Transition::Disengage => (EventKind::Disengage, Some(DisengageReason::IntentFell)),
+            };
+            Some(Event { event, track: id, frame, time_s, probability: Some(p), box_in_image, reason })
+        });
+        let state = TrackState { track: id, probability: p, engaged: self.rule.engaged(), phase: self.rule.phase(rule), box_in_image };
+        (state, event)
+    }
 }
 
 /// Streaming intent for every track of a source.
@@ -188,32 +216,27 @@ impl<'a> IntentRuntime<'a> {
                 last_box: obs.box_in_image,
                 seen_frame: frame,
                 last: obs.clone(),
+                last_frame: frame,
+                last_vector: [0.0; beckon_features::FRAME_DIMS],
             });
-            let previous = (!fresh).then(|| (&t.last, u32::try_from(frame.saturating_sub(t.seen_frame)).unwrap_or(u32::MAX)));
+            let previous = (!fresh).then(|| (&t.last, u32::try_from(frame.saturating_sub(t.last_frame)).unwrap_or(u32::MAX)));
             let v = frame_vector_in(obs, previous, image_size);
             t.last_box = obs.box_in_image;
             t.seen_frame = frame;
             t.last = obs.clone();
-            let p = t.streamer.push(&v);
-            if let Some(p) = p {
-                let change = match t.rule.update(p, &self.rule) {
-                    Some(Transition::Engage) => Some((EventKind::Engage, None)),
-                    Some(Transition::Disengage) => Some((EventKind::Disengage, Some(DisengageReason::IntentFell))),
-                    None => None,
-                };
-                if let Some((event, reason)) = change {
-                    events.push(Event { event, track: id, frame, time_s, probability: Some(p), box_in_image: obs.box_in_image, reason });
-                }
-            }
-            states.push(TrackState {
-                track: id,
-                probability: p,
-                engaged: t.rule.engaged(),
-                phase: t.rule.phase(&self.rule),
-                box_in_image: obs.box_in_image,
-            });
+            t.last_frame = frame;
+            t.last_vector = v;
+            let (state, event) = t.score(&v, &self.rule, id, frame, time_s, obs.box_in_image);
+            events.extend(event);
+            states.push(state);
         }
-        // Tracks the tracker has forgotten: an engaged one disengages.
+        self.forget(frame, time_s, &mut events);
+        (events, states)
+    }
+
+    /// Drops the tracks unseen for longer than `forget_after` at `frame`: an engaged one
+    /// disengages.
+    fn forget(&mut self, frame: u64, time_s: f64, events: &mut Vec<Event>) {
         let forget = self.forget_after;
         let lost: Vec<u32> = self.tracks.iter().filter(|(_, t)| frame.saturating_sub(t.seen_frame) > forget).map(|(&id, _)| id).collect();
         for id in lost {
@@ -223,6 +246,24 @@ impl<'a> IntentRuntime<'a> {
                 }
             }
         }
+    }
+
+    /// A frame that was not perceived (`--perceive-every`): each track of `observations` (the
+    /// last perceived frame's) streams its last frame vector again and counts as seen; motion
+    /// stays measured between perceived frames. What the evaluation's `perceive-every` stresses
+    /// do to the release's test tracks.
+    pub fn repeat(&mut self, frame: u64, time_s: f64, observations: &[Observation]) -> (Vec<Event>, Vec<TrackState>) {
+        let mut events = Vec::new();
+        let mut states = Vec::new();
+        for id in observations.iter().filter_map(|o| o.track) {
+            let Some(t) = self.tracks.get_mut(&id) else { continue };
+            t.seen_frame = frame;
+            let v = t.last_vector;
+            let (state, event) = t.score(&v, &self.rule, id, frame, time_s, t.last_box);
+            events.extend(event);
+            states.push(state);
+        }
+        self.forget(frame, time_s, &mut events);
         (events, states)
     }
 

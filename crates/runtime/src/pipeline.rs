@@ -10,7 +10,7 @@ use std::time::Instant;
 use beckon_core::Observation;
 use beckon_models::Checkpoint;
 use beckon_perception::windows::{regions_for, LAG_FRAMES};
-use beckon_perception::{Looked, Looking, Perceiver, PerceptionError, Regions};
+use beckon_perception::{Looked, Looking, Perceiver, PerceptionConfig, PerceptionError, Regions};
 use beckon_sources::SourceFrame;
 use beckon_tracking::{assign_tracks, Tracker, TrackerConfig};
 use image::RgbImage;
@@ -56,6 +56,9 @@ pub struct Step {
     pub times: StepTimes,
     /// Windows pose ran on (0: the whole frame, or no perception).
     pub pose_windows: usize,
+    /// Not perceived (`--perceive-every`): the people are the last perceived frame's, and
+    /// every track's features are held from there.
+    pub held: bool,
 }
 
 /// Perceiver and tracker (absent when replaying recorded observations) and intent runtime
@@ -75,6 +78,11 @@ pub struct Pipeline<'a> {
     looking: Looking,
     looked: VecDeque<(u64, Looked)>,
     perceived: u64,
+    /// Frames with images taken so far, and every how many one is perceived.
+    taken: u64,
+    perceive_every: u32,
+    /// The last perceived frame's tracked people, repeated on the frames between.
+    held: Vec<Observation>,
 }
 
 /// A frame read from the source, handed to [`Pipeline::push`].
@@ -105,16 +113,21 @@ pub struct Done {
     pub step: Step,
 }
 
+/// The most `--perceive-every` may be: a track held longer would be forgotten between two
+/// perceived frames.
+pub const MAX_PERCEIVE_EVERY: u32 = beckon_features::TRACK_MEMORY_FRAMES as u32;
+
 type Perceived = (RgbImage, Result<(Vec<beckon_perception::PersonPerception>, beckon_perception::StageMs), PerceptionError>);
 
 /// A frame for a worker and where to look in it.
 type Job = (RgbImage, Regions);
 
-/// A frame in a worker's hands: its place in perception order and the boxes it was given.
+/// A frame in a worker's hands (its place in perception order and the boxes it was given),
+/// or waiting for the frames before it to repeat the last perceived people (`worker: None`).
 #[derive(Debug)]
 struct InFlight {
     submitted: Submitted,
-    worker: usize,
+    worker: Option<usize>,
     order: u64,
     given: usize,
 }
@@ -148,6 +161,16 @@ impl Pool {
         }
         Ok(Self { workers, in_flight: VecDeque::new(), next: 0 })
     }
+
+    /// Whether the oldest frame can be finished now: a held frame at once (every frame before
+    /// it is finished), a perceived one once every worker has one, or (`lagging`) once it is
+    /// `LAG_FRAMES` or more before perception order `order`.
+    fn oldest_due(&self, lagging: Option<u64>) -> bool {
+        self.in_flight.front().is_some_and(|f| {
+            let perceiving = self.in_flight.iter().filter(|f| f.worker.is_some()).count();
+            f.worker.is_none() || perceiving >= self.workers.len() || lagging.is_some_and(|order| f.order + LAG_FRAMES <= order)
+        })
+    }
 }
 
 impl Drop for Pool {
@@ -169,19 +192,39 @@ impl std::fmt::Debug for Pipeline<'_> {
 impl<'a> Pipeline<'a> {
     /// A pipeline with the default tracker.
     pub fn new(checkpoint: &'a Checkpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
-        let looking = perceiver.config().looking;
+        let bare = Self::bare(Some(perceiver.config()));
         Self {
             perceiver: Some(perceiver),
-            tracker: Some(Tracker::new(TrackerConfig::default())),
+            tracker: Some(bare.tracker()),
             pool: None,
             runtime: Some(IntentRuntime::new(checkpoint, rule)),
-            ..Self::bare(looking)
+            ..bare
         }
     }
 
-    /// No stage at all yet.
-    fn bare(looking: Looking) -> Self {
-        Self { perceiver: None, tracker: None, pool: None, runtime: None, looking, looked: VecDeque::new(), perceived: 0 }
+    /// No stage at all yet, looking and perceiving as `config` says (`None`: every frame
+    /// whole).
+    fn bare(config: Option<&PerceptionConfig>) -> Self {
+        Self {
+            perceiver: None,
+            tracker: None,
+            pool: None,
+            runtime: None,
+            looking: config.map_or(Looking::WholeFrames, |c| c.looking),
+            looked: VecDeque::new(),
+            perceived: 0,
+            taken: 0,
+            perceive_every: config.map_or(1, |c| c.perceive_every.clamp(1, MAX_PERCEIVE_EVERY)),
+            held: Vec::new(),
+        }
+    }
+
+    /// The default tracker, its memory counted in perceived frames: a track unmatched for
+    /// longer than the intent runtime remembers it (in frames) ends.
+    fn tracker(&self) -> Tracker {
+        let config = TrackerConfig::default();
+        let max_missed_frames = (config.max_missed_frames / self.perceive_every).max(1);
+        Tracker::new(TrackerConfig { max_missed_frames, ..config })
     }
 
     /// A pipeline whose perception runs on one thread per perceiver, several frames at once
@@ -196,12 +239,12 @@ impl<'a> Pipeline<'a> {
             0 => Err(PerceptionError::Image("no perceiver".into())),
             1 => Ok(Self::new(checkpoint, perceivers.remove(0), rule)),
             _ => {
-                let looking = perceivers[0].config().looking;
+                let bare = Self::bare(Some(perceivers[0].config()));
                 Ok(Self {
-                    tracker: Some(Tracker::new(TrackerConfig::default())),
+                    tracker: Some(bare.tracker()),
                     pool: Some(Pool::new(perceivers)?),
                     runtime: Some(IntentRuntime::new(checkpoint, rule)),
-                    ..Self::bare(looking)
+                    ..bare
                 })
             }
         }
@@ -210,18 +253,30 @@ impl<'a> Pipeline<'a> {
     /// The intent runtime alone, for sources that carry tracked observations (`beckon replay`):
     /// an image without them is an error.
     pub fn recorded(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
-        Self { runtime: Some(IntentRuntime::new(checkpoint, rule)), ..Self::bare(Looking::WholeFrames) }
+        Self { runtime: Some(IntentRuntime::new(checkpoint, rule)), ..Self::bare(None) }
     }
 
     /// Perception and tracking only (`beckon extract`): no model, no events, no states.
     pub fn perception_only(perceiver: Perceiver) -> Self {
-        let looking = perceiver.config().looking;
-        Self { perceiver: Some(perceiver), tracker: Some(Tracker::new(TrackerConfig::default())), ..Self::bare(looking) }
+        let bare = Self::bare(Some(perceiver.config()));
+        Self { tracker: Some(bare.tracker()), perceiver: Some(perceiver), ..bare }
     }
 
     /// Which frames pose sees whole.
     pub fn looking(&self) -> Looking {
         self.looking
+    }
+
+    /// Every how many frames one is perceived.
+    pub fn perceive_every(&self) -> u32 {
+        self.perceive_every
+    }
+
+    /// Counts a frame with an image in and says whether it is held (not perceived).
+    fn take_frame(&mut self) -> bool {
+        let k = self.taken;
+        self.taken += 1;
+        !k.is_multiple_of(u64::from(self.perceive_every))
     }
 
     /// Takes the next frame and returns the frames finished by now, in order: the frame itself
@@ -235,11 +290,20 @@ impl<'a> Pipeline<'a> {
             return Ok(done);
         }
         let mut done = Vec::new();
+        if self.take_frame() {
+            if let Some(pool) = self.pool.as_mut() {
+                pool.in_flight.push_back(InFlight { submitted, worker: None, order: 0, given: 0 });
+            }
+            while self.pool.as_ref().is_some_and(|p| p.oldest_due(None)) {
+                done.push(self.take_oldest()?);
+            }
+            return Ok(done);
+        }
         // Windows need the frame LAG_FRAMES before finished (with more workers than that,
         // fewer frames are in flight).
         if self.looking != Looking::WholeFrames {
-            let order = self.perceived;
-            while self.pool.as_ref().and_then(|p| p.in_flight.front()).is_some_and(|f| f.order + LAG_FRAMES <= order) {
+            let lagging = Some(self.perceived);
+            while self.pool.as_ref().is_some_and(|p| p.oldest_due(lagging)) {
                 done.push(self.take_oldest()?);
             }
         }
@@ -255,8 +319,8 @@ impl<'a> Pipeline<'a> {
         if pool.workers[k].0.send((image, regions)).is_err() {
             return Err(PerceptionError::Image(format!("frame {}: perception worker {k} stopped", submitted.index)));
         }
-        pool.in_flight.push_back(InFlight { submitted, worker: k, order, given });
-        while self.pool.as_ref().is_some_and(|p| p.in_flight.len() >= p.workers.len()) {
+        pool.in_flight.push_back(InFlight { submitted, worker: Some(k), order, given });
+        while self.pool.as_ref().is_some_and(|p| p.oldest_due(None)) {
             done.push(self.take_oldest()?);
         }
         Ok(done)
@@ -272,8 +336,12 @@ impl<'a> Pipeline<'a> {
     }
 
     fn take_oldest(&mut self) -> Result<Done, PerceptionError> {
-        let Some(InFlight { mut submitted, worker: k, order, given }) = self.pool.as_mut().and_then(|p| p.in_flight.pop_front()) else {
+        let Some(InFlight { mut submitted, worker, order, given }) = self.pool.as_mut().and_then(|p| p.in_flight.pop_front()) else {
             return Err(PerceptionError::Image("no frame in flight".into()));
+        };
+        let Some(k) = worker else {
+            let step = self.step_held(submitted.index, submitted.time_s);
+            return Ok(Self::done(submitted, step));
         };
         let received = self.pool.as_ref().and_then(|p| p.workers[k].1.recv().ok());
         let Some((image, perceived)) = received else {
@@ -310,18 +378,23 @@ impl<'a> Pipeline<'a> {
     /// Tracking and intent for a frame perceived by a worker (`perceived`), else the whole step.
     fn finish_one(
         &mut self,
-        s: Submitted,
+        mut s: Submitted,
         perceived: Option<(Vec<beckon_perception::PersonPerception>, beckon_perception::StageMs)>,
     ) -> Result<Done, PerceptionError> {
-        let Submitted { frame, index, time_s, decode_ms, read_at } = s;
-        let mut step = match (frame.observations, perceived) {
-            (Some(observed), _) => self.step_observed(observed, [frame.image.width(), frame.image.height()], index, time_s),
-            (None, Some((persons, ms))) => self.track_and_score(&frame.image, persons, ms, index, time_s)?,
-            (None, None) => self.step(&frame.image, index, time_s)?,
+        let (index, time_s) = (s.index, s.time_s);
+        let step = match (s.frame.observations.take(), perceived) {
+            (Some(observed), _) => self.step_observed(observed, [s.frame.image.width(), s.frame.image.height()], index, time_s),
+            (None, Some((persons, ms))) => self.track_and_score(&s.frame.image, persons, ms, index, time_s)?,
+            (None, None) => self.step(&s.frame.image, index, time_s)?,
         };
-        step.times.decode_ms = decode_ms;
-        step.times.latency_ms = read_at.elapsed().as_secs_f64() * 1e3;
-        Ok(Done { image: frame.image, index, time_s, step })
+        Ok(Self::done(s, step))
+    }
+
+    /// A finished frame, with its read time and latency.
+    fn done(s: Submitted, mut step: Step) -> Done {
+        step.times.decode_ms = s.decode_ms;
+        step.times.latency_ms = s.read_at.elapsed().as_secs_f64() * 1e3;
+        Done { image: s.frame.image, index: s.index, time_s: s.time_s, step }
     }
 
     /// One frame (`index` from 0, `time_s` from the start of the source).
@@ -335,6 +408,9 @@ impl<'a> Pipeline<'a> {
                 return done.pop().map(|d| d.step).ok_or_else(|| PerceptionError::Image(format!("frame {index}: not perceived")));
             }
             return Err(PerceptionError::Image(format!("frame {index}: an image without recorded people, and no perception models")));
+        }
+        if self.take_frame() {
+            return Ok(self.step_held(index, time_s));
         }
         let (order, regions) = self.next_regions();
         let given = regions.boxes();
@@ -365,7 +441,23 @@ impl<'a> Pipeline<'a> {
         step.times.face_emotion_ms = ms.face_emotion_ms;
         step.times.tracking_ms = tracking_ms;
         step.pose_windows = ms.pose_windows;
+        if self.perceive_every > 1 {
+            self.held = step.observations.iter().filter(|o| o.track.is_some()).cloned().collect();
+        }
         Ok(step)
+    }
+
+    /// A frame between perceived ones: the last perceived frame's tracked people again, and
+    /// every track's features held ([`IntentRuntime::repeat`]); the tracker is not stepped.
+    fn step_held(&mut self, index: u64, time_s: f64) -> Step {
+        let t = Instant::now();
+        let observations = self.held.clone();
+        let (events, states) = match self.runtime.as_mut() {
+            Some(r) => r.repeat(index, time_s, &observations),
+            None => (Vec::new(), Vec::new()),
+        };
+        let intent_ms = t.elapsed().as_secs_f64() * 1e3;
+        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0, held: true }
     }
 
     /// One frame whose people are already perceived and tracked (a recorded session), in an
@@ -381,7 +473,7 @@ impl<'a> Pipeline<'a> {
             None => (Vec::new(), Vec::new()),
         };
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0 }
+        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0, held: false }
     }
 
     /// The source ended (or failed) after frame `index`: engaged tracks disengage.

@@ -111,6 +111,10 @@ pub struct FrameRecord<'a> {
     pub time_s: f64,
     /// Every track seen in the frame.
     pub tracks: &'a [TrackState],
+    /// Not perceived (`--perceive-every`): the tracks' boxes and features are the last
+    /// perceived frame's. Written only when true.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub held: bool,
 }
 
 /// Per-frame records as JSON lines.
@@ -126,7 +130,7 @@ impl FramesSink {
 
 impl Sink for FramesSink {
     fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
-        self.0.line(&FrameRecord { frame: frame.index, time_s: frame.time_s, tracks: &step.states })
+        self.0.line(&FrameRecord { frame: frame.index, time_s: frame.time_s, tracks: &step.states, held: step.held })
     }
 
     fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {

@@ -54,11 +54,12 @@ pub enum BenchCommand {
         #[command(flatten)]
         perception: super::perceive::PerceptionArgs,
     },
-    /// Pose on windows around tracked people (`--pose-windows N`) against the whole frame, on
-    /// the same frames: share of frames in windows, recall of the whole frame's people (score
+    /// Pose on windows around tracked people (`--pose-windows N`) and frames held between
+    /// perceived ones (`--perceive-every K`) against the whole frame perceived, on the same
+    /// frames: share of frames in windows and held, recall of the whole frame's people (score
     /// above 0.5, matched at IoU 0.5 or more), extra detections, keypoint distance (px and
-    /// share of box height) and confidence difference of matched people, pose ms of each. Each
-    /// frame is perceived twice.
+    /// share of box height; apart on held frames) and confidence difference of matched people,
+    /// pose ms of each. Each frame is perceived twice.
     Windows {
         /// A video file or frame folder [default: ../shared/media/vtest.avi].
         #[arg(long, default_value = "../shared/media/vtest.avi")]
@@ -172,9 +173,15 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             Ok(())
         }
         BenchCommand::Windows { source, frames, json, perception } => {
-            anyhow::ensure!(perception.pose_windows.is_some(), "bench windows needs --pose-windows N");
-            let whole_config =
-                beckon_perception::PerceptionConfig { looking: beckon_perception::Looking::WholeFrames, ..perception.config() };
+            anyhow::ensure!(
+                perception.pose_windows.is_some() || perception.perceive_every > 1,
+                "bench windows needs --pose-windows N or --perceive-every K (K > 1)"
+            );
+            let whole_config = beckon_perception::PerceptionConfig {
+                looking: beckon_perception::Looking::WholeFrames,
+                perceive_every: 1,
+                ..perception.config()
+            };
             let mut whole = beckon_perception::Perceiver::new(whole_config)?;
             let mut windowed = Pipeline::perception_only(perception.perceiver()?);
             let mut src = Source::open(&source)?;
@@ -186,10 +193,11 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             } else {
                 let m = |s: beckon_runtime::bench::Spread| (s.median.unwrap_or(f64::NAN), s.p95.unwrap_or(f64::NAN));
                 let ((kp, kp95), (kb, kb95), (c, c95)) = (m(r.keypoint_px), m(r.keypoint_of_box), m(r.confidence_diff));
+                let (hp, hp95) = m(r.held_keypoint_px);
                 println!(
-                    "{} frames of {}, whole every {}: {:.0} % in windows; recall {:.3} of {} people, {:.3} extra per frame; keypoints {:.2} px median / {:.2} p95 ({:.4} / {:.4} of box height); |confidence diff| {:.3} / {:.3}; pose median {:.1} ms whole vs {:.1} ms windowed",
-                    r.frames, r.source, r.whole_every, 100.0 * r.windowed_share, r.recall, r.people, r.extra_per_frame,
-                    kp, kp95, kb, kb95, c, c95, ms(r.pose_ms_whole), ms(r.pose_ms_windowed)
+                    "{} frames of {}, whole every {}, perceived every {}: {:.0} % in windows, {:.0} % held; recall {:.3} of {} people, {:.3} extra per frame; keypoints {:.2} px median / {:.2} p95 ({:.4} / {:.4} of box height), on held frames {:.2} / {:.2} px; |confidence diff| {:.3} / {:.3}; pose median {:.1} ms whole vs {:.1} ms windowed",
+                    r.frames, r.source, r.whole_every, r.perceive_every, 100.0 * r.windowed_share, 100.0 * r.held_share, r.recall, r.people, r.extra_per_frame,
+                    kp, kp95, kb, kb95, hp, hp95, c, c95, ms(r.pose_ms_whole), ms(r.pose_ms_windowed)
                 );
             }
             Ok(())

@@ -80,6 +80,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             threads: 1,
             refine_faces: false,
             pose_windows: None,
+            perceive_every: 1,
             engine: super::perceive::EngineArg::Ort,
             workers: 1,
         },

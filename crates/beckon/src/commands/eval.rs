@@ -119,6 +119,12 @@ enum StressArg {
     KeypointJitter,
     /// Keypoint confidences cubed.
     ConfidenceWarp,
+    /// Perception on every second frame; the frames between repeat the last perceived.
+    #[value(name = "perceive-every-2")]
+    PerceiveEvery2,
+    /// Perception on every third frame.
+    #[value(name = "perceive-every-3")]
+    PerceiveEvery3,
 }
 
 impl StressArg {
@@ -132,6 +138,8 @@ impl StressArg {
             StressArg::EmotionFlattened => Stress::EmotionFlattened,
             StressArg::KeypointJitter => Stress::KeypointJitter,
             StressArg::ConfidenceWarp => Stress::ConfidenceWarp,
+            StressArg::PerceiveEvery2 => Stress::PerceiveEvery2,
+            StressArg::PerceiveEvery3 => Stress::PerceiveEvery3,
         })
     }
 }

@@ -98,6 +98,13 @@ pub struct PerceptionArgs {
     /// `eval trials` and `extract`; stills are always whole.
     #[arg(long, value_name = "N", value_parser = super::values::at_least_one)]
     pub pose_windows: Option<usize>,
+    /// Perceive (pose, face and emotion) every K-th frame only: each frame between repeats the
+    /// last perceived frame's people, their features held, and the intent model still steps
+    /// on every frame. Throughput up to K times; a frame between is up to K - 1 frames stale.
+    /// 1 (the default): every frame. At most 5, the tracks' memory. Costs measured in
+    /// docs/results.md. On `run`, `bench run`, `eval trials` and `extract`.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=5))]
+    pub perceive_every: u32,
 }
 
 impl PerceptionArgs {
@@ -119,6 +126,7 @@ impl PerceptionArgs {
                 Some(n) => Looking::Windows { whole_every: u32::try_from(n).unwrap_or(u32::MAX) },
                 None => Looking::WholeFrames,
             },
+            perceive_every: self.perceive_every,
         }
     }
 
