@@ -99,22 +99,37 @@ fn release() -> Option<Vec<Session>> {
     Some(beckon_dataset::DatasetSource::open(&dir).unwrap().load_all(|_| {}).unwrap())
 }
 
+/// The release's first 40 sessions trained on for `epochs`, the rest to test.
+struct ReleaseSplit {
+    sessions: Vec<Session>,
+    test_ids: Vec<String>,
+    test: Vec<beckon_features::TrackSequence>,
+    cfg: ExperimentConfig,
+    fitted: beckon_evaluation::Fitted,
+    checkpoint: Checkpoint,
+}
+
+fn release_split(epochs: usize) -> Option<ReleaseSplit> {
+    let sessions = release()?;
+    let seqs = track_sequences(&sessions).unwrap();
+    let ids: Vec<String> = sessions.iter().map(|s| s.meta.id.clone()).collect();
+    let (train_ids, test_ids) = (&ids[..40], ids[40..].to_vec());
+    let train: Vec<_> = seqs.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
+    let test: Vec<_> = seqs.iter().filter(|s| test_ids.contains(&s.session)).cloned().collect();
+    let cfg = ExperimentConfig { train: TrainConfig { epochs, seed: 5, ..TrainConfig::default() }, ..config() };
+    let fitted = fit(&train, &cfg, &mut |_| {}).unwrap();
+    let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
+    let checkpoint = Checkpoint { header, model: fitted.model.clone() };
+    Some(ReleaseSplit { sessions, test_ids, test, cfg, fitted, checkpoint })
+}
+
 #[test]
 fn replayed_trials_equal_streamed_trials() {
     // Real sessions (tracks with gaps the runtime forgets over, a second person), a real model:
     // what every protocol report computes from batch scores must be what `run` would do.
-    let Some(sessions) = release() else { return };
-    let seqs = track_sequences(&sessions).unwrap();
-    let ids: Vec<String> = sessions.iter().map(|s| s.meta.id.clone()).collect();
-    let (train_ids, test_ids) = (&ids[..40], &ids[40..]);
-    let train: Vec<_> = seqs.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
-    let test: Vec<_> = seqs.iter().filter(|s| test_ids.contains(&s.session)).cloned().collect();
+    let Some(ReleaseSplit { sessions, test_ids, test, cfg, fitted, checkpoint }) = release_split(3) else { return };
     let gaps = test.iter().filter(|s| beckon_runtime::live_stretches(&s.frames, beckon_runtime::FORGET_AFTER_FRAMES).len() > 1).count();
     assert!(gaps > 0, "the test side has tracks the runtime restarts");
-    let cfg = ExperimentConfig { train: TrainConfig { epochs: 3, seed: 5, ..TrainConfig::default() }, ..config() };
-    let fitted = fit(&train, &cfg, &mut |_| {}).unwrap();
-    let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
-    let checkpoint = Checkpoint { header, model: fitted.model.clone() };
     let probs = live_probabilities(&fitted.model, &test, &fitted.standardiser, cfg.features, None);
     let mut engaged_somewhere = 0;
     for rule in
@@ -139,16 +154,7 @@ fn replayed_trials_equal_streamed_trials() {
 fn perceiving_every_other_frame_live_is_the_perceive_every_2_stress() {
     // What `eval --stress perceive-every-2` scores must be what `run --perceive-every 2` gives:
     // the runtime perceives the even frames and repeats their people on the odd ones.
-    let Some(sessions) = release() else { return };
-    let seqs = track_sequences(&sessions).unwrap();
-    let ids: Vec<String> = sessions.iter().map(|s| s.meta.id.clone()).collect();
-    let (train_ids, test_ids) = (&ids[..40], &ids[40..]);
-    let train: Vec<_> = seqs.iter().filter(|s| train_ids.contains(&s.session)).cloned().collect();
-    let test: Vec<_> = seqs.iter().filter(|s| test_ids.contains(&s.session)).cloned().collect();
-    let cfg = ExperimentConfig { train: TrainConfig { epochs: 2, seed: 5, ..TrainConfig::default() }, ..config() };
-    let fitted = fit(&train, &cfg, &mut |_| {}).unwrap();
-    let header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
-    let checkpoint = Checkpoint { header, model: fitted.model.clone() };
+    let Some(ReleaseSplit { sessions, test_ids, test, cfg, fitted, checkpoint }) = release_split(2) else { return };
     let held = apply(Stress::PerceiveEvery2, &test, 0);
     let probs = live_probabilities(&fitted.model, &held, &fitted.standardiser, cfg.features, None);
 
