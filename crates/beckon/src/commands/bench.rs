@@ -163,8 +163,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             } else {
                 let s = r.stages_ms;
                 println!(
-                    "{} frames ({} dropped) in {:.1} s at {}: {:.1} fps, {:.1} people/frame, {:.0} % of frames in pose windows; latency p50 {:.1} ms, p99 {:.1} ms; median ms: decode {:.1}, pose {:.1}, face+emotion {:.1}, tracking {:.2}, intent {:.2}; RSS {:.0} -> {:.0} MB, peak {:.0} MB ({} worker(s) x {} thread(s))",
-                    r.frames, r.dropped, r.seconds, r.yolo_input.as_deref().unwrap_or("-"), r.fps, r.people_per_frame, 100.0 * r.windowed_share,
+                    "{} frames ({} dropped) in {:.1} s at {}: {:.1} fps, {:.1} people/frame, {:.0} % of frames in pose windows, {:.0} % held; latency p50 {:.1} ms, p99 {:.1} ms; median ms: decode {:.1}, pose {:.1}, face+emotion {:.1}, tracking {:.2}, intent {:.2}; RSS {:.0} -> {:.0} MB, peak {:.0} MB ({} worker(s) x {} thread(s))",
+                    r.frames, r.dropped, r.seconds, r.yolo_input.as_deref().unwrap_or("-"), r.fps, r.people_per_frame, 100.0 * r.windowed_share, 100.0 * r.held_share,
                     ms(r.latency_ms), r.latency_ms.p99.unwrap_or(f64::NAN),
                     ms(s.decode), ms(s.pose), ms(s.face_emotion), ms(s.tracking), ms(s.intent),
                     r.rss_start_mb, r.rss_end_mb, r.peak_rss_mb, r.workers, r.threads
