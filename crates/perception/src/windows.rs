@@ -127,12 +127,13 @@ pub fn plan(boxes_in_image: &[[f32; 4]], lb: &Letterbox, input: YoloInput, shape
 /// passer-by at a window's edge, a low-score figure the whole frame did not report) waits for
 /// the next whole frame, so no track starts from a window.
 pub fn near_given(found: Vec<Person>, given: &[[f32; 4]]) -> Vec<Person> {
+    // The margin in image pixels here: the check is coarse on purpose.
+    let near: Vec<[f32; 4]> = given.iter().map(|g| widened(*g)).collect();
     found
         .into_iter()
         .filter(|p| {
             let (cx, cy) = ((p.box_in_image[0] + p.box_in_image[2]) / 2.0, (p.box_in_image[1] + p.box_in_image[3]) / 2.0);
-            // The margin in image pixels here: the check is coarse on purpose.
-            given.iter().map(|g| widened(*g)).any(|g| cx >= g[0] && cx <= g[2] && cy >= g[1] && cy <= g[3])
+            near.iter().any(|g| cx >= g[0] && cx <= g[2] && cy >= g[1] && cy <= g[3])
         })
         .collect()
 }

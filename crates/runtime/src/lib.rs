@@ -98,7 +98,6 @@ pub struct TrackState {
 struct PerTrack<'a> {
     streamer: Streamer<'a>,
     rule: Engagement,
-    last_box: [f32; 4],
     /// The last frame it was in, perceived or held.
     seen_frame: u64,
     /// The last perceived observation and its frame, for the motion features.
@@ -204,7 +203,7 @@ impl<'a> IntentRuntime<'a> {
             // does not depend on which frames in between were fed.
             if let Some(old) = self.tracks.get(&id).filter(|t| frame.saturating_sub(t.seen_frame) > self.forget_after) {
                 if old.rule.engaged() {
-                    events.push(Event::track_lost(id, frame, time_s, old.last_box));
+                    events.push(Event::track_lost(id, frame, time_s, old.last.box_in_image));
                 }
                 self.tracks.remove(&id);
             }
@@ -213,7 +212,6 @@ impl<'a> IntentRuntime<'a> {
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
                 streamer: Streamer::sharing(ckpt, std::sync::Arc::clone(weights)),
                 rule: Engagement::default(),
-                last_box: obs.box_in_image,
                 seen_frame: frame,
                 last: obs.clone(),
                 last_frame: frame,
@@ -221,7 +219,6 @@ impl<'a> IntentRuntime<'a> {
             });
             let previous = (!fresh).then(|| (&t.last, u32::try_from(frame.saturating_sub(t.last_frame)).unwrap_or(u32::MAX)));
             let v = frame_vector_in(obs, previous, image_size);
-            t.last_box = obs.box_in_image;
             t.seen_frame = frame;
             t.last = obs.clone();
             t.last_frame = frame;
@@ -242,7 +239,7 @@ impl<'a> IntentRuntime<'a> {
         for id in lost {
             if let Some(t) = self.tracks.remove(&id) {
                 if t.rule.engaged() {
-                    events.push(Event::track_lost(id, frame, time_s, t.last_box));
+                    events.push(Event::track_lost(id, frame, time_s, t.last.box_in_image));
                 }
             }
         }
@@ -259,7 +256,7 @@ impl<'a> IntentRuntime<'a> {
             let Some(t) = self.tracks.get_mut(&id) else { continue };
             t.seen_frame = frame;
             let v = t.last_vector;
-            let (state, event) = t.score(&v, &self.rule, id, frame, time_s, t.last_box);
+            let (state, event) = t.score(&v, &self.rule, id, frame, time_s, t.last.box_in_image);
             events.extend(event);
             states.push(state);
         }
@@ -272,7 +269,7 @@ impl<'a> IntentRuntime<'a> {
         std::mem::take(&mut self.tracks)
             .into_iter()
             .filter(|(_, t)| t.rule.engaged())
-            .map(|(id, t)| Event::track_lost(id, frame, time_s, t.last_box))
+            .map(|(id, t)| Event::track_lost(id, frame, time_s, t.last.box_in_image))
             .collect()
     }
 }

@@ -450,14 +450,10 @@ impl<'a> Pipeline<'a> {
     /// A frame between perceived ones: the last perceived frame's tracked people again, and
     /// every track's features held ([`IntentRuntime::repeat`]); the tracker is not stepped.
     fn step_held(&mut self, index: u64, time_s: f64) -> Step {
-        let t = Instant::now();
         let observations = self.held.clone();
-        let (events, states) = match self.runtime.as_mut() {
-            Some(r) => r.repeat(index, time_s, &observations),
-            None => (Vec::new(), Vec::new()),
-        };
-        let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0, held: true }
+        let mut step = self.scored(observations, |r, o| r.repeat(index, time_s, o));
+        step.held = true;
+        step
     }
 
     /// One frame whose people are already perceived and tracked (a recorded session), in an
@@ -467,11 +463,18 @@ impl<'a> Pipeline<'a> {
     }
 
     fn intent(&mut self, observations: Vec<Observation>, image_size: [u32; 2], index: u64, time_s: f64) -> Step {
+        self.scored(observations, |r, o| r.step(index, time_s, o, Some(image_size)))
+    }
+
+    /// A step of `observations` scored by `score` on the intent runtime (none: no events or
+    /// states), timed as the intent stage.
+    fn scored(
+        &mut self,
+        observations: Vec<Observation>,
+        score: impl FnOnce(&mut IntentRuntime<'a>, &[Observation]) -> (Vec<Event>, Vec<TrackState>),
+    ) -> Step {
         let t = Instant::now();
-        let (events, states) = match self.runtime.as_mut() {
-            Some(r) => r.step(index, time_s, &observations, Some(image_size)),
-            None => (Vec::new(), Vec::new()),
-        };
+        let (events, states) = self.runtime.as_mut().map_or_else(|| (Vec::new(), Vec::new()), |r| score(r, &observations));
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
         Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0, held: false }
     }

@@ -103,7 +103,8 @@ pub struct PerceptionArgs {
     /// on every frame. Throughput up to K times; a frame between is up to K - 1 frames stale.
     /// 1 (the default): every frame. At most 5, the tracks' memory. Costs measured in
     /// docs/results.md. On `run`, `bench run`, `eval trials` and `extract`.
-    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=5))]
+    #[arg(long, value_name = "K", default_value_t = 1,
+          value_parser = clap::value_parser!(u32).range(1..=i64::from(beckon_runtime::pipeline::MAX_PERCEIVE_EVERY)))]
     pub perceive_every: u32,
 }
 
