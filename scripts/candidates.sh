@@ -14,16 +14,20 @@ DATA=${DATA:-../shared/data/mint-rvae/Env1_2}
 mkdir -p "$OUT"
 
 # name=flags, in the order they run (the long Transformer runs first)
+# The candidates of the rule declared in models/README.md ("The next default", issue 31);
+# TRANSFORMER_FEATURES=F adds the Transformer on the best GRU candidate's features once known.
 CANDIDATES=(
-  "transformer-multimodal=--arch transformer --features multimodal"
-  "gru-multimodal=--arch gru --features multimodal"
-  "gru-multimodal-robust=--arch gru --features multimodal --remedies all"
-  "gru-pose=--arch gru --features pose"
-)
-# Measured beside them but not candidates of this round's rule (added after it was declared).
-ABLATIONS=(
   "gru-multimodal-geometry=--arch gru --features multimodal-geometry"
-  "gru-pose-mask=--arch gru --features pose --mask-below 0.5"
+  "gru-pose-geometry=--arch gru --features pose-geometry"
+  "gru-pose-trajectory=--arch gru --features pose-trajectory"
+  "gru-multimodal-trajectory=--arch gru --features multimodal-trajectory"
+)
+if [ -n "${TRANSFORMER_FEATURES:-}" ]; then
+  CANDIDATES=("transformer-$TRANSFORMER_FEATURES=--arch transformer --features $TRANSFORMER_FEATURES" "${CANDIDATES[@]}")
+fi
+# Measured beside them, not a candidate: today's default.
+ABLATIONS=(
+  "gru-pose=--arch gru --features pose"
 )
 [ "${ONLY_ABLATIONS:-}" = 1 ] && CANDIDATES=()
 COMMON="--validation-share 0.2 --tune-rule --calibrate --threads 1"

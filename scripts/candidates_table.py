@@ -12,10 +12,13 @@ import sys
 from pathlib import Path
 
 SEEDS = ["s42", "s1", "s2"]
-# Fewer inputs first, then no remedies, then the GRU: the rule's tie order.
-TIE_ORDER = ["gru-pose", "gru-multimodal", "gru-multimodal-robust", "transformer-multimodal"]
-# The declared candidates; anything else in DIR is an ablation, shown but not ranked.
+# The rule of models/README.md, "The next default" (issue 31): fewer inputs first, then the GRU.
+FEATURE_ORDER = ["pose-geometry", "pose-trajectory", "multimodal-geometry", "multimodal-trajectory"]
+TIE_ORDER = [f"{arch}-{f}" for f in FEATURE_ORDER for arch in ("gru", "transformer")]
+# The declared candidates; anything else in DIR (gru-pose, today's default) is shown, not ranked.
 CANDIDATES = set(TIE_ORDER)
+# Each false engagement per minute costs this much of the score.
+FALSE_ENGAGEMENT_COST = 0.02
 
 
 def one(path):
@@ -78,11 +81,12 @@ def main():
             print(f"\n{name}: fewer than 3 seeds, not ranked")
             continue
         lost = m["emotion-marginal lost"]
-        mean_lost = statistics.mean(lost) if name != "gru-pose" else 0.0
+        mean_lost = statistics.mean(lost) if "multimodal" in name else 0.0
         if mean_lost > 0.02:
             print(f"\n{name}: not eligible (emotion-marginal costs {mean_lost:.3f} > 0.02)")
             continue
-        scores[name] = statistics.mean(statistics.mean(m[p]) for p in parts)
+        penalty = FALSE_ENGAGEMENT_COST * statistics.mean(m["false eng./min"])
+        scores[name] = statistics.mean(statistics.mean(m[p]) for p in parts) - penalty
     if not scores:
         return
     print("\n| candidate | score |\n|---|---|")
