@@ -2,7 +2,8 @@
 //! headless Chromium driven over the DevTools protocol. The screenshot must show a frame that is
 //! not blank, a person's box in a state colour and a drawn intent line; the WebSocket messages
 //! parse as the documented JSON; a second viewer that connects and leaves mid-run changes
-//! nothing in the events. Loopback only. Skipped without ../shared, ONNX Runtime or Chromium,
+//! nothing in the events. Requests without the run's token, with a foreign Host, or (the
+//! WebSocket) from a foreign Origin are refused with 403 and read nothing. Loopback only. Skipped without ../shared, ONNX Runtime or Chromium,
 //! all required in CI (scripts/setup.sh installs Debian's chromium).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
@@ -99,6 +100,17 @@ fn connect(url: &str) -> WebSocket<MaybeTlsStream<TcpStream>> {
         s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
     }
     ws
+}
+
+/// The status code of one raw HTTP/1.1 request (`extra`: more header lines, each ending in CRLF).
+fn http_status(addr: &str, path: &str, host: &str, extra: &str) -> u16 {
+    use std::io::{Read, Write};
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\n{extra}Connection: close\r\n\r\n").unwrap();
+    let mut head = [0u8; 12];
+    s.read_exact(&mut head).unwrap();
+    String::from_utf8_lossy(&head[9..12]).parse().unwrap()
 }
 
 /// A DevTools-protocol client on one page (flat session).
@@ -223,8 +235,27 @@ fn the_live_view_draws_in_chromium_and_viewers_change_nothing() {
         .spawn()
         .unwrap();
     let run_lines = lines_of(&mut run);
-    let addr = wait_for_line(&run_lines, "live view at http://", "beckon").trim_end_matches('/').to_owned();
-    assert!(addr.starts_with("127.0.0.1:"), "{addr}");
+    let url = wait_for_line(&run_lines, "live view at http://", "beckon");
+    let (addr, token) = url.split_once("/?token=").expect("the URL carries the run's token");
+    let (addr, token) = (addr.to_owned(), token.trim().to_owned());
+    assert!(addr.starts_with("127.0.0.1:") && token.len() == 32, "{url}");
+    // Closed doors, each refused on its own: no token, a foreign Host (DNS rebinding), a foreign
+    // Origin (another site's page). None of them counts as the viewer the run waits for.
+    let upgrade =
+        "Upgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n";
+    let origin = format!("Origin: http://{addr}\r\n");
+    let good_ws = format!("/ws?token={token}");
+    for (path, host, extra, why) in [
+        ("/".to_owned(), addr.clone(), String::new(), "the page without the token"),
+        (format!("/?token={}", "0".repeat(32)), addr.clone(), String::new(), "the page with another token"),
+        (format!("/?token={token}"), "evil.example".to_owned(), String::new(), "the page under a foreign Host"),
+        ("/ws".to_owned(), addr.clone(), format!("{upgrade}{origin}"), "the socket without the token"),
+        (good_ws.clone(), addr.clone(), format!("{upgrade}Origin: http://evil.example\r\n"), "the socket from a foreign Origin"),
+        (good_ws.clone(), format!("evil.example:{}", addr.rsplit(':').next().unwrap()), format!("{upgrade}{origin}"), "a foreign Host"),
+    ] {
+        assert_eq!(http_status(&addr, &path, &host, &extra), 403, "{why} was served");
+    }
+    assert_eq!(http_status(&addr, &format!("/?token={token}"), &addr, ""), 200, "the page with the token");
 
     let profile = dir.join("chromium-profile");
     let mut browser = Command::new(&chromium)
@@ -244,12 +275,12 @@ fn the_live_view_draws_in_chromium_and_viewers_change_nothing() {
     assert!(devtools.starts_with("ws://127.0.0.1:"), "{devtools}");
 
     let mut page = Page::open(&devtools, 1400, 900);
-    page.call("Page.navigate", json!({"url": format!("http://{addr}/")}));
+    page.call("Page.navigate", json!({"url": format!("http://{addr}/?token={token}")}));
     let stats = page.wait_for("a frame and an intent line", |s| s["frames"].as_u64() >= Some(1) && s["chartPoints"].as_u64() >= Some(10));
     eprintln!("page after its first chart: {stats}");
 
     // A second viewer comes mid-run, reads the documented messages and leaves.
-    let mut viewer = connect(&format!("ws://{addr}/ws"));
+    let mut viewer = connect(&format!("ws://{addr}/ws?token={token}"));
     let mut seen = (false, 0usize, 0usize); // hello, frame messages, JPEGs
     while seen.1 < 3 || seen.2 < 1 {
         match viewer.read().unwrap() {

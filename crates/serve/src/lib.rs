@@ -22,6 +22,14 @@
 //!   `--summary` writes it); the server then closes the socket.
 //!
 //! Binary messages are JPEG images of the annotated frame (the overlay of `--out-video`).
+//!
+//! ## Who may read it
+//! People's images leave the process here, so every request is checked before anything is
+//! served (see [`access`]): the run's token (`?token=`, random per run unless given), a `Host`
+//! header naming the bound address, `localhost` or a name the operator allowed (DNS rebinding
+//! sends a foreign name), and, for the WebSocket, an `Origin` that is the served page's own (a
+//! browser always sends one, so another site's page cannot open the socket). A refused request
+//! gets 403 and nothing else.
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -33,7 +41,8 @@ use std::time::{Duration, Instant};
 use axum::body::Bytes;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
-use axum::response::{Html, IntoResponse};
+use axum::http::{HeaderMap, StatusCode, Uri};
+use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 use beckon_core::Observation;
@@ -42,6 +51,10 @@ use beckon_runtime::{EngagementConfig, Event, LoopFrame, RunSummary, Sink, SinkE
 use image::RgbImage;
 use serde::Serialize;
 use tokio::sync::broadcast;
+
+pub mod access;
+
+pub use access::{Access, AccessError};
 
 /// The page, shipped inside the binary: no CDN, no build step.
 const PAGE: &str = include_str!("page.html");
@@ -89,6 +102,8 @@ pub struct ServeConfig {
     pub source: String,
     /// The engagement rule in use (its tau is drawn on the chart and the bars).
     pub rule: EngagementConfig,
+    /// Who may read the view.
+    pub access: Access,
 }
 
 #[derive(Serialize)]
@@ -141,6 +156,8 @@ struct Slot {
 }
 
 struct Shared {
+    /// Checked on every request; its allowed hosts name the bound port.
+    access: access::Checker,
     clients: AtomicUsize,
     hello: Utf8Bytes,
     tau: f32,
@@ -209,6 +226,7 @@ impl LiveView {
         let hello = Hello { kind: "hello", source: &config.source, rule: &config.rule, history_s: HISTORY_S };
         let hello = serde_json::to_string(&hello).map_err(|e| ServeError::Start(e.into()))?;
         let shared = Arc::new(Shared {
+            access: config.access.checker(addr),
             clients: AtomicUsize::new(0),
             hello: Utf8Bytes::from(hello),
             tau: config.rule.tau,
@@ -258,6 +276,21 @@ impl LiveView {
     /// The address listened on (with the port chosen when 0 was asked for).
     pub fn local_addr(&self) -> SocketAddr {
         self.addr
+    }
+
+    /// The URL an operator opens: the bound address (or `host` when given, e.g. a name the
+    /// operator allowed) and the token.
+    pub fn url(&self, host: Option<&str>) -> String {
+        self.shared.access.url(host)
+    }
+
+    /// The URLs to open from other machines (each address of a wildcard bind), empty for a
+    /// loopback view.
+    pub fn urls_beyond(&self) -> Vec<String> {
+        if self.addr.ip().is_loopback() {
+            return Vec::new();
+        }
+        self.shared.access.urls_beyond()
     }
 
     /// Clients connected now.
@@ -386,12 +419,18 @@ fn encode_frames(shared: &Shared) {
     }
 }
 
-async fn page() -> impl IntoResponse {
-    Html(PAGE)
+async fn page(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) -> Response {
+    match shared.access.page(&uri, &headers) {
+        Ok(()) => Html(PAGE).into_response(),
+        Err(_) => StatusCode::FORBIDDEN.into_response(),
+    }
 }
 
-async fn upgrade(ws: WebSocketUpgrade, State(shared): State<Arc<Shared>>) -> impl IntoResponse {
-    ws.on_upgrade(move |socket| client(socket, shared))
+async fn upgrade(ws: WebSocketUpgrade, State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) -> Response {
+    match shared.access.socket(&uri, &headers) {
+        Ok(()) => ws.on_upgrade(move |socket| client(socket, shared)).into_response(),
+        Err(_) => StatusCode::FORBIDDEN.into_response(),
+    }
 }
 
 /// One client: `hello`, the recent history, then live messages until `end` or it leaves.

@@ -34,11 +34,24 @@ pub struct OutputArgs {
     /// Also write the run's summary (frames, dropped, fps, people, engagements) as JSON here.
     #[arg(long)]
     pub summary: Option<PathBuf>,
-    /// Serve a live view to a browser at this address [bare flag: 127.0.0.1:8080; port 0: any
-    /// free port]. The address served is printed on standard error. Listening on anything but
-    /// loopback only when such an address is given.
+    /// Serve a live view to a browser at this address, `IP:PORT` or `NAME:PORT` [bare flag:
+    /// 127.0.0.1:8080; port 0: any free port]. The URL to open, with the run's random token, is
+    /// printed on standard error; requests without the token, with another Host or (WebSockets)
+    /// from another site's page are refused. Listening on anything but loopback only when such
+    /// an address is given, with a warning: people's images then leave this machine.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
-    pub serve: Option<SocketAddr>,
+    pub serve: Option<String>,
+    /// With --serve: this token instead of a random one (16-128 characters of A-Z a-z 0-9 - _).
+    #[arg(long, requires = "serve", conflicts_with = "serve_no_token")]
+    pub serve_token: Option<String>,
+    /// With --serve on a loopback address only: no token (anyone with an account on this machine
+    /// can then watch).
+    #[arg(long, requires = "serve")]
+    pub serve_no_token: bool,
+    /// With --serve: a host name the browser may use besides the bound address and localhost
+    /// (e.g. the robot's name on its network); repeatable.
+    #[arg(long, requires = "serve", value_name = "NAME")]
+    pub serve_host: Vec<String>,
     /// With --serve: start processing only once a browser has connected.
     #[arg(long, requires = "serve")]
     pub wait_for_viewer: bool,
@@ -78,6 +91,47 @@ fn domain_from_env(value: Option<&str>) -> Result<u16> {
         Some(v) => {
             v.parse::<u16>().ok().filter(|d| *d <= 232).ok_or_else(|| anyhow::anyhow!("ROS_DOMAIN_ID={v}: not a ROS 2 domain id (0-232)"))
         }
+    }
+}
+
+/// The address `--serve` names: an address literal, or a name resolved here (its first
+/// address), whose name the Host check then accepts.
+fn serve_addr(asked: &str) -> Result<(SocketAddr, Option<String>)> {
+    if let Ok(addr) = asked.parse::<SocketAddr>() {
+        return Ok((addr, None));
+    }
+    let (name, _) = asked.rsplit_once(':').ok_or_else(|| anyhow::anyhow!("--serve {asked}: expected IP:PORT or NAME:PORT"))?;
+    let addr = std::net::ToSocketAddrs::to_socket_addrs(asked)
+        .map_err(|e| anyhow::anyhow!("--serve {asked}: {e}"))?
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("--serve {asked}: the name has no address"))?;
+    Ok((addr, Some(name.to_owned())))
+}
+
+impl OutputArgs {
+    /// Starts the live view and prints where to open it.
+    fn start_view(&self, asked: &str, name: &str, rule: EngagementConfig) -> Result<LiveView> {
+        let (addr, host_name) = serve_addr(asked)?;
+        let mut names = self.serve_host.clone();
+        names.extend(host_name.clone());
+        let access = beckon_serve::Access::checked(addr, self.serve_token.clone(), self.serve_no_token, names)?;
+        // The page shows the source's file name: a path can say more about the machine than needed.
+        let source = Path::new(name).file_name().map_or_else(|| name.to_owned(), |n| n.to_string_lossy().into_owned());
+        let view = LiveView::start(&ServeConfig { addr, source, rule, access })?;
+        if view.local_addr().ip().is_loopback() {
+            eprintln!("beckon: live view at {}", view.url(host_name.as_deref()));
+        } else {
+            eprintln!(
+                "beckon: warning: the live view listens on {}, beyond this machine: people's images leave it to anyone on the network \
+                 who has the URL",
+                view.local_addr()
+            );
+            match host_name.as_deref() {
+                Some(h) => eprintln!("beckon: live view at {}", view.url(Some(h))),
+                None => view.urls_beyond().iter().for_each(|u| eprintln!("beckon: live view at {u}")),
+            }
+        }
+        Ok(view)
     }
 }
 
@@ -179,10 +233,9 @@ pub fn run_outputs(
     let mut frames = outputs.frames.as_deref().map(FramesSink::open).transpose()?;
     let mut video = outputs.out_video.as_deref().map(|p| VideoSink::new(p, rule.tau));
     let mut summary_file = outputs.summary.as_deref().map(SummarySink::open).transpose()?;
-    let mut view = match outputs.serve {
-        Some(addr) => {
-            let view = LiveView::start(&ServeConfig { addr, source: name.to_owned(), rule })?;
-            eprintln!("beckon: live view at http://{}/", view.local_addr());
+    let mut view = match &outputs.serve {
+        Some(asked) => {
+            let view = outputs.start_view(asked, name, rule)?;
             if outputs.wait_for_viewer {
                 eprintln!("beckon: waiting for a browser to connect");
                 view.wait_for_viewer(Some(stop));
