@@ -339,7 +339,7 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);
     let (mut rebalance_info, mut rvae_final, mut rvae_sessions, mut rvae_seconds) = (None, None, Vec::new(), None);
     if let Some(aug) = &cfg.augment {
-        if cfg.features.range().end > beckon_features::MULTIMODAL_DIMS {
+        if cfg.features.end() > beckon_features::MULTIMODAL_DIMS {
             return Err(EvalError::Sessions(format!(
                 "MINT-RVAE generates the paper's {} values; it cannot rebalance `{}` windows",
                 beckon_features::MULTIMODAL_DIMS,

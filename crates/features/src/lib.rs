@@ -19,11 +19,23 @@ pub const MULTIMODAL_DIMS: usize = POSE_DIMS + EMOTIONS;
 /// Beyond the paper, after the 58: the box in the image, its motion, the head's yaw
 /// (see [`set_geometry`]).
 pub const GEOMETRY_DIMS: usize = 6;
+/// Beyond the paper, after the geometry: where the track's last second says the person is
+/// going (see [`set_trajectory`]).
+pub const TRAJECTORY_DIMS: usize = 5;
+/// Where the geometry values lie in a [`FrameVector`].
+pub const GEOMETRY: std::ops::Range<usize> = MULTIMODAL_DIMS..MULTIMODAL_DIMS + GEOMETRY_DIMS;
+/// Where the trajectory values lie in a [`FrameVector`].
+pub const TRAJECTORY: std::ops::Range<usize> = GEOMETRY.end..GEOMETRY.end + TRAJECTORY_DIMS;
 /// Values per frame vector.
-pub const FRAME_DIMS: usize = MULTIMODAL_DIMS + GEOMETRY_DIMS;
+pub const FRAME_DIMS: usize = TRAJECTORY.end;
 /// Frames a track may go unseen and still be the same stretch: the live runtime forgets it
 /// after this, and motion features restart from zero.
 pub const TRACK_MEMORY_FRAMES: u64 = 5;
+/// The frame rate that turns frames into seconds in the motion values: the release's, which is
+/// about 10 fps (assumed: it has no timestamps).
+pub const FRAME_RATE_HZ: f32 = 10.0;
+/// Frames of a track's past the trajectory values read (one second at [`FRAME_RATE_HZ`]).
+pub const TRAJECTORY_FRAMES: u64 = 10;
 /// Coordinates (u and v of every keypoint) that the standardiser touches.
 pub const COORD_DIMS: usize = 2 * KEYPOINTS;
 /// Frames per window.
@@ -48,21 +60,65 @@ pub enum FeatureSet {
     /// yaw).
     #[serde(rename = "multimodal-geometry")]
     MultimodalGeometry,
+    /// Beyond the paper: the 51 pose values and the 6 geometry values (no emotion).
+    #[serde(rename = "pose-geometry")]
+    PoseGeometry,
+    /// Beyond the paper: `pose-geometry` and the 5 trajectory values (no emotion).
+    #[serde(rename = "pose-trajectory")]
+    PoseTrajectory,
+    /// Beyond the paper: every value, `multimodal-geometry` and the 5 trajectory values.
+    #[serde(rename = "multimodal-trajectory")]
+    MultimodalTrajectory,
 }
 
 impl FeatureSet {
+    /// Every set, in the order flags list them.
+    pub const ALL: [FeatureSet; 7] = [
+        FeatureSet::Pose,
+        FeatureSet::Emotion,
+        FeatureSet::Multimodal,
+        FeatureSet::MultimodalGeometry,
+        FeatureSet::PoseGeometry,
+        FeatureSet::PoseTrajectory,
+        FeatureSet::MultimodalTrajectory,
+    ];
+
     /// Values per frame this set selects.
     pub fn dims(self) -> usize {
-        self.range().len()
+        self.parts().iter().map(|r| r.len()).sum()
     }
 
-    /// Where the set lies in a [`FrameVector`].
-    pub fn range(self) -> std::ops::Range<usize> {
+    /// Where the set lies in a [`FrameVector`]: ascending, disjoint ranges, read in order.
+    // A slice of one range is meant: a set can have several parts.
+    #[allow(clippy::single_range_in_vec_init)]
+    pub fn parts(self) -> &'static [std::ops::Range<usize>] {
+        const POSE: std::ops::Range<usize> = 0..POSE_DIMS;
         match self {
-            FeatureSet::Pose => 0..POSE_DIMS,
-            FeatureSet::Emotion => POSE_DIMS..MULTIMODAL_DIMS,
-            FeatureSet::Multimodal => 0..MULTIMODAL_DIMS,
-            FeatureSet::MultimodalGeometry => 0..FRAME_DIMS,
+            FeatureSet::Pose => &[POSE],
+            FeatureSet::Emotion => &[POSE_DIMS..MULTIMODAL_DIMS],
+            FeatureSet::Multimodal => &[0..MULTIMODAL_DIMS],
+            FeatureSet::MultimodalGeometry => &[0..GEOMETRY.end],
+            FeatureSet::PoseGeometry => &[POSE, GEOMETRY],
+            FeatureSet::PoseTrajectory => &[POSE, GEOMETRY.start..TRAJECTORY.end],
+            FeatureSet::MultimodalTrajectory => &[0..FRAME_DIMS],
+        }
+    }
+
+    /// One past the last index of the frame vector the set reads (an older, shorter layout
+    /// serves a set that reads no further).
+    pub fn end(self) -> usize {
+        self.parts().last().map_or(0, |r| r.end)
+    }
+
+    /// Whether the set reads the 7 emotion probabilities.
+    pub fn reads_emotion(self) -> bool {
+        self.parts().iter().any(|r| r.start < MULTIMODAL_DIMS && r.end > POSE_DIMS)
+    }
+
+    /// Appends the set's values of `v` to `out`.
+    pub fn select_into(self, v: &FrameVector, out: &mut Vec<f32>) {
+        for r in self.parts() {
+            out.extend_from_slice(&v[r.clone()]);
         }
     }
 
@@ -73,6 +129,9 @@ impl FeatureSet {
             FeatureSet::Emotion => "emotion",
             FeatureSet::Multimodal => "multimodal",
             FeatureSet::MultimodalGeometry => "multimodal-geometry",
+            FeatureSet::PoseGeometry => "pose-geometry",
+            FeatureSet::PoseTrajectory => "pose-trajectory",
+            FeatureSet::MultimodalTrajectory => "multimodal-trajectory",
         }
     }
 }
@@ -103,13 +162,47 @@ pub fn frame_vector(obs: &Observation) -> FrameVector {
 /// The whole frame vector of `obs` on a track whose previous observation, `frames_ago` frames
 /// before, was `previous` (`None` at a track's start or after more than
 /// [`TRACK_MEMORY_FRAMES`]), in an image of `image_size` (width, height; `None`: unknown, the
-/// geometry stays zero). Training data and the live runtime both build vectors here.
+/// geometry stays zero). The trajectory values stay zero: they need the track's last second,
+/// which [`TrackHistory::vector`] keeps.
 pub fn frame_vector_in(obs: &Observation, previous: Option<(&Observation, u32)>, image_size: Option<[u32; 2]>) -> FrameVector {
     let mut v = frame_vector(obs);
     if let Some(size) = image_size {
-        set_geometry(&mut v, obs, previous, size);
+        set_geometry(&mut v, obs, previous.map(|(p, ago)| (p.box_in_image, ago)), size);
     }
     v
+}
+
+/// A track's recent boxes, from which its motion values come. Training data and the live
+/// runtime both build every frame vector through one of these per track, so both see the same
+/// motion for the same frames.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackHistory {
+    /// (frame, box in image pixels) of the observations within the last
+    /// [`TRAJECTORY_FRAMES`], oldest first.
+    past: std::collections::VecDeque<(u64, [f32; 4])>,
+}
+
+impl TrackHistory {
+    /// The frame vector of `obs`, seen at `frame` (after every frame this history was given),
+    /// in an image of `image_size`; then `obs` joins the history. A gap of more than
+    /// [`TRACK_MEMORY_FRAMES`] since the last observation starts the motion afresh.
+    pub fn vector(&mut self, frame: u64, obs: &Observation, image_size: Option<[u32; 2]>) -> FrameVector {
+        if self.past.back().is_some_and(|&(last, _)| frame <= last || frame - last > TRACK_MEMORY_FRAMES) {
+            self.past.clear();
+        }
+        let mut v = frame_vector(obs);
+        if let Some(size) = image_size {
+            let previous = self.past.back().map(|&(f, b)| (b, u32::try_from(frame - f).unwrap_or(u32::MAX)));
+            set_geometry(&mut v, obs, previous, size);
+            let past: Vec<(f32, [f32; 4])> = self.past.iter().map(|&(f, b)| ((f as f32 - frame as f32) / FRAME_RATE_HZ, b)).collect();
+            set_trajectory(&mut v, obs, &past);
+        }
+        self.past.push_back((frame, obs.box_in_image));
+        while self.past.front().is_some_and(|&(f, _)| frame - f >= TRAJECTORY_FRAMES) {
+            self.past.pop_front();
+        }
+        v
+    }
 }
 
 /// Rates are clipped to this (a tracker switching people makes the box jump).
@@ -124,12 +217,12 @@ const YAW_MIN_CONFIDENCE: f32 = 0.3;
 /// by; 0 without a previous observation); and head yaw, the nose's x minus the eyes' midpoint,
 /// over the eye distance, clipped to [-2, 2] (0 unless nose and both eyes have confidence
 /// >= 0.3).
-pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<(&Observation, u32)>, image_size: [u32; 2]) {
+pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<([f32; 4], u32)>, image_size: [u32; 2]) {
     let (w_img, h_img) = (image_size[0].max(1) as f32, image_size[1].max(1) as f32);
     let place = |b: [f32; 4]| ((b[3] - b[1]) / h_img, (b[0] + b[2]) / 2.0 / w_img - 0.5, (b[1] + b[3]) / 2.0 / h_img - 0.5);
     let (h, cx, cy) = place(obs.box_in_image);
     let (dh, dcx) = previous.filter(|&(_, ago)| ago >= 1).map_or((0.0, 0.0), |(p, ago)| {
-        let (ph, pcx, _) = place(p.box_in_image);
+        let (ph, pcx, _) = place(p);
         let rate = |now: f32, before: f32| (10.0 * (now - before) / ago as f32).clamp(-RATE_CLIP, RATE_CLIP);
         (rate(h, ph), rate(cx, pcx))
     });
@@ -140,7 +233,114 @@ pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<(&O
     } else {
         0.0
     };
-    v[MULTIMODAL_DIMS..].copy_from_slice(&[h, cx, cy, dh, dcx, yaw]);
+    v[GEOMETRY].copy_from_slice(&[h, cx, cy, dh, dcx, yaw]);
+}
+
+/// Clip of the scale rate, in 1/s (the box doubling in half a second is already extreme).
+const SCALE_RATE_CLIP: f32 = 2.0;
+/// Clip of the scale's acceleration, in 1/s².
+const SCALE_ACCEL_CLIP: f32 = 4.0;
+/// Time to contact beyond which a person is "not coming": its clip, in seconds.
+pub const TTC_MAX_S: f32 = 10.0;
+/// Clip of the lateral speed, in box heights per second.
+const LATERAL_CLIP: f32 = 3.0;
+/// Shortest span of the past, in seconds, over which an acceleration is read.
+const ACCEL_MIN_SPAN_S: f32 = 0.3;
+
+/// Least-squares fit of `y` on the polynomial in `t` of `degree` (1 or 2): its coefficients,
+/// constant first; `None` when the points cannot determine it.
+fn poly_fit(points: &[(f32, f32)], degree: usize) -> Option<[f64; 3]> {
+    // Normal equations in f64: at most 11 points over one second, well conditioned.
+    let n = degree + 1;
+    let mut a = [[0f64; 4]; 3];
+    for &(t, y) in points {
+        let (t, y) = (f64::from(t), f64::from(y));
+        let powers = [1.0, t, t * t];
+        for i in 0..n {
+            for j in 0..n {
+                a[i][j] += powers[i] * powers[j];
+            }
+            a[i][3] += powers[i] * y;
+        }
+    }
+    // Gauss-Jordan with partial pivoting on the n x n system.
+    for c in 0..n {
+        let pivot = (c..n).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
+        if a[pivot][c].abs() < 1e-9 {
+            return None;
+        }
+        a.swap(c, pivot);
+        let pivot_row = a[c];
+        for (r, row) in a.iter_mut().enumerate().take(n) {
+            if r != c {
+                let f = row[c] / pivot_row[c];
+                for (x, p) in row.iter_mut().zip(pivot_row).skip(c) {
+                    *x -= f * p;
+                }
+            }
+        }
+    }
+    let mut out = [0f64; 3];
+    for (i, o) in out.iter_mut().enumerate().take(n) {
+        *o = a[i][3] / a[i][i];
+    }
+    Some(out)
+}
+
+/// How squarely the head faces the camera, from the face keypoints: 1 when the nose is midway
+/// between the ears (or, without both ears, the eyes), falling linearly to 0 when it is over
+/// one of them or beyond; 0 when the nose or the pair is not seen (confidence < 0.3), as from
+/// behind. `1 - |nose_x - mid_x| / (half the pair's distance)`, clipped to [0, 1].
+pub fn facing(obs: &Observation) -> f32 {
+    let k = &obs.keypoints_in_image;
+    let seen = |i: usize| k[i][2] >= YAW_MIN_CONFIDENCE;
+    if !seen(0) {
+        return 0.0;
+    }
+    // COCO: 1, 2 eyes; 3, 4 ears.
+    let pair = [(3, 4), (1, 2)].into_iter().find(|&(a, b)| seen(a) && seen(b));
+    let Some((a, b)) = pair else { return 0.0 };
+    let half = (k[a][0] - k[b][0]).abs() / 2.0;
+    if half < 1e-3 {
+        return 0.0;
+    }
+    (1.0 - (k[0][0] - (k[a][0] + k[b][0]) / 2.0).abs() / half).clamp(0.0, 1.0)
+}
+
+/// Writes the trajectory values (after the geometry), from `past`: the track's earlier boxes
+/// within its last second, each with its time in seconds before now (negative), oldest first.
+/// With h the box height and x the box centre's x, both in pixels, and fits over `past` and now:
+/// 1. scale rate, d ln h / dt in 1/s: the slope of a least-squares line through ln h (> 0
+///    approaching, < 0 leaving), clipped to [-2, 2];
+/// 2. scale acceleration, d² ln h / dt² in 1/s²: twice the quadratic coefficient of a
+///    least-squares parabola through ln h (< 0 slowing an approach), clipped to [-4, 4]; 0 over
+///    less than 0.3 s or three boxes;
+/// 3. time to contact over [`TTC_MAX_S`]: h / (dh/dt) = 1 / (scale rate) seconds while
+///    approaching faster than 1 / 10 s, else 10 s; so 1 means "not coming";
+/// 4. lateral speed, dx/dt over the current h, in box heights per second: the slope of a
+///    least-squares line through x (passing by), clipped to [-3, 3];
+/// 5. facing, see [`facing`].
+///
+/// Every value is a ratio of pixel lengths or a log of one, so an image of another size gives
+/// the same. Without a past the motion values are 0 and time to contact is 1.
+pub fn set_trajectory(v: &mut FrameVector, obs: &Observation, past: &[(f32, [f32; 4])]) {
+    let height = |b: &[f32; 4]| (b[3] - b[1]).max(1e-3);
+    let centre = |b: &[f32; 4]| (b[0] + b[2]) / 2.0;
+    let now = &obs.box_in_image;
+    let mut log_h: Vec<(f32, f32)> = past.iter().map(|(t, b)| (*t, height(b).ln())).collect();
+    log_h.push((0.0, height(now).ln()));
+    let mut xs: Vec<(f32, f32)> = past.iter().map(|(t, b)| (*t, centre(b))).collect();
+    xs.push((0.0, centre(now)));
+    let rate = poly_fit(&log_h, 1).map_or(0.0, |c| c[1] as f32).clamp(-SCALE_RATE_CLIP, SCALE_RATE_CLIP);
+    let span = -past.first().map_or(0.0, |(t, _)| *t);
+    let accel = if log_h.len() >= 3 && span >= ACCEL_MIN_SPAN_S {
+        poly_fit(&log_h, 2).map_or(0.0, |c| 2.0 * c[2] as f32).clamp(-SCALE_ACCEL_CLIP, SCALE_ACCEL_CLIP)
+    } else {
+        0.0
+    };
+    let ttc = if rate > 1.0 / TTC_MAX_S { (1.0 / rate).min(TTC_MAX_S) } else { TTC_MAX_S };
+    let lateral = poly_fit(&xs, 1).map_or(0.0, |c| c[1] as f32 / height(now)).clamp(-LATERAL_CLIP, LATERAL_CLIP);
+    v[TRAJECTORY].copy_from_slice(&[rate, accel, ttc / TTC_MAX_S, lateral, facing(obs)]);
 }
 
 /// Why features could not be built.
@@ -301,14 +501,12 @@ pub fn track_sequences(sessions: &[Session]) -> Result<Vec<TrackSequence>, Featu
                 features: Vec::with_capacity(track.observations.len()),
                 labels: Vec::with_capacity(track.observations.len()),
             };
-            let mut previous: Option<(u32, &Observation)> = None;
+            let mut history = TrackHistory::default();
             for (frame, obs) in track.observations {
                 let label = obs.label.ok_or_else(|| FeatureError::Unlabelled { session: s.meta.id.clone(), frame, track: track.id })?;
-                let before = previous.map(|(f, p)| (p, frame.saturating_sub(f))).filter(|&(_, ago)| u64::from(ago) <= TRACK_MEMORY_FRAMES);
                 seq.frames.push(frame);
-                seq.features.push(frame_vector_in(obs, before, s.meta.image_size));
+                seq.features.push(history.vector(u64::from(frame), obs, s.meta.image_size));
                 seq.labels.push(label);
-                previous = Some((frame, obs));
             }
             out.push(seq);
         }
@@ -382,8 +580,7 @@ impl WindowBatch {
 
 /// Standardises and selects the features of `windows`.
 pub fn batch(sequences: &[TrackSequence], windows: &[WindowRef], standardiser: &Standardiser, set: FeatureSet) -> WindowBatch {
-    let range = set.range();
-    let dims = range.len();
+    let dims = set.dims();
     let mut inputs = Vec::with_capacity(windows.len() * WINDOW_LEN * dims);
     let mut frame_labels = Vec::with_capacity(windows.len() * WINDOW_LEN);
     for w in windows {
@@ -391,7 +588,7 @@ pub fn batch(sequences: &[TrackSequence], windows: &[WindowRef], standardiser: &
         for t in w.start..w.start + WINDOW_LEN {
             let mut v = s.features[t];
             standardiser.apply(&mut v);
-            inputs.extend_from_slice(&v[range.clone()]);
+            set.select_into(&v, &mut inputs);
             frame_labels.push(u8::from(s.labels[t]));
         }
     }
@@ -424,7 +621,7 @@ mod tests {
         let v = frame_vector(&o);
         assert_eq!(&v[0..2], &[-0.5, -0.125]);
         assert_eq!(&v[POSE_DIMS..MULTIMODAL_DIMS], &[0.0; 7], "no face is all zeros");
-        assert_eq!(&v[MULTIMODAL_DIMS..], &[0.0; GEOMETRY_DIMS], "no geometry without the image");
+        assert_eq!(&v[MULTIMODAL_DIMS..], &[0.0; GEOMETRY_DIMS + TRAJECTORY_DIMS], "no geometry without the image");
     }
 
     #[test]
@@ -440,7 +637,7 @@ mod tests {
         let v = frame_vector_in(&now, Some((&before, 2)), Some([640, 480]));
         let want =
             [400.0 / 480.0, 200.0 / 640.0 - 0.5, 250.0 / 480.0 - 0.5, 10.0 * (40.0 / 480.0) / 2.0, 10.0 * (20.0 / 640.0) / 2.0, 0.25];
-        for (got, want) in v[MULTIMODAL_DIMS..].iter().zip(want) {
+        for (got, want) in v[GEOMETRY].iter().zip(want) {
             assert!((got - want).abs() < 1e-6, "{got} vs {want}");
         }
         assert_eq!(v[..MULTIMODAL_DIMS], frame_vector(&now)[..MULTIMODAL_DIMS], "the paper's 58 unchanged");
@@ -448,6 +645,138 @@ mod tests {
         now.keypoints_in_image[1][2] = 0.1;
         let v = frame_vector_in(&now, None, Some([640, 480]));
         assert_eq!((v[MULTIMODAL_DIMS + 3], v[MULTIMODAL_DIMS + 4], v[MULTIMODAL_DIMS + 5]), (0.0, 0.0, 0.0));
+    }
+
+    /// A person whose box is `h` px tall with its centre at x = `cx` (feet at y = 450); face
+    /// keypoints: nose at `nose`, both ears at `cx` -/+ 10 px (confidence 0.9) when `ears`.
+    fn walker(cx: f32, h: f32, nose: f32, ears: bool) -> Observation {
+        let mut o = obs([cx - h / 4.0, 450.0 - h, cx + h / 4.0, 450.0], None);
+        o.keypoints_in_image[0] = [nose, 450.0 - 0.9 * h, 0.9];
+        o.keypoints_in_image[1][2] = 0.1; // eyes unseen: the ears decide
+        o.keypoints_in_image[2][2] = 0.1;
+        let ear = if ears { 0.9 } else { 0.1 };
+        o.keypoints_in_image[3] = [cx - 10.0, 450.0 - 0.9 * h, ear];
+        o.keypoints_in_image[4] = [cx + 10.0, 450.0 - 0.9 * h, ear];
+        o
+    }
+
+    fn trajectory_of(track: &[Observation]) -> Vec<[f32; TRAJECTORY_DIMS]> {
+        let mut history = TrackHistory::default();
+        track.iter().enumerate().map(|(f, o)| history.vector(f as u64, o, Some([640, 480]))[TRAJECTORY].try_into().unwrap()).collect()
+    }
+
+    fn near(got: &[f32], want: &[f32], tol: f32) -> bool {
+        got.iter().zip(want).all(|(g, w)| (g - w).abs() < tol)
+    }
+
+    #[test]
+    fn trajectory_of_a_person_walking_past() {
+        // 200 px tall, 30 px a frame to the right at 10 fps: 300 px/s = 1.5 box heights/s; the
+        // same size (not coming: time to contact 10 s -> 1); seen in profile (no ears pair:
+        // facing 0).
+        let track: Vec<Observation> = (0..15).map(|f| walker(100.0 + 30.0 * f as f32, 200.0, 100.0 + 30.0 * f as f32, false)).collect();
+        let t = trajectory_of(&track);
+        assert_eq!(t[0], [0.0, 0.0, 1.0, 0.0, 0.0], "no past: no motion");
+        for (f, v) in t.iter().enumerate().skip(1) {
+            assert!(near(v, &[0.0, 0.0, 1.0, 1.5, 0.0], 1e-4), "frame {f}: {v:?}");
+        }
+    }
+
+    #[test]
+    fn trajectory_of_a_person_walking_up_and_stopping() {
+        // ln h grows at 0.5 /s for frames 0..=20 (h = 100 e^(0.05 f)), then the person stands
+        // still, facing the camera (nose midway between the ears: facing 1).
+        let h = |f: usize| 100.0 * (0.05 * f.min(20) as f32).exp();
+        let track: Vec<Observation> = (0..40).map(|f| walker(320.0, h(f), 320.0, true)).collect();
+        let t = trajectory_of(&track);
+        // Approaching with a full second behind: rate 0.5 /s, no acceleration, contact in
+        // 1 / 0.5 = 2 s (0.2 of the 10 s clip), no sideways motion.
+        for (f, v) in t.iter().enumerate().filter(|(f, _)| (10..=20).contains(f)) {
+            assert!(near(v, &[0.5, 0.0, 0.2, 0.0, 1.0], 2e-3), "frame {f}: {v:?}");
+        }
+        // Just stopped: still a positive slope over the last second, but slowing down.
+        for (f, &[rate, accel, ttc, lateral, _]) in t.iter().enumerate().filter(|(f, _)| (23..=27).contains(f)) {
+            assert!(rate > 0.0 && rate < 0.5 && accel < -0.5 && ttc > 0.2 && lateral.abs() < 1e-4, "frame {f}: {:?}", t[f]);
+        }
+        // Stopped for a second: nothing moves; not coming any closer.
+        for (f, v) in t.iter().enumerate().skip(30) {
+            assert!(near(v, &[0.0, 0.0, 1.0, 0.0, 1.0], 1e-4), "frame {f}: {v:?}");
+        }
+        // Turning the head to one ear: facing falls to 0; halfway, to 0.5.
+        let mut o = walker(320.0, 100.0, 330.0, true);
+        assert_eq!(facing(&o), 0.0);
+        o.keypoints_in_image[0][0] = 325.0;
+        assert!((facing(&o) - 0.5).abs() < 1e-6);
+        o.keypoints_in_image[0][2] = 0.1;
+        assert_eq!(facing(&o), 0.0, "no nose seen (from behind)");
+    }
+
+    #[test]
+    fn a_gap_beyond_the_track_memory_restarts_the_motion() {
+        let mut history = TrackHistory::default();
+        let [a, b] = [walker(100.0, 200.0, 100.0, true), walker(200.0, 300.0, 200.0, true)];
+        history.vector(0, &a, Some([640, 480]));
+        let near_in_time = history.clone().vector(TRACK_MEMORY_FRAMES, &b, Some([640, 480]));
+        assert!(near_in_time[TRAJECTORY][0] > 0.0 && near_in_time[GEOMETRY][3] > 0.0);
+        let after_gap = history.vector(TRACK_MEMORY_FRAMES + 1, &b, Some([640, 480]));
+        assert_eq!(
+            &after_gap[MULTIMODAL_DIMS..],
+            &frame_vector_in(&b, None, Some([640, 480]))[MULTIMODAL_DIMS..GEOMETRY.end]
+                .iter()
+                .copied()
+                .chain([0.0, 0.0, 1.0, 0.0, 1.0])
+                .collect::<Vec<_>>()[..]
+        );
+    }
+
+    #[test]
+    fn vectors_do_not_depend_on_the_image_size() {
+        // One session and the same seen by a camera of 1.5x the resolution: every value equal.
+        let session = |scale: f32| {
+            let frames = (0..30u32)
+                .map(|f| {
+                    let mut o = walker(150.0 + 8.0 * f as f32, 120.0 + 4.0 * f as f32 + (f % 3) as f32, 152.0 + 8.0 * f as f32, f % 4 != 0);
+                    o.box_in_image = o.box_in_image.map(|x| x * scale);
+                    o.keypoints_in_image.iter_mut().for_each(|k| {
+                        k[0] *= scale;
+                        k[1] *= scale;
+                    });
+                    beckon_core::Frame { frame: f + f / 10, time_s: None, persons: vec![o] }
+                })
+                .collect();
+            let size = [(640.0 * scale) as u32, (480.0 * scale) as u32];
+            let meta = beckon_core::SessionMeta {
+                id: "s".into(),
+                scene: None,
+                recorded: None,
+                source: "t".into(),
+                image_size: Some(size),
+                fps: None,
+            };
+            track_sequences(&[Session { meta, frames }]).unwrap()
+        };
+        let (small, large) = (session(1.0), session(1.5));
+        assert_eq!(small[0].features.len(), 30);
+        for (f, (a, b)) in small[0].features.iter().zip(&large[0].features).enumerate() {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!((x - y).abs() < 1e-4, "frame {f}, value {i}: {x} at 640 x 480, {y} at 960 x 720");
+            }
+            assert!(a[TRAJECTORY].iter().any(|&x| x != 0.0 && x != 1.0) || f == 0, "frame {f}: the test moves");
+        }
+    }
+
+    #[test]
+    fn feature_sets_select_their_parts() {
+        let v: FrameVector = std::array::from_fn(|i| i as f32);
+        let mut out = Vec::new();
+        FeatureSet::PoseTrajectory.select_into(&v, &mut out);
+        let want: Vec<f32> = (0..POSE_DIMS).chain(GEOMETRY.start..TRAJECTORY.end).map(|i| i as f32).collect();
+        assert_eq!(out, want);
+        assert_eq!(FeatureSet::PoseGeometry.dims(), POSE_DIMS + GEOMETRY_DIMS);
+        assert_eq!(FeatureSet::MultimodalTrajectory.dims(), FRAME_DIMS);
+        assert_eq!(FeatureSet::PoseGeometry.end(), GEOMETRY.end);
+        let readers: Vec<&str> = FeatureSet::ALL.iter().filter(|f| f.reads_emotion()).map(|f| f.name()).collect();
+        assert_eq!(readers, ["emotion", "multimodal", "multimodal-geometry", "multimodal-trajectory"]);
     }
 
     #[test]

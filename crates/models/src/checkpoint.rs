@@ -31,7 +31,12 @@ pub(crate) const FIRST_VERSION: u32 = 1;
 
 /// The frame layout this build computes; a checkpoint must name it, or the first 58 values of
 /// it ([`FEATURE_LAYOUT_V1`], for models that read no more).
-pub const FEATURE_LAYOUT: &str = "beckon-frame-v2: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
+pub const FEATURE_LAYOUT: &str = "beckon-frame-v3: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
+     (angry..neutral), no face = zeros, then box height / image height, box centre x / width - 0.5, centre y / height - 0.5, \
+     10 x their per-frame rates of height and centre x, head yaw, then over the track's last second at 10 fps: d ln h / dt, \
+     d2 ln h / dt2, time to contact / 10 s, lateral speed in box heights / s, facing";
+/// The layout before the trajectory values: its 64 values are the first 64 of today's.
+pub const FEATURE_LAYOUT_V2: &str = "beckon-frame-v2: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
      (angry..neutral), no face = zeros, then box height / image height, box centre x / width - 0.5, centre y / height - 0.5, \
      10 x their per-frame rates of height and centre x, head yaw";
 /// The paper's 58 values, as checkpoints before the geometry values name them.
@@ -242,8 +247,9 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
         parse_container(path, bytes, MAGIC, FIRST_VERSION..=CHECKPOINT_VERSION, "Beckon checkpoint")?;
     let layout_ok = match header.feature_layout.as_str() {
         FEATURE_LAYOUT => header.frame_dims == FRAME_DIMS,
-        // The first 58 values of today's layout are v1's: a model reading no more still fits.
-        FEATURE_LAYOUT_V1 => header.frame_dims == MULTIMODAL_DIMS && header.features.range().end <= MULTIMODAL_DIMS,
+        // Older layouts are prefixes of today's: a model reading no further still fits.
+        FEATURE_LAYOUT_V2 => header.frame_dims == beckon_features::GEOMETRY.end && header.features.end() <= header.frame_dims,
+        FEATURE_LAYOUT_V1 => header.frame_dims == MULTIMODAL_DIMS && header.features.end() <= MULTIMODAL_DIMS,
         _ => false,
     };
     if !layout_ok || header.window_len != WINDOW_LEN {

@@ -21,7 +21,7 @@ pub use rvae_train::{
 };
 pub use streaming::{temperature_scaled, StepWeights, Streamer};
 pub use temporal::{Arch, Backbone, TemporalConfig, TemporalModel, TransformerBlock};
-pub use train::{predict, train, training_backend, EpochStats, SplitMix64, TrainConfig, Trained};
+pub use train::{predict, train, train_from, training_backend, EpochStats, SplitMix64, TrainConfig, Trained};
 
 /// Why a model could not be trained, saved or loaded.
 #[derive(Debug, thiserror::Error)]

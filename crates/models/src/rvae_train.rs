@@ -345,7 +345,6 @@ pub fn rebalance(
     let mut out = train.clone();
     let mut total = frames;
     let (mut drawn, mut added) = (0usize, 0usize);
-    let range = set.range();
     let mut round = 0u64;
     while positives / total.max(1.0) < target_share && drawn < max_draws {
         let k = 256.min(max_draws - drawn);
@@ -359,7 +358,7 @@ pub fn rebalance(
                 continue;
             }
             for f in w.chunks_exact(RVAE_FRAME) {
-                out.inputs.extend_from_slice(&f[range.clone()]);
+                out.inputs.extend(set.parts().iter().flat_map(|r| f[r.clone()].iter().copied()));
             }
             out.frame_labels.extend_from_slice(&labels);
             positives += pos as f64;

@@ -391,7 +391,7 @@ fn rows_times_with(a: &[f32], w: &[f32], n: usize, out: &mut [f32], madd: impl F
 pub struct Streamer<'a> {
     model: &'a TemporalModel,
     standardiser: &'a Standardiser,
-    range: std::ops::Range<usize>,
+    features: beckon_features::FeatureSet,
     temperature: Option<f32>,
     /// Frames pushed so far.
     seen: usize,
@@ -429,7 +429,7 @@ impl<'a> Streamer<'a> {
             cached: VecDeque::with_capacity(WINDOW_LEN),
             model: &checkpoint.model,
             standardiser: &checkpoint.header.standardiser,
-            range: checkpoint.header.features.range(),
+            features: checkpoint.header.features,
             temperature: checkpoint.header.temperature,
             seen: 0,
             ring: VecDeque::with_capacity(WINDOW_LEN),
@@ -458,7 +458,8 @@ impl<'a> Streamer<'a> {
     fn push_raw(&mut self, raw: &FrameVector) -> Option<f32> {
         let mut v = *raw;
         self.standardiser.apply(&mut v);
-        let frame = v[self.range.clone()].to_vec();
+        let mut frame = Vec::with_capacity(self.features.dims());
+        self.features.select_into(&v, &mut frame);
         let t = self.seen;
         self.seen += 1;
         match &self.model.backbone {

@@ -89,7 +89,8 @@ impl TemporalConfig {
         let d_hidden = match (arch, features) {
             (_, FeatureSet::Emotion) => 16,
             (Arch::Transformer, _) | (_, FeatureSet::Pose) => 256,
-            (_, FeatureSet::Multimodal | FeatureSet::MultimodalGeometry) => 96,
+            (_, FeatureSet::PoseGeometry | FeatureSet::PoseTrajectory) => 256,
+            (_, FeatureSet::Multimodal | FeatureSet::MultimodalGeometry | FeatureSet::MultimodalTrajectory) => 96,
         };
         let d_input = features.dims();
         // Four heads must divide the width.

@@ -156,13 +156,27 @@ pub fn train(
     cfg: &TrainConfig,
     on_epoch: &mut dyn FnMut(&EpochStats),
 ) -> Result<Trained, ModelError> {
+    train_from(model_cfg, None, train, valid, cfg, on_epoch)
+}
+
+/// As [`train`], starting from `init`'s weights when given (fine-tuning: a model of
+/// `model_cfg`, the GRU or the Transformer, whose steps are written by hand); zero epochs then
+/// give `init` back unchanged.
+pub fn train_from(
+    model_cfg: &TemporalConfig,
+    init: Option<&TemporalModel>,
+    train: &WindowBatch,
+    valid: Option<&WindowBatch>,
+    cfg: &TrainConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+) -> Result<Trained, ModelError> {
     if train.is_empty() {
         return Err(ModelError::NoTrainingWindows);
     }
     if let Some(problem) = model_cfg.problem() {
         return Err(ModelError::Config(problem));
     }
-    if cfg.epochs == 0
+    if (cfg.epochs == 0 && init.is_none())
         || cfg.batch_size == 0
         || !(cfg.learning_rate.is_finite() && cfg.learning_rate > 0.0)
         || !(cfg.weight_decay.is_finite() && cfg.weight_decay >= 0.0)
@@ -178,7 +192,18 @@ pub fn train(
             train.dims, model_cfg.d_input
         )));
     }
-    train_with(model_cfg, train, valid, cfg, on_epoch, Engine::Fastest)
+    match init {
+        None => train_with(model_cfg, train, valid, cfg, on_epoch, Engine::Fastest),
+        Some(model) => {
+            let learner = Learner::from_model(model, cfg).ok_or_else(|| {
+                ModelError::Config(format!(
+                    "fine-tuning starts from a GRU or a Transformer; this checkpoint is a {}",
+                    model_cfg.arch.name()
+                ))
+            })?;
+            run_epochs(learner, train, valid, cfg, on_epoch, &Device::flex())
+        }
+    }
 }
 
 /// [`train`] on `engine`. Only the initial weights come from burn's seeded generator, so only
@@ -256,6 +281,16 @@ impl Learner {
             .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)))
             .init();
         Learner::Burn { model: Some(model), optim, loss_fn: CrossEntropyLossConfig::new().init(ad), dropout }
+    }
+
+    /// A learner that continues from `model`'s weights (no draw from burn's generator).
+    fn from_model(model: &TemporalModel, cfg: &TrainConfig) -> Option<Self> {
+        let dropout = DropoutMasks::new(cfg.seed ^ 0xD0_0D0F_BEC0);
+        let (epsilon, decay) = (cfg.adam_epsilon, cfg.weight_decay as f32);
+        if let Some(gru) = GruTrainer::of(model, epsilon, decay) {
+            return Some(Learner::Hand(Box::new(gru)));
+        }
+        TransformerTrainer::of(model, epsilon, decay, dropout).map(|t| Learner::Hand(Box::new(t) as Box<dyn HandTrainer>))
     }
 
     /// One step on windows `idx`; the batch's mean per-frame loss before it.

@@ -17,7 +17,7 @@ pub use frame_loop::{run_frames, LoopConfig, LoopFrame, Reconnect, RunError, Run
 pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_core::Observation;
-use beckon_features::{frame_vector_in, TRACK_MEMORY_FRAMES};
+use beckon_features::{TrackHistory, TRACK_MEMORY_FRAMES};
 pub use beckon_models::engagement::{Engagement, EngagementConfig, EngagementPhase, Transition};
 use beckon_models::{Checkpoint, Streamer};
 use serde::Serialize;
@@ -100,9 +100,10 @@ struct PerTrack<'a> {
     rule: Engagement,
     /// The last frame it was in, perceived or held.
     seen_frame: u64,
-    /// The last perceived observation and its frame, for the motion features.
+    /// The last perceived observation.
     last: Observation,
-    last_frame: u64,
+    /// Its recent boxes, for the motion features (perceived frames only).
+    history: TrackHistory,
     /// Its frame vector, which frames not perceived repeat.
     last_vector: beckon_features::FrameVector,
 }
@@ -208,20 +209,17 @@ impl<'a> IntentRuntime<'a> {
                 self.tracks.remove(&id);
             }
             let (ckpt, weights) = (self.checkpoint, &self.weights);
-            let fresh = !self.tracks.contains_key(&id);
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
                 streamer: Streamer::sharing(ckpt, std::sync::Arc::clone(weights)),
                 rule: Engagement::default(),
                 seen_frame: frame,
                 last: obs.clone(),
-                last_frame: frame,
+                history: TrackHistory::default(),
                 last_vector: [0.0; beckon_features::FRAME_DIMS],
             });
-            let previous = (!fresh).then(|| (&t.last, u32::try_from(frame.saturating_sub(t.last_frame)).unwrap_or(u32::MAX)));
-            let v = frame_vector_in(obs, previous, image_size);
+            let v = t.history.vector(frame, obs, image_size);
             t.seen_frame = frame;
             t.last = obs.clone();
-            t.last_frame = frame;
             t.last_vector = v;
             let (state, event) = t.score(&v, &self.rule, id, frame, time_s, obs.box_in_image);
             events.extend(event);

@@ -30,6 +30,13 @@ pub enum FeaturesArg {
     Multimodal,
     /// Beyond the paper: multimodal plus the box in the image, its motion and head yaw.
     MultimodalGeometry,
+    /// Beyond the paper: pose plus the box in the image, its motion and head yaw (no emotion).
+    PoseGeometry,
+    /// Beyond the paper: pose-geometry plus the track's last second: scale rate and its
+    /// acceleration, time to contact, lateral speed, facing the camera (README, "Features").
+    PoseTrajectory,
+    /// Beyond the paper: multimodal-geometry plus the trajectory values.
+    MultimodalTrajectory,
 }
 
 impl From<FeaturesArg> for FeatureSet {
@@ -39,6 +46,9 @@ impl From<FeaturesArg> for FeatureSet {
             FeaturesArg::Emotion => FeatureSet::Emotion,
             FeaturesArg::Multimodal => FeatureSet::Multimodal,
             FeaturesArg::MultimodalGeometry => FeatureSet::MultimodalGeometry,
+            FeaturesArg::PoseGeometry => FeatureSet::PoseGeometry,
+            FeaturesArg::PoseTrajectory => FeatureSet::PoseTrajectory,
+            FeaturesArg::MultimodalTrajectory => FeatureSet::MultimodalTrajectory,
         }
     }
 }
