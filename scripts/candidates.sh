@@ -6,6 +6,8 @@
 #
 #   bash scripts/candidates.sh [OUT]      (default results/candidates; ~2 h on two cores)
 #   ONLY_ABLATIONS=1 bash scripts/candidates.sh [OUT]   (the ablations alone)
+#   NO_ABLATIONS=1 ...   (the candidates alone)
+#   ADAPTATION=1 ...   (also the adaptation protocol at k = 0, 4 in both directions; ~1.6x longer)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-results/candidates}
@@ -30,6 +32,7 @@ ABLATIONS=(
   "gru-pose=--arch gru --features pose"
 )
 [ "${ONLY_ABLATIONS:-}" = 1 ] && CANDIDATES=()
+[ "${NO_ABLATIONS:-}" = 1 ] && ABLATIONS=()
 COMMON="--validation-share 0.2 --tune-rule --calibrate --threads 1"
 
 jobs=()
@@ -40,6 +43,10 @@ for seed in 42 1 2; do
     jobs+=("eval cross-subject --data $DATA $flags --stress all --out $OUT/$name/s$seed/cross-subject")
     jobs+=("eval cross-scene --data $DATA --train-scenes env1 --test-scenes env2 $flags --out $OUT/$name/s$seed/env1-env2")
     jobs+=("eval cross-scene --data $DATA --train-scenes env2 --test-scenes env1 $flags --out $OUT/$name/s$seed/env2-env1")
+    if [ "${ADAPTATION:-}" = 1 ]; then
+      jobs+=("eval adaptation --data $DATA --source-scenes env1 --target-scenes env2 --k 0,4 --seeds $seed $flags --out $OUT/$name/s$seed/adapt-env1-env2")
+      jobs+=("eval adaptation --data $DATA --source-scenes env2 --target-scenes env1 --k 0,4 --seeds $seed $flags --out $OUT/$name/s$seed/adapt-env2-env1")
+    fi
   done
 done
 

@@ -56,6 +56,35 @@ fn convert_then_stats_gives_the_same_counts() {
 }
 
 #[test]
+fn convert_keeps_the_sessions_named_and_refuses_unknown_ones() {
+    let d = tmp("convert-part");
+    let fx = fixtures();
+    let fx = fx.to_str().unwrap();
+    let ids = |ds: &Path| -> Vec<String> {
+        let m: Json = serde_json::from_str(&std::fs::read_to_string(ds.join("beckon-dataset.json")).unwrap()).unwrap();
+        m["sessions"].as_array().unwrap().iter().map(|s| s["id"].as_str().unwrap().to_owned()).collect()
+    };
+    let (one, rest) = (d.join("one"), d.join("rest"));
+    let o = beckon(&["data", "convert", fx, "--sessions", "20250723_093000", "--out", one.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(ids(&one), ["20250723_093000"]);
+    let o = beckon(&["data", "convert", fx, "--except-sessions", "20250723_093000", "--out", rest.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(ids(&rest), ["20250507_120000", "20250730_170000"]);
+    let o = beckon(&["data", "convert", fx, "--scenes", "env2", "--out", d.join("env2").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(ids(&d.join("env2")), ["20250730_170000"]);
+    // An unknown id is named, escaped and cut, and nothing is written.
+    let weird = format!("no\nsuch{}", "x".repeat(200));
+    let o = beckon(&["data", "convert", fx, "--sessions", &weird, "--out", d.join("none").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(err.contains("no session `no\\nsuch") && err.contains('…') && err.lines().count() == 1, "{err}");
+    assert!(!d.join("none").exists());
+    std::fs::remove_dir_all(d).unwrap();
+}
+
+#[test]
 fn export_writes_one_row_per_person_frame() {
     let d = tmp("export");
     let csv = d.join("all.csv");

@@ -262,3 +262,90 @@ fn cross_scene_tests_every_session_of_a_dataset_without_scenes() {
     assert_eq!(o.status.code(), Some(2));
     std::fs::remove_dir_all(out).unwrap();
 }
+
+fn report(dir: &Path) -> Json {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn two_datasets_whose_ids_collide_train_and_are_scored_as_one() {
+    let out = tmp("two-datasets");
+    let ckpt = out.join("both.bkn");
+    let fx = fixtures();
+    let args = ["train", "--data", &fx, "--data", &fx, "--data-share", "0.5,0.5", "--arch", "gru", "--features", "pose-trajectory"];
+    let o = beckon(&[&args[..], &["--epochs", "1", "--out", ckpt.to_str().unwrap()]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c = beckon_models::checkpoint::load(&ckpt).unwrap();
+    assert_eq!(c.header.training["sessions"], 6, "three sessions from each copy, none merged");
+    assert_eq!(c.header.training["datasets"], serde_json::json!(["fixtures", "fixtures-2"]));
+    assert_eq!(c.header.features, beckon_features::FeatureSet::PoseTrajectory);
+    // Shares that do not match the datasets are refused.
+    let o = beckon(&["train", "--data", &fx, "--data", &fx, "--data-share", "1", "--epochs", "1", "--out", ckpt.to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--data-share gives 1 shares for 2 --data"));
+    // Scored on both copies: every session under its own name.
+    let scored = out.join("scored");
+    let o = beckon(&["eval", "model", "--model", ckpt.to_str().unwrap(), "--data", &fx, "--data", &fx, "--out", scored.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = report(&scored);
+    let (_, config) = r["configs"].as_object().unwrap().iter().next().unwrap();
+    let mut tested: Vec<&str> = config["splits"][0]["test_sessions"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    tested.sort();
+    assert_eq!(tested[..2], ["fixtures-2/20250507_120000", "fixtures-2/20250723_093000"]);
+    assert_eq!(tested.len(), 6);
+    std::fs::remove_dir_all(out).unwrap();
+}
+
+#[test]
+fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
+    let out = tmp("init");
+    let (base, same) = (out.join("base.bkn"), out.join("same.bkn"));
+    let fx = fixtures();
+    let o = beckon(&[
+        "train",
+        "--data",
+        &fx,
+        "--arch",
+        "gru",
+        "--features",
+        "pose",
+        "--hidden",
+        "12",
+        "--epochs",
+        "2",
+        "--out",
+        base.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Another backbone, size or feature set: one line naming both.
+    for other in [&["--arch", "transformer"][..], &["--hidden", "16"], &["--features", "multimodal"]] {
+        let args = [&["train", "--data", &fx, "--init", base.to_str().unwrap(), "--out", same.to_str().unwrap()][..], other].concat();
+        let o = beckon(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{other:?}: {err}");
+        assert!(err.contains("gru/pose hidden 12") && err.trim_end().lines().count() == 1, "{other:?}: {err}");
+        assert!(!same.exists(), "nothing written");
+    }
+    assert!(String::from_utf8_lossy(&beckon(&["train", "--data", &fx, "--epochs", "0", "--out", same.to_str().unwrap()]).stderr)
+        .contains("only when fine-tuning"));
+    // Zero epochs from the checkpoint (its flags by default): the same scores, bit for bit.
+    let o = beckon(&["train", "--data", &fx, "--init", base.to_str().unwrap(), "--epochs", "0", "--out", same.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut scores = Vec::new();
+    for (m, name) in [(&base, "a"), (&same, "b")] {
+        let dir = out.join(name);
+        let o = beckon(&["eval", "model", "--model", m.to_str().unwrap(), "--data", &fx, "--out", dir.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r = report(&dir);
+        assert_eq!(r["protocol"], "model");
+        let c = r["configs"]["gru/pose"].clone();
+        assert_eq!(c["trials"]["session_trials"].as_array().unwrap().len(), 3, "every session a trial");
+        scores.push((c["frame_auroc"].clone(), c["frame_ece"].clone(), c["trials"].clone(), c["splits"][0]["frame"].clone()));
+        for png in ["onset_aligned.png", "reliability_gru_pose.png"] {
+            assert_eq!(&std::fs::read(dir.join(png)).unwrap()[1..4], b"PNG", "{png}");
+        }
+    }
+    assert_eq!(scores[0], scores[1]);
+    let tuned = beckon_models::checkpoint::load(&same).unwrap();
+    assert_eq!(tuned.header.training["init"], base.to_str().unwrap());
+    std::fs::remove_dir_all(out).unwrap();
+}

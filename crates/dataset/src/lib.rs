@@ -3,6 +3,7 @@
 //!
 //! [`DatasetSource::open`] tells the two apart, so every command reads either the same way.
 
+pub mod combine;
 pub mod error;
 pub mod io;
 pub mod native;

@@ -1,6 +1,7 @@
 //! The paper's evaluation (section V): metrics, stratified group folds, the cross-subject and
 //! cross-scene protocols, the deployment trials, reports and plots, and MINT-RVAE's realism score.
 
+pub mod adaptation;
 pub mod bench;
 pub mod calibration;
 pub mod folds;

@@ -145,6 +145,44 @@ pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)
     })
 }
 
+/// Lines against a shared x: `solid` series drawn solid, `dashed` ones thin in the same colour
+/// order, on y in [0, 1].
+pub fn curves(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    solid: &[(String, Vec<(f64, f64)>)],
+    dashed: &[(String, Vec<(f64, f64)>)],
+) -> Result<(), EvalError> {
+    let xs = || solid.iter().chain(dashed).flat_map(|s| s.1.iter().map(|p| p.0));
+    let (lo, hi) = (xs().fold(f64::INFINITY, f64::min), xs().fold(f64::NEG_INFINITY, f64::max));
+    let (lo, hi) = if lo.is_finite() && hi > lo { (lo, hi) } else { (0.0, 1.0) };
+    atomic_png(path, (960, 600), |root| {
+        let mut chart = chart(root, title, 20, lo..hi, 0f64..1.02f64)?;
+        chart.configure_mesh().x_desc(x_desc).draw().map_err(|e| e.to_string())?;
+        for (set, width) in [(solid, 2), (dashed, 1)] {
+            for (i, (name, pts)) in set.iter().enumerate() {
+                let c = COLOURS[i % COLOURS.len()];
+                let pts: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.1.is_finite()).collect();
+                chart
+                    .draw_series(LineSeries::new(pts.clone(), c.stroke_width(width)))
+                    .map_err(|e| e.to_string())?
+                    .label(name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width)));
+                chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, c.filled()))).map_err(|e| e.to_string())?;
+            }
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
 /// A reliability diagram: observed intent share against mean predicted probability per bin,
 /// with the diagonal of perfect calibration; bins with no frames are left out.
 pub fn reliability(path: &Path, title: &str, bins: &[crate::calibration::ReliabilityBin]) -> Result<(), EvalError> {

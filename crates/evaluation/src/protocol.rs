@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
 use beckon_models::{
-    predict, rebalance, rvae_windows, train, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig,
+    predict, rebalance, rvae_windows, train_from, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig,
     TemporalConfig, TemporalModel, TrainConfig,
 };
 use serde::{Deserialize, Serialize};
@@ -58,6 +58,86 @@ pub struct ExperimentConfig {
     /// [`Standardiser::mask_below`]); stored with the standardiser, so `run` does the same.
     #[serde(default)]
     pub mask_below: Option<f32>,
+    /// Beyond the paper: the training windows of these sessions count this many times each
+    /// epoch (a few sessions of a robot's own camera among many of another; see
+    /// [`repeats_for_shares`]). Sessions not named count once.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub repeat_sessions: std::collections::BTreeMap<String, usize>,
+    /// Beyond the paper: fit the standardiser on these training sessions only (`None`: on every
+    /// training session); validation sessions never.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub standardise_sessions: Option<Vec<String>>,
+}
+
+/// Where a fine-tuning starts: a checkpoint's model and what was fitted with it.
+#[derive(Debug, Clone, Copy)]
+pub struct Init<'a> {
+    /// Its model (same backbone, sizes and features as the configuration).
+    pub model: &'a TemporalModel,
+    /// Its standardiser, kept unless `refit_standardiser`.
+    pub standardiser: &'a Standardiser,
+    /// Fit a new standardiser on the new training sessions instead.
+    pub refit_standardiser: bool,
+    /// Its threshold, kept unless the configuration tunes one.
+    pub threshold: f32,
+    /// Its temperature, kept unless the configuration calibrates.
+    pub temperature: Option<f64>,
+    /// Its engagement rule, kept unless the configuration tunes one.
+    pub rule: Option<beckon_models::EngagementConfig>,
+}
+
+impl<'a> Init<'a> {
+    /// Fine-tuning from `c`, after checking that `cfg` trains the same model: one line naming
+    /// both when not.
+    pub fn of(c: &'a beckon_models::Checkpoint, cfg: &ExperimentConfig, refit_standardiser: bool) -> Result<Self, EvalError> {
+        let (h, m) = (&c.header, &cfg.model);
+        let describe = |arch: Arch, f: FeatureSet, t: &TemporalConfig| {
+            format!("{}/{} hidden {} ff {} heads {}", arch.name(), f.name(), t.d_hidden, t.d_ff, t.n_heads)
+        };
+        let same = h.model.arch == m.arch
+            && h.features == cfg.features
+            && h.model.d_hidden == m.d_hidden
+            && h.model.d_input == m.d_input
+            && (m.arch != Arch::Transformer || (h.model.d_ff == m.d_ff && h.model.n_heads == m.n_heads));
+        if !same {
+            return Err(EvalError::Sessions(format!(
+                "--init: the checkpoint is {}, the training asked for {}; fine-tuning needs the same backbone, size and features",
+                describe(h.model.arch, h.features, &h.model),
+                describe(m.arch, cfg.features, m)
+            )));
+        }
+        if m.arch == Arch::Lstm {
+            return Err(EvalError::Sessions("--init: fine-tuning starts from a GRU or a Transformer, not an LSTM".into()));
+        }
+        Ok(Self {
+            model: &c.model,
+            standardiser: &h.standardiser,
+            refit_standardiser,
+            threshold: h.threshold,
+            temperature: h.temperature.map(f64::from),
+            rule: h.engagement,
+        })
+    }
+}
+
+/// Window repeats per session that give each group of sessions about its share of the training
+/// windows: `groups` are (sessions, windows they hold, share); the group with the most windows
+/// per unit of share counts once, the others are repeated (rounded, at least once).
+pub fn repeats_for_shares(groups: &[(Vec<String>, usize, f64)]) -> std::collections::BTreeMap<String, usize> {
+    let per_share = |&(_, n, share): &(Vec<String>, usize, f64)| if share > 0.0 { n as f64 / share } else { 0.0 };
+    let top = groups.iter().map(per_share).fold(0.0f64, f64::max);
+    let mut out = std::collections::BTreeMap::new();
+    for g in groups {
+        let (sessions, n, share) = (&g.0, g.1, g.2);
+        if n == 0 || share <= 0.0 {
+            continue;
+        }
+        let r = ((top * share / n as f64).round() as usize).max(1);
+        if r > 1 {
+            out.extend(sessions.iter().map(|s| (s.clone(), r)));
+        }
+    }
+    out
 }
 
 /// How the RVAE rebalances a split's training windows (paper section IV).
@@ -93,6 +173,8 @@ impl ExperimentConfig {
             tune_rule: false,
             remedies: Vec::new(),
             mask_below: None,
+            repeat_sessions: std::collections::BTreeMap::new(),
+            standardise_sessions: None,
         }
     }
 
@@ -244,7 +326,8 @@ pub(crate) fn split_sides(
     Ok((subset(sequences, train_sessions), subset(sequences, test_sessions)))
 }
 
-fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence> {
+/// The sequences of `sessions`, in the order of `sequences`.
+pub(crate) fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence> {
     sequences.iter().filter(|s| sessions.contains(&s.session)).cloned().collect()
 }
 
@@ -327,15 +410,39 @@ pub struct Fitted {
 /// tuning or early stopping) and `validation_share > 0`; then the standardiser, the RVAE and
 /// the model see the rest alone.
 pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut dyn FnMut(&EpochStats)) -> Result<Fitted, EvalError> {
+    fit_from(sequences, cfg, None, on_epoch)
+}
+
+/// As [`fit`], continuing from `init` when given (fine-tuning): its standardiser, threshold,
+/// temperature and rule are kept unless the configuration refits or tunes them.
+pub fn fit_from(
+    sequences: &[TrackSequence],
+    cfg: &ExperimentConfig,
+    init: Option<&Init<'_>>,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+) -> Result<Fitted, EvalError> {
     let validation_sessions =
         if cfg.needs_validation() { validation_sessions(sequences, cfg.validation_share, cfg.train.seed) } else { Vec::new() };
     let inner: Vec<TrackSequence> = sequences.iter().filter(|s| !validation_sessions.contains(&s.session)).cloned().collect();
     let valid = subset(sequences, &validation_sessions);
 
-    // Fitted on the training side only.
-    let st = Standardiser::fit_masked(inner.iter().flat_map(|s| &s.features), cfg.mask_below)?;
+    // Fitted on the training side only (and on the sessions named, when some are).
+    let st = match init {
+        Some(i) if !i.refit_standardiser => i.standardiser.clone(),
+        _ => {
+            let named = |s: &&TrackSequence| cfg.standardise_sessions.as_ref().is_none_or(|n| n.contains(&s.session));
+            Standardiser::fit_masked(inner.iter().filter(named).flat_map(|s| &s.features), cfg.mask_below)?
+        }
+    };
     let inner = if cfg.remedies.is_empty() { inner } else { crate::stress::remedy(&inner, &cfg.remedies, cfg.train.seed) };
-    let train_w = windows(&inner, cfg.train_stride);
+    let mut train_w = windows(&inner, cfg.train_stride);
+    if !cfg.repeat_sessions.is_empty() {
+        // Repeated in place, so a window's copies stay beside it before the epoch's shuffle.
+        train_w = train_w
+            .into_iter()
+            .flat_map(|w| std::iter::repeat_n(w, cfg.repeat_sessions.get(&inner[w.sequence].session).copied().unwrap_or(1).max(1)))
+            .collect();
+    }
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);
     let (mut rebalance_info, mut rvae_final, mut rvae_sessions, mut rvae_seconds) = (None, None, Vec::new(), None);
     if let Some(aug) = &cfg.augment {
@@ -359,7 +466,7 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
     }
     let valid_b = (!valid.is_empty()).then(|| batch(&valid, &windows(&valid, 1), &st, cfg.features));
     let started = Instant::now();
-    let trained = train(&cfg.model, &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
+    let trained = train_from(&cfg.model, init.map(|i| i.model), &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
     let train_seconds = started.elapsed().as_secs_f64();
 
     // Calibrated first, so that a tuned threshold applies to the probabilities the robot sees.
@@ -367,14 +474,17 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
         let (w, p) = scores(&trained.model, &valid, &st, cfg.features);
         last_frame_scores(&valid, &w, &p)
     });
-    let temperature = valid_scores.as_ref().filter(|_| cfg.calibrate).map(|s| crate::calibration::fit_temperature(s));
+    let temperature = match valid_scores.as_ref().filter(|_| cfg.calibrate) {
+        Some(s) => Some(crate::calibration::fit_temperature(s)),
+        None => init.and_then(|i| i.temperature),
+    };
     let threshold = match (&valid_scores, cfg.tune_threshold) {
         (Some(s), true) => {
             let calibrated: Vec<(f32, bool)> =
                 s.iter().map(|&(p, t)| (temperature.map_or(p, |tt| crate::calibration::apply_temperature(p, tt)), t)).collect();
             tune_threshold(&calibrated)
         }
-        _ => cfg.tau,
+        _ => init.map_or(cfg.tau, |i| i.threshold),
     };
     let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
         let probs = crate::offline_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
@@ -386,6 +496,7 @@ pub fn fit(sequences: &[TrackSequence], cfg: &ExperimentConfig, on_epoch: &mut d
             crate::offline_trials::ASSUMED_FPS,
         )
     });
+    let tuned_rule = tuned_rule.or_else(|| init.and_then(|i| i.rule));
     Ok(Fitted {
         model: trained.model,
         standardiser: st,
@@ -461,35 +572,98 @@ impl TrainingFacts {
     }
 }
 
-/// Trains on `train_sessions`, tests on `test_sessions`.
-pub fn run_split(
-    sequences: &[TrackSequence],
-    train_sessions: &[String],
-    test_sessions: &[String],
-    cfg: &ExperimentConfig,
-    on_epoch: &mut dyn FnMut(&EpochStats),
-) -> Result<SplitOutcome, EvalError> {
-    let (train_all, test) = split_sides(sequences, train_sessions, test_sessions)?;
-    let fitted = fit(&train_all, cfg, on_epoch)?;
-    let (st, threshold) = (&fitted.standardiser, fitted.threshold);
+/// A fixed model and what it is scored with: what [`fit`] produced, or a checkpoint's.
+#[derive(Debug, Clone, Copy)]
+pub struct Scorer<'a> {
+    /// The model.
+    pub model: &'a TemporalModel,
+    /// Its standardiser.
+    pub standardiser: &'a Standardiser,
+    /// The features it reads.
+    pub features: FeatureSet,
+    /// Its decision threshold on a frame's probability.
+    pub threshold: f32,
+    /// Its temperature, when calibrated.
+    pub temperature: Option<f64>,
+    /// Its engagement rule, for the trials.
+    pub rule: beckon_models::EngagementConfig,
+}
 
-    let (w, frame_scores, window_scores) = test_scores(&fitted.model, &test, st, cfg.features, fitted.temperature);
+impl<'a> Scorer<'a> {
+    /// The scorer of a fitted model.
+    pub fn of_fitted(fitted: &'a Fitted, features: FeatureSet) -> Self {
+        Self {
+            model: &fitted.model,
+            standardiser: &fitted.standardiser,
+            features,
+            threshold: fitted.threshold,
+            // As a checkpoint stores it and the robot streams it: a split scores what `run`
+            // would, and `eval model` on the saved model gives the split's numbers.
+            temperature: fitted.temperature.map(|t| f64::from(t as f32)),
+            rule: fitted.rule(),
+        }
+    }
+
+    /// The scorer of a checkpoint, with its own threshold, temperature and engagement rule.
+    pub fn of_checkpoint(c: &'a beckon_models::Checkpoint) -> Self {
+        Self {
+            model: &c.model,
+            standardiser: &c.header.standardiser,
+            features: c.header.features,
+            threshold: c.header.threshold,
+            temperature: c.header.temperature.map(f64::from),
+            rule: c.header.engagement_rule(None),
+        }
+    }
+}
+
+/// What a fixed model does on test sequences: every part of a [`SplitOutcome`] that does not
+/// come from training.
+#[derive(Debug, Clone)]
+pub struct TestOutcome {
+    /// Frame-level metrics at the scorer's threshold.
+    pub frame: LevelMetrics,
+    /// Window-level metrics.
+    pub window: LevelMetrics,
+    /// Under each stress.
+    pub stress: Vec<StressOutcome>,
+    /// Expected calibration error of the scored frames.
+    pub frame_ece: f64,
+    /// Every test session as an offline trial of the scorer's rule.
+    pub session_trials: Vec<crate::offline_trials::SessionTrial>,
+    /// Every test track as a trial.
+    pub track_trials: Vec<crate::offline_trials::TrackTrial>,
+    /// Test windows (= scored frames).
+    pub test_windows: usize,
+    /// Per scored frame: probability and label.
+    pub frame_scores: Vec<(f32, bool)>,
+    /// Per window: score and label.
+    pub window_scores: Vec<(f32, bool)>,
+    /// Per track with an intent onset: (frames since onset, probability).
+    pub onset_curves: Vec<Vec<(i64, f32)>>,
+}
+
+/// Scores `scorer` on `test`: every frame with a full window, every window, each stress (drawn
+/// from `seed`), and every session and track as a trial of the live rule. The protocols' splits
+/// and `beckon eval model` both score here, so a checkpoint scored on the sessions a protocol
+/// tested it on gets the protocol's numbers.
+pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate::stress::Stress], seed: u64) -> TestOutcome {
+    let Scorer { model, standardiser: st, features, threshold, temperature, rule } = *scorer;
+    let (w, frame_scores, window_scores) = test_scores(model, test, st, features, temperature);
     // The same model on the test side as another perception stack would give it.
-    let stress = cfg
-        .stress
+    let stress = stresses
         .iter()
         .map(|&s| {
-            let stressed = crate::stress::apply(s, &test, cfg.train.seed);
-            let (_, f, w) = test_scores(&fitted.model, &stressed, st, cfg.features, fitted.temperature);
+            let stressed = crate::stress::apply(s, test, seed);
+            let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
             StressOutcome { stress: s, frame: level_metrics(&fs, &ft, threshold), window: level_metrics(&ws, &wt, threshold) }
         })
         .collect();
 
     // The test sessions as trials of the live rule.
-    let rule = fitted.rule();
-    let probs = crate::offline_trials::live_probabilities(&fitted.model, &test, st, cfg.features, fitted.temperature);
-    let (session_trials, track_trials) = crate::offline_trials::replay_trials(&test, &probs, &rule, 0);
+    let probs = crate::offline_trials::live_probabilities(model, test, st, features, temperature);
+    let (session_trials, track_trials) = crate::offline_trials::replay_trials(test, &probs, &rule, 0);
 
     // Onset-aligned curves: tracks whose label turns from 0 to 1.
     let mut onset_curves = Vec::new();
@@ -508,34 +682,110 @@ pub fn run_split(
     }
 
     let ((fs, ft), (ws, wt)) = (unzip(&frame_scores), unzip(&window_scores));
-    Ok(SplitOutcome {
-        train_sessions: train_sessions.to_vec(),
-        validation_sessions: fitted.validation_sessions,
-        test_sessions: test_sessions.to_vec(),
-        threshold,
-        standardiser: fitted.standardiser.clone(),
-        rebalance: fitted.rebalance,
-        rvae_final: fitted.rvae_final,
-        rvae_sessions: fitted.rvae_sessions,
-        rvae_seconds: fitted.rvae_seconds,
+    TestOutcome {
         frame: level_metrics(&fs, &ft, threshold),
         window: level_metrics(&ws, &wt, threshold),
-        train_windows: fitted.train_windows,
-        test_windows: w.len(),
-        epochs_run: fitted.history.len(),
-        kept_epoch: fitted.kept_epoch,
-        train_seconds: fitted.train_seconds,
-        history: fitted.history,
         stress,
         frame_ece: crate::calibration::ece(&frame_scores, crate::calibration::ECE_BINS),
-        temperature: fitted.temperature,
-        rule,
         session_trials,
         track_trials,
+        test_windows: w.len(),
         frame_scores,
         window_scores,
         onset_curves,
-    })
+    }
+}
+
+impl SplitOutcome {
+    /// A split's outcome for `scorer` on the test side, with no training facts: a fixed model
+    /// scored as it is (see [`SplitOutcome::with_training`]).
+    pub fn new(train_sessions: &[String], test_sessions: &[String], scorer: &Scorer<'_>, tested: TestOutcome) -> Self {
+        let TestOutcome {
+            frame,
+            window,
+            stress,
+            frame_ece,
+            session_trials,
+            track_trials,
+            test_windows,
+            frame_scores,
+            window_scores,
+            onset_curves,
+        } = tested;
+        Self {
+            train_sessions: train_sessions.to_vec(),
+            validation_sessions: Vec::new(),
+            test_sessions: test_sessions.to_vec(),
+            threshold: scorer.threshold,
+            standardiser: scorer.standardiser.clone(),
+            rebalance: None,
+            rvae_final: None,
+            rvae_sessions: Vec::new(),
+            rvae_seconds: None,
+            frame,
+            window,
+            train_windows: 0,
+            test_windows,
+            epochs_run: 0,
+            kept_epoch: 0,
+            train_seconds: 0.0,
+            history: Vec::new(),
+            stress,
+            frame_ece,
+            temperature: scorer.temperature,
+            rule: scorer.rule,
+            session_trials,
+            track_trials,
+            frame_scores,
+            window_scores,
+            onset_curves,
+        }
+    }
+
+    /// The same with the facts of the training that made the model.
+    pub fn with_training(self, fitted: Fitted) -> Self {
+        let Fitted {
+            validation_sessions,
+            rebalance,
+            rvae_final,
+            rvae_sessions,
+            rvae_seconds,
+            train_windows,
+            history,
+            kept_epoch,
+            train_seconds,
+            ..
+        } = fitted;
+        Self {
+            validation_sessions,
+            rebalance,
+            rvae_final,
+            rvae_sessions,
+            rvae_seconds,
+            train_windows,
+            epochs_run: history.len(),
+            kept_epoch,
+            train_seconds,
+            history,
+            ..self
+        }
+    }
+}
+
+/// Trains on `train_sessions`, tests on `test_sessions`.
+pub fn run_split(
+    sequences: &[TrackSequence],
+    train_sessions: &[String],
+    test_sessions: &[String],
+    cfg: &ExperimentConfig,
+    on_epoch: &mut dyn FnMut(&EpochStats),
+) -> Result<SplitOutcome, EvalError> {
+    let (train_all, test) = split_sides(sequences, train_sessions, test_sessions)?;
+    let fitted = fit(&train_all, cfg, on_epoch)?;
+    let scorer = Scorer::of_fitted(&fitted, cfg.features);
+    let tested = score_test(&scorer, &test, &cfg.stress, cfg.train.seed);
+    let outcome = SplitOutcome::new(train_sessions, test_sessions, &scorer, tested);
+    Ok(outcome.with_training(fitted))
 }
 
 /// The cross-subject protocol's splits: stratified group k-fold with sessions as groups.

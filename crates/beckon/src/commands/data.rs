@@ -38,13 +38,24 @@ pub enum DataCommand {
         #[arg(long)]
         normalised: bool,
     },
-    /// Convert a dataset (e.g. the release) into Beckon's own format, with its tracks.
+    /// Convert a dataset (e.g. the release) into Beckon's own format, with its tracks; or a
+    /// part of it (`--scenes`, `--sessions`), e.g. a robot's sessions split into some to adapt
+    /// on and some to test on.
     Convert {
         /// Dataset folder to read.
         dir: PathBuf,
         /// Folder to write the Beckon dataset into.
         #[arg(long)]
         out: PathBuf,
+        /// Only the sessions of these scenes, comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        scenes: Vec<String>,
+        /// Only these sessions (ids, comma-separated); with --scenes, those of them in the scenes.
+        #[arg(long, value_delimiter = ',')]
+        sessions: Vec<String>,
+        /// All but these sessions (ids, comma-separated).
+        #[arg(long, value_delimiter = ',', conflicts_with = "sessions")]
+        except_sessions: Vec<String>,
     },
 }
 
@@ -52,7 +63,7 @@ pub fn run(cmd: DataCommand) -> Result<()> {
     match cmd {
         DataCommand::Stats { dir, json } => stats(&dir, json),
         DataCommand::Export { dir, out, normalised } => export(&dir, &out, normalised),
-        DataCommand::Convert { dir, out } => convert(&dir, &out),
+        DataCommand::Convert { dir, out, scenes, sessions, except_sessions } => convert(&dir, &out, &scenes, &sessions, &except_sessions),
     }
 }
 
@@ -63,6 +74,51 @@ pub fn load(dir: &Path) -> Result<(DatasetSource, Vec<Session>)> {
     let sessions = source.load_all(|i| pb.set_position(i as u64));
     pb.finish_and_clear();
     Ok((source, sessions?))
+}
+
+/// Several datasets loaded as one (see [`beckon_dataset::combine::combine`]): their sessions,
+/// each dataset's name and format, in the order given.
+#[derive(Debug)]
+pub struct Loaded {
+    /// Every session (ids and scenes prefixed by the dataset's name when there are several).
+    pub sessions: Vec<Session>,
+    /// Each dataset's folder, name and format.
+    pub datasets: Vec<(PathBuf, String, &'static str)>,
+}
+
+impl Loaded {
+    /// The folders, as reports name the data (`A + B`).
+    pub fn dirs(&self) -> String {
+        self.datasets.iter().map(|(d, _, _)| d.display().to_string()).collect::<Vec<_>>().join(" + ")
+    }
+
+    /// The format name, or `mixed`.
+    pub fn format(&self) -> &'static str {
+        match self.datasets.as_slice() {
+            [(_, _, f), rest @ ..] if rest.iter().all(|(_, _, g)| g == f) => f,
+            _ => "mixed",
+        }
+    }
+
+    /// The session ids of dataset `i`.
+    pub fn session_ids(&self, i: usize) -> Vec<String> {
+        let name = &self.datasets[i].1;
+        beckon_dataset::combine::of_dataset(&self.sessions, name, self.datasets.len()).iter().map(|s| s.meta.id.clone()).collect()
+    }
+}
+
+/// Loads every dataset of `dirs` (at least one) and combines them.
+pub fn load_many(dirs: &[PathBuf]) -> Result<Loaded> {
+    let mut parts = Vec::with_capacity(dirs.len());
+    let mut formats = Vec::with_capacity(dirs.len());
+    for dir in dirs {
+        let (source, sessions) = load(dir)?;
+        formats.push(source.format().name());
+        parts.push((beckon_dataset::combine::dataset_name(dir), sessions));
+    }
+    let (sessions, names) = beckon_dataset::combine::combine(parts);
+    let datasets = dirs.iter().cloned().zip(names).zip(formats).map(|((d, n), f)| (d, n, f)).collect();
+    Ok(Loaded { sessions, datasets })
 }
 
 #[derive(Debug, Serialize)]
@@ -150,9 +206,20 @@ fn export(dir: &Path, out: &Path, normalised: bool) -> Result<()> {
     Ok(())
 }
 
-fn convert(dir: &Path, out: &Path) -> Result<()> {
-    let (source, sessions) = load(dir)?;
+fn convert(dir: &Path, out: &Path, scenes: &[String], ids: &[String], except: &[String]) -> Result<()> {
+    let (source, mut sessions) = load(dir)?;
     not_an_input(&source, out)?;
+    if let Some(missing) = ids.iter().chain(except).find(|id| !sessions.iter().any(|s| &s.meta.id == *id)) {
+        anyhow::bail!("{}: no session {}", dir.display(), beckon_core::escaped_id(missing));
+    }
+    sessions.retain(|s| {
+        (scenes.is_empty() || s.meta.scene.as_ref().is_some_and(|sc| scenes.contains(sc)))
+            && (ids.is_empty() || ids.contains(&s.meta.id))
+            && !except.contains(&s.meta.id)
+    });
+    if sessions.is_empty() {
+        anyhow::bail!("{}: no session in scenes {scenes:?}", dir.display());
+    }
     native::write_dataset(out, &sessions).with_context(|| format!("writing Beckon dataset to {}", out.display()))?;
     eprintln!("wrote {} sessions to {}", sessions.len(), out.display());
     Ok(())

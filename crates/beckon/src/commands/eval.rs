@@ -13,12 +13,44 @@ use beckon_features::{track_sequences, windows, FeatureSet, TrackSequence};
 use beckon_models::Arch;
 use clap::Subcommand;
 
-use super::data::load;
 use super::model_args::{AugmentArgs, ModelArgs};
 use crate::progress;
 
 #[derive(Debug, Subcommand)]
 pub enum EvalCommand {
+    /// The few-shot adaptation protocol: a source model, then k labelled sessions of a target
+    /// domain given to it by joint training and by fine-tuning, tested against the source model
+    /// on the target sessions not given (report.md table and adaptation.png against k).
+    Adaptation(AdaptationArgs),
+    /// Score a fixed checkpoint on labelled recordings, without training: how does this model do
+    /// on my robot? Frame and window AUROC, macro-F1, balanced accuracy, ECE and a reliability
+    /// diagram, and every session and track as an offline trial of the checkpoint's own
+    /// engagement rule (accuracy, false engagements per minute, onset lag); report.md,
+    /// report.json and plots as the protocols write them. With several --model, each is scored
+    /// on the same sessions and the one to deploy is named: the first (the one in service)
+    /// unless another has a higher trial accuracy, or the same with fewer false engagements per
+    /// minute, or both the same and a higher frame AUROC.
+    Model {
+        /// The checkpoint (`beckon train`, or models/default.bkn); repeatable, the first being
+        /// the model in service.
+        #[arg(long, required = true)]
+        model: Vec<PathBuf>,
+        /// Labelled dataset folder (the release or a Beckon dataset); repeatable.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
+        /// Folder for report.md, report.json and the plots.
+        #[arg(long)]
+        out: PathBuf,
+        /// Stress tests, as for the protocols.
+        #[arg(long, value_enum, value_delimiter = ',')]
+        stress: Vec<StressArg>,
+        /// Seed of the stress tests' draws.
+        #[arg(long, default_value_t = 42)]
+        seed: u64,
+        /// Worker threads for tensor kernels.
+        #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::at_least_one)]
+        threads: usize,
+    },
     /// Stratified group k-fold with sessions as groups (the release has no subject ids).
     CrossSubject {
         /// Folds.
@@ -54,9 +86,8 @@ pub enum EvalCommand {
     /// accuracy, precision, recall and F1 per session and per track, false engagements per
     /// minute of no-intent tracks, engagement lag against the labelled onset.
     OfflineTrials {
-        /// Labelled dataset folder.
-        #[arg(long)]
-        data: PathBuf,
+        #[command(flatten)]
+        data: super::train::DataArgs,
         /// Folds.
         #[arg(long, default_value_t = 5, value_parser = super::values::at_least_two)]
         folds: usize,
@@ -79,12 +110,121 @@ pub enum EvalCommand {
     },
 }
 
+/// `eval adaptation`'s flags.
+#[derive(Debug, clap::Args)]
+pub struct AdaptationArgs {
+    /// Labelled dataset folder; repeatable (scenes are then `NAME/SCENE`, or `NAME` for a
+    /// dataset without scenes).
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
+    /// The source domain: scenes to train the source model on, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    source_scenes: Vec<String>,
+    /// The target domain: scenes whose sessions are given (k of them) and tested on.
+    #[arg(long, value_delimiter = ',', required = true)]
+    target_scenes: Vec<String>,
+    /// Target sessions given, comma-separated: one row of the curve each.
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2,4,8")]
+    k: Vec<usize>,
+    /// Seeds of the models and of the draws, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "42,1,2")]
+    seeds: Vec<u64>,
+    /// Joint training: the given target sessions' share of the training windows [default: as
+    /// many as they are].
+    #[arg(long, value_parser = super::values::share)]
+    target_share: Option<f64>,
+    /// Fine-tuning's epochs.
+    #[arg(long, default_value_t = super::model_args::FINE_TUNE_EPOCHS)]
+    fine_tune_epochs: usize,
+    /// Fine-tuning's learning rate.
+    #[arg(long, default_value_t = super::model_args::FINE_TUNE_LR, value_parser = super::values::positive)]
+    fine_tune_lr: f64,
+    /// Folder for report.md, report.json and adaptation.png.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+/// `eval adaptation`.
+fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
+    use beckon_evaluation::adaptation::{self, AdaptationConfig, AdaptationReport};
+    beckon_models::set_threads(a.model.threads);
+    let started = Instant::now();
+    let cfg = a.model.experiment(a.model.arch(), a.model.features())?;
+    let loaded = super::data::load_many(&a.data)?;
+    let (_, seqs) = facts_of_loaded(&loaded)?;
+    let source = beckon_evaluation::protocol::scene_sessions(&seqs, &a.source_scenes);
+    let target = beckon_evaluation::protocol::scene_sessions(&seqs, &a.target_scenes);
+    let dirs = loaded.dirs();
+    anyhow::ensure!(!source.is_empty(), "{dirs}: no session in source scenes {:?}", a.source_scenes);
+    anyhow::ensure!(!target.is_empty(), "{dirs}: no session in target scenes {:?}", a.target_scenes);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let ad = AdaptationConfig {
+        ks: a.k.clone(),
+        seeds: a.seeds.clone(),
+        target_share: a.target_share,
+        fine_tune_epochs: a.fine_tune_epochs,
+        fine_tune_learning_rate: a.fine_tune_lr,
+    };
+    let total = a.seeds.len() * a.k.iter().map(|&k| if k == 0 { 1 } else { 3 }).sum::<usize>();
+    let pb = progress::bar(total, "rows");
+    let rows = adaptation::run_adaptation(&seqs, &source, &target, &cfg, &ad, &|r| {
+        pb.suspend(|| {
+            eprintln!(
+                "seed {} k {} {}: frame AUROC {:.3}, trials {:.3}, false engagements {:.2}/min ({} test sessions)",
+                r.seed,
+                r.k,
+                r.method.name(),
+                r.frame_auroc,
+                r.trial_accuracy,
+                r.false_engagements_per_min,
+                r.tested
+            )
+        });
+        pb.inc(1);
+    })?;
+    pb.finish_and_clear();
+    let cells = adaptation::cells(&rows);
+    let note = format!(
+        "Few-shot adaptation on {dirs}: source scenes {:?} ({} sessions), target scenes {:?} ({} sessions). Per seed, the source model \
+         ({}, trained as `eval cross-scene` trains) is fitted once; k target sessions are drawn (nested over k, one with intent and one \
+         without from k = 2) and every method is tested on the same remaining target sessions: zero-shot (the source model), joint \
+         (trained afresh on source + k{}), fine-tune (the source model, {} more epochs at learning rate {} on the k sessions alone, \
+         its standardiser, temperature and engagement rule kept). k = 0 is the cross-scene protocol. Nothing is tuned on the tested \
+         sessions. Rates at an assumed {} fps.",
+        a.source_scenes,
+        source.len(),
+        a.target_scenes,
+        target.len(),
+        cfg.key(),
+        a.target_share.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
+        a.fine_tune_epochs,
+        a.fine_tune_lr,
+        beckon_evaluation::offline_trials::ASSUMED_FPS
+    );
+    let report = AdaptationReport {
+        protocol_note: note,
+        source_sessions: source,
+        target_sessions: target,
+        adaptation: ad,
+        settings: cfg,
+        rows,
+        cells,
+        machine: beckon_core::Machine::this(a.model.threads),
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    adaptation::write_adaptation(&a.out, &report)?;
+    print!("{}", adaptation::table(&report.cells));
+    eprintln!("wrote {}/report.md, report.json and adaptation.png ({:.0} s)", a.out.display(), report.seconds);
+    Ok(())
+}
+
 /// Flags every protocol takes.
 #[derive(Debug, clap::Args)]
 pub struct CommonArgs {
-    /// Dataset folder.
-    #[arg(long)]
-    data: PathBuf,
+    #[command(flatten)]
+    data: super::train::DataArgs,
     /// Run all 3 architectures x {pose, emotion, multimodal} (ignores --arch/--features); with
     /// --augment rvae (or none,rvae) also multimodal+rvae: the four variants of the paper's Table I.
     #[arg(long)]
@@ -104,7 +244,7 @@ pub struct CommonArgs {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum StressArg {
+pub enum StressArg {
     /// Every one below.
     All,
     /// Each face's emotion replaced by the test side's mean emotion.
@@ -163,7 +303,7 @@ fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool, stress: &[Stress]) ->
 fn table_one(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
     let augment = aug.augment(args.seed);
     if !all {
-        let plain = args.experiment(args.arch.into(), args.features.into())?;
+        let plain = args.experiment(args.arch(), args.features())?;
         let mut out = Vec::new();
         if aug.without_augment() {
             out.push(plain.clone());
@@ -188,21 +328,146 @@ fn table_one(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<Exper
 }
 
 fn sequences_of(dir: &Path) -> Result<(DataFacts, Vec<TrackSequence>)> {
-    let (source, sessions) = load(dir)?;
-    facts_of(dir, &source, &sessions)
+    facts_of_loaded(&super::data::load_many(&[dir.to_owned()])?)
 }
 
-fn facts_of(
-    dir: &Path,
-    source: &beckon_dataset::DatasetSource,
-    sessions: &[beckon_dataset::Session],
-) -> Result<(DataFacts, Vec<TrackSequence>)> {
-    let seqs = track_sequences(sessions).with_context(|| format!("{}: evaluation needs labelled data", dir.display()))?;
+/// Loads `data` and sets every configuration's window repeats and standardiser sessions.
+fn load_for(data: &super::train::DataArgs, cfgs: &mut [ExperimentConfig]) -> Result<(super::data::Loaded, DataFacts, Vec<TrackSequence>)> {
+    let loaded = data.load()?;
+    let (facts, seqs) = facts_of_loaded(&loaded)?;
+    for c in cfgs {
+        data.apply(&loaded, &seqs, c.train_stride, c);
+    }
+    Ok((loaded, facts, seqs))
+}
+
+/// `eval model`: checkpoints scored as they are on every session of `data`.
+fn eval_model(models: &[PathBuf], data: &[PathBuf], out: &Path, stress: &[Stress], seed: u64, threads: usize) -> Result<()> {
+    beckon_models::set_threads(threads);
+    let started = Instant::now();
+    let ckpts = models.iter().map(|m| beckon_models::checkpoint::load(m)).collect::<Result<Vec<_>, _>>()?;
+    let loaded = super::data::load_many(data)?;
+    let (facts, seqs) = facts_of_loaded(&loaded)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut configs = std::collections::BTreeMap::new();
+    let mut notes = Vec::new();
+    let mut keys = Vec::new();
+    for (i, (model, ckpt)) in models.iter().zip(&ckpts).enumerate() {
+        let (key, settings, outcome, note) = score_checkpoint(model, ckpt, &seqs, stress, seed);
+        // One model: its configuration names it; several: their files (in order) do.
+        let key = if models.len() == 1 {
+            key
+        } else {
+            let stem = model.file_stem().map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned());
+            format!("{}-{stem}/{key}", i + 1)
+        };
+        configs.insert(key.clone(), beckon_evaluation::ConfigReport::new(settings, vec![outcome]));
+        notes.push(note);
+        keys.push(key);
+    }
+    let deploy = (models.len() > 1).then(|| {
+        let score = |k: &String| {
+            let c = &configs[k];
+            let auroc = if c.frame_auroc.mean.is_nan() { f64::NEG_INFINITY } else { c.frame_auroc.mean };
+            (c.trials.sessions.accuracy, -c.trials.false_engagements_per_min, auroc)
+        };
+        // Strictly better than the one in service, else it stays.
+        let mut best = 0;
+        for i in 1..keys.len() {
+            if score(&keys[i]).partial_cmp(&score(&keys[best])) == Some(std::cmp::Ordering::Greater) {
+                best = i;
+            }
+        }
+        best
+    });
+    if let Some(best) = deploy {
+        notes.push(format!(
+            "To deploy: `{}` ({}; the first model stays unless another has a higher trial accuracy, or the same with fewer false \
+             engagements per minute, or both the same and a higher frame AUROC).",
+            models[best].display(),
+            if best == 0 { "the model in service" } else { "better than the model in service on these sessions" }
+        ));
+    }
+    let report = beckon_evaluation::Report {
+        protocol: "model".into(),
+        protocol_note: notes.join(" "),
+        data: facts,
+        seed,
+        machine: beckon_core::Machine::this(threads),
+        configs,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    report::write_report(out, &report)?;
+    print!("{}", report::table(&report));
+    for (k, c) in &report.configs {
+        let (s, t) = (&c.trials.sessions, &c.trials.tracks);
+        println!(
+            "{k}: trials: sessions accuracy {:.3} (TP {} FP {} TN {} FN {}), tracks accuracy {:.3}; false engagements {:.3}/min; ECE {:.3}",
+            s.accuracy,
+            s.confusion.tp,
+            s.confusion.fp,
+            s.confusion.tn,
+            s.confusion.fn_,
+            t.accuracy,
+            c.trials.false_engagements_per_min,
+            c.frame_ece.mean
+        );
+    }
+    if let Some(best) = deploy {
+        println!("deploy: {}", models[best].display());
+    }
+    eprintln!("wrote {}/report.md, report.json and plots ({:.0} s)", out.display(), report.seconds);
+    Ok(())
+}
+
+/// One checkpoint scored on `seqs`: its key, settings, outcome and the report's note on it.
+fn score_checkpoint(
+    model: &Path,
+    ckpt: &beckon_models::Checkpoint,
+    seqs: &[TrackSequence],
+    stress: &[Stress],
+    seed: u64,
+) -> (String, ExperimentConfig, beckon_evaluation::SplitOutcome, String) {
+    let scorer = beckon_evaluation::protocol::Scorer::of_checkpoint(ckpt);
+    let tested = beckon_evaluation::protocol::score_test(&scorer, seqs, stress, seed);
+    let sessions: Vec<String> = beckon_evaluation::protocol::session_counts(seqs).into_iter().map(|c| c.0).collect();
+    let outcome = beckon_evaluation::SplitOutcome::new(&[], &sessions, &scorer, tested);
+    let h = &ckpt.header;
+    let train = serde_json::from_value(h.training["settings"].clone()).unwrap_or_default();
+    let stride = h.training["train_stride"].as_u64().map_or(5, |s| s as usize);
+    let settings = ExperimentConfig {
+        tau: h.threshold,
+        calibrate: h.temperature.is_some(),
+        tune_rule: h.engagement.is_some(),
+        mask_below: h.standardiser.mask_below,
+        stress: stress.to_vec(),
+        ..ExperimentConfig::new(h.model.clone(), h.features, train, stride)
+    };
+    let rule = h.engagement_rule(None);
+    let note = format!(
+        "A fixed checkpoint, `{}`, scored without training on every session of the data: every frame with a full 15-frame window at the \
+         checkpoint's threshold {}{}, every session and track as an offline trial of its engagement rule (p > {} in {} of 15 frames, \
+         release at {}). Times assume {} fps where recordings have none.",
+        model.display(),
+        h.threshold,
+        h.temperature.map(|t| format!(", probabilities scaled by its temperature {t}")).unwrap_or_default(),
+        rule.tau,
+        rule.engage_frames,
+        rule.release_frames,
+        beckon_evaluation::offline_trials::ASSUMED_FPS
+    );
+    (settings.key(), settings, outcome, note)
+}
+
+/// The facts and labelled sequences of datasets loaded together.
+fn facts_of_loaded(loaded: &super::data::Loaded) -> Result<(DataFacts, Vec<TrackSequence>)> {
+    let dir = loaded.dirs();
+    let seqs = track_sequences(&loaded.sessions).with_context(|| format!("{dir}: evaluation needs labelled data"))?;
     let data = DataFacts {
-        dir: dir.display().to_string(),
-        format: source.format().name().to_owned(),
-        frames: sessions.iter().map(|s| s.frames.len()).sum(),
-        sessions: sessions.len(),
+        dir,
+        format: loaded.format().to_owned(),
+        frames: loaded.sessions.iter().map(|s| s.frames.len()).sum(),
+        sessions: loaded.sessions.len(),
         test_data: None,
         tracks: seqs.len(),
         windows_stride_1: windows(&seqs, 1).len(),
@@ -212,13 +477,18 @@ fn facts_of(
 
 pub fn run(cmd: EvalCommand) -> Result<()> {
     match cmd {
+        EvalCommand::Adaptation(a) => eval_adaptation(a),
+        EvalCommand::Model { model, data, out, stress, seed, threads } => {
+            eval_model(&model, &data, &out, &stresses(&stress), seed, threads)
+        }
         EvalCommand::Trials(args) => super::trials::run(args),
         EvalCommand::OfflineTrials { data, folds, fps, engage_frames, release_frames, out, model } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
-            let (source, sessions) = load(&data)?;
-            let (facts, seqs) = facts_of(&data, &source, &sessions)?;
-            let cfg = model.experiment(model.arch.into(), model.features.into())?;
+            let mut cfg = [model.experiment(model.arch(), model.features())?];
+            let (loaded, facts, seqs) = load_for(&data, &mut cfg)?;
+            let [cfg] = cfg;
+            let sessions = loaded.sessions;
             let splits = beckon_evaluation::cross_subject_splits(&seqs, folds, model.seed)?;
             let trials_cfg = OfflineTrialsConfig { fps, tau: None, engage_frames, release_frames };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -266,14 +536,16 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
         EvalCommand::CrossSubject { folds, only_fold, common: CommonArgs { data, all, out, model, augment, stress } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
-            let (facts, seqs) = sequences_of(&data)?;
+            let mut cfgs = configs(&model, &augment, all, &stresses(&stress))?;
+            let (_, facts, seqs) = load_for(&data, &mut cfgs)?;
             let run = ProtocolRun::cross_subject(&seqs, facts, folds, only_fold, model.seed, model.threads, started)?;
-            finish(run, &configs(&model, &augment, all, &stresses(&stress))?, &out)
+            finish(run, &cfgs, &out)
         }
         EvalCommand::CrossScene { train_scenes, test_scenes, test_data, common: CommonArgs { data, all, out, model, augment, stress } } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
-            let (mut facts, seqs) = sequences_of(&data)?;
+            let mut cfgs = configs(&model, &augment, all, &stresses(&stress))?;
+            let (_, mut facts, seqs) = load_for(&data, &mut cfgs)?;
             let other = match &test_data {
                 Some(d) => {
                     let (f2, q2) = sequences_of(d)?;
@@ -292,7 +564,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 model.threads,
                 started,
             )?;
-            finish(run, &configs(&model, &augment, all, &stresses(&stress))?, &out)
+            finish(run, &cfgs, &out)
         }
     }
 }

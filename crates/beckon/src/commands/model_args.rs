@@ -13,6 +13,23 @@ pub enum ArchArg {
     Transformer,
 }
 
+impl From<Arch> for ArchArg {
+    fn from(a: Arch) -> Self {
+        match a {
+            Arch::Gru => ArchArg::Gru,
+            Arch::Lstm => ArchArg::Lstm,
+            Arch::Transformer => ArchArg::Transformer,
+        }
+    }
+}
+
+impl FeaturesArg {
+    /// The flag value of a feature set.
+    pub fn of(f: FeatureSet) -> Option<Self> {
+        <Self as ValueEnum>::value_variants().iter().copied().find(|v| FeatureSet::from(*v) == f)
+    }
+}
+
 impl From<ArchArg> for Arch {
     fn from(a: ArchArg) -> Self {
         match a {
@@ -56,28 +73,30 @@ impl From<FeaturesArg> for FeatureSet {
 /// Model and training flags. Defaults are the paper's (section V.A) except where noted.
 #[derive(Debug, Clone, Args)]
 pub struct ModelArgs {
-    /// Temporal backbone.
-    #[arg(long, value_enum, default_value = "transformer")]
-    pub arch: ArchArg,
-    /// Features the model reads.
-    #[arg(long, value_enum, default_value = "multimodal")]
-    pub features: FeaturesArg,
+    /// Temporal backbone [default: transformer; with `train --init`: the checkpoint's].
+    #[arg(long, value_enum)]
+    pub arch: Option<ArchArg>,
+    /// Features the model reads [default: multimodal; with `train --init`: the checkpoint's].
+    #[arg(long, value_enum)]
+    pub features: Option<FeaturesArg>,
     /// Hidden size / Transformer width [default: the paper's: 96 GRU/LSTM multimodal, 256 pose
     /// and Transformer, 16 emotion-only].
     #[arg(long, value_parser = super::values::at_least_one)]
     pub hidden: Option<usize>,
-    /// Transformer feed-forward width (the paper does not state it).
-    #[arg(long, default_value_t = 256, value_parser = super::values::at_least_one)]
-    pub ff: usize,
-    /// Training epochs.
-    #[arg(long, default_value_t = 100, value_parser = super::values::at_least_one)]
-    pub epochs: usize,
+    /// Transformer feed-forward width (the paper does not state it) [default: 256; with `train
+    /// --init`: the checkpoint's].
+    #[arg(long, value_parser = super::values::at_least_one)]
+    pub ff: Option<usize>,
+    /// Training epochs [default: 100; fine-tuning (`train --init`): 20, and 0 gives the initial
+    /// model back].
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Windows per batch.
     #[arg(long, default_value_t = 64, value_parser = super::values::at_least_one)]
     pub batch_size: usize,
-    /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3, value_parser = super::values::positive)]
-    pub lr: f64,
+    /// Adam learning rate [default: 1e-3; fine-tuning: 3e-4].
+    #[arg(long, value_parser = super::values::positive)]
+    pub lr: Option<f64>,
     /// L2 weight decay.
     #[arg(long, default_value_t = 1e-5, value_parser = super::values::non_negative)]
     pub weight_decay: f64,
@@ -219,9 +238,36 @@ impl RvaeArgs {
     }
 }
 
+/// Epochs and learning rate of a fine-tuning (`train --init`, `eval adaptation`) unless given:
+/// a fifth of the epochs at under a third of the rate, so that a few target sessions move the
+/// model without erasing what the source taught it. Not tuned by measurement yet (README).
+pub const FINE_TUNE_EPOCHS: usize = 20;
+/// See [`FINE_TUNE_EPOCHS`].
+pub const FINE_TUNE_LR: f64 = 3e-4;
+
 impl ModelArgs {
+    /// The backbone asked for, else the default.
+    pub fn arch(&self) -> Arch {
+        self.arch.unwrap_or(ArchArg::Transformer).into()
+    }
+
+    /// The features asked for, else the default.
+    pub fn features(&self) -> FeatureSet {
+        self.features.unwrap_or(FeaturesArg::Multimodal).into()
+    }
+
     pub fn experiment(&self, arch: Arch, features: FeatureSet) -> anyhow::Result<ExperimentConfig> {
-        let mut model = TemporalConfig::paper(arch, features).with_d_ff(self.ff);
+        self.experiment_for(arch, features, false)
+    }
+
+    /// The experiment these flags ask for; `fine_tuning`: the defaults of a fine-tuning.
+    pub fn experiment_for(&self, arch: Arch, features: FeatureSet, fine_tuning: bool) -> anyhow::Result<ExperimentConfig> {
+        let (epochs, lr) = if fine_tuning { (FINE_TUNE_EPOCHS, FINE_TUNE_LR) } else { (100, 1e-3) };
+        let epochs = self.epochs.unwrap_or(epochs);
+        if epochs == 0 && !fine_tuning {
+            anyhow::bail!("--epochs 0 trains nothing; it is allowed only when fine-tuning (--init)");
+        }
+        let mut model = TemporalConfig::paper(arch, features).with_d_ff(self.ff.unwrap_or(256));
         if let Some(h) = self.hidden {
             model.d_hidden = h;
             model.n_heads = if h % 4 == 0 { 4 } else { 1 };
@@ -239,9 +285,9 @@ impl ModelArgs {
             anyhow::bail!("--validation-share must be in [0, 0.9)");
         }
         let train = TrainConfig {
-            epochs: self.epochs,
+            epochs,
             batch_size: self.batch_size,
-            learning_rate: self.lr,
+            learning_rate: self.lr.unwrap_or(lr),
             weight_decay: self.weight_decay,
             seed: self.seed,
             patience: self.patience,

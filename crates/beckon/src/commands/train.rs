@@ -1,44 +1,148 @@
-//! `beckon train`: fit one model on a whole dataset and save a checkpoint.
+//! `beckon train`: fit one model on one or several datasets, or fine-tune a checkpoint, and save
+//! a checkpoint.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use beckon_evaluation::protocol::{fit, TrainingFacts};
-use beckon_features::track_sequences;
+use beckon_evaluation::protocol::{fit_from, repeats_for_shares, Init, TrainingFacts};
+use beckon_evaluation::ExperimentConfig;
+use beckon_features::{track_sequences, windows, TrackSequence};
 use beckon_models::checkpoint::{self, CheckpointHeader};
-use clap::Args;
+use clap::{Args, ValueEnum};
 
-use super::data::load;
-use super::model_args::ModelArgs;
+use super::data::{load_many, Loaded};
+use super::model_args::{FeaturesArg, ModelArgs};
 use crate::progress;
+
+/// Which training sessions the standardiser is fitted on when several datasets are given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum StandardiseOn {
+    /// Every training session of every dataset.
+    All,
+    /// The first --data only (the source, e.g. the release).
+    First,
+    /// The later --data only (the robot's own sessions).
+    Rest,
+}
+
+/// How several datasets train together (shared by `train` and the protocols).
+#[derive(Debug, Clone, Args)]
+pub struct DataArgs {
+    /// Labelled dataset folder (the release or a Beckon dataset); repeat it to train on several
+    /// at once: session ids then become `NAME/ID` and scenes `NAME/SCENE` (NAME: the folder's
+    /// name), so none collide. The first is the source.
+    #[arg(long, required = true)]
+    pub data: Vec<PathBuf>,
+    /// With several --data: each dataset's share of the training windows, in --data order
+    /// (e.g. `0.7,0.3` lets 4 robot sessions weigh 30 % beside 77 of the release); a dataset's
+    /// windows are repeated to reach it [default: as many as they are].
+    #[arg(long, value_delimiter = ',', value_parser = super::values::share)]
+    pub data_share: Vec<f64>,
+    /// With several --data: which training sessions the standardiser is fitted on.
+    #[arg(long, value_enum, default_value = "all")]
+    pub standardise_on: StandardiseOn,
+}
+
+impl DataArgs {
+    /// Loads the datasets.
+    pub fn load(&self) -> Result<Loaded> {
+        if !self.data_share.is_empty() && self.data_share.len() != self.data.len() {
+            anyhow::bail!("--data-share gives {} shares for {} --data", self.data_share.len(), self.data.len());
+        }
+        if self.data_share.iter().all(|s| *s == 0.0) && !self.data_share.is_empty() {
+            anyhow::bail!("--data-share: at least one share must be above 0");
+        }
+        load_many(&self.data)
+    }
+
+    /// Sets `cfg`'s window repeats and standardiser sessions for `loaded` (a no-op for one
+    /// dataset), from the training sequences `seqs`.
+    pub fn apply(&self, loaded: &Loaded, seqs: &[TrackSequence], stride: usize, cfg: &mut ExperimentConfig) {
+        let n = loaded.datasets.len();
+        if n < 2 {
+            return;
+        }
+        let ids: Vec<Vec<String>> = (0..n).map(|i| loaded.session_ids(i)).collect();
+        if !self.data_share.is_empty() {
+            let groups: Vec<(Vec<String>, usize, f64)> = ids
+                .iter()
+                .zip(&self.data_share)
+                .map(|(sessions, &share)| {
+                    let mine: Vec<TrackSequence> = seqs.iter().filter(|s| sessions.contains(&s.session)).cloned().collect();
+                    (sessions.clone(), windows(&mine, stride).len(), share)
+                })
+                .collect();
+            cfg.repeat_sessions = repeats_for_shares(&groups);
+        }
+        cfg.standardise_sessions = match self.standardise_on {
+            StandardiseOn::All => None,
+            StandardiseOn::First => Some(ids[0].clone()),
+            StandardiseOn::Rest => Some(ids[1..].concat()),
+        };
+    }
+}
 
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Labelled dataset folder (the release or a Beckon dataset).
-    #[arg(long)]
-    pub data: PathBuf,
+    #[command(flatten)]
+    pub data: DataArgs,
     /// Checkpoint file to write (atomically).
     #[arg(long)]
     pub out: PathBuf,
+    /// Fine-tune: start from this checkpoint's weights (same backbone, size and features; give
+    /// them as it was trained), with fewer epochs and a lower learning rate by default. Its
+    /// standardiser, threshold, temperature and engagement rule are kept unless
+    /// --refit-standardiser, --tune-threshold, --calibrate or --tune-rule (with
+    /// --validation-share) fit them on the new data.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// With --init: fit a new standardiser on the new training sessions.
+    #[arg(long, requires = "init")]
+    pub refit_standardiser: bool,
     #[command(flatten)]
     pub model: ModelArgs,
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
     beckon_models::set_threads(args.model.threads);
-    let cfg = args.model.experiment(args.model.arch.into(), args.model.features.into())?;
-    let (_, sessions) = load(&args.data)?;
-    let seqs = track_sequences(&sessions).with_context(|| format!("{}: training needs labelled data", args.data.display()))?;
+    let init_ckpt = args.init.as_deref().map(checkpoint::load).transpose()?;
+    // Fine-tuning continues the checkpoint's model: its backbone, features and sizes unless given.
+    let mut model_args = args.model.clone();
+    if let Some(c) = &init_ckpt {
+        let h = &c.header;
+        model_args.arch = model_args.arch.or(Some(h.model.arch.into()));
+        model_args.features = model_args.features.or(FeaturesArg::of(h.features));
+        model_args.hidden = model_args.hidden.or(Some(h.model.d_hidden));
+        model_args.ff = model_args.ff.or(Some(h.model.d_ff));
+    }
+    let mut cfg = model_args.experiment_for(model_args.arch(), model_args.features(), init_ckpt.is_some())?;
+    let loaded = args.data.load()?;
+    let data = loaded.dirs();
+    let seqs = track_sequences(&loaded.sessions).with_context(|| format!("{data}: training needs labelled data"))?;
+    args.data.apply(&loaded, &seqs, cfg.train_stride, &mut cfg);
+    let init = match (&init_ckpt, &args.init) {
+        (Some(c), Some(path)) => Some(Init::of(c, &cfg, args.refit_standardiser).with_context(|| path.display().to_string())?),
+        _ => None,
+    };
     let pb = progress::bar(cfg.train.epochs, "epochs");
-    let fitted = fit(&seqs, &cfg, &mut |e| {
+    let fitted = fit_from(&seqs, &cfg, init.as_ref(), &mut |e| {
         pb.set_position(e.epoch as u64);
         pb.set_message(format!("loss {:.4}", e.train_loss));
     })?;
     pb.finish_and_clear();
     let rule = fitted.rule();
-    let facts = TrainingFacts::of(&args.data.display().to_string(), &seqs, &fitted, &cfg);
-    let mut header =
-        CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::to_value(&facts)?);
+    let facts = TrainingFacts::of(&data, &seqs, &fitted, &cfg);
+    let mut training = serde_json::to_value(&facts)?;
+    if let (Some(path), Some(obj)) = (&args.init, training.as_object_mut()) {
+        obj.insert("init".into(), serde_json::json!(path.display().to_string()));
+        obj.insert("refit_standardiser".into(), serde_json::json!(args.refit_standardiser));
+    }
+    if let Some(obj) = training.as_object_mut().filter(|_| loaded.datasets.len() > 1) {
+        obj.insert("datasets".into(), serde_json::json!(loaded.datasets.iter().map(|(_, n, _)| n).collect::<Vec<_>>()));
+        obj.insert("data_share".into(), serde_json::json!(args.data.data_share));
+        obj.insert("standardise_on".into(), serde_json::json!(format!("{:?}", args.data.standardise_on).to_lowercase()));
+    }
+    let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, training);
     header.temperature = fitted.temperature.map(|t| t as f32);
     header.engagement = fitted.tuned_rule;
     checkpoint::save(&args.out, &header, &fitted.model)?;

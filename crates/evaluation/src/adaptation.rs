@@ -1,0 +1,359 @@
+//! The few-shot adaptation protocol: a model trained on a source domain (one robot, scene or
+//! dataset), then given k labelled sessions of a target domain, tested on the target sessions
+//! it was not given.
+//!
+//! Per seed: the source model is fitted once on the source sessions (the one training path,
+//! [`crate::fit`]). For each k the target sessions are drawn — nested, so the sessions of k = 2
+//! are those of k = 1 and one more, and holding both kinds (a session with intent and one
+//! without) from k = 2 on — and every method is scored on the same undrawn target sessions:
+//! - `zero-shot`: the source model as it is (at k = 0: exactly the cross-scene protocol);
+//! - `joint`: trained afresh on the source and the k sessions together, the k sessions'
+//!   windows repeated to the configured share;
+//! - `fine-tune`: the source model trained further on the k sessions alone, with its
+//!   standardiser, temperature and engagement rule kept (k sessions are too few to hold out
+//!   validation sessions from).
+
+use std::collections::BTreeMap;
+
+use beckon_features::TrackSequence;
+use serde::Serialize;
+
+use crate::protocol::{fit, fit_from, repeats_for_shares, score_test, session_counts, subset, ExperimentConfig, Init, Scorer, TestOutcome};
+use crate::EvalError;
+
+/// How a target's few sessions are used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The source model, not adapted.
+    ZeroShot,
+    /// Source and target sessions trained on together.
+    Joint,
+    /// The source model trained further on the target sessions.
+    FineTune,
+}
+
+impl Method {
+    /// The name reports use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::ZeroShot => "zero-shot",
+            Method::Joint => "joint",
+            Method::FineTune => "fine-tune",
+        }
+    }
+}
+
+/// The protocol's settings.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AdaptationConfig {
+    /// Target sessions given, each a row of the curve.
+    pub ks: Vec<usize>,
+    /// Seeds: the models' and the draws'.
+    pub seeds: Vec<u64>,
+    /// Joint training: the target sessions' share of the training windows (their windows are
+    /// repeated to reach it); `None`: as many as they are.
+    pub target_share: Option<f64>,
+    /// Fine-tuning's epochs.
+    pub fine_tune_epochs: usize,
+    /// Fine-tuning's learning rate.
+    pub fine_tune_learning_rate: f64,
+}
+
+/// One method at one k and seed.
+#[derive(Debug, Clone, Serialize)]
+pub struct AdaptationRow {
+    /// The seed.
+    pub seed: u64,
+    /// Target sessions given.
+    pub k: usize,
+    /// How they were used.
+    pub method: Method,
+    /// The target sessions given.
+    pub given: Vec<String>,
+    /// The target sessions tested on.
+    pub tested: usize,
+    /// Frame AUROC on them.
+    pub frame_auroc: f64,
+    /// Frame macro-F1.
+    pub frame_macro_f1: f64,
+    /// Expected calibration error.
+    pub frame_ece: f64,
+    /// Offline trials: share of test sessions right (engaged iff they hold intent).
+    pub trial_accuracy: f64,
+    /// Offline trials: recall of the sessions with intent.
+    pub trial_recall: f64,
+    /// `engage` events on no-intent tracks per minute of them.
+    pub false_engagements_per_min: f64,
+    /// Median engagement lag after the labelled onset, in frames.
+    pub lag_median_frames: Option<f64>,
+}
+
+/// A (k, method) cell over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct AdaptationCell {
+    /// Target sessions given.
+    pub k: usize,
+    /// The method.
+    pub method: Method,
+    /// Frame AUROC over seeds.
+    pub frame_auroc: crate::Summary,
+    /// Frame AUROC minus zero-shot's on the same test sessions, per seed.
+    pub frame_auroc_gain: crate::Summary,
+    /// Trial accuracy over seeds.
+    pub trial_accuracy: crate::Summary,
+    /// False engagements per minute over seeds.
+    pub false_engagements_per_min: crate::Summary,
+    /// ECE over seeds.
+    pub frame_ece: crate::Summary,
+}
+
+/// A whole adaptation run.
+#[derive(Debug, Clone, Serialize)]
+pub struct AdaptationReport {
+    /// What was run, in words.
+    pub protocol_note: String,
+    /// Source and target sessions.
+    pub source_sessions: Vec<String>,
+    /// The target's sessions.
+    pub target_sessions: Vec<String>,
+    /// The settings.
+    pub adaptation: AdaptationConfig,
+    /// The model's settings (the seed is each row's).
+    pub settings: ExperimentConfig,
+    /// Every (seed, k, method).
+    pub rows: Vec<AdaptationRow>,
+    /// Every (k, method) over seeds.
+    pub cells: Vec<AdaptationCell>,
+    /// The machine.
+    pub machine: beckon_core::Machine,
+    /// Wall time.
+    pub seconds: f64,
+}
+
+/// The target sessions given at each k for `seed`: one seeded order of `target` (session,
+/// holds intent) whose first two hold one of each kind when both exist; k takes its first k.
+pub fn draw_order(target: &[(String, bool)], seed: u64) -> Vec<String> {
+    let mut order: Vec<&(String, bool)> = target.iter().collect();
+    beckon_models::SplitMix64::new(seed ^ 0x00AD_A9E5).shuffle(&mut order);
+    // The first of the other kind moves to second place.
+    if let Some(first) = order.first().map(|t| t.1) {
+        if let Some(j) = order.iter().position(|t| t.1 != first) {
+            let other = order.remove(j);
+            order.insert(1.min(order.len()), other);
+        }
+    }
+    order.into_iter().map(|t| t.0.clone()).collect()
+}
+
+fn row(seed: u64, k: usize, method: Method, given: &[String], tested: usize, o: &TestOutcome) -> AdaptationRow {
+    let trials =
+        crate::offline_trials::summarise(o.session_trials.clone(), o.track_trials.clone(), Vec::new(), crate::offline_trials::ASSUMED_FPS);
+    AdaptationRow {
+        seed,
+        k,
+        method,
+        given: given.to_vec(),
+        tested,
+        frame_auroc: o.frame.auroc,
+        frame_macro_f1: o.frame.macro_f1,
+        frame_ece: o.frame_ece,
+        trial_accuracy: trials.sessions.accuracy,
+        trial_recall: trials.sessions.recall,
+        false_engagements_per_min: trials.false_engagements_per_min,
+        lag_median_frames: trials.sessions.lag.median_frames,
+    }
+}
+
+/// Runs the protocol: `source` and `target` name sessions of `sequences`; `cfg` is the model
+/// and its training (its seed is replaced by each of `ad.seeds`). `progress` hears of each row.
+pub fn run_adaptation(
+    sequences: &[TrackSequence],
+    source: &[String],
+    target: &[String],
+    cfg: &ExperimentConfig,
+    ad: &AdaptationConfig,
+    progress: &(dyn Fn(&AdaptationRow) + Sync),
+) -> Result<Vec<AdaptationRow>, EvalError> {
+    use rayon::prelude::*;
+    if let Some(s) = source.iter().find(|s| target.contains(s)) {
+        return Err(EvalError::Leak(s.clone()));
+    }
+    let kinds: Vec<(String, bool)> = session_counts(&subset(sequences, target)).into_iter().map(|(id, c)| (id, c[1] > 0)).collect();
+    if let Some(&k) = ad.ks.iter().find(|&&k| k >= kinds.len()) {
+        return Err(EvalError::Sessions(format!("k = {k} leaves no target session to test on ({} target sessions)", kinds.len())));
+    }
+    let per_seed = ad
+        .seeds
+        .par_iter()
+        .map(|&seed| -> Result<Vec<AdaptationRow>, EvalError> {
+            let mut cfg = cfg.clone();
+            cfg.train.seed = seed;
+            let source_seqs = subset(sequences, source);
+            let base = fit(&source_seqs, &cfg, &mut |_| {})?;
+            let base_scorer = Scorer::of_fitted(&base, cfg.features);
+            let order = draw_order(&kinds, seed);
+            let mut rows = Vec::new();
+            for &k in &ad.ks {
+                let given = &order[..k];
+                // The test side keeps the target's order: k = 0 is the cross-scene protocol's.
+                let tested: Vec<String> = target.iter().filter(|s| !given.contains(s)).cloned().collect();
+                let test = subset(sequences, &tested);
+                let n = session_counts(&test).len();
+                let mut emit = |method, o: &TestOutcome| {
+                    let r = row(seed, k, method, given, n, o);
+                    progress(&r);
+                    rows.push(r);
+                };
+                emit(Method::ZeroShot, &score_test(&base_scorer, &test, &cfg.stress, seed));
+                if k == 0 {
+                    continue;
+                }
+                // Joint: the source and the k sessions, the k at their share of the windows.
+                let mut joint_ids: Vec<String> = source.to_vec();
+                joint_ids.extend(given.iter().cloned());
+                let joint_seqs = subset(sequences, &joint_ids);
+                let mut joint_cfg = cfg.clone();
+                if let Some(share) = ad.target_share {
+                    let count = |ids: &[String]| beckon_features::windows(&subset(sequences, ids), cfg.train_stride).len();
+                    joint_cfg.repeat_sessions =
+                        repeats_for_shares(&[(source.to_vec(), count(source), 1.0 - share), (given.to_vec(), count(given), share)]);
+                }
+                let joint = fit(&joint_seqs, &joint_cfg, &mut |_| {})?;
+                emit(Method::Joint, &score_test(&Scorer::of_fitted(&joint, cfg.features), &test, &cfg.stress, seed));
+                // Fine-tune: the source model on the k sessions alone; nothing held out.
+                let mut ft_cfg = cfg.clone();
+                ft_cfg.train.epochs = ad.fine_tune_epochs;
+                ft_cfg.train.learning_rate = ad.fine_tune_learning_rate;
+                ft_cfg.train.patience = None;
+                ft_cfg.validation_share = 0.0;
+                (ft_cfg.tune_threshold, ft_cfg.tune_rule, ft_cfg.calibrate) = (false, false, false);
+                ft_cfg.augment = None;
+                let init = Init {
+                    model: &base.model,
+                    standardiser: &base.standardiser,
+                    refit_standardiser: false,
+                    threshold: base.threshold,
+                    temperature: base.temperature,
+                    rule: Some(base.rule()),
+                };
+                let tuned = fit_from(&subset(sequences, given), &ft_cfg, Some(&init), &mut |_| {})?;
+                emit(Method::FineTune, &score_test(&Scorer::of_fitted(&tuned, cfg.features), &test, &cfg.stress, seed));
+            }
+            Ok(rows)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(per_seed.into_iter().flatten().collect())
+}
+
+/// Every (k, method) over the seeds, with its gain over zero-shot on the same test sessions.
+pub fn cells(rows: &[AdaptationRow]) -> Vec<AdaptationCell> {
+    let mut keys: Vec<(usize, Method)> = rows.iter().map(|r| (r.k, r.method)).collect();
+    keys.sort();
+    keys.dedup();
+    let zero: BTreeMap<(u64, usize), f64> =
+        rows.iter().filter(|r| r.method == Method::ZeroShot).map(|r| ((r.seed, r.k), r.frame_auroc)).collect();
+    keys.into_iter()
+        .map(|(k, method)| {
+            let mine: Vec<&AdaptationRow> = rows.iter().filter(|r| r.k == k && r.method == method).collect();
+            let of = |f: &dyn Fn(&AdaptationRow) -> f64| crate::Summary::of(mine.iter().map(|r| f(r)).collect());
+            AdaptationCell {
+                k,
+                method,
+                frame_auroc: of(&|r| r.frame_auroc),
+                frame_auroc_gain: of(&|r| r.frame_auroc - zero.get(&(r.seed, r.k)).copied().unwrap_or(f64::NAN)),
+                trial_accuracy: of(&|r| r.trial_accuracy),
+                false_engagements_per_min: of(&|r| r.false_engagements_per_min),
+                frame_ece: of(&|r| r.frame_ece),
+            }
+        })
+        .collect()
+}
+
+fn cell(s: &crate::Summary) -> String {
+    if s.mean.is_nan() {
+        "n/a".into()
+    } else {
+        format!("{:.3} ± {:.3}", s.mean, s.sd)
+    }
+}
+
+/// The report's table: one row per (k, method).
+pub fn table(cells: &[AdaptationCell]) -> String {
+    use std::fmt::Write;
+    let mut md = String::from(
+        "| k | method | frame AUROC | gain over zero-shot | trial accuracy | false engagements / min | ECE |\n|---|---|---|---|---|---|---|\n",
+    );
+    for c in cells {
+        let gain = if c.method == Method::ZeroShot {
+            "—".to_owned()
+        } else {
+            format!("{:+.3} ± {:.3}", c.frame_auroc_gain.mean, c.frame_auroc_gain.sd)
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {gain} | {} | {} | {} |",
+            c.k,
+            c.method.name(),
+            cell(&c.frame_auroc),
+            cell(&c.trial_accuracy),
+            cell(&c.false_engagements_per_min),
+            cell(&c.frame_ece)
+        );
+    }
+    md
+}
+
+/// The method to deploy at each k: the one with the highest mean frame AUROC, zero-shot unless
+/// another beats it on average (ties keep the simpler: zero-shot, then fine-tune, then joint).
+pub fn recommended(cells: &[AdaptationCell]) -> Vec<(usize, Method)> {
+    let mut ks: Vec<usize> = cells.iter().map(|c| c.k).collect();
+    ks.dedup();
+    ks.into_iter()
+        .filter_map(|k| {
+            let rank = |m: Method| match m {
+                Method::ZeroShot => 0,
+                Method::FineTune => 1,
+                Method::Joint => 2,
+            };
+            cells
+                .iter()
+                .filter(|c| c.k == k && !c.frame_auroc.mean.is_nan())
+                .max_by(|a, b| a.frame_auroc.mean.total_cmp(&b.frame_auroc.mean).then(rank(b.method).cmp(&rank(a.method))))
+                .map(|c| (k, c.method))
+        })
+        .collect()
+}
+
+/// Writes report.json, report.md and `adaptation.png` (frame AUROC and trial accuracy against k
+/// per method) into `out`, all or none.
+pub fn write_adaptation(out: &std::path::Path, report: &AdaptationReport) -> Result<(), EvalError> {
+    use std::fmt::Write;
+    let mut md = String::from("# Beckon evaluation: adaptation\n\n");
+    let _ = writeln!(md, "{}\n", report.protocol_note);
+    let _ = writeln!(md, "- machine: `{}`", serde_json::to_string(&report.machine).unwrap_or_default());
+    let _ = writeln!(md, "- seeds: {:?}; wall time {:.0} s\n", report.adaptation.seeds, report.seconds);
+    let _ = writeln!(md, "Mean ± sample sd over seeds; every method of a row is tested on the same target sessions.\n");
+    md.push_str(&table(&report.cells));
+    let _ = writeln!(md, "\nRecommended (highest mean frame AUROC; zero-shot unless beaten):");
+    for (k, m) in recommended(&report.cells) {
+        let _ = writeln!(md, "- k = {k}: {}", m.name());
+    }
+    crate::report::staged(out, |dir| {
+        crate::report::write_json_and_markdown(dir, "report", report, &md)?;
+        let series = |f: &dyn Fn(&AdaptationCell) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
+            [Method::ZeroShot, Method::Joint, Method::FineTune]
+                .into_iter()
+                .map(|m| (m.name().to_owned(), report.cells.iter().filter(|c| c.method == m).map(|c| (c.k as f64, f(c))).collect()))
+                .filter(|(_, pts): &(String, Vec<(f64, f64)>)| !pts.is_empty())
+                .collect()
+        };
+        crate::plots::curves(
+            &dir.join("adaptation.png"),
+            "frame AUROC (solid) and trial accuracy (dashed) on the target's untouched sessions",
+            "target sessions given (k)",
+            &series(&|c| c.frame_auroc.mean),
+            &series(&|c| c.trial_accuracy.mean),
+        )
+    })
+}
