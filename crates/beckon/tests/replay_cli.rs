@@ -68,3 +68,20 @@ fn replay_streams_the_live_runtime_and_draws_the_labels() {
     assert!(err.trim().lines().count() == 1 && err.contains("no session `20990101_000000`"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The probe's rates and worker counts: refused on the command line (exit 2) with a range, never
+/// a panic or a `null` time.
+#[test]
+fn impossible_rates_and_worker_counts_are_refused_at_parse_time() {
+    let beckon = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap();
+    for fps in ["1e-20", "1e-308", "0", "inf", "5000"] {
+        let o = beckon(&["replay", "--data", "x", "--model", "m.bkn", "--realtime", "--fps", fps]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "--fps {fps}: {err}");
+        assert!(err.contains("frame rate in [0.1, 1000]") || err.contains("invalid float"), "--fps {fps}: {err}");
+    }
+    let o = beckon(&["run", "--source", "x.mp4", "--model", "m.bkn", "--workers", "64"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("at most") && err.contains("80 MB"), "{err}");
+}

@@ -92,7 +92,7 @@ pub enum EvalCommand {
         #[arg(long, default_value_t = 5, value_parser = super::values::at_least_two)]
         folds: usize,
         /// Frames per second for times and rates (the release has no timestamps: an assumption).
-        #[arg(long, default_value_t = 10.0, value_parser = super::values::positive)]
+        #[arg(long, default_value_t = 10.0, value_parser = super::values::frame_rate)]
         fps: f64,
         /// Frames above tau among the last 15 to engage [default: the split's rule: tuned with
         /// --tune-rule, else the paper's 7].

@@ -83,7 +83,8 @@ pub struct PerceptionArgs {
     /// (`run` and `bench run`) [default: the cores this process may use].
     /// Tracking and intent stay in frame order: the same events as one worker. On two cores two
     /// workers of one thread nearly double throughput at 640; a frame's latency does not fall.
-    #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::at_least_one)]
+    /// Each holds its own models (~80 MB at 640): at most two per core.
+    #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::workers)]
     pub workers: usize,
     /// Refine each face box with BlazeFace (mp-face-detection-short-range.onnx, which
     /// `beckon models install` converts from mediapipe) before the emotion model.
@@ -240,7 +241,7 @@ pub struct ExtractArgs {
     #[arg(long)]
     pub session: Option<String>,
     /// Frames per second of an image folder, for frame times (a video's own rate is used).
-    #[arg(long, value_parser = super::values::positive)]
+    #[arg(long, value_parser = super::values::frame_rate)]
     pub fps: Option<f64>,
     /// Stop after this many frames.
     #[arg(long)]

@@ -26,7 +26,7 @@ pub struct ReplayArgs {
     #[command(flatten)]
     pub outputs: OutputArgs,
     /// Frames per second of a session without a rate of its own (the release has none).
-    #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::positive)]
+    #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::frame_rate)]
     pub fps: f64,
     /// Play at the session's rate rather than as fast as possible (for watching with --serve).
     #[arg(long)]

@@ -14,6 +14,34 @@ pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
 }
 
+/// Slowest and fastest frame rates a flag may give, in frames per second: beyond them a frame's
+/// time or period stops being a number a clock can hold.
+pub const FRAME_RATE_RANGE: std::ops::RangeInclusive<f64> = 0.1..=1000.0;
+
+/// A frame rate in [`FRAME_RATE_RANGE`].
+pub fn frame_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = number(s)?;
+    if FRAME_RATE_RANGE.contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s} is not a frame rate in [{}, {}] frames per second", FRAME_RATE_RANGE.start(), FRAME_RATE_RANGE.end()))
+    }
+}
+
+/// Most perception workers per core: each holds its own copy of the models (~80 MB at 640)
+/// and more than two per core only queue for the same cores.
+pub const WORKERS_PER_CORE: usize = 2;
+
+/// A worker count from 1 to [`WORKERS_PER_CORE`] x the cores this process may use.
+pub fn workers(s: &str) -> Result<usize, String> {
+    let n = at_least(s, 1)?;
+    let most = WORKERS_PER_CORE * cores();
+    if n > most {
+        return Err(format!("{n} workers on {} cores: at most {most} (each holds its own models, ~80 MB)", cores()));
+    }
+    Ok(n)
+}
+
 /// `s` as a number in [0, 1] (`what` names it in the error).
 fn unit<T: std::str::FromStr + PartialOrd + From<u8>>(s: &str, what: &str) -> Result<T, String>
 where
@@ -103,5 +131,9 @@ mod tests {
         assert!(at_least_one("0").is_err() && at_least_one("-1").is_err() && at_least_one("3") == Ok(3));
         assert!(at_least_two("1").is_err() && window_frames("16").is_err() && window_frames("15") == Ok(15));
         assert!(share("0.2") == Ok(0.2) && share("1.5").is_err());
+        assert!(frame_rate("1e-20").is_err() && frame_rate("1e-308").is_err() && frame_rate("inf").is_err());
+        assert!(frame_rate("30") == Ok(30.0) && frame_rate("1001").is_err());
+        assert!(workers("1") == Ok(1) && workers(&(2 * cores()).to_string()).is_ok());
+        assert!(workers(&(2 * cores() + 1).to_string()).unwrap_err().contains("at most"));
     }
 }
