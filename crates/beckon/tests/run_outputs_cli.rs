@@ -208,3 +208,39 @@ fn two_perception_workers_give_the_same_events_and_frames_as_one() {
     assert_eq!(run_every("2", Some("4"), "3"), both, "windows and held frames together");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The probe's `--out-video` defects: an unknown extension or a folder that takes no file is
+/// found before any work, named for what it is, and leaves no output behind.
+#[test]
+fn an_unwritable_video_fails_before_any_output_exists() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("video-check");
+    let locked = dir.join("locked");
+    std::fs::create_dir(&locked).unwrap();
+    std::fs::set_permissions(&locked, std::os::unix::fs::PermissionsExt::from_mode(0o500)).unwrap();
+    // Root writes anywhere: the permission case is real only for other users.
+    // SAFETY: geteuid has no preconditions.
+    let as_root = unsafe { libc::geteuid() } == 0;
+    let cases = [
+        (dir.join("out.foo"), "no video container for `.foo`"),
+        (dir.join("missing/out.mp4"), "the folder does not exist"),
+        (locked.join("out.mp4"), "permission denied"),
+    ];
+    for (video, cause) in cases.iter().filter(|(_, c)| !(as_root && c.starts_with("permission"))) {
+        let (events, frames, summary) = (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("summary.json"));
+        let mut args = run_args(&shared, &model, "320");
+        for (flag, p) in [("--events", &events), ("--frames", &frames), ("--out-video", video), ("--summary", &summary)] {
+            args.extend([flag.to_owned(), p.to_str().unwrap().to_owned()]);
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains(cause) && err.trim_end().lines().count() == 1, "{}: {err}", video.display());
+        assert!(!err.contains("(os error"), "one cause, said once: {err}");
+        for p in [&events, &frames, &summary] {
+            assert!(!p.exists(), "{} was left behind", p.display());
+        }
+    }
+    std::fs::set_permissions(&locked, std::os::unix::fs::PermissionsExt::from_mode(0o700)).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -29,6 +29,16 @@ pub struct VideoWriter {
     finished: bool,
 }
 
+/// An I/O error's cause once: its kind in words, without the OS's repeat of it.
+fn io_cause(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::NotFound => "the folder does not exist".to_owned(),
+        std::io::ErrorKind::PermissionDenied => "permission denied".to_owned(),
+        std::io::ErrorKind::ReadOnlyFilesystem => "read-only file system".to_owned(),
+        _ => e.to_string(),
+    }
+}
+
 fn err(path: &Path, detail: impl std::fmt::Display) -> SourceError {
     SourceError::Open { path: path.to_owned(), detail: detail.to_string() }
 }
@@ -39,7 +49,40 @@ impl std::fmt::Debug for VideoWriter {
     }
 }
 
+/// Containers the writer makes, by extension.
+pub const VIDEO_EXTENSIONS: [&str; 4] = ["mp4", "mkv", "avi", "mov"];
+
 impl VideoWriter {
+    /// Checks, before any work, that a video can be written at `path`: a container it knows
+    /// by the extension, and a folder that exists and takes a new file. Each error names its
+    /// cause (the folder's permission, not the extension). The file itself is made only by
+    /// [`VideoWriter::create`], at the first frame.
+    pub fn check(path: &Path) -> Result<(), SourceError> {
+        if path.to_str().is_none() {
+            return Err(err(path, "the path is not valid UTF-8, which FFmpeg needs"));
+        }
+        let target = beckon_core::atomic::resolve_output(path).map_err(|e| err(path, e))?;
+        let beckon_core::atomic::OutputTarget::Replace(file) = &target else { return Ok(()) };
+        match file.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase) {
+            Some(e) if VIDEO_EXTENSIONS.contains(&e.as_str()) => {}
+            Some(e) => return Err(err(path, format!("no video container for `.{e}`; use .mp4, .mkv, .avi or .mov"))),
+            None => {}
+        }
+        let folder = match file.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        // A probe file beside the target: the only sure test that the folder takes a new file.
+        let probe = folder.join(format!(".beckon-write-check.{}", std::process::id()));
+        match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
+            Ok(_) => {
+                let _ = std::fs::remove_file(&probe);
+                Ok(())
+            }
+            Err(e) => Err(err(path, format!("cannot create a file in {}: {}", folder.display(), io_cause(&e)))),
+        }
+    }
+
     /// Creates `path` for `width x height` frames at `fps` (both sides are rounded down to even,
     /// as 4:2:0 video needs; frames are scaled to that).
     pub fn create(path: &Path, width: u32, height: u32, fps: f64) -> Result<Self, SourceError> {

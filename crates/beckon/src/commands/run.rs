@@ -225,6 +225,11 @@ pub fn run_outputs(
     paths.extend(outputs.out_video.as_deref().map(|p| ("--out-video", p)));
     paths.extend(outputs.summary.as_deref().map(|p| ("--summary", p)));
     beckon_core::atomic::check_outputs(&paths, inputs).map_err(anyhow::Error::msg)?;
+    // The video is written from the first frame on: whether it can be is checked now, before
+    // any other output exists.
+    if let Some(p) = outputs.out_video.as_deref() {
+        beckon_sources::writer::VideoWriter::check(p).map_err(|e| anyhow::anyhow!("--out-video: {e}"))?;
+    }
     let stop = crate::signals::stop_on_signals()?;
     // ROS 2 first: a bad domain or node name fails before any file is opened.
     let mut ros2 = outputs.ros2.start()?;
