@@ -85,3 +85,33 @@ fn impossible_rates_and_worker_counts_are_refused_at_parse_time() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("at most") && err.contains("80 MB"), "{err}");
 }
+
+/// The probe's `--realtime` defect: a replay far cheaper than its frame period dropped frames
+/// (a lateness of 1 ms was allowed) and its engagement moved between runs. Not behind the
+/// source's clock, it drops none and two runs give the same events.
+#[test]
+fn realtime_drops_nothing_when_the_pipeline_keeps_up() {
+    let Some(shared) = shared() else { return };
+    let data = shared.join("data/mint-rvae/Env1_2");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+    let dir = std::env::temp_dir().join(format!("beckon-replay-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut runs = Vec::new();
+    for run in 0..2 {
+        let (events, summary) = (dir.join(format!("events{run}.jsonl")), dir.join(format!("summary{run}.json")));
+        // 25 fps: a 40 ms period, where a replayed frame costs well under 1 ms (and a busy CI
+        // host rarely holds a process off its core for that long).
+        let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+            .args(["replay", "--data", data.to_str().unwrap(), "--session", SESSION, "--model", model.to_str().unwrap()])
+            .args(["--realtime", "--fps", "25", "--events", events.to_str().unwrap(), "--summary", summary.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        assert_eq!(s["frames_dropped"], 0, "run {run}: {s}");
+        runs.push(std::fs::read_to_string(&events).unwrap());
+    }
+    assert_eq!(runs[0], runs[1], "the same events in every run that keeps up");
+    assert!(runs[0].contains("\"engage\""));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -289,8 +289,11 @@ pub fn run_frames(
                 if config.realtime && ahead_s > 0.0 {
                     std::thread::sleep(std::time::Duration::from_secs_f64(ahead_s));
                 }
-                // ...and a frame the pipeline is already late for is dropped, as a camera would.
-                if config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + 1e-3 {
+                // ...and a frame the pipeline is behind for — the next one is already due — is
+                // dropped, as a camera would. Lateness within one frame period is the jitter of
+                // waking up and of uneven frames, not being behind.
+                let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
+                if config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + period_s {
                     summary.frames_dropped += 1;
                     continue;
                 }
