@@ -85,6 +85,10 @@ fn main() -> std::process::ExitCode {
             None => std::process::ExitCode::SUCCESS,
         },
         Err(e) if e.is::<commands::EndedEarly>() => std::process::ExitCode::from(3),
+        Err(e) if e.is::<commands::UsageError>() => {
+            eprintln!("beckon: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
         Err(e) => {
             // One line: the context chain joined, naming the file, frame and field at fault.
             eprintln!("beckon: error: {e:#}");

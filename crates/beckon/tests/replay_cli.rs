@@ -69,10 +69,10 @@ fn replay_streams_the_live_runtime_and_draws_the_labels() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The probe's rates and worker counts: refused on the command line (exit 2) with a range, never
+/// The probe's rates, worker counts and ROS 2 names: refused as usage errors (exit 2), never
 /// a panic or a `null` time.
 #[test]
-fn impossible_rates_and_worker_counts_are_refused_at_parse_time() {
+fn impossible_rates_workers_and_ros_names_are_usage_errors() {
     let beckon = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap();
     for fps in ["1e-20", "1e-308", "0", "inf", "5000"] {
         let o = beckon(&["replay", "--data", "x", "--model", "m.bkn", "--realtime", "--fps", fps]);
@@ -84,6 +84,27 @@ fn impossible_rates_and_worker_counts_are_refused_at_parse_time() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("at most") && err.contains("80 MB"), "{err}");
+    // ROS 2's own name rules, at parse time, in our words (exit 2, as a bad --ros-domain-id).
+    let long = "a".repeat(300);
+    for (flag, value) in
+        [("--ros-namespace", "/a//b"), ("--ros-namespace", "/9abc"), ("--ros-node", long.as_str()), ("--ros-domain-id", "233")]
+    {
+        let o = beckon(&["run", "--source", "x.mp4", "--model", "m.bkn", "--ros2", flag, value]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
+    }
+    // A bad ROS_DOMAIN_ID is as bad as the flag: exit 2, once the source and model are read.
+    let Some(shared) = shared() else { return };
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+        .args(["run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", model.to_str().unwrap(), "--ros2"])
+        .args(["--models", shared.join("models/reference").to_str().unwrap(), "--max-frames", "1"])
+        .env("ROS_DOMAIN_ID", "abc")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("ROS_DOMAIN_ID: `abc` is not a ROS 2 domain id (0-232)"), "{err}");
 }
 
 /// The probe's `--realtime` defect: a replay far cheaper than its frame period dropped frames

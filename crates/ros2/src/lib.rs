@@ -85,6 +85,56 @@ pub struct Ros2Config {
     pub frame_id: String,
 }
 
+/// ROS 2's longest node name (rmw's `RMW_NODE_NAME_MAX_NAME_LENGTH`).
+pub const NODE_NAME_MAX: usize = 255;
+/// ROS 2's longest namespace (rmw's `RMW_NAMESPACE_MAX_LENGTH`).
+pub const NAMESPACE_MAX: usize = 245;
+
+/// ROS 2's rule for a node name (as rmw validates it): letters, digits and `_`, not starting
+/// with a digit, 1 to [`NODE_NAME_MAX`] characters.
+pub fn check_node_name(name: &str) -> Result<(), String> {
+    if name.is_empty() {
+        return Err("a node name cannot be empty".into());
+    }
+    if name.len() > NODE_NAME_MAX {
+        return Err(format!("a node name has at most {NODE_NAME_MAX} characters, this one {}", name.len()));
+    }
+    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
+        return Err(format!("a node name has only letters, digits and `_`, not {c:?}"));
+    }
+    if name.starts_with(|c: char| c.is_ascii_digit()) {
+        return Err("a node name cannot start with a digit".into());
+    }
+    Ok(())
+}
+
+/// ROS 2's rule for a namespace (as rmw validates it): absolute (`/` first), `/`-separated
+/// tokens of letters, digits and `_`, none starting with a digit, no empty token (`//`) and no
+/// trailing `/` but for `/` itself, at most [`NAMESPACE_MAX`] characters.
+pub fn check_namespace(ns: &str) -> Result<(), String> {
+    if !ns.starts_with('/') {
+        return Err("a namespace is absolute: it starts with `/`".into());
+    }
+    if ns.len() > NAMESPACE_MAX {
+        return Err(format!("a namespace has at most {NAMESPACE_MAX} characters, this one {}", ns.len()));
+    }
+    if ns == "/" {
+        return Ok(());
+    }
+    for token in ns[1..].split('/') {
+        if token.is_empty() {
+            return Err("a namespace has no empty part (`//` or a trailing `/`)".into());
+        }
+        if let Some(c) = token.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_')) {
+            return Err(format!("a namespace has only letters, digits, `_` and `/`, not {c:?}"));
+        }
+        if token.starts_with(|c: char| c.is_ascii_digit()) {
+            return Err(format!("a namespace part cannot start with a digit (`{token}`)"));
+        }
+    }
+    Ok(())
+}
+
 /// The ROS 2 participant could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum Ros2Error {

@@ -35,3 +35,16 @@ impl std::fmt::Display for EndedEarly {
 }
 
 impl std::error::Error for EndedEarly {}
+
+/// A value from outside the command line (an environment variable) that the command line
+/// would have refused: the same exit code as clap's usage errors (2).
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}

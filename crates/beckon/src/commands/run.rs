@@ -70,28 +70,34 @@ pub struct Ros2Args {
     pub ros2: bool,
     /// With --ros2: the DDS domain, 0-232 [default: $ROS_DOMAIN_ID, else 0; an empty
     /// ROS_DOMAIN_ID is 0, as in ROS 2].
-    #[arg(long, value_parser = clap::value_parser!(u16).range(0..=232))]
+    #[arg(long, value_parser = domain_id)]
     pub ros_domain_id: Option<u16>,
-    /// With --ros2: the node's name.
-    #[arg(long, default_value = "beckon")]
+    /// With --ros2: the node's name (ROS 2's rule: letters, digits and `_`, not starting with
+    /// a digit, at most 255 characters).
+    #[arg(long, default_value = "beckon", value_parser = node_name)]
     pub ros_node: String,
     /// With --ros2: the node's namespace (topics stay absolute, /humans/..., as REP-155 names
-    /// them).
-    #[arg(long, default_value = "/")]
+    /// them; ROS 2's rule: `/`, or `/`-separated parts of letters, digits and `_`).
+    #[arg(long, default_value = "/", value_parser = namespace)]
     pub ros_namespace: String,
     /// With --ros2: header.frame_id of every stamped message (the camera's optical frame).
     #[arg(long, default_value = "camera_color_optical_frame")]
     pub ros_frame_id: String,
 }
 
-/// The domain `ROS_DOMAIN_ID` names: unset or empty is 0 (as ROS 2 reads it).
-fn domain_from_env(value: Option<&str>) -> Result<u16> {
-    match value.map(str::trim) {
-        None | Some("") => Ok(0),
-        Some(v) => {
-            v.parse::<u16>().ok().filter(|d| *d <= 232).ok_or_else(|| anyhow::anyhow!("ROS_DOMAIN_ID={v}: not a ROS 2 domain id (0-232)"))
-        }
-    }
+/// A DDS domain id as ROS 2 reads one (`--ros-domain-id` or `ROS_DOMAIN_ID`): 0-232, spaces
+/// around it ignored; an empty or unset ROS_DOMAIN_ID is 0.
+fn domain_id(value: &str) -> Result<u16, String> {
+    let v = value.trim();
+    v.parse::<u16>().ok().filter(|d| *d <= 232).ok_or_else(|| format!("`{v}` is not a ROS 2 domain id (0-232)"))
+}
+
+fn node_name(value: &str) -> Result<String, String> {
+    beckon_ros2::check_node_name(value).map(|()| value.to_owned())
+}
+
+fn namespace(value: &str) -> Result<String, String> {
+    beckon_ros2::check_namespace(value).map(|()| value.to_owned())
 }
 
 /// The address `--serve` names: an address literal, or a name resolved here (its first
@@ -140,9 +146,13 @@ impl Ros2Args {
         if !self.ros2 {
             return Ok(None);
         }
-        let domain_id = match self.ros_domain_id {
-            Some(d) => d,
-            None => domain_from_env(std::env::var("ROS_DOMAIN_ID").ok().as_deref())?,
+        let domain_id = match (self.ros_domain_id, std::env::var("ROS_DOMAIN_ID")) {
+            (Some(d), _) => d,
+            (None, Ok(v)) if !v.trim().is_empty() => {
+                // Read only with --ros2, and a bad value is a usage error like the flag's.
+                domain_id(&v).map_err(|e| super::UsageError(format!("ROS_DOMAIN_ID: {e}")))?
+            }
+            (None, _) => 0,
         };
         let config = Ros2Config {
             domain_id,
@@ -283,15 +293,25 @@ pub fn run_outputs(
 
 #[cfg(test)]
 mod tests {
-    use super::domain_from_env;
+    use super::{domain_id, namespace, node_name};
 
     #[test]
-    fn ros_domain_id_is_read_as_ros_2_reads_it() {
-        assert_eq!(domain_from_env(None).ok(), Some(0));
-        assert_eq!(domain_from_env(Some("")).ok(), Some(0));
-        assert_eq!(domain_from_env(Some(" 42 ")).ok(), Some(42));
-        let e = domain_from_env(Some("500")).unwrap_err().to_string();
-        assert_eq!(e, "ROS_DOMAIN_ID=500: not a ROS 2 domain id (0-232)");
-        assert!(domain_from_env(Some("x")).is_err());
+    fn ros_domain_ids_and_names_follow_ros_2s_rules() {
+        assert_eq!(domain_id(" 42 "), Ok(42));
+        assert_eq!(domain_id("500"), Err("`500` is not a ROS 2 domain id (0-232)".into()));
+        assert!(domain_id("abc").is_err() && domain_id("233").is_err());
+        for good in ["/", "/a", "/a/b_2", "/robot_1/x"] {
+            assert!(namespace(good).is_ok(), "{good}");
+        }
+        for (bad, why) in [("/a//b", "empty part"), ("/9abc", "digit"), ("a", "absolute"), ("/a/", "empty part"), ("/a-b", "'-'")] {
+            let e = namespace(bad).unwrap_err();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+        assert!(namespace(&format!("/{}", "a".repeat(300))).unwrap_err().contains("at most 245"));
+        assert!(node_name("beckon_2").is_ok());
+        for bad in ["", "2b", "a b", "a/b"] {
+            assert!(node_name(bad).is_err(), "{bad:?}");
+        }
+        assert!(node_name(&"n".repeat(300)).unwrap_err().contains("at most 255"));
     }
 }
