@@ -162,6 +162,59 @@ pub fn draw_overlay(img: &mut RgbImage, observations: &[Observation], states: &[
     }
 }
 
+/// Where a person's face is for blurring: the face box from the head keypoints (as the
+/// emotion stage finds it) widened by a quarter, else — head unseen — the top fifth of the
+/// person's box, which holds the head of a standing person. Image pixels, clipped to `size`.
+pub fn face_region(obs: &Observation, size: (u32, u32)) -> Option<[u32; 4]> {
+    let [x1, y1, x2, y2] = obs.box_in_image;
+    let region = match beckon_perception::face_box_from_keypoints(&obs.keypoints_in_image) {
+        Some([a, b, c, d]) => {
+            let (mx, my) = (0.125 * (c - a), 0.125 * (d - b));
+            [a - mx, b - my, c + mx, d + my]
+        }
+        None => [x1, y1, x2, y1 + 0.2 * (y2 - y1)],
+    };
+    let clip = |v: f32, hi: u32| v.max(0.0).min(hi as f32) as u32;
+    let [a, b, c, d] = [clip(region[0], size.0), clip(region[1], size.1), clip(region[2].ceil(), size.0), clip(region[3].ceil(), size.1)];
+    (c > a && d > b).then_some([a, b, c, d])
+}
+
+/// Blurs every person's face in `img` beyond recognition, in place, before anything is drawn
+/// or encoded: each face region (see [`face_region`]) becomes a mosaic of blocks of a sixth of
+/// its shorter side (at least 6 px), each the mean colour of its pixels. Pixels outside the
+/// regions are untouched.
+pub fn blur_faces(img: &mut RgbImage, observations: &[Observation]) {
+    let size = img.dimensions();
+    for obs in observations {
+        let Some([x0, y0, x1, y1]) = face_region(obs, size) else { continue };
+        let block = ((x1 - x0).min(y1 - y0) / 6).max(6);
+        let mut by = y0;
+        while by < y1 {
+            let mut bx = x0;
+            let ey = (by + block).min(y1);
+            while bx < x1 {
+                let ex = (bx + block).min(x1);
+                let mut sum = [0u64; 3];
+                for y in by..ey {
+                    for x in bx..ex {
+                        let p = img.get_pixel(x, y).0;
+                        (0..3).for_each(|c| sum[c] += u64::from(p[c]));
+                    }
+                }
+                let n = u64::from((ex - bx) * (ey - by)).max(1);
+                let mean = Rgb(sum.map(|s| (s / n) as u8));
+                for y in by..ey {
+                    for x in bx..ex {
+                        img.put_pixel(x, y, mean);
+                    }
+                }
+                bx = ex;
+            }
+            by = ey;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,6 +222,58 @@ mod tests {
 
     fn state(p: Option<f32>, engaged: bool) -> TrackState {
         TrackState { track: 7, probability: p, engaged, phase: EngagementPhase::Unknown, box_in_image: [10.0, 20.0, 50.0, 90.0] }
+    }
+
+    /// High-frequency energy: the sum of squared differences between horizontal neighbours.
+    fn detail(img: &RgbImage, [x0, y0, x1, y1]: [u32; 4]) -> f64 {
+        let mut e = 0.0;
+        for y in y0..y1 {
+            for x in x0..x1.saturating_sub(1) {
+                let (a, b) = (img.get_pixel(x, y).0, img.get_pixel(x + 1, y).0);
+                e += (0..3).map(|c| (f64::from(a[c]) - f64::from(b[c])).powi(2)).sum::<f64>();
+            }
+        }
+        e
+    }
+
+    #[test]
+    fn faces_are_blurred_and_nothing_else() {
+        // A fine pattern everywhere (a "sharp face" and a sharp background alike).
+        let mut img = RgbImage::from_fn(320, 240, |x, y| {
+            let v = if (x / 2 + y / 3) % 2 == 0 { 230 } else { 20 };
+            Rgb([v, (x * 7 % 256) as u8, (y * 5 % 256) as u8])
+        });
+        let original = img.clone();
+        // A person whose nose, eyes and ears are seen.
+        let mut kps = [[0f32; 3]; beckon_core::KEYPOINTS];
+        for (k, x, y) in [(0, 160.0, 60.0), (1, 155.0, 57.0), (2, 165.0, 57.0), (3, 147.5, 60.0), (4, 172.5, 60.0)] {
+            kps[k] = [x, y, 0.9];
+        }
+        let person = Observation {
+            track: Some(1),
+            box_in_image: [130.0, 40.0, 190.0, 220.0],
+            score: None,
+            keypoints_in_image: kps,
+            emotion: None,
+            label: None,
+        };
+        let region = face_region(&person, img.dimensions()).unwrap();
+        // Side 1.6 x 25 = 40 around (160, 58.5 + 0.05 x 40): [140, 40.5, 180, 80.5], widened by 5 px.
+        assert_eq!(region, [135, 35, 185, 86], "the face box widened by a quarter");
+        blur_faces(&mut img, std::slice::from_ref(&person));
+        // Outside the region: every pixel as it was.
+        for (x, y, p) in img.enumerate_pixels() {
+            let inside = (region[0]..region[2]).contains(&x) && (region[1]..region[3]).contains(&y);
+            if !inside {
+                assert_eq!(*p, *original.get_pixel(x, y), "({x}, {y}) changed outside the face");
+            }
+        }
+        // Inside: most of its detail is gone (the mosaic keeps only block edges).
+        let (before, after) = (detail(&original, region), detail(&img, region));
+        assert!(after < before / 10.0, "detail in the face {after} vs {before} before: not blurred enough");
+        // No head keypoints: the top fifth of the box.
+        let headless = Observation { keypoints_in_image: [[0.0; 3]; beckon_core::KEYPOINTS], ..person };
+        assert_eq!(face_region(&headless, (320, 240)), Some([130, 40, 190, 76]));
     }
 
     #[test]

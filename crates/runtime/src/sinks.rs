@@ -147,12 +147,19 @@ pub struct VideoSink {
     writer: Option<VideoWriter>,
     /// The frame being annotated, reused so that no frame allocates.
     canvas: image::RgbImage,
+    /// Faces blurred before anything else.
+    blur_faces: bool,
 }
 
 impl VideoSink {
     /// A video to `path`, the intent bars ticked at `tau`.
     pub fn new(path: &Path, tau: f32) -> Self {
-        Self { path: path.to_owned(), tau, writer: None, canvas: image::RgbImage::new(0, 0) }
+        Self { path: path.to_owned(), tau, writer: None, canvas: image::RgbImage::new(0, 0), blur_faces: false }
+    }
+
+    /// With every face blurred before the frame is drawn on and encoded (`--blur-faces`).
+    pub fn blurring_faces(self, on: bool) -> Self {
+        Self { blur_faces: on, ..self }
     }
 }
 
@@ -172,6 +179,9 @@ impl Sink for VideoSink {
             self.canvas.copy_from_slice(frame.image.as_raw());
         } else {
             self.canvas = frame.image.clone();
+        }
+        if self.blur_faces {
+            crate::overlay::blur_faces(&mut self.canvas, &step.observations);
         }
         draw_overlay(&mut self.canvas, &step.observations, &step.states, self.tau);
         Ok(writer.write(&self.canvas)?)

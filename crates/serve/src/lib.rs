@@ -104,6 +104,8 @@ pub struct ServeConfig {
     pub rule: EngagementConfig,
     /// Who may read the view.
     pub access: Access,
+    /// Blur every face before a frame is drawn on and encoded (`--blur-faces`).
+    pub blur_faces: bool,
 }
 
 #[derive(Serialize)]
@@ -161,6 +163,7 @@ struct Shared {
     clients: AtomicUsize,
     hello: Utf8Bytes,
     tau: f32,
+    blur_faces: bool,
     slot: Mutex<Slot>,
     wake: Condvar,
     frames: broadcast::Sender<Bytes>,
@@ -230,6 +233,7 @@ impl LiveView {
             clients: AtomicUsize::new(0),
             hello: Utf8Bytes::from(hello),
             tau: config.rule.tau,
+            blur_faces: config.blur_faces,
             slot: Mutex::new(Slot::default()),
             wake: Condvar::new(),
             frames: broadcast::channel(FRAME_QUEUE).0,
@@ -410,6 +414,9 @@ fn encode_frames(shared: &Shared) {
             }
         };
         let Pending { mut image, observations, states } = pending;
+        if shared.blur_faces {
+            beckon_runtime::overlay::blur_faces(&mut image, &observations);
+        }
         draw_overlay(&mut image, &observations, &states, shared.tau);
         let mut jpeg = Vec::with_capacity(64 * 1024);
         let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY);

@@ -52,6 +52,11 @@ pub struct OutputArgs {
     /// (e.g. the robot's name on its network); repeatable.
     #[arg(long, requires = "serve", value_name = "NAME")]
     pub serve_host: Vec<String>,
+    /// Blur every person's face (the face box from the head keypoints, else the top of the
+    /// person's box) in every image this run emits — the annotated video and the live view's
+    /// frames — before anything is drawn on or encoded.
+    #[arg(long)]
+    pub blur_faces: bool,
     /// With --serve: start processing only once a browser has connected.
     #[arg(long, requires = "serve")]
     pub wait_for_viewer: bool,
@@ -123,7 +128,7 @@ impl OutputArgs {
         let access = beckon_serve::Access::checked(addr, self.serve_token.clone(), self.serve_no_token, names)?;
         // The page shows the source's file name: a path can say more about the machine than needed.
         let source = Path::new(name).file_name().map_or_else(|| name.to_owned(), |n| n.to_string_lossy().into_owned());
-        let view = LiveView::start(&ServeConfig { addr, source, rule, access })?;
+        let view = LiveView::start(&ServeConfig { addr, source, rule, access, blur_faces: self.blur_faces })?;
         if view.local_addr().ip().is_loopback() {
             eprintln!("beckon: live view at {}", view.url(host_name.as_deref()));
         } else {
@@ -246,7 +251,7 @@ pub fn run_outputs(
     // Outputs open before the first frame, so a bad path fails before any work.
     let mut events = EventsSink::open(&LinesTarget::parse(&outputs.events))?;
     let mut frames = outputs.frames.as_deref().map(FramesSink::open).transpose()?;
-    let mut video = outputs.out_video.as_deref().map(|p| VideoSink::new(p, rule.tau));
+    let mut video = outputs.out_video.as_deref().map(|p| VideoSink::new(p, rule.tau).blurring_faces(outputs.blur_faces));
     let mut summary_file = outputs.summary.as_deref().map(SummarySink::open).transpose()?;
     let mut view = match &outputs.serve {
         Some(asked) => {
