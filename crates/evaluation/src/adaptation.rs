@@ -229,14 +229,7 @@ pub fn run_adaptation(
                 ft_cfg.validation_share = 0.0;
                 (ft_cfg.tune_threshold, ft_cfg.tune_rule, ft_cfg.calibrate) = (false, false, false);
                 ft_cfg.augment = None;
-                let init = Init {
-                    model: &base.model,
-                    standardiser: &base.standardiser,
-                    refit_standardiser: false,
-                    threshold: base.threshold,
-                    temperature: base.temperature,
-                    rule: Some(base.rule()),
-                };
+                let init = Init::of_fitted(&base, cfg.features);
                 let tuned = fit_from(&subset(sequences, given), &ft_cfg, Some(&init), &mut |_| {})?;
                 emit(Method::FineTune, &score_test(&Scorer::of_fitted(&tuned, cfg.features), &test, &cfg.stress, seed));
             }

@@ -69,24 +69,23 @@ pub struct ExperimentConfig {
     pub standardise_sessions: Option<Vec<String>>,
 }
 
-/// Where a fine-tuning starts: a checkpoint's model and what was fitted with it.
+/// Where a fine-tuning starts: a model and what was fitted with it (its standardiser,
+/// threshold, temperature and rule are kept unless the configuration refits or tunes them).
 #[derive(Debug, Clone, Copy)]
 pub struct Init<'a> {
-    /// Its model (same backbone, sizes and features as the configuration).
-    pub model: &'a TemporalModel,
-    /// Its standardiser, kept unless `refit_standardiser`.
-    pub standardiser: &'a Standardiser,
-    /// Fit a new standardiser on the new training sessions instead.
+    /// The model and what it scores with (same backbone, sizes and features as the
+    /// configuration).
+    pub from: Scorer<'a>,
+    /// Fit a new standardiser on the new training sessions instead of keeping its own.
     pub refit_standardiser: bool,
-    /// Its threshold, kept unless the configuration tunes one.
-    pub threshold: f32,
-    /// Its temperature, kept unless the configuration calibrates.
-    pub temperature: Option<f64>,
-    /// Its engagement rule, kept unless the configuration tunes one.
-    pub rule: Option<beckon_models::EngagementConfig>,
 }
 
 impl<'a> Init<'a> {
+    /// Fine-tuning from a model just fitted, keeping everything fitted with it.
+    pub fn of_fitted(fitted: &'a Fitted, features: FeatureSet) -> Self {
+        Self { from: Scorer::of_fitted(fitted, features), refit_standardiser: false }
+    }
+
     /// Fine-tuning from `c`, after checking that `cfg` trains the same model: one line naming
     /// both when not.
     pub fn of(c: &'a beckon_models::Checkpoint, cfg: &ExperimentConfig, refit_standardiser: bool) -> Result<Self, EvalError> {
@@ -109,14 +108,7 @@ impl<'a> Init<'a> {
         if m.arch == Arch::Lstm {
             return Err(EvalError::Sessions("--init: fine-tuning starts from a GRU or a Transformer, not an LSTM".into()));
         }
-        Ok(Self {
-            model: &c.model,
-            standardiser: &h.standardiser,
-            refit_standardiser,
-            threshold: h.threshold,
-            temperature: h.temperature.map(f64::from),
-            rule: h.engagement,
-        })
+        Ok(Self { from: Scorer::of_checkpoint(c), refit_standardiser })
     }
 }
 
@@ -428,7 +420,7 @@ pub fn fit_from(
 
     // Fitted on the training side only (and on the sessions named, when some are).
     let st = match init {
-        Some(i) if !i.refit_standardiser => i.standardiser.clone(),
+        Some(i) if !i.refit_standardiser => i.from.standardiser.clone(),
         _ => {
             let named = |s: &&TrackSequence| cfg.standardise_sessions.as_ref().is_none_or(|n| n.contains(&s.session));
             Standardiser::fit_masked(inner.iter().filter(named).flat_map(|s| &s.features), cfg.mask_below)?
@@ -466,7 +458,7 @@ pub fn fit_from(
     }
     let valid_b = (!valid.is_empty()).then(|| batch(&valid, &windows(&valid, 1), &st, cfg.features));
     let started = Instant::now();
-    let trained = train_from(&cfg.model, init.map(|i| i.model), &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
+    let trained = train_from(&cfg.model, init.map(|i| i.from.model), &train_b, valid_b.as_ref(), &cfg.train, on_epoch)?;
     let train_seconds = started.elapsed().as_secs_f64();
 
     // Calibrated first, so that a tuned threshold applies to the probabilities the robot sees.
@@ -476,7 +468,7 @@ pub fn fit_from(
     });
     let temperature = match valid_scores.as_ref().filter(|_| cfg.calibrate) {
         Some(s) => Some(crate::calibration::fit_temperature(s)),
-        None => init.and_then(|i| i.temperature),
+        None => init.and_then(|i| i.from.temperature),
     };
     let threshold = match (&valid_scores, cfg.tune_threshold) {
         (Some(s), true) => {
@@ -484,7 +476,7 @@ pub fn fit_from(
                 s.iter().map(|&(p, t)| (temperature.map_or(p, |tt| crate::calibration::apply_temperature(p, tt)), t)).collect();
             tune_threshold(&calibrated)
         }
-        _ => init.map_or(cfg.tau, |i| i.threshold),
+        _ => init.map_or(cfg.tau, |i| i.from.threshold),
     };
     let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
         let probs = crate::offline_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
@@ -496,7 +488,7 @@ pub fn fit_from(
             crate::offline_trials::ASSUMED_FPS,
         )
     });
-    let tuned_rule = tuned_rule.or_else(|| init.and_then(|i| i.rule));
+    let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));
     Ok(Fitted {
         model: trained.model,
         standardiser: st,

@@ -87,21 +87,15 @@ fn zero_epochs_of_fine_tuning_give_the_initial_model_back_and_more_epochs_move_i
     let target = sessions(4, "b", 1.0, 6);
     let cfg = config(5);
     let base = fit(&source, &cfg, &mut |_| {}).unwrap();
-    let init = Init {
-        model: &base.model,
-        standardiser: &base.standardiser,
-        refit_standardiser: false,
-        threshold: base.threshold,
-        temperature: base.temperature,
-        rule: Some(base.rule()),
-    };
+    let init = Init::of_fitted(&base, cfg.features);
     let mut ft = cfg.clone();
     (ft.validation_share, ft.calibrate, ft.train.epochs) = (0.0, false, 0);
     let same = fit_from(&target, &ft, Some(&init), &mut |_| {}).unwrap();
     let before = score_test(&Scorer::of_fitted(&base, cfg.features), &target, &[], 5);
     let after = score_test(&Scorer::of_fitted(&same, cfg.features), &target, &[], 5);
     assert_eq!(after.frame_scores, before.frame_scores, "zero epochs: the initial model's scores bit for bit");
-    assert_eq!((same.standardiser == base.standardiser, same.temperature, same.rule()), (true, base.temperature, base.rule()));
+    let kept_temperature = base.temperature.map(|t| f64::from(t as f32));
+    assert_eq!((same.standardiser == base.standardiser, same.temperature, same.rule()), (true, kept_temperature, base.rule()));
     ft.train.epochs = 3;
     let moved = fit_from(&target, &ft, Some(&init), &mut |_| {}).unwrap();
     let moved_scores = score_test(&Scorer::of_fitted(&moved, cfg.features), &target, &[], 5);
