@@ -58,6 +58,23 @@ enum Command {
     Bench(commands::bench::BenchCommand),
 }
 
+/// An error and its causes on one line, each cause said once: a cause whose text a message
+/// before it already holds (an error that prints its source, then the source itself) is not
+/// repeated.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.is_empty() {
+            out = text;
+        } else if !out.contains(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+    }
+    out.replace('\n', " ")
+}
+
 fn main() -> std::process::ExitCode {
     // Rust ignores SIGPIPE, which turns a closed stdout (`beckon perceive --json | head`) into a
     // panic in println!; the default action ends the process quietly, as other Unix tools do.
@@ -86,13 +103,45 @@ fn main() -> std::process::ExitCode {
         },
         Err(e) if e.is::<commands::EndedEarly>() => std::process::ExitCode::from(3),
         Err(e) if e.is::<commands::UsageError>() => {
-            eprintln!("beckon: error: {e:#}");
+            eprintln!("beckon: error: {}", one_line(&e));
             std::process::ExitCode::from(2)
         }
         Err(e) => {
             // One line: the context chain joined, naming the file, frame and field at fault.
-            eprintln!("beckon: error: {e:#}");
+            eprintln!("beckon: error: {}", one_line(&e));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::one_line;
+
+    /// An error that prints its source in its message, as many libraries' do.
+    #[derive(Debug)]
+    struct Says(std::io::Error);
+
+    impl std::fmt::Display for Says {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "--serve 127.0.0.1:8080: {}", self.0)
+        }
+    }
+
+    impl std::error::Error for Says {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            Some(&self.0)
+        }
+    }
+
+    #[test]
+    fn each_cause_is_said_once_on_one_line() {
+        let io = std::io::Error::from(std::io::ErrorKind::AddrInUse);
+        let cause = io.to_string();
+        let line = one_line(&anyhow::Error::new(Says(io)));
+        assert_eq!(line.matches(&cause).count(), 1, "{line}");
+        let chained = anyhow::Error::new(std::io::Error::other("disk full")).context("writing x.json");
+        assert_eq!(one_line(&chained), "writing x.json: disk full");
+        assert_eq!(one_line(&anyhow::anyhow!("a\nb")), "a b");
     }
 }
