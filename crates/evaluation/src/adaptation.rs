@@ -334,19 +334,21 @@ pub fn write_adaptation(out: &std::path::Path, report: &AdaptationReport) -> Res
     }
     crate::report::staged(out, |dir| {
         crate::report::write_json_and_markdown(dir, "report", report, &md)?;
-        let series = |f: &dyn Fn(&AdaptationCell) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
+        let series = |what: &str, f: &dyn Fn(&AdaptationCell) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
             [Method::ZeroShot, Method::Joint, Method::FineTune]
                 .into_iter()
-                .map(|m| (m.name().to_owned(), report.cells.iter().filter(|c| c.method == m).map(|c| (c.k as f64, f(c))).collect()))
+                .map(|m| {
+                    (format!("{} {what}", m.name()), report.cells.iter().filter(|c| c.method == m).map(|c| (c.k as f64, f(c))).collect())
+                })
                 .filter(|(_, pts): &(String, Vec<(f64, f64)>)| !pts.is_empty())
                 .collect()
         };
         crate::plots::curves(
             &dir.join("adaptation.png"),
-            "frame AUROC (solid) and trial accuracy (dashed) on the target's untouched sessions",
+            "frame AUROC (thick) and trial accuracy (thin) on the target's untouched sessions",
             "target sessions given (k)",
-            &series(&|c| c.frame_auroc.mean),
-            &series(&|c| c.trial_accuracy.mean),
+            &series("AUROC", &|c| c.frame_auroc.mean),
+            &series("trials", &|c| c.trial_accuracy.mean),
         )
     })
 }

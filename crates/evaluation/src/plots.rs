@@ -145,22 +145,22 @@ pub fn onset_aligned(path: &Path, title: &str, series: &[(String, Vec<(i64, f64)
     })
 }
 
-/// Lines against a shared x: `solid` series drawn solid, `dashed` ones thin in the same colour
-/// order, on y in [0, 1].
+/// Lines against a shared x: `thick` series, then `thin` ones in the same colour order, on y in
+/// [0, 1].
 pub fn curves(
     path: &Path,
     title: &str,
     x_desc: &str,
-    solid: &[(String, Vec<(f64, f64)>)],
-    dashed: &[(String, Vec<(f64, f64)>)],
+    thick: &[(String, Vec<(f64, f64)>)],
+    thin: &[(String, Vec<(f64, f64)>)],
 ) -> Result<(), EvalError> {
-    let xs = || solid.iter().chain(dashed).flat_map(|s| s.1.iter().map(|p| p.0));
+    let xs = || thick.iter().chain(thin).flat_map(|s| s.1.iter().map(|p| p.0));
     let (lo, hi) = (xs().fold(f64::INFINITY, f64::min), xs().fold(f64::NEG_INFINITY, f64::max));
     let (lo, hi) = if lo.is_finite() && hi > lo { (lo, hi) } else { (0.0, 1.0) };
     atomic_png(path, (960, 600), |root| {
         let mut chart = chart(root, title, 20, lo..hi, 0f64..1.02f64)?;
         chart.configure_mesh().x_desc(x_desc).draw().map_err(|e| e.to_string())?;
-        for (set, width) in [(solid, 2), (dashed, 1)] {
+        for (set, width) in [(thick, 3), (thin, 1)] {
             for (i, (name, pts)) in set.iter().enumerate() {
                 let c = COLOURS[i % COLOURS.len()];
                 let pts: Vec<(f64, f64)> = pts.iter().copied().filter(|p| p.1.is_finite()).collect();
