@@ -297,23 +297,27 @@ pub fn table(cells: &[AdaptationCell]) -> String {
     md
 }
 
-/// The method to deploy at each k: the one with the highest mean frame AUROC, zero-shot unless
-/// another beats it on average (ties keep the simpler: zero-shot, then fine-tune, then joint).
+/// The method to deploy at each k, by the rule `beckon eval model` names a model to deploy
+/// with: zero-shot (the model in service) unless another method has a higher mean trial
+/// accuracy, or the same with fewer false engagements per minute, or both the same and a higher
+/// frame AUROC.
 pub fn recommended(cells: &[AdaptationCell]) -> Vec<(usize, Method)> {
     let mut ks: Vec<usize> = cells.iter().map(|c| c.k).collect();
     ks.dedup();
+    let score = |c: &AdaptationCell| {
+        let auroc = if c.frame_auroc.mean.is_nan() { f64::NEG_INFINITY } else { c.frame_auroc.mean };
+        (c.trial_accuracy.mean, -c.false_engagements_per_min.mean, auroc)
+    };
     ks.into_iter()
         .filter_map(|k| {
-            let rank = |m: Method| match m {
-                Method::ZeroShot => 0,
-                Method::FineTune => 1,
-                Method::Joint => 2,
-            };
-            cells
-                .iter()
-                .filter(|c| c.k == k && !c.frame_auroc.mean.is_nan())
-                .max_by(|a, b| a.frame_auroc.mean.total_cmp(&b.frame_auroc.mean).then(rank(b.method).cmp(&rank(a.method))))
-                .map(|c| (k, c.method))
+            let at_k: Vec<&AdaptationCell> = cells.iter().filter(|c| c.k == k).collect();
+            let mut best = *at_k.iter().find(|c| c.method == Method::ZeroShot)?;
+            for c in at_k {
+                if score(c).partial_cmp(&score(best)) == Some(std::cmp::Ordering::Greater) {
+                    best = c;
+                }
+            }
+            Some((k, best.method))
         })
         .collect()
 }
@@ -328,7 +332,7 @@ pub fn write_adaptation(out: &std::path::Path, report: &AdaptationReport) -> Res
     let _ = writeln!(md, "- seeds: {:?}; wall time {:.0} s\n", report.adaptation.seeds, report.seconds);
     let _ = writeln!(md, "Mean ± sample sd over seeds; every method of a row is tested on the same target sessions.\n");
     md.push_str(&table(&report.cells));
-    let _ = writeln!(md, "\nRecommended (highest mean frame AUROC; zero-shot unless beaten):");
+    let _ = writeln!(md, "\nTo deploy at each k (as `eval model` chooses: zero-shot unless another has a higher trial accuracy, then fewer false engagements, then a higher AUROC):");
     for (k, m) in recommended(&report.cells) {
         let _ = writeln!(md, "- k = {k}: {}", m.name());
     }

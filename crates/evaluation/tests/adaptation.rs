@@ -174,3 +174,32 @@ fn repeated_sessions_weigh_more_in_training() {
     // 770 / 0.7 = 1100 windows per unit share; 0.3 of that is 330 = 40 x 8.25 -> 8.
     assert_eq!(shares.into_iter().collect::<Vec<_>>(), [("t1".to_owned(), 8), ("t2".to_owned(), 8)]);
 }
+
+#[test]
+fn the_method_to_deploy_must_beat_the_model_in_service_on_trials() {
+    use beckon_evaluation::adaptation::{recommended, AdaptationCell};
+    use beckon_evaluation::Summary;
+    let cell = |k, method, auroc: f64, trials: f64, fe: f64| AdaptationCell {
+        k,
+        method,
+        frame_auroc: Summary::of(vec![auroc]),
+        frame_auroc_gain: Summary::of(vec![0.0]),
+        trial_accuracy: Summary::of(vec![trials]),
+        false_engagements_per_min: Summary::of(vec![fe]),
+        frame_ece: Summary::of(vec![0.1]),
+    };
+    let cells = vec![
+        // k = 4: fine-tuning reads frames better but engages worse: the model in service stays.
+        cell(4, Method::ZeroShot, 0.88, 0.89, 0.3),
+        cell(4, Method::Joint, 0.91, 0.89, 0.3),
+        cell(4, Method::FineTune, 0.93, 0.58, 0.0),
+        // k = 8: joint has better trials.
+        cell(8, Method::ZeroShot, 0.87, 0.93, 0.0),
+        cell(8, Method::Joint, 0.89, 1.00, 0.0),
+        cell(8, Method::FineTune, 0.94, 0.73, 0.0),
+    ];
+    // At k = 4 the tie on trials and false engagements goes to the higher AUROC (joint).
+    assert_eq!(recommended(&cells), [(4, Method::Joint), (8, Method::Joint)]);
+    let same = vec![cell(2, Method::ZeroShot, 0.8, 0.9, 0.5), cell(2, Method::Joint, 0.8, 0.9, 0.5)];
+    assert_eq!(recommended(&same), [(2, Method::ZeroShot)], "a tie keeps the model in service");
+}
