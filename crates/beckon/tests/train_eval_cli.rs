@@ -347,5 +347,16 @@ fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
     assert_eq!(scores[0], scores[1]);
     let tuned = beckon_models::checkpoint::load(&same).unwrap();
     assert_eq!(tuned.header.training["init"], base.to_str().unwrap());
+    // The card says what the header holds, the fine-tuning included.
+    let o = beckon(&["models", "card", same.to_str().unwrap(), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let card: Json = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(card["model"], "gru hidden 12");
+    assert_eq!(card["features"], "pose (51 values per frame, layout beckon-frame-v3)");
+    assert_eq!(card["fine-tuned from"], base.to_str().unwrap());
+    assert_eq!(card["epochs run"], "0");
+    assert!(card["engagement rule"].as_str().unwrap().starts_with("p > 0.5 in at least 7 of 15 frames"), "{card}");
+    let text = String::from_utf8(beckon(&["models", "card", base.to_str().unwrap()]).stdout).unwrap();
+    assert!(text.contains("  optimiser: Adam lr 0.001, batch 64") && !text.contains("fine-tuned from"), "{text}");
     std::fs::remove_dir_all(out).unwrap();
 }

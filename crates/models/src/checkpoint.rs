@@ -111,6 +111,89 @@ impl CheckpointHeader {
         EngagementConfig { tau: tau.unwrap_or(rule.tau), ..rule }
     }
 
+    /// A checkpoint's facts as a model card lists them, `(field, value)` in order: the model,
+    /// what it reads, how it decides, and how it was trained (what the header records).
+    pub fn card(&self) -> Vec<(&'static str, String)> {
+        let layout = self.feature_layout.split(':').next().unwrap_or("").to_owned();
+        let rule = self.engagement_rule(None);
+        let t = &self.training;
+        let get = |k: &str| t.get(k).filter(|v| !v.is_null()).map(|v| v.as_str().map_or_else(|| v.to_string(), str::to_owned));
+        let mut out = vec![
+            (
+                "model",
+                format!(
+                    "{} hidden {}{}",
+                    self.model.arch.name(),
+                    self.model.d_hidden,
+                    match self.model.arch {
+                        crate::Arch::Transformer => format!(" ff {} heads {}", self.model.d_ff, self.model.n_heads),
+                        _ => String::new(),
+                    }
+                ),
+            ),
+            ("features", format!("{} ({} values per frame, layout {layout})", self.features.name(), self.features.dims())),
+            (
+                "standardiser",
+                format!(
+                    "fitted on {} frames{}",
+                    self.standardiser.fitted_frames,
+                    self.standardiser.mask_below.map(|m| format!(", keypoints below {m} masked")).unwrap_or_default()
+                ),
+            ),
+            ("threshold", format!("{}", self.threshold)),
+            ("temperature", self.temperature.map_or_else(|| "none (uncalibrated)".to_owned(), |v| v.to_string())),
+            (
+                "engagement rule",
+                format!(
+                    "p > {} in at least {} of {} frames, release at {} or fewer ({})",
+                    rule.tau,
+                    rule.engage_frames,
+                    self.window_len,
+                    rule.release_frames,
+                    if self.engagement.is_some() { "chosen on validation sessions" } else { "the paper's at the threshold" }
+                ),
+            ),
+        ];
+        for (field, key) in [
+            ("data", "data"),
+            ("datasets", "datasets"),
+            ("data share", "data_share"),
+            ("standardise on", "standardise_on"),
+            ("fine-tuned from", "init"),
+            ("training sessions", "sessions"),
+            ("training windows", "train_windows"),
+            ("train stride", "train_stride"),
+            ("epochs run", "epochs_run"),
+            ("epoch kept", "kept_epoch"),
+            ("final training loss", "final_train_loss"),
+            ("final validation loss", "final_valid_loss"),
+            ("beckon", "beckon"),
+        ] {
+            if let Some(v) = get(key) {
+                out.push((field, v));
+            }
+        }
+        let validation = self.validation_sessions().len();
+        if validation > 0 {
+            out.push(("validation sessions", validation.to_string()));
+        }
+        if let Some(s) = t.get("settings") {
+            let f = |k: &str| s.get(k).map_or_else(|| "?".to_owned(), |v| v.to_string());
+            out.push((
+                "optimiser",
+                format!(
+                    "Adam lr {}, batch {}, weight decay {}, seed {}, epochs at most {}",
+                    f("learning_rate"),
+                    f("batch_size"),
+                    f("weight_decay"),
+                    f("seed"),
+                    f("epochs")
+                ),
+            ));
+        }
+        out
+    }
+
     /// The sessions held out of training as validation (empty when none were, or the file
     /// does not say).
     pub fn validation_sessions(&self) -> Vec<String> {

@@ -14,6 +14,15 @@ pub enum ModelsCommand {
     /// (YOLO11n-pose at 320/480/640, FER mini-Xception, BlazeFace). A second run verifies and
     /// does nothing more.
     Install(InstallArgs),
+    /// Print a checkpoint's facts, as the card in models/README.md gives them: the model, what
+    /// it reads, its threshold, temperature and engagement rule, and how it was trained.
+    Card {
+        /// The checkpoint.
+        model: PathBuf,
+        /// Print JSON (one object, the fields as keys).
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -28,6 +37,21 @@ pub struct InstallArgs {
 
 pub fn run(cmd: ModelsCommand) -> Result<()> {
     match cmd {
+        ModelsCommand::Card { model, json } => {
+            let ckpt = beckon_models::checkpoint::load(&model)?;
+            let card = ckpt.header.card();
+            if json {
+                let map: serde_json::Map<String, serde_json::Value> =
+                    card.into_iter().map(|(k, v)| (k.to_owned(), serde_json::Value::String(v))).collect();
+                println!("{}", serde_json::Value::Object(map));
+            } else {
+                println!("{}", model.display());
+                for (k, v) in card {
+                    println!("  {k}: {v}");
+                }
+            }
+            Ok(())
+        }
         ModelsCommand::Install(args) => {
             let cache = args.cache.unwrap_or_else(|| ModelsDir::default_location().root().to_owned());
             let cfg = InstallConfig { cache: cache.clone(), python: args.python };
