@@ -88,7 +88,7 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     let bytes = std::fs::read(&path).unwrap();
     // Same length, so only the header's layout string changes.
     let mut other = bytes.clone();
-    let at = other.windows(15).position(|w| w == b"beckon-frame-v2").unwrap();
+    let at = other.windows(15).position(|w| w == b"beckon-frame-v3").unwrap();
     other[at + 14] = b'9';
     std::fs::write(dir.join("layout.bkn"), &other).unwrap();
     let e = checkpoint::load(&dir.join("layout.bkn")).unwrap_err().to_string();
