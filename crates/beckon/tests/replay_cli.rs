@@ -93,9 +93,16 @@ fn impossible_rates_workers_and_ros_names_are_usage_errors() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{flag} {value}: {err}");
     }
+    // A session id is shown on one line and cut, however it was given.
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+    let weird = format!("x\n{}", "y".repeat(5000));
+    let o = beckon(&["replay", "--data", fixtures.to_str().unwrap(), "--session", &weird, "--model", model.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("no session `x\\ny") && err.lines().count() == 1 && err.len() < 400, "{err}");
     // A bad ROS_DOMAIN_ID is as bad as the flag: exit 2, once the source and model are read.
     let Some(shared) = shared() else { return };
-    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
     let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
         .args(["run", "--source", shared.join("media/vtest.avi").to_str().unwrap(), "--model", model.to_str().unwrap(), "--ros2"])
         .args(["--models", shared.join("models/reference").to_str().unwrap(), "--max-frames", "1"])

@@ -148,7 +148,10 @@ impl DatasetSource {
             None => {
                 let some: Vec<&str> = ids.iter().take(3).map(String::as_str).collect();
                 let more = if ids.len() > some.len() { ", ..." } else { "" };
-                Err(DatasetError::file(&self.root, format!("no session `{id}` (it has {}: {}{more})", ids.len(), some.join(", "))))
+                Err(DatasetError::file(
+                    &self.root,
+                    format!("no session {} (it has {}: {}{more})", beckon_core::escaped_id(id), ids.len(), some.join(", ")),
+                ))
             }
         }
     }

@@ -47,7 +47,7 @@ pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
     let session = data.find(&args.session)?;
     let rule = super::engagement_rule(&ckpt, args.tau)?;
     let mut pipeline = Pipeline::recorded(&ckpt, rule);
-    let name = format!("{} session {}", args.data.display(), args.session);
+    let name = format!("{} session {}", args.data.display(), beckon_core::escaped_id(&args.session));
     let files = data.files();
     let mut inputs: Vec<(&str, &std::path::Path)> = files.iter().map(|f| ("--data", f.as_path())).collect();
     inputs.push(("--model", args.model.as_path()));
@@ -56,5 +56,5 @@ pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
     let fps = args.fps;
     let mut reopen = move || Ok(Source::Recorded(Recorded::new(session.clone(), fps)));
     run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping)
-        .with_context(|| format!("replay of session {}", args.session))
+        .with_context(|| format!("replay of session {}", beckon_core::escaped_id(&args.session)))
 }
