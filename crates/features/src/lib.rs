@@ -194,8 +194,13 @@ impl TrackHistory {
         if let Some(size) = image_size {
             let previous = self.past.back().map(|&(f, b)| (b, u32::try_from(frame - f).unwrap_or(u32::MAX)));
             set_geometry(&mut v, obs, previous, size);
-            let past: Vec<(f32, [f32; 4])> = self.past.iter().map(|&(f, b)| ((f as f32 - frame as f32) / FRAME_RATE_HZ, b)).collect();
-            set_trajectory(&mut v, obs, &past);
+            // On the stack: this runs for every track on every frame.
+            let mut past = [(0f32, [0f32; 4]); TRAJECTORY_FRAMES as usize];
+            let n = self.past.len().min(past.len());
+            for (slot, &(f, b)) in past.iter_mut().zip(self.past.iter().skip(self.past.len() - n)) {
+                *slot = ((f as f32 - frame as f32) / FRAME_RATE_HZ, b);
+            }
+            set_trajectory(&mut v, obs, &past[..n]);
         }
         self.past.push_back((frame, obs.box_in_image));
         while self.past.front().is_some_and(|&(f, _)| frame - f >= TRAJECTORY_FRAMES) {
@@ -308,7 +313,8 @@ pub fn facing(obs: &Observation) -> f32 {
 }
 
 /// Writes the trajectory values (after the geometry), from `past`: the track's earlier boxes
-/// within its last second, each with its time in seconds before now (negative), oldest first.
+/// within its last second (the newest [`TRAJECTORY_FRAMES`] of them are read), each with its
+/// time in seconds before now (negative), oldest first.
 /// With h the box height and x the box centre's x, both in pixels, and fits over `past` and now:
 /// 1. scale rate, d ln h / dt in 1/s: the slope of a least-squares line through ln h (> 0
 ///    approaching, < 0 leaving), clipped to [-2, 2];
@@ -327,19 +333,24 @@ pub fn set_trajectory(v: &mut FrameVector, obs: &Observation, past: &[(f32, [f32
     let height = |b: &[f32; 4]| (b[3] - b[1]).max(1e-3);
     let centre = |b: &[f32; 4]| (b[0] + b[2]) / 2.0;
     let now = &obs.box_in_image;
-    let mut log_h: Vec<(f32, f32)> = past.iter().map(|(t, b)| (*t, height(b).ln())).collect();
-    log_h.push((0.0, height(now).ln()));
-    let mut xs: Vec<(f32, f32)> = past.iter().map(|(t, b)| (*t, centre(b))).collect();
-    xs.push((0.0, centre(now)));
-    let rate = poly_fit(&log_h, 1).map_or(0.0, |c| c[1] as f32).clamp(-SCALE_RATE_CLIP, SCALE_RATE_CLIP);
+    // The newest TRAJECTORY_FRAMES of `past` and now, on the stack (every track, every frame).
+    let past = &past[past.len().saturating_sub(TRAJECTORY_FRAMES as usize)..];
+    let mut log_h = [(0f32, 0f32); TRAJECTORY_FRAMES as usize + 1];
+    let mut xs = log_h;
+    for (i, (t, b)) in past.iter().chain(std::iter::once(&(0.0, *now))).enumerate() {
+        log_h[i] = (*t, height(b).ln());
+        xs[i] = (*t, centre(b));
+    }
+    let (log_h, xs) = (&log_h[..=past.len()], &xs[..=past.len()]);
+    let rate = poly_fit(log_h, 1).map_or(0.0, |c| c[1] as f32).clamp(-SCALE_RATE_CLIP, SCALE_RATE_CLIP);
     let span = -past.first().map_or(0.0, |(t, _)| *t);
     let accel = if log_h.len() >= 3 && span >= ACCEL_MIN_SPAN_S {
-        poly_fit(&log_h, 2).map_or(0.0, |c| 2.0 * c[2] as f32).clamp(-SCALE_ACCEL_CLIP, SCALE_ACCEL_CLIP)
+        poly_fit(log_h, 2).map_or(0.0, |c| 2.0 * c[2] as f32).clamp(-SCALE_ACCEL_CLIP, SCALE_ACCEL_CLIP)
     } else {
         0.0
     };
     let ttc = if rate > 1.0 / TTC_MAX_S { (1.0 / rate).min(TTC_MAX_S) } else { TTC_MAX_S };
-    let lateral = poly_fit(&xs, 1).map_or(0.0, |c| c[1] as f32 / height(now)).clamp(-LATERAL_CLIP, LATERAL_CLIP);
+    let lateral = poly_fit(xs, 1).map_or(0.0, |c| c[1] as f32 / height(now)).clamp(-LATERAL_CLIP, LATERAL_CLIP);
     v[TRAJECTORY].copy_from_slice(&[rate, accel, ttc / TTC_MAX_S, lateral, facing(obs)]);
 }
 
