@@ -11,7 +11,7 @@
 use beckon_core::Session;
 use beckon_features::{FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
-use beckon_models::TemporalModel;
+use beckon_models::{ApproachGate, TemporalModel};
 use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, EventKind, IntentRuntime, Transition, FORGET_AFTER_FRAMES};
 use serde::Serialize;
 
@@ -197,7 +197,7 @@ pub fn engage_frames(seq: &TrackSequence, probs: &[Option<f32>], rule: &Engageme
     for r in live_stretches(&seq.frames, FORGET_AFTER_FRAMES) {
         let mut state = Engagement::default();
         for i in r {
-            if probs[i].is_some_and(|p| state.update(p, rule) == Some(Transition::Engage)) {
+            if probs[i].is_some_and(|p| state.update(p, &seq.features[i], rule) == Some(Transition::Engage)) {
                 out.push(seq.frames[i]);
             }
         }
@@ -265,13 +265,35 @@ pub fn replay_trials(
 }
 
 /// The candidate rules [`tune_rule`] ranks: tau 0.30..=0.90 in steps of 0.05, 5, 7, 9 or 11 of
-/// 15 frames to engage, release at 1, 3 or 5 (below the engage level).
-pub fn rule_grid() -> Vec<EngagementConfig> {
+/// 15 frames to engage, release at 1, 3 or 5 (below the engage level); with `gates`, each of
+/// them also under every gate of [`gate_grid`].
+pub fn rule_grid(gates: bool) -> Vec<EngagementConfig> {
+    let gate_options: Vec<Option<ApproachGate>> =
+        std::iter::once(None).chain(if gates { gate_grid() } else { Vec::new() }.into_iter().map(Some)).collect();
     let mut out = Vec::new();
-    for engage_frames in [5, 7, 9, 11] {
-        for release_frames in [1, 3, 5].into_iter().filter(|&r| r < engage_frames) {
-            for t in 6..=18 {
-                out.push(EngagementConfig { tau: t as f32 / 20.0, engage_frames, release_frames });
+    for gate in gate_options {
+        for engage_frames in [5, 7, 9, 11] {
+            for release_frames in [1, 3, 5].into_iter().filter(|&r| r < engage_frames) {
+                for t in 6..=18 {
+                    out.push(EngagementConfig { tau: t as f32 / 20.0, engage_frames, release_frames, gate });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The approach gates [`tune_rule`] may add: lateral speed at most 0.2, 0.3 or 0.45 box heights
+/// per second or any, and scale rate at least -0.1 or -0.05 per second or any (not both any).
+/// Why these: on the release, 95 % of intent frames move sideways at most 0.25 box heights/s
+/// and 95 % have a scale rate above -0.02/s, where a quarter of no-intent frames move faster
+/// than 0.16 and a tenth shrink faster than -0.056 (times at the assumed 10 fps).
+pub fn gate_grid() -> Vec<ApproachGate> {
+    let mut out = Vec::new();
+    for max_lateral_speed in [0.2, 0.3, 0.45, f32::INFINITY] {
+        for min_scale_rate in [-0.1, -0.05, f32::NEG_INFINITY] {
+            if max_lateral_speed.is_finite() || min_scale_rate.is_finite() {
+                out.push(ApproachGate { max_lateral_speed, min_scale_rate });
             }
         }
     }
@@ -281,17 +303,25 @@ pub fn rule_grid() -> Vec<EngagementConfig> {
 /// The engagement rule for a model, chosen on validation sessions (never a test fold) by a rule
 /// declared before any result was seen: highest session-level trial accuracy; among those, the
 /// highest track-level accuracy; then the fewest false engagements per minute; then the
-/// candidate closest to `preferred` (the paper's rule at the model's threshold): fewest changes
-/// to engage frames, then release, then tau.
-pub fn tune_rule(seqs: &[TrackSequence], probs: &[Vec<Option<f32>>], preferred: EngagementConfig, fps: f64) -> EngagementConfig {
+/// candidate closest to `preferred` (the paper's rule at the model's threshold): no gate before
+/// a gate, then fewest changes to engage frames, then release, then tau. With `gates`, the
+/// candidates include [`gate_grid`]'s gates.
+pub fn tune_rule(
+    seqs: &[TrackSequence],
+    probs: &[Vec<Option<f32>>],
+    preferred: EngagementConfig,
+    fps: f64,
+    gates: bool,
+) -> EngagementConfig {
     let distance = |r: &EngagementConfig| {
         (
+            r.gate != preferred.gate,
             r.engage_frames.abs_diff(preferred.engage_frames),
             r.release_frames.abs_diff(preferred.release_frames),
             (r.tau - preferred.tau).abs(),
         )
     };
-    let mut grid = rule_grid();
+    let mut grid = rule_grid(gates);
     grid.push(preferred);
     grid.sort_by(|a, b| distance(a).partial_cmp(&distance(b)).unwrap_or(std::cmp::Ordering::Equal));
     let mut best: Option<((f64, f64, f64), EngagementConfig)> = None;
@@ -328,6 +358,7 @@ impl OfflineTrialsConfig {
             tau: self.tau.unwrap_or(rule.tau),
             engage_frames: self.engage_frames.unwrap_or(rule.engage_frames),
             release_frames: self.release_frames.unwrap_or(rule.release_frames),
+            gate: rule.gate,
         }
     }
 }
@@ -451,8 +482,7 @@ pub fn offline_trials_markdown(r: &OfflineTrialsReport) -> String {
             f(l.lag.p90_frames)
         );
     }
-    let rules: Vec<String> =
-        t.split_rules.iter().map(|r| format!("tau {:.2}, engage {}/15, release {}/15", r.tau, r.engage_frames, r.release_frames)).collect();
+    let rules: Vec<String> = t.split_rules.iter().map(EngagementConfig::to_string).collect();
     let _ = writeln!(md, "\nEngagement rule per split: {}.", rules.join("; "));
     let _ = writeln!(
         md,

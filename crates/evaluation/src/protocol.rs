@@ -51,6 +51,10 @@ pub struct ExperimentConfig {
     /// by their trial outcome ([`crate::offline_trials::tune_rule`]).
     #[serde(default)]
     pub tune_rule: bool,
+    /// With `tune_rule`: the candidates include approach gates
+    /// ([`crate::offline_trials::gate_grid`]), so the rule may also ask where the person goes.
+    #[serde(default)]
+    pub tune_gate: bool,
     /// Training-time remedies against another perception stack (beyond the paper).
     #[serde(default)]
     pub remedies: Vec<crate::stress::Remedy>,
@@ -163,6 +167,7 @@ impl ExperimentConfig {
             stress: Vec::new(),
             calibrate: false,
             tune_rule: false,
+            tune_gate: false,
             remedies: Vec::new(),
             mask_below: None,
             repeat_sessions: std::collections::BTreeMap::new(),
@@ -175,7 +180,8 @@ impl ExperimentConfig {
         let rvae = if self.augment.is_some() { "+rvae" } else { "" };
         let robust = if self.remedies.is_empty() { "" } else { "+robust" };
         let masked = if self.mask_below.is_some() { "+mask" } else { "" };
-        format!("{}/{}{rvae}{robust}{masked}", self.arch.name(), self.features.name())
+        let gated = if self.tune_rule && self.tune_gate { "+gate" } else { "" };
+        format!("{}/{}{rvae}{robust}{masked}{gated}", self.arch.name(), self.features.name())
     }
 
     fn needs_validation(&self) -> bool {
@@ -486,6 +492,7 @@ pub fn fit_from(
             &probs,
             beckon_models::EngagementConfig::paper(threshold),
             crate::offline_trials::ASSUMED_FPS,
+            cfg.tune_gate,
         )
     });
     let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));

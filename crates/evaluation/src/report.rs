@@ -325,7 +325,14 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     for (k, c) in &r.configs {
         let (t, s) = (&c.trials, &c.trials.sessions);
-        let rules: Vec<String> = t.split_rules.iter().map(|r| format!("{:.2}/{}/{}", r.tau, r.engage_frames, r.release_frames)).collect();
+        let rules: Vec<String> = t
+            .split_rules
+            .iter()
+            .map(|r| {
+                let gate = r.gate.map(|g| format!(" lateral<={} scale>={}", g.max_lateral_speed, g.min_scale_rate)).unwrap_or_default();
+                format!("{:.2}/{}/{}{gate}", r.tau, r.engage_frames, r.release_frames)
+            })
+            .collect();
         let _ = writeln!(
             md,
             "| {k} | {}/{}/{}/{} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {} |",

@@ -10,7 +10,7 @@ use beckon_evaluation::stress::{apply, Stress};
 use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
 use beckon_features::{track_sequences, FeatureSet, MULTIMODAL_DIMS};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
-use beckon_models::EngagementConfig;
+use beckon_models::{ApproachGate, EngagementConfig};
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
 use beckon_runtime::{EventKind, IntentRuntime};
 
@@ -123,6 +123,12 @@ fn release_split(epochs: usize) -> Option<ReleaseSplit> {
     Some(ReleaseSplit { sessions, test_ids, test, cfg, fitted, checkpoint })
 }
 
+/// The paper's rule at `tau`, engaging only while a track moves sideways at most 0.2 box heights
+/// a second and does not shrink faster than 5 % a second.
+fn gated(tau: f32) -> EngagementConfig {
+    EngagementConfig { gate: Some(ApproachGate { max_lateral_speed: 0.2, min_scale_rate: -0.05 }), ..EngagementConfig::paper(tau) }
+}
+
 #[test]
 fn replayed_trials_equal_streamed_trials() {
     // Real sessions (tracks with gaps the runtime forgets over, a second person), a real model:
@@ -132,9 +138,12 @@ fn replayed_trials_equal_streamed_trials() {
     assert!(gaps > 0, "the test side has tracks the runtime restarts");
     let probs = live_probabilities(&fitted.model, &test, &fitted.standardiser, cfg.features, None);
     let mut engaged_somewhere = 0;
-    for rule in
-        [EngagementConfig::paper(0.3), EngagementConfig::paper(0.5), EngagementConfig { tau: 0.6, engage_frames: 5, release_frames: 1 }]
-    {
+    for rule in [
+        EngagementConfig::paper(0.3),
+        EngagementConfig::paper(0.5),
+        EngagementConfig { tau: 0.6, engage_frames: 5, release_frames: 1, gate: None },
+        gated(0.3),
+    ] {
         let mut engages = vec![Vec::new(); test.len()];
         for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
             for e in stream_session(&checkpoint, rule, session, 10.0).iter().filter(|e| e.event == EventKind::Engage) {
@@ -148,6 +157,8 @@ fn replayed_trials_equal_streamed_trials() {
         engaged_somewhere += streamed.0.iter().filter(|t| t.detected).count();
     }
     assert!(engaged_somewhere > 0, "the comparison saw engagements");
+    // The gate changed what these real tracks did: it is read, live and replayed alike.
+    assert_ne!(replay_trials(&test, &probs, &gated(0.3), 0).1, replay_trials(&test, &probs, &EngagementConfig::paper(0.3), 0).1);
 }
 
 #[test]
@@ -218,7 +229,7 @@ fn the_rule_is_tuned_by_the_declared_ranking() {
                 .collect()
         })
         .collect();
-    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 10.0);
+    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 10.0, false);
     assert_eq!((rule.engage_frames, rule.release_frames), (7, 3));
     assert!((rule.tau - 0.55).abs() < 1e-6, "{rule:?}");
     let (s, t) = replay_trials(&seqs, &probs, &rule, 0);
@@ -226,5 +237,35 @@ fn the_rule_is_tuned_by_the_declared_ranking() {
     // At the paper's 0.5 the passer-by engages: tuning changed the outcome.
     let (_, t) = replay_trials(&seqs, &probs, &EngagementConfig::paper(0.5), 0);
     assert!(t.iter().any(|t| t.engaged && !t.intent));
-    assert!(rule_grid().iter().all(|r| r.problem().is_none()));
+    assert!(rule_grid(false).iter().all(|r| r.problem().is_none()));
+}
+
+#[test]
+fn a_tuned_gate_stops_a_passer_by_that_no_threshold_can() {
+    // Session 0's second person walks across the image (8 px a frame, box 160 px tall: 0.5 box
+    // heights a second at 10 fps) and scores as high as the intent track: every count rule
+    // engages both or neither; a gate on the sideways speed separates them.
+    let mut sessions = sessions();
+    for f in &mut sessions[0].frames {
+        let x = 400.0 - 8.0 * f.frame as f32;
+        f.persons[1] = person(2, x, false);
+    }
+    let seqs: Vec<_> = track_sequences(&sessions).unwrap().into_iter().filter(|s| s.session == "s0" || s.session == "s2").collect();
+    let probs: Vec<Vec<Option<f32>>> = seqs
+        .iter()
+        .map(|s| s.labels.iter().enumerate().map(|(i, &l)| (i >= 14).then_some(if s.track == 2 || l { 0.8 } else { 0.1 })).collect())
+        .collect();
+    let all_right = |rule: &EngagementConfig| {
+        let (s, t) = replay_trials(&seqs, &probs, rule, 0);
+        s.iter().all(|t| t.detected == t.interaction) && t.iter().all(|t| t.engaged == t.intent)
+    };
+    let ungated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 10.0, false);
+    assert!(ungated.gate.is_none() && !all_right(&ungated), "{ungated:?}");
+    let gated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 10.0, true);
+    let gate = gated.gate.expect("a gate");
+    assert!(all_right(&gated), "{gated:?}");
+    // The gate that won reads the lateral speed (the scale rate alone cannot tell them apart).
+    assert!(gate.max_lateral_speed < 0.5, "{gate:?}");
+    assert!(rule_grid(true).iter().all(|r| r.problem().is_none()));
+    assert!(rule_grid(true).len() > rule_grid(false).len());
 }

@@ -145,11 +145,17 @@ impl CheckpointHeader {
             (
                 "engagement rule",
                 format!(
-                    "p > {} in at least {} of {} frames, release at {} or fewer ({})",
+                    "p > {} in at least {} of {} frames, release at {} or fewer{} ({})",
                     rule.tau,
                     rule.engage_frames,
                     self.window_len,
                     rule.release_frames,
+                    rule.gate
+                        .map(|g| format!(
+                            ", engaging only while lateral speed <= {} box heights/s and scale rate >= {}/s",
+                            g.max_lateral_speed, g.min_scale_rate
+                        ))
+                        .unwrap_or_default(),
                     if self.engagement.is_some() { "chosen on validation sessions" } else { "the paper's at the threshold" }
                 ),
             ),

@@ -13,7 +13,7 @@ pub mod train;
 mod transformer_train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader};
-pub use engagement::{Engagement, EngagementConfig, EngagementPhase, Transition};
+pub use engagement::{ApproachGate, Engagement, EngagementConfig, EngagementPhase, Transition};
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{
     load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,

@@ -121,7 +121,7 @@ impl PerTrack<'_> {
     ) -> (TrackState, Option<Event>) {
         let p = self.streamer.push(v);
         let event = p.and_then(|p| {
-            let (event, reason) = match self.rule.update(p, rule)? {
+            let (event, reason) = match self.rule.update(p, v, rule)? {
                 Transition::Engage => (EventKind::Engage, None),
                 Transition::Disengage => (EventKind::Disengage, Some(DisengageReason::IntentFell)),
             };

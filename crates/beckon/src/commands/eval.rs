@@ -446,14 +446,11 @@ fn score_checkpoint(
     let rule = h.engagement_rule(None);
     let note = format!(
         "A fixed checkpoint, `{}`, scored without training on every session of the data: every frame with a full 15-frame window at the \
-         checkpoint's threshold {}{}, every session and track as an offline trial of its engagement rule (p > {} in {} of 15 frames, \
-         release at {}). Times assume {} fps where recordings have none.",
+         checkpoint's threshold {}{}, every session and track as an offline trial of its engagement rule ({rule}). Times assume {} \
+         fps where recordings have none.",
         model.display(),
         h.threshold,
         h.temperature.map(|t| format!(", probabilities scaled by its temperature {t}")).unwrap_or_default(),
-        rule.tau,
-        rule.engage_frames,
-        rule.release_frames,
         beckon_evaluation::offline_trials::ASSUMED_FPS
     );
     (settings.key(), settings, outcome, note)

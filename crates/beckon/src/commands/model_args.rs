@@ -123,6 +123,12 @@ pub struct ModelArgs {
     /// engagements; stored in the checkpoint and used by `run`.
     #[arg(long)]
     pub tune_rule: bool,
+    /// With --tune-rule: the candidates also include approach gates, so the rule may engage only
+    /// while the person is not walking across the image (lateral speed at most 0.2, 0.3 or 0.45
+    /// box heights/s) or away (scale rate at least -0.1 or -0.05 /s); read from the trajectory
+    /// values whatever features the model reads.
+    #[arg(long, requires = "tune_rule")]
+    pub tune_gate: bool,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
     /// every one): each changes a seeded half of the training tracks (see the README).
     #[arg(long, value_enum, value_delimiter = ',')]
@@ -299,6 +305,7 @@ impl ModelArgs {
             validation_share: self.validation_share,
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
+            tune_gate: self.tune_gate,
             remedies: RemedyArg::remedies(&self.remedies),
             mask_below: self.mask_below,
             ..ExperimentConfig::new(model, features, train, self.train_stride.max(1))
