@@ -129,10 +129,52 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read(&again).unwrap() == std::fs::read(&ckpt).unwrap(), "two identical trainings, two different files");
 
-    let o = beckon(&["train", "--data", &fixtures(), "--tune-threshold", "--out", out.join("x.bkn").to_str().unwrap()]);
+    let o =
+        beckon(&["train", "--data", &fixtures(), "--recipe", "paper", "--tune-threshold", "--out", out.join("x.bkn").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--validation-share"));
     assert!(!out.join("x.bkn").exists());
+    // The default recipe needs validation sessions: turning them off says which recipe does not.
+    let o = beckon(&["train", "--data", &fixtures(), "--validation-share", "0", "--out", out.join("x.bkn").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--recipe paper"), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(out).unwrap();
+}
+
+/// `beckon train --data DIR` with no other flag makes what models/default.bkn is made with, and
+/// says so in the checkpoint; `--recipe paper` the paper's model; flags beside a recipe win.
+#[test]
+fn recipes_by_name_and_flags_over_them() {
+    let out = tmp("recipes");
+    let shipped =
+        beckon_models::checkpoint::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn").as_path()).unwrap().header;
+    let train = |name: &str, flags: &[&str]| {
+        let ckpt = out.join(name);
+        let o = beckon(
+            &[&["train", "--data", &fixtures(), "--epochs", "1", "--threads", "1", "--out", ckpt.to_str().unwrap()][..], flags].concat(),
+        );
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        beckon_models::checkpoint::load(&ckpt).unwrap().header
+    };
+    let d = train("default.bkn", &[]);
+    assert_eq!(d.training["recipe"], "default");
+    // The shipped model's backbone, features, size and decision-making, fitted on the data.
+    assert_eq!((d.model.arch, d.features, d.model.d_hidden), (shipped.model.arch, shipped.features, shipped.model.d_hidden));
+    assert!(!d.training["validation_sessions"].as_array().unwrap().is_empty());
+    assert!(d.engagement.is_some() && d.temperature.is_some(), "rule tuned and temperature fitted: {:?} {:?}", d.engagement, d.temperature);
+    let p = train("paper.bkn", &["--recipe", "paper"]);
+    assert_eq!(p.training["recipe"], "paper");
+    assert_eq!((p.model.arch, p.features), (beckon_models::Arch::Transformer, beckon_features::FeatureSet::Multimodal));
+    assert!(p.training["validation_sessions"].as_array().unwrap().is_empty() && p.engagement.is_none() && p.temperature.is_none());
+    let o = train("over.bkn", &["--features", "pose-geometry", "--hidden", "32"]);
+    assert_eq!(
+        (o.features, o.model.d_hidden, o.training["recipe"].as_str()),
+        (beckon_features::FeatureSet::PoseGeometry, 32, Some("default"))
+    );
+    assert!(o.engagement.is_some());
+    // The card says which recipe.
+    let card = beckon(&["models", "card", out.join("paper.bkn").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&card.stdout).contains("  recipe: paper\n"), "{}", String::from_utf8_lossy(&card.stdout));
     std::fs::remove_dir_all(out).unwrap();
 }
 
@@ -143,7 +185,7 @@ fn train_and_the_protocols_fit_give_the_same_model() {
     beckon_models::set_threads(1);
     let out = tmp("same-fit");
     let ckpt = out.join("m.bkn");
-    let args = ["--arch", "gru", "--epochs", "2", "--validation-share", "0.5", "--threads", "1"];
+    let args = ["--recipe", "paper", "--arch", "gru", "--epochs", "2", "--validation-share", "0.5", "--threads", "1"];
     let o = beckon(&[&["train", "--data", &fixtures(), "--tune-threshold", "--out", ckpt.to_str().unwrap()][..], &args].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c = beckon_models::checkpoint::load(&ckpt).unwrap();
@@ -272,7 +314,21 @@ fn two_datasets_whose_ids_collide_train_and_are_scored_as_one() {
     let out = tmp("two-datasets");
     let ckpt = out.join("both.bkn");
     let fx = fixtures();
-    let args = ["train", "--data", &fx, "--data", &fx, "--data-share", "0.5,0.5", "--arch", "gru", "--features", "pose-trajectory"];
+    let args = [
+        "train",
+        "--data",
+        &fx,
+        "--data",
+        &fx,
+        "--data-share",
+        "0.5,0.5",
+        "--recipe",
+        "paper",
+        "--arch",
+        "gru",
+        "--features",
+        "pose-trajectory",
+    ];
     let o = beckon(&[&args[..], &["--epochs", "1", "--out", ckpt.to_str().unwrap()]].concat());
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c = beckon_models::checkpoint::load(&ckpt).unwrap();

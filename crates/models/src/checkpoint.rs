@@ -161,6 +161,7 @@ impl CheckpointHeader {
             ),
         ];
         for (field, key) in [
+            ("recipe", "recipe"),
             ("data", "data"),
             ("datasets", "datasets"),
             ("data share", "data_share"),

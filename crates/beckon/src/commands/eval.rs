@@ -13,7 +13,7 @@ use beckon_features::{track_sequences, windows, FeatureSet, TrackSequence};
 use beckon_models::Arch;
 use clap::Subcommand;
 
-use super::model_args::{AugmentArgs, ModelArgs};
+use super::model_args::{AugmentArgs, ModelArgs, Recipe};
 use crate::progress;
 
 #[derive(Debug, Subcommand)]
@@ -151,7 +151,9 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
     use beckon_evaluation::adaptation::{self, AdaptationConfig, AdaptationReport};
     beckon_models::set_threads(a.model.threads);
     let started = Instant::now();
-    let cfg = a.model.experiment(a.model.arch(), a.model.features())?;
+    // Adaptation starts from the model a team deploys: the default recipe unless told.
+    let model = a.model.with_recipe(Some(Recipe::Default));
+    let cfg = model.experiment(model.arch(), model.features())?;
     let loaded = super::data::load_many(&a.data)?;
     let (_, seqs) = facts_of_loaded(&loaded)?;
     let source = beckon_evaluation::protocol::scene_sessions(&seqs, &a.source_scenes);
@@ -293,7 +295,8 @@ fn stresses(args: &[StressArg]) -> Vec<Stress> {
 /// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per
 /// architecture, plus multimodal+rvae when `--augment rvae` is on.
 fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool, stress: &[Stress]) -> Result<Vec<ExperimentConfig>> {
-    let mut out = table_one(args, aug, all)?;
+    // The paper's protocols reproduce its Table I: its recipe unless told.
+    let mut out = table_one(&args.with_recipe(Some(Recipe::Paper)), aug, all)?;
     for c in &mut out {
         c.stress = stress.to_vec();
     }
@@ -482,6 +485,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
         EvalCommand::OfflineTrials { data, folds, fps, engage_frames, release_frames, out, model } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
+            let model = model.with_recipe(Some(Recipe::Paper));
             let mut cfg = [model.experiment(model.arch(), model.features())?];
             let (loaded, facts, seqs) = load_for(&data, &mut cfg)?;
             let [cfg] = cfg;

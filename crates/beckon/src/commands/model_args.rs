@@ -70,9 +70,46 @@ impl From<FeaturesArg> for FeatureSet {
     }
 }
 
-/// Model and training flags. Defaults are the paper's (section V.A) except where noted.
+/// A named set of model and training flags; flags given beside it override it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Recipe {
+    /// How models/default.bkn is made: a GRU on the default's features at the paper's size, a
+    /// fifth of the training sessions held out, on which the engagement rule is tuned
+    /// (--tune-rule) and a temperature fitted (--calibrate); 100 epochs.
+    Default,
+    /// The paper's Table I settings: the multimodal Transformer, every training session trained
+    /// on, tau 0.5 and the paper's rule (7 of 15 frames).
+    Paper,
+}
+
+impl Recipe {
+    /// The flag value.
+    pub fn name(self) -> &'static str {
+        match self {
+            Recipe::Default => "default",
+            Recipe::Paper => "paper",
+        }
+    }
+}
+
+/// The default recipe's backbone (the shipped model's; models/README.md says how it was chosen).
+pub const DEFAULT_RECIPE_ARCH: ArchArg = ArchArg::Gru;
+/// The default recipe's features.
+pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::Pose;
+/// Whether the default recipe's rule may gate on the path (`--tune-gate`).
+pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
+/// The default recipe's share of validation sessions.
+pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
+
+/// Model and training flags. Without a recipe the defaults are the paper's (section V.A).
 #[derive(Debug, Clone, Args)]
 pub struct ModelArgs {
+    /// Start from a named set of flags; flags given beside it override it [default: `default`
+    /// for `train` and `eval adaptation` (the model you deploy), `paper` for the paper's
+    /// protocols (`eval cross-subject`, `cross-scene`, `offline-trials`: they reproduce its
+    /// Table I); with `train --init`: none, the checkpoint is the starting point].
+    #[arg(long, value_enum)]
+    pub recipe: Option<Recipe>,
     /// Temporal backbone [default: transformer; with `train --init`: the checkpoint's].
     #[arg(long, value_enum)]
     pub arch: Option<ArchArg>,
@@ -108,9 +145,10 @@ pub struct ModelArgs {
     /// --validation-share > 0); keeps the best epoch.
     #[arg(long, value_parser = super::values::at_least_one)]
     pub patience: Option<usize>,
-    /// Share of training sessions held out for validation (early stopping, threshold tuning).
-    #[arg(long, default_value_t = 0.0, value_parser = super::values::share)]
-    pub validation_share: f64,
+    /// Share of training sessions held out for validation (early stopping, threshold tuning)
+    /// [default: 0; the default recipe: 0.2].
+    #[arg(long, value_parser = super::values::share)]
+    pub validation_share: Option<f64>,
     /// Pick tau on the validation sessions (max frame macro-F1) instead of using --tau.
     #[arg(long)]
     pub tune_threshold: bool,
@@ -127,7 +165,7 @@ pub struct ModelArgs {
     /// while the person is not walking across the image (lateral speed at most 0.2, 0.3 or 0.45
     /// box heights/s) or away (scale rate at least -0.1 or -0.05 /s); read from the trajectory
     /// values whatever features the model reads.
-    #[arg(long, requires = "tune_rule")]
+    #[arg(long)]
     pub tune_gate: bool,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
     /// every one): each changes a seeded half of the training tracks (see the README).
@@ -252,6 +290,22 @@ pub const FINE_TUNE_EPOCHS: usize = 20;
 pub const FINE_TUNE_LR: f64 = 3e-4;
 
 impl ModelArgs {
+    /// These flags over `--recipe`, else over `fallback` (the command's default recipe; `None`:
+    /// none); the recipe applied is kept in `recipe`.
+    pub fn with_recipe(&self, fallback: Option<Recipe>) -> Self {
+        let mut out = self.clone();
+        out.recipe = self.recipe.or(fallback);
+        if out.recipe == Some(Recipe::Default) {
+            out.arch = out.arch.or(Some(DEFAULT_RECIPE_ARCH));
+            out.features = out.features.or(Some(DEFAULT_RECIPE_FEATURES));
+            out.validation_share = out.validation_share.or(Some(DEFAULT_RECIPE_VALIDATION_SHARE));
+            out.tune_rule = true;
+            out.calibrate = true;
+            out.tune_gate |= DEFAULT_RECIPE_TUNE_GATE;
+        }
+        out
+    }
+
     /// The backbone asked for, else the default.
     pub fn arch(&self) -> Arch {
         self.arch.unwrap_or(ArchArg::Transformer).into()
@@ -278,16 +332,25 @@ impl ModelArgs {
             model.d_hidden = h;
             model.n_heads = if h % 4 == 0 { 4 } else { 1 };
         }
+        let validation_share = self.validation_share.unwrap_or(0.0);
+        if self.tune_gate && !self.tune_rule {
+            anyhow::bail!("--tune-gate needs --tune-rule (the gate is tuned with the rule)");
+        }
         let uses_validation = [
             ("--tune-threshold", self.tune_threshold),
             ("--tune-rule", self.tune_rule),
             ("--calibrate", self.calibrate),
             ("--patience", self.patience.is_some()),
         ];
-        if let Some((flag, _)) = uses_validation.iter().find(|(_, on)| *on && self.validation_share <= 0.0) {
-            anyhow::bail!("{flag} needs --validation-share > 0 (e.g. 0.2)");
+        if let Some((flag, _)) = uses_validation.iter().find(|(_, on)| *on && validation_share <= 0.0) {
+            let recipe = if self.recipe == Some(Recipe::Default) {
+                " (the default recipe tunes on validation sessions; --recipe paper uses none)"
+            } else {
+                ""
+            };
+            anyhow::bail!("{flag} needs --validation-share > 0 (e.g. 0.2){recipe}");
         }
-        if !(0.0..0.9).contains(&self.validation_share) {
+        if !(0.0..0.9).contains(&validation_share) {
             anyhow::bail!("--validation-share must be in [0, 0.9)");
         }
         let train = TrainConfig {
@@ -302,7 +365,7 @@ impl ModelArgs {
         Ok(ExperimentConfig {
             tau: self.tau,
             tune_threshold: self.tune_threshold,
-            validation_share: self.validation_share,
+            validation_share,
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
             tune_gate: self.tune_gate,

@@ -11,7 +11,7 @@ use beckon_models::checkpoint::{self, CheckpointHeader};
 use clap::{Args, ValueEnum};
 
 use super::data::{load_many, Loaded};
-use super::model_args::{FeaturesArg, ModelArgs};
+use super::model_args::{FeaturesArg, ModelArgs, Recipe};
 use crate::progress;
 
 /// Which training sessions the standardiser is fitted on when several datasets are given.
@@ -107,7 +107,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     beckon_models::set_threads(args.model.threads);
     let init_ckpt = args.init.as_deref().map(checkpoint::load).transpose()?;
     // Fine-tuning continues the checkpoint's model: its backbone, features and sizes unless given.
-    let mut model_args = args.model.clone();
+    // Training makes what the default recipe makes unless told; fine-tuning starts from the
+    // checkpoint, with no recipe unless one is named.
+    let mut model_args = args.model.with_recipe(if init_ckpt.is_some() { None } else { Some(Recipe::Default) });
     if let Some(c) = &init_ckpt {
         let h = &c.header;
         model_args.arch = model_args.arch.or(Some(h.model.arch.into()));
@@ -133,6 +135,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let rule = fitted.rule();
     let facts = TrainingFacts::of(&data, &seqs, &fitted, &cfg);
     let mut training = serde_json::to_value(&facts)?;
+    if let Some(obj) = training.as_object_mut() {
+        obj.insert("recipe".into(), serde_json::json!(model_args.recipe.map(Recipe::name)));
+    }
     if let (Some(path), Some(obj)) = (&args.init, training.as_object_mut()) {
         obj.insert("init".into(), serde_json::json!(path.display().to_string()));
         obj.insert("refit_standardiser".into(), serde_json::json!(args.refit_standardiser));
