@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Takes the README's screenshot of the live view: headless Chromium, driven over the DevTools
+"""Takes the screenshot of the live view in README.md and docs/live-view.md: headless Chromium, driven over the DevTools
 protocol, on a page served by `beckon ... --serve ADDR --wait-for-viewer`, once the page has
 drawn at least FRAMES frames. Needs `pip install websocket-client` and Debian's chromium.
 

@@ -137,7 +137,19 @@ fn run_streams_a_video_into_events_and_frame_records() {
     std::fs::create_dir_all(&dir).unwrap();
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
     let model = dir.join("m.bkn");
-    let o = beckon(&["train", "--data", fixtures.to_str().unwrap(), "--recipe", "paper", "--arch", "gru", "--epochs", "1", "--out", model.to_str().unwrap()]);
+    let o = beckon(&[
+        "train",
+        "--data",
+        fixtures.to_str().unwrap(),
+        "--recipe",
+        "paper",
+        "--arch",
+        "gru",
+        "--epochs",
+        "1",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let models = shared.join("models/reference");
     let (events, frames, video) = (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("annotated.mkv"));

@@ -50,7 +50,7 @@ pub enum FeaturesArg {
     /// Beyond the paper: pose plus the box in the image, its motion and head yaw (no emotion).
     PoseGeometry,
     /// Beyond the paper: pose-geometry plus the track's last second: scale rate and its
-    /// acceleration, time to contact, lateral speed, facing the camera (README, "Features").
+    /// acceleration, time to contact, lateral speed, facing the camera (docs/training.md, "Features").
     PoseTrajectory,
     /// Beyond the paper: multimodal-geometry plus the trajectory values.
     MultimodalTrajectory,
@@ -168,7 +168,7 @@ pub struct ModelArgs {
     #[arg(long)]
     pub tune_gate: bool,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
-    /// every one): each changes a seeded half of the training tracks (see the README).
+    /// every one): each changes a seeded half of the training tracks (see docs/training.md).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub remedies: Vec<RemedyArg>,
     /// Beyond the paper: mask keypoints whose confidence is below this to the box centre (the
@@ -284,7 +284,7 @@ impl RvaeArgs {
 
 /// Epochs and learning rate of a fine-tuning (`train --init`, `eval adaptation`) unless given:
 /// a fifth of the epochs at under a third of the rate, so that a few target sessions move the
-/// model without erasing what the source taught it. Not tuned by measurement yet (README).
+/// model without erasing what the source taught it. Not tuned by measurement yet (docs/adapting.md).
 pub const FINE_TUNE_EPOCHS: usize = 20;
 /// See [`FINE_TUNE_EPOCHS`].
 pub const FINE_TUNE_LR: f64 = 3e-4;

@@ -70,7 +70,7 @@ pub struct Ros2Args {
     /// Publish over ROS 2 (DDS, no ROS install needed): /humans/{bodies,persons,faces}/tracked,
     /// each body's roi and skeleton2d, each person's engagement_status (hri_msgs/EngagementLevel),
     /// intent_probability (std_msgs/Float32) and latched body_id, each face's expression, and an
-    /// ENGAGE_WITH on /intents per engagement (README, "With ROS 2").
+    /// ENGAGE_WITH on /intents per engagement (docs/ros2.md).
     #[arg(long)]
     pub ros2: bool,
     /// With --ros2: the DDS domain, 0-232 [default: $ROS_DOMAIN_ID, else 0; an empty

@@ -27,7 +27,19 @@ pub fn setup(name: &str) -> (PathBuf, PathBuf) {
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
     let model = dir.join("m.bkn");
     let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
-        .args(["train", "--data", fixtures.to_str().unwrap(), "--recipe", "paper", "--arch", "gru", "--epochs", "1", "--out", model.to_str().unwrap()])
+        .args([
+            "train",
+            "--data",
+            fixtures.to_str().unwrap(),
+            "--recipe",
+            "paper",
+            "--arch",
+            "gru",
+            "--epochs",
+            "1",
+            "--out",
+            model.to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
