@@ -121,6 +121,26 @@ impl Session {
     pub fn detections(&self) -> usize {
         self.frames.iter().map(|f| f.persons.len()).sum()
     }
+
+    /// Frames per second: the declared `fps`, else the median rate between consecutive frames
+    /// with times; `None` when neither is known (the release).
+    pub fn frame_rate(&self) -> Option<f64> {
+        if let Some(fps) = self.meta.fps.filter(|f| f.is_finite() && *f > 0.0) {
+            return Some(fps);
+        }
+        let mut rates: Vec<f64> = self
+            .frames
+            .windows(2)
+            .filter_map(|w| {
+                let dt = w[1].time_s? - w[0].time_s?;
+                let frames = f64::from(w[1].frame.checked_sub(w[0].frame)?);
+                (dt > 0.0 && frames > 0.0).then(|| frames / dt)
+            })
+            .filter(|r| r.is_finite())
+            .collect();
+        rates.sort_by(f64::total_cmp);
+        rates.get(rates.len() / 2).copied()
+    }
 }
 
 /// A problem with one field of an observation.

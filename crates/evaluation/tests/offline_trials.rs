@@ -269,3 +269,75 @@ fn a_tuned_gate_stops_a_passer_by_that_no_threshold_can() {
     assert!(rule_grid(true).iter().all(|r| r.problem().is_none()));
     assert!(rule_grid(true).len() > rule_grid(false).len());
 }
+
+/// Streams `session` through a fresh runtime as a camera at `fps` would deliver it: each release
+/// frame (10 a second) lasts `fps / 10` camera frames (30: three; 5: every other release frame
+/// is not delivered at all). Returns each engage's (track, time).
+fn engage_times_at(checkpoint: &Checkpoint, rule: EngagementConfig, session: &Session, fps: u32) -> Vec<(u32, f64)> {
+    let mut runtime = IntentRuntime::new(checkpoint, rule);
+    let mut out = Vec::new();
+    let mut camera_frame = 0u64;
+    let mut push = |runtime: &mut IntentRuntime, frame: &Frame, camera_frame: u64| {
+        let t = camera_frame as f64 / f64::from(fps);
+        let (events, _) = runtime.step(camera_frame, t, &frame.persons, session.meta.image_size);
+        out.extend(events.iter().filter(|e| e.event == EventKind::Engage).map(|e| (e.track, e.time_s)));
+    };
+    for frame in &session.frames {
+        match fps {
+            30 => {
+                for _ in 0..3 {
+                    push(&mut runtime, frame, camera_frame);
+                    camera_frame += 1;
+                }
+            }
+            5 if frame.frame % 2 == 1 => {}
+            _ => {
+                push(&mut runtime, frame, camera_frame);
+                camera_frame += 1;
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn a_session_engages_at_the_same_time_at_5_10_and_30_fps() {
+    // The model steps on its own clock (10 a second here), not once per camera frame: the same
+    // people doing the same things engage at the same time whatever the camera's rate.
+    let Some(ReleaseSplit { sessions, test_ids, checkpoint, .. }) = release_split(3) else { return };
+    assert_eq!(checkpoint.header.rate_hz(), 10.0);
+    let rule = EngagementConfig::paper(0.3);
+    let step_s = 1.0 / checkpoint.header.rate_hz();
+    let (mut compared, mut worst_30, mut worst_5) = (0, 0f64, 0f64);
+    for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
+        let at_10 = engage_times_at(&checkpoint, rule, session, 10);
+        let at_30 = engage_times_at(&checkpoint, rule, session, 30);
+        let at_5 = engage_times_at(&checkpoint, rule, session, 5);
+        // The first engagement of each track.
+        let first = |e: &[(u32, f64)], track: u32| e.iter().find(|(t, _)| *t == track).map(|&(_, s)| s);
+        for &(track, t10) in at_10.iter().filter(|(tr, t)| first(&at_10, *tr) == Some(*t)) {
+            let t30 = first(&at_30, track).unwrap_or_else(|| panic!("{}: track {track} engaged at 10 fps, not at 30", session.meta.id));
+            worst_30 = worst_30.max((t30 - t10).abs());
+            if let Some(t5) = first(&at_5, track) {
+                worst_5 = worst_5.max((t5 - t10).abs());
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared > 5, "only {compared} engagements compared");
+    eprintln!("{compared} engagements: 30 fps within {worst_30:.3} s, 5 fps within {worst_5:.3} s of 10 fps");
+    assert!(worst_30 <= step_s + 1e-9, "30 fps engages {worst_30} s from 10 fps");
+    // A 5 fps camera stamps events with its frames' times, two model steps apart, and gives the
+    // model every other observation (each held for two steps): within one of its frames.
+    assert!(worst_5 <= 2.0 * step_s + 1e-9, "5 fps engages {worst_5} s from 10 fps");
+
+    // Without the clock (the model stepping once per camera frame, as a model declaring the
+    // camera's 30 a second would), 30 fps engages three times sooner.
+    let mut per_frame = CheckpointHeader { rate_hz: Some(30.0), ..checkpoint.header.clone() };
+    per_frame.training = serde_json::Value::Null;
+    let per_frame = Checkpoint { header: per_frame, model: checkpoint.model.clone() };
+    let session =
+        sessions.iter().filter(|s| test_ids.contains(&s.meta.id)).find(|s| !engage_times_at(&checkpoint, rule, s, 10).is_empty()).unwrap();
+    let (with_clock, without) = (engage_times_at(&checkpoint, rule, session, 10)[0].1, engage_times_at(&per_frame, rule, session, 30)[0].1);
+    assert!((with_clock - without).abs() > step_s, "{}: {with_clock} s vs {without} s per camera frame", session.meta.id);
+}

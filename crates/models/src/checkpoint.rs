@@ -70,7 +70,20 @@ pub struct CheckpointHeader {
     /// rule at `threshold`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engagement: Option<EngagementConfig>,
+    /// Model steps per second: the rate the training windows were cut at, at which the
+    /// runtime steps each track's model whatever the camera's rate (`None`, files written
+    /// before it: [`ASSUMED_RATE_HZ`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
 }
+
+/// The rate of checkpoints that declare none, and of recordings without frame times (the
+/// release): 10 steps a second, the rate every report has assumed (the release's walking
+/// cadence suggests ~28; docs/results.md).
+pub const ASSUMED_RATE_HZ: f64 = 10.0;
+
+/// The model rates a checkpoint may declare.
+pub const RATE_HZ: std::ops::RangeInclusive<f64> = 0.1..=1000.0;
 
 /// A loaded checkpoint.
 #[derive(Debug)]
@@ -101,7 +114,13 @@ impl CheckpointHeader {
             training,
             temperature: None,
             engagement: None,
+            rate_hz: None,
         }
+    }
+
+    /// The model's steps per second (see [`CheckpointHeader::rate_hz`]).
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz.unwrap_or(ASSUMED_RATE_HZ)
     }
 
     /// The engagement rule a runtime of this checkpoint uses: the stored one, else the
@@ -139,6 +158,13 @@ impl CheckpointHeader {
                     self.standardiser.fitted_frames,
                     self.standardiser.mask_below.map(|m| format!(", keypoints below {m} masked")).unwrap_or_default()
                 ),
+            ),
+            (
+                "rate",
+                match self.rate_hz {
+                    Some(r) => format!("{r} model steps per second"),
+                    None => format!("{ASSUMED_RATE_HZ} model steps per second (assumed: the file declares none)"),
+                },
             ),
             ("threshold", format!("{}", self.threshold)),
             ("temperature", self.temperature.map_or_else(|| "none (uncalibrated)".to_owned(), |v| v.to_string())),
@@ -367,6 +393,9 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
     }
     if let Some(problem) = header.engagement.as_ref().and_then(EngagementConfig::problem) {
         return Err(fail(format!("engagement rule: {problem}")));
+    }
+    if let Some(r) = header.rate_hz.filter(|r| !RATE_HZ.contains(r)) {
+        return Err(fail(format!("rate_hz {r} is not a rate in [{}, {}] steps per second", RATE_HZ.start(), RATE_HZ.end())));
     }
     let record = weights_record(path, weights)?;
     let device = Device::flex();

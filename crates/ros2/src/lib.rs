@@ -555,7 +555,15 @@ mod tests {
     }
 
     fn step(observations: Vec<Observation>, states: Vec<TrackState>, events: Vec<Event>) -> Step {
-        Step { observations, events, states, times: StepTimes { pose_ms: 100.0, ..StepTimes::default() }, pose_windows: 0, held: false }
+        Step {
+            observations,
+            events,
+            states,
+            times: StepTimes { pose_ms: 100.0, ..StepTimes::default() },
+            pose_windows: 0,
+            held: false,
+            model_steps: 1,
+        }
     }
 
     fn topics(v: &[Outgoing]) -> Vec<&str> {

@@ -95,11 +95,71 @@ pub struct TrackState {
     pub box_in_image: [f32; 4],
 }
 
+/// How early, in model steps, a frame may come and still take the step due after it: a camera
+/// at the model's rate whose frames come up to 30 % of a period early (against the first frame)
+/// still steps once a frame, and a camera three times faster still steps at the frame of each
+/// tick (below 1/3).
+pub const CLOCK_TOLERANCE_STEPS: f64 = 0.3;
+
+/// The model's clock: which of the model's steps fall due by a frame's time. The model steps at
+/// the rate its checkpoint declares, whatever the camera's: step k is due at the first frame's
+/// time plus k / rate, and a frame takes the steps due by its time, or by 0.3 of a step after
+/// it (a camera's jitter must not move a step to the next frame). A camera at the model's
+/// rate gives one step a frame (the clock changes nothing there); a faster one gives some frames
+/// none (they update the overlay and outputs only); a slower one, or a dropped frame, gives a
+/// frame several (the last observation held for the missing ones).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelClock {
+    rate_hz: f64,
+    start_s: Option<f64>,
+    /// Steps taken so far.
+    steps: u64,
+}
+
+impl ModelClock {
+    /// A clock at `rate_hz` steps per second.
+    pub fn new(rate_hz: f64) -> Self {
+        Self { rate_hz, start_s: None, steps: 0 }
+    }
+
+    /// Steps per second.
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+
+    /// The steps due at a frame at `time_s`: 1 at the first frame, then the ticks passed since
+    /// the frame before (0 between ticks; a time that goes back gives none). A frame without a
+    /// usable time (not finite) takes one step, as frames did before the clock.
+    pub fn advance(&mut self, time_s: f64) -> u64 {
+        if !time_s.is_finite() {
+            self.steps += 1;
+            return 1;
+        }
+        let start = *self.start_s.get_or_insert(time_s);
+        let due = ((time_s - start) * self.rate_hz + CLOCK_TOLERANCE_STEPS).floor();
+        // Saturating: a bad clock far in the future must not overflow (the steps are capped by
+        // the caller anyway: more than a window's worth of held steps change nothing).
+        let due = if due >= 0.0 { (due.min(u64::MAX as f64 / 2.0) as u64).saturating_add(1) } else { 0 };
+        let n = due.saturating_sub(self.steps);
+        self.steps = self.steps.max(due);
+        n
+    }
+
+    /// The index of the latest step (0 at the first frame).
+    pub fn step_index(&self) -> u64 {
+        self.steps.saturating_sub(1)
+    }
+}
+
 struct PerTrack<'a> {
     streamer: Streamer<'a>,
     rule: Engagement,
-    /// The last frame it was in, perceived or held.
-    seen_frame: u64,
+    /// The model step at which it was last in a frame, perceived or held.
+    seen_step: u64,
+    /// Its latest probability (a frame between model steps shows it).
+    probability: Option<f32>,
+    /// Whether its model has stepped yet.
+    stepped: bool,
     /// The last perceived observation.
     last: Observation,
     /// Its recent boxes, for the motion features (perceived frames only).
@@ -120,6 +180,8 @@ impl PerTrack<'_> {
         box_in_image: [f32; 4],
     ) -> (TrackState, Option<Event>) {
         let p = self.streamer.push(v);
+        self.probability = p;
+        self.stepped = true;
         let event = p.and_then(|p| {
             let (event, reason) = match self.rule.update(p, v, rule)? {
                 Transition::Engage => (EventKind::Engage, None),
@@ -127,8 +189,37 @@ impl PerTrack<'_> {
             };
             Some(Event { event, track: id, frame, time_s, probability: Some(p), box_in_image, reason })
         });
-        let state = TrackState { track: id, probability: p, engaged: self.rule.engaged(), phase: self.rule.phase(rule), box_in_image };
-        (state, event)
+        (self.state(rule, id, box_in_image), event)
+    }
+
+    /// Its state now, without stepping.
+    fn state(&self, rule: &EngagementConfig, id: u32, box_in_image: [f32; 4]) -> TrackState {
+        TrackState { track: id, probability: self.probability, engaged: self.rule.engaged(), phase: self.rule.phase(rule), box_in_image }
+    }
+
+    /// `steps` model steps at one frame: all but the last repeat its last frame vector (the
+    /// observation held over the steps the source did not deliver), the last takes `v`. More
+    /// than a window's held steps would change nothing the model or the rule can see.
+    #[allow(clippy::too_many_arguments)]
+    fn steps(
+        &mut self,
+        steps: u64,
+        v: &beckon_features::FrameVector,
+        rule: &EngagementConfig,
+        id: u32,
+        frame: u64,
+        time_s: f64,
+        box_in_image: [f32; 4],
+        events: &mut Vec<Event>,
+    ) -> TrackState {
+        let held = if self.stepped { steps.saturating_sub(1).min(beckon_features::WINDOW_LEN as u64) } else { 0 };
+        for _ in 0..held {
+            let last = self.last_vector;
+            events.extend(self.score(&last, rule, id, frame, time_s, box_in_image).1);
+        }
+        let (state, event) = self.score(v, rule, id, frame, time_s, box_in_image);
+        events.extend(event);
+        state
     }
 }
 
@@ -139,12 +230,17 @@ pub struct IntentRuntime<'a> {
     weights: std::sync::Arc<beckon_models::StepWeights>,
     rule: EngagementConfig,
     tracks: BTreeMap<u32, PerTrack<'a>>,
-    /// Frames a track may be unseen before it is dropped (the tracker's memory).
+    /// Model steps a track may be unseen before it is dropped (the tracker's memory, at the
+    /// model's rate).
     pub forget_after: u64,
+    clock: ModelClock,
+    /// Model steps the last frame took.
+    last_steps: u64,
 }
 
-/// Frames a track may go unseen before the runtime drops it: when it comes back (under the
-/// same id) it starts afresh, with a new window, no engagement and no motion.
+/// Model steps a track may go unseen before the runtime drops it (frames, at the model's rate):
+/// when it comes back (under the same id) it starts afresh, with a new window, no engagement
+/// and no motion.
 pub const FORGET_AFTER_FRAMES: u64 = TRACK_MEMORY_FRAMES;
 
 /// The stretches of one track the runtime streams as one, given the frames it was seen in
@@ -183,7 +279,20 @@ impl<'a> IntentRuntime<'a> {
             rule,
             tracks: BTreeMap::new(),
             forget_after: FORGET_AFTER_FRAMES,
+            clock: ModelClock::new(checkpoint.header.rate_hz()),
+            last_steps: 0,
         }
+    }
+
+    /// The model's clock.
+    pub fn clock(&self) -> &ModelClock {
+        &self.clock
+    }
+
+    /// How many model steps the last frame took (0: a frame between steps; more than 1: a
+    /// source slower than the model, or a frame dropped).
+    pub fn last_steps(&self) -> u64 {
+        self.last_steps
     }
 
     /// Feeds one frame's tracked observations (those without a track are ignored) in an image of
@@ -198,11 +307,14 @@ impl<'a> IntentRuntime<'a> {
     ) -> (Vec<Event>, Vec<TrackState>) {
         let mut events = Vec::new();
         let mut states = Vec::new();
+        let steps = self.clock.advance(time_s);
+        self.last_steps = steps;
+        let step = self.clock.step_index();
         for obs in observations {
             let Some(id) = obs.track else { continue };
             // Back after longer than the tracker's memory: the old stretch ended unseen. This
             // does not depend on which frames in between were fed.
-            if let Some(old) = self.tracks.get(&id).filter(|t| frame.saturating_sub(t.seen_frame) > self.forget_after) {
+            if let Some(old) = self.tracks.get(&id).filter(|t| step.saturating_sub(t.seen_step) > self.forget_after) {
                 if old.rule.engaged() {
                     events.push(Event::track_lost(id, frame, time_s, old.last.box_in_image));
                 }
@@ -212,28 +324,34 @@ impl<'a> IntentRuntime<'a> {
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
                 streamer: Streamer::sharing(ckpt, std::sync::Arc::clone(weights)),
                 rule: Engagement::default(),
-                seen_frame: frame,
+                seen_step: step,
+                probability: None,
+                stepped: false,
                 last: obs.clone(),
                 history: TrackHistory::default(),
                 last_vector: [0.0; beckon_features::FRAME_DIMS],
             });
-            let v = t.history.vector(frame, obs, image_size);
-            t.seen_frame = frame;
+            t.seen_step = step;
             t.last = obs.clone();
+            if steps == 0 {
+                // Between model steps: the frame moves the box, not the model.
+                states.push(t.state(&self.rule, id, obs.box_in_image));
+                continue;
+            }
+            // Motion is measured in model steps, as training measured it in the data's frames.
+            let v = t.history.vector(step, obs, image_size);
+            states.push(t.steps(steps, &v, &self.rule, id, frame, time_s, obs.box_in_image, &mut events));
             t.last_vector = v;
-            let (state, event) = t.score(&v, &self.rule, id, frame, time_s, obs.box_in_image);
-            events.extend(event);
-            states.push(state);
         }
         self.forget(frame, time_s, &mut events);
         (events, states)
     }
 
-    /// Drops the tracks unseen for longer than `forget_after` at `frame`: an engaged one
+    /// Drops the tracks unseen for longer than `forget_after` model steps: an engaged one
     /// disengages.
     fn forget(&mut self, frame: u64, time_s: f64, events: &mut Vec<Event>) {
-        let forget = self.forget_after;
-        let lost: Vec<u32> = self.tracks.iter().filter(|(_, t)| frame.saturating_sub(t.seen_frame) > forget).map(|(&id, _)| id).collect();
+        let (forget, step) = (self.forget_after, self.clock.step_index());
+        let lost: Vec<u32> = self.tracks.iter().filter(|(_, t)| step.saturating_sub(t.seen_step) > forget).map(|(&id, _)| id).collect();
         for id in lost {
             if let Some(t) = self.tracks.remove(&id) {
                 if t.rule.engaged() {
@@ -250,13 +368,18 @@ impl<'a> IntentRuntime<'a> {
     pub fn repeat(&mut self, frame: u64, time_s: f64, observations: &[Observation]) -> (Vec<Event>, Vec<TrackState>) {
         let mut events = Vec::new();
         let mut states = Vec::new();
+        let steps = self.clock.advance(time_s);
+        self.last_steps = steps;
+        let step = self.clock.step_index();
         for id in observations.iter().filter_map(|o| o.track) {
             let Some(t) = self.tracks.get_mut(&id) else { continue };
-            t.seen_frame = frame;
-            let v = t.last_vector;
-            let (state, event) = t.score(&v, &self.rule, id, frame, time_s, t.last.box_in_image);
-            events.extend(event);
-            states.push(state);
+            t.seen_step = step;
+            let (v, box_in_image) = (t.last_vector, t.last.box_in_image);
+            if steps == 0 || !t.stepped {
+                states.push(t.state(&self.rule, id, box_in_image));
+                continue;
+            }
+            states.push(t.steps(steps, &v, &self.rule, id, frame, time_s, box_in_image, &mut events));
         }
         self.forget(frame, time_s, &mut events);
         (events, states)
@@ -298,6 +421,32 @@ mod tests {
             serde_json::to_string(&lost).unwrap(),
             r#"{"event":"disengage","track":3,"frame":42,"time_s":4.2,"probability":null,"box":[1.0,2.0,30.0,40.0],"reason":"track_lost"}"#
         );
+    }
+
+    #[test]
+    fn the_model_clock_steps_at_its_rate_whatever_the_camera() {
+        let steps = |rate: f64, times: &[f64]| -> Vec<u64> {
+            let mut c = ModelClock::new(rate);
+            times.iter().map(|&t| c.advance(t)).collect()
+        };
+        // A camera at the model's rate, with a jitter of a tenth of a frame: one step a frame.
+        let jittered: Vec<f64> = (0..50).map(|k| k as f64 / 10.0 + if k % 3 == 1 { -0.01 } else { 0.01 }).collect();
+        assert!(steps(10.0, &jittered).iter().all(|&n| n == 1), "{:?}", steps(10.0, &jittered));
+        // 30 fps into a 10 Hz model: a step on every third frame, at the frame of its tick.
+        let thirty: Vec<f64> = (0..9).map(|k| k as f64 / 30.0).collect();
+        assert_eq!(steps(10.0, &thirty), [1, 0, 0, 1, 0, 0, 1, 0, 0]);
+        // 5 fps: two steps a frame; a dropped frame at 10 fps: two steps at the next.
+        assert_eq!(steps(10.0, &[0.0, 0.2, 0.4]), [1, 2, 2]);
+        assert_eq!(steps(10.0, &[0.0, 0.1, 0.3, 0.4]), [1, 1, 2, 1]);
+        // A time that goes back takes no step; one without a time takes one; a huge jump does
+        // not overflow.
+        assert_eq!(steps(10.0, &[1.0, 0.5, 1.1]), [1, 0, 1]);
+        assert_eq!(steps(10.0, &[0.0, f64::NAN, 0.1]), [1, 1, 0]);
+        assert!(steps(10.0, &[0.0, 1e300])[1] > 1_000_000);
+        let mut c = ModelClock::new(28.0);
+        // 10 fps into a 28 Hz model: 2.8 steps a frame on average.
+        let total: u64 = (0..10).map(|k| c.advance(k as f64 / 10.0)).sum();
+        assert_eq!((total, c.step_index()), (26, 25));
     }
 
     #[test]

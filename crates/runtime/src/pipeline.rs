@@ -59,6 +59,9 @@ pub struct Step {
     /// Not perceived (`--perceive-every`): the people are the last perceived frame's, and
     /// every track's features are held from there.
     pub held: bool,
+    /// Model steps the frame took on the model's clock ([`crate::ModelClock`]): 1 when the
+    /// source runs at the model's rate, 0 between steps of a faster one, more for a slower one.
+    pub model_steps: u64,
 }
 
 /// Perceiver and tracker (absent when replaying recorded observations) and intent runtime
@@ -475,8 +478,17 @@ impl<'a> Pipeline<'a> {
     ) -> Step {
         let t = Instant::now();
         let (events, states) = self.runtime.as_mut().map_or_else(|| (Vec::new(), Vec::new()), |r| score(r, &observations));
+        let model_steps = self.runtime.as_ref().map_or(0, IntentRuntime::last_steps);
         let intent_ms = t.elapsed().as_secs_f64() * 1e3;
-        Step { observations, events, states, times: StepTimes { intent_ms, ..StepTimes::default() }, pose_windows: 0, held: false }
+        Step {
+            observations,
+            events,
+            states,
+            times: StepTimes { intent_ms, ..StepTimes::default() },
+            pose_windows: 0,
+            held: false,
+            model_steps,
+        }
     }
 
     /// The source ended (or failed) after frame `index`: engaged tracks disengage.

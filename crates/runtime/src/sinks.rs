@@ -115,6 +115,14 @@ pub struct FrameRecord<'a> {
     /// perceived frame's. Written only when true.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub held: bool,
+    /// Model steps the frame took on the model's clock; written only when not 1 (0: a frame
+    /// between steps of a source faster than the model; 2 or more: a slower one, or a drop).
+    #[serde(skip_serializing_if = "is_one")]
+    pub model_steps: u64,
+}
+
+fn is_one(n: &u64) -> bool {
+    *n == 1
 }
 
 /// Per-frame records as JSON lines.
@@ -130,7 +138,13 @@ impl FramesSink {
 
 impl Sink for FramesSink {
     fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step) -> Result<(), SinkError> {
-        self.0.line(&FrameRecord { frame: frame.index, time_s: frame.time_s, tracks: &step.states, held: step.held })
+        self.0.line(&FrameRecord {
+            frame: frame.index,
+            time_s: frame.time_s,
+            tracks: &step.states,
+            held: step.held,
+            model_steps: step.model_steps,
+        })
     }
 
     fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {

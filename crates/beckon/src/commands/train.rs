@@ -99,6 +99,12 @@ pub struct TrainArgs {
     /// With --init: fit a new standardiser on the new training sessions.
     #[arg(long, requires = "init")]
     pub refit_standardiser: bool,
+    /// The training data's frames per second, declared in the checkpoint as the model's steps
+    /// per second (the runtime steps the model at it whatever the camera) [default: the data's
+    /// frame times; recordings without (the release): 10, assumed; with --init: the
+    /// checkpoint's].
+    #[arg(long, value_parser = super::values::frame_rate)]
+    pub rate_hz: Option<f64>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -150,6 +156,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, training);
     header.temperature = fitted.temperature.map(|t| t as f32);
     header.engagement = fitted.tuned_rule;
+    let rate_hz = args.rate_hz.or(init_ckpt.as_ref().map(|c| c.header.rate_hz())).unwrap_or_else(|| data_rate(&loaded.sessions));
+    if let Some(s) = loaded.sessions.iter().find(|s| s.frame_rate().is_some_and(|r| (r / rate_hz - 1.0).abs() > 0.1)) {
+        eprintln!(
+            "warning: session {} runs at {:.3} fps, not the model's {rate_hz}: its windows span another time than the model's",
+            beckon_core::escaped_id(&s.meta.id),
+            s.frame_rate().unwrap_or(f64::NAN)
+        );
+    }
+    header.rate_hz = Some(rate_hz);
     checkpoint::save(&args.out, &header, &fitted.model)?;
     eprintln!(
         "wrote {} ({} {} on {} windows, {} epochs, tau {:.2}; engagement rule {:?})",
@@ -162,4 +177,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
         rule
     );
     Ok(())
+}
+
+/// The frames per second of training data: the median of its sessions' rates, else (no session
+/// has frame times: the release) the assumed [`beckon_models::checkpoint::ASSUMED_RATE_HZ`].
+fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
+    let mut rates: Vec<f64> = sessions.iter().filter_map(beckon_core::Session::frame_rate).collect();
+    rates.sort_by(f64::total_cmp);
+    rates.get(rates.len() / 2).copied().unwrap_or(beckon_models::checkpoint::ASSUMED_RATE_HZ)
 }
