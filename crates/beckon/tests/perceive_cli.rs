@@ -408,3 +408,88 @@ fn a_damaged_or_cut_video_is_read_to_its_end_without_a_panic() {
     assert!(counts[0] > 50 && counts[1] > 0 && counts[1] < counts[0], "{counts:?}");
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// `run --record DIR` appends each run as a session of a Beckon dataset that every command
+/// reads; with `--record-video` the source's frames go beside it, frame for frame.
+#[test]
+fn run_records_each_run_as_a_session_every_command_reads() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = common::setup("record");
+    let data = dir.join("robot");
+    let run = |extra: &[&str]| {
+        let o = beckon(
+            &[
+                &[
+                    "run",
+                    "--source",
+                    shared.join("media/vtest.avi").to_str().unwrap(),
+                    "--model",
+                    model.to_str().unwrap(),
+                    "--models",
+                    shared.join("models/reference").to_str().unwrap(),
+                    "--size",
+                    "320",
+                    "--max-frames",
+                    "30",
+                    "--events",
+                    "/dev/null",
+                    "--record",
+                    data.to_str().unwrap(),
+                ][..],
+                extra,
+            ]
+            .concat(),
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let first = run(&["--record-scene", "hall"]);
+    assert!(first.contains("recorded session"), "{first}");
+    // A second run into the same folder appends (same start second: a suffixed id).
+    run(&["--record-video"]);
+    let sessions = beckon_dataset::DatasetSource::open(&data).unwrap().load_all(|_| {}).unwrap();
+    assert_eq!(sessions.len(), 2);
+    assert_ne!(sessions[0].meta.id, sessions[1].meta.id);
+    for s in &sessions {
+        assert_eq!(s.frames.len(), 30, "{}", s.meta.id);
+        assert_eq!((s.meta.image_size, s.meta.fps, s.meta.source.as_str()), (Some([768, 576]), Some(10.0), "vtest.avi"));
+        // The source's frame times, and tracked people without labels.
+        let times: Vec<f64> = s.frames.iter().map(|f| f.time_s.unwrap()).collect();
+        assert!(times.windows(2).all(|w| (w[1] - w[0] - 0.1).abs() < 1e-6), "{times:?}");
+        assert!(s.frames.iter().flat_map(|f| &f.persons).any(|p| p.track.is_some()));
+        assert!(s.frames.iter().flat_map(|f| &f.persons).all(|p| p.label.is_none()));
+    }
+    assert_eq!(sessions[0].meta.scene.as_deref(), Some("hall"));
+    let manifest: Value = serde_json::from_str(&std::fs::read_to_string(data.join("beckon-dataset.json")).unwrap()).unwrap();
+    let entries = manifest["sessions"].as_array().unwrap();
+    assert!(entries[0].get("video").is_none(), "no images kept unless asked");
+    let video = data.join(entries[1]["video"].as_str().unwrap());
+    let mut frames = 0;
+    let mut src = beckon_sources::Source::open(&video).unwrap();
+    while src.next_frame().unwrap().is_some() {
+        frames += 1;
+    }
+    assert_eq!(frames, 30, "the video holds the session's frames");
+    // No temporaries left, and `data stats` reads the folder.
+    let hidden: Vec<_> =
+        std::fs::read_dir(data.join("sessions")).unwrap().flatten().filter(|e| e.file_name().to_string_lossy().starts_with('.')).collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
+    let o = beckon(&["data", "stats", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A folder that is not a dataset is refused before any work.
+    let other = dir.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "x").unwrap();
+    let o = beckon(&[
+        "run",
+        "--source",
+        shared.join("media/vtest.avi").to_str().unwrap(),
+        "--model",
+        model.to_str().unwrap(),
+        "--record",
+        other.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a Beckon dataset"), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -51,6 +51,10 @@ pub struct ManifestSession {
     pub file: String,
     /// Frame count, checked on read.
     pub frames: usize,
+    /// The source's frames as a video, relative to the dataset folder, frame i of it being the
+    /// session's frame i (`run --record-video`, for labelling); absent unless asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub video: Option<String>,
 }
 
 fn valid_id(id: &str) -> bool {
@@ -79,7 +83,7 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
         if !valid_id(&s.meta.id) || !seen.insert(s.meta.id.as_str()) {
             return Err(DatasetError::file(&path, format!("session id `{}` is invalid or repeated", s.meta.id)));
         }
-        if s.file.contains("..") || Path::new(&s.file).is_absolute() {
+        if [Some(&s.file), s.video.as_ref()].into_iter().flatten().any(|f| f.contains("..") || Path::new(f).is_absolute()) {
             return Err(DatasetError::file(&path, format!("session `{}`: file `{}` must stay inside the dataset", s.meta.id, s.file)));
         }
     }
@@ -179,7 +183,7 @@ fn write_dataset_into(dir: &Path, sessions: &[Session]) -> Result<(), DatasetErr
             }
             Ok(())
         })?;
-        entries.push(ManifestSession { meta: s.meta.clone(), file, frames: s.frames.len() });
+        entries.push(ManifestSession { meta: s.meta.clone(), file, frames: s.frames.len(), video: None });
     }
     let manifest = Manifest {
         format: FORMAT.to_owned(),
@@ -192,4 +196,143 @@ fn write_dataset_into(dir: &Path, sessions: &[Session]) -> Result<(), DatasetErr
         serde_json::to_writer_pretty(&mut *w, &manifest)?;
         w.write_all(b"\n")
     })
+}
+
+/// A session being recorded into the Beckon dataset in `dir` (`beckon run --record`), appended
+/// beside the sessions already there. Frames go to a hidden temporary beside the session's file
+/// as they come; [`SessionRecorder::finish`] renames it into place and only then lists the
+/// session in the manifest, so a dataset lists complete sessions only: a run killed part-way
+/// leaves a hidden `.ID.jsonl.PID.tmp` (removed by the next recording) and no session.
+#[derive(Debug)]
+pub struct SessionRecorder {
+    dir: PathBuf,
+    meta: SessionMeta,
+    file: String,
+    out: beckon_core::atomic::OutputFile,
+    frames: usize,
+}
+
+/// Serialises the manifest's read-modify-write between recorders of one folder.
+fn manifest_lock(dir: &Path) -> Result<std::fs::File, DatasetError> {
+    let path = dir.join(".beckon-dataset.lock");
+    let f = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(|e| DatasetError::io(&path, e))?;
+    f.lock().map_err(|e| DatasetError::io(&path, e))?;
+    Ok(f)
+}
+
+/// The manifest of `dir`, or a new empty one when `dir` has none and holds nothing else.
+fn manifest_or_new(dir: &Path) -> Result<Manifest, DatasetError> {
+    if dir.join(MANIFEST).exists() {
+        return read_manifest(dir);
+    }
+    let foreign = std::fs::read_dir(dir)
+        .map_err(|e| DatasetError::io(dir, e))?
+        .flatten()
+        .any(|e| !matches!(e.file_name().to_str(), Some("sessions" | ".beckon-dataset.lock")));
+    if foreign {
+        return Err(DatasetError::file(dir, format!("holds files but no {MANIFEST}: not a Beckon dataset to record into")));
+    }
+    Ok(Manifest {
+        format: FORMAT.to_owned(),
+        version: VERSION,
+        keypoint_order: KEYPOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+        emotion_order: EMOTION_NAMES.iter().map(|s| s.to_string()).collect(),
+        sessions: Vec::new(),
+    })
+}
+
+/// Whether sessions can be recorded into `dir`: missing, empty, or a Beckon dataset (checked
+/// before a run starts, so that a wrong folder fails before any work).
+pub fn check_recordable(dir: &Path) -> Result<(), DatasetError> {
+    match std::fs::metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(DatasetError::io(dir, e)),
+        Ok(m) if !m.is_dir() => Err(DatasetError::file(dir, "is not a folder")),
+        Ok(_) => manifest_or_new(dir).map(|_| ()),
+    }
+}
+
+impl SessionRecorder {
+    /// Starts recording a session of `meta` into `dir` (created if missing; an existing folder
+    /// must be a Beckon dataset or empty). The id is `meta.id`, or `ID-2`, `ID-3`, ... when
+    /// a session of the dataset, or one being recorded, has it.
+    pub fn create(dir: &Path, mut meta: SessionMeta) -> Result<Self, DatasetError> {
+        if !valid_id(&meta.id) {
+            return Err(DatasetError::file(dir, format!("session id `{}` is invalid (letters, digits, _ - . only)", meta.id)));
+        }
+        let sessions = dir.join("sessions");
+        std::fs::create_dir_all(&sessions).map_err(|e| DatasetError::io(&sessions, e))?;
+        let _lock = manifest_lock(dir)?;
+        let manifest = manifest_or_new(dir)?;
+        // Another recorder's temporary, `.ID.jsonl.PID.tmp` of a live process, holds its id.
+        let recording = |file: &Path| {
+            beckon_core::atomic::remove_stale_temporaries(file);
+            let prefix = format!(".{}.", file.file_name().map(|n| n.to_string_lossy()).unwrap_or_default());
+            std::fs::read_dir(&sessions)
+                .into_iter()
+                .flatten()
+                .flatten()
+                .any(|e| e.file_name().to_str().is_some_and(|n| n.starts_with(&prefix) && n.ends_with(".tmp")))
+        };
+        let taken = |id: &str| {
+            let file = sessions.join(format!("{id}.jsonl"));
+            manifest.sessions.iter().any(|s| s.meta.id == id) || file.exists() || recording(&file)
+        };
+        let base = meta.id.clone();
+        let id = (1..).map(|k| if k == 1 { base.clone() } else { format!("{base}-{k}") }).find(|id| !taken(id)).unwrap_or(base);
+        meta.id = id;
+        let file = format!("sessions/{}.jsonl", meta.id);
+        let out = beckon_core::atomic::OutputFile::create(&dir.join(&file)).map_err(|e| DatasetError::io(dir.join(&file), e))?;
+        Ok(Self { dir: dir.to_owned(), meta, file, out, frames: 0 })
+    }
+
+    /// The session's id (the one asked for, or with a suffix).
+    pub fn id(&self) -> &str {
+        &self.meta.id
+    }
+
+    /// Frames recorded so far.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// Appends the next frame's people (numbered in order from 0, whatever `frame.frame` says).
+    pub fn push(&mut self, time_s: Option<f64>, persons: &[crate::model::Observation]) -> Result<(), DatasetError> {
+        let path = self.dir.join(&self.file);
+        for (p, obs) in persons.iter().enumerate() {
+            obs.check().map_err(|problem| DatasetError::Field {
+                path: path.clone(),
+                frame: self.frames,
+                person: p,
+                field: problem.field.to_owned(),
+                detail: problem.detail,
+            })?;
+        }
+        let frame = Frame { frame: self.frames as u32, time_s, persons: persons.to_vec() };
+        let line = serde_json::to_string(&frame).map_err(|e| DatasetError::file(&path, e.to_string()))?;
+        use std::io::Write;
+        self.out.write_all(line.as_bytes()).and_then(|()| self.out.write_all(b"\n")).map_err(|e| DatasetError::io(&path, e))?;
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Completes the session: its file renamed into place, then listed in the manifest (with
+    /// `video`, relative to the dataset, when one was recorded beside it). A session without
+    /// frames is dropped, not listed. Returns the session's entry.
+    pub fn finish(mut self, video: Option<String>) -> Result<Option<ManifestSession>, DatasetError> {
+        if self.frames == 0 {
+            return Ok(None);
+        }
+        let path = self.dir.join(&self.file);
+        self.out.commit().map_err(|e| DatasetError::io(&path, e))?;
+        let _lock = manifest_lock(&self.dir)?;
+        let mut manifest = manifest_or_new(&self.dir)?;
+        let entry = ManifestSession { meta: self.meta.clone(), file: self.file.clone(), frames: self.frames, video };
+        manifest.sessions.push(entry.clone());
+        write_atomic(&self.dir.join(MANIFEST), |w| {
+            serde_json::to_writer_pretty(&mut *w, &manifest)?;
+            w.write_all(b"\n")
+        })?;
+        Ok(Some(entry))
+    }
 }

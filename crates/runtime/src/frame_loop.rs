@@ -106,6 +106,9 @@ pub enum SinkError {
     /// Encoding the annotated video failed.
     #[error(transparent)]
     Video(#[from] SourceError),
+    /// Another sink's own error (a recorded dataset's, say), kept with its source.
+    #[error(transparent)]
+    Other(Box<dyn std::error::Error + Send + Sync>),
 }
 
 impl SinkError {

@@ -71,6 +71,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             wait_for_viewer: false,
             ros2: args.ros2.clone(),
         },
+        record: super::run::RecordArgs::default(),
         realtime: false,
         tau: None,
         max_frames: args.max_frames,

@@ -55,6 +55,6 @@ pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
     let looping = LoopConfig { realtime: args.realtime, ..LoopConfig::default() };
     let fps = args.fps;
     let mut reopen = move || Ok(Source::Recorded(Recorded::new(session.clone(), fps)));
-    run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping)
+    run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping, None)
         .with_context(|| format!("replay of session {}", beckon_core::escaped_id(&args.session)))
 }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Result;
+use beckon_record::{RecordConfig, RecordSink};
 use beckon_ros2::{Ros2Config, Ros2Sink};
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
 use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, Reconnect, RunSummary, Sink};
@@ -175,6 +176,24 @@ impl Ros2Args {
     }
 }
 
+/// Recording the run as a session of a Beckon dataset.
+#[derive(Debug, Clone, Default, Args)]
+pub struct RecordArgs {
+    /// Append this run as a session of the Beckon dataset in DIR (created if missing): the
+    /// tracked people (boxes, keypoints, emotions; no pixels), the frame times, the image size
+    /// and rate, unlabelled. Named by the run's start time (UTC). Complete at the end of the
+    /// run, Ctrl-C included, or absent: never half-written.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// With --record: also keep the source's frames as sessions/ID.mp4 beside the session, for
+    /// labelling. People's images are then stored (faces blurred with --blur-faces).
+    #[arg(long, requires = "record")]
+    pub record_video: bool,
+    /// With --record: the session's scene (e.g. where the robot stands).
+    #[arg(long, requires = "record", value_name = "NAME")]
+    pub record_scene: Option<String>,
+}
+
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// A video file, a camera (/dev/videoN, through FFmpeg's video4linux2 device), or a folder
@@ -186,6 +205,8 @@ pub struct RunArgs {
     pub model: PathBuf,
     #[command(flatten)]
     pub outputs: OutputArgs,
+    #[command(flatten)]
+    pub record: RecordArgs,
     /// Behave like a live camera: hold the source's clock (a file plays at its own rate, not
     /// faster) and, when perception falls behind it, drop frames rather than queue them.
     #[arg(long)]
@@ -216,7 +237,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];
     let reconnect = args.reconnect.map(|s| Reconnect { every: Duration::from_secs_f64(s), notify: |m| eprintln!("beckon: {m}") });
     let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, reconnect, ..LoopConfig::default() };
-    run_outputs(&name, source, &mut || Source::open(&args.source), &mut pipeline, rule, &args.outputs, &inputs, looping).map(|_| ())
+    run_outputs(&name, source, &mut || Source::open(&args.source), &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record))
+        .map(|_| ())
 }
 
 /// Runs the frame loop into the sinks `outputs` asks for, after checking that no output would
@@ -232,6 +254,7 @@ pub fn run_outputs(
     outputs: &OutputArgs,
     inputs: &[(&str, &Path)],
     looping: LoopConfig,
+    record: Option<&RecordArgs>,
 ) -> Result<RunSummary> {
     // Outputs that would overwrite each other or an input are refused before anything is written.
     let mut paths: Vec<(&str, &Path)> = Vec::new();
@@ -244,6 +267,10 @@ pub fn run_outputs(
     // any other output exists.
     if let Some(p) = outputs.out_video.as_deref() {
         beckon_sources::writer::VideoWriter::check(p).map_err(|e| anyhow::anyhow!("--out-video: {e}"))?;
+    }
+    let record = record.and_then(|r| r.record.as_deref().map(|dir| (dir, r)));
+    if let Some((dir, _)) = record {
+        beckon_dataset::native::check_recordable(dir).map_err(|e| anyhow::anyhow!("--record: {e}"))?;
     }
     let stop = crate::signals::stop_on_signals()?;
     // ROS 2 first: a bad domain or node name fails before any file is opened.
@@ -264,7 +291,12 @@ pub fn run_outputs(
         }
         None => None,
     };
+    let mut recording = record.map(|(dir, r)| {
+        let config = RecordConfig { video: r.record_video, blur_faces: outputs.blur_faces, scene: r.record_scene.clone() };
+        RecordSink::new(dir, name, config)
+    });
     let mut sinks: Vec<&mut dyn Sink> = vec![&mut events];
+    sinks.extend(recording.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(frames.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(video.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
@@ -284,6 +316,12 @@ pub fn run_outputs(
         }
     }
     eprintln!("{}", serde_json::to_string(&summary)?);
+    if let (Some(r), Some((dir, _))) = (&recording, record) {
+        match r.session_id() {
+            Some(id) if outcome.is_ok() => eprintln!("beckon: recorded session {id} into {}", dir.display()),
+            _ => {}
+        }
+    }
     outcome?;
     if summary.ended_early {
         eprintln!(
