@@ -166,3 +166,31 @@ fn every_subcommand_has_help() {
         assert!(String::from_utf8_lossy(&out.stdout).contains("Usage: beckon"));
     }
 }
+
+/// `data suggest` on the release: the agreement it reports is the one docs/results.md gives
+/// (the defaults were chosen there, so this is a floor, not a target), and `--out` writes a
+/// dataset whose labels are the suggestion's.
+#[test]
+fn suggested_labels_agree_with_the_releases_and_are_written_as_a_dataset() {
+    let release = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mint-rvae/Env1_2");
+    if !release.is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "CI must have ../shared");
+        return;
+    }
+    let out = tmp("suggest");
+    let o = beckon(&["data", "suggest", release.to_str().unwrap(), "--out", out.join("s").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let all = text.lines().find(|l| l.starts_with("all: ")).unwrap();
+    let agreeing: usize = all.split("sessions agreeing ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(agreeing >= 65, "{all}");
+    assert!(text.lines().any(|l| l.starts_with("scene env2: ")), "per scene: {text}");
+    let stats = stats_json(&out.join("s"));
+    assert_eq!(stats["sessions"], 77);
+    assert!(stats["intent_detections"].as_u64().unwrap() > 0);
+    // Stricter than anyone in the release can be: nobody is suggested.
+    let o = beckon(&["data", "suggest", release.to_str().unwrap(), "--min-height-share", "1", "--out", out.join("none").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(stats_json(&out.join("none"))["intent_detections"], 0);
+    std::fs::remove_dir_all(out).unwrap();
+}

@@ -10,6 +10,7 @@ pub mod native;
 pub mod onset;
 pub mod release;
 pub mod stats;
+pub mod suggest;
 
 use std::path::{Path, PathBuf};
 

@@ -4,6 +4,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use beckon_dataset::suggest::{agreement, suggest_labels, SuggestConfig};
 use beckon_dataset::{native, DatasetSource, DatasetStats, Session};
 use beckon_features::{track_sequences, window_counts};
 use clap::Subcommand;
@@ -57,6 +58,31 @@ pub enum DataCommand {
         #[arg(long, value_delimiter = ',', conflicts_with = "sessions")]
         except_sessions: Vec<String>,
     },
+    /// Suggest labels from what people did: a track that came up to the camera and stayed (its
+    /// box at least --min-height-share of the image's height, moving sideways at most
+    /// --max-lateral-speed, for --min-time-s in a row) is an interaction from the start of its
+    /// last approach; every other track is "no intent". With --out, writes the dataset with those
+    /// labels (a start for labelling, to be checked); when DIR has labels, prints how the
+    /// suggestion agrees with them, overall and per scene.
+    Suggest {
+        /// Dataset folder to read.
+        dir: PathBuf,
+        /// Folder to write the dataset with suggested labels into.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Box height over image height at which a person has reached the robot.
+        #[arg(long, default_value_t = SuggestConfig::default().min_height_share, value_parser = super::values::probability)]
+        min_height_share: f32,
+        /// Seconds the person must stay there (and not pass by) in a row.
+        #[arg(long, default_value_t = SuggestConfig::default().min_time_s, value_parser = super::values::positive)]
+        min_time_s: f64,
+        /// Sideways speed, in box heights per second, above which a person is passing by.
+        #[arg(long, default_value_t = SuggestConfig::default().max_lateral_speed, value_parser = super::values::positive_f32)]
+        max_lateral_speed: f32,
+        /// Frames per second of recordings without frame times (the release: an assumption).
+        #[arg(long, default_value_t = 10.0, value_parser = super::values::frame_rate)]
+        fps: f64,
+    },
 }
 
 pub fn run(cmd: DataCommand) -> Result<()> {
@@ -64,6 +90,9 @@ pub fn run(cmd: DataCommand) -> Result<()> {
         DataCommand::Stats { dir, json } => stats(&dir, json),
         DataCommand::Export { dir, out, normalised } => export(&dir, &out, normalised),
         DataCommand::Convert { dir, out, scenes, sessions, except_sessions } => convert(&dir, &out, &scenes, &sessions, &except_sessions),
+        DataCommand::Suggest { dir, out, min_height_share, min_time_s, max_lateral_speed, fps } => {
+            suggest(&dir, out.as_deref(), &SuggestConfig { min_height_share, min_time_s, max_lateral_speed }, fps)
+        }
     }
 }
 
@@ -222,5 +251,50 @@ fn convert(dir: &Path, out: &Path, scenes: &[String], ids: &[String], except: &[
     }
     native::write_dataset(out, &sessions).with_context(|| format!("writing Beckon dataset to {}", out.display()))?;
     eprintln!("wrote {} sessions to {}", sessions.len(), out.display());
+    Ok(())
+}
+
+fn suggest(dir: &Path, out: Option<&Path>, cfg: &SuggestConfig, fps: f64) -> Result<()> {
+    let (source, sessions) = load(dir)?;
+    let rate = |s: &Session| s.frame_rate().unwrap_or(fps);
+    let mut scenes: Vec<Option<String>> = sessions.iter().map(|s| s.meta.scene.clone()).collect();
+    scenes.sort();
+    scenes.dedup();
+    let mut groups: Vec<(String, Vec<Session>)> = vec![("all".into(), sessions.clone())];
+    if scenes.len() > 1 {
+        for sc in scenes {
+            let of: Vec<Session> = sessions.iter().filter(|s| s.meta.scene == sc).cloned().collect();
+            groups.push((sc.map_or_else(|| "no scene".into(), |s| format!("scene {s}")), of));
+        }
+    }
+    for (name, group) in &groups {
+        let a = agreement(group, rate, cfg);
+        if a.sessions == 0 {
+            continue;
+        }
+        let median_fps = {
+            let mut r: Vec<f64> = group.iter().map(rate).collect();
+            r.sort_by(f64::total_cmp);
+            r[r.len() / 2]
+        };
+        let onset = a.onset_error_median_p90().map_or_else(
+            || "no session with intent both ways".to_owned(),
+            |(m, p)| format!("median {m} frames ({:.2} s), p90 {p} frames ({:.2} s)", m as f64 / median_fps, p as f64 / median_fps),
+        );
+        println!(
+            "{name}: sessions agreeing {} of {} ({:.3}); tracks {} of {}; onset error |suggested - labelled|: {onset}",
+            a.sessions_agreeing,
+            a.sessions,
+            a.sessions_agreeing as f64 / a.sessions as f64,
+            a.tracks_agreeing,
+            a.tracks
+        );
+    }
+    if let Some(out) = out {
+        not_an_input(&source, out)?;
+        let suggested: Vec<Session> = sessions.iter().map(|s| suggest_labels(s, rate(s), cfg)).collect();
+        native::write_dataset(out, &suggested).with_context(|| format!("writing Beckon dataset to {}", out.display()))?;
+        eprintln!("wrote {} sessions with suggested labels to {}", suggested.len(), out.display());
+    }
     Ok(())
 }

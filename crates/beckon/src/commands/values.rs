@@ -75,6 +75,11 @@ pub fn positive(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A finite number above zero, as an `f32`.
+pub fn positive_f32(s: &str) -> Result<f32, String> {
+    positive(s).and_then(|v| if v <= f64::from(f32::MAX) { Ok(v as f32) } else { Err(format!("{s} is too large")) })
+}
+
 /// A finite number of at least zero.
 pub fn non_negative(s: &str) -> Result<f64, String> {
     let v: f64 = number(s)?;
