@@ -56,6 +56,11 @@ enum Command {
     /// Benchmarks: latency and throughput on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
+    /// Whether this machine is ready, in a few seconds: models installed and verified (sha256),
+    /// ONNX Runtime loads, FFmpeg and its H.264 encoder, cameras, the CPU's vector units, DDS,
+    /// the live view's port; then a short speed test and the input size it recommends. One line
+    /// per check with what to fix; exit code 1 when the main job cannot run.
+    Doctor(commands::doctor::DoctorArgs),
 }
 
 /// An error and its causes on one line, each cause said once: a cause whose text a message
@@ -93,6 +98,7 @@ fn main() -> std::process::ExitCode {
         Command::Extract(args) => commands::perceive::extract(args),
         Command::Eval(cmd) => commands::eval::run(cmd),
         Command::Bench(cmd) => commands::bench::run(cmd),
+        Command::Doctor(args) => commands::doctor::run(args),
         Command::Models(cmd) => commands::models::run(cmd),
         Command::Rvae(cmd) => commands::rvae::run(cmd),
     };

@@ -182,16 +182,42 @@ impl InstallReport {
 
 /// Whether `dir` holds a verified install (manifest present, every file's hash as recorded).
 pub fn is_installed(dir: &Path) -> bool {
+    verify(dir).is_ok_and(|files| files.iter().all(|(_, c)| *c == FileCheck::Ok))
+}
+
+/// What [`verify`] found of one installed file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileCheck {
+    /// Present, with the hash the manifest recorded.
+    Ok,
+    /// Not there.
+    Missing,
+    /// There, with another hash: changed or damaged since it was installed.
+    Changed,
+    /// There, but the manifest records no hash for it.
+    Unrecorded,
+}
+
+/// Every file an install puts in `dir`, checked against the manifest's sha256; an error when
+/// the manifest itself is missing or unreadable (nothing was installed there).
+pub fn verify(dir: &Path) -> Result<Vec<(String, FileCheck)>, String> {
     let dir = ModelsDir::at(dir);
-    let Ok(text) = std::fs::read_to_string(dir.manifest()) else { return false };
-    let Ok(manifest) = serde_json::from_str::<serde_json::Value>(&text) else { return false };
-    let Some(files) = manifest.get("files").and_then(|f| f.as_object()) else { return false };
-    installed_files().into_iter().all(|name| {
-        files
-            .get(&name)
-            .and_then(|v| v.as_str())
-            .is_some_and(|sha| std::fs::read(dir.root().join(&name)).is_ok_and(|b| sha256_hex(&b) == sha))
-    })
+    let manifest_path = dir.manifest();
+    let text = std::fs::read_to_string(&manifest_path).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+    let manifest: serde_json::Value = serde_json::from_str(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+    let files = manifest.get("files").and_then(|f| f.as_object()).ok_or_else(|| format!("{}: no `files`", manifest_path.display()))?;
+    Ok(installed_files()
+        .into_iter()
+        .map(|name| {
+            let check = match (std::fs::read(dir.root().join(&name)), files.get(&name).and_then(|v| v.as_str())) {
+                (Err(_), _) => FileCheck::Missing,
+                (Ok(_), None) => FileCheck::Unrecorded,
+                (Ok(b), Some(sha)) if sha256_hex(&b) == sha => FileCheck::Ok,
+                (Ok(_), Some(_)) => FileCheck::Changed,
+            };
+            (name, check)
+        })
+        .collect())
 }
 
 /// A source file in place and verified: reuse it, or fetch its wheel and take it out.

@@ -65,6 +65,15 @@ fn environment(library: &Path) -> Result<&'static ort::environment::Environment,
         .map_err(|detail| PerceptionError::Runtime { path: library.to_owned(), detail: detail.clone() })
 }
 
+/// Loads ONNX Runtime from `library` (once per process), as the first model would: whether this
+/// machine can run the ONNX engine.
+pub fn check_ort(library: &Path) -> Result<(), PerceptionError> {
+    if !library.is_file() {
+        return Err(PerceptionError::Runtime { path: library.to_owned(), detail: "not found".into() });
+    }
+    environment(library).map(|_| ())
+}
+
 /// ONNX Runtime's messages can span lines; ours are one line.
 fn one_line(e: impl std::fmt::Display) -> String {
     e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")

@@ -13,6 +13,33 @@ use image::RgbImage;
 pub use recorded::Recorded;
 pub use writer::VideoWriter;
 
+/// What this build's FFmpeg offers the pipeline (`beckon doctor`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FfmpegFacts {
+    /// libavcodec's version, `major.minor.micro`.
+    pub libavcodec: String,
+    /// The encoder `--out-video` uses: `libx264` (H.264), else `mpeg4`; `None`: neither.
+    pub video_encoder: Option<&'static str>,
+    /// Whether cameras can be read (the video4linux2 input device).
+    pub v4l2: bool,
+}
+
+/// FFmpeg's version and what it can encode and read.
+pub fn ffmpeg_facts() -> Result<FfmpegFacts, SourceError> {
+    ffmpeg::init().map_err(|e| SourceError::Open { path: "ffmpeg".into(), detail: e.to_string() })?;
+    ffmpeg::device::register_all();
+    let v = ffmpeg::codec::version();
+    let video_encoder = if ffmpeg::encoder::find_by_name("libx264").is_some() {
+        Some("libx264")
+    } else if ffmpeg::encoder::find(ffmpeg::codec::Id::MPEG4).is_some() {
+        Some("mpeg4")
+    } else {
+        None
+    };
+    let v4l2 = ffmpeg::device::input::video().any(|f| f.name().split(',').any(|n| n == "v4l2" || n == "video4linux2"));
+    Ok(FfmpegFacts { libavcodec: format!("{}.{}.{}", v >> 16, (v >> 8) & 0xff, v & 0xff), video_encoder, v4l2 })
+}
+
 /// Why a source could not be opened or read.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {

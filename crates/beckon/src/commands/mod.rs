@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod data;
 pub mod demo;
+pub mod doctor;
 pub mod eval;
 pub mod model_args;
 pub mod models;
@@ -48,3 +49,15 @@ impl std::fmt::Display for UsageError {
 }
 
 impl std::error::Error for UsageError {}
+
+/// `doctor` found something the main job needs missing (the FAIL lines say what).
+#[derive(Debug)]
+pub struct NotReady;
+
+impl std::fmt::Display for NotReady {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("this machine is not ready: fix the FAIL lines above")
+    }
+}
+
+impl std::error::Error for NotReady {}

@@ -95,7 +95,7 @@ impl Recipe {
 /// The default recipe's backbone (the shipped model's; models/README.md says how it was chosen).
 pub const DEFAULT_RECIPE_ARCH: ArchArg = ArchArg::Gru;
 /// The default recipe's features.
-pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::Pose;
+pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::PoseTrajectory;
 /// Whether the default recipe's rule may gate on the path (`--tune-gate`).
 pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
 /// The default recipe's share of validation sessions.

@@ -101,7 +101,7 @@ pub struct PerceptionArgs {
     pub pose_windows: Option<usize>,
     /// Perceive (pose, face and emotion) every K-th frame only: each frame between repeats the
     /// last perceived frame's people, their features held, and the intent model still steps
-    /// on every frame. Throughput up to K times; a frame between is up to K - 1 frames stale.
+    /// on its clock. Throughput up to K times; a frame between is up to K - 1 frames stale.
     /// 1 (the default): every frame. At most 5, the tracks' memory. Costs measured in
     /// docs/results.md. On `run`, `bench run`, `eval trials` and `extract`.
     #[arg(long, value_name = "K", default_value_t = 1,
