@@ -16,7 +16,10 @@ SEEDS = ["s42", "s1", "s2"]
 FEATURE_ORDER = ["pose-geometry", "pose-trajectory", "multimodal-geometry", "multimodal-trajectory"]
 TIE_ORDER = [f"{arch}-{f}" for f in FEATURE_ORDER for arch in ("gru", "transformer")]
 # The declared candidates; anything else in DIR (gru-pose, today's default) is shown, not ranked.
-CANDIDATES = set(TIE_ORDER)
+# `BEST+gate` (the approach gate, declared 2026-12-20) runs cross-subject only: the same seeds
+# train the same models, so its cross-scene AUROCs are BEST's; it ranks after BEST on a tie.
+CANDIDATES = set(TIE_ORDER) | {f"{c}+gate" for c in TIE_ORDER}
+TIE_ORDER = [x for c in TIE_ORDER for x in (c, f"{c}+gate")]
 # Each false engagement per minute costs this much of the score.
 FALSE_ENGAGEMENT_COST = 0.02
 
@@ -31,8 +34,10 @@ def metrics(cand_dir):
     rows = {}
     for seed in SEEDS:
         d = cand_dir / seed
+        base = cand_dir.parent / cand_dir.name.removesuffix("+gate") / seed
         try:
-            cs, a, b = (one(d / p / "report.json") for p in ("cross-subject", "env1-env2", "env2-env1"))
+            cs = one(d / "cross-subject" / "report.json")
+            a, b = (one((d if (d / p).is_dir() else base) / p / "report.json") for p in ("env1-env2", "env2-env1"))
         except FileNotFoundError:
             continue
         stress = {s["stress"]: s["frame_auroc_lost"]["mean"] for s in cs["stress"]}
@@ -57,6 +62,7 @@ def metrics(cand_dir):
 
 
 def cell(values):
+    values = [v for v in values if v == v]  # a stress not run is NaN: not a value
     if not values:
         return "—"
     sd = statistics.stdev(values) if len(values) > 1 else 0.0
