@@ -31,6 +31,10 @@ pub enum Method {
     Joint,
     /// The source model trained further on the target sessions.
     FineTune,
+    /// Fine-tuned, then its engagement rule chosen again on the source model's validation
+    /// sessions (held out from both trainings): fine-tuning moves the probabilities under a
+    /// rule chosen for the model before it.
+    FineTuneRule,
 }
 
 impl Method {
@@ -40,6 +44,7 @@ impl Method {
             Method::ZeroShot => "zero-shot",
             Method::Joint => "joint",
             Method::FineTune => "fine-tune",
+            Method::FineTuneRule => "fine-tune + rule",
         }
     }
 }
@@ -232,6 +237,22 @@ pub fn run_adaptation(
                 let init = Init::of_fitted(&base, cfg.features);
                 let tuned = fit_from(&subset(sequences, given), &ft_cfg, Some(&init), &mut |_| {})?;
                 emit(Method::FineTune, &score_test(&Scorer::of_fitted(&tuned, cfg.features), &test, &cfg.stress, seed));
+                // The rule again, on sessions neither model trained on: the source's validation.
+                let valid = subset(sequences, &base.validation_sessions);
+                if cfg.tune_rule && !valid.is_empty() {
+                    let probs = crate::offline_trials::live_probabilities(
+                        &tuned.model,
+                        &valid,
+                        &tuned.standardiser,
+                        cfg.features,
+                        tuned.temperature,
+                    );
+                    let preferred = beckon_models::EngagementConfig::paper(tuned.threshold);
+                    let rule =
+                        crate::offline_trials::tune_rule(&valid, &probs, preferred, crate::offline_trials::ASSUMED_FPS, cfg.tune_gate);
+                    let retuned = crate::protocol::Fitted { tuned_rule: Some(rule), ..tuned };
+                    emit(Method::FineTuneRule, &score_test(&Scorer::of_fitted(&retuned, cfg.features), &test, &cfg.stress, seed));
+                }
             }
             Ok(rows)
         })
@@ -339,7 +360,7 @@ pub fn write_adaptation(out: &std::path::Path, report: &AdaptationReport) -> Res
     crate::report::staged(out, |dir| {
         crate::report::write_json_and_markdown(dir, "report", report, &md)?;
         let series = |what: &str, f: &dyn Fn(&AdaptationCell) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-            [Method::ZeroShot, Method::Joint, Method::FineTune]
+            [Method::ZeroShot, Method::Joint, Method::FineTune, Method::FineTuneRule]
                 .into_iter()
                 .map(|m| {
                     (format!("{} {what}", m.name()), report.cells.iter().filter(|c| c.method == m).map(|c| (c.k as f64, f(c))).collect())

@@ -150,6 +150,14 @@ fn adaptation_at_k_0_is_the_cross_scene_protocol_and_draws_are_nested() {
         assert_ne!(kind(&order[0]), kind(&order[1]), "seed {seed}: {order:?}");
     }
     assert_ne!(draw_order(&kinds, 1), draw_order(&kinds, 2));
+    // With the rule tuned, fine-tuning also comes with the rule chosen again on the source's
+    // validation sessions: the same model (the same AUROC, bit for bit), another rule.
+    let mut with_rule = cfg.clone();
+    with_rule.tune_rule = true;
+    let rows = run_adaptation(&all, &source, &target, &with_rule, &AdaptationConfig { ks: vec![2], ..ad.clone() }, &|_| {}).unwrap();
+    let of = |m| rows.iter().find(|r| r.method == m).unwrap();
+    let (ft, ftr) = (of(Method::FineTune), of(Method::FineTuneRule));
+    assert_eq!((ft.frame_auroc.to_bits(), &ft.given, ft.tested), (ftr.frame_auroc.to_bits(), &ftr.given, ftr.tested));
     // No target session left to test: refused.
     let too_many = AdaptationConfig { ks: vec![6], ..ad };
     assert!(run_adaptation(&all, &source, &target, &cfg, &too_many, &|_| {}).is_err());
