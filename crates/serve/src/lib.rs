@@ -53,8 +53,10 @@ use serde::Serialize;
 use tokio::sync::broadcast;
 
 pub mod access;
+pub mod limits;
 
 pub use access::{Access, AccessError};
+pub use limits::Limits;
 
 /// The page, shipped inside the binary: no CDN, no build step.
 const PAGE: &str = include_str!("page.html");
@@ -106,6 +108,8 @@ pub struct ServeConfig {
     pub access: Access,
     /// Blur every face before a frame is drawn on and encoded (`--blur-faces`).
     pub blur_faces: bool,
+    /// How many connections it holds, and how long an unanswered one may stay.
+    pub limits: Limits,
 }
 
 #[derive(Serialize)]
@@ -243,11 +247,13 @@ impl LiveView {
         let runtime = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build().map_err(ServeError::Start)?;
         let (shutdown, stopped) = tokio::sync::oneshot::channel::<()>();
         let app = Router::new().route("/", get(page)).route("/ws", get(upgrade)).with_state(Arc::clone(&shared));
+        let limits = config.limits;
         let server = std::thread::Builder::new()
             .name("beckon-serve".into())
             .spawn(move || {
                 runtime.block_on(async move {
                     let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
+                    let listener = limits::CappedListener::new(listener, limits);
                     let serving = axum::serve(listener, app).with_graceful_shutdown(async {
                         let _ = stopped.await;
                     });

@@ -10,7 +10,7 @@ use beckon_record::{RecordConfig, RecordSink};
 use beckon_ros2::{Ros2Config, Ros2Sink};
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
 use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, Reconnect, RunSummary, Sink};
-use beckon_serve::{LiveView, ServeConfig};
+use beckon_serve::{Limits, LiveView, ServeConfig};
 use beckon_sources::{Source, SourceError};
 use clap::Args;
 
@@ -129,7 +129,7 @@ impl OutputArgs {
         let access = beckon_serve::Access::checked(addr, self.serve_token.clone(), self.serve_no_token, names)?;
         // The page shows the source's file name: a path can say more about the machine than needed.
         let source = Path::new(name).file_name().map_or_else(|| name.to_owned(), |n| n.to_string_lossy().into_owned());
-        let view = LiveView::start(&ServeConfig { addr, source, rule, access, blur_faces: self.blur_faces })?;
+        let view = LiveView::start(&ServeConfig { addr, source, rule, access, blur_faces: self.blur_faces, limits: Limits::default() })?;
         if view.local_addr().ip().is_loopback() {
             eprintln!("beckon: live view at {}", view.url(host_name.as_deref()));
         } else {
