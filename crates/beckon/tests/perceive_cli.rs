@@ -276,7 +276,7 @@ fn demo_runs_the_default_model_on_the_sample_video() {
     let Some(shared) = shared() else { return };
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let out = std::env::temp_dir().join(format!("beckon-demo-{}", std::process::id()));
-    // The default models folder (scripts/test.sh installs it), at the demo's default 480 input.
+    // The default models folder (scripts/test.sh installs it), at the demo's default 640 input.
     let _ = shared;
     let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
         .args(["demo", "--max-frames", "25", "--out", out.to_str().unwrap()])

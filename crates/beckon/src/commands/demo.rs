@@ -33,8 +33,9 @@ pub struct DemoArgs {
     /// Stop the video after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
-    /// YOLO input size (480: vtest.avi's small people are mostly missed at 320).
-    #[arg(long, value_enum, default_value = "480")]
+    /// YOLO input size (640: on vtest.avi it tracks 1.55 people a frame against 1.11 at 480,
+    /// and leaves 172 of 795 frames without anyone against 266; docs/results.md).
+    #[arg(long, value_enum, default_value = "640")]
     pub size: SizeArg,
     /// The recorded sessions to choose the replay from (skipped when the folder is missing):
     /// of the model's validation sessions (never trained on), the one with the clearest
