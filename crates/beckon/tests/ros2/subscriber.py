@@ -5,8 +5,8 @@ hri_msgs types declared by hand under ROS 2's DDS type names, reading the mangle
 
 Once the first ENGAGE_WITH intent arrives, a second, late participant subscribes to the latched
 topics of the persons tracked at that moment (it must get their last values). Ends 1.5 s
-after the tracked bodies are published empty after being non-empty (Beckon's end), or after
---timeout.
+after an empty tracked-bodies list (after non-empty ones) that no other list follows (Beckon's
+end), or after --timeout.
 Writes everything received, as JSON, to --out.
 
 Usage: subscriber.py --domain N --out received.json [--timeout S]
@@ -173,9 +173,13 @@ def main():
         for topic, d in early.poll():
             if topic == "/humans/bodies/tracked":
                 seen_bodies |= bool(d["ids"])
-                if seen_bodies and not d["ids"] and not ended:
+                # The end is an empty list after which no list comes: nobody in view mid-run also
+                # gives empty lists, and on a slow host the frames after one come slowly.
+                if seen_bodies and not d["ids"]:
                     ended = True
                     drain_until = time.time() + 1.5
+                elif d["ids"]:
+                    ended, drain_until = False, None
                 for b in d["ids"]:
                     for name, kind in PER_BODY.items():
                         early.follow(f"/humans/bodies/{b}/{name}", kind, STREAM)
