@@ -133,24 +133,7 @@ fn extract_decodes_video_and_refuses_what_is_not_one() {
 #[test]
 fn run_streams_a_video_into_events_and_frame_records() {
     let Some(shared) = shared() else { return };
-    let dir = std::env::temp_dir().join(format!("beckon-run-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
-    let model = dir.join("m.bkn");
-    let o = beckon(&[
-        "train",
-        "--data",
-        fixtures.to_str().unwrap(),
-        "--recipe",
-        "paper",
-        "--arch",
-        "gru",
-        "--epochs",
-        "1",
-        "--out",
-        model.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (dir, model) = common::setup("run");
     let models = shared.join("models/reference");
     let (events, frames, video) = (dir.join("events.jsonl"), dir.join("frames.jsonl"), dir.join("annotated.mkv"));
     let o = beckon(&[

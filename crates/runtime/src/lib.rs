@@ -168,17 +168,18 @@ struct PerTrack<'a> {
     last_vector: beckon_features::FrameVector,
 }
 
+/// Where a track's step happens: its id, the camera frame and time, its box.
+#[derive(Clone, Copy)]
+struct At {
+    id: u32,
+    frame: u64,
+    time_s: f64,
+    box_in_image: [f32; 4],
+}
+
 impl PerTrack<'_> {
     /// Streams `v` and applies the rule: the frame's probability, and the event it caused.
-    fn score(
-        &mut self,
-        v: &beckon_features::FrameVector,
-        rule: &EngagementConfig,
-        id: u32,
-        frame: u64,
-        time_s: f64,
-        box_in_image: [f32; 4],
-    ) -> (TrackState, Option<Event>) {
+    fn score(&mut self, v: &beckon_features::FrameVector, rule: &EngagementConfig, at: At) -> (TrackState, Option<Event>) {
         let p = self.streamer.push(v);
         self.probability = p;
         self.stepped = true;
@@ -187,9 +188,17 @@ impl PerTrack<'_> {
                 Transition::Engage => (EventKind::Engage, None),
                 Transition::Disengage => (EventKind::Disengage, Some(DisengageReason::IntentFell)),
             };
-            Some(Event { event, track: id, frame, time_s, probability: Some(p), box_in_image, reason })
+            Some(Event {
+                event,
+                track: at.id,
+                frame: at.frame,
+                time_s: at.time_s,
+                probability: Some(p),
+                box_in_image: at.box_in_image,
+                reason,
+            })
         });
-        (self.state(rule, id, box_in_image), event)
+        (self.state(rule, at.id, at.box_in_image), event)
     }
 
     /// Its state now, without stepping.
@@ -200,24 +209,20 @@ impl PerTrack<'_> {
     /// `steps` model steps at one frame: all but the last repeat its last frame vector (the
     /// observation held over the steps the source did not deliver), the last takes `v`. More
     /// than a window's held steps would change nothing the model or the rule can see.
-    #[allow(clippy::too_many_arguments)]
     fn steps(
         &mut self,
         steps: u64,
         v: &beckon_features::FrameVector,
         rule: &EngagementConfig,
-        id: u32,
-        frame: u64,
-        time_s: f64,
-        box_in_image: [f32; 4],
+        at: At,
         events: &mut Vec<Event>,
     ) -> TrackState {
         let held = if self.stepped { steps.saturating_sub(1).min(beckon_features::WINDOW_LEN as u64) } else { 0 };
         for _ in 0..held {
             let last = self.last_vector;
-            events.extend(self.score(&last, rule, id, frame, time_s, box_in_image).1);
+            events.extend(self.score(&last, rule, at).1);
         }
-        let (state, event) = self.score(v, rule, id, frame, time_s, box_in_image);
+        let (state, event) = self.score(v, rule, at);
         events.extend(event);
         state
     }
@@ -340,7 +345,7 @@ impl<'a> IntentRuntime<'a> {
             }
             // Motion is measured in model steps, as training measured it in the data's frames.
             let v = t.history.vector(step, obs, image_size);
-            states.push(t.steps(steps, &v, &self.rule, id, frame, time_s, obs.box_in_image, &mut events));
+            states.push(t.steps(steps, &v, &self.rule, At { id, frame, time_s, box_in_image: obs.box_in_image }, &mut events));
             t.last_vector = v;
         }
         self.forget(frame, time_s, &mut events);
@@ -379,7 +384,7 @@ impl<'a> IntentRuntime<'a> {
                 states.push(t.state(&self.rule, id, box_in_image));
                 continue;
             }
-            states.push(t.steps(steps, &v, &self.rule, id, frame, time_s, box_in_image, &mut events));
+            states.push(t.steps(steps, &v, &self.rule, At { id, frame, time_s, box_in_image }, &mut events));
         }
         self.forget(frame, time_s, &mut events);
         (events, states)
