@@ -414,5 +414,61 @@ fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
     assert!(card["engagement rule"].as_str().unwrap().starts_with("p > 0.5 in at least 7 of 15 frames"), "{card}");
     let text = String::from_utf8(beckon(&["models", "card", base.to_str().unwrap()]).stdout).unwrap();
     assert!(text.contains("  optimiser: Adam lr 0.001, batch 64") && !text.contains("fine-tuned from"), "{text}");
+    // The rule chosen again after fine-tuning, on the sessions the base held out for validation.
+    let ruled = out.join("ruled.bkn");
+    let o = beckon(&[
+        "train",
+        "--data",
+        &fx,
+        "--init",
+        base.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--rule-from",
+        &fx,
+        "--out",
+        ruled.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let h = beckon_models::checkpoint::load(&ruled).unwrap().header;
+    assert!(h.engagement.is_some() && h.training["rule_from"] == fx.as_str(), "{:?} {}", h.engagement, h.training);
+    let card = String::from_utf8(beckon(&["models", "card", ruled.to_str().unwrap()]).stdout).unwrap();
+    assert!(card.contains(&format!("  rule chosen on: {fx}")), "{card}");
+    // A checkpoint that held nothing out has nothing to choose on: one line saying so.
+    let paper = out.join("paper.bkn");
+    assert!(beckon(&[
+        "train",
+        "--data",
+        &fx,
+        "--recipe",
+        "paper",
+        "--arch",
+        "gru",
+        "--features",
+        "pose",
+        "--hidden",
+        "12",
+        "--epochs",
+        "1",
+        "--out",
+        paper.to_str().unwrap()
+    ])
+    .status
+    .success());
+    let o = beckon(&[
+        "train",
+        "--data",
+        &fx,
+        "--init",
+        paper.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--rule-from",
+        &fx,
+        "--out",
+        ruled.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("lists no validation sessions"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(out).unwrap();
 }

@@ -240,16 +240,7 @@ pub fn run_adaptation(
                 // The rule again, on sessions neither model trained on: the source's validation.
                 let valid = subset(sequences, &base.validation_sessions);
                 if cfg.tune_rule && !valid.is_empty() {
-                    let probs = crate::offline_trials::live_probabilities(
-                        &tuned.model,
-                        &valid,
-                        &tuned.standardiser,
-                        cfg.features,
-                        tuned.temperature,
-                    );
-                    let preferred = beckon_models::EngagementConfig::paper(tuned.threshold);
-                    let rule =
-                        crate::offline_trials::tune_rule(&valid, &probs, preferred, crate::offline_trials::ASSUMED_FPS, cfg.tune_gate);
+                    let rule = crate::offline_trials::rule_on(&tuned, &valid, cfg.features, cfg.tune_gate);
                     let retuned = crate::protocol::Fitted { tuned_rule: Some(rule), ..tuned };
                     emit(Method::FineTuneRule, &score_test(&Scorer::of_fitted(&retuned, cfg.features), &test, &cfg.stress, seed));
                 }

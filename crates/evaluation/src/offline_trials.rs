@@ -337,6 +337,15 @@ pub fn tune_rule(
     best.map_or(preferred, |(_, r)| r)
 }
 
+/// The engagement rule for `fitted`'s model chosen again on `valid` — sessions it did not train
+/// on, such as the validation sessions of the model it was fine-tuned from — by
+/// [`tune_rule`]'s ranking, from the paper's rule at its threshold. Fine-tuning moves the
+/// probabilities under a rule chosen for the model before it (docs/results.md).
+pub fn rule_on(fitted: &crate::protocol::Fitted, valid: &[TrackSequence], set: FeatureSet, gates: bool) -> EngagementConfig {
+    let probs = live_probabilities(&fitted.model, valid, &fitted.standardiser, set, fitted.temperature);
+    tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), ASSUMED_FPS, gates)
+}
+
 /// How the offline trials run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OfflineTrialsConfig {

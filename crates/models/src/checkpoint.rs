@@ -193,6 +193,7 @@ impl CheckpointHeader {
             ("data share", "data_share"),
             ("standardise on", "standardise_on"),
             ("fine-tuned from", "init"),
+            ("rule chosen on", "rule_from"),
             ("training sessions", "sessions"),
             ("training windows", "train_windows"),
             ("train stride", "train_stride"),

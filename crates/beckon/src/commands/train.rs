@@ -99,6 +99,12 @@ pub struct TrainArgs {
     /// With --init: fit a new standardiser on the new training sessions.
     #[arg(long, requires = "init")]
     pub refit_standardiser: bool,
+    /// With --init: choose the engagement rule again for the fine-tuned model, on the sessions
+    /// the checkpoint's own validation held out, read from this dataset (the one it was trained
+    /// on): sessions neither training saw. Fine-tuning moves the probabilities under the old
+    /// rule (measured in docs/results.md: trials 0.77 kept, 0.88 re-chosen, at four sessions).
+    #[arg(long, requires = "init", value_name = "DIR")]
+    pub rule_from: Option<PathBuf>,
     /// The training data's frames per second, declared in the checkpoint as the model's steps
     /// per second (the runtime steps the model at it whatever the camera) [default: the data's
     /// frame times; recordings without (the release): 10, assumed; with --init: the
@@ -138,11 +144,36 @@ pub fn run(args: TrainArgs) -> Result<()> {
         pb.set_message(format!("loss {:.4}", e.train_loss));
     })?;
     pb.finish_and_clear();
+    let mut fitted = fitted;
+    if let (Some(dir), Some(c)) = (&args.rule_from, &init_ckpt) {
+        let ids = c.header.validation_sessions();
+        anyhow::ensure!(
+            !ids.is_empty(),
+            "--rule-from: {} lists no validation sessions to choose a rule on",
+            args.init.as_deref().unwrap_or(dir).display()
+        );
+        let (_, sessions) = super::data::load(dir)?;
+        let valid: Vec<_> = track_sequences(&sessions)
+            .with_context(|| format!("{}: --rule-from needs labelled data", dir.display()))?
+            .into_iter()
+            .filter(|s| ids.contains(&s.session))
+            .collect();
+        anyhow::ensure!(
+            !valid.is_empty(),
+            "--rule-from {}: none of the checkpoint's {} validation sessions is there",
+            dir.display(),
+            ids.len()
+        );
+        fitted.tuned_rule = Some(beckon_evaluation::offline_trials::rule_on(&fitted, &valid, cfg.features, cfg.tune_gate));
+    }
     let rule = fitted.rule();
     let facts = TrainingFacts::of(&data, &seqs, &fitted, &cfg);
     let mut training = serde_json::to_value(&facts)?;
     if let Some(obj) = training.as_object_mut() {
         obj.insert("recipe".into(), serde_json::json!(model_args.recipe.map(Recipe::name)));
+    }
+    if let (Some(dir), Some(obj)) = (&args.rule_from, training.as_object_mut()) {
+        obj.insert("rule_from".into(), serde_json::json!(dir.display().to_string()));
     }
     if let (Some(path), Some(obj)) = (&args.init, training.as_object_mut()) {
         obj.insert("init".into(), serde_json::json!(path.display().to_string()));
