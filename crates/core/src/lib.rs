@@ -15,7 +15,9 @@ pub mod observation;
 pub use geometry::{iou, oks, BoxInImage, KeypointsInImage};
 pub use machine::Machine;
 pub use models_dir::ModelsDir;
-pub use observation::{FieldProblem, Frame, Observation, Session, SessionMeta, Track, EMOTIONS, EMOTION_NAMES, KEYPOINTS, KEYPOINT_NAMES};
+pub use observation::{
+    median_of, FieldProblem, Frame, Observation, Session, SessionMeta, Track, EMOTIONS, EMOTION_NAMES, KEYPOINTS, KEYPOINT_NAMES,
+};
 
 /// Characters of an id that a message shows; the rest is cut (`…`).
 pub const SHOWN_ID_CHARS: usize = 80;

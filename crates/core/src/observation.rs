@@ -128,7 +128,7 @@ impl Session {
         if let Some(fps) = self.meta.fps.filter(|f| f.is_finite() && *f > 0.0) {
             return Some(fps);
         }
-        let mut rates: Vec<f64> = self
+        let rates: Vec<f64> = self
             .frames
             .windows(2)
             .filter_map(|w| {
@@ -138,9 +138,14 @@ impl Session {
             })
             .filter(|r| r.is_finite())
             .collect();
-        rates.sort_by(f64::total_cmp);
-        rates.get(rates.len() / 2).copied()
+        median_of(rates)
     }
+}
+
+/// The median of `values` (the upper one of an even count); `None` for none.
+pub fn median_of(mut values: Vec<f64>) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied()
 }
 
 /// A problem with one field of an observation.

@@ -291,11 +291,6 @@ impl SessionRecorder {
         &self.meta.id
     }
 
-    /// Frames recorded so far.
-    pub fn frames(&self) -> usize {
-        self.frames
-    }
-
     /// Appends the next frame's people (numbered in order from 0, whatever `frame.frame` says).
     pub fn push(&mut self, time_s: Option<f64>, persons: &[crate::model::Observation]) -> Result<(), DatasetError> {
         let path = self.dir.join(&self.file);

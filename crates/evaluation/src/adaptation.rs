@@ -198,6 +198,7 @@ pub fn run_adaptation(
             let base = fit(&source_seqs, &cfg, &mut |_| {})?;
             let base_scorer = Scorer::of_fitted(&base, cfg.features);
             let order = draw_order(&kinds, seed);
+            let valid = subset(sequences, &base.validation_sessions);
             let mut rows = Vec::new();
             for &k in &ad.ks {
                 let given = &order[..k];
@@ -238,7 +239,6 @@ pub fn run_adaptation(
                 let tuned = fit_from(&subset(sequences, given), &ft_cfg, Some(&init), &mut |_| {})?;
                 emit(Method::FineTune, &score_test(&Scorer::of_fitted(&tuned, cfg.features), &test, &cfg.stress, seed));
                 // The rule again, on sessions neither model trained on: the source's validation.
-                let valid = subset(sequences, &base.validation_sessions);
                 if cfg.tune_rule && !valid.is_empty() {
                     let rule = crate::offline_trials::rule_on(&tuned, &valid, cfg.features, cfg.tune_gate);
                     let retuned = crate::protocol::Fitted { tuned_rule: Some(rule), ..tuned };

@@ -114,11 +114,7 @@ impl Sink for RecordSink {
         }
         if let Some((writer, _)) = &mut self.video {
             if self.config.blur_faces {
-                if self.canvas.dimensions() == frame.image.dimensions() {
-                    self.canvas.copy_from_slice(frame.image.as_raw());
-                } else {
-                    self.canvas = frame.image.clone();
-                }
+                beckon_runtime::overlay::copy_into(&mut self.canvas, frame.image);
                 beckon_runtime::overlay::blur_faces(&mut self.canvas, &step.observations);
                 writer.write(&self.canvas)?;
             } else {

@@ -122,11 +122,6 @@ impl ModelClock {
         Self { rate_hz, start_s: None, steps: 0 }
     }
 
-    /// Steps per second.
-    pub fn rate_hz(&self) -> f64 {
-        self.rate_hz
-    }
-
     /// The steps due at a frame at `time_s`: 1 at the first frame, then the ticks passed since
     /// the frame before (0 between ticks; a time that goes back gives none). A frame without a
     /// usable time (not finite) takes one step, as frames did before the clock.
@@ -287,11 +282,6 @@ impl<'a> IntentRuntime<'a> {
             clock: ModelClock::new(checkpoint.header.rate_hz()),
             last_steps: 0,
         }
-    }
-
-    /// The model's clock.
-    pub fn clock(&self) -> &ModelClock {
-        &self.clock
     }
 
     /// How many model steps the last frame took (0: a frame between steps; more than 1: a

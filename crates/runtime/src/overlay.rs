@@ -179,6 +179,16 @@ pub fn face_region(obs: &Observation, size: (u32, u32)) -> Option<[u32; 4]> {
     (c > a && d > b).then_some([a, b, c, d])
 }
 
+/// Copies `image` into `canvas`, reusing its buffer when the size is the same (a clone would
+/// allocate for every frame).
+pub fn copy_into(canvas: &mut RgbImage, image: &RgbImage) {
+    if canvas.dimensions() == image.dimensions() {
+        canvas.copy_from_slice(image.as_raw());
+    } else {
+        *canvas = image.clone();
+    }
+}
+
 /// Blurs every person's face in `img` beyond recognition, in place, before anything is drawn
 /// or encoded: each face region (see [`face_region`]) becomes a mosaic of blocks of a sixth of
 /// its shorter side (at least 6 px), each the mean colour of its pixels. Pixels outside the

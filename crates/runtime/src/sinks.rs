@@ -188,12 +188,7 @@ impl Sink for VideoSink {
                 frame.source_fps.unwrap_or(25.0),
             )?),
         };
-        // Same size as the last frame: copy into the buffer (a clone would allocate each frame).
-        if self.canvas.dimensions() == frame.image.dimensions() {
-            self.canvas.copy_from_slice(frame.image.as_raw());
-        } else {
-            self.canvas = frame.image.clone();
-        }
+        crate::overlay::copy_into(&mut self.canvas, frame.image);
         if self.blur_faces {
             crate::overlay::blur_faces(&mut self.canvas, &step.observations);
         }

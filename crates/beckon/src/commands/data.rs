@@ -272,11 +272,7 @@ fn suggest(dir: &Path, out: Option<&Path>, cfg: &SuggestConfig, fps: f64) -> Res
         if a.sessions == 0 {
             continue;
         }
-        let median_fps = {
-            let mut r: Vec<f64> = group.iter().map(rate).collect();
-            r.sort_by(f64::total_cmp);
-            r[r.len() / 2]
-        };
+        let median_fps = beckon_core::median_of(group.iter().map(rate).collect()).unwrap_or(fps);
         let onset = a.onset_error_median_p90().map_or_else(
             || "no session with intent both ways".to_owned(),
             |(m, p)| format!("median {m} frames ({:.2} s), p90 {p} frames ({:.2} s)", m as f64 / median_fps, p as f64 / median_fps),

@@ -213,7 +213,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
 /// The frames per second of training data: the median of its sessions' rates, else (no session
 /// has frame times: the release) the assumed [`beckon_models::checkpoint::ASSUMED_RATE_HZ`].
 fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
-    let mut rates: Vec<f64> = sessions.iter().filter_map(beckon_core::Session::frame_rate).collect();
-    rates.sort_by(f64::total_cmp);
-    rates.get(rates.len() / 2).copied().unwrap_or(beckon_models::checkpoint::ASSUMED_RATE_HZ)
+    beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect())
+        .unwrap_or(beckon_models::checkpoint::ASSUMED_RATE_HZ)
 }
