@@ -8,7 +8,7 @@
 //! without) from k = 2 on — and every method is scored on the same undrawn target sessions:
 //! - `zero-shot`: the source model as it is (at k = 0: exactly the cross-scene protocol);
 //! - `joint`: trained afresh on the source and the k sessions together, the k sessions'
-//!   windows repeated to the configured share;
+//!   windows repeated to the configured share, the standardiser fitted on the configured side;
 //! - `fine-tune`: the source model trained further on the k sessions alone, with its
 //!   standardiser, temperature and engagement rule kept (k sessions are too few to hold out
 //!   validation sessions from).
@@ -49,6 +49,20 @@ impl Method {
     }
 }
 
+/// Which of joint training's sessions its standardiser is fitted on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StandardiseOn {
+    /// Every training session, source and target.
+    #[default]
+    All,
+    /// The source's training sessions only: the target's few are standardised as the source
+    /// model standardises them.
+    Source,
+    /// The k target sessions only: the statistics of the camera the model will run on.
+    Target,
+}
+
 /// The protocol's settings.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AdaptationConfig {
@@ -59,6 +73,9 @@ pub struct AdaptationConfig {
     /// Joint training: the target sessions' share of the training windows (their windows are
     /// repeated to reach it); `None`: as many as they are.
     pub target_share: Option<f64>,
+    /// Joint training: the sessions its standardiser is fitted on.
+    #[serde(default)]
+    pub standardise_on: StandardiseOn,
     /// Fine-tuning's epochs.
     pub fine_tune_epochs: usize,
     /// Fine-tuning's learning rate.
@@ -225,6 +242,11 @@ pub fn run_adaptation(
                     joint_cfg.repeat_sessions =
                         repeats_for_shares(&[(source.to_vec(), count(source), 1.0 - share), (given.to_vec(), count(given), share)]);
                 }
+                joint_cfg.standardise_sessions = match ad.standardise_on {
+                    StandardiseOn::All => None,
+                    StandardiseOn::Source => Some(source.to_vec()),
+                    StandardiseOn::Target => Some(given.to_vec()),
+                };
                 let joint = fit(&joint_seqs, &joint_cfg, &mut |_| {})?;
                 emit(Method::Joint, &score_test(&Scorer::of_fitted(&joint, cfg.features), &test, &cfg.stress, seed));
                 // Fine-tune: the source model on the k sessions alone; nothing held out.

@@ -127,8 +127,14 @@ fn adaptation_at_k_0_is_the_cross_scene_protocol_and_draws_are_nested() {
     all.extend(sessions(6, "b", 0.6, 7));
     let (source, target) = (ids(&all[..8]), ids(&all[8..]));
     let cfg = config(5);
-    let ad =
-        AdaptationConfig { ks: vec![0, 2], seeds: vec![5], target_share: Some(0.5), fine_tune_epochs: 2, fine_tune_learning_rate: 3e-4 };
+    let ad = AdaptationConfig {
+        ks: vec![0, 2],
+        seeds: vec![5],
+        target_share: Some(0.5),
+        standardise_on: Default::default(),
+        fine_tune_epochs: 2,
+        fine_tune_learning_rate: 3e-4,
+    };
     let rows = run_adaptation(&all, &source, &target, &cfg, &ad, &|_| {}).unwrap();
     let cross_scene = run_split(&all, &source, &target, &cfg, &mut |_| {}).unwrap();
     let zero = rows.iter().find(|r| r.k == 0).unwrap();
@@ -158,6 +164,23 @@ fn adaptation_at_k_0_is_the_cross_scene_protocol_and_draws_are_nested() {
     let of = |m| rows.iter().find(|r| r.method == m).unwrap();
     let (ft, ftr) = (of(Method::FineTune), of(Method::FineTuneRule));
     assert_eq!((ft.frame_auroc.to_bits(), &ft.given, ft.tested), (ftr.frame_auroc.to_bits(), &ftr.given, ftr.tested));
+    // The joint model's standardiser on the k target sessions alone: another joint model, the
+    // same zero-shot and fine-tuned ones (their standardiser is the source model's).
+    use beckon_evaluation::adaptation::StandardiseOn;
+    let on_target = run_adaptation(
+        &all,
+        &source,
+        &target,
+        &cfg,
+        &AdaptationConfig { ks: vec![2], standardise_on: StandardiseOn::Target, ..ad.clone() },
+        &|_| {},
+    )
+    .unwrap();
+    let on_all = run_adaptation(&all, &source, &target, &cfg, &AdaptationConfig { ks: vec![2], ..ad.clone() }, &|_| {}).unwrap();
+    let auroc =
+        |rows: &[beckon_evaluation::adaptation::AdaptationRow], m| rows.iter().find(|r| r.method == m).unwrap().frame_auroc.to_bits();
+    assert_ne!(auroc(&on_target, Method::Joint), auroc(&on_all, Method::Joint));
+    assert_eq!(auroc(&on_target, Method::FineTune), auroc(&on_all, Method::FineTune));
     // No target session left to test: refused.
     let too_many = AdaptationConfig { ks: vec![6], ..ad };
     assert!(run_adaptation(&all, &source, &target, &cfg, &too_many, &|_| {}).is_err());

@@ -133,6 +133,10 @@ pub struct AdaptationArgs {
     /// many as they are].
     #[arg(long, value_parser = super::values::share)]
     target_share: Option<f64>,
+    /// Joint training: the sessions its standardiser is fitted on (all training sessions, the
+    /// source's, or the k target sessions').
+    #[arg(long, value_enum, default_value_t = AdaptStandardiser::All)]
+    standardise_on: AdaptStandardiser,
     /// Fine-tuning's epochs.
     #[arg(long, default_value_t = super::model_args::FINE_TUNE_EPOCHS)]
     fine_tune_epochs: usize,
@@ -144,6 +148,27 @@ pub struct AdaptationArgs {
     out: PathBuf,
     #[command(flatten)]
     model: ModelArgs,
+}
+
+/// Where joint training's standardiser is fitted (`eval adaptation --standardise-on`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum AdaptStandardiser {
+    /// Every training session.
+    All,
+    /// The source's sessions.
+    Source,
+    /// The k target sessions.
+    Target,
+}
+
+impl From<AdaptStandardiser> for beckon_evaluation::adaptation::StandardiseOn {
+    fn from(a: AdaptStandardiser) -> Self {
+        match a {
+            AdaptStandardiser::All => Self::All,
+            AdaptStandardiser::Source => Self::Source,
+            AdaptStandardiser::Target => Self::Target,
+        }
+    }
 }
 
 /// `eval adaptation`.
@@ -166,6 +191,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
         ks: a.k.clone(),
         seeds: a.seeds.clone(),
         target_share: a.target_share,
+        standardise_on: a.standardise_on.into(),
         fine_tune_epochs: a.fine_tune_epochs,
         fine_tune_learning_rate: a.fine_tune_lr,
     };
@@ -192,7 +218,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
         "Few-shot adaptation on {dirs}: source scenes {:?} ({} sessions), target scenes {:?} ({} sessions). Per seed, the source model \
          ({}, trained as `eval cross-scene` trains) is fitted once; k target sessions are drawn (nested over k, one with intent and one \
          without from k = 2) and every method is tested on the same remaining target sessions: zero-shot (the source model), joint \
-         (trained afresh on source + k{}), fine-tune (the source model, {} more epochs at learning rate {} on the k sessions alone, \
+         (trained afresh on source + k{}, standardised on {}), fine-tune (the source model, {} more epochs at learning rate {} on the k sessions alone, \
          its standardiser, temperature and engagement rule kept). k = 0 is the cross-scene protocol. Nothing is tuned on the tested \
          sessions. Rates at an assumed {} fps.",
         a.source_scenes,
@@ -201,6 +227,11 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
         target.len(),
         cfg.key(),
         a.target_share.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
+        match a.standardise_on {
+            AdaptStandardiser::All => "every training session",
+            AdaptStandardiser::Source => "the source's sessions",
+            AdaptStandardiser::Target => "the k target sessions",
+        },
         a.fine_tune_epochs,
         a.fine_tune_lr,
         beckon_evaluation::offline_trials::ASSUMED_FPS
