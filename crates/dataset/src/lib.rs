@@ -6,6 +6,7 @@
 pub mod combine;
 pub mod error;
 pub mod io;
+pub mod labels;
 pub mod native;
 pub mod onset;
 pub mod release;
