@@ -12,7 +12,7 @@ use beckon_core::Session;
 use beckon_features::{FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
 use beckon_models::{ApproachGate, TemporalModel};
-use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, EventKind, IntentRuntime, Transition, FORGET_AFTER_FRAMES};
+use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, EventKind, Transition, FORGET_AFTER_FRAMES};
 use serde::Serialize;
 
 use crate::metrics::Confusion;
@@ -144,15 +144,9 @@ pub struct OfflineTrials {
 /// Streams `session` through a fresh `IntentRuntime` of `checkpoint` with `rule`: its events
 /// (the final disengages included), frame by frame as the robot would see them.
 pub fn stream_session(checkpoint: &Checkpoint, rule: EngagementConfig, session: &Session, fps: f64) -> Vec<Event> {
-    let mut runtime = IntentRuntime::new(checkpoint, rule);
     let mut events = Vec::new();
-    let time = |f: &beckon_core::Frame| f.time_s.unwrap_or(f64::from(f.frame) / fps);
-    for frame in &session.frames {
-        let (e, _) = runtime.step(u64::from(frame.frame), time(frame), &frame.persons, session.meta.image_size);
-        events.extend(e);
-    }
-    let (last, t) = session.frames.last().map_or((0, 0.0), |f| (u64::from(f.frame), time(f)));
-    events.extend(runtime.finish(last, t));
+    let end = beckon_runtime::stream_session(checkpoint, rule, session, fps, |_, e, _| events.extend(e));
+    events.extend(end);
     events
 }
 

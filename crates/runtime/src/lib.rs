@@ -390,6 +390,27 @@ impl<'a> IntentRuntime<'a> {
     }
 }
 
+/// Streams a recorded `session` through a fresh [`IntentRuntime`] of `checkpoint` with `rule`,
+/// frame by frame as the robot would have seen it (frame times from the session, else index /
+/// `fps`): `on_frame` hears each frame's number, events and track states; the events of the
+/// end (tracks still engaged disengage) are returned.
+pub fn stream_session(
+    checkpoint: &Checkpoint,
+    rule: EngagementConfig,
+    session: &beckon_core::Session,
+    fps: f64,
+    mut on_frame: impl FnMut(u32, Vec<Event>, Vec<TrackState>),
+) -> Vec<Event> {
+    let mut runtime = IntentRuntime::new(checkpoint, rule);
+    let time = |f: &beckon_core::Frame| f.time_s.unwrap_or(f64::from(f.frame) / fps);
+    for frame in &session.frames {
+        let (events, states) = runtime.step(u64::from(frame.frame), time(frame), &frame.persons, session.meta.image_size);
+        on_frame(frame.frame, events, states);
+    }
+    let (last, t) = session.frames.last().map_or((0, 0.0), |f| (u64::from(f.frame), time(f)));
+    runtime.finish(last, t)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
