@@ -42,6 +42,11 @@ enum Command {
     /// The live pipeline on the sample video with the default model: events, per-frame
     /// records, a summary and the annotated video in results/demo/.
     Demo(commands::demo::DemoArgs),
+    /// Label a Beckon dataset's sessions in the browser: a player of the recorded frames (or
+    /// the boxes alone), each track's labels and suggestions on a timeline, marks by key, undo,
+    /// and saves into the dataset (the replaced labels kept as numbered backups; a save from a
+    /// page that read the session before another save is refused). Ctrl-C stops it.
+    Label(commands::label::LabelArgs),
     /// Train a temporal intent model on a labelled dataset and write one checkpoint file.
     Train(commands::train::TrainArgs),
     /// Run the paper's evaluation protocols and write reports and plots.
@@ -91,6 +96,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Data(cmd) => commands::data::run(cmd),
         Command::Train(args) => commands::train::run(args),
+        Command::Label(args) => commands::label::label(args),
         Command::Run(args) => commands::run::run(args),
         Command::Replay(args) => commands::replay::replay(args),
         Command::Demo(args) => commands::demo::demo(args),

@@ -7,21 +7,16 @@
 //! all required in CI (scripts/setup.sh installs Debian's chromium).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
+mod browser;
 mod common;
+use browser::{chromium, connect, http_status, launch, lines_of, near, wait_for_line, Page};
 use common::{run_args, setup, shared};
 
-use std::io::{BufRead, BufReader};
-use std::net::TcpStream;
-use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::{Command, Stdio};
 
-use base64::Engine;
 use serde_json::{json, Value};
-use tungstenite::stream::MaybeTlsStream;
-use tungstenite::{Message, WebSocket};
+use tungstenite::Message;
 
 /// Frames of vtest the served run processes: long enough for the page to draw a chart and for
 /// a second viewer to come and go while it runs.
@@ -41,142 +36,6 @@ const PALETTE: [[u8; 3]; 8] = [
     [0x8c, 0x56, 0x4b],
     [0xbc, 0xbd, 0x22],
 ];
-
-fn chromium() -> Option<PathBuf> {
-    let candidates = std::env::var_os("BECKON_CHROMIUM")
-        .map(PathBuf::from)
-        .into_iter()
-        .chain(["/usr/bin/chromium", "/usr/bin/chromium-browser", "/usr/bin/google-chrome"].map(PathBuf::from));
-    let found = candidates.into_iter().find(|p| p.is_file());
-    if found.is_none() && std::env::var_os("CI").is_some() {
-        panic!("CI needs Chromium (scripts/setup.sh installs Debian's chromium)");
-    }
-    found
-}
-
-/// Lines of a child's stderr, read on a thread.
-fn lines_of(child: &mut Child) -> mpsc::Receiver<String> {
-    let (tx, rx) = mpsc::channel();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    rx
-}
-
-fn wait_for_line(rx: &mpsc::Receiver<String>, prefix: &str, what: &str) -> String {
-    let deadline = Instant::now() + Duration::from_secs(120);
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(line) => {
-                if let Some(i) = line.find(prefix) {
-                    return line[i + prefix.len()..].trim().to_owned();
-                }
-            }
-            Err(e) => panic!("no `{prefix}` from {what}: {e}"),
-        }
-    }
-}
-
-/// Ends a child and everything it started (Chromium's helpers) when dropped, also on a panic.
-struct KillOnDrop(Child);
-
-impl Drop for KillOnDrop {
-    fn drop(&mut self) {
-        // SAFETY: signalling the process group our own child leads.
-        unsafe { libc::kill(-(self.0.id() as libc::pid_t), libc::SIGKILL) };
-        let _ = self.0.wait();
-    }
-}
-
-fn connect(url: &str) -> WebSocket<MaybeTlsStream<TcpStream>> {
-    let (ws, _) = tungstenite::connect(url).unwrap();
-    if let MaybeTlsStream::Plain(s) = ws.get_ref() {
-        s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-    }
-    ws
-}
-
-/// The status code of one raw HTTP/1.1 request (`extra`: more header lines, each ending in CRLF).
-fn http_status(addr: &str, path: &str, host: &str, extra: &str) -> u16 {
-    use std::io::{Read, Write};
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\n{extra}Connection: close\r\n\r\n").unwrap();
-    let mut head = [0u8; 12];
-    s.read_exact(&mut head).unwrap();
-    String::from_utf8_lossy(&head[9..12]).parse().unwrap()
-}
-
-/// A DevTools-protocol client on one page (flat session).
-struct Page {
-    ws: WebSocket<MaybeTlsStream<TcpStream>>,
-    session: String,
-    next: u64,
-}
-
-impl Page {
-    fn call_in(ws: &mut WebSocket<MaybeTlsStream<TcpStream>>, next: &mut u64, session: Option<&str>, method: &str, params: Value) -> Value {
-        *next += 1;
-        let mut msg = json!({"id": *next, "method": method, "params": params});
-        if let Some(s) = session {
-            msg["sessionId"] = json!(s);
-        }
-        ws.send(Message::text(msg.to_string())).unwrap();
-        loop {
-            let Message::Text(reply) = ws.read().unwrap() else { continue };
-            let reply: Value = serde_json::from_str(reply.as_str()).unwrap();
-            if reply["id"] == json!(*next) {
-                assert!(reply.get("error").is_none(), "{method}: {reply}");
-                return reply["result"].clone();
-            }
-        }
-    }
-
-    fn open(browser_url: &str, width: u32, height: u32) -> Self {
-        let mut ws = connect(browser_url);
-        let mut next = 0;
-        let target = Self::call_in(&mut ws, &mut next, None, "Target.createTarget", json!({"url": "about:blank"}));
-        let attached =
-            Self::call_in(&mut ws, &mut next, None, "Target.attachToTarget", json!({"targetId": target["targetId"], "flatten": true}));
-        let session = attached["sessionId"].as_str().unwrap().to_owned();
-        let mut page = Self { ws, session, next };
-        page.call("Emulation.setDeviceMetricsOverride", json!({"width": width, "height": height, "deviceScaleFactor": 1, "mobile": false}));
-        page
-    }
-
-    fn call(&mut self, method: &str, params: Value) -> Value {
-        let session = self.session.clone();
-        Self::call_in(&mut self.ws, &mut self.next, Some(&session), method, params)
-    }
-
-    /// Evaluates a JavaScript expression that returns JSON text, and parses it.
-    fn eval(&mut self, expression: &str) -> Value {
-        let r = self.call("Runtime.evaluate", json!({"expression": expression, "returnByValue": true}));
-        r["result"]["value"].as_str().map_or(Value::Null, |text| serde_json::from_str(text).unwrap())
-    }
-
-    fn wait_for(&mut self, what: &str, done: impl Fn(&Value) -> bool) -> Value {
-        let deadline = Instant::now() + Duration::from_secs(120);
-        loop {
-            let stats = self.eval("JSON.stringify(window.beckonView ? window.beckonView.stats() : null)");
-            if done(&stats) {
-                return stats;
-            }
-            assert!(Instant::now() < deadline, "the page never showed {what}: {stats}");
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-fn near(p: &image::Rgba<u8>, c: [u8; 3], tolerance: i32) -> bool {
-    (0..3).all(|i| (i32::from(p[i]) - i32::from(c[i])).abs() <= tolerance)
-}
 
 /// Pixels of `img` inside `rect` ([x, y, w, h] in CSS pixels at scale 1) for which `keep` holds.
 fn count_in(img: &image::RgbaImage, rect: &Value, mut keep: impl FnMut(&image::Rgba<u8>) -> bool) -> usize {
@@ -257,23 +116,7 @@ fn the_live_view_draws_in_chromium_and_viewers_change_nothing() {
     }
     assert_eq!(http_status(&addr, &format!("/?token={token}"), &addr, ""), 200, "the page with the token");
 
-    let profile = dir.join("chromium-profile");
-    let mut browser = Command::new(&chromium)
-        .args(["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--remote-debugging-port=0"])
-        .args(["--no-first-run", "--no-default-browser-check", "--disable-background-networking", "--disable-component-update"])
-        .args(["--disable-sync", "--remote-allow-origins=*"])
-        .arg(format!("--user-data-dir={}", profile.display()))
-        .arg("about:blank")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .process_group(0)
-        .spawn()
-        .unwrap();
-    let browser_lines = lines_of(&mut browser);
-    let browser = KillOnDrop(browser);
-    let devtools = wait_for_line(&browser_lines, "DevTools listening on ", "chromium");
-    assert!(devtools.starts_with("ws://127.0.0.1:"), "{devtools}");
-
+    let (browser, devtools) = launch(&chromium, &dir.join("chromium-profile"));
     let mut page = Page::open(&devtools, 1400, 900);
     page.call("Page.navigate", json!({"url": format!("http://{addr}/?token={token}")}));
     let stats = page.wait_for("a frame and an intent line", |s| s["frames"].as_u64() >= Some(1) && s["chartPoints"].as_u64() >= Some(10));
@@ -316,13 +159,11 @@ fn the_live_view_draws_in_chromium_and_viewers_change_nothing() {
         "JSON.stringify(['frame', 'chart'].map((id) => { const r = document.getElementById(id).getBoundingClientRect(); \
          return [r.x, r.y, r.width, r.height]; }))",
     );
-    let shot = page.call("Page.captureScreenshot", json!({"format": "png"}));
-    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().unwrap()).unwrap();
+    let (png, img) = page.screenshot();
     std::fs::write(dir.join("live-view.png"), &png).unwrap();
     if let Some(keep) = std::env::var_os("BECKON_SCREENSHOT") {
         std::fs::write(keep, &png).unwrap();
     }
-    let img = image::load_from_memory(&png).unwrap().to_rgba8();
     let mut colours = std::collections::HashSet::new();
     count_in(&img, &rects[0], |p| colours.insert([p[0] / 8, p[1] / 8, p[2] / 8]));
     assert!(colours.len() > 200, "the frame canvas is blank: {} colours", colours.len());

@@ -53,6 +53,7 @@ use serde::Serialize;
 use tokio::sync::broadcast;
 
 pub mod access;
+pub mod label;
 pub mod limits;
 
 pub use access::{Access, AccessError};

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use beckon_dataset::suggest::{agreement, suggest_labels, SuggestConfig};
 use beckon_dataset::{native, DatasetSource, DatasetStats, Session};
 use beckon_features::{track_sequences, window_counts};
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use serde::Serialize;
 
 use crate::progress;
@@ -70,19 +70,32 @@ pub enum DataCommand {
         /// Folder to write the dataset with suggested labels into.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Box height over image height at which a person has reached the robot.
-        #[arg(long, default_value_t = SuggestConfig::default().min_height_share, value_parser = super::values::probability)]
-        min_height_share: f32,
-        /// Seconds the person must stay there (and not pass by) in a row.
-        #[arg(long, default_value_t = SuggestConfig::default().min_time_s, value_parser = super::values::positive)]
-        min_time_s: f64,
-        /// Sideways speed, in box heights per second, above which a person is passing by.
-        #[arg(long, default_value_t = SuggestConfig::default().max_lateral_speed, value_parser = super::values::positive_f32)]
-        max_lateral_speed: f32,
+        #[command(flatten)]
+        rule: SuggestArgs,
         /// Frames per second of recordings without frame times (the release: an assumption).
         #[arg(long, default_value_t = 10.0, value_parser = super::values::frame_rate)]
         fps: f64,
     },
+}
+
+/// The outcome rule's parameters (`data suggest`, `label --suggest`).
+#[derive(Debug, Clone, Args)]
+pub struct SuggestArgs {
+    /// Box height over image height at which a person has reached the robot.
+    #[arg(long, default_value_t = SuggestConfig::default().min_height_share, value_parser = super::values::probability)]
+    min_height_share: f32,
+    /// Seconds the person must stay there (and not pass by) in a row.
+    #[arg(long, default_value_t = SuggestConfig::default().min_time_s, value_parser = super::values::positive)]
+    min_time_s: f64,
+    /// Sideways speed, in box heights per second, above which a person is passing by.
+    #[arg(long, default_value_t = SuggestConfig::default().max_lateral_speed, value_parser = super::values::positive_f32)]
+    max_lateral_speed: f32,
+}
+
+impl SuggestArgs {
+    pub fn config(&self) -> SuggestConfig {
+        SuggestConfig { min_height_share: self.min_height_share, min_time_s: self.min_time_s, max_lateral_speed: self.max_lateral_speed }
+    }
 }
 
 pub fn run(cmd: DataCommand) -> Result<()> {
@@ -90,9 +103,7 @@ pub fn run(cmd: DataCommand) -> Result<()> {
         DataCommand::Stats { dir, json } => stats(&dir, json),
         DataCommand::Export { dir, out, normalised } => export(&dir, &out, normalised),
         DataCommand::Convert { dir, out, scenes, sessions, except_sessions } => convert(&dir, &out, &scenes, &sessions, &except_sessions),
-        DataCommand::Suggest { dir, out, min_height_share, min_time_s, max_lateral_speed, fps } => {
-            suggest(&dir, out.as_deref(), &SuggestConfig { min_height_share, min_time_s, max_lateral_speed }, fps)
-        }
+        DataCommand::Suggest { dir, out, rule, fps } => suggest(&dir, out.as_deref(), &rule.config(), fps),
     }
 }
 

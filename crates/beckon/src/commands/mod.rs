@@ -5,6 +5,7 @@ pub mod data;
 pub mod demo;
 pub mod doctor;
 pub mod eval;
+pub mod label;
 pub mod model_args;
 pub mod models;
 pub mod perceive;

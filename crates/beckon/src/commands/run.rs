@@ -42,6 +42,23 @@ pub struct OutputArgs {
     /// an address is given, with a warning: people's images then leave this machine.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
     pub serve: Option<String>,
+    #[command(flatten)]
+    pub access: ServeAccessArgs,
+    /// Blur every person's face (the face box from the head keypoints, else the top of the
+    /// person's box) in every image this run emits — the annotated video and the live view's
+    /// frames — before anything is drawn on or encoded.
+    #[arg(long)]
+    pub blur_faces: bool,
+    /// With --serve: start processing only once a browser has connected.
+    #[arg(long, requires = "serve")]
+    pub wait_for_viewer: bool,
+    #[command(flatten)]
+    pub ros2: Ros2Args,
+}
+
+/// Who may open a served page (`run --serve`, `replay --serve`, `label`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct ServeAccessArgs {
     /// With --serve: this token instead of a random one (16-128 characters of A-Z a-z 0-9 - _).
     #[arg(long, requires = "serve", conflicts_with = "serve_no_token")]
     pub serve_token: Option<String>,
@@ -53,16 +70,6 @@ pub struct OutputArgs {
     /// (e.g. the robot's name on its network); repeatable.
     #[arg(long, requires = "serve", value_name = "NAME")]
     pub serve_host: Vec<String>,
-    /// Blur every person's face (the face box from the head keypoints, else the top of the
-    /// person's box) in every image this run emits — the annotated video and the live view's
-    /// frames — before anything is drawn on or encoded.
-    #[arg(long)]
-    pub blur_faces: bool,
-    /// With --serve: start processing only once a browser has connected.
-    #[arg(long, requires = "serve")]
-    pub wait_for_viewer: bool,
-    #[command(flatten)]
-    pub ros2: Ros2Args,
 }
 
 /// ROS 2 output: the people and their engagement as ROS4HRI topics over DDS.
@@ -120,29 +127,39 @@ fn serve_addr(asked: &str) -> Result<(SocketAddr, Option<String>)> {
     Ok((addr, Some(name.to_owned())))
 }
 
-impl OutputArgs {
-    /// Starts the live view and prints where to open it.
-    fn start_view(&self, asked: &str, name: &str, rule: EngagementConfig) -> Result<LiveView> {
+impl ServeAccessArgs {
+    /// The address `asked` names, the host name it was given by (if any) and who may open it.
+    pub fn access(&self, asked: &str) -> Result<(SocketAddr, Option<String>, beckon_serve::Access)> {
         let (addr, host_name) = serve_addr(asked)?;
         let mut names = self.serve_host.clone();
         names.extend(host_name.clone());
         let access = beckon_serve::Access::checked(addr, self.serve_token.clone(), self.serve_no_token, names)?;
+        Ok((addr, host_name, access))
+    }
+}
+
+/// Prints where a served page (`what`) can be opened, with a warning when it listens beyond this
+/// machine: `url(host)` is the page's URL under a host name, `beyond` its URLs on every address.
+pub fn announce(what: &str, local: SocketAddr, host_name: Option<&str>, url: impl Fn(Option<&str>) -> String, beyond: Vec<String>) {
+    if local.ip().is_loopback() {
+        eprintln!("beckon: {what} at {}", url(host_name));
+        return;
+    }
+    eprintln!("beckon: warning: the {what} listens on {local}, beyond this machine: people's images leave it to anyone on the network who has the URL");
+    match host_name {
+        Some(h) => eprintln!("beckon: {what} at {}", url(Some(h))),
+        None => beyond.iter().for_each(|u| eprintln!("beckon: {what} at {u}")),
+    }
+}
+
+impl OutputArgs {
+    /// Starts the live view and prints where to open it.
+    fn start_view(&self, asked: &str, name: &str, rule: EngagementConfig) -> Result<LiveView> {
+        let (addr, host_name, access) = self.access.access(asked)?;
         // The page shows the source's file name: a path can say more about the machine than needed.
         let source = Path::new(name).file_name().map_or_else(|| name.to_owned(), |n| n.to_string_lossy().into_owned());
         let view = LiveView::start(&ServeConfig { addr, source, rule, access, blur_faces: self.blur_faces, limits: Limits::default() })?;
-        if view.local_addr().ip().is_loopback() {
-            eprintln!("beckon: live view at {}", view.url(host_name.as_deref()));
-        } else {
-            eprintln!(
-                "beckon: warning: the live view listens on {}, beyond this machine: people's images leave it to anyone on the network \
-                 who has the URL",
-                view.local_addr()
-            );
-            match host_name.as_deref() {
-                Some(h) => eprintln!("beckon: live view at {}", view.url(Some(h))),
-                None => view.urls_beyond().iter().for_each(|u| eprintln!("beckon: live view at {u}")),
-            }
-        }
+        announce("live view", view.local_addr(), host_name.as_deref(), |h| view.url(h), view.urls_beyond());
         Ok(view)
     }
 }

@@ -1,0 +1,528 @@
+//! The labelling page (`beckon label`): a Beckon dataset's sessions in the browser, each track's
+//! labels set from the frames, saved back into the dataset.
+//!
+//! Served like the live view and behind the same doors ([`crate::access`]): the run's token on
+//! every request, a Host naming this server, and an Origin that is the page's own on every
+//! request a browser sends one with (saves included, so another site's page cannot post
+//! labels). Recorded frames (`run --record-video`) are decoded on a thread of their own, kept
+//! in memory as JPEG for the session open (blurred first with `--blur-faces`) and never written
+//! anywhere.
+//!
+//! ## Endpoints (all take `token=`)
+//! - `GET /`: the page;
+//! - `GET /api/sessions`: `[{"id","frames","video","tracks","labelled_tracks","intent_tracks"}]`;
+//! - `GET /api/session?id=ID`: `{"id","frames","image_size","fps","video","version","model",
+//!   "persons":[[{"track","box","label","suggested","probability"}] per frame]}` — `suggested`
+//!   with `--suggest`, `probability` with `--model`, else `null`;
+//! - `GET /api/frame?id=ID&frame=N`: frame N of the session's video as JPEG (404 without one);
+//! - `POST /api/save?id=ID` with `{"version","marks":[{"frame","track","label"}]}`: the labels
+//!   saved ([`beckon_dataset::labels::save_labels`]), answered `{"version","backup","changed"}`;
+//!   409 with `{"error"}` when the session was saved by someone else since `version`.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use axum::body::Bytes;
+use axum::extract::State;
+use axum::http::{header, HeaderMap, StatusCode, Uri};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use beckon_dataset::labels::{read_versioned, save_labels, LabelError, LabelMark};
+use beckon_dataset::suggest::{suggest_labels, SuggestConfig};
+use beckon_dataset::{native, Session};
+use serde::Serialize;
+
+use crate::{access, limits, lock, Access, Limits, ServeError};
+
+/// The page, shipped inside the binary.
+const PAGE: &str = include_str!("label.html");
+
+/// JPEG quality of the served frames.
+const JPEG_QUALITY: u8 = 85;
+
+/// Frames decoded ahead of the one asked for, so playing does not wait on the decoder.
+const READ_AHEAD: usize = 30;
+
+/// Frames held in memory at most; those furthest behind the one asked for go first.
+const MAX_HELD_FRAMES: usize = 3000;
+
+/// How long a frame request waits for the decoder.
+const FRAME_WAIT: Duration = Duration::from_secs(30);
+
+/// Biggest save request read (a long session's every observation, with room).
+const MAX_SAVE_BYTES: usize = 64 << 20;
+
+/// A checkpoint's live probability per session id, then per frame: (track, probability).
+pub type SessionProbabilities = BTreeMap<String, Vec<Vec<(u32, f32)>>>;
+
+/// What the labelling page serves.
+#[derive(Debug, Clone)]
+pub struct LabelConfig {
+    /// Where to listen (port 0: any free port).
+    pub addr: SocketAddr,
+    /// Who may open it.
+    pub access: Access,
+    /// Connection bounds.
+    pub limits: Limits,
+    /// The Beckon dataset labelled.
+    pub dataset: PathBuf,
+    /// Suggested labels shown beside the labels (`--suggest`).
+    pub suggest: Option<SuggestConfig>,
+    /// Frame rate for sessions that do not state theirs (the suggestion's times).
+    pub fps: f64,
+    /// Blur faces in every frame before it is encoded.
+    pub blur_faces: bool,
+    /// A checkpoint's probability per session id, frame and track (`--model`), and its name.
+    pub probabilities: Option<(String, SessionProbabilities)>,
+}
+
+/// The decoded frames of one session's video.
+#[derive(Default)]
+struct Frames {
+    /// The frame the page asked for last: the decoder works towards it.
+    want: Option<(String, usize)>,
+    /// The session they are of.
+    id: Option<String>,
+    jpegs: Vec<Option<Bytes>>,
+    ended: bool,
+    error: Option<String>,
+    closed: bool,
+}
+
+struct Shared {
+    access: access::Checker,
+    config: LabelConfig,
+    frames: Mutex<Frames>,
+    /// Wakes the decoder.
+    wake: Condvar,
+    /// Wakes frame requests.
+    ready: Condvar,
+    /// One save at a time: the version check and the write are one step for this server.
+    saving: Mutex<()>,
+}
+
+/// The running page; dropping it stops the server and the decoder.
+pub struct LabelServer {
+    shared: Arc<Shared>,
+    addr: SocketAddr,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    server: Option<JoinHandle<()>>,
+    decoder: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for LabelServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LabelServer").field("addr", &self.addr).finish_non_exhaustive()
+    }
+}
+
+impl LabelServer {
+    /// Binds `config.addr` and serves the page.
+    pub fn start(config: LabelConfig) -> Result<Self, ServeError> {
+        let listener = std::net::TcpListener::bind(config.addr).map_err(|source| ServeError::Bind { addr: config.addr, source })?;
+        let addr = listener.local_addr().map_err(ServeError::Start)?;
+        listener.set_nonblocking(true).map_err(ServeError::Start)?;
+        let limits = config.limits;
+        let shared = Arc::new(Shared {
+            access: config.access.checker(addr),
+            config,
+            frames: Mutex::new(Frames::default()),
+            wake: Condvar::new(),
+            ready: Condvar::new(),
+            saving: Mutex::new(()),
+        });
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build().map_err(ServeError::Start)?;
+        let (shutdown, stopped) = tokio::sync::oneshot::channel::<()>();
+        let app = Router::new()
+            .route("/", get(page))
+            .route("/api/sessions", get(sessions))
+            .route("/api/session", get(session))
+            .route("/api/frame", get(frame))
+            .route("/api/save", post(save))
+            .with_state(Arc::clone(&shared));
+        let server = std::thread::Builder::new()
+            .name("beckon-label".into())
+            .spawn(move || {
+                runtime.block_on(async move {
+                    let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
+                    let listener = limits::CappedListener::new(listener, limits);
+                    let serving = axum::serve(listener, app).with_graceful_shutdown(async {
+                        let _ = stopped.await;
+                    });
+                    let _ = serving.await;
+                });
+            })
+            .map_err(ServeError::Start)?;
+        let for_decoder = Arc::clone(&shared);
+        let decoder = match std::thread::Builder::new().name("beckon-label-video".into()).spawn(move || decode_frames(&for_decoder)) {
+            Ok(d) => d,
+            Err(e) => {
+                let _ = shutdown.send(());
+                let _ = server.join();
+                return Err(ServeError::Start(e));
+            }
+        };
+        Ok(Self { shared, addr, shutdown: Some(shutdown), server: Some(server), decoder: Some(decoder) })
+    }
+
+    /// The address listened on.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The URL an operator opens.
+    pub fn url(&self, host: Option<&str>) -> String {
+        self.shared.access.url(host)
+    }
+
+    /// The URLs to open from other machines (a wildcard bind), empty on loopback.
+    pub fn urls_beyond(&self) -> Vec<String> {
+        if self.addr.ip().is_loopback() {
+            return Vec::new();
+        }
+        self.shared.access.urls_beyond()
+    }
+}
+
+impl Drop for LabelServer {
+    fn drop(&mut self) {
+        lock(&self.shared.frames).closed = true;
+        self.shared.wake.notify_all();
+        self.shared.ready.notify_all();
+        if let Some(s) = self.shutdown.take() {
+            let _ = s.send(());
+        }
+        for handle in [self.server.take(), self.decoder.take()].into_iter().flatten() {
+            let _ = handle.join();
+        }
+    }
+}
+
+/// The value of `key` in the request's query (no percent-decoding: ids and numbers need none).
+fn query<'u>(uri: &'u Uri, key: &str) -> Option<&'u str> {
+    uri.query()?.split('&').find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+}
+
+fn json_response(status: StatusCode, body: &impl Serialize) -> Response {
+    match serde_json::to_vec(body) {
+        Ok(bytes) => (status, [(header::CONTENT_TYPE, "application/json")], bytes).into_response(),
+        Err(_) => StatusCode::INTERNAL_SERVER_ERROR.into_response(),
+    }
+}
+
+fn error_response(status: StatusCode, message: impl std::fmt::Display) -> Response {
+    json_response(status, &serde_json::json!({ "error": message.to_string() }))
+}
+
+/// Runs blocking work (files, the decoder) off the server's one thread.
+async fn blocking(f: impl FnOnce() -> Response + Send + 'static) -> Response {
+    tokio::task::spawn_blocking(f).await.unwrap_or_else(|_| StatusCode::INTERNAL_SERVER_ERROR.into_response())
+}
+
+async fn page(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) -> Response {
+    match shared.access.page(&uri, &headers) {
+        Ok(()) => Html(PAGE).into_response(),
+        Err(_) => StatusCode::FORBIDDEN.into_response(),
+    }
+}
+
+#[derive(Serialize)]
+struct SessionLine {
+    id: String,
+    frames: usize,
+    video: bool,
+    tracks: usize,
+    labelled_tracks: usize,
+    intent_tracks: usize,
+}
+
+async fn sessions(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) -> Response {
+    if shared.access.socket(&uri, &headers).is_err() {
+        return StatusCode::FORBIDDEN.into_response();
+    }
+    blocking(move || {
+        let dir = &shared.config.dataset;
+        let manifest = match native::read_manifest(dir) {
+            Ok(m) => m,
+            Err(e) => return error_response(StatusCode::INTERNAL_SERVER_ERROR, e),
+        };
+        let mut lines = Vec::with_capacity(manifest.sessions.len());
+        for entry in &manifest.sessions {
+            let s = match native::read_session(dir, entry) {
+                Ok(s) => s,
+                Err(e) => return error_response(StatusCode::INTERNAL_SERVER_ERROR, e),
+            };
+            let tracks = s.tracks();
+            let labelled = tracks.iter().filter(|t| t.observations.iter().all(|(_, o)| o.label.is_some())).count();
+            let intent = tracks.iter().filter(|t| t.observations.iter().any(|(_, o)| o.label == Some(true))).count();
+            lines.push(SessionLine {
+                id: entry.meta.id.clone(),
+                frames: entry.frames,
+                video: entry.video.is_some(),
+                tracks: tracks.len(),
+                labelled_tracks: labelled,
+                intent_tracks: intent,
+            });
+        }
+        json_response(StatusCode::OK, &lines)
+    })
+    .await
+}
+
+#[derive(Serialize)]
+struct PersonView {
+    track: Option<u32>,
+    #[serde(rename = "box")]
+    box_in_image: [f32; 4],
+    label: Option<bool>,
+    suggested: Option<bool>,
+    probability: Option<f32>,
+}
+
+#[derive(Serialize)]
+struct SessionView<'a> {
+    id: &'a str,
+    frames: usize,
+    image_size: [u32; 2],
+    fps: f64,
+    video: bool,
+    version: String,
+    model: Option<&'a str>,
+    persons: Vec<Vec<PersonView>>,
+}
+
+/// The session as the page draws it.
+fn session_view<'a>(config: &'a LabelConfig, id: &'a str, s: &Session, version: String, video: bool) -> SessionView<'a> {
+    let fps = s.meta.fps.unwrap_or(config.fps);
+    let suggested = config.suggest.as_ref().map(|cfg| suggest_labels(s, fps, cfg));
+    let probs = config.probabilities.as_ref().and_then(|(_, p)| p.get(id));
+    let persons = s
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(f, frame)| {
+            frame
+                .persons
+                .iter()
+                .enumerate()
+                .map(|(p, o)| PersonView {
+                    track: o.track,
+                    box_in_image: o.box_in_image,
+                    label: o.label,
+                    suggested: suggested.as_ref().and_then(|g| g.frames[f].persons[p].label),
+                    probability: o
+                        .track
+                        .and_then(|t| probs.and_then(|pf| pf.get(f)).and_then(|row| row.iter().find(|(k, _)| *k == t)).map(|(_, v)| *v)),
+                })
+                .collect()
+        })
+        .collect();
+    SessionView {
+        id,
+        frames: s.frames.len(),
+        image_size: s.meta.image_size.unwrap_or([640, 480]),
+        fps,
+        video,
+        version,
+        model: config.probabilities.as_ref().map(|(name, _)| name.as_str()),
+        persons,
+    }
+}
+
+async fn session(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) -> Response {
+    if shared.access.socket(&uri, &headers).is_err() {
+        return StatusCode::FORBIDDEN.into_response();
+    }
+    let Some(id) = query(&uri, "id").map(str::to_owned) else {
+        return error_response(StatusCode::BAD_REQUEST, "no session id");
+    };
+    blocking(move || {
+        let dir = &shared.config.dataset;
+        let video = beckon_dataset::labels::entry(dir, &id).map(|e| e.video.is_some());
+        match (read_versioned(dir, &id), video) {
+            (Ok((s, version)), Ok(video)) => json_response(StatusCode::OK, &session_view(&shared.config, &id, &s, version, video)),
+            (Err(e @ LabelError::NoSession { .. }), _) | (_, Err(e @ LabelError::NoSession { .. })) => {
+                error_response(StatusCode::NOT_FOUND, e)
+            }
+            (Err(e), _) | (_, Err(e)) => error_response(StatusCode::INTERNAL_SERVER_ERROR, e),
+        }
+    })
+    .await
+}
+
+async fn frame(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) -> Response {
+    if shared.access.socket(&uri, &headers).is_err() {
+        return StatusCode::FORBIDDEN.into_response();
+    }
+    let (Some(id), Some(n)) = (query(&uri, "id").map(str::to_owned), query(&uri, "frame").and_then(|f| f.parse::<usize>().ok())) else {
+        return error_response(StatusCode::BAD_REQUEST, "frame needs id= and frame=");
+    };
+    blocking(move || {
+        let mut frames = lock(&shared.frames);
+        frames.want = Some((id.clone(), n));
+        shared.wake.notify_all();
+        let deadline = std::time::Instant::now() + FRAME_WAIT;
+        loop {
+            if frames.id.as_deref() == Some(id.as_str()) {
+                if let Some(Some(jpeg)) = frames.jpegs.get(n) {
+                    return ([(header::CONTENT_TYPE, "image/jpeg"), (header::CACHE_CONTROL, "no-store")], jpeg.clone()).into_response();
+                }
+                if let Some(e) = &frames.error {
+                    return error_response(StatusCode::NOT_FOUND, e);
+                }
+                if frames.ended && n >= frames.jpegs.len() {
+                    return error_response(StatusCode::NOT_FOUND, format!("session {id} has no video frame {n}"));
+                }
+            }
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() || frames.closed {
+                return error_response(StatusCode::SERVICE_UNAVAILABLE, "the video decoder did not answer");
+            }
+            frames = shared.ready.wait_timeout(frames, left).unwrap_or_else(PoisonError::into_inner).0;
+            if frames.want.as_ref().is_some_and(|(w, _)| w != &id) {
+                return error_response(StatusCode::CONFLICT, "another session was opened");
+            }
+        }
+    })
+    .await
+}
+
+#[derive(serde::Deserialize)]
+struct SaveRequest {
+    version: String,
+    marks: Vec<LabelMark>,
+}
+
+async fn save(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap, body: Bytes) -> Response {
+    if shared.access.socket(&uri, &headers).is_err() {
+        return StatusCode::FORBIDDEN.into_response();
+    }
+    let Some(id) = query(&uri, "id").map(str::to_owned) else {
+        return error_response(StatusCode::BAD_REQUEST, "no session id");
+    };
+    if body.len() > MAX_SAVE_BYTES {
+        return error_response(StatusCode::PAYLOAD_TOO_LARGE, "save request too large");
+    }
+    let request: SaveRequest = match serde_json::from_slice(&body) {
+        Ok(r) => r,
+        Err(e) => return error_response(StatusCode::BAD_REQUEST, format!("save request: {e}")),
+    };
+    blocking(move || {
+        let _one = lock(&shared.saving);
+        match save_labels(&shared.config.dataset, &id, &request.version, &request.marks) {
+            Ok(saved) => json_response(
+                StatusCode::OK,
+                &serde_json::json!({
+                    "version": saved.version,
+                    "backup": relative(&shared.config.dataset, &saved.backup),
+                    "changed": saved.changed,
+                }),
+            ),
+            Err(e @ LabelError::Conflict { .. }) => error_response(StatusCode::CONFLICT, e),
+            Err(e @ (LabelError::NoObservation { .. } | LabelError::NoSession { .. })) => error_response(StatusCode::BAD_REQUEST, e),
+            Err(e) => error_response(StatusCode::INTERNAL_SERVER_ERROR, e),
+        }
+    })
+    .await
+}
+
+/// `path` inside the dataset, as the page shows it.
+fn relative(dir: &Path, path: &Path) -> String {
+    path.strip_prefix(dir).unwrap_or(path).display().to_string()
+}
+
+/// The decoder thread: decodes the video of the session asked for, towards the frame asked for
+/// and [`READ_AHEAD`] beyond, into JPEGs held in [`Frames`].
+fn decode_frames(shared: &Shared) {
+    let mut source: Option<(beckon_sources::Source, Option<Session>)> = None;
+    loop {
+        let (id, reset) = {
+            let mut f = lock(&shared.frames);
+            loop {
+                if f.closed {
+                    return;
+                }
+                if let Some((id, n)) = f.want.clone() {
+                    // Asked for a frame dropped from memory: decode from the start again.
+                    let dropped = f.id.as_deref() == Some(id.as_str()) && f.jpegs.get(n).is_some_and(Option::is_none);
+                    if f.id.as_deref() != Some(id.as_str()) || dropped {
+                        break (id, true);
+                    }
+                    if !f.ended && f.error.is_none() && f.jpegs.len() <= n + READ_AHEAD {
+                        break (id, false);
+                    }
+                }
+                f = shared.wake.wait(f).unwrap_or_else(PoisonError::into_inner);
+            }
+        };
+        if reset {
+            let opened = open_video(&shared.config, &id);
+            let mut f = lock(&shared.frames);
+            (f.id, f.jpegs, f.ended, f.error) = (Some(id), Vec::new(), false, None);
+            match opened {
+                Ok(s) => source = Some(s),
+                Err(e) => {
+                    source = None;
+                    f.error = Some(e);
+                }
+            }
+            shared.ready.notify_all();
+            continue;
+        }
+        let Some((src, session)) = source.as_mut() else { continue };
+        let next = src.next_frame();
+        let mut f = lock(&shared.frames);
+        if f.id.as_deref() != Some(id.as_str()) {
+            continue;
+        }
+        match next {
+            Ok(Some(mut frame)) => {
+                if shared.config.blur_faces {
+                    let persons = session.as_ref().and_then(|s| s.frames.get(frame.index)).map_or(&[][..], |fr| &fr.persons[..]);
+                    beckon_runtime::overlay::blur_faces(&mut frame.image, persons);
+                }
+                let mut jpeg = Vec::with_capacity(64 * 1024);
+                let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY);
+                let encoded = frame.image.write_with_encoder(encoder).ok().map(|()| Bytes::from(jpeg));
+                f.jpegs.push(encoded);
+                forget_far_frames(&mut f);
+            }
+            Ok(None) => f.ended = true,
+            Err(e) => f.error = Some(e.to_string()),
+        }
+        shared.ready.notify_all();
+    }
+}
+
+/// Keeps at most [`MAX_HELD_FRAMES`] in memory, dropping those furthest before the one wanted.
+fn forget_far_frames(f: &mut Frames) {
+    let held = f.jpegs.iter().filter(|j| j.is_some()).count();
+    if held <= MAX_HELD_FRAMES {
+        return;
+    }
+    let want = f.want.as_ref().map_or(0, |(_, n)| *n);
+    let mut extra = held - MAX_HELD_FRAMES;
+    for j in f.jpegs.iter_mut().take(want.saturating_sub(READ_AHEAD)) {
+        if extra == 0 {
+            break;
+        }
+        if j.take().is_some() {
+            extra -= 1;
+        }
+    }
+}
+
+/// The video of session `id` and, to blur faces, its observations.
+fn open_video(config: &LabelConfig, id: &str) -> Result<(beckon_sources::Source, Option<Session>), String> {
+    let entry = beckon_dataset::labels::entry(&config.dataset, id).map_err(|e| e.to_string())?;
+    let Some(video) = &entry.video else { return Err(format!("session {id} was recorded without its video")) };
+    let path = config.dataset.join(video);
+    let source = beckon_sources::Source::open(&path).map_err(|e| e.to_string())?;
+    let session = if config.blur_faces { Some(native::read_session(&config.dataset, &entry).map_err(|e| e.to_string())?) } else { None };
+    Ok((source, session))
+}
