@@ -264,6 +264,22 @@ pub struct StressOutcome {
     pub frame: LevelMetrics,
     /// Window-level metrics.
     pub window: LevelMetrics,
+    /// Offline trials of the stressed test side under the split's rule: share of sessions
+    /// right (engaged iff they hold intent).
+    #[serde(default)]
+    pub trial_accuracy: f64,
+    /// Median lag of the first engagement after the labelled onset over sessions with intent
+    /// that engaged, in seconds (frames at [`crate::stress::Stress::frames_per_second`]).
+    #[serde(default)]
+    pub lag_median_s: Option<f64>,
+}
+
+/// Trial accuracy and median onset lag (in seconds, at `fps`) of session trials.
+pub fn trial_facts(trials: &[crate::offline_trials::SessionTrial], fps: f64) -> (f64, Option<f64>) {
+    let right = trials.iter().filter(|t| t.detected == t.interaction).count();
+    let accuracy = if trials.is_empty() { f64::NAN } else { right as f64 / trials.len() as f64 };
+    let lag = beckon_core::median_of(trials.iter().filter_map(|t| t.lag_frames).map(|l| l as f64 / fps).collect());
+    (accuracy, lag)
 }
 
 /// Stride-1 windows over `seqs` with `model`'s frame scores and window scores.
@@ -656,7 +672,17 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
             let stressed = crate::stress::apply(s, test, seed);
             let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
-            StressOutcome { stress: s, frame: level_metrics(&fs, &ft, threshold), window: level_metrics(&ws, &wt, threshold) }
+            // Trials as the runtime would play them: its rule counts the stressed steps.
+            let probs = crate::offline_trials::live_probabilities(model, &stressed, st, features, temperature);
+            let (sessions, _) = crate::offline_trials::replay_trials(&stressed, &probs, &rule, 0);
+            let (trial_accuracy, lag_median_s) = trial_facts(&sessions, s.frames_per_second());
+            StressOutcome {
+                stress: s,
+                frame: level_metrics(&fs, &ft, threshold),
+                window: level_metrics(&ws, &wt, threshold),
+                trial_accuracy,
+                lag_median_s,
+            }
         })
         .collect();
 

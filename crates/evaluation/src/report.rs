@@ -112,6 +112,18 @@ impl ConfigReport {
                     frame_auroc_lost: f(&|s| s.frame.auroc - s.stress.get(k).map_or(f64::NAN, |o| o.frame.auroc)),
                     frame_macro_f1: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.frame.macro_f1)),
                     window_auroc: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.window.auroc)),
+                    trial_accuracy: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.trial_accuracy)),
+                    trial_accuracy_lost: f(&|s| {
+                        let clean = crate::protocol::trial_facts(&s.session_trials, crate::offline_trials::ASSUMED_FPS).0;
+                        clean - s.stress.get(k).map_or(f64::NAN, |o| o.trial_accuracy)
+                    }),
+                    lag_added_s: f(&|s| {
+                        let clean = crate::protocol::trial_facts(&s.session_trials, crate::offline_trials::ASSUMED_FPS).1;
+                        match (s.stress.get(k).and_then(|o| o.lag_median_s), clean) {
+                            (Some(stressed), Some(clean)) => stressed - clean,
+                            _ => f64::NAN,
+                        }
+                    }),
                 })
                 .collect(),
             trials: crate::offline_trials::summarise(
@@ -145,6 +157,13 @@ pub struct StressSummary {
     pub frame_macro_f1: Summary,
     /// Window AUROC under it.
     pub window_auroc: Summary,
+    /// Offline trial accuracy under it.
+    pub trial_accuracy: Summary,
+    /// Clean minus stressed trial accuracy, per split (paired).
+    pub trial_accuracy_lost: Summary,
+    /// Stressed minus clean median onset lag, in seconds, per split (paired; NaN where a side
+    /// has no lag).
+    pub lag_added_s: Summary,
 }
 
 /// A whole run of a protocol.
@@ -354,19 +373,37 @@ pub fn markdown(r: &Report) -> String {
     let stressed: Vec<_> = r.configs.iter().filter(|(_, c)| !c.stress.is_empty()).collect();
     if !stressed.is_empty() {
         let _ = writeln!(md, "\n## Stress tests: the same models on a changed test side\n");
-        let _ = writeln!(md, "| configuration | stress | frame AUROC | AUROC lost (clean - stressed) | frame F1 | window AUROC |");
-        let _ = writeln!(md, "|---|---|---|---|---|---|");
+        let _ = writeln!(
+            md,
+            "| configuration | stress | frame AUROC | AUROC lost (clean - stressed) | frame F1 | window AUROC | trial accuracy | trials lost | onset lag added (s) |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
         for (k, c) in stressed {
-            let _ = writeln!(md, "| {k} | none | {} | — | {} | {} |", cell(&c.frame_auroc), cell(&c.frame_macro_f1), cell(&c.window_auroc));
+            let _ = writeln!(
+                md,
+                "| {k} | none | {} | — | {} | {} | {} | — | — |",
+                cell(&c.frame_auroc),
+                cell(&c.frame_macro_f1),
+                cell(&c.window_auroc),
+                cell(&Summary::of(
+                    c.splits
+                        .iter()
+                        .map(|s| crate::protocol::trial_facts(&s.session_trials, crate::offline_trials::ASSUMED_FPS).0)
+                        .collect()
+                ))
+            );
             for s in &c.stress {
                 let _ = writeln!(
                     md,
-                    "| {k} | {} | {} | {} | {} | {} |",
+                    "| {k} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     s.stress.name(),
                     cell(&s.frame_auroc),
                     cell(&s.frame_auroc_lost),
                     cell(&s.frame_macro_f1),
-                    cell(&s.window_auroc)
+                    cell(&s.window_auroc),
+                    cell(&s.trial_accuracy),
+                    cell(&s.trial_accuracy_lost),
+                    cell(&s.lag_added_s)
                 );
             }
         }

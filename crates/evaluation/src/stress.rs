@@ -36,11 +36,28 @@ pub enum Stress {
     /// The same on every third frame (`--perceive-every 3`).
     #[serde(rename = "perceive-every-3")]
     PerceiveEvery3,
+    /// The test side as a camera at `fps` frames a second would deliver it (the release's
+    /// steps at the model's rate, [`MODEL_RATE_HZ`]): each camera frame carries the latest step
+    /// at or before its time (a faster camera repeats steps, a slower one skips them). With
+    /// `clock` the model steps at its own rate on the latest camera frame, holding it when the
+    /// camera is slower (the runtime's clock); without, it steps once per camera frame and its
+    /// windows and rule count camera frames (the runtime before the clock).
+    Camera {
+        /// The camera's frame rate.
+        fps: u16,
+        /// Whether the model steps on its own clock.
+        clock: bool,
+    },
 }
 
+/// The rate the release's steps are taken at (assumed: it has no timestamps) and that its
+/// models declare.
+pub const MODEL_RATE_HZ: f64 = crate::offline_trials::ASSUMED_FPS;
+
 impl Stress {
-    /// Every stress, in report order.
-    pub const ALL: [Stress; 8] = [
+    /// Every stress, in report order (the camera rates: 30 and 5 fps, each with and without the
+    /// clock).
+    pub const ALL: [Stress; 12] = [
         Stress::EmotionMarginal,
         Stress::EmotionPermuted,
         Stress::EmotionSharpened,
@@ -49,11 +66,15 @@ impl Stress {
         Stress::ConfidenceWarp,
         Stress::PerceiveEvery2,
         Stress::PerceiveEvery3,
+        Stress::Camera { fps: 30, clock: true },
+        Stress::Camera { fps: 30, clock: false },
+        Stress::Camera { fps: 5, clock: true },
+        Stress::Camera { fps: 5, clock: false },
     ];
 
-    /// The kebab-case name reports and flags use.
-    pub fn name(self) -> &'static str {
-        match self {
+    /// The kebab-case name reports and flags use (`camera-30fps`, `camera-5fps-no-clock`).
+    pub fn name(self) -> String {
+        let fixed = match self {
             Stress::EmotionMarginal => "emotion-marginal",
             Stress::EmotionPermuted => "emotion-permuted",
             Stress::EmotionSharpened => "emotion-sharpened",
@@ -62,6 +83,30 @@ impl Stress {
             Stress::ConfidenceWarp => "confidence-warp",
             Stress::PerceiveEvery2 => "perceive-every-2",
             Stress::PerceiveEvery3 => "perceive-every-3",
+            Stress::Camera { fps, clock } => return format!("camera-{fps}fps{}", if clock { "" } else { "-no-clock" }),
+        };
+        fixed.to_owned()
+    }
+
+    /// The stress a name gives ([`Stress::name`]'s inverse; any camera rate from 1 to 240 fps).
+    pub fn parse(name: &str) -> Option<Stress> {
+        if let Some(rest) = name.strip_prefix("camera-") {
+            let (rate, clock) = match rest.strip_suffix("-no-clock") {
+                Some(r) => (r, false),
+                None => (rest, true),
+            };
+            let fps: u16 = rate.strip_suffix("fps")?.parse().ok()?;
+            return (1..=240).contains(&fps).then_some(Stress::Camera { fps, clock });
+        }
+        Stress::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// Steps a second of the stressed sequences' frames: a camera's rate when the model steps
+    /// on its frames, else the model's.
+    pub fn frames_per_second(self) -> f64 {
+        match self {
+            Stress::Camera { fps, clock: false } => f64::from(fps),
+            _ => MODEL_RATE_HZ,
         }
     }
 }
@@ -118,8 +163,71 @@ pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<Trac
         Stress::ConfidenceWarp => frames.for_each(|v| (0..KEYPOINTS).for_each(|k| v[3 * k + 2] = v[3 * k + 2].powi(3))),
         Stress::PerceiveEvery2 => return hold_between_perceived(sequences, 2),
         Stress::PerceiveEvery3 => return hold_between_perceived(sequences, 3),
+        Stress::Camera { fps, clock } => return at_camera_rate(sequences, f64::from(fps), clock),
     }
     out
+}
+
+/// The largest integer `n` with `n <= x`, forgiving a rounding error below it (so that 3 x 10 /
+/// 30 is 1, not 0.999...).
+fn floor_of(x: f64) -> i64 {
+    (x + 1e-9).floor() as i64
+}
+
+/// Each track as a camera at `camera_fps` delivers it, stepped per camera frame or (`clock`)
+/// at [`MODEL_RATE_HZ`] on the latest camera frame. Camera frame j (time j / fps) carries
+/// release step floor(j x 10 / fps) where the track was seen at it; with the clock, model step
+/// k (time k / 10) reads camera frame floor(k x fps / 10), so at 30 fps every step is its own
+/// and at 5 fps every second step holds the one before (the perceive-every-2 case). A held
+/// step keeps its own label where the track was seen then (the truth at its time), else the
+/// delivered one's.
+fn at_camera_rate(sequences: &[TrackSequence], camera_fps: f64, clock: bool) -> Vec<TrackSequence> {
+    let ends = session_ends(sequences);
+    sequences
+        .iter()
+        .map(|s| {
+            let at: std::collections::HashMap<u32, usize> = s.frames.iter().enumerate().map(|(i, &f)| (f, i)).collect();
+            let (first, last) = (s.frames.first().copied().unwrap_or(0), s.frames.last().copied().unwrap_or(0));
+            let step_of_camera = |j: i64| floor_of(j as f64 * MODEL_RATE_HZ / camera_fps);
+            let mut out = TrackSequence { frames: Vec::new(), features: Vec::new(), labels: Vec::new(), ..s.clone() };
+            if clock {
+                // Up to the session's last step: a track in the last camera frame is stepped on
+                // until the next camera frame comes, as live.
+                let end = ends.get(s.session.as_str()).copied().unwrap_or(last).max(last);
+                for k in first..=end {
+                    let camera = floor_of(f64::from(k) * camera_fps / MODEL_RATE_HZ);
+                    let delivered = u32::try_from(step_of_camera(camera)).ok().and_then(|d| at.get(&d));
+                    if let Some(&i) = delivered {
+                        out.frames.push(k);
+                        out.features.push(s.features[i]);
+                        out.labels.push(at.get(&k).map_or(s.labels[i], |&own| s.labels[own]));
+                    }
+                }
+            } else {
+                // Every camera frame whose step is one of the track's.
+                let cameras = (f64::from(last + 1) * camera_fps / MODEL_RATE_HZ - 1e-9).ceil() as i64;
+                for j in 0..cameras.max(0) {
+                    let (Ok(frame), Ok(step)) = (u32::try_from(j), u32::try_from(step_of_camera(j))) else { continue };
+                    if let Some(&i) = at.get(&step) {
+                        out.frames.push(frame);
+                        out.features.push(s.features[i]);
+                        out.labels.push(s.labels[i]);
+                    }
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// Each session's last frame with anyone seen.
+fn session_ends(sequences: &[TrackSequence]) -> std::collections::HashMap<&str, u32> {
+    let mut ends: std::collections::HashMap<&str, u32> = std::collections::HashMap::new();
+    for s in sequences {
+        let end = ends.entry(s.session.as_str()).or_default();
+        *end = s.frames.last().map_or(*end, |&f| f.max(*end));
+    }
+    ends
 }
 
 /// The steps the live pipeline gives each track when only frames `f % every == 0` are
@@ -130,11 +238,7 @@ pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<Trac
 /// frame's own, or the perceived frame's where the track was not there. Motion values (the
 /// geometry set) are the recorded per-frame ones, where live they span the perceived frames.
 fn hold_between_perceived(sequences: &[TrackSequence], every: u32) -> Vec<TrackSequence> {
-    let mut ends: std::collections::HashMap<&str, u32> = std::collections::HashMap::new();
-    for s in sequences {
-        let end = ends.entry(s.session.as_str()).or_default();
-        *end = s.frames.last().map_or(*end, |&f| f.max(*end));
-    }
+    let ends = session_ends(sequences);
     sequences
         .iter()
         .map(|s| {
@@ -311,6 +415,31 @@ mod tests {
         assert_eq!(three[0].frames, vec![0, 1, 2, 6, 7]);
         assert_eq!(firsts(&three), vec![0.0, 0.0, 0.0, 4.0, 4.0]);
         assert_eq!(three[0].labels, vec![false, false, true, true, false]);
+
+        // Camera rates. With the clock, 30 fps gives the model its own steps back, and 5 fps is
+        // perception on every second step.
+        let c30 = apply(Stress::Camera { fps: 30, clock: true }, &s, 1);
+        assert_eq!((&c30[0].frames, &c30[0].features, &c30[0].labels), (&s[0].frames, &s[0].features, &s[0].labels));
+        let c5 = apply(Stress::Camera { fps: 5, clock: true }, &s, 1);
+        assert_eq!((&c5[0].frames, &c5[0].features, &c5[0].labels), (&two[0].frames, &two[0].features, &two[0].labels));
+        // Without it the model steps per camera frame: each step three times at 30 fps ...
+        let n30 = apply(Stress::Camera { fps: 30, clock: false }, &s, 1);
+        assert_eq!(n30[0].frames, [0, 1, 2, 3, 4, 5, 6, 7, 8, 15, 16, 17, 18, 19, 20, 21, 22, 23]);
+        assert_eq!(firsts(&n30), [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5].map(|v| v as f32));
+        // ... and every second one at 5 fps (camera frame j is step 2j; step 4 had no track).
+        let n5 = apply(Stress::Camera { fps: 5, clock: false }, &s, 1);
+        assert_eq!(
+            (n5[0].frames.clone(), firsts(&n5), n5[0].labels.clone()),
+            (vec![0, 1, 3], vec![0.0, 2.0, 4.0], vec![false, true, true])
+        );
+        // Names round-trip, any rate parses, nonsense does not.
+        for stress in Stress::ALL.into_iter().chain([Stress::Camera { fps: 15, clock: false }]) {
+            assert_eq!(Stress::parse(&stress.name()), Some(stress), "{}", stress.name());
+        }
+        assert_eq!(Stress::parse("camera-0fps"), None);
+        assert_eq!(Stress::parse("camera-30"), None);
+        assert_eq!(Stress::Camera { fps: 30, clock: false }.frames_per_second(), 30.0);
+        assert_eq!(Stress::Camera { fps: 30, clock: true }.frames_per_second(), 10.0);
     }
 
     #[test]

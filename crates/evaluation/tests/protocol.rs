@@ -181,7 +181,9 @@ fn stress_tests_find_what_the_model_leans_on() {
         .collect();
     let base = config();
     let train = TrainConfig { epochs: 40, ..base.train.clone() };
-    let cfg = ExperimentConfig { stress: vec![Stress::EmotionMarginal, Stress::KeypointJitter], train, ..base };
+    let camera = |fps, clock| Stress::Camera { fps, clock };
+    let stress = vec![Stress::EmotionMarginal, Stress::KeypointJitter, camera(30, true), camera(30, false), camera(5, false)];
+    let cfg = ExperimentConfig { stress, train, ..base };
     let splits = cross_subject_splits(&seqs, 3, 2).unwrap();
     let (train, test) = &splits[0];
     let o = run_split(&seqs, train, test, &cfg, &mut |_| {}).unwrap();
@@ -189,6 +191,16 @@ fn stress_tests_find_what_the_model_leans_on() {
     assert_eq!(o.stress.iter().map(|s| s.stress).collect::<Vec<_>>(), cfg.stress);
     assert!(o.stress[0].frame.auroc < 0.75, "emotion marginal {}", o.stress[0].frame.auroc);
     assert!(o.stress[1].frame.auroc > 0.95, "keypoint jitter {}", o.stress[1].frame.auroc);
+    // A 30 fps camera on the model's clock gives the model its own steps back: the same
+    // frames, the same trials and lags.
+    let clean = beckon_evaluation::protocol::trial_facts(&o.session_trials, 10.0);
+    assert_eq!(o.stress[2].frame.auroc.to_bits(), o.frame.auroc.to_bits());
+    assert_eq!((o.stress[2].trial_accuracy, o.stress[2].lag_median_s), clean);
+    // Without the clock the model reads three camera frames as three steps: its windows span a
+    // third of the time, and its lag, in seconds, is another.
+    assert_ne!(o.stress[3].frame.auroc.to_bits(), o.frame.auroc.to_bits());
+    assert!(o.stress[3].trial_accuracy.is_finite() && o.stress[4].trial_accuracy.is_finite());
     let report = beckon_evaluation::ConfigReport::new(cfg.clone(), vec![o]);
     assert!(report.stress[0].frame_auroc_lost.mean > 0.2);
+    assert_eq!((report.stress[2].trial_accuracy_lost.mean, report.stress[2].lag_added_s.mean), (0.0, 0.0));
 }

@@ -42,7 +42,7 @@ pub enum EvalCommand {
         #[arg(long)]
         out: PathBuf,
         /// Stress tests, as for the protocols.
-        #[arg(long, value_enum, value_delimiter = ',')]
+        #[arg(long, value_delimiter = ',', value_parser = stress_arg)]
         stress: Vec<StressArg>,
         /// Seed of the stress tests' draws.
         #[arg(long, default_value_t = 42)]
@@ -270,57 +270,50 @@ pub struct CommonArgs {
     #[command(flatten)]
     augment: AugmentArgs,
     /// Stress tests: score each split's test side again, with the same model, as another
-    /// perception stack would give it (comma-separated; `all` for every one). report.md gets a
-    /// table of the AUROC lost under each.
-    #[arg(long, value_enum, value_delimiter = ',')]
+    /// perception stack or camera would give it (comma-separated; `all` for every one):
+    /// emotion-marginal, emotion-permuted, emotion-sharpened, emotion-flattened,
+    /// keypoint-jitter (u, v plus noise of sd 0.025 box), confidence-warp (cubed),
+    /// perceive-every-2, perceive-every-3 (the frames between repeat the last perceived), and
+    /// camera-Nfps for any N from 1 to 240 (the test tracks as a camera at N fps delivers them,
+    /// each frame the latest 10 Hz step: repeated when faster, skipped when slower; the model on
+    /// its clock), camera-Nfps-no-clock (the model stepping once per camera frame). `all` holds
+    /// camera-30fps and camera-5fps, each with and without the clock. report.md gets a table of
+    /// the AUROC and trial accuracy lost, and the onset lag added, under each.
+    #[arg(long, value_delimiter = ',', value_parser = stress_arg)]
     stress: Vec<StressArg>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+/// One `--stress` value: `all`, or one stress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StressArg {
-    /// Every one below.
+    /// Every stress of [`Stress::ALL`].
     All,
-    /// Each face's emotion replaced by the test side's mean emotion.
-    EmotionMarginal,
-    /// Emotion classes rotated by one.
-    EmotionPermuted,
-    /// Emotion probabilities squared and renormalised.
-    EmotionSharpened,
-    /// Emotion probabilities square-rooted and renormalised.
-    EmotionFlattened,
-    /// Keypoint u, v plus Gaussian noise of sd 0.025 box.
-    KeypointJitter,
-    /// Keypoint confidences cubed.
-    ConfidenceWarp,
-    /// Perception on every second frame; the frames between repeat the last perceived.
-    #[value(name = "perceive-every-2")]
-    PerceiveEvery2,
-    /// Perception on every third frame.
-    #[value(name = "perceive-every-3")]
-    PerceiveEvery3,
+    /// One.
+    One(Stress),
 }
 
-impl StressArg {
-    /// The stress the flag names (`None` for `all`).
-    fn stress(self) -> Option<Stress> {
-        Some(match self {
-            StressArg::All => return None,
-            StressArg::EmotionMarginal => Stress::EmotionMarginal,
-            StressArg::EmotionPermuted => Stress::EmotionPermuted,
-            StressArg::EmotionSharpened => Stress::EmotionSharpened,
-            StressArg::EmotionFlattened => Stress::EmotionFlattened,
-            StressArg::KeypointJitter => Stress::KeypointJitter,
-            StressArg::ConfidenceWarp => Stress::ConfidenceWarp,
-            StressArg::PerceiveEvery2 => Stress::PerceiveEvery2,
-            StressArg::PerceiveEvery3 => Stress::PerceiveEvery3,
-        })
+/// Parses a `--stress` value.
+fn stress_arg(s: &str) -> Result<StressArg, String> {
+    if s == "all" {
+        return Ok(StressArg::All);
     }
+    Stress::parse(s).map(StressArg::One).ok_or_else(|| {
+        let names: Vec<String> = Stress::ALL.iter().map(|s| s.name()).filter(|n| !n.starts_with("camera-")).collect();
+        format!("`{s}` is not a stress: all, {}, camera-Nfps or camera-Nfps-no-clock (N from 1 to 240)", names.join(", "))
+    })
 }
 
-/// The stresses a flag list names, in report order, each once.
+/// The stresses a flag list names: `all`'s in report order, then those named, each once.
 fn stresses(args: &[StressArg]) -> Vec<Stress> {
-    let all = args.contains(&StressArg::All);
-    Stress::ALL.into_iter().filter(|s| all || args.iter().any(|a| a.stress() == Some(*s))).collect()
+    let mut out: Vec<Stress> = if args.contains(&StressArg::All) { Stress::ALL.to_vec() } else { Vec::new() };
+    for a in args {
+        if let StressArg::One(s) = a {
+            if !out.contains(s) {
+                out.push(*s);
+            }
+        }
+    }
+    out
 }
 
 /// The configurations to run. `--all` gives Table I: pose, emotion and multimodal per
