@@ -244,3 +244,79 @@ fn an_unwritable_video_fails_before_any_output_exists() {
     std::fs::set_permissions(&locked, std::os::unix::fs::PermissionsExt::from_mode(0o700)).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn ctrl_c_while_reconnecting_to_a_fifo_ends_the_run_at_once_with_its_outputs() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("fifo-reconnect");
+    // A stream to pipe in (Matroska declares no frame count: a live source, so its end is a loss).
+    let clip = dir.join("clip.mkv");
+    let mut args = run_args(&shared, &model, "640");
+    args.extend(
+        ["--max-frames", "15", "--events", dir.join("e0.jsonl").to_str().unwrap(), "--out-video", clip.to_str().unwrap()]
+            .map(str::to_owned),
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let fifo = dir.join("camera.fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid C path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let writer = {
+        let (fifo, clip) = (fifo.clone(), clip.clone());
+        std::thread::spawn(move || std::fs::write(fifo, std::fs::read(clip).unwrap()).unwrap())
+    };
+    let (events, summary, video) = (dir.join("events.jsonl"), dir.join("summary.json"), dir.join("annotated.mp4"));
+    let mut args = run_args(&shared, &model, "640");
+    args[2] = fifo.to_str().unwrap().to_owned();
+    for (flag, p) in [("--events", &events), ("--summary", &summary), ("--out-video", &video)] {
+        args.extend([flag.to_owned(), p.to_str().unwrap().to_owned()]);
+    }
+    args.extend(["--reconnect", "0.5"].map(str::to_owned));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).stderr(Stdio::piped()).spawn().unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    // The writer ends; the run loses its source and waits for the FIFO's next writer.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let line = rx.recv_timeout(deadline.saturating_duration_since(Instant::now())).expect("the run never lost its source");
+        if line.contains("the source ended; reopening") {
+            break;
+        }
+    }
+    writer.join().unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
+    let sent = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if sent.elapsed() > Duration::from_secs(10) {
+            let _ = child.kill();
+            panic!("Ctrl-C was ignored while the run waited for the FIFO's writer");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert_eq!(status.code(), Some(130), "exit code after SIGINT");
+    assert!(sent.elapsed() < Duration::from_secs(3), "took {:?} to stop", sent.elapsed());
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!((s["frames_read"].as_u64(), s["stop_signal"].as_u64()), (Some(15), Some(2)), "{s}");
+    assert!(std::fs::metadata(&video).unwrap().len() > 10_000, "the annotated video is complete");
+    json_lines(&events);
+    let hidden: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .map(|e| e.path())
+        .collect();
+    assert!(hidden.is_empty(), "temporaries left: {hidden:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -63,6 +63,54 @@ pub enum SourceError {
     },
 }
 
+mod fifo {
+    //! Waiting for a FIFO's writer without blocking in `open()`.
+
+    use std::os::fd::AsRawFd;
+    use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
+    use std::path::Path;
+
+    use super::SourceError;
+
+    /// How often the wait looks at `stop`, in milliseconds.
+    const POLL_MS: i32 = 100;
+
+    /// For a FIFO at `path`: waits until a writer has sent its first bytes, or `stop` says so
+    /// (an error then). Returns a read end held open until the caller has opened its own, so the
+    /// writer never sees the pipe without a reader; `None` for anything that is not a FIFO.
+    pub(super) fn wait_for_writer(path: &Path, stop: &dyn Fn() -> bool) -> Result<Option<std::fs::File>, SourceError> {
+        let is_fifo = std::fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo());
+        if !is_fifo {
+            return Ok(None);
+        }
+        let err = |detail: String| SourceError::Open { path: path.to_owned(), detail };
+        loop {
+            // Non-blocking, a read end opens at once, writer or not.
+            let end = std::fs::OpenOptions::new()
+                .read(true)
+                .custom_flags(libc::O_NONBLOCK)
+                .open(path)
+                .map_err(|e| err(format!("cannot open the FIFO ({e})")))?;
+            loop {
+                if stop() {
+                    return Err(err("stopped while waiting for the FIFO's writer".into()));
+                }
+                let mut pfd = libc::pollfd { fd: end.as_raw_fd(), events: libc::POLLIN, revents: 0 };
+                // SAFETY: one valid pollfd, for the duration of the call.
+                let ready = unsafe { libc::poll(&mut pfd, 1, POLL_MS) };
+                if ready > 0 && pfd.revents & libc::POLLIN != 0 {
+                    return Ok(Some(end));
+                }
+                if ready > 0 && pfd.revents & libc::POLLHUP != 0 {
+                    // A writer came and went without a byte: wait for the next on a fresh end.
+                    std::thread::sleep(std::time::Duration::from_millis(POLL_MS as u64));
+                    break;
+                }
+            }
+        }
+    }
+}
+
 /// One decoded frame.
 #[derive(Debug, Clone)]
 pub struct SourceFrame {
@@ -101,6 +149,14 @@ impl Source {
     /// Opens `path`: a folder of images, else a video file.
     pub fn open(path: &Path) -> Result<Self, SourceError> {
         Self::open_with_fps(path, None)
+    }
+
+    /// As [`open`](Self::open), giving up when `stop` says so while a FIFO waits for its
+    /// writer (`run --reconnect` on a pipe whose writer has gone: opening a FIFO for reading
+    /// blocks in the kernel until a writer comes, where no signal handler can end it).
+    pub fn open_until(path: &Path, stop: &dyn Fn() -> bool) -> Result<Self, SourceError> {
+        let _writer_is_there = fifo::wait_for_writer(path, stop)?;
+        Self::open(path)
     }
 
     /// As [`open`](Self::open); a folder of images plays at `fps` when given.

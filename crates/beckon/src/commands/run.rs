@@ -254,8 +254,9 @@ pub fn run(args: RunArgs) -> Result<()> {
     let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];
     let reconnect = args.reconnect.map(|s| Reconnect { every: Duration::from_secs_f64(s), notify: |m| eprintln!("beckon: {m}") });
     let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, reconnect, ..LoopConfig::default() };
-    run_outputs(&name, source, &mut || Source::open(&args.source), &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record))
-        .map(|_| ())
+    // A reopen waiting on a FIFO's writer gives up when a signal asks the run to end.
+    let mut reopen = || Source::open_until(&args.source, &|| crate::signals::stopped_by().is_some());
+    run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record)).map(|_| ())
 }
 
 /// Runs the frame loop into the sinks `outputs` asks for, after checking that no output would
