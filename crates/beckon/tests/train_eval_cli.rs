@@ -335,6 +335,24 @@ fn two_datasets_whose_ids_collide_train_and_are_scored_as_one() {
     assert_eq!(c.header.training["sessions"], 6, "three sessions from each copy, none merged");
     assert_eq!(c.header.training["datasets"], serde_json::json!(["fixtures", "fixtures-2"]));
     assert_eq!(c.header.features, beckon_features::FeatureSet::PoseTrajectory);
+    // By default a small second dataset (a robot's one session) is repeated to half of the
+    // windows; --natural-shares leaves it as it is.
+    let robot = out.join("robot");
+    let o = beckon(&["data", "convert", &fx, "--sessions", "20250730_170000", "--out", robot.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let windows_with = |extra: &[&str]| {
+        let path = out.join("robot.bkn");
+        let base = ["train", "--data", &fx, "--data", robot.to_str().unwrap(), "--recipe", "paper", "--arch", "gru", "--epochs", "1"];
+        let o = beckon(&[&base[..], extra, &["--out", path.to_str().unwrap()]].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let c = beckon_models::checkpoint::load(&path).unwrap();
+        (c.header.training["train_windows"].as_u64().unwrap(), c.header.training["data_share"].clone())
+    };
+    let (natural, share) = windows_with(&["--natural-shares"]);
+    assert_eq!(share, "natural");
+    let (default, share) = windows_with(&[]);
+    assert_eq!(share, serde_json::json!({"first": 0.5, "rest": 0.5}));
+    assert!(default > natural, "the robot's windows repeated: {default} against {natural}");
     // Shares that do not match the datasets are refused.
     let o = beckon(&["train", "--data", &fx, "--data", &fx, "--data-share", "1", "--epochs", "1", "--out", ckpt.to_str().unwrap()]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--data-share gives 1 shares for 2 --data"));

@@ -129,10 +129,11 @@ pub struct AdaptationArgs {
     /// Seeds of the models and of the draws, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "42,1,2")]
     seeds: Vec<u64>,
-    /// Joint training: the given target sessions' share of the training windows [default: as
-    /// many as they are].
-    #[arg(long, value_parser = super::values::share)]
-    target_share: Option<f64>,
+    /// Joint training: the given target sessions' share of the training windows (their windows
+    /// repeated to reach it), or `natural`: as many as they are. 0.5 was chosen on env1 -> env2
+    /// (docs/results.md).
+    #[arg(long, value_parser = super::values::share_or_natural, default_value_t = super::values::ShareArg(Some(super::model_args::TARGET_SHARE)))]
+    target_share: super::values::ShareArg,
     /// Joint training: the sessions its standardiser is fitted on (all training sessions, the
     /// source's, or the k target sessions').
     #[arg(long, value_enum, default_value_t = AdaptStandardiser::All)]
@@ -190,7 +191,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
     let ad = AdaptationConfig {
         ks: a.k.clone(),
         seeds: a.seeds.clone(),
-        target_share: a.target_share,
+        target_share: a.target_share.0,
         standardise_on: a.standardise_on.into(),
         fine_tune_epochs: a.fine_tune_epochs,
         fine_tune_learning_rate: a.fine_tune_lr,
@@ -226,7 +227,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
         a.target_scenes,
         target.len(),
         cfg.key(),
-        a.target_share.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
+        a.target_share.0.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
         match a.standardise_on {
             AdaptStandardiser::All => "every training session",
             AdaptStandardiser::Source => "the source's sessions",

@@ -289,6 +289,13 @@ pub const FINE_TUNE_EPOCHS: usize = 20;
 /// See [`FINE_TUNE_EPOCHS`].
 pub const FINE_TUNE_LR: f64 = 3e-4;
 
+/// Joint training's share of the training windows for a robot's own sessions beside the
+/// source's (`train` with several --data: the later ones together; `eval adaptation`: the k
+/// target sessions). Chosen by the rule declared in docs/results.md on env1 -> env2, k = 4, 3
+/// seeds (trials 0.930 at 0.5, as at their natural 7 %, with frame AUROC 0.925 against 0.918;
+/// 0.25: 0.895).
+pub const TARGET_SHARE: f64 = 0.5;
+
 impl ModelArgs {
     /// These flags over `--recipe`, else over `fallback` (the command's default recipe; `None`:
     /// none); the recipe applied is kept in `recipe`.

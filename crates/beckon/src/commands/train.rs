@@ -35,9 +35,13 @@ pub struct DataArgs {
     pub data: Vec<PathBuf>,
     /// With several --data: each dataset's share of the training windows, in --data order
     /// (e.g. `0.7,0.3` lets 4 robot sessions weigh 30 % beside 77 of the release); a dataset's
-    /// windows are repeated to reach it [default: as many as they are].
-    #[arg(long, value_delimiter = ',', value_parser = super::values::share)]
+    /// windows are repeated to reach it [default: the first 50 %, the others together 50 %, in
+    /// proportion to their windows — chosen on the adaptation protocol, docs/results.md].
+    #[arg(long, value_delimiter = ',', value_parser = super::values::share, conflicts_with = "natural_shares")]
     pub data_share: Vec<f64>,
+    /// With several --data: each dataset's windows as many as they are (no repeats).
+    #[arg(long)]
+    pub natural_shares: bool,
     /// With several --data: which training sessions the standardiser is fitted on.
     #[arg(long, value_enum, default_value = "all")]
     pub standardise_on: StandardiseOn,
@@ -63,15 +67,21 @@ impl DataArgs {
             return;
         }
         let ids: Vec<Vec<String>> = (0..n).map(|i| loaded.session_ids(i)).collect();
-        if !self.data_share.is_empty() {
-            let groups: Vec<(Vec<String>, usize, f64)> = ids
-                .iter()
-                .zip(&self.data_share)
-                .map(|(sessions, &share)| {
-                    let mine: Vec<TrackSequence> = seqs.iter().filter(|s| sessions.contains(&s.session)).cloned().collect();
-                    (sessions.clone(), windows(&mine, stride).len(), share)
-                })
-                .collect();
+        let window_count = |sessions: &[String]| {
+            let mine: Vec<TrackSequence> = seqs.iter().filter(|s| sessions.contains(&s.session)).cloned().collect();
+            windows(&mine, stride).len()
+        };
+        let groups: Vec<(Vec<String>, f64)> = if self.natural_shares {
+            Vec::new()
+        } else if self.data_share.is_empty() {
+            // The source at one share, the robot's datasets together at the other.
+            let target = super::model_args::TARGET_SHARE;
+            vec![(ids[0].clone(), 1.0 - target), (ids[1..].concat(), target)]
+        } else {
+            ids.iter().cloned().zip(self.data_share.iter().copied()).collect()
+        };
+        if !groups.is_empty() {
+            let groups: Vec<(Vec<String>, usize, f64)> = groups.into_iter().map(|(s, share)| (s.clone(), window_count(&s), share)).collect();
             cfg.repeat_sessions = repeats_for_shares(&groups);
         }
         cfg.standardise_sessions = match self.standardise_on {
@@ -181,7 +191,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     if let Some(obj) = training.as_object_mut().filter(|_| loaded.datasets.len() > 1) {
         obj.insert("datasets".into(), serde_json::json!(loaded.datasets.iter().map(|(_, n, _)| n).collect::<Vec<_>>()));
-        obj.insert("data_share".into(), serde_json::json!(args.data.data_share));
+        let shares = match (args.data.natural_shares, args.data.data_share.is_empty()) {
+            (true, _) => serde_json::json!("natural"),
+            (false, true) => serde_json::json!({"first": 1.0 - super::model_args::TARGET_SHARE, "rest": super::model_args::TARGET_SHARE}),
+            (false, false) => serde_json::json!(args.data.data_share),
+        };
+        obj.insert("data_share".into(), shares);
         obj.insert("standardise_on".into(), serde_json::json!(format!("{:?}", args.data.standardise_on).to_lowercase()));
     }
     let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, training);

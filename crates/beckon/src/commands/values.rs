@@ -65,6 +65,27 @@ pub fn share(s: &str) -> Result<f64, String> {
     unit(s, "share")
 }
 
+/// A share in [0, 1], or `natural` (`None`): as many as they are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShareArg(pub Option<f64>);
+
+impl std::fmt::Display for ShareArg {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(v) => write!(f, "{v}"),
+            None => f.write_str("natural"),
+        }
+    }
+}
+
+/// A [`ShareArg`].
+pub fn share_or_natural(s: &str) -> Result<ShareArg, String> {
+    if s == "natural" {
+        return Ok(ShareArg(None));
+    }
+    share(s).map(|v| ShareArg(Some(v)))
+}
+
 /// A finite number above zero.
 pub fn positive(s: &str) -> Result<f64, String> {
     let v: f64 = number(s)?;
