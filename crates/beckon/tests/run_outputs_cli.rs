@@ -320,3 +320,27 @@ fn ctrl_c_while_reconnecting_to_a_fifo_ends_the_run_at_once_with_its_outputs() {
     assert!(hidden.is_empty(), "temporaries left: {hidden:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn perceiving_every_fifth_frame_does_not_split_the_tracks() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("perceive-every-5");
+    // Walkers move a third of their width between perceived frames five apart: matched where
+    // they were, each would become a new person every few updates (10 people where 4 walk).
+    let people = |every: &str| {
+        let summary = dir.join(format!("summary-{every}.json"));
+        let mut args = run_args(&shared, &model, "640");
+        args.extend(
+            ["--max-frames", "100", "--perceive-every", every, "--events", dir.join(format!("e{every}.jsonl")).to_str().unwrap()]
+                .map(str::to_owned),
+        );
+        args.extend(["--summary".to_owned(), summary.to_str().unwrap().to_owned()]);
+        let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        s["people_seen"].as_u64().unwrap()
+    };
+    let (every_frame, every_fifth) = (people("1"), people("5"));
+    assert!(every_fifth <= every_frame + 1, "{every_fifth} people perceiving every 5th frame, {every_frame} perceiving every frame");
+    let _ = std::fs::remove_dir_all(&dir);
+}

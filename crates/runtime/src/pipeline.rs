@@ -223,11 +223,12 @@ impl<'a> Pipeline<'a> {
     }
 
     /// The default tracker, its memory counted in perceived frames: a track unmatched for
-    /// longer than the intent runtime remembers it (in frames) ends.
+    /// longer than the intent runtime remembers it (in frames) ends; with frames skipped, boxes
+    /// matched where their motion takes them.
     fn tracker(&self) -> Tracker {
         let config = TrackerConfig::default();
         let max_missed_frames = (config.max_missed_frames / self.perceive_every).max(1);
-        Tracker::new(TrackerConfig { max_missed_frames, ..config })
+        Tracker::new(TrackerConfig { max_missed_frames, frames_per_update: self.perceive_every, ..config })
     }
 
     /// A pipeline whose perception runs on one thread per perceiver, several frames at once

@@ -32,11 +32,38 @@ pub struct TrackerConfig {
     /// Detections at or above this score are matched first and may start tracks; lower ones
     /// only continue unmatched tracks.
     pub high_score: f32,
+    /// Frames between updates (`--perceive-every K`). Above 1, detections are matched against
+    /// where each track's box is predicted to be — its last box moved by its velocity per
+    /// update, times the updates since it was seen — both boxes widened by
+    /// [`BUFFER_PER_FRAME`] of their size per frame between updates (a track's first move has
+    /// no velocity yet): a walker moves further between such updates than an IoU of 0.3
+    /// bridges. At 1 (every frame) boxes are matched where they were, so the tracks of
+    /// every-frame sources, the release's among them, stay as they are.
+    pub frames_per_update: u32,
 }
+
+/// How much each box is widened on every side, per frame between updates, as a share of its
+/// width and height (at most [`MAX_BUFFER`]).
+pub const BUFFER_PER_FRAME: f32 = 0.1;
+/// The widest buffer, as a share of the box's size on each side.
+pub const MAX_BUFFER: f32 = 0.5;
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        Self { match_iou: 0.3, duplicate_iou: 0.6, max_missed_frames: 5, min_hits: 3, high_score: 0.5 }
+        Self { match_iou: 0.3, duplicate_iou: 0.6, max_missed_frames: 5, min_hits: 3, high_score: 0.5, frames_per_update: 1 }
+    }
+}
+
+impl TrackerConfig {
+    fn predicts(&self) -> bool {
+        self.frames_per_update > 1
+    }
+
+    /// `b` widened by the buffer on every side.
+    fn buffered(&self, b: &BoxInImage) -> BoxInImage {
+        let share = (BUFFER_PER_FRAME * self.frames_per_update.saturating_sub(1) as f32).min(MAX_BUFFER);
+        let (dw, dh) = (share * (b[2] - b[0]), share * (b[3] - b[1]));
+        [b[0] - dw, b[1] - dh, b[2] + dw, b[3] + dh]
     }
 }
 
@@ -58,6 +85,24 @@ struct TrackState {
     last_keypoints: Option<Keypoints>,
     hits: u32,
     missed: u32,
+    /// Change of the box's corners per update, from its last two matches (with
+    /// `predict_motion`).
+    velocity: [f32; 4],
+}
+
+impl TrackState {
+    /// Where the box and keypoints are expected in this update.
+    fn predicted(&self, predict: bool) -> (BoxInImage, Option<Keypoints>) {
+        if !predict {
+            return (self.last_box, self.last_keypoints);
+        }
+        let steps = (self.missed + 1) as f32;
+        let b: BoxInImage = std::array::from_fn(|i| self.last_box[i] + self.velocity[i] * steps);
+        let (dx, dy) =
+            ((b[0] + b[2] - self.last_box[0] - self.last_box[2]) / 2.0, (b[1] + b[3] - self.last_box[1] - self.last_box[3]) / 2.0);
+        let k = self.last_keypoints.map(|k| k.map(|[x, y, c]| [x + dx, y + dy, c]));
+        (b, k)
+    }
 }
 
 /// What the tracker decided for one detection.
@@ -126,12 +171,17 @@ impl Tracker {
                 if track_taken[t] || (track.hits >= self.config.min_hits) != confirmed_stage {
                     continue;
                 }
+                let (expected_box, expected_keypoints) = track.predicted(self.config.predicts());
                 for (d, b) in boxes.iter().enumerate() {
                     if assigned[d].is_none() && high[d] == high_round {
-                        let overlap = iou(&track.last_box, b);
+                        let overlap = if self.config.predicts() {
+                            iou(&self.config.buffered(&expected_box), &self.config.buffered(b))
+                        } else {
+                            iou(&expected_box, b)
+                        };
                         if overlap >= self.config.match_iou {
-                            let area = (track.last_box[2] - track.last_box[0]) * (track.last_box[3] - track.last_box[1]);
-                            let pose = match (&track.last_keypoints, &dets[d].keypoints) {
+                            let area = (expected_box[2] - expected_box[0]) * (expected_box[3] - expected_box[1]);
+                            let pose = match (&expected_keypoints, &dets[d].keypoints) {
                                 (Some(a), Some(k)) => oks(a, k, area),
                                 _ => None,
                             };
@@ -147,6 +197,10 @@ impl Tracker {
                     track_taken[t] = true;
                     assigned[d] = Some(Assignment::Track(self.tracks[t].id));
                     let track = &mut self.tracks[t];
+                    if self.config.predicts() {
+                        let steps = (track.missed + 1) as f32;
+                        track.velocity = std::array::from_fn(|i| (boxes[d][i] - track.last_box[i]) / steps);
+                    }
                     track.last_box = boxes[d];
                     track.last_keypoints = dets[d].keypoints;
                     track.hits += 1;
@@ -179,7 +233,14 @@ impl Tracker {
             } else {
                 let id = self.next_id;
                 self.next_id += 1;
-                self.tracks.push(TrackState { id, last_box: boxes[d], last_keypoints: dets[d].keypoints, hits: 1, missed: 0 });
+                self.tracks.push(TrackState {
+                    id,
+                    last_box: boxes[d],
+                    last_keypoints: dets[d].keypoints,
+                    hits: 1,
+                    missed: 0,
+                    velocity: [0.0; 4],
+                });
                 Assignment::Track(id)
             });
         }
@@ -277,6 +338,26 @@ mod tests {
         let c = [130.0, 100.0, 230.0, 400.0];
         assert!(iou(&a, &c) >= 0.3 && iou(&b, &c) > iou(&a, &c));
         assert_eq!(tr.update(&[c]), vec![Assignment::Track(1)]);
+    }
+
+    #[test]
+    fn a_walker_seen_every_fifth_frame_keeps_one_id_with_motion_predicted() {
+        // 8 px a frame, seen every 5th: 40 px between updates on a 60 px wide box (IoU 0.2).
+        let at = |update: usize| shifted([100.0, 100.0, 160.0, 300.0], 40.0 * update as f32);
+        assert!(iou(&at(0), &at(1)) < 0.3);
+        let ids = |cfg: TrackerConfig| {
+            let mut tr = Tracker::new(cfg);
+            (0..8).map(|u| tr.update(&[at(u)])[0].track().unwrap_or(0)).collect::<Vec<_>>()
+        };
+        assert_eq!(ids(TrackerConfig::default()), [1, 2, 3, 4, 5, 6, 7, 8], "without prediction each update is a new person");
+        let predicted = TrackerConfig { frames_per_update: 5, ..TrackerConfig::default() };
+        // The first move has no velocity yet; the buffer bridges it, the velocity the rest.
+        assert_eq!(ids(predicted), [1; 8]);
+        // A missed update is bridged by the velocity times two.
+        let mut tr = Tracker::new(predicted);
+        tr.update(&[at(0)]);
+        tr.update(&[[100.0, 100.0, 160.0, 300.0]]);
+        assert_eq!(tr.update(&[at(0)]), [Assignment::Track(1)]);
     }
 
     fn pose_at(x: f32) -> Keypoints {

@@ -81,7 +81,8 @@ impl DataArgs {
             ids.iter().cloned().zip(self.data_share.iter().copied()).collect()
         };
         if !groups.is_empty() {
-            let groups: Vec<(Vec<String>, usize, f64)> = groups.into_iter().map(|(s, share)| (s.clone(), window_count(&s), share)).collect();
+            let groups: Vec<(Vec<String>, usize, f64)> =
+                groups.into_iter().map(|(s, share)| (s.clone(), window_count(&s), share)).collect();
             cfg.repeat_sessions = repeats_for_shares(&groups);
         }
         cfg.standardise_sessions = match self.standardise_on {
