@@ -174,34 +174,43 @@ fn floor_of(x: f64) -> i64 {
     (x + 1e-9).floor() as i64
 }
 
-/// Each track as a camera at `camera_fps` delivers it, stepped per camera frame or (`clock`)
-/// at [`MODEL_RATE_HZ`] on the latest camera frame. Camera frame j (time j / fps) carries
-/// release step floor(j x 10 / fps) where the track was seen at it; with the clock, model step
-/// k (time k / 10) reads camera frame floor(k x fps / 10), so at 30 fps every step is its own
-/// and at 5 fps every second step holds the one before (the perceive-every-2 case). A held
-/// step keeps its own label where the track was seen then (the truth at its time), else the
-/// delivered one's.
+/// Each track as a camera at `camera_fps` delivers it, stepped per camera frame or (`clock`) by
+/// the runtime's own [`beckon_runtime::ModelClock`] at [`MODEL_RATE_HZ`]. Camera frame j (time
+/// j / fps) shows release step floor(j x 10 / fps), where the track was seen at it. With the
+/// clock, each camera frame takes the model steps due by its time, as live: at 30 or 15 fps
+/// every step is taken once, by the first frame showing it (the model gets its own steps
+/// back); at 5 fps frame j takes steps 2j - 1 and 2j, both on its observation (the step the
+/// camera did not see filled from the frame that came after it, as the runtime fills it). A
+/// filled step keeps its own label where the track was seen then (the truth at its time),
+/// else the filling frame's.
 fn at_camera_rate(sequences: &[TrackSequence], camera_fps: f64, clock: bool) -> Vec<TrackSequence> {
     let ends = session_ends(sequences);
     sequences
         .iter()
         .map(|s| {
             let at: std::collections::HashMap<u32, usize> = s.frames.iter().enumerate().map(|(i, &f)| (f, i)).collect();
-            let (first, last) = (s.frames.first().copied().unwrap_or(0), s.frames.last().copied().unwrap_or(0));
+            let last = s.frames.last().copied().unwrap_or(0);
             let step_of_camera = |j: i64| floor_of(j as f64 * MODEL_RATE_HZ / camera_fps);
             let mut out = TrackSequence { frames: Vec::new(), features: Vec::new(), labels: Vec::new(), ..s.clone() };
             if clock {
-                // Up to the session's last step: a track in the last camera frame is stepped on
-                // until the next camera frame comes, as live.
-                let end = ends.get(s.session.as_str()).copied().unwrap_or(last).max(last);
-                for k in first..=end {
-                    let camera = floor_of(f64::from(k) * camera_fps / MODEL_RATE_HZ);
-                    let delivered = u32::try_from(step_of_camera(camera)).ok().and_then(|d| at.get(&d));
-                    if let Some(&i) = delivered {
-                        out.frames.push(k);
-                        out.features.push(s.features[i]);
-                        out.labels.push(at.get(&k).map_or(s.labels[i], |&own| s.labels[own]));
+                // The session's camera frames up to its last step, through one clock from its
+                // first frame: the steps each frame takes do not depend on who is in it.
+                let end = i64::from(ends.get(s.session.as_str()).copied().unwrap_or(last).max(last));
+                let mut model_clock = beckon_runtime::ModelClock::new(MODEL_RATE_HZ);
+                let mut j = 0i64;
+                while step_of_camera(j) <= end {
+                    let taken = model_clock.advance(j as f64 / camera_fps);
+                    let shown = u32::try_from(step_of_camera(j)).ok().and_then(|d| at.get(&d));
+                    if let (Some(&i), true) = (shown, taken > 0) {
+                        let newest = model_clock.step_index();
+                        for k in newest + 1 - taken..=newest {
+                            let Ok(k) = u32::try_from(k) else { continue };
+                            out.frames.push(k);
+                            out.features.push(s.features[i]);
+                            out.labels.push(at.get(&k).map_or(s.labels[i], |&own| s.labels[own]));
+                        }
                     }
+                    j += 1;
                 }
             } else {
                 // Every camera frame whose step is one of the track's.
@@ -416,12 +425,16 @@ mod tests {
         assert_eq!(firsts(&three), vec![0.0, 0.0, 0.0, 4.0, 4.0]);
         assert_eq!(three[0].labels, vec![false, false, true, true, false]);
 
-        // Camera rates. With the clock, 30 fps gives the model its own steps back, and 5 fps is
-        // perception on every second step.
-        let c30 = apply(Stress::Camera { fps: 30, clock: true }, &s, 1);
-        assert_eq!((&c30[0].frames, &c30[0].features, &c30[0].labels), (&s[0].frames, &s[0].features, &s[0].labels));
+        // Camera rates. With the clock, 30 and 15 fps give the model its own steps back ...
+        for fps in [30, 15] {
+            let c = apply(Stress::Camera { fps, clock: true }, &s, 1);
+            assert_eq!((&c[0].frames, &c[0].features, &c[0].labels), (&s[0].frames, &s[0].features, &s[0].labels), "{fps} fps");
+        }
+        // ... and at 5 fps camera frame j (step 2j) takes steps 2j - 1 and 2j: step 1 is filled
+        // from step 2, steps 3-4 had no track (step 4 unseen), step 5 from step 6.
         let c5 = apply(Stress::Camera { fps: 5, clock: true }, &s, 1);
-        assert_eq!((&c5[0].frames, &c5[0].features, &c5[0].labels), (&two[0].frames, &two[0].features, &two[0].labels));
+        assert_eq!((c5[0].frames.clone(), firsts(&c5)), (vec![0, 1, 2, 5, 6], vec![0.0, 2.0, 2.0, 4.0, 4.0]));
+        assert_eq!(c5[0].labels, [false, false, true, true, true], "each step's own label");
         // Without it the model steps per camera frame: each step three times at 30 fps ...
         let n30 = apply(Stress::Camera { fps: 30, clock: false }, &s, 1);
         assert_eq!(n30[0].frames, [0, 1, 2, 3, 4, 5, 6, 7, 8, 15, 16, 17, 18, 19, 20, 21, 22, 23]);
