@@ -63,6 +63,22 @@ pub enum StandardiseOn {
     Target,
 }
 
+/// One fine-tuning setting.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FineTuneSetting {
+    /// Epochs.
+    pub epochs: usize,
+    /// Learning rate.
+    pub learning_rate: f64,
+}
+
+impl FineTuneSetting {
+    /// An order-able key (rows of one setting group together).
+    fn key(self) -> (usize, u64) {
+        (self.epochs, self.learning_rate.to_bits())
+    }
+}
+
 /// The protocol's settings.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AdaptationConfig {
@@ -76,10 +92,10 @@ pub struct AdaptationConfig {
     /// Joint training: the sessions its standardiser is fitted on.
     #[serde(default)]
     pub standardise_on: StandardiseOn,
-    /// Fine-tuning's epochs.
-    pub fine_tune_epochs: usize,
-    /// Fine-tuning's learning rate.
-    pub fine_tune_learning_rate: f64,
+    /// Fine-tuning's settings: one arm (and one `fine-tune + rule` arm) each.
+    pub fine_tune: Vec<FineTuneSetting>,
+    /// Train the joint arm (skipped to compare fine-tuning settings alone).
+    pub joint: bool,
 }
 
 /// One method at one k and seed.
@@ -91,6 +107,8 @@ pub struct AdaptationRow {
     pub k: usize,
     /// How they were used.
     pub method: Method,
+    /// The fine-tuning's setting (fine-tuning arms only).
+    pub fine_tune: Option<FineTuneSetting>,
     /// The target sessions given.
     pub given: Vec<String>,
     /// The target sessions tested on.
@@ -118,6 +136,8 @@ pub struct AdaptationCell {
     pub k: usize,
     /// The method.
     pub method: Method,
+    /// The fine-tuning's setting (fine-tuning arms only).
+    pub fine_tune: Option<FineTuneSetting>,
     /// Frame AUROC over seeds.
     pub frame_auroc: crate::Summary,
     /// Frame AUROC minus zero-shot's on the same test sessions, per seed.
@@ -128,6 +148,16 @@ pub struct AdaptationCell {
     pub false_engagements_per_min: crate::Summary,
     /// ECE over seeds.
     pub frame_ece: crate::Summary,
+}
+
+impl AdaptationCell {
+    /// The method's name, with its fine-tuning setting where it has one.
+    pub fn label(&self) -> String {
+        match self.fine_tune {
+            Some(s) => format!("{} ({} epochs, lr {})", self.method.name(), s.epochs, s.learning_rate),
+            None => self.method.name().to_owned(),
+        }
+    }
 }
 
 /// A whole adaptation run.
@@ -168,13 +198,21 @@ pub fn draw_order(target: &[(String, bool)], seed: u64) -> Vec<String> {
     order.into_iter().map(|t| t.0.clone()).collect()
 }
 
-fn row(seed: u64, k: usize, method: Method, given: &[String], tested: usize, o: &TestOutcome) -> AdaptationRow {
+fn row(
+    seed: u64,
+    k: usize,
+    (method, fine_tune): (Method, Option<FineTuneSetting>),
+    given: &[String],
+    tested: usize,
+    o: &TestOutcome,
+) -> AdaptationRow {
     let trials =
         crate::offline_trials::summarise(o.session_trials.clone(), o.track_trials.clone(), Vec::new(), crate::offline_trials::ASSUMED_FPS);
     AdaptationRow {
         seed,
         k,
         method,
+        fine_tune,
         given: given.to_vec(),
         tested,
         frame_auroc: o.frame.auroc,
@@ -228,43 +266,53 @@ pub fn run_adaptation(
                     progress(&r);
                     rows.push(r);
                 };
-                emit(Method::ZeroShot, &score_test(&base_scorer, &test, &cfg.stress, seed));
+                emit((Method::ZeroShot, None), &score_test(&base_scorer, &test, &cfg.stress, seed));
                 if k == 0 {
                     continue;
                 }
                 // Joint: the source and the k sessions, the k at their share of the windows.
-                let mut joint_ids: Vec<String> = source.to_vec();
-                joint_ids.extend(given.iter().cloned());
-                let joint_seqs = subset(sequences, &joint_ids);
-                let mut joint_cfg = cfg.clone();
-                if let Some(share) = ad.target_share {
-                    let count = |ids: &[String]| beckon_features::windows(&subset(sequences, ids), cfg.train_stride).len();
-                    joint_cfg.repeat_sessions =
-                        repeats_for_shares(&[(source.to_vec(), count(source), 1.0 - share), (given.to_vec(), count(given), share)]);
+                if ad.joint {
+                    let mut joint_ids: Vec<String> = source.to_vec();
+                    joint_ids.extend(given.iter().cloned());
+                    let joint_seqs = subset(sequences, &joint_ids);
+                    let mut joint_cfg = cfg.clone();
+                    if let Some(share) = ad.target_share {
+                        let count = |ids: &[String]| beckon_features::windows(&subset(sequences, ids), cfg.train_stride).len();
+                        joint_cfg.repeat_sessions =
+                            repeats_for_shares(&[(source.to_vec(), count(source), 1.0 - share), (given.to_vec(), count(given), share)]);
+                    }
+                    joint_cfg.standardise_sessions = match ad.standardise_on {
+                        StandardiseOn::All => None,
+                        StandardiseOn::Source => Some(source.to_vec()),
+                        StandardiseOn::Target => Some(given.to_vec()),
+                    };
+                    let joint = fit(&joint_seqs, &joint_cfg, &mut |_| {})?;
+                    emit((Method::Joint, None), &score_test(&Scorer::of_fitted(&joint, cfg.features), &test, &cfg.stress, seed));
                 }
-                joint_cfg.standardise_sessions = match ad.standardise_on {
-                    StandardiseOn::All => None,
-                    StandardiseOn::Source => Some(source.to_vec()),
-                    StandardiseOn::Target => Some(given.to_vec()),
-                };
-                let joint = fit(&joint_seqs, &joint_cfg, &mut |_| {})?;
-                emit(Method::Joint, &score_test(&Scorer::of_fitted(&joint, cfg.features), &test, &cfg.stress, seed));
                 // Fine-tune: the source model on the k sessions alone; nothing held out.
-                let mut ft_cfg = cfg.clone();
-                ft_cfg.train.epochs = ad.fine_tune_epochs;
-                ft_cfg.train.learning_rate = ad.fine_tune_learning_rate;
-                ft_cfg.train.patience = None;
-                ft_cfg.validation_share = 0.0;
-                (ft_cfg.tune_threshold, ft_cfg.tune_rule, ft_cfg.calibrate) = (false, false, false);
-                ft_cfg.augment = None;
-                let init = Init::of_fitted(&base, cfg.features);
-                let tuned = fit_from(&subset(sequences, given), &ft_cfg, Some(&init), &mut |_| {})?;
-                emit(Method::FineTune, &score_test(&Scorer::of_fitted(&tuned, cfg.features), &test, &cfg.stress, seed));
-                // The rule again, on sessions neither model trained on: the source's validation.
-                if cfg.tune_rule && !valid.is_empty() {
-                    let rule = crate::offline_trials::rule_on(&tuned, &valid, cfg.features, cfg.tune_gate);
-                    let retuned = crate::protocol::Fitted { tuned_rule: Some(rule), ..tuned };
-                    emit(Method::FineTuneRule, &score_test(&Scorer::of_fitted(&retuned, cfg.features), &test, &cfg.stress, seed));
+                for &setting in &ad.fine_tune {
+                    let mut ft_cfg = cfg.clone();
+                    ft_cfg.train.epochs = setting.epochs;
+                    ft_cfg.train.learning_rate = setting.learning_rate;
+                    ft_cfg.train.patience = None;
+                    ft_cfg.validation_share = 0.0;
+                    (ft_cfg.tune_threshold, ft_cfg.tune_rule, ft_cfg.calibrate) = (false, false, false);
+                    ft_cfg.augment = None;
+                    let init = Init::of_fitted(&base, cfg.features);
+                    let tuned = fit_from(&subset(sequences, given), &ft_cfg, Some(&init), &mut |_| {})?;
+                    emit(
+                        (Method::FineTune, Some(setting)),
+                        &score_test(&Scorer::of_fitted(&tuned, cfg.features), &test, &cfg.stress, seed),
+                    );
+                    // The rule again, on sessions neither model trained on: the source's validation.
+                    if cfg.tune_rule && !valid.is_empty() {
+                        let rule = crate::offline_trials::rule_on(&tuned, &valid, cfg.features, cfg.tune_gate);
+                        let retuned = crate::protocol::Fitted { tuned_rule: Some(rule), ..tuned };
+                        emit(
+                            (Method::FineTuneRule, Some(setting)),
+                            &score_test(&Scorer::of_fitted(&retuned, cfg.features), &test, &cfg.stress, seed),
+                        );
+                    }
                 }
             }
             Ok(rows)
@@ -275,18 +323,20 @@ pub fn run_adaptation(
 
 /// Every (k, method) over the seeds, with its gain over zero-shot on the same test sessions.
 pub fn cells(rows: &[AdaptationRow]) -> Vec<AdaptationCell> {
-    let mut keys: Vec<(usize, Method)> = rows.iter().map(|r| (r.k, r.method)).collect();
+    let key = |r: &AdaptationRow| (r.k, r.method, r.fine_tune.map(FineTuneSetting::key));
+    let mut keys: Vec<(usize, Method, Option<(usize, u64)>)> = rows.iter().map(key).collect();
     keys.sort();
     keys.dedup();
     let zero: BTreeMap<(u64, usize), f64> =
         rows.iter().filter(|r| r.method == Method::ZeroShot).map(|r| ((r.seed, r.k), r.frame_auroc)).collect();
     keys.into_iter()
-        .map(|(k, method)| {
-            let mine: Vec<&AdaptationRow> = rows.iter().filter(|r| r.k == k && r.method == method).collect();
+        .map(|(k, method, setting)| {
+            let mine: Vec<&AdaptationRow> = rows.iter().filter(|r| key(r) == (k, method, setting)).collect();
             let of = |f: &dyn Fn(&AdaptationRow) -> f64| crate::Summary::of(mine.iter().map(|r| f(r)).collect());
             AdaptationCell {
                 k,
                 method,
+                fine_tune: mine.first().and_then(|r| r.fine_tune),
                 frame_auroc: of(&|r| r.frame_auroc),
                 frame_auroc_gain: of(&|r| r.frame_auroc - zero.get(&(r.seed, r.k)).copied().unwrap_or(f64::NAN)),
                 trial_accuracy: of(&|r| r.trial_accuracy),
@@ -321,7 +371,7 @@ pub fn table(cells: &[AdaptationCell]) -> String {
             md,
             "| {} | {} | {} | {gain} | {} | {} | {} |",
             c.k,
-            c.method.name(),
+            c.label(),
             cell(&c.frame_auroc),
             cell(&c.trial_accuracy),
             cell(&c.false_engagements_per_min),
@@ -335,7 +385,7 @@ pub fn table(cells: &[AdaptationCell]) -> String {
 /// with: zero-shot (the model in service) unless another method has a higher mean trial
 /// accuracy, or the same with fewer false engagements per minute, or both the same and a higher
 /// frame AUROC.
-pub fn recommended(cells: &[AdaptationCell]) -> Vec<(usize, Method)> {
+pub fn recommended(cells: &[AdaptationCell]) -> Vec<(usize, &AdaptationCell)> {
     let mut ks: Vec<usize> = cells.iter().map(|c| c.k).collect();
     ks.dedup();
     let score = |c: &AdaptationCell| {
@@ -351,7 +401,7 @@ pub fn recommended(cells: &[AdaptationCell]) -> Vec<(usize, Method)> {
                     best = c;
                 }
             }
-            Some((k, best.method))
+            Some((k, best))
         })
         .collect()
 }
@@ -367,18 +417,22 @@ pub fn write_adaptation(out: &std::path::Path, report: &AdaptationReport) -> Res
     let _ = writeln!(md, "Mean ± sample sd over seeds; every method of a row is tested on the same target sessions.\n");
     md.push_str(&table(&report.cells));
     let _ = writeln!(md, "\nTo deploy at each k (as `eval model` chooses: zero-shot unless another has a higher trial accuracy, then fewer false engagements, then a higher AUROC):");
-    for (k, m) in recommended(&report.cells) {
-        let _ = writeln!(md, "- k = {k}: {}", m.name());
+    for (k, c) in recommended(&report.cells) {
+        let _ = writeln!(md, "- k = {k}: {}", c.label());
     }
     crate::report::staged(out, |dir| {
         crate::report::write_json_and_markdown(dir, "report", report, &md)?;
         let series = |what: &str, f: &dyn Fn(&AdaptationCell) -> f64| -> Vec<(String, Vec<(f64, f64)>)> {
-            [Method::ZeroShot, Method::Joint, Method::FineTune, Method::FineTuneRule]
+            let mut labels: Vec<String> = report.cells.iter().map(AdaptationCell::label).collect();
+            labels.dedup();
+            let mut seen = std::collections::HashSet::new();
+            labels.retain(|l| seen.insert(l.clone()));
+            labels
                 .into_iter()
-                .map(|m| {
-                    (format!("{} {what}", m.name()), report.cells.iter().filter(|c| c.method == m).map(|c| (c.k as f64, f(c))).collect())
+                .map(|l| {
+                    let pts = report.cells.iter().filter(|c| c.label() == l).map(|c| (c.k as f64, f(c))).collect();
+                    (format!("{l} {what}"), pts)
                 })
-                .filter(|(_, pts): &(String, Vec<(f64, f64)>)| !pts.is_empty())
                 .collect()
         };
         crate::plots::curves(

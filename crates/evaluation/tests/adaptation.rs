@@ -4,7 +4,7 @@
 //! is the cross-scene protocol.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
-use beckon_evaluation::adaptation::{cells, draw_order, run_adaptation, AdaptationConfig, Method};
+use beckon_evaluation::adaptation::{cells, draw_order, run_adaptation, AdaptationConfig, FineTuneSetting, Method};
 use beckon_evaluation::protocol::{fit, fit_from, score_test, Init, Scorer};
 use beckon_evaluation::{run_split, ExperimentConfig};
 use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS, MULTIMODAL_DIMS};
@@ -132,8 +132,8 @@ fn adaptation_at_k_0_is_the_cross_scene_protocol_and_draws_are_nested() {
         seeds: vec![5],
         target_share: Some(0.5),
         standardise_on: Default::default(),
-        fine_tune_epochs: 2,
-        fine_tune_learning_rate: 3e-4,
+        fine_tune: vec![FineTuneSetting { epochs: 2, learning_rate: 3e-4 }],
+        joint: true,
     };
     let rows = run_adaptation(&all, &source, &target, &cfg, &ad, &|_| {}).unwrap();
     let cross_scene = run_split(&all, &source, &target, &cfg, &mut |_| {}).unwrap();
@@ -181,6 +181,25 @@ fn adaptation_at_k_0_is_the_cross_scene_protocol_and_draws_are_nested() {
         |rows: &[beckon_evaluation::adaptation::AdaptationRow], m| rows.iter().find(|r| r.method == m).unwrap().frame_auroc.to_bits();
     assert_ne!(auroc(&on_target, Method::Joint), auroc(&on_all, Method::Joint));
     assert_eq!(auroc(&on_target, Method::FineTune), auroc(&on_all, Method::FineTune));
+    // Several fine-tuning settings, the joint arm left out: one arm per setting, a cell each;
+    // zero epochs is the source model itself.
+    let grid = AdaptationConfig {
+        ks: vec![2],
+        joint: false,
+        fine_tune: vec![FineTuneSetting { epochs: 0, learning_rate: 3e-4 }, FineTuneSetting { epochs: 2, learning_rate: 1e-3 }],
+        ..ad.clone()
+    };
+    let rows = run_adaptation(&all, &source, &target, &cfg, &grid, &|_| {}).unwrap();
+    assert_eq!(
+        rows.iter().map(|r| (r.method, r.fine_tune.map(|s| s.epochs))).collect::<Vec<_>>(),
+        [(Method::ZeroShot, None), (Method::FineTune, Some(0)), (Method::FineTune, Some(2))]
+    );
+    assert_eq!(rows[1].frame_auroc.to_bits(), rows[0].frame_auroc.to_bits(), "zero epochs: the source model");
+    let c = cells(&rows);
+    assert_eq!(
+        c.iter().map(|c| c.label()).collect::<Vec<_>>(),
+        ["zero-shot", "fine-tune (0 epochs, lr 0.0003)", "fine-tune (2 epochs, lr 0.001)"]
+    );
     // No target session left to test: refused.
     let too_many = AdaptationConfig { ks: vec![6], ..ad };
     assert!(run_adaptation(&all, &source, &target, &cfg, &too_many, &|_| {}).is_err());
@@ -213,6 +232,7 @@ fn the_method_to_deploy_must_beat_the_model_in_service_on_trials() {
     let cell = |k, method, auroc: f64, trials: f64, fe: f64| AdaptationCell {
         k,
         method,
+        fine_tune: None,
         frame_auroc: Summary::of(vec![auroc]),
         frame_auroc_gain: Summary::of(vec![0.0]),
         trial_accuracy: Summary::of(vec![trials]),
@@ -230,7 +250,8 @@ fn the_method_to_deploy_must_beat_the_model_in_service_on_trials() {
         cell(8, Method::FineTune, 0.94, 0.73, 0.0),
     ];
     // At k = 4 the tie on trials and false engagements goes to the higher AUROC (joint).
-    assert_eq!(recommended(&cells), [(4, Method::Joint), (8, Method::Joint)]);
+    let chosen = |cells: &[AdaptationCell]| recommended(cells).into_iter().map(|(k, c)| (k, c.method)).collect::<Vec<_>>();
+    assert_eq!(chosen(&cells), [(4, Method::Joint), (8, Method::Joint)]);
     let same = vec![cell(2, Method::ZeroShot, 0.8, 0.9, 0.5), cell(2, Method::Joint, 0.8, 0.9, 0.5)];
-    assert_eq!(recommended(&same), [(2, Method::ZeroShot)], "a tie keeps the model in service");
+    assert_eq!(chosen(&same), [(2, Method::ZeroShot)], "a tie keeps the model in service");
 }

@@ -138,12 +138,17 @@ pub struct AdaptationArgs {
     /// source's, or the k target sessions').
     #[arg(long, value_enum, default_value_t = AdaptStandardiser::All)]
     standardise_on: AdaptStandardiser,
-    /// Fine-tuning's epochs.
-    #[arg(long, default_value_t = super::model_args::FINE_TUNE_EPOCHS)]
-    fine_tune_epochs: usize,
-    /// Fine-tuning's learning rate.
-    #[arg(long, default_value_t = super::model_args::FINE_TUNE_LR, value_parser = super::values::positive)]
-    fine_tune_lr: f64,
+    /// Fine-tuning's epochs; several (comma-separated) give one fine-tuning arm per epochs x
+    /// learning rate, to compare settings.
+    #[arg(long, value_delimiter = ',', default_value_t = super::model_args::FINE_TUNE_EPOCHS)]
+    fine_tune_epochs: Vec<usize>,
+    /// Fine-tuning's learning rate; several as for --fine-tune-epochs.
+    #[arg(long, value_delimiter = ',', default_value_t = super::model_args::FINE_TUNE_LR, value_parser = super::values::positive)]
+    fine_tune_lr: Vec<f64>,
+    /// Leave the joint arm out (it trains a model afresh per seed and k: the costly one) to
+    /// compare fine-tuning settings alone.
+    #[arg(long)]
+    no_joint: bool,
     /// Folder for report.md, report.json and adaptation.png.
     #[arg(long)]
     out: PathBuf,
@@ -174,7 +179,7 @@ impl From<AdaptStandardiser> for beckon_evaluation::adaptation::StandardiseOn {
 
 /// `eval adaptation`.
 fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
-    use beckon_evaluation::adaptation::{self, AdaptationConfig, AdaptationReport};
+    use beckon_evaluation::adaptation::{self, AdaptationConfig, AdaptationReport, FineTuneSetting};
     beckon_models::set_threads(a.model.threads);
     let started = Instant::now();
     // Adaptation starts from the model a team deploys: the default recipe unless told.
@@ -193,18 +198,25 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
         seeds: a.seeds.clone(),
         target_share: a.target_share.0,
         standardise_on: a.standardise_on.into(),
-        fine_tune_epochs: a.fine_tune_epochs,
-        fine_tune_learning_rate: a.fine_tune_lr,
+        fine_tune: a
+            .fine_tune_epochs
+            .iter()
+            .flat_map(|&epochs| a.fine_tune_lr.iter().map(move |&learning_rate| FineTuneSetting { epochs, learning_rate }))
+            .collect(),
+        joint: !a.no_joint,
     };
-    let total = a.seeds.len() * a.k.iter().map(|&k| if k == 0 { 1 } else { 3 }).sum::<usize>();
+    // Rows per seed at k > 0: zero-shot, joint, and each setting's fine-tune (+ rule).
+    let per_k = 1 + usize::from(ad.joint) + ad.fine_tune.len() * (1 + usize::from(cfg.tune_rule));
+    let total = a.seeds.len() * a.k.iter().map(|&k| if k == 0 { 1 } else { per_k }).sum::<usize>();
     let pb = progress::bar(total, "rows");
     let rows = adaptation::run_adaptation(&seqs, &source, &target, &cfg, &ad, &|r| {
         pb.suspend(|| {
             eprintln!(
-                "seed {} k {} {}: frame AUROC {:.3}, trials {:.3}, false engagements {:.2}/min ({} test sessions)",
+                "seed {} k {} {}{}: frame AUROC {:.3}, trials {:.3}, false engagements {:.2}/min ({} test sessions)",
                 r.seed,
                 r.k,
                 r.method.name(),
+                r.fine_tune.map(|s| format!(" ({} epochs, lr {})", s.epochs, s.learning_rate)).unwrap_or_default(),
                 r.frame_auroc,
                 r.trial_accuracy,
                 r.false_engagements_per_min,
@@ -218,20 +230,27 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
     let note = format!(
         "Few-shot adaptation on {dirs}: source scenes {:?} ({} sessions), target scenes {:?} ({} sessions). Per seed, the source model \
          ({}, trained as `eval cross-scene` trains) is fitted once; k target sessions are drawn (nested over k, one with intent and one \
-         without from k = 2) and every method is tested on the same remaining target sessions: zero-shot (the source model), joint \
-         (trained afresh on source + k{}, standardised on {}), fine-tune (the source model, {} more epochs at learning rate {} on the k sessions alone, \
-         its standardiser, temperature and engagement rule kept). k = 0 is the cross-scene protocol. Nothing is tuned on the tested \
+         without from k = 2) and every method is tested on the same remaining target sessions: zero-shot (the source model), {}\
+         fine-tune (the source model, {:?} more epochs at learning rate {:?} on the k sessions alone, its standardiser, temperature and \
+         engagement rule kept; `+ rule`: the rule chosen again on the source model's validation sessions). k = 0 is the cross-scene protocol. Nothing is tuned on the tested \
          sessions. Rates at an assumed {} fps.",
         a.source_scenes,
         source.len(),
         a.target_scenes,
         target.len(),
         cfg.key(),
-        a.target_share.0.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
-        match a.standardise_on {
-            AdaptStandardiser::All => "every training session",
-            AdaptStandardiser::Source => "the source's sessions",
-            AdaptStandardiser::Target => "the k target sessions",
+        if ad.joint {
+            format!(
+                "joint (trained afresh on source + k{}, standardised on {}), ",
+                a.target_share.0.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
+                match a.standardise_on {
+                    AdaptStandardiser::All => "every training session",
+                    AdaptStandardiser::Source => "the source's sessions",
+                    AdaptStandardiser::Target => "the k target sessions",
+                }
+            )
+        } else {
+            String::new()
         },
         a.fine_tune_epochs,
         a.fine_tune_lr,
