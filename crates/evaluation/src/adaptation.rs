@@ -324,7 +324,7 @@ pub fn run_adaptation(
 /// Every (k, method) over the seeds, with its gain over zero-shot on the same test sessions.
 pub fn cells(rows: &[AdaptationRow]) -> Vec<AdaptationCell> {
     let key = |r: &AdaptationRow| (r.k, r.method, r.fine_tune.map(FineTuneSetting::key));
-    let mut keys: Vec<(usize, Method, Option<(usize, u64)>)> = rows.iter().map(key).collect();
+    let mut keys: Vec<_> = rows.iter().map(key).collect();
     keys.sort();
     keys.dedup();
     let zero: BTreeMap<(u64, usize), f64> =
