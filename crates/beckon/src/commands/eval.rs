@@ -140,10 +140,10 @@ pub struct AdaptationArgs {
     standardise_on: AdaptStandardiser,
     /// Fine-tuning's epochs; several (comma-separated) give one fine-tuning arm per epochs x
     /// learning rate, to compare settings.
-    #[arg(long, value_delimiter = ',', default_value_t = super::model_args::FINE_TUNE_EPOCHS)]
+    #[arg(long, value_delimiter = ',', default_values_t = [super::model_args::FINE_TUNE_EPOCHS])]
     fine_tune_epochs: Vec<usize>,
     /// Fine-tuning's learning rate; several as for --fine-tune-epochs.
-    #[arg(long, value_delimiter = ',', default_value_t = super::model_args::FINE_TUNE_LR, value_parser = super::values::positive)]
+    #[arg(long, value_delimiter = ',', default_values_t = [super::model_args::FINE_TUNE_LR], value_parser = super::values::positive)]
     fine_tune_lr: Vec<f64>,
     /// Leave the joint arm out (it trains a model afresh per seed and k: the costly one) to
     /// compare fine-tuning settings alone.
