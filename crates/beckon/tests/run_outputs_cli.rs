@@ -344,3 +344,46 @@ fn perceiving_every_fifth_frame_does_not_split_the_tracks() {
     assert!(every_fifth <= every_frame + 1, "{every_fifth} people perceiving every 5th frame, {every_frame} perceiving every frame");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn realtime_holds_the_frames_it_is_behind_for_instead_of_dropping_them() {
+    let Some(shared) = shared() else { return };
+    let (dir, model) = setup("realtime-hold");
+    // One thread at 640: perception slower than vtest's 10 fps on a 2-core machine, so the run
+    // falls behind the source's clock.
+    let run = |extra: &[&str]| {
+        let (frames, summary) = (dir.join("frames.jsonl"), dir.join("summary.json"));
+        let mut args = run_args(&shared, &model, "640");
+        args.extend(
+            ["--max-frames", "40", "--realtime", "--threads", "1", "--events", dir.join("e.jsonl").to_str().unwrap()].map(str::to_owned),
+        );
+        args.extend(["--frames", frames.to_str().unwrap(), "--summary", summary.to_str().unwrap()].map(str::to_owned));
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        (s, json_lines(&frames))
+    };
+    let (dropping, records) = run(&["--drop-late"]);
+    assert_eq!(dropping["frames_held"], 0);
+    assert_eq!(dropping["frames_processed"].as_u64().unwrap() + dropping["frames_dropped"].as_u64().unwrap(), 40, "{dropping}");
+    assert_eq!(records.len() as u64, dropping["frames_processed"].as_u64().unwrap());
+    let (holding, records) = run(&[]);
+    // Every frame read is processed and has its record; those the run was behind for are held.
+    assert_eq!((holding["frames_processed"].as_u64(), holding["frames_dropped"].as_u64()), (Some(40), Some(0)), "{holding}");
+    assert_eq!(records.len(), 40);
+    let held = records.iter().filter(|r| r["held"] == true).count() as u64;
+    assert_eq!(held, holding["frames_held"].as_u64().unwrap());
+    if dropping["frames_dropped"].as_u64().unwrap() > 0 {
+        assert!(held > 0, "a run that drops frames when behind holds them instead: {holding}");
+    }
+    // A held frame shows the people of the frame perceived before it.
+    for w in records.windows(2).filter(|w| w[1]["held"] == true) {
+        let ids = |r: &Value| r["tracks"].as_array().unwrap().iter().map(|t| t["track"].clone()).collect::<Vec<_>>();
+        if w[0]["held"] != true {
+            assert_eq!(ids(&w[1]), ids(&w[0]), "{} then {}", w[0], w[1]);
+        }
+    }
+    eprintln!("dropping: {dropping}\nholding: {holding}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -24,9 +24,11 @@ pub type StopRequest = &'static std::sync::atomic::AtomicUsize;
 pub struct LoopConfig {
     /// Stop after this many frames read.
     pub max_frames: Option<usize>,
-    /// Behave like a live camera: hold the source's clock (wait for a frame's time) and drop a
-    /// frame when the pipeline is behind it.
+    /// Behave like a live camera: hold the source's clock (wait for a frame's time), and a
+    /// frame the pipeline is behind for is held or dropped ([`LateFrames`]).
     pub realtime: bool,
+    /// What `realtime` does with a frame the pipeline is behind for.
+    pub late_frames: LateFrames,
     /// Reopen the source at its end until this many seconds have passed (benchmarks of memory
     /// over time); `None`: one pass.
     pub repeat_for_s: Option<f64>,
@@ -35,6 +37,18 @@ pub struct LoopConfig {
     /// When the source fails (an unplugged camera), or a source of unknown length ends, reopen
     /// it instead of ending the run (`None`: a fault ends the run with its error).
     pub reconnect: Option<Reconnect>,
+}
+
+/// What happens to a frame that comes when the pipeline is already behind the source's clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum LateFrames {
+    /// Processed without perception ([`Pipeline::push_held`]): it carries the last perceived
+    /// frame's people and a probability, the model steps on it, and the run catches up — so
+    /// perception runs as often as the CPU allows.
+    #[default]
+    Hold,
+    /// Dropped, as a camera drops frames nobody reads: the outputs skip it.
+    Drop,
 }
 
 /// How a faulty source is reopened.
@@ -70,6 +84,9 @@ pub struct RunSummary {
     pub frames_processed: usize,
     /// Frames dropped because the pipeline was behind the source's clock (`--realtime`).
     pub frames_dropped: usize,
+    /// Frames the pipeline was behind for, processed without perception (`--realtime`).
+    #[serde(default)]
+    pub frames_held: usize,
     /// Processed frames per second of wall time.
     pub achieved_fps: f64,
     /// The source's own rate, when known.
@@ -214,6 +231,7 @@ pub fn run_frames(
         frames_read: 0,
         frames_processed: 0,
         frames_dropped: 0,
+        frames_held: 0,
         achieved_fps: 0.0,
         source_fps: None,
         people_seen: 0,
@@ -296,16 +314,19 @@ pub fn run_frames(
                 // dropped, as a camera would. Lateness within one frame period is the jitter of
                 // waking up and of uneven frames, not being behind.
                 let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
-                if config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + period_s {
+                let behind = config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + period_s;
+                if behind && config.late_frames == LateFrames::Drop {
                     summary.frames_dropped += 1;
                     continue;
                 }
                 let submitted = Submitted { frame: f, index, time_s, decode_ms, read_at: t };
-                let done = pipeline.push(submitted).map_err(|source| RunError::Perception {
-                    source_name: source_name.to_owned(),
-                    frame: index,
-                    source,
-                })?;
+                let pushed = if behind {
+                    summary.frames_held += 1;
+                    pipeline.push_held(submitted)
+                } else {
+                    pipeline.push(submitted)
+                };
+                let done = pushed.map_err(|source| RunError::Perception { source_name: source_name.to_owned(), frame: index, source })?;
                 for d in done {
                     deliver(d, sinks, &mut summary, &mut people, &mut last)?;
                 }

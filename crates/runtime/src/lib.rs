@@ -13,7 +13,7 @@ pub mod sinks;
 
 use std::collections::BTreeMap;
 
-pub use frame_loop::{run_frames, LoopConfig, LoopFrame, Reconnect, RunError, RunSummary, Sink, SinkError, StopRequest};
+pub use frame_loop::{run_frames, LateFrames, LoopConfig, LoopFrame, Reconnect, RunError, RunSummary, Sink, SinkError, StopRequest};
 pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_core::Observation;

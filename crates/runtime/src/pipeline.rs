@@ -330,6 +330,28 @@ impl<'a> Pipeline<'a> {
         Ok(done)
     }
 
+    /// Takes the next frame without perceiving it, as a frame between perceived ones: the last
+    /// perceived frame's tracked people again, every track's features held, the model stepping
+    /// on its clock — for a frame the run is behind for (`run --realtime`), which is then
+    /// processed in about a millisecond instead of dropped. A recorded frame (its people known)
+    /// is taken as it is. Returns the frames finished by now, in order.
+    pub fn push_held(&mut self, submitted: Submitted) -> Result<Vec<Done>, PerceptionError> {
+        if submitted.frame.observations.is_some() {
+            return self.push(submitted);
+        }
+        if let Some(pool) = self.pool.as_mut() {
+            // Behind the frames in flight, in order.
+            pool.in_flight.push_back(InFlight { submitted, worker: None, order: 0, given: 0 });
+            let mut done = Vec::new();
+            while self.pool.as_ref().is_some_and(|p| p.oldest_due(None)) {
+                done.push(self.take_oldest()?);
+            }
+            return Ok(done);
+        }
+        let step = self.step_held(submitted.index, submitted.time_s);
+        Ok(vec![Self::done(submitted, step)])
+    }
+
     /// Waits for every frame in flight and returns them, in order.
     pub fn flush(&mut self) -> Result<Vec<Done>, PerceptionError> {
         let mut done = Vec::new();
@@ -445,9 +467,9 @@ impl<'a> Pipeline<'a> {
         step.times.face_emotion_ms = ms.face_emotion_ms;
         step.times.tracking_ms = tracking_ms;
         step.pose_windows = ms.pose_windows;
-        if self.perceive_every > 1 {
-            self.held = step.observations.iter().filter(|o| o.track.is_some()).cloned().collect();
-        }
+        // Kept for the frames between perceived ones (`--perceive-every`, or a frame the run
+        // is behind for: [`Pipeline::push_held`]).
+        self.held = step.observations.iter().filter(|o| o.track.is_some()).cloned().collect();
         Ok(step)
     }
 

@@ -152,7 +152,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let ckpt = beckon_models::checkpoint::load(&model)?;
             let mut pipeline = Pipeline::with_workers(&ckpt, perception.perceivers()?, ckpt.header.engagement_rule(None))?;
             let mut sink = BenchSink::default();
-            let config = LoopConfig { max_frames: None, realtime, repeat_for_s: seconds, stop: None, reconnect: None };
+            let config = LoopConfig { realtime, repeat_for_s: seconds, ..LoopConfig::default() };
             let name = source.display().to_string();
             let (summary, outcome) =
                 run_frames(&name, Source::open(&source)?, &mut || Source::open(&source), &mut pipeline, &config, &mut [&mut sink]);

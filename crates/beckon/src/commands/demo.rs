@@ -72,6 +72,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         },
         record: super::run::RecordArgs::default(),
         realtime: false,
+        drop_late: false,
         tau: None,
         max_frames: args.max_frames,
         reconnect: None,

@@ -9,7 +9,7 @@ use anyhow::Result;
 use beckon_record::{RecordConfig, RecordSink};
 use beckon_ros2::{Ros2Config, Ros2Sink};
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
-use beckon_runtime::{run_frames, EngagementConfig, LoopConfig, Pipeline, Reconnect, RunSummary, Sink};
+use beckon_runtime::{run_frames, EngagementConfig, LateFrames, LoopConfig, Pipeline, Reconnect, RunSummary, Sink};
 use beckon_serve::{Limits, LiveView, ServeConfig};
 use beckon_sources::{Source, SourceError};
 use clap::Args;
@@ -225,9 +225,17 @@ pub struct RunArgs {
     #[command(flatten)]
     pub record: RecordArgs,
     /// Behave like a live camera: hold the source's clock (a file plays at its own rate, not
-    /// faster) and, when perception falls behind it, drop frames rather than queue them.
+    /// faster), and never queue frames behind it: a frame that comes when the pipeline is more
+    /// than a frame period behind is not perceived but held — the last perceived frame's people,
+    /// the model stepping on them, in about a millisecond — so perception runs as often as the
+    /// CPU allows and every frame still carries people and a probability (the summary counts
+    /// `frames_held`; frame records say `"held":true`).
     #[arg(long)]
     pub realtime: bool,
+    /// With --realtime: drop a frame the pipeline is behind for instead of holding it (the
+    /// outputs skip it; `frames_dropped`).
+    #[arg(long, requires = "realtime")]
+    pub drop_late: bool,
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long, value_parser = super::values::probability)]
     pub tau: Option<f32>,
@@ -253,7 +261,8 @@ pub fn run(args: RunArgs) -> Result<()> {
     let name = args.source.display().to_string();
     let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];
     let reconnect = args.reconnect.map(|s| Reconnect { every: Duration::from_secs_f64(s), notify: |m| eprintln!("beckon: {m}") });
-    let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, reconnect, ..LoopConfig::default() };
+    let late_frames = if args.drop_late { LateFrames::Drop } else { LateFrames::Hold };
+    let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, late_frames, reconnect, ..LoopConfig::default() };
     // A reopen waiting on a FIFO's writer gives up when a signal asks the run to end.
     let mut reopen = || Source::open_until(&args.source, &|| crate::signals::stopped_by().is_some());
     run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record)).map(|_| ())
