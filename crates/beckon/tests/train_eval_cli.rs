@@ -490,3 +490,61 @@ fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("lists no validation sessions"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(out).unwrap();
 }
+
+/// One rule for paths: any bytes the system allows, on every flag, except video files, whose
+/// names FFmpeg takes as UTF-8: those are refused in one line naming the flag, before any
+/// output exists.
+#[test]
+fn paths_that_are_not_utf8_work_everywhere_but_for_ffmpeg() {
+    use std::ffi::OsStr;
+    use std::os::unix::ffi::OsStrExt;
+    let out = tmp("non-utf8");
+    let dir = out.join(OsStr::from_bytes(b"robot-\xff"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let fx = Path::new(&fixtures()).join("feature_session_20250507_120000.npz");
+    std::fs::copy(&fx, dir.join("feature_session_20250507_120000.npz")).unwrap();
+    let run = |args: &[&OsStr]| Command::new(env!("CARGO_BIN_EXE_beckon")).args(args).output().unwrap();
+    let s = OsStr::new;
+    let model = dir.join("m.bkn");
+    let o = run(&[
+        s("train"),
+        s("--data"),
+        dir.as_os_str(),
+        s("--recipe"),
+        s("paper"),
+        s("--arch"),
+        s("gru"),
+        s("--epochs"),
+        s("1"),
+        s("--out"),
+        model.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let events = dir.join("events.jsonl");
+    let replay = [
+        s("replay"),
+        s("--data"),
+        dir.as_os_str(),
+        s("--session"),
+        s("20250507_120000"),
+        s("--model"),
+        model.as_os_str(),
+        s("--events"),
+        events.as_os_str(),
+    ];
+    let o = run(&replay);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(events.is_file(), "the events under a name that is not UTF-8");
+    // A video under such a name: refused, naming the flag, and nothing else written.
+    let (events2, video) = (dir.join("events2.jsonl"), dir.join("v.mp4"));
+    let mut with_video = replay.to_vec();
+    with_video[8] = events2.as_os_str();
+    with_video.extend([s("--out-video"), video.as_os_str()]);
+    let o = run(&with_video);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("--out-video") && err.contains("not valid UTF-8"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(!events2.exists() && !video.exists());
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -23,10 +23,15 @@ pub enum LinesTarget {
 impl LinesTarget {
     /// `-` is standard output, anything else a file path.
     pub fn parse(spec: &str) -> Self {
-        if spec == "-" {
+        Self::of_path(std::path::Path::new(spec))
+    }
+
+    /// As [`parse`](Self::parse), for a path of any bytes.
+    pub fn of_path(path: &std::path::Path) -> Self {
+        if path == std::path::Path::new("-") {
             LinesTarget::Stdout
         } else {
-            LinesTarget::File(PathBuf::from(spec))
+            LinesTarget::File(path.to_owned())
         }
     }
 }

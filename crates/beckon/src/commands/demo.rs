@@ -60,7 +60,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         source,
         model: args.model.clone(),
         outputs: OutputArgs {
-            events: out("events.jsonl").display().to_string(),
+            events: out("events.jsonl"),
             frames: Some(out("frames.jsonl")),
             out_video: Some(out("annotated.mp4")),
             summary: Some(out("summary.json")),
@@ -101,7 +101,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         session,
         model: args.model.clone(),
         outputs: OutputArgs {
-            events: out("replay-events.jsonl").display().to_string(),
+            events: out("replay-events.jsonl"),
             frames: None,
             out_video: Some(out("replay.mp4")),
             summary: Some(out("replay-summary.json")),

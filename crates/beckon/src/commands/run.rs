@@ -23,7 +23,7 @@ pub struct OutputArgs {
     /// a file (written through a temporary file, complete when the run ends) or `-` for
     /// standard output, one flushed line per event.
     #[arg(long, default_value = "-")]
-    pub events: String,
+    pub events: PathBuf,
     /// Also write one JSON line per frame with every track's probability and state.
     #[arg(long)]
     pub frames: Option<PathBuf>,
@@ -285,7 +285,7 @@ pub fn run_outputs(
 ) -> Result<RunSummary> {
     // Outputs that would overwrite each other or an input are refused before anything is written.
     let mut paths: Vec<(&str, &Path)> = Vec::new();
-    paths.extend((outputs.events != "-").then(|| ("--events", Path::new(&outputs.events))));
+    paths.extend((outputs.events != Path::new("-")).then(|| ("--events", outputs.events.as_path())));
     paths.extend(outputs.frames.as_deref().map(|p| ("--frames", p)));
     paths.extend(outputs.out_video.as_deref().map(|p| ("--out-video", p)));
     paths.extend(outputs.summary.as_deref().map(|p| ("--summary", p)));
@@ -303,7 +303,7 @@ pub fn run_outputs(
     // ROS 2 first: a bad domain or node name fails before any file is opened.
     let mut ros2 = outputs.ros2.start()?;
     // Outputs open before the first frame, so a bad path fails before any work.
-    let mut events = EventsSink::open(&LinesTarget::parse(&outputs.events))?;
+    let mut events = EventsSink::open(&LinesTarget::of_path(&outputs.events))?;
     let mut frames = outputs.frames.as_deref().map(FramesSink::open).transpose()?;
     let mut video = outputs.out_video.as_deref().map(|p| VideoSink::new(p, rule.tau).blurring_faces(outputs.blur_faces));
     let mut summary_file = outputs.summary.as_deref().map(SummarySink::open).transpose()?;
