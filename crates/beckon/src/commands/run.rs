@@ -285,7 +285,7 @@ pub fn run_outputs(
 ) -> Result<RunSummary> {
     // Outputs that would overwrite each other or an input are refused before anything is written.
     let mut paths: Vec<(&str, &Path)> = Vec::new();
-    paths.extend((outputs.events != Path::new("-")).then(|| ("--events", outputs.events.as_path())));
+    paths.extend((outputs.events != Path::new("-")).then_some(("--events", outputs.events.as_path())));
     paths.extend(outputs.frames.as_deref().map(|p| ("--frames", p)));
     paths.extend(outputs.out_video.as_deref().map(|p| ("--out-video", p)));
     paths.extend(outputs.summary.as_deref().map(|p| ("--summary", p)));
