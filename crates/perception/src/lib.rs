@@ -7,6 +7,7 @@
 
 pub mod face;
 pub mod image_ops;
+pub mod tiles;
 pub mod windows;
 pub mod yolo;
 
@@ -236,6 +237,9 @@ pub struct PerceptionConfig {
     /// Perceive every this many frames (1: every frame); the frame loop repeats the last
     /// perceived frame's people on the frames between.
     pub perceive_every: u32,
+    /// Whole frames also seen as these overlapping tiles, each enlarged to the YOLO input
+    /// ([`tiles`]): small, distant people found at the cost of one more YOLO run per tile.
+    pub tiles: Option<tiles::Tiles>,
 }
 
 /// One person as perception reports it, positions in image pixels.
@@ -385,7 +389,11 @@ impl Perceiver {
             let input = image_ops::letterbox_window(image, shape, [0, 0, shape.width, shape.height]);
             let (dims, data) = self.yolo.run(&[1, 3, shape.height as usize, shape.width as usize], input)?;
             let n = anchors(&self.yolo, &dims, data.len())?;
-            return Ok((yolo::decode(&data, n, &letterbox, threshold, 0.7), 0));
+            let whole = yolo::decode(&data, n, &letterbox, threshold, 0.7);
+            return match self.config.tiles {
+                Some(t) => Ok((self.with_tiles(image, t, whole)?, 0)),
+                None => Ok((whole, 0)),
+            };
         };
         let mut outputs = Vec::with_capacity(plan.len());
         for w in &plan {
@@ -419,6 +427,26 @@ impl Perceiver {
             .collect();
         let found = yolo::decode_windows(&views, &letterbox, threshold, 0.7);
         Ok((windows::near_given(found, given), plan.len()))
+    }
+
+    /// `whole`, the whole frame's people, with those the tiles `t` of `image` find.
+    fn with_tiles(&mut self, image: &RgbImage, t: tiles::Tiles, whole: Vec<Person>) -> Result<Vec<Person>, PerceptionError> {
+        let shape = self.yolo_input;
+        let (width, height) = image.dimensions();
+        let mut all = whole;
+        for [x, y, w, h] in t.rects(width, height) {
+            let tile = image::imageops::crop_imm(image, x, y, w, h).to_image();
+            let lb = image_ops::letterbox_geometry(tile.dimensions(), shape);
+            let input = image_ops::letterbox_window(&tile, shape, [0, 0, shape.width, shape.height]);
+            let (dims, data) = self.yolo.run(&[1, 3, shape.height as usize, shape.width as usize], input)?;
+            let n = anchors(&self.yolo, &dims, data.len())?;
+            // A tile's edge inside the image cuts people: in letterbox pixels, where its content ends.
+            let [left, top, right, bottom] = lb.content();
+            let inner_edges = [(x > 0).then_some(left), (y > 0).then_some(top), (x + w < width).then_some(right), (y + h < height).then_some(bottom)];
+            let view = yolo::WindowOutput { data: &data, n, offset: (0.0, 0.0), inner_edges };
+            all.extend(yolo::decode_windows(&[view], &lb, self.config.score_threshold, 0.7).into_iter().map(|p| tiles::shifted(p, (x, y))));
+        }
+        Ok(tiles::merge(all))
     }
 
     /// Window shapes with a model in the models folder.

@@ -37,6 +37,7 @@ fn perceiver_on(shared: &Path, size: YoloSize, engine: Engine) -> Perceiver {
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
         perceive_every: 1,
+        tiles: None,
     })
     .unwrap()
 }
@@ -152,6 +153,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
         perceive_every: 1,
+        tiles: None,
     })
     .unwrap();
     let img = image::RgbImage::new(64, 48);
@@ -169,6 +171,7 @@ fn a_wrong_model_file_is_a_one_line_error() {
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
         perceive_every: 1,
+        tiles: None,
     })
     .unwrap_err()
     .to_string();
@@ -190,6 +193,7 @@ fn blazeface_refinement_finds_the_reference_face_and_sharpens_the_emotion() {
         refine_faces: true,
         looking: beckon_perception::Looking::WholeFrames,
         perceive_every: 1,
+        tiles: None,
     })
     .unwrap();
     let img = image::open(shared.join("media/astronaut.png")).unwrap().to_rgb8();

@@ -139,6 +139,7 @@ fn a_fitted_perceiver_loads_the_frames_input_and_falls_back_to_the_square() {
         refine_faces: false,
         looking: beckon_perception::Looking::WholeFrames,
         perceive_every: 1,
+        tiles: None,
     };
     let mut fitted = Perceiver::new(config(YoloShape::Fitted)).unwrap();
     assert_eq!(fitted.yolo_input(), YoloInput::square(640), "the square until a frame says otherwise");

@@ -180,6 +180,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
             let whole_config = beckon_perception::PerceptionConfig {
                 looking: beckon_perception::Looking::WholeFrames,
                 perceive_every: 1,
+                tiles: None,
                 ..perception.config()
             };
             let mut whole = beckon_perception::Perceiver::new(whole_config)?;

@@ -86,6 +86,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             refine_faces: false,
             pose_windows: None,
             perceive_every: 1,
+            tiles: None,
             engine: super::perceive::EngineArg::Ort,
             workers: 1,
         },

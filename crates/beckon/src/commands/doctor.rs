@@ -274,6 +274,7 @@ fn bench_checks(models: &ModelsDir, library: &std::path::Path) -> Result<Vec<Che
             refine_faces: false,
             looking: Looking::WholeFrames,
             perceive_every: 1,
+            tiles: None,
         };
         let mut p = Perceiver::new(config)?;
         let r = beckon_runtime::bench::bench_perceive(&mut p, &image, 8)?;

@@ -124,14 +124,14 @@ pub struct ModelArgs {
     /// --init`: the checkpoint's].
     #[arg(long, value_parser = super::values::at_least_one)]
     pub ff: Option<usize>,
-    /// Training epochs [default: 100; fine-tuning (`train --init`): 20, and 0 gives the initial
+    /// Training epochs [default: 100; fine-tuning (`train --init`): 40, and 0 gives the initial
     /// model back].
     #[arg(long)]
     pub epochs: Option<usize>,
     /// Windows per batch.
     #[arg(long, default_value_t = 64, value_parser = super::values::at_least_one)]
     pub batch_size: usize,
-    /// Adam learning rate [default: 1e-3; fine-tuning: 3e-4].
+    /// Adam learning rate [default: 1e-3; fine-tuning: 1e-4].
     #[arg(long, value_parser = super::values::positive)]
     pub lr: Option<f64>,
     /// L2 weight decay.
@@ -283,11 +283,13 @@ impl RvaeArgs {
 }
 
 /// Epochs and learning rate of a fine-tuning (`train --init`, `eval adaptation`) unless given:
-/// a fifth of the epochs at under a third of the rate, so that a few target sessions move the
-/// model without erasing what the source taught it. Not tuned by measurement yet (docs/adapting.md).
-pub const FINE_TUNE_EPOCHS: usize = 20;
+/// two fifths of the epochs at a tenth of the rate, so that a few target sessions move the model
+/// without erasing what the source taught it. Chosen by the rule declared in docs/results.md on
+/// env1 -> env2, k = 4, 3 seeds, from 10 / 20 / 40 epochs x 1e-4 / 3e-4 / 1e-3 (the rule chosen
+/// again after it: trials 0.912, frame AUROC 0.914; the earlier 20 at 3e-4: 0.877, 0.905).
+pub const FINE_TUNE_EPOCHS: usize = 40;
 /// See [`FINE_TUNE_EPOCHS`].
-pub const FINE_TUNE_LR: f64 = 3e-4;
+pub const FINE_TUNE_LR: f64 = 1e-4;
 
 /// Joint training's share of the training windows for a robot's own sessions beside the
 /// source's (`train` with several --data: the later ones together; `eval adaptation`: the k

@@ -107,6 +107,11 @@ pub struct PerceptionArgs {
     #[arg(long, value_name = "K", default_value_t = 1,
           value_parser = clap::value_parser!(u32).range(1..=i64::from(beckon_runtime::pipeline::MAX_PERCEIVE_EVERY)))]
     pub perceive_every: u32,
+    /// Also look at whole frames as COLSxROWS overlapping tiles (e.g. 2x2), each enlarged to
+    /// the YOLO input, for people too small for the whole frame (a far-field camera): one more
+    /// YOLO run per tile (measured in docs/results.md). Off by default.
+    #[arg(long, value_name = "COLSxROWS", value_parser = beckon_perception::tiles::Tiles::parse)]
+    pub tiles: Option<beckon_perception::tiles::Tiles>,
 }
 
 impl PerceptionArgs {
@@ -129,6 +134,7 @@ impl PerceptionArgs {
                 None => Looking::WholeFrames,
             },
             perceive_every: self.perceive_every,
+            tiles: self.tiles,
         }
     }
 
