@@ -433,7 +433,7 @@ impl Perceiver {
     fn with_tiles(&mut self, image: &RgbImage, t: tiles::Tiles, whole: Vec<Person>) -> Result<Vec<Person>, PerceptionError> {
         let shape = self.yolo_input;
         let (width, height) = image.dimensions();
-        let mut all = whole;
+        let mut tiled = Vec::new();
         for [x, y, w, h] in t.rects(width, height) {
             let tile = image::imageops::crop_imm(image, x, y, w, h).to_image();
             let lb = image_ops::letterbox_geometry(tile.dimensions(), shape);
@@ -442,11 +442,14 @@ impl Perceiver {
             let n = anchors(&self.yolo, &dims, data.len())?;
             // A tile's edge inside the image cuts people: in letterbox pixels, where its content ends.
             let [left, top, right, bottom] = lb.content();
-            let inner_edges = [(x > 0).then_some(left), (y > 0).then_some(top), (x + w < width).then_some(right), (y + h < height).then_some(bottom)];
+            let inner_edges =
+                [(x > 0).then_some(left), (y > 0).then_some(top), (x + w < width).then_some(right), (y + h < height).then_some(bottom)];
             let view = yolo::WindowOutput { data: &data, n, offset: (0.0, 0.0), inner_edges };
-            all.extend(yolo::decode_windows(&[view], &lb, self.config.score_threshold, 0.7).into_iter().map(|p| tiles::shifted(p, (x, y))));
+            tiled.extend(
+                yolo::decode_windows(&[view], &lb, self.config.score_threshold, 0.7).into_iter().map(|p| tiles::shifted(p, (x, y))),
+            );
         }
-        Ok(tiles::merge(all))
+        Ok(tiles::merge(whole, tiled))
     }
 
     /// Window shapes with a model in the models folder.

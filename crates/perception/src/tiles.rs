@@ -1,7 +1,8 @@
 //! Tiled detection for far-field cameras (SAHI-style): besides the whole frame, YOLO sees
 //! overlapping tiles of it, each letterboxed to the same input and so enlarged, which finds
 //! people too small for the whole frame's scale. People a tile's inner edge cuts are left to
-//! the tile beside it or the whole frame; one greedy NMS over everything keeps each person once.
+//! the tile beside it or the whole frame; the whole frame's people all stay, and a tile's is added
+//! only when it is nobody already kept, nor part of one.
 
 use beckon_core::iou;
 
@@ -43,7 +44,8 @@ impl Tiles {
             (t.ceil() as u32).clamp(1, extent)
         };
         let (tw, th) = (side(width, self.columns), side(height, self.rows));
-        let origin = |i: u32, n: u32, t: u32, extent: u32| if n == 1 { 0 } else { ((extent - t) as f32 * i as f32 / (n - 1) as f32).round() as u32 };
+        let origin =
+            |i: u32, n: u32, t: u32, extent: u32| if n == 1 { 0 } else { ((extent - t) as f32 * i as f32 / (n - 1) as f32).round() as u32 };
         let mut out = Vec::new();
         for r in 0..self.rows {
             for c in 0..self.columns {
@@ -57,7 +59,8 @@ impl Tiles {
 /// `person` found in a tile at `(x, y)` of the image, moved to image pixels.
 pub fn shifted(mut person: Person, (x, y): (u32, u32)) -> Person {
     let (dx, dy) = (x as f32, y as f32);
-    person.box_in_image = [person.box_in_image[0] + dx, person.box_in_image[1] + dy, person.box_in_image[2] + dx, person.box_in_image[3] + dy];
+    person.box_in_image =
+        [person.box_in_image[0] + dx, person.box_in_image[1] + dy, person.box_in_image[2] + dx, person.box_in_image[3] + dy];
     for k in &mut person.keypoints_in_image {
         k[0] += dx;
         k[1] += dy;
@@ -65,17 +68,37 @@ pub fn shifted(mut person: Person, (x, y): (u32, u32)) -> Person {
     person
 }
 
-/// Every person once: highest score first, dropping any that overlaps a kept one above
-/// [`MERGE_IOU`].
-pub fn merge(mut persons: Vec<Person>) -> Vec<Person> {
-    persons.sort_by(|a, b| b.score.total_cmp(&a.score));
-    let mut kept: Vec<Person> = Vec::new();
-    for p in persons {
-        if kept.iter().all(|k| iou(&k.box_in_image, &p.box_in_image) <= MERGE_IOU) {
+/// Share of the smaller of two boxes inside the other above which a tile's person is part of
+/// one already kept (the tile saw a person's legs or torso the whole frame saw whole).
+pub const MERGE_INSIDE: f32 = 0.6;
+
+/// The whole frame's people, all of them, then the tiles' in score order, each kept only when
+/// it overlaps no kept person by more than [`MERGE_IOU`] and lies no more than [`MERGE_INSIDE`]
+/// inside one (or one inside it).
+pub fn merge(whole: Vec<Person>, mut tiled: Vec<Person>) -> Vec<Person> {
+    tiled.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept = whole;
+    for p in tiled {
+        if kept
+            .iter()
+            .all(|k| iou(&k.box_in_image, &p.box_in_image) <= MERGE_IOU && inside(&k.box_in_image, &p.box_in_image) <= MERGE_INSIDE)
+        {
             kept.push(p);
         }
     }
     kept
+}
+
+/// The intersection of `a` and `b` over the smaller one's area.
+fn inside(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let (w, h) = ((a[2].min(b[2]) - a[0].max(b[0])).max(0.0), (a[3].min(b[3]) - a[1].max(b[1])).max(0.0));
+    let area = |r: &[f32; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let smaller = area(a).min(area(b));
+    if smaller > 0.0 {
+        w * h / smaller
+    } else {
+        0.0
+    }
 }
 
 #[cfg(test)]
@@ -96,13 +119,15 @@ mod tests {
     }
 
     #[test]
-    fn a_person_found_twice_is_kept_once_at_its_best_score() {
+    fn a_person_found_twice_or_in_part_is_kept_once() {
         let p = |b: [f32; 4], score: f32| Person { box_in_image: b, score, keypoints_in_image: [[0.0; 3]; beckon_core::KEYPOINTS] };
         let whole = p([100.0, 100.0, 140.0, 200.0], 0.4);
-        let tile = shifted(p([48.0, 98.0, 90.0, 202.0], 0.8), (50, 0));
-        let other = p([300.0, 100.0, 340.0, 200.0], 0.5);
-        let kept = merge(vec![whole, tile.clone(), other.clone()]);
-        assert_eq!(kept, vec![tile, other]);
-        assert_eq!(kept[0].box_in_image, [98.0, 98.0, 140.0, 202.0]);
+        let again = shifted(p([48.0, 98.0, 90.0, 202.0], 0.8), (50, 0));
+        assert_eq!(again.box_in_image, [98.0, 98.0, 140.0, 202.0]);
+        // The same person's legs, found by a tile: inside the whole frame's box.
+        let legs = p([102.0, 150.0, 138.0, 200.0], 0.6);
+        let small = p([300.0, 100.0, 320.0, 140.0], 0.5);
+        let kept = merge(vec![whole.clone()], vec![again, legs, small.clone()]);
+        assert_eq!(kept, vec![whole, small]);
     }
 }

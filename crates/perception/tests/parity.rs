@@ -254,3 +254,35 @@ fn windows_around_people_find_them_as_the_whole_frame_does() {
     // Nobody to look around: the whole frame.
     assert_eq!(p.detect_in(&small, &Regions::Around(Vec::new())).unwrap().1, 0);
 }
+
+#[test]
+fn tiles_find_small_people_the_whole_frame_misses_and_keep_everyone_it_finds() {
+    // vtest's frame 300: walkers 60-110 px tall in a 768 x 576 frame, too small for the whole
+    // frame at 640. Tiles enlarge them; in every image the whole frame's people stay, once each
+    // (basketball1: people large enough for tiles to cut them).
+    let Some(shared) = shared() else { return };
+    let mut whole = perceiver(&shared, YoloSize::S640);
+    let tiles = beckon_perception::tiles::Tiles { columns: 2, rows: 2 };
+    let mut tiled = Perceiver::new(PerceptionConfig { tiles: Some(tiles), ..whole.config().clone() }).unwrap();
+    let confident = |v: Vec<beckon_perception::yolo::Person>| v.into_iter().filter(|p| p.score > 0.3).collect::<Vec<_>>();
+    for name in ["vtest_0300.png", "basketball1.png", "messi5.jpg"] {
+        let img = image::open(shared.join("media").join(name)).unwrap().to_rgb8();
+        let (a, b) = (confident(whole.detect(&img).unwrap()), confident(tiled.detect(&img).unwrap()));
+        eprintln!("{name}: {} people whole, {} with 2 x 2 tiles", a.len(), b.len());
+        if name == "vtest_0300.png" {
+            assert!(b.len() >= a.len() + 3, "{name}: tiles found {} people, the whole frame {}", b.len(), a.len());
+        }
+        for p in &a {
+            let best = b.iter().map(|q| beckon_core::iou(&p.box_in_image, &q.box_in_image)).fold(0.0, f32::max);
+            assert!(best > 0.5, "{name}: the whole frame's person at {:?} is not among the tiled ones (best IoU {best})", p.box_in_image);
+        }
+        for (i, p) in b.iter().enumerate() {
+            for q in &b[i + 1..] {
+                assert!(
+                    beckon_core::iou(&p.box_in_image, &q.box_in_image) <= beckon_perception::tiles::MERGE_IOU,
+                    "{name}: one person twice"
+                );
+            }
+        }
+    }
+}
