@@ -117,8 +117,12 @@ impl Checker {
         }
     }
 
-    /// The URLs to open from another machine (every address of a wildcard bind).
+    /// The URLs to open from another machine (every address of a wildcard bind); none for a
+    /// loopback server.
     pub(crate) fn urls_beyond(&self) -> Vec<String> {
+        if self.bound.ip().is_loopback() {
+            return Vec::new();
+        }
         let name = |ip: IpAddr| if ip.is_ipv6() { format!("[{ip}]") } else { ip.to_string() };
         reachable_at(self.bound).into_iter().map(|ip| self.url(Some(&name(ip)))).collect()
     }

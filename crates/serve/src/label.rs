@@ -37,7 +37,7 @@ use beckon_dataset::suggest::{suggest_labels, SuggestConfig};
 use beckon_dataset::{native, Session};
 use serde::Serialize;
 
-use crate::{access, limits, lock, Access, Limits, ServeError};
+use crate::{access, lock, Access, Limits, ServeError};
 
 /// The page, shipped inside the binary.
 const PAGE: &str = include_str!("label.html");
@@ -124,9 +124,7 @@ impl std::fmt::Debug for LabelServer {
 impl LabelServer {
     /// Binds `config.addr` and serves the page.
     pub fn start(config: LabelConfig) -> Result<Self, ServeError> {
-        let listener = std::net::TcpListener::bind(config.addr).map_err(|source| ServeError::Bind { addr: config.addr, source })?;
-        let addr = listener.local_addr().map_err(ServeError::Start)?;
-        listener.set_nonblocking(true).map_err(ServeError::Start)?;
+        let (listener, addr) = crate::bind(config.addr)?;
         let limits = config.limits;
         let shared = Arc::new(Shared {
             access: config.access.checker(addr),
@@ -136,8 +134,6 @@ impl LabelServer {
             ready: Condvar::new(),
             saving: Mutex::new(()),
         });
-        let runtime = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build().map_err(ServeError::Start)?;
-        let (shutdown, stopped) = tokio::sync::oneshot::channel::<()>();
         let app = Router::new()
             .route("/", get(page))
             .route("/api/sessions", get(sessions))
@@ -145,19 +141,7 @@ impl LabelServer {
             .route("/api/frame", get(frame))
             .route("/api/save", post(save))
             .with_state(Arc::clone(&shared));
-        let server = std::thread::Builder::new()
-            .name("beckon-label".into())
-            .spawn(move || {
-                runtime.block_on(async move {
-                    let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
-                    let listener = limits::CappedListener::new(listener, limits);
-                    let serving = axum::serve(listener, app).with_graceful_shutdown(async {
-                        let _ = stopped.await;
-                    });
-                    let _ = serving.await;
-                });
-            })
-            .map_err(ServeError::Start)?;
+        let (shutdown, server) = crate::serve_on(listener, app, limits, "beckon-label")?;
         let for_decoder = Arc::clone(&shared);
         let decoder = match std::thread::Builder::new().name("beckon-label-video".into()).spawn(move || decode_frames(&for_decoder)) {
             Ok(d) => d,
@@ -182,9 +166,6 @@ impl LabelServer {
 
     /// The URLs to open from other machines (a wildcard bind), empty on loopback.
     pub fn urls_beyond(&self) -> Vec<String> {
-        if self.addr.ip().is_loopback() {
-            return Vec::new();
-        }
         self.shared.access.urls_beyond()
     }
 }

@@ -185,6 +185,41 @@ struct History {
     end: Option<Utf8Bytes>,
 }
 
+/// A listener on `addr` (port 0: any free one), non-blocking for tokio, and the address it got.
+fn bind(addr: SocketAddr) -> Result<(std::net::TcpListener, SocketAddr), ServeError> {
+    let listener = std::net::TcpListener::bind(addr).map_err(|source| ServeError::Bind { addr, source })?;
+    let bound = listener.local_addr().map_err(ServeError::Start)?;
+    listener.set_nonblocking(true).map_err(ServeError::Start)?;
+    Ok((listener, bound))
+}
+
+/// Serves `app` on `listener` under `limits` from a thread (`name`) with a current-thread tokio
+/// runtime of its own, until the sender returned is used (or dropped).
+fn serve_on(
+    listener: std::net::TcpListener,
+    app: Router,
+    limits: Limits,
+    name: &str,
+) -> Result<(tokio::sync::oneshot::Sender<()>, JoinHandle<()>), ServeError> {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build().map_err(ServeError::Start)?;
+    let (shutdown, stopped) = tokio::sync::oneshot::channel::<()>();
+    let server = std::thread::Builder::new()
+        .name(name.into())
+        .spawn(move || {
+            runtime.block_on(async move {
+                let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
+                let listener = limits::CappedListener::new(listener, limits);
+                let serving = axum::serve(listener, app).with_graceful_shutdown(async {
+                    let _ = stopped.await;
+                });
+                let _ = serving.await;
+            });
+            // Dropping the runtime cancels what is left (a socket still open after the grace).
+        })
+        .map_err(ServeError::Start)?;
+    Ok((shutdown, server))
+}
+
 /// A lock that a panicked holder did not leave unusable (the data are plain values).
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
@@ -228,9 +263,7 @@ impl std::fmt::Debug for LiveView {
 impl LiveView {
     /// Binds `config.addr` and starts serving (the page at `/`, the WebSocket at `/ws`).
     pub fn start(config: &ServeConfig) -> Result<Self, ServeError> {
-        let listener = std::net::TcpListener::bind(config.addr).map_err(|source| ServeError::Bind { addr: config.addr, source })?;
-        let addr = listener.local_addr().map_err(ServeError::Start)?;
-        listener.set_nonblocking(true).map_err(ServeError::Start)?;
+        let (listener, addr) = bind(config.addr)?;
         let hello = Hello { kind: "hello", source: &config.source, rule: &config.rule, history_s: HISTORY_S };
         let hello = serde_json::to_string(&hello).map_err(|e| ServeError::Start(e.into()))?;
         let shared = Arc::new(Shared {
@@ -245,24 +278,8 @@ impl LiveView {
             states: broadcast::channel(STATE_QUEUE).0,
             history: Mutex::new(History::default()),
         });
-        let runtime = tokio::runtime::Builder::new_current_thread().enable_io().enable_time().build().map_err(ServeError::Start)?;
-        let (shutdown, stopped) = tokio::sync::oneshot::channel::<()>();
         let app = Router::new().route("/", get(page)).route("/ws", get(upgrade)).with_state(Arc::clone(&shared));
-        let limits = config.limits;
-        let server = std::thread::Builder::new()
-            .name("beckon-serve".into())
-            .spawn(move || {
-                runtime.block_on(async move {
-                    let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
-                    let listener = limits::CappedListener::new(listener, limits);
-                    let serving = axum::serve(listener, app).with_graceful_shutdown(async {
-                        let _ = stopped.await;
-                    });
-                    let _ = serving.await;
-                });
-                // Dropping the runtime cancels what is left (a socket still open after the grace).
-            })
-            .map_err(ServeError::Start)?;
+        let (shutdown, server) = serve_on(listener, app, config.limits, "beckon-serve")?;
         let for_encoder = Arc::clone(&shared);
         let encoder = std::thread::Builder::new().name("beckon-view-jpeg".into()).spawn(move || encode_frames(&for_encoder));
         let encoder = match encoder {
@@ -298,9 +315,6 @@ impl LiveView {
     /// The URLs to open from other machines (each address of a wildcard bind), empty for a
     /// loopback view.
     pub fn urls_beyond(&self) -> Vec<String> {
-        if self.addr.ip().is_loopback() {
-            return Vec::new();
-        }
         self.shared.access.urls_beyond()
     }
 
