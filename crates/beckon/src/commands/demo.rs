@@ -33,10 +33,20 @@ pub struct DemoArgs {
     /// Stop the video after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
-    /// YOLO input size (640: on vtest.avi it tracks 1.55 people a frame against 1.11 at 480,
-    /// and leaves 172 of 795 frames without anyone against 266; docs/results.md).
-    #[arg(long, value_enum, default_value = "640")]
+    /// YOLO input size. With the default 2 x 2 tiles, 480 finds someone in every frame of
+    /// vtest.avi (5.0 tracked a frame, the smallest 48 px tall), at twice the speed of 640 with
+    /// tiles; the whole frame alone at 640 leaves 172 of 795 frames without anyone
+    /// (docs/results.md).
+    #[arg(long, value_enum, default_value = "480")]
     pub size: SizeArg,
+    /// Overlapping tiles YOLO also sees each frame as (`run --tiles`), for the video's small,
+    /// distant walkers.
+    #[arg(long, value_name = "COLSxROWS", default_value = "2x2", value_parser = beckon_perception::tiles::Tiles::parse)]
+    pub tiles: beckon_perception::tiles::Tiles,
+    /// The whole frame only, without tiles (4 YOLO runs a frame fewer; misses vtest's smaller
+    /// walkers).
+    #[arg(long)]
+    pub no_tiles: bool,
     /// The recorded sessions to choose the replay from (skipped when the folder is missing):
     /// of the model's validation sessions (never trained on), the one with the clearest
     /// labelled onset — the longest run of frames labelled with intent that follows at least
@@ -86,9 +96,9 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             refine_faces: false,
             pose_windows: None,
             perceive_every: 1,
-            tiles: None,
+            tiles: (!args.no_tiles).then_some(args.tiles),
             engine: super::perceive::EngineArg::Ort,
-            workers: 1,
+            workers: super::values::cores(),
         },
     })?;
     if !args.data.is_dir() {
