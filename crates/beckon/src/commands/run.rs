@@ -229,12 +229,12 @@ pub struct RunArgs {
     /// than a frame period behind is not perceived but held — the last perceived frame's people,
     /// the model stepping on them, in about a millisecond — so perception runs as often as the
     /// CPU allows and every frame still carries people and a probability (the summary counts
-    /// `frames_held`; frame records say `"held":true`).
+    /// `frames_held`; frame records say `"held":true`). A camera (`/dev/videoN`) always runs so.
     #[arg(long)]
     pub realtime: bool,
-    /// With --realtime: drop a frame the pipeline is behind for instead of holding it (the
-    /// outputs skip it; `frames_dropped`).
-    #[arg(long, requires = "realtime")]
+    /// With --realtime (or a camera): drop a frame the pipeline is behind for instead of
+    /// holding it (the outputs skip it; `frames_dropped`).
+    #[arg(long)]
     pub drop_late: bool,
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long, value_parser = super::values::probability)]
@@ -262,10 +262,18 @@ pub fn run(args: RunArgs) -> Result<()> {
     let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];
     let reconnect = args.reconnect.map(|s| Reconnect { every: Duration::from_secs_f64(s), notify: |m| eprintln!("beckon: {m}") });
     let late_frames = if args.drop_late { LateFrames::Drop } else { LateFrames::Hold };
-    let looping = LoopConfig { max_frames: args.max_frames, realtime: args.realtime, late_frames, reconnect, ..LoopConfig::default() };
+    let realtime = realtime_for(&args.source, args.realtime);
+    let looping = LoopConfig { max_frames: args.max_frames, realtime, late_frames, reconnect, ..LoopConfig::default() };
     // A reopen waiting on a FIFO's writer gives up when a signal asks the run to end.
     let mut reopen = || Source::open_until(&args.source, &|| crate::signals::stopped_by().is_some());
     run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record)).map(|_| ())
+}
+
+/// Whether a run on `source` holds the source's clock: when asked, and always for a camera
+/// (`/dev/...`), whose frames come at their own rate whatever the pipeline does — queued
+/// behind it they would only grow stale.
+fn realtime_for(source: &Path, asked: bool) -> bool {
+    asked || source.starts_with("/dev")
 }
 
 /// Runs the frame loop into the sinks `outputs` asks for, after checking that no output would
@@ -363,7 +371,8 @@ pub fn run_outputs(
 
 #[cfg(test)]
 mod tests {
-    use super::{domain_id, namespace, node_name};
+    use super::{domain_id, namespace, node_name, realtime_for};
+    use std::path::Path;
 
     #[test]
     fn ros_domain_ids_and_names_follow_ros_2s_rules() {
@@ -383,5 +392,13 @@ mod tests {
             assert!(node_name(bad).is_err(), "{bad:?}");
         }
         assert!(node_name(&"n".repeat(300)).unwrap_err().contains("at most 255"));
+    }
+
+    #[test]
+    fn a_camera_always_runs_on_its_own_clock_and_a_file_when_asked() {
+        assert!(realtime_for(Path::new("/dev/video0"), false));
+        assert!(!realtime_for(Path::new("clip.mp4"), false));
+        assert!(realtime_for(Path::new("clip.mp4"), true));
+        assert!(!realtime_for(Path::new("devices/video0.mp4"), false));
     }
 }
