@@ -298,18 +298,12 @@ impl<'a> Pipeline<'a> {
             if let Some(pool) = self.pool.as_mut() {
                 pool.in_flight.push_back(InFlight { submitted, worker: None, order: 0, given: 0 });
             }
-            while self.pool.as_ref().is_some_and(|p| p.oldest_due(None)) {
-                done.push(self.take_oldest()?);
-            }
-            return Ok(done);
+            return self.take_due(None);
         }
         // Windows need the frame LAG_FRAMES before finished (with more workers than that,
         // fewer frames are in flight).
         if self.looking != Looking::WholeFrames {
-            let lagging = Some(self.perceived);
-            while self.pool.as_ref().is_some_and(|p| p.oldest_due(lagging)) {
-                done.push(self.take_oldest()?);
-            }
+            done = self.take_due(Some(self.perceived))?;
         }
         let (order, regions) = self.next_regions();
         let Some(pool) = self.pool.as_mut() else {
@@ -324,7 +318,14 @@ impl<'a> Pipeline<'a> {
             return Err(PerceptionError::Image(format!("frame {}: perception worker {k} stopped", submitted.index)));
         }
         pool.in_flight.push_back(InFlight { submitted, worker: Some(k), order, given });
-        while self.pool.as_ref().is_some_and(|p| p.oldest_due(None)) {
+        done.extend(self.take_due(None)?);
+        Ok(done)
+    }
+
+    /// The frames in flight that are due (see [`Pool::oldest_due`]), oldest first.
+    fn take_due(&mut self, lagging: Option<u64>) -> Result<Vec<Done>, PerceptionError> {
+        let mut done = Vec::new();
+        while self.pool.as_ref().is_some_and(|p| p.oldest_due(lagging)) {
             done.push(self.take_oldest()?);
         }
         Ok(done)
@@ -342,11 +343,7 @@ impl<'a> Pipeline<'a> {
         if let Some(pool) = self.pool.as_mut() {
             // Behind the frames in flight, in order.
             pool.in_flight.push_back(InFlight { submitted, worker: None, order: 0, given: 0 });
-            let mut done = Vec::new();
-            while self.pool.as_ref().is_some_and(|p| p.oldest_due(None)) {
-                done.push(self.take_oldest()?);
-            }
-            return Ok(done);
+            return self.take_due(None);
         }
         let step = self.step_held(submitted.index, submitted.time_s);
         Ok(vec![Self::done(submitted, step)])
