@@ -4,7 +4,8 @@
 # - a TrueType font for the plots (Debian's fonts-dejavu-core);
 # - Debian's FFmpeg and the build tools its bindings need; pip for `beckon models install`;
 # - with --tests (scripts/test.sh): Debian's chromium, the browser of the live-view test; iproute2
-#   and a venv with Eclipse Cyclone DDS (`cyclonedds` from PyPI) for the ROS 2 test.
+#   and a venv with Eclipse Cyclone DDS (`cyclonedds` from PyPI) for the ROS 2 test, and one with
+#   `rosbags` (PyPI) for the bag test.
 # The models and ONNX Runtime are not fetched here: `beckon models install` does that (scripts/test.sh
 # and `beckon demo` run it when they are missing).
 set -euo pipefail
@@ -47,5 +48,11 @@ if [ "${1:-}" = "--tests" ]; then
   if ! "$venv/bin/python" -c "import cyclonedds" >/dev/null 2>&1; then
     python3 -m venv "$venv"
     "$venv/bin/python" -m pip install -q "cyclonedds==11.0.1"
+  fi
+  # The bag test's independent reader and writer of rosbag2 bags (pure Python, with numpy).
+  venv="$HOME/.cache/beckon/venv-rosbags"
+  if ! "$venv/bin/python" -c "import rosbags" >/dev/null 2>&1; then
+    python3 -m venv "$venv"
+    "$venv/bin/python" -m pip install -q "rosbags==0.11.9"
   fi
 fi

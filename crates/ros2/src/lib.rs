@@ -35,6 +35,7 @@
 //! published `UNKNOWN`, then the tracked lists empty, and the participant stays [`END_GRACE`]
 //! for reliable retransmissions before it is shut down.
 
+pub mod bag;
 pub mod convert;
 pub mod msgs;
 mod publisher;
@@ -48,6 +49,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use beckon_core::Observation;
 use beckon_runtime::{Event, EventKind, LoopFrame, RunSummary, Sink, SinkError, Step, TrackState, FORGET_AFTER_FRAMES};
 
+pub use crate::bag::{BagConfig, BagSink, FramesConfig};
 use crate::convert::{body_id, face_id, person_id};
 use crate::msgs::{
     Bool, EngagementLevel, Expression, Float32, Header, IdsList, Intent, Level, NormalizedRegionOfInterest2D, Skeleton2D, StringMsg, Time,
@@ -289,7 +291,7 @@ impl Messages {
         Self { frame_id: frame_id.to_owned(), epoch_ns: None, known: BTreeMap::new() }
     }
 
-    fn header(&self, time_s: f64) -> Header {
+    pub(crate) fn header(&self, time_s: f64) -> Header {
         Header { stamp: Time::from_unix_ns(self.epoch_ns.unwrap_or(0).saturating_add(ns(time_s))), frame_id: self.frame_id.clone() }
     }
 
@@ -492,7 +494,7 @@ impl Ros2Sink {
     }
 }
 
-fn unix_now_ns() -> i64 {
+pub(crate) fn unix_now_ns() -> i64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
 }
 

@@ -179,6 +179,25 @@ pub fn face_region(obs: &Observation, size: (u32, u32)) -> Option<[u32; 4]> {
     (c > a && d > b).then_some([a, b, c, d])
 }
 
+/// `image` as the outputs that show people's frames send it: faces blurred first when asked, the
+/// overlay drawn, then encoded as a JPEG of `quality` (1-100); `None` if encoding failed.
+pub fn annotated_jpeg(
+    image: &mut RgbImage,
+    observations: &[Observation],
+    states: &[TrackState],
+    tau: f32,
+    blur: bool,
+    quality: u8,
+) -> Option<Vec<u8>> {
+    if blur {
+        blur_faces(image, observations);
+    }
+    draw_overlay(image, observations, states, tau);
+    let mut jpeg = Vec::with_capacity(64 * 1024);
+    let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, quality);
+    image.write_with_encoder(encoder).ok().map(|()| jpeg)
+}
+
 /// Copies `image` into `canvas`, reusing its buffer when the size is the same (a clone would
 /// allocate for every frame).
 pub fn copy_into(canvas: &mut RgbImage, image: &RgbImage) {

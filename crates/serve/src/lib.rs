@@ -46,7 +46,7 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 use beckon_core::Observation;
-use beckon_runtime::overlay::draw_overlay;
+use beckon_runtime::overlay::annotated_jpeg;
 use beckon_runtime::{EngagementConfig, Event, LoopFrame, RunSummary, Sink, SinkError, Step, StepTimes, StopRequest, TrackState};
 use image::RgbImage;
 use serde::Serialize;
@@ -435,13 +435,7 @@ fn encode_frames(shared: &Shared) {
             }
         };
         let Pending { mut image, observations, states } = pending;
-        if shared.blur_faces {
-            beckon_runtime::overlay::blur_faces(&mut image, &observations);
-        }
-        draw_overlay(&mut image, &observations, &states, shared.tau);
-        let mut jpeg = Vec::with_capacity(64 * 1024);
-        let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY);
-        if image.write_with_encoder(encoder).is_ok() {
+        if let Some(jpeg) = annotated_jpeg(&mut image, &observations, &states, shared.tau, shared.blur_faces, JPEG_QUALITY) {
             let _ = shared.frames.send(Bytes::from(jpeg));
         }
     }

@@ -1,7 +1,8 @@
-//! Where frames come from: a video file (decoded by FFmpeg), a folder of PNG/JPEG images, or a
-//! recorded session's tracked observations (replay).
+//! Where frames come from: a video file (decoded by FFmpeg), a folder of PNG/JPEG images, a ROS 2
+//! bag's image topic (MCAP), or a recorded session's tracked observations (replay).
 //! Each frame is an RGB image with its time in seconds from the start.
 
+pub mod bag;
 pub mod recorded;
 pub mod writer;
 
@@ -9,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use ffmpeg_next as ffmpeg;
 
+pub use bag::BagSource;
 use image::RgbImage;
 pub use recorded::Recorded;
 pub use writer::VideoWriter;
@@ -131,8 +133,19 @@ pub enum Source {
     Video(Box<VideoSource>),
     /// A folder of images.
     Images(ImageFolder),
+    /// A ROS 2 bag's image topic.
+    Bag(Box<BagSource>),
     /// A recorded session's tracked observations on a blank canvas.
     Recorded(Recorded),
+}
+
+/// How to open a source, beyond its path.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SourceOptions {
+    /// A folder of images plays at this rate (else 1 frame a second for times, rate unknown).
+    pub fps: Option<f64>,
+    /// A bag's image topic (else its only one).
+    pub topic: Option<String>,
 }
 
 impl std::fmt::Debug for Source {
@@ -140,6 +153,7 @@ impl std::fmt::Debug for Source {
         match self {
             Source::Video(v) => write!(f, "Video({})", v.path.display()),
             Source::Images(i) => write!(f, "Images({})", i.dir.display()),
+            Source::Bag(b) => write!(f, "Bag({})", b.topic()),
             Source::Recorded(r) => write!(f, "Recorded({})", r.id()),
         }
     }
@@ -154,15 +168,30 @@ impl Source {
     /// As [`open`](Self::open), giving up when `stop` says so while a FIFO waits for its
     /// writer (`run --reconnect` on a pipe whose writer has gone: opening a FIFO for reading
     /// blocks in the kernel until a writer comes, where no signal handler can end it).
-    pub fn open_until(path: &Path, stop: &dyn Fn() -> bool) -> Result<Self, SourceError> {
+    pub fn open_until(path: &Path, options: &SourceOptions, stop: &dyn Fn() -> bool) -> Result<Self, SourceError> {
         let _writer_is_there = fifo::wait_for_writer(path, stop)?;
-        Self::open(path)
+        Self::open_with(path, options)
     }
 
     /// As [`open`](Self::open); a folder of images plays at `fps` when given.
     pub fn open_with_fps(path: &Path, fps: Option<f64>) -> Result<Self, SourceError> {
+        Self::open_with(path, &SourceOptions { fps, ..SourceOptions::default() })
+    }
+
+    /// Opens `path`: a ROS 2 bag (a rosbag2 folder or an `.mcap` file), a folder of images,
+    /// else a video file or a camera.
+    pub fn open_with(path: &Path, options: &SourceOptions) -> Result<Self, SourceError> {
+        if bag::is_bag(path) {
+            return Ok(Source::Bag(Box::new(BagSource::open(path, options.topic.as_deref())?)));
+        }
+        if let Some(topic) = &options.topic {
+            return Err(SourceError::Open {
+                path: path.to_owned(),
+                detail: format!("--topic {topic} is for a ROS 2 bag, and this is not one (no metadata.yaml, .mcap file or MCAP magic)"),
+            });
+        }
         if path.is_dir() {
-            Ok(Source::Images(ImageFolder::open(path, fps)?))
+            Ok(Source::Images(ImageFolder::open(path, options.fps)?))
         } else {
             Ok(Source::Video(Box::new(VideoSource::open(path)?)))
         }
@@ -173,6 +202,7 @@ impl Source {
         match self {
             Source::Video(v) => v.fps,
             Source::Images(i) => i.fps,
+            Source::Bag(b) => b.fps(),
             Source::Recorded(r) => Some(r.fps()),
         }
     }
@@ -182,6 +212,7 @@ impl Source {
         match self {
             Source::Video(v) => v.frames_hint,
             Source::Images(i) => Some(i.files.len()),
+            Source::Bag(b) => b.len_hint(),
             Source::Recorded(r) => Some(r.len()),
         }
     }
@@ -191,6 +222,7 @@ impl Source {
         match self {
             Source::Video(v) => v.next_frame(),
             Source::Images(i) => i.next_frame(),
+            Source::Bag(b) => b.next_frame(),
             Source::Recorded(r) => Ok(r.next_frame()),
         }
     }

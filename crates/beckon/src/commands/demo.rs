@@ -68,6 +68,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     let out = |name: &str| args.out.join(name);
     run(RunArgs {
         source,
+        topic: None,
         model: args.model.clone(),
         outputs: OutputArgs {
             events: out("events.jsonl"),
@@ -79,6 +80,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             blur_faces: false,
             wait_for_viewer: false,
             ros2: args.ros2.clone(),
+            bag: Default::default(),
         },
         record: super::run::RecordArgs::default(),
         realtime: false,
@@ -121,6 +123,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             blur_faces: false,
             wait_for_viewer: false,
             ros2: args.ros2.clone(),
+            bag: Default::default(),
         },
         fps: beckon_evaluation::offline_trials::ASSUMED_FPS,
         realtime: false,

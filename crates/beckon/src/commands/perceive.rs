@@ -7,7 +7,7 @@ use beckon_dataset::{native, Session, SessionMeta, EMOTION_NAMES};
 use beckon_perception::{Engine, Looking, ModelsDir, Perceiver, PerceptionConfig, PerceptionError, YoloShape, YoloSize};
 use beckon_runtime::sinks::SessionSink;
 use beckon_runtime::{run_frames, Event, LoopConfig, LoopFrame, Pipeline, RunSummary, Sink, SinkError, Step};
-use beckon_sources::Source;
+use beckon_sources::{Source, SourceOptions};
 use clap::{Args, ValueEnum};
 
 use crate::progress;
@@ -237,9 +237,13 @@ pub fn perceive(args: PerceiveArgs) -> Result<()> {
 
 #[derive(Debug, Args)]
 pub struct ExtractArgs {
-    /// A video file (anything FFmpeg decodes) or a folder of PNG/JPEG frames (sorted by name).
+    /// A video file (anything FFmpeg decodes), a folder of PNG/JPEG frames (sorted by name), or
+    /// a ROS 2 bag (a rosbag2 folder or an .mcap file; frame times from the images' stamps).
     #[arg(long)]
     pub source: PathBuf,
+    /// A bag's image topic (sensor_msgs/Image or CompressedImage) [default: its only one].
+    #[arg(long)]
+    pub topic: Option<String>,
     /// Folder to write the Beckon dataset into (one session; no raw frames are stored).
     #[arg(long)]
     pub out: PathBuf,
@@ -272,14 +276,15 @@ impl Sink for ProgressSink {
 }
 
 pub fn extract(args: ExtractArgs) -> Result<()> {
-    let source = Source::open_with_fps(&args.source, args.fps)?;
+    let options = SourceOptions { fps: args.fps, topic: args.topic.clone() };
+    let source = Source::open_with(&args.source, &options)?;
     let total = args.max_frames.or(source.len_hint()).unwrap_or(0);
     let mut pipeline = Pipeline::perception_only(args.perception.perceiver()?);
     let mut collect = SessionSink::default();
     let mut progress = ProgressSink(progress::bar(total, "frames"));
     let config = LoopConfig { max_frames: args.max_frames, ..LoopConfig::default() };
     let name = args.source.display().to_string();
-    let reopen = &mut || Source::open_with_fps(&args.source, args.fps);
+    let reopen = &mut || Source::open_with(&args.source, &options);
     let (summary, outcome) = run_frames(&name, source, reopen, &mut pipeline, &config, &mut [&mut collect, &mut progress]);
     outcome?;
     let frames = collect.frames;

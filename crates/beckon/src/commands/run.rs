@@ -7,11 +7,11 @@ use std::time::Duration;
 
 use anyhow::Result;
 use beckon_record::{RecordConfig, RecordSink};
-use beckon_ros2::{Ros2Config, Ros2Sink};
+use beckon_ros2::{BagConfig, BagSink, FramesConfig, Ros2Config, Ros2Sink};
 use beckon_runtime::sinks::{EventsSink, FramesSink, LinesTarget, SummarySink, VideoSink};
 use beckon_runtime::{run_frames, EngagementConfig, LateFrames, LoopConfig, Pipeline, Reconnect, RunSummary, Sink};
 use beckon_serve::{Limits, LiveView, ServeConfig};
-use beckon_sources::{Source, SourceError};
+use beckon_sources::{Source, SourceError, SourceOptions};
 use clap::Args;
 
 use super::perceive::PerceptionArgs;
@@ -54,6 +54,33 @@ pub struct OutputArgs {
     pub wait_for_viewer: bool,
     #[command(flatten)]
     pub ros2: Ros2Args,
+    #[command(flatten)]
+    pub bag: BagArgs,
+}
+
+/// The ROS 2 output recorded into a bag.
+#[derive(Debug, Clone, Default, Args)]
+pub struct BagArgs {
+    /// Record what --ros2 publishes — the same topics, types and stamps, nothing dropped — into
+    /// a rosbag2 bag: the folder DIR (new, or empty) with metadata.yaml and DIR_0.mcap (MCAP,
+    /// zstd), complete when the run ends, Ctrl-C included; for Foxglove or `ros2 bag play DIR`.
+    /// Needs no --ros2: without it nothing goes on the network.
+    #[arg(long, value_name = "DIR")]
+    pub mcap: Option<PathBuf>,
+    /// With --mcap: also the annotated frames (boxes, skeletons, intent bars; faces blurred with
+    /// --blur-faces) as sensor_msgs/CompressedImage (JPEG) on /beckon/annotated/compressed.
+    /// People's images are in the bag only with this flag.
+    #[arg(long, requires = "mcap")]
+    pub mcap_frames: bool,
+}
+
+impl BagArgs {
+    /// The bag's sink, its folder checked and its file started.
+    fn start(&self, frame_id: &str, tau: f32, blur_faces: bool) -> Result<Option<BagSink>> {
+        let Some(dir) = self.mcap.as_deref() else { return Ok(None) };
+        let frames = self.mcap_frames.then_some(FramesConfig { tau, blur_faces });
+        Ok(Some(BagSink::create(dir, &BagConfig { frame_id: frame_id.to_owned(), frames })?))
+    }
 }
 
 /// Who may open a served page (`run --serve`, `replay --serve`, `label`).
@@ -93,7 +120,7 @@ pub struct Ros2Args {
     /// them; ROS 2's rule: `/`, or `/`-separated parts of letters, digits and `_`).
     #[arg(long, default_value = "/", value_parser = namespace)]
     pub ros_namespace: String,
-    /// With --ros2: header.frame_id of every stamped message (the camera's optical frame).
+    /// With --ros2 or --mcap: header.frame_id of every stamped message (the camera's optical frame).
     #[arg(long, default_value = "camera_color_optical_frame")]
     pub ros_frame_id: String,
 }
@@ -213,10 +240,14 @@ pub struct RecordArgs {
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// A video file, a camera (/dev/videoN, through FFmpeg's video4linux2 device), or a folder
-    /// of frames.
+    /// A video file, a camera (/dev/videoN, through FFmpeg's video4linux2 device), a folder
+    /// of frames, or a ROS 2 bag (a rosbag2 folder or an .mcap file; frame times from the
+    /// images' stamps).
     #[arg(long)]
     pub source: PathBuf,
+    /// A bag's image topic (sensor_msgs/Image or CompressedImage) [default: its only one].
+    #[arg(long)]
+    pub topic: Option<String>,
     /// Intent checkpoint from `beckon train`.
     #[arg(long)]
     pub model: PathBuf,
@@ -255,7 +286,8 @@ pub struct RunArgs {
 pub fn run(args: RunArgs) -> Result<()> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
     // The source opens before any output is created: a bad source leaves nothing behind.
-    let source = Source::open(&args.source)?;
+    let options = SourceOptions { topic: args.topic.clone(), ..SourceOptions::default() };
+    let source = Source::open_with(&args.source, &options)?;
     let rule = super::engagement_rule(&ckpt, args.tau)?;
     let mut pipeline = Pipeline::with_workers(&ckpt, args.perception.perceivers()?, rule)?;
     let name = args.source.display().to_string();
@@ -265,7 +297,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let realtime = realtime_for(&args.source, args.realtime);
     let looping = LoopConfig { max_frames: args.max_frames, realtime, late_frames, reconnect, ..LoopConfig::default() };
     // A reopen waiting on a FIFO's writer gives up when a signal asks the run to end.
-    let mut reopen = || Source::open_until(&args.source, &|| crate::signals::stopped_by().is_some());
+    let mut reopen = || Source::open_until(&args.source, &options, &|| crate::signals::stopped_by().is_some());
     run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record)).map(|_| ())
 }
 
@@ -310,6 +342,7 @@ pub fn run_outputs(
     let stop = crate::signals::stop_on_signals()?;
     // ROS 2 first: a bad domain or node name fails before any file is opened.
     let mut ros2 = outputs.ros2.start()?;
+    let mut bag = outputs.bag.start(&outputs.ros2.ros_frame_id, rule.tau, outputs.blur_faces)?;
     // Outputs open before the first frame, so a bad path fails before any work.
     let mut events = EventsSink::open(&LinesTarget::of_path(&outputs.events))?;
     let mut frames = outputs.frames.as_deref().map(FramesSink::open).transpose()?;
@@ -337,6 +370,7 @@ pub fn run_outputs(
     sinks.extend(summary_file.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(view.as_mut().map(|s| s as &mut dyn Sink));
     sinks.extend(ros2.as_mut().map(|s| s as &mut dyn Sink));
+    sinks.extend(bag.as_mut().map(|s| s as &mut dyn Sink));
     let config = LoopConfig { stop: Some(stop), ..looping };
     let (summary, outcome) = run_frames(name, source, reopen, pipeline, &config, &mut sinks);
     if let Some(stats) = ros2.as_ref().map(Ros2Sink::stats) {
@@ -349,6 +383,9 @@ pub fn run_outputs(
         if let Some(why) = stats.first_failure() {
             eprintln!("beckon: ROS 2: first failure: {why}");
         }
+    }
+    if let (Some(b), Some(dir)) = (&bag, &outputs.bag.mcap) {
+        eprintln!("beckon: bag {}: {} messages in {}", dir.display(), b.message_count(), b.mcap_path().display());
     }
     eprintln!("{}", serde_json::to_string(&summary)?);
     if let (Some(r), Some((dir, _))) = (&recording, record) {
