@@ -248,7 +248,9 @@ pub struct RunArgs {
     /// A bag's image topic (sensor_msgs/Image or CompressedImage) [default: its only one].
     #[arg(long)]
     pub topic: Option<String>,
-    /// Intent checkpoint from `beckon train`.
+    /// Intent checkpoint from `beckon train`. Each track's model steps at its rate (`rate_hz`:
+    /// 10 for the release's) on the source's timestamps, whatever the camera's rate: a faster
+    /// camera steps it on some frames, a slower one several times a frame (docs/running.md).
     #[arg(long)]
     pub model: PathBuf,
     #[command(flatten)]
