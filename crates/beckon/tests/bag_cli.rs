@@ -83,9 +83,10 @@ fn a_bag_rosbags_writes_plays_as_its_frames_do_on_the_stamps_clock() {
         std::fs::write(jpg.join(format!("{i:04}.rgb")), frame.as_raw()).unwrap();
     }
     // Stamps 0.1 s apart but one 0.03 s late: times must be the stamps', not frame counts.
-    let t0 = 1_765_000_000.25_f64;
-    let stamps: Vec<f64> = (0..n).map(|i| i as f64 * 0.1 + if i == 5 { 0.03 } else { 0.0 }).collect();
-    let times = stamps.iter().map(|t| format!("{:.3}", t0 + t)).collect::<Vec<_>>().join(",");
+    let t0_ns = 1_765_000_000_250_000_000_i64;
+    let stamps_ns: Vec<i64> = (0..n as i64).map(|i| i * 100_000_000 + if i == 5 { 30_000_000 } else { 0 }).collect();
+    let stamps: Vec<f64> = stamps_ns.iter().map(|&ns| ns as f64 / 1e9).collect();
+    let times = stamps_ns.iter().map(|ns| (t0_ns + ns).to_string()).collect::<Vec<_>>().join(",");
     let bag = dir.join("bag");
     tool(&python, &["write", s(&bag), "--frames", s(&jpg), "--size", "480x360", "--times", &times]);
 
@@ -130,6 +131,19 @@ fn a_bag_rosbags_writes_plays_as_its_frames_do_on_the_stamps_clock() {
                 r["time_s"]
             );
         }
+    }
+
+    // Beckon's bag of a robot's bag keeps the robot's stamps: the two line up in time.
+    let out = dir.join("beckon-bag");
+    let o = run(&bag, &["--topic", "/camera/image_raw", "--mcap", s(&out)], &dir.join("f.jsonl"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let got: Value = serde_json::from_slice(&tool(&python, &["read", s(&out)]).stdout).unwrap();
+    let lists = got["messages"]["/humans/bodies/tracked"].as_array().unwrap();
+    assert_eq!(lists.len(), n as usize + 1);
+    for (m, t) in lists.iter().zip(&stamps_ns) {
+        let stamp = &m["msg"]["header"]["stamp"];
+        let ns = stamp["sec"].as_i64().unwrap() * 1_000_000_000 + stamp["nanosec"].as_i64().unwrap();
+        assert_eq!(ns, t0_ns + t, "the source image's stamp");
     }
 
     // extract keeps the stamps' times and the measured rate.
@@ -263,5 +277,31 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     for (a, r) in again.iter().zip(&records) {
         assert!((a["time_s"].as_f64().unwrap() - r["time_s"].as_f64().unwrap()).abs() < 1e-6);
     }
+    // A recording cut off (the robot switched off) plays up to its last complete chunk; a file
+    // that is no MCAP is refused as such.
+    let mcap = std::fs::read(bag.join("run-bag_0.mcap")).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &mcap[..mcap.len() * 3 / 5]).unwrap();
+    let o = beckon(&[
+        "run",
+        "--source",
+        s(&cut),
+        "--model",
+        s(&model),
+        "--models",
+        s(&shared.join("models/reference")),
+        "--size",
+        "320",
+        "--frames",
+        s(&replayed),
+        "--events",
+        "/dev/null",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let kept = json_lines(&replayed).len();
+    assert!((1..40).contains(&kept), "{kept} of 40 frames from 60 % of the file");
+    std::fs::write(&cut, b"not a bag").unwrap();
+    let o = beckon(&["run", "--source", s(&cut), "--model", s(&model), "--events", "/dev/null"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }

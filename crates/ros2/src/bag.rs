@@ -7,7 +7,8 @@
 //!
 //! Unlike the network, a bag loses nothing: no stream message is dropped under load. Log and
 //! publish times are the messages' header stamps (the frame's capture time, as the DDS output
-//! stamps it). The MCAP file is written under a hidden temporary name and takes its final name
+//! stamps it; a bag played as the source keeps its images' stamps, so Beckon's bag lines up with
+//! the robot's). The MCAP file is written under a hidden temporary name and takes its final name
 //! only when the run ends, followed by `metadata.yaml`: a folder with `metadata.yaml` is a
 //! complete bag.
 

@@ -296,9 +296,12 @@ impl Messages {
     }
 
     /// The messages of one processed frame; `now_unix_ns` anchors the source's clock to the
-    /// system's at the first frame (the frame's capture is `latency_s` before it).
+    /// system's at the first frame (the frame's capture is `latency_s` before it), unless the
+    /// source has stamps of its own (`source_start_unix_ns`, a bag's).
     pub fn frame(&mut self, frame: &LoopFrame<'_>, step: &Step, now_unix_ns: i64, latency_s: f64) -> FrameMessages {
-        self.epoch_ns.get_or_insert(now_unix_ns - ns(latency_s) - ns(frame.time_s));
+        // A source with its own stamps (a bag) keeps them; a camera's frames were captured
+        // `latency_s` before now.
+        self.epoch_ns.get_or_insert(frame.source_start_unix_ns.unwrap_or(now_unix_ns - ns(latency_s) - ns(frame.time_s)));
         let size = [frame.image.width(), frame.image.height()];
         let header = self.header(frame.time_s);
         let mut out = FrameMessages::default();
@@ -575,7 +578,8 @@ mod tests {
     #[test]
     fn a_frame_becomes_the_ros4hri_topics_and_latched_values_go_once() {
         let image = RgbImage::new(200, 100);
-        let at = |index: u64| LoopFrame { index, time_s: index as f64 * 0.1, image: &image, source_fps: Some(10.0) };
+        let at =
+            |index: u64| LoopFrame { index, time_s: index as f64 * 0.1, image: &image, source_fps: Some(10.0), source_start_unix_ns: None };
         let mut m = Messages::new("cam");
         // Track 1 with a face, track 2 without, and a duplicate detection without a track.
         let first = step(

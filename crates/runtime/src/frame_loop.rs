@@ -71,6 +71,9 @@ pub struct LoopFrame<'a> {
     pub image: &'a RgbImage,
     /// The source's frame rate, when known.
     pub source_fps: Option<f64>,
+    /// Unix nanoseconds of `time_s` 0 when the source carries absolute stamps (a ROS 2 bag's
+    /// images): outputs that stamp their messages keep the source's times.
+    pub source_start_unix_ns: Option<i64>,
 }
 
 /// What a run did; written by `beckon run` as its summary line. The field names are public.
@@ -199,11 +202,12 @@ fn deliver(
     summary: &mut RunSummary,
     people: &mut BTreeSet<u32>,
     last: &mut (u64, f64),
+    source_start_unix_ns: Option<i64>,
 ) -> Result<(), RunError> {
     let Done { image, index, time_s, step } = d;
     people.extend(step.observations.iter().filter_map(|o| o.track));
     summary.engagements += step.events.iter().filter(|e| e.event == EventKind::Engage).count();
-    let frame = LoopFrame { index, time_s, image: &image, source_fps: summary.source_fps };
+    let frame = LoopFrame { index, time_s, image: &image, source_fps: summary.source_fps, source_start_unix_ns };
     for sink in sinks.iter_mut() {
         sink.frame(&frame, &step)?;
     }
@@ -244,6 +248,8 @@ pub fn run_frames(
     };
     let mut people = BTreeSet::new();
     let mut last = (0u64, 0.0f64);
+    // The first pass's: times run on across passes from its time 0.
+    let mut start_unix_ns: Option<i64> = None;
     let mut outcome: Result<(), RunError> = (|| {
         // Index and clock carry on across passes.
         let (mut index_offset, mut time_offset) = (0u64, 0.0f64);
@@ -302,6 +308,9 @@ pub fn run_frames(
                 };
                 let decode_ms = t.elapsed().as_secs_f64() * 1e3;
                 summary.frames_read += 1;
+                if summary.frames_read == 1 {
+                    start_unix_ns = source.start_unix_ns();
+                }
                 read_in_pass += 1;
                 let (index, time_s) = (index_offset + f.index as u64, time_offset + f.time_s);
                 pass_end = (f.index as u64 + 1, f.time_s);
@@ -328,7 +337,7 @@ pub fn run_frames(
                 };
                 let done = pushed.map_err(|source| RunError::Perception { source_name: source_name.to_owned(), frame: index, source })?;
                 for d in done {
-                    deliver(d, sinks, &mut summary, &mut people, &mut last)?;
+                    deliver(d, sinks, &mut summary, &mut people, &mut last, start_unix_ns)?;
                 }
                 if config.repeat_for_s.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {
                     return Ok(());
@@ -353,7 +362,7 @@ pub fn run_frames(
     match pipeline.flush() {
         Ok(done) => {
             for d in done {
-                if let Err(e) = deliver(d, sinks, &mut summary, &mut people, &mut last) {
+                if let Err(e) = deliver(d, sinks, &mut summary, &mut people, &mut last, start_unix_ns) {
                     outcome = outcome.and(Err(e));
                     break;
                 }

@@ -54,7 +54,7 @@ impl ImageKind {
 }
 
 /// Whether `path` is a ROS 2 bag: a folder with `metadata.yaml` or `.mcap` files, or a file
-/// that starts with MCAP's magic. Only regular files are looked into (a FIFO's first bytes
+/// named `.mcap` or that starts with MCAP's magic. Only regular files are looked into (a FIFO's first bytes
 /// belong to its reader).
 pub fn is_bag(path: &Path) -> bool {
     if path.is_dir() {
@@ -62,6 +62,10 @@ pub fn is_bag(path: &Path) -> bool {
     }
     if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
         return false;
+    }
+    // A file named .mcap is one (a damaged one is then refused as such, not as a video).
+    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+        return true;
     }
     let mut magic = [0u8; 8];
     File::open(path).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == MCAP_MAGIC
@@ -183,6 +187,11 @@ impl BagSource {
     /// The topic's message count, from the bag's summary.
     pub fn len_hint(&self) -> Option<usize> {
         self.frames_hint
+    }
+
+    /// The first frame's stamp (Unix nanoseconds), once it is read.
+    pub fn start_unix_ns(&self) -> Option<i64> {
+        self.first_ns
     }
 
     /// The bag's files.
@@ -518,7 +527,7 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
     if step < row {
         return Err(format!("step {step} is shorter than a row of {width} {encoding} pixels ({row} bytes)"));
     }
-    let needed = step * (height as usize - 1) + row;
+    let needed = step.checked_mul(height as usize - 1).and_then(|n| n.checked_add(row)).unwrap_or(usize::MAX);
     if pixels.len() < needed {
         return Err(format!("{} bytes of pixels, {width} x {height} {encoding} needs {needed}", pixels.len()));
     }

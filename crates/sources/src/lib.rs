@@ -217,6 +217,15 @@ impl Source {
         }
     }
 
+    /// Unix nanoseconds of the first frame's time 0, for a source whose frames carry absolute
+    /// stamps (a ROS 2 bag), once its first frame is read.
+    pub fn start_unix_ns(&self) -> Option<i64> {
+        match self {
+            Source::Bag(b) => b.start_unix_ns(),
+            _ => None,
+        }
+    }
+
     /// The next frame, or `None` at the end.
     pub fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
         match self {

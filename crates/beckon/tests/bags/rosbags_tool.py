@@ -1,10 +1,10 @@
 """The bag test's independent side: the `rosbags` package (PyPI, pure Python, not by us).
 
-write OUT --frames DIR --size WxH --times T0,T1,...
+write OUT --frames DIR --size WxH --times NS0,NS1,...
     A rosbag2 bag (MCAP storage, zstd-compressed chunks) with /camera/image_raw
     (sensor_msgs/msg/Image, bgr8, rows padded by 4 bytes) from DIR/NNNN.rgb (raw RGB),
     /camera/image_raw/compressed (sensor_msgs/msg/CompressedImage) from DIR/NNNN.jpg, and
-    /chatter (std_msgs/msg/String); stamps at the given Unix times (seconds), the recorder's log
+    /chatter (std_msgs/msg/String); stamps at the given Unix times (nanoseconds), the recorder's log
     time 0.5 s later.
 read BAG
     Every connection (topic, type, message count, offered QoS durability) and every message
@@ -32,15 +32,14 @@ def write(args):
     Header = ts.types["std_msgs/msg/Header"]
     Time = ts.types["builtin_interfaces/msg/Time"]
     width, height = (int(v) for v in args.size.split("x"))
-    times = [float(t) for t in args.times.split(",")]
+    times = [int(t) for t in args.times.split(",")]
     writer = Writer(Path(args.out), version=9, storage_plugin=StoragePlugin.MCAP)
     writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     with writer:
         raw = writer.add_connection("/camera/image_raw", Image.__msgtype__, typestore=ts)
         jpeg = writer.add_connection("/camera/image_raw/compressed", Compressed.__msgtype__, typestore=ts)
         chatter = writer.add_connection("/chatter", String.__msgtype__, typestore=ts)
-        for i, t in enumerate(times):
-            ns = round(t * 1e9)
+        for i, ns in enumerate(times):
             header = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="camera_optical")
             rgb = np.fromfile(Path(args.frames) / f"{i:04}.rgb", dtype=np.uint8).reshape(height, width, 3)
             step = width * 3 + 4
