@@ -29,6 +29,13 @@ pub const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 /// An image side larger than this is refused as damaged rather than allocated.
 const MAX_SIDE: u32 = 16_384;
 
+/// The longest record (a message, a chunk, a chunk's decompressed records) a file of `len`
+/// bytes is read with: a damaged length field must be an error, not an allocation of terabytes.
+/// 16 times the file, for chunks that compress well, within 64 MiB to 1 GiB.
+fn record_limit(len: u64) -> usize {
+    usize::try_from(len.saturating_mul(16).clamp(64 << 20, 1 << 30)).unwrap_or(1 << 30)
+}
+
 /// Frames read ahead at opening to measure the topic's rate.
 const RATE_PROBE_FRAMES: usize = 30;
 
@@ -273,7 +280,10 @@ fn contents(files: &[PathBuf]) -> Result<Contents, FileError> {
 /// The summary section of an MCAP file, `None` when it has none (a recording cut off).
 fn summary(f: &mut File) -> Result<Option<mcap::Summary>, McapError> {
     use std::io::Seek;
-    let mut reader = SummaryReader::new();
+    let len = f.metadata()?.len();
+    let options =
+        mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len).with_record_length_limit(record_limit(len));
+    let mut reader = SummaryReader::new_with_options(options);
     while let Some(event) = reader.next_event() {
         match event {
             Ok(SummaryReadEvent::ReadRequest(need)) => {
@@ -317,7 +327,7 @@ fn scan_channels(file: &Path) -> Result<Vec<(u16, String, String, String)>, File
 /// mid-record ends there.
 fn each_record(file: &Path, f: &mut dyn FnMut(Record<'_>) -> bool) -> Result<(), FileError> {
     let mut input = File::open(file).map_err(|e| (file.to_owned(), e.to_string()))?;
-    let mut reader = LinearReader::new();
+    let mut reader = linear_reader(&input);
     while let Some(event) = reader.next_event() {
         match event {
             Ok(LinearReadEvent::ReadRequest(need)) => {
@@ -335,6 +345,12 @@ fn each_record(file: &Path, f: &mut dyn FnMut(Record<'_>) -> bool) -> Result<(),
         }
     }
     Ok(())
+}
+
+/// A reader of `file` whose records are bounded by its size.
+fn linear_reader(file: &File) -> LinearReader {
+    let len = file.metadata().map_or(0, |m| m.len());
+    LinearReader::new_with_options(mcap::sans_io::linear_reader::LinearReaderOptions::default().with_record_length_limit(record_limit(len)))
 }
 
 /// The messages of one topic through a bag's files in order: (log time, CDR bytes).
@@ -356,7 +372,8 @@ impl MessageReader {
             let Some((path, input, reader)) = &mut self.current else {
                 let Some(path) = self.files.next() else { return Ok(None) };
                 let input = File::open(&path).map_err(|e| (path.clone(), e.to_string()))?;
-                self.current = Some((path, input, LinearReader::new()));
+                let reader = linear_reader(&input);
+                self.current = Some((path, input, reader));
                 self.channels.clear();
                 continue;
             };
@@ -659,6 +676,71 @@ mod tests {
         cut.truncate(20);
         assert!(decode(ImageKind::Raw, &cut).unwrap_err().contains("ends inside a field"));
         assert!(decode(ImageKind::Raw, &[0, 2, 0, 0, 1]).unwrap_err().contains("not plain CDR"));
+    }
+
+    /// A small MCAP file of `frames` 2 x 2 `rgb8` images on `/cam`, `compression` for its chunks.
+    fn small_bag(frames: u32, compression: Option<mcap::Compression>) -> Vec<u8> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::WriteOptions::new().profile("ros2").compression(compression).chunk_size(Some(300)).create(&mut out).unwrap();
+            let schema = w.add_schema("sensor_msgs/msg/Image", "ros2msg", b"std_msgs/Header header\n").unwrap();
+            let chan = w.add_channel(schema, "/cam", "cdr", &BTreeMap::new()).unwrap();
+            for i in 0..frames {
+                let mut msg = image_message("cam", 2, 2, "rgb8", 6, &[i as u8; 12]);
+                // Stamped 0.2 s apart, logged 0.1 s apart: the stamps are the clock.
+                let stamp_ns = 5_000_000_000 + u64::from(i) * 200_000_000;
+                msg[4..8].copy_from_slice(&((stamp_ns / 1_000_000_000) as u32).to_le_bytes());
+                msg[8..12].copy_from_slice(&((stamp_ns % 1_000_000_000) as u32).to_le_bytes());
+                let t = 1_000_000_000 + u64::from(i) * 100_000_000;
+                let header = mcap::records::MessageHeader { channel_id: chan, sequence: i, log_time: t, publish_time: t };
+                w.write_to_known_channel(&header, &msg).unwrap();
+            }
+            w.finish().unwrap();
+        }
+        out.into_inner()
+    }
+
+    #[test]
+    fn a_bag_plays_on_its_stamps_and_any_damage_is_an_error_or_an_end_never_a_panic() {
+        let dir = std::env::temp_dir().join(format!("beckon-bag-damage-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("b.mcap");
+        for compression in [None, Some(mcap::Compression::Zstd)] {
+            let good = small_bag(6, compression);
+            std::fs::write(&path, &good).unwrap();
+            let mut bag = BagSource::open(&path, None).unwrap();
+            assert_eq!((bag.topic(), bag.len_hint(), bag.fps().map(|f| f.round())), ("/cam", Some(6), Some(5.0)));
+            let mut n = 0;
+            while let Some(f) = bag.next_frame().unwrap() {
+                assert_eq!((f.index, f.image.get_pixel(1, 1).0), (n, [n as u8; 3]));
+                assert!((f.time_s - 0.2 * n as f64).abs() < 1e-9, "frame {n} at {}", f.time_s);
+                assert_eq!(bag.start_unix_ns(), Some(5_000_000_000));
+                n += 1;
+            }
+            assert_eq!(n, 6);
+            // Every prefix and every byte inverted: frames then an end or a one-line error.
+            let mut damaged: Vec<Vec<u8>> = (0..good.len()).map(|k| good[..k].to_vec()).collect();
+            damaged.extend((0..good.len()).map(|k| {
+                let mut b = good.clone();
+                b[k] ^= 0xff;
+                b
+            }));
+            for bytes in damaged {
+                std::fs::write(&path, &bytes).unwrap();
+                let Ok(mut bag) = BagSource::open(&path, None) else { continue };
+                for _ in 0..10 {
+                    match bag.next_frame() {
+                        Ok(Some(_)) => {}
+                        Ok(None) => break,
+                        Err(e) => {
+                            assert!(!e.to_string().contains('\n'), "{e}");
+                            break;
+                        }
+                    }
+                }
+            }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
