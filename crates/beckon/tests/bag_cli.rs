@@ -46,6 +46,14 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `beckon run` at 320 on `source` with the frame records to `frames`, events nowhere.
+fn run_on(source: &Path, model: &Path, models: &Path, frames: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["run", "--source", s(source), "--model", s(model), "--models", s(models), "--size", "320"];
+    args.extend(["--frames", s(frames), "--events", "/dev/null"]);
+    args.extend(extra);
+    beckon(&args)
+}
+
 /// Each frame record's tracks as (track, rounded box): what perception and tracking made of it.
 fn tracks(records: &[Value]) -> Vec<Vec<(u64, [i64; 4])>> {
     records
@@ -91,12 +99,7 @@ fn a_bag_rosbags_writes_plays_as_its_frames_do_on_the_stamps_clock() {
     tool(&python, &["write", s(&bag), "--frames", s(&jpg), "--size", "480x360", "--times", &times]);
 
     let models = shared.join("models/reference");
-    let run = |source: &Path, extra: &[&str], frames: &Path| {
-        let mut args = vec!["run", "--source", s(source), "--model", s(&model), "--models", s(&models), "--size", "320"];
-        args.extend(["--frames", s(frames), "--events", "/dev/null"]);
-        args.extend(extra);
-        beckon(&args)
-    };
+    let run = |source: &Path, extra: &[&str], frames: &Path| run_on(source, &model, &models, frames, extra);
     // Two image topics: the run asks which, naming both, before any output exists.
     let o = run(&bag, &[], &dir.join("none.jsonl"));
     let err = String::from_utf8_lossy(&o.stderr);
@@ -254,23 +257,8 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
 
     // The bag plays back through run: its annotated frames on the stamps' clock.
     let replayed = dir.join("replayed.jsonl");
-    let o = beckon(&[
-        "run",
-        "--source",
-        s(&bag),
-        "--model",
-        s(&model),
-        "--models",
-        s(&shared.join("models/reference")),
-        "--size",
-        "320",
-        "--max-frames",
-        "5",
-        "--frames",
-        s(&replayed),
-        "--events",
-        "/dev/null",
-    ]);
+    let models = shared.join("models/reference");
+    let o = run_on(&bag, &model, &models, &replayed, &["--max-frames", "5"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let again = json_lines(&replayed);
     assert_eq!(again.len(), 5);
@@ -282,26 +270,12 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     let mcap = std::fs::read(bag.join("run-bag_0.mcap")).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &mcap[..mcap.len() * 3 / 5]).unwrap();
-    let o = beckon(&[
-        "run",
-        "--source",
-        s(&cut),
-        "--model",
-        s(&model),
-        "--models",
-        s(&shared.join("models/reference")),
-        "--size",
-        "320",
-        "--frames",
-        s(&replayed),
-        "--events",
-        "/dev/null",
-    ]);
+    let o = run_on(&cut, &model, &models, &replayed, &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let kept = json_lines(&replayed).len();
     assert!((1..40).contains(&kept), "{kept} of 40 frames from 60 % of the file");
     std::fs::write(&cut, b"not a bag").unwrap();
-    let o = beckon(&["run", "--source", s(&cut), "--model", s(&model), "--events", "/dev/null"]);
+    let o = run_on(&cut, &model, &models, &replayed, &[]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }
