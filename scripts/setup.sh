@@ -5,7 +5,7 @@
 # - Debian's FFmpeg and the build tools its bindings need; pip for `beckon models install`;
 # - with --tests (scripts/test.sh): Debian's chromium, the browser of the live-view test; iproute2
 #   and a venv with Eclipse Cyclone DDS (`cyclonedds` from PyPI) for the ROS 2 test, and one with
-#   `rosbags` (PyPI) for the bag test.
+#   `rosbags`, `mcap` and `mcap-ros2-support` (PyPI) for the bag test.
 # The models and ONNX Runtime are not fetched here: `beckon models install` does that (scripts/test.sh
 # and `beckon demo` run it when they are missing).
 set -euo pipefail
@@ -49,10 +49,11 @@ if [ "${1:-}" = "--tests" ]; then
     python3 -m venv "$venv"
     "$venv/bin/python" -m pip install -q "cyclonedds==11.0.1"
   fi
-  # The bag test's independent reader and writer of rosbag2 bags (pure Python, with numpy).
+  # The bag test's independent reader and writer of rosbag2 bags (pure Python, with numpy), and
+  # the MCAP format's authors' reader with its ROS 2 decoder.
   venv="$HOME/.cache/beckon/venv-rosbags"
-  if ! "$venv/bin/python" -c "import rosbags" >/dev/null 2>&1; then
+  if ! "$venv/bin/python" -c "import rosbags, mcap_ros2" >/dev/null 2>&1; then
     python3 -m venv "$venv"
-    "$venv/bin/python" -m pip install -q "rosbags==0.11.9"
+    "$venv/bin/python" -m pip install -q "rosbags==0.11.9" "mcap==1.6.0" "mcap-ros2-support==0.6.0"
   fi
 fi

@@ -1,7 +1,8 @@
-//! ROS 2 bags in and out, against the independent Python `rosbags` package
-//! (`tests/bags/rosbags_tool.py`, in the venv `scripts/setup.sh --tests` makes): a bag it writes
+//! ROS 2 bags in and out, against the independent Python `rosbags` package and the MCAP format's
+//! authors' reader (`tests/bags/independent.py`, in the venv `scripts/setup.sh --tests` makes): a
+//! bag rosbags writes
 //! (MCAP, zstd) plays through `run` and `extract` exactly as the same frames do from a folder,
-//! with the stamps' times; a bag `run --mcap` writes, it reads — the topics, types, QoS, counts
+//! with the stamps' times; a bag `run --mcap` writes, both read — the topics, types, QoS, counts
 //! and every message, decoded by the schemas the bag itself carries. Needs `../shared` and ONNX
 //! Runtime; skipped without them (and the venv) on a developer machine, all required in CI.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
@@ -23,18 +24,18 @@ fn rosbags_python() -> Option<PathBuf> {
     let python = std::env::var_os("BECKON_ROSBAGS_PYTHON")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache/beckon/venv-rosbags/bin/python")))?;
-    let ok = python.is_file() && Command::new(&python).args(["-c", "import rosbags"]).output().is_ok_and(|o| o.status.success());
+    let ok = python.is_file() && Command::new(&python).args(["-c", "import rosbags, mcap_ros2"]).output().is_ok_and(|o| o.status.success());
     match (ok, std::env::var_os("CI").is_some()) {
         (true, _) => Some(python),
-        (false, true) => panic!("CI needs the rosbags venv (scripts/setup.sh --tests)"),
+        (false, true) => panic!("CI needs the bag test's venv (scripts/setup.sh --tests)"),
         (false, false) => None,
     }
 }
 
 fn tool(python: &Path, args: &[&str]) -> Output {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bags/rosbags_tool.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bags/independent.py");
     let o = Command::new(python).arg(script).args(args).output().unwrap();
-    assert!(o.status.success(), "rosbags_tool {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "independent.py {args:?}: {}", String::from_utf8_lossy(&o.stderr));
     o
 }
 
@@ -219,6 +220,16 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     let total: u64 = got["connections"].as_object().unwrap().values().map(|c| c["count"].as_u64().unwrap()).sum();
     let read: usize = got["messages"].as_object().unwrap().values().map(|m| m.as_array().unwrap().len()).sum();
     assert_eq!(read as u64, total, "every message decodes with the bag's own schemas");
+    // The format's own reader (Foxglove's) decodes the same messages by the same schemas.
+    let authors: Value = serde_json::from_slice(&tool(&python, &["mcap", s(&bag.join("run-bag_0.mcap"))]).stdout).unwrap();
+    assert_eq!(authors["profile"], "ros2");
+    let mut by_type: std::collections::BTreeMap<String, u64> = Default::default();
+    for c in got["connections"].as_object().unwrap().values() {
+        *by_type.entry(c["type"].as_str().unwrap().to_owned()).or_default() += c["count"].as_u64().unwrap();
+    }
+    let theirs: std::collections::BTreeMap<String, u64> =
+        authors["counts"].as_object().unwrap().iter().map(|(k, v)| (k.clone(), v.as_u64().unwrap())).collect();
+    assert_eq!(theirs, by_type);
 
     // The tracked lists are the frames' tracks; the log times are the stamps; images are JPEGs.
     let lists = messages("/humans/bodies/tracked");

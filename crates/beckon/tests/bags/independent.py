@@ -1,4 +1,5 @@
-"""The bag test's independent side: the `rosbags` package (PyPI, pure Python, not by us).
+"""The bag test's independent side: the `rosbags` package and the MCAP format's authors' Python
+reader with its ROS 2 decoder (`mcap`, `mcap-ros2-support`; Foxglove's libraries), from PyPI.
 
 write OUT --frames DIR --size WxH --times NS0,NS1,...
     A rosbag2 bag (MCAP storage, zstd-compressed chunks) with /camera/image_raw
@@ -6,8 +7,11 @@ write OUT --frames DIR --size WxH --times NS0,NS1,...
     /camera/image_raw/compressed (sensor_msgs/msg/CompressedImage) from DIR/NNNN.jpg, and
     /chatter (std_msgs/msg/String); stamps at the given Unix times (nanoseconds), the recorder's log
     time 0.5 s later.
+mcap FILE
+    The file's profile, and every message decoded by `mcap-ros2-support` from the file's own
+    schemas, counted by schema, as JSON on standard output.
 read BAG
-    Every connection (topic, type, message count, offered QoS durability) and every message
+    With rosbags: every connection (topic, type, message count, offered QoS durability) and every message
     deserialised with the types the bag itself declares, as JSON on standard output; images
     as their format, length and first two bytes.
 """
@@ -84,6 +88,19 @@ def read(args):
     json.dump(out, sys.stdout)
 
 
+def mcap_counts(args):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    counts = {}
+    with open(args.file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        profile = reader.get_header().profile
+        for schema, _channel, _message, _decoded in reader.iter_decoded_messages():
+            counts[schema.name] = counts.get(schema.name, 0) + 1
+    json.dump({"profile": profile, "counts": counts}, sys.stdout)
+
+
 def main():
     p = argparse.ArgumentParser()
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -94,8 +111,10 @@ def main():
     w.add_argument("--times", required=True)
     r = sub.add_parser("read")
     r.add_argument("bag")
+    m = sub.add_parser("mcap")
+    m.add_argument("file")
     args = p.parse_args()
-    write(args) if args.cmd == "write" else read(args)
+    {"write": write, "read": read, "mcap": mcap_counts}[args.cmd](args)
 
 
 if __name__ == "__main__":
