@@ -506,8 +506,11 @@ fn decode(kind: ImageKind, data: &[u8]) -> Result<(i64, RgbImage), String> {
 }
 
 /// `sensor_msgs/Image` pixels as RGB. The encodings of colour cameras' drivers: `rgb8`,
-/// `bgr8` (and OpenCV's `8UC3`, which is BGR), `rgba8`, `bgra8`, `mono8` (`8UC1`), and the two
-/// 4:2:2 YUV orders (`yuv422` = UYVY, `yuv422_yuy2` / `yuyv` = YUYV; BT.601, limited range).
+/// `bgr8` (and OpenCV's `8UC3`, which is BGR), `rgba8`, `bgra8`, `mono8` (`8UC1`), the two
+/// 4:2:2 YUV orders (`yuv422` = UYVY, `yuv422_yuy2` / `yuyv` = YUYV; BT.601, limited range), and
+/// the four 8-bit Bayer mosaics of machine-vision cameras (`bayer_rggb8`, `bayer_bggr8`,
+/// `bayer_gbrg8`, `bayer_grbg8`; each pixel the colours of its 2 x 2 cell, the two greens
+/// averaged — half the sensor's colour resolution, enough for a person detector).
 fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) -> Result<RgbImage, String> {
     if width == 0 || height == 0 {
         return Err("image is 0 x 0 pixels".into());
@@ -524,6 +527,11 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
         Mono,
         Uyvy,
         Yuyv,
+        /// The offsets of red and blue in a 2 x 2 cell (index = 2 y + x); green is the other two.
+        Bayer {
+            red: usize,
+            blue: usize,
+        },
     }
     let (layout, bytes_per_pixel) = match encoding {
         "rgb8" => (Layout::Rgb, 3),
@@ -533,9 +541,13 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
         "mono8" | "8UC1" => (Layout::Mono, 1),
         "yuv422" | "uyvy" => (Layout::Uyvy, 2),
         "yuv422_yuy2" | "yuyv" => (Layout::Yuyv, 2),
+        "bayer_rggb8" => (Layout::Bayer { red: 0, blue: 3 }, 1),
+        "bayer_bggr8" => (Layout::Bayer { red: 3, blue: 0 }, 1),
+        "bayer_gbrg8" => (Layout::Bayer { red: 2, blue: 1 }, 1),
+        "bayer_grbg8" => (Layout::Bayer { red: 1, blue: 2 }, 1),
         other => {
             return Err(format!(
-                "encoding {other:?} is not read (rgb8, bgr8, rgba8, bgra8, mono8, yuv422, yuv422_yuy2; a depth or Bayer image is not a colour camera's)"
+                "encoding {other:?} is not read (rgb8, bgr8, rgba8, bgra8, mono8, yuv422, yuv422_yuy2, bayer_*8; a depth or 16-bit image is not a colour camera's)"
             ))
         }
     };
@@ -549,6 +561,20 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
         return Err(format!("{} bytes of pixels, {width} x {height} {encoding} needs {needed}", pixels.len()));
     }
     let mut out = Vec::with_capacity(width as usize * height as usize * 3);
+    if let Layout::Bayer { red, blue } = layout {
+        let (w, h) = (width as usize, height as usize);
+        // A cell's four values, clamped at an odd last row or column.
+        let at = |x: usize, y: usize| pixels[y.min(h - 1) * step + x.min(w - 1)];
+        for y in 0..h {
+            for x in 0..w {
+                let (x0, y0) = (x & !1, y & !1);
+                let cell = [at(x0, y0), at(x0 + 1, y0), at(x0, y0 + 1), at(x0 + 1, y0 + 1)];
+                let green: u16 = (0..4).filter(|&k| k != red && k != blue).map(|k| u16::from(cell[k])).sum();
+                out.extend_from_slice(&[cell[red], (green / 2) as u8, cell[blue]]);
+            }
+        }
+        return RgbImage::from_raw(width, height, out).ok_or_else(|| "short image".into());
+    }
     for y in 0..height as usize {
         let line = &pixels[y * step..y * step + row];
         match layout {
@@ -557,6 +583,7 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
             Layout::Rgba => line.chunks_exact(4).for_each(|p| out.extend_from_slice(&p[..3])),
             Layout::Bgra => line.chunks_exact(4).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
             Layout::Mono => line.iter().for_each(|&v| out.extend_from_slice(&[v, v, v])),
+            Layout::Bayer { .. } => {}
             Layout::Uyvy | Layout::Yuyv => {
                 for pair in line.chunks_exact(4) {
                     let (y0, u, y1, v) = match layout {
@@ -640,6 +667,21 @@ mod tests {
         assert_eq!(img.as_raw(), &[255, 255, 255, 0, 0, 0]);
         let (_, uyvy) = decode(ImageKind::Raw, &image_message("cam", 2, 1, "yuv422", 4, &[128, 235, 128, 16])).unwrap();
         assert_eq!(uyvy.as_raw(), img.as_raw());
+        // Bayer: each 2 x 2 cell's red, mean green and blue, whatever the cell's order.
+        for (encoding, cell) in [
+            ("bayer_rggb8", [10, 20, 30, 40]),
+            ("bayer_bggr8", [40, 20, 30, 10]),
+            ("bayer_gbrg8", [20, 40, 10, 30]),
+            ("bayer_grbg8", [20, 10, 40, 30]),
+        ] {
+            // 3 x 3: the odd last row and column repeat their neighbours.
+            let pixels = [cell[0], cell[1], cell[0], cell[2], cell[3], cell[2], cell[0], cell[1], cell[0]];
+            let (_, img) = decode(ImageKind::Raw, &image_message("cam", 3, 3, encoding, 3, &pixels)).unwrap();
+            assert_eq!(img.get_pixel(0, 0).0, [10, 25, 40], "{encoding}");
+            assert_eq!(img.get_pixel(1, 1).0, [10, 25, 40], "{encoding}");
+            // The last cell is clamped to its one sensor value.
+            assert_eq!(img.get_pixel(2, 2).0, [cell[0]; 3], "{encoding}");
+        }
     }
 
     #[test]
