@@ -228,6 +228,15 @@ impl BagSource {
 type FileError = (PathBuf, String);
 
 fn mcap_error(file: &Path, e: McapError) -> FileError {
+    if let McapError::UnsupportedCompression(name) = &e {
+        // lz4 is left out of the build (rosbag2 writes zstd by default).
+        return (
+            file.to_owned(),
+            format!(
+                "chunks compressed with {name}, which Beckon does not read: it reads zstd and uncompressed chunks (`ros2 bag convert` rewrites a bag)"
+            ),
+        );
+    }
     (file.to_owned(), format!("not a readable MCAP file ({e})"))
 }
 
