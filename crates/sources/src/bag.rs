@@ -78,6 +78,14 @@ pub fn is_bag(path: &Path) -> bool {
     File::open(path).and_then(|mut f| f.read_exact(&mut magic)).is_ok() && &magic == MCAP_MAGIC
 }
 
+/// Whether `path` is a ROS 1 bag (`#ROSBAG V2.0` first), to say so rather than fail as a video.
+pub fn is_ros1_bag(path: &Path) -> bool {
+    let mut magic = [0u8; 7];
+    std::fs::metadata(path).is_ok_and(|m| m.is_file())
+        && File::open(path).and_then(|mut f| f.read_exact(&mut magic)).is_ok()
+        && &magic == b"#ROSBAG"
+}
+
 /// A folder's `.mcap` files in rosbag2's order: by name, the split index compared as a number
 /// (`bag_2.mcap` before `bag_10.mcap`).
 fn mcap_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
@@ -138,7 +146,7 @@ impl BagSource {
         let files = if path.is_dir() { mcap_files(path).map_err(|e| err(e.to_string()))? } else { vec![path.to_owned()] };
         if files.is_empty() {
             return Err(err(
-                "a rosbag2 folder without .mcap files (only the MCAP storage is read; convert a .db3 bag with `ros2 bag convert`)".into(),
+                "a rosbag2 folder without .mcap files: only the MCAP storage is read; `rosbags-convert --src IN --dst OUT --dst-storage mcap --compress zstd --compress-mode storage` (PyPI's rosbags) converts a .db3 bag".into(),
             ));
         }
         let contents = contents(&files).map_err(|(file, e)| SourceError::Open { path: file, detail: e })?;
@@ -233,7 +241,7 @@ fn mcap_error(file: &Path, e: McapError) -> FileError {
         return (
             file.to_owned(),
             format!(
-                "chunks compressed with {name}, which Beckon does not read: it reads zstd and uncompressed chunks (`ros2 bag convert` rewrites a bag)"
+                "chunks compressed with {name}, which Beckon does not read (zstd and uncompressed chunks only): `rosbags-convert --src IN --dst OUT --dst-storage mcap --compress zstd --compress-mode storage` (PyPI's rosbags) rewrites the bag"
             ),
         );
     }
@@ -790,6 +798,20 @@ mod tests {
                     }
                 }
             }
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bags_beckon_does_not_read_are_named_with_the_command_that_converts_them() {
+        let dir = std::env::temp_dir().join(format!("beckon-bag-other-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("db3")).unwrap();
+        std::fs::write(dir.join("old.bag"), b"#ROSBAG V2.0\n").unwrap();
+        std::fs::write(dir.join("db3/metadata.yaml"), b"rosbag2_bagfile_information: {}\n").unwrap();
+        std::fs::write(dir.join("db3/db3_0.db3"), b"").unwrap();
+        for (path, says) in [("old.bag", "a ROS 1 bag"), ("db3", "without .mcap files")] {
+            let e = crate::Source::open(&dir.join(path)).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("rosbags-convert"), "{e}");
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }

@@ -184,6 +184,12 @@ impl Source {
         if bag::is_bag(path) {
             return Ok(Source::Bag(Box::new(BagSource::open(path, options.topic.as_deref())?)));
         }
+        if bag::is_ros1_bag(path) {
+            return Err(SourceError::Open {
+                path: path.to_owned(),
+                detail: "a ROS 1 bag, which Beckon does not read: `rosbags-convert --src IN --dst OUT --dst-storage mcap --compress zstd --compress-mode storage` (PyPI's rosbags) converts it to a ROS 2 bag".into(),
+            });
+        }
         if let Some(topic) = &options.topic {
             return Err(SourceError::Open {
                 path: path.to_owned(),
