@@ -285,6 +285,22 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let kept = json_lines(&replayed).len();
     assert!((1..40).contains(&kept), "{kept} of 40 frames from 60 % of the file");
+    // Ctrl-C ends a run with a complete bag: every frame processed is in it. (795 frames at 320
+    // take ~20 s here: after 3 s it is mid-run.)
+    let stopped = dir.join("stopped");
+    let mut args = run_args(&shared, &model, "320");
+    args.extend(["--mcap", s(&stopped), "--events", "/dev/null"].map(str::to_owned));
+    let child = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    let summary: Value = serde_json::from_str(err.lines().find(|l| l.starts_with('{')).unwrap()).unwrap();
+    let processed = summary["frames_processed"].as_u64().unwrap();
+    assert!(summary["stop_signal"] == 2 && (1..795).contains(&processed), "{err}");
+    let got: Value = serde_json::from_slice(&tool(&python, &["read", s(&stopped)]).stdout).unwrap();
+    assert_eq!(got["connections"]["/humans/bodies/tracked"]["count"].as_u64().unwrap(), processed + 1);
     std::fs::write(&cut, b"not a bag").unwrap();
     let o = run_on(&cut, &model, &models, &replayed, &[]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"), "{}", String::from_utf8_lossy(&o.stderr));
