@@ -205,6 +205,8 @@ pub struct BagSink {
     first_ns: Option<u64>,
     last_ns: u64,
     last_time_s: f64,
+    /// Whether `dir` was made for this bag (and goes again if the bag is never finished).
+    created_dir: bool,
 }
 
 impl std::fmt::Debug for BagSink {
@@ -218,6 +220,7 @@ impl BagSink {
     /// written over another; a symlink to an empty folder is written through).
     pub fn create(dir: &Path, config: &BagConfig) -> Result<Self, BagError> {
         let folder = |detail: String| BagError::Folder { path: dir.to_owned(), detail };
+        let had_dir = std::fs::metadata(dir).is_ok();
         match std::fs::metadata(dir) {
             Ok(m) if !m.is_dir() => return Err(folder("exists and is not a folder".into())),
             Ok(_) => {
@@ -228,6 +231,7 @@ impl BagSink {
             }
             Err(_) => std::fs::create_dir_all(dir).map_err(|e| folder(format!("cannot create it ({e})")))?,
         }
+        let created_dir = !had_dir;
         // rosbag2 names the file after its folder.
         let stem = dir.file_name().and_then(|n| n.to_str()).filter(|n| !n.is_empty() && !n.starts_with('.')).unwrap_or("beckon");
         let file_name = format!("{stem}_0.mcap");
@@ -253,6 +257,7 @@ impl BagSink {
             first_ns: None,
             last_ns: 0,
             last_time_s: 0.0,
+            created_dir,
         })
     }
 
@@ -351,6 +356,18 @@ impl BagSink {
         let mut out = beckon_core::atomic::OutputFile::create(&meta).map_err(io)?;
         std::io::Write::write_all(&mut out, self.metadata_yaml().as_bytes()).map_err(io)?;
         out.commit().map_err(io)
+    }
+}
+
+impl Drop for BagSink {
+    /// A bag never finished (the run failed before its first frame) leaves nothing behind.
+    fn drop(&mut self) {
+        if self.writer.take().is_some() {
+            let _ = std::fs::remove_file(&self.temporary);
+            if self.created_dir {
+                let _ = std::fs::remove_dir(&self.dir);
+            }
+        }
     }
 }
 
@@ -482,6 +499,12 @@ mod tests {
         assert_eq!(names("new"), [".new_0.mcap.partial"]);
         sink.close().unwrap();
         assert_eq!(names("new"), ["metadata.yaml", "new_0.mcap"]);
+        // A bag dropped unfinished (the run failed before it began) leaves nothing.
+        drop(BagSink::create(&root.join("never"), &config).unwrap());
+        assert!(!root.join("never").exists());
+        std::fs::create_dir(root.join("empty")).unwrap();
+        drop(BagSink::create(&root.join("empty"), &config).unwrap());
+        assert!(names("empty").is_empty(), "a folder that was there stays, empty");
         let yaml = std::fs::read_to_string(root.join("new/metadata.yaml")).unwrap();
         assert!(yaml.contains("storage_identifier: mcap") && yaml.contains("- \"new_0.mcap\""), "{yaml}");
         std::fs::remove_dir_all(&root).unwrap();
