@@ -423,7 +423,9 @@ impl Sink for BagSink {
     }
 
     fn finish(&mut self, _final_events: &[Event], _summary: &RunSummary) -> Result<(), SinkError> {
-        if self.writer.is_some() {
+        // The end's messages (everyone UNKNOWN, empty lists) only after frames: a run that read
+        // none has no clock to stamp them with.
+        if self.writer.is_some() && self.first_ns.is_some() {
             let end = self.messages.finish(self.last_time_s);
             let at_ns = stamp_ns(&self.messages.header(self.last_time_s));
             self.write_all(end.must, at_ns)?;
