@@ -59,7 +59,7 @@ impl TrackerConfig {
         self.frames_per_update > 1
     }
 
-    /// `b` widened by the buffer on every side.
+    /// `b` widened by the buffer on every side (exactly `b` at one frame per update).
     fn buffered(&self, b: &BoxInImage) -> BoxInImage {
         let share = (BUFFER_PER_FRAME * self.frames_per_update.saturating_sub(1) as f32).min(MAX_BUFFER);
         let (dw, dh) = (share * (b[2] - b[0]), share * (b[3] - b[1]));
@@ -164,6 +164,8 @@ impl Tracker {
         let mut assigned: Vec<Option<Assignment>> = vec![None; boxes.len()];
         let mut track_taken = vec![false; self.tracks.len()];
         let high: Vec<bool> = dets.iter().map(|d| d.score.is_none_or(|s| s >= self.config.high_score)).collect();
+        // Boxes as compared (widened between updates; as they are at every frame), once.
+        let compared: Vec<BoxInImage> = boxes.iter().map(|b| self.config.buffered(b)).collect();
 
         for (high_round, confirmed_stage) in [(true, true), (true, false), (false, true), (false, false)] {
             let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
@@ -172,13 +174,10 @@ impl Tracker {
                     continue;
                 }
                 let (expected_box, expected_keypoints) = track.predicted(self.config.predicts());
-                for (d, b) in boxes.iter().enumerate() {
+                let expected_compared = self.config.buffered(&expected_box);
+                for (d, b) in compared.iter().enumerate() {
                     if assigned[d].is_none() && high[d] == high_round {
-                        let overlap = if self.config.predicts() {
-                            iou(&self.config.buffered(&expected_box), &self.config.buffered(b))
-                        } else {
-                            iou(&expected_box, b)
-                        };
+                        let overlap = iou(&expected_compared, b);
                         if overlap >= self.config.match_iou {
                             let area = (expected_box[2] - expected_box[0]) * (expected_box[3] - expected_box[1]);
                             let pose = match (&expected_keypoints, &dets[d].keypoints) {
