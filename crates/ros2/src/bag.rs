@@ -220,8 +220,9 @@ impl BagSink {
     /// written over another; a symlink to an empty folder is written through).
     pub fn create(dir: &Path, config: &BagConfig) -> Result<Self, BagError> {
         let folder = |detail: String| BagError::Folder { path: dir.to_owned(), detail };
-        let had_dir = std::fs::metadata(dir).is_ok();
-        match std::fs::metadata(dir) {
+        let meta = std::fs::metadata(dir);
+        let created_dir = meta.is_err();
+        match meta {
             Ok(m) if !m.is_dir() => return Err(folder("exists and is not a folder".into())),
             Ok(_) => {
                 let mut entries = std::fs::read_dir(dir).map_err(|e| folder(e.to_string()))?;
@@ -231,7 +232,6 @@ impl BagSink {
             }
             Err(_) => std::fs::create_dir_all(dir).map_err(|e| folder(format!("cannot create it ({e})")))?,
         }
-        let created_dir = !had_dir;
         // rosbag2 names the file after its folder.
         let stem = dir.file_name().and_then(|n| n.to_str()).filter(|n| !n.is_empty() && !n.starts_with('.')).unwrap_or("beckon");
         let file_name = format!("{stem}_0.mcap");
@@ -384,11 +384,7 @@ fn quoted(s: &str) -> String {
 /// reliability 1 reliable; durability 1 transient local, 2 volatile; liveliness 1 automatic;
 /// durations infinite).
 fn qos_yaml(durability: Durability) -> String {
-    let (depth, durability) = match durability {
-        Durability::Stream => (1, 2),
-        Durability::Queued => (10, 2),
-        Durability::Latched => (1, 1),
-    };
+    let (depth, durability) = (durability.depth(), if durability.transient_local() { 1 } else { 2 });
     let infinite = "\n    sec: 2147483647\n    nsec: 4294967295";
     format!(
         "- history: 1\n  depth: {depth}\n  reliability: 1\n  durability: {durability}\n  deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: 1\n  liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false"

@@ -174,6 +174,21 @@ pub enum Durability {
     Latched,
 }
 
+impl Durability {
+    /// The samples a writer keeps (keep-last depth), for the DDS writers and the bag's QoS alike.
+    pub(crate) fn depth(self) -> u8 {
+        match self {
+            Durability::Stream | Durability::Latched => 1,
+            Durability::Queued => 10,
+        }
+    }
+
+    /// Whether late subscribers get the kept samples (transient local), else volatile.
+    pub(crate) fn transient_local(self) -> bool {
+        self == Durability::Latched
+    }
+}
+
 /// One message's payload.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Payload {

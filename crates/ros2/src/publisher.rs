@@ -64,11 +64,8 @@ impl Ros2Stats {
 fn qos(durability: Durability) -> QosProfile {
     // Writers never wait: a full reliable window fails the message instead of the pipeline.
     let base = QosProfile::publisher_default().reliability_reliable(WhenFull::Fail);
-    match durability {
-        Durability::Stream => base.durability(QosDurability::Volatile).history(History::KeepLast { depth: 1 }),
-        Durability::Queued => base.durability(QosDurability::Volatile).history(History::KeepLast { depth: 10 }),
-        Durability::Latched => base.durability(QosDurability::TransientLocal).history(History::KeepLast { depth: 1 }),
-    }
+    let kept = if durability.transient_local() { QosDurability::TransientLocal } else { QosDurability::Volatile };
+    base.durability(kept).history(History::KeepLast { depth: usize::from(durability.depth()) })
 }
 
 /// Starts the thread; returns once the participant and node exist (or could not be made).

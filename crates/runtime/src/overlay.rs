@@ -179,8 +179,16 @@ pub fn face_region(obs: &Observation, size: (u32, u32)) -> Option<[u32; 4]> {
     (c > a && d > b).then_some([a, b, c, d])
 }
 
-/// `image` as the outputs that show people's frames send it: faces blurred first when asked, the
-/// overlay drawn, then encoded as a JPEG of `quality` (1-100); `None` if encoding failed.
+/// `image` as every output that shows people's frames shows it: faces blurred first when asked,
+/// then the overlay drawn.
+pub fn annotate(image: &mut RgbImage, observations: &[Observation], states: &[TrackState], tau: f32, blur: bool) {
+    if blur {
+        blur_faces(image, observations);
+    }
+    draw_overlay(image, observations, states, tau);
+}
+
+/// [`annotate`]d, then encoded as a JPEG of `quality` (1-100); `None` if encoding failed.
 pub fn annotated_jpeg(
     image: &mut RgbImage,
     observations: &[Observation],
@@ -189,10 +197,7 @@ pub fn annotated_jpeg(
     blur: bool,
     quality: u8,
 ) -> Option<Vec<u8>> {
-    if blur {
-        blur_faces(image, observations);
-    }
-    draw_overlay(image, observations, states, tau);
+    annotate(image, observations, states, tau, blur);
     let mut jpeg = Vec::with_capacity(64 * 1024);
     let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, quality);
     image.write_with_encoder(encoder).ok().map(|()| jpeg)

@@ -7,7 +7,6 @@ use beckon_sources::VideoWriter;
 use serde::Serialize;
 
 use crate::frame_loop::{LoopFrame, RunSummary, Sink, SinkError};
-use crate::overlay::draw_overlay;
 use crate::{Event, Step, TrackState};
 
 /// Where JSON lines go.
@@ -157,7 +156,7 @@ impl Sink for FramesSink {
     }
 }
 
-/// The annotated video (boxes, skeletons, intent bars; see [`draw_overlay`]), created at the
+/// The annotated video (boxes, skeletons, intent bars; see [`crate::overlay::draw_overlay`]), created at the
 /// first frame with its size and the source's rate (25 fps when unknown).
 #[derive(Debug)]
 pub struct VideoSink {
@@ -194,10 +193,7 @@ impl Sink for VideoSink {
             )?),
         };
         crate::overlay::copy_into(&mut self.canvas, frame.image);
-        if self.blur_faces {
-            crate::overlay::blur_faces(&mut self.canvas, &step.observations);
-        }
-        draw_overlay(&mut self.canvas, &step.observations, &step.states, self.tau);
+        crate::overlay::annotate(&mut self.canvas, &step.observations, &step.states, self.tau, self.blur_faces);
         Ok(writer.write(&self.canvas)?)
     }
 

@@ -122,7 +122,6 @@ struct Contents {
 /// A ROS 2 bag's image topic, frame by frame.
 pub struct BagSource {
     path: PathBuf,
-    files: Vec<PathBuf>,
     topic: String,
     kind: ImageKind,
     fps: Option<f64>,
@@ -177,8 +176,7 @@ impl BagSource {
         let fps = probe_rate(&files, &chosen.name).map_err(|(file, e)| SourceError::Open { path: file, detail: e })?;
         Ok(Self {
             path: path.to_owned(),
-            messages: MessageReader::new(files.clone(), &chosen.name),
-            files,
+            messages: MessageReader::new(files, &chosen.name),
             topic: chosen.name,
             kind: chosen.kind,
             fps,
@@ -207,11 +205,6 @@ impl BagSource {
     /// The first frame's stamp (Unix nanoseconds), once it is read.
     pub fn start_unix_ns(&self) -> Option<i64> {
         self.first_ns
-    }
-
-    /// The bag's files.
-    pub fn files(&self) -> &[PathBuf] {
-        &self.files
     }
 
     /// The next frame, or `None` at the end of the bag.
@@ -251,7 +244,6 @@ fn mcap_error(file: &Path, e: McapError) -> FileError {
 /// The bag's topics from each file's summary (a file without one is scanned).
 fn contents(files: &[PathBuf]) -> Result<Contents, FileError> {
     let mut out = Contents::default();
-    let mut counted: BTreeMap<String, Option<u64>> = BTreeMap::new();
     for file in files {
         let io = |e: std::io::Error| (file.clone(), e.to_string());
         let mut f = File::open(file).map_err(io)?;
@@ -278,18 +270,13 @@ fn contents(files: &[PathBuf]) -> Result<Contents, FileError> {
             if encoding != "cdr" {
                 return Err((file.clone(), format!("{topic}: messages encoded as {encoding:?}, not ROS 2's cdr")));
             }
+            // Counted only when every file's summary counts it.
             let n = counts.as_ref().map(|c| c.get(&id).copied().unwrap_or(0));
-            match counted.get_mut(&topic) {
-                Some(total) => *total = total.zip(n).map(|(a, b)| a + b),
-                None => {
-                    counted.insert(topic.clone(), n);
-                    out.images.push(ImageTopic { name: topic, kind, messages: None });
-                }
+            match out.images.iter_mut().find(|t| t.name == topic) {
+                Some(t) => t.messages = t.messages.zip(n).map(|(a, b)| a + b),
+                None => out.images.push(ImageTopic { name: topic, kind, messages: n }),
             }
         }
-    }
-    for t in &mut out.images {
-        t.messages = counted.get(&t.name).copied().flatten();
     }
     Ok(out)
 }
@@ -578,20 +565,6 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
         return Err(format!("{} bytes of pixels, {width} x {height} {encoding} needs {needed}", pixels.len()));
     }
     let mut out = Vec::with_capacity(width as usize * height as usize * 3);
-    if let Layout::Bayer { red, blue } = layout {
-        let (w, h) = (width as usize, height as usize);
-        // A cell's four values, clamped at an odd last row or column.
-        let at = |x: usize, y: usize| pixels[y.min(h - 1) * step + x.min(w - 1)];
-        for y in 0..h {
-            for x in 0..w {
-                let (x0, y0) = (x & !1, y & !1);
-                let cell = [at(x0, y0), at(x0 + 1, y0), at(x0, y0 + 1), at(x0 + 1, y0 + 1)];
-                let green: u16 = (0..4).filter(|&k| k != red && k != blue).map(|k| u16::from(cell[k])).sum();
-                out.extend_from_slice(&[cell[red], (green / 2) as u8, cell[blue]]);
-            }
-        }
-        return RgbImage::from_raw(width, height, out).ok_or_else(|| "short image".into());
-    }
     for y in 0..height as usize {
         let line = &pixels[y * step..y * step + row];
         match layout {
@@ -600,7 +573,21 @@ fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) 
             Layout::Rgba => line.chunks_exact(4).for_each(|p| out.extend_from_slice(&p[..3])),
             Layout::Bgra => line.chunks_exact(4).for_each(|p| out.extend_from_slice(&[p[2], p[1], p[0]])),
             Layout::Mono => line.iter().for_each(|&v| out.extend_from_slice(&[v, v, v])),
-            Layout::Bayer { .. } => {}
+            Layout::Bayer { red, blue } => {
+                // A pixel takes its 2 x 2 cell's colours; an odd last row or column repeats its
+                // neighbour.
+                let cell_row = |dy: usize| {
+                    let y = ((y & !1) + dy).min(height as usize - 1);
+                    &pixels[y * step..y * step + row]
+                };
+                let (top, bottom) = (cell_row(0), cell_row(1));
+                for x in 0..width as usize {
+                    let (x0, x1) = (x & !1, ((x & !1) + 1).min(width as usize - 1));
+                    let cell = [top[x0], top[x1], bottom[x0], bottom[x1]];
+                    let green: u16 = (0..4).filter(|&k| k != red && k != blue).map(|k| u16::from(cell[k])).sum();
+                    out.extend_from_slice(&[cell[red], (green / 2) as u8, cell[blue]]);
+                }
+            }
             Layout::Uyvy | Layout::Yuyv => {
                 for pair in line.chunks_exact(4) {
                     let (y0, u, y1, v) = match layout {

@@ -162,7 +162,7 @@ impl std::fmt::Debug for Source {
 impl Source {
     /// Opens `path`: a folder of images, else a video file.
     pub fn open(path: &Path) -> Result<Self, SourceError> {
-        Self::open_with_fps(path, None)
+        Self::open_with(path, &SourceOptions::default())
     }
 
     /// As [`open`](Self::open), giving up when `stop` says so while a FIFO waits for its
@@ -171,11 +171,6 @@ impl Source {
     pub fn open_until(path: &Path, options: &SourceOptions, stop: &dyn Fn() -> bool) -> Result<Self, SourceError> {
         let _writer_is_there = fifo::wait_for_writer(path, stop)?;
         Self::open_with(path, options)
-    }
-
-    /// As [`open`](Self::open); a folder of images plays at `fps` when given.
-    pub fn open_with_fps(path: &Path, fps: Option<f64>) -> Result<Self, SourceError> {
-        Self::open_with(path, &SourceOptions { fps, ..SourceOptions::default() })
     }
 
     /// Opens `path`: a ROS 2 bag (a rosbag2 folder or an `.mcap` file), a folder of images,
