@@ -132,7 +132,7 @@ fn the_live_view_draws_in_chromium_and_viewers_change_nothing() {
                 match m["type"].as_str().unwrap() {
                     "hello" => {
                         assert!(!seen.0 && seen.1 == 0, "hello comes first, once");
-                        assert!(m["rule"]["tau"].is_f64() && m["rule"]["engage_frames"].is_u64() && m["history_s"].is_f64(), "{m}");
+                        assert!(m["rule"]["tau"].is_f64() && m["rule"]["engage_s"].is_f64() && m["history_s"].is_f64(), "{m}");
                         seen.0 = true;
                     }
                     "frame" => {

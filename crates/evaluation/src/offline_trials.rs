@@ -12,7 +12,7 @@ use beckon_core::Session;
 use beckon_features::{FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
 use beckon_models::{ApproachGate, TemporalModel};
-use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, EventKind, Transition, FORGET_AFTER_FRAMES};
+use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, EventKind, Transition, FORGET_AFTER_S};
 use serde::Serialize;
 
 use crate::metrics::Confusion;
@@ -20,8 +20,8 @@ use crate::protocol::{fit, ExperimentConfig, Split};
 use crate::trials::TrialCounts;
 use crate::EvalError;
 
-/// The frame rate assumed for times and rates where recordings carry none (the release).
-pub const ASSUMED_FPS: f64 = 10.0;
+/// The frame rate of recordings that carry no times (the release's, from its walking cadence).
+pub const ASSUMED_FPS: f64 = beckon_features::RELEASE_RATE_HZ;
 
 /// One session as a trial.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
@@ -44,6 +44,12 @@ pub struct SessionTrial {
     pub onset_frame: Option<u32>,
     /// First engage minus onset, in frames (interaction sessions that engaged).
     pub lag_frames: Option<i64>,
+    /// First engage minus onset, in seconds of the frames' times.
+    #[serde(default)]
+    pub lag_s: Option<f64>,
+    /// Disengagements (intent fell) at moments labelled intent, on tracks with intent.
+    #[serde(default)]
+    pub flicker: usize,
     /// Frames with a labelled, tracked person.
     pub frames: usize,
 }
@@ -61,8 +67,18 @@ pub struct TrackTrial {
     pub engaged: bool,
     /// Frames it was observed in.
     pub frames: usize,
+    /// Seconds it was observed for (its steps' gaps within the track memory, the first of a
+    /// stretch counting the track's median gap).
+    #[serde(default)]
+    pub seconds: f64,
     /// Its first engage minus its first intent frame, in frames.
     pub lag_frames: Option<i64>,
+    /// The same in seconds.
+    #[serde(default)]
+    pub lag_s: Option<f64>,
+    /// Disengagements (intent fell) at its moments labelled intent.
+    #[serde(default)]
+    pub flicker: usize,
 }
 
 /// Median and 90th percentile (nearest rank) of lags, in frames and seconds.
@@ -74,18 +90,33 @@ pub struct LagSummary {
     pub median_frames: Option<f64>,
     /// 90th percentile of the lag in frames.
     pub p90_frames: Option<f64>,
-    /// Median lag in seconds at the report's frame rate.
+    /// Median lag in seconds of the frames' times.
     pub median_s: Option<f64>,
     /// 90th percentile in seconds.
     pub p90_s: Option<f64>,
+    /// Engagements at or before the labelled onset (lag <= 0 s), counted apart.
+    pub at_or_before_onset: usize,
+    /// Median lag in seconds of the engagements after the onset.
+    pub after_onset_median_s: Option<f64>,
 }
 
 impl LagSummary {
-    fn of(lags: &[i64], fps: f64) -> Self {
-        let mut v: Vec<f64> = lags.iter().map(|&l| l as f64).collect();
+    fn of(lags: &[(i64, f64)]) -> Self {
+        let mut v: Vec<f64> = lags.iter().map(|&(l, _)| l as f64).collect();
         v.sort_by(f64::total_cmp);
-        let (m, p90) = (beckon_runtime::bench::nearest_rank(&v, 0.5), beckon_runtime::bench::nearest_rank(&v, 0.9));
-        Self { n: v.len(), median_frames: m, p90_frames: p90, median_s: m.map(|x| x / fps), p90_s: p90.map(|x| x / fps) }
+        let mut s: Vec<f64> = lags.iter().map(|&(_, l)| l).collect();
+        s.sort_by(f64::total_cmp);
+        let after: Vec<f64> = s.iter().copied().filter(|&l| l > 0.0).collect();
+        let rank = beckon_runtime::bench::nearest_rank;
+        Self {
+            n: v.len(),
+            median_frames: rank(&v, 0.5),
+            p90_frames: rank(&v, 0.9),
+            median_s: rank(&s, 0.5),
+            p90_s: rank(&s, 0.9),
+            at_or_before_onset: s.len() - after.len(),
+            after_onset_median_s: rank(&after, 0.5),
+        }
     }
 }
 
@@ -107,7 +138,7 @@ pub struct LevelOutcome {
 }
 
 impl LevelOutcome {
-    fn of(detected: impl Iterator<Item = bool>, truth: impl Iterator<Item = bool>, lags: &[i64], fps: f64) -> Self {
+    fn of(detected: impl Iterator<Item = bool>, truth: impl Iterator<Item = bool>, lags: &[(i64, f64)]) -> Self {
         let c = Confusion::of(detected, truth);
         Self {
             confusion: c.into(),
@@ -115,7 +146,7 @@ impl LevelOutcome {
             precision: c.precision(),
             recall: c.recall(),
             f1: c.f1(),
-            lag: LagSummary::of(lags, fps),
+            lag: LagSummary::of(lags),
         }
     }
 }
@@ -123,7 +154,7 @@ impl LevelOutcome {
 /// What the offline trials of one configuration gave.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OfflineTrials {
-    /// The frame rate used for times (the release has no timestamps).
+    /// The frame rate of recordings without times (the release's).
     pub fps: f64,
     /// Session-level outcome.
     pub sessions: LevelOutcome,
@@ -133,6 +164,9 @@ pub struct OfflineTrials {
     pub false_engagements_per_min: f64,
     /// Minutes of observed no-intent tracks.
     pub no_intent_track_minutes: f64,
+    /// Disengagements at moments labelled intent, per track with intent (a robot that greets,
+    /// turns away and greets again).
+    pub flicker_per_interaction: f64,
     /// Every session.
     pub session_trials: Vec<SessionTrial>,
     /// Every track.
@@ -162,16 +196,9 @@ pub fn live_probabilities(
 ) -> Vec<Vec<Option<f32>>> {
     let (mut pieces, mut owner) = (Vec::new(), Vec::new());
     for (i, s) in seqs.iter().enumerate() {
-        for r in live_stretches(&s.frames, FORGET_AFTER_FRAMES) {
-            pieces.push(TrackSequence {
-                session: s.session.clone(),
-                scene: s.scene.clone(),
-                track: s.track,
-                frames: s.frames[r.clone()].to_vec(),
-                features: s.features[r.clone()].to_vec(),
-                labels: s.labels[r.clone()].to_vec(),
-            });
+        for r in live_stretches(&s.times_s, FORGET_AFTER_S) {
             owner.push((i, r.start));
+            pieces.push(s.slice(r));
         }
     }
     let (w, p) = crate::protocol::scores(model, &pieces, st, set);
@@ -184,36 +211,62 @@ pub fn live_probabilities(
     out
 }
 
-/// The frames at which `seq` engages under `rule`, given its live probabilities: the runtime's
-/// rule state, restarted with each live stretch as the runtime restarts it.
-pub fn engage_frames(seq: &TrackSequence, probs: &[Option<f32>], rule: &EngagementConfig) -> Vec<u32> {
-    let mut out = Vec::new();
-    for r in live_stretches(&seq.frames, FORGET_AFTER_FRAMES) {
+/// What the rule did on one track: the frames it engaged at, and its disengagements (intent
+/// fell) at steps labelled intent.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackDecisions {
+    /// Frames of the `engage` events.
+    pub engages: Vec<u32>,
+    /// Disengagements inside a labelled interaction.
+    pub flicker: usize,
+}
+
+/// What `seq` does under `rule`, given its live probabilities: the runtime's rule state on the
+/// steps' times, restarted with each live stretch as the runtime restarts it.
+pub fn decisions(seq: &TrackSequence, probs: &[Option<f32>], rule: &EngagementConfig) -> TrackDecisions {
+    let mut out = TrackDecisions::default();
+    for r in live_stretches(&seq.times_s, FORGET_AFTER_S) {
         let mut state = Engagement::default();
         for i in r {
-            if probs[i].is_some_and(|p| state.update(p, &seq.features[i], rule) == Some(Transition::Engage)) {
-                out.push(seq.frames[i]);
+            match probs[i].and_then(|p| state.update(p, seq.times_s[i], &seq.features[i], rule)) {
+                Some(Transition::Engage) => out.engages.push(seq.frames[i]),
+                Some(Transition::Disengage) if seq.labels[i] => out.flicker += 1,
+                _ => {}
             }
         }
     }
     out
 }
 
-/// Scores trials: each sequence with the frames it engaged at. A session is an interaction when
+/// Seconds `seq` was observed for: each step's gap to the one before within the track memory,
+/// the first of each stretch counting the track's median gap.
+fn observed_seconds(seq: &TrackSequence) -> f64 {
+    let gaps: Vec<f64> = seq.times_s.windows(2).map(|w| w[1] - w[0]).filter(|&g| g > 0.0 && g <= FORGET_AFTER_S).collect();
+    let typical = beckon_core::median_of(gaps.clone()).unwrap_or(1.0 / ASSUMED_FPS);
+    let stretches = live_stretches(&seq.times_s, FORGET_AFTER_S).len();
+    gaps.iter().sum::<f64>() + stretches as f64 * typical
+}
+
+/// Scores trials: each sequence with what the rule did on it. A session is an interaction when
 /// any of its frames is labelled intent; sessions in first-seen order, tested in `split`.
-pub fn score_trials(seqs: &[TrackSequence], engages: &[Vec<u32>], split: usize) -> (Vec<SessionTrial>, Vec<TrackTrial>) {
+pub fn score_trials(seqs: &[TrackSequence], decided: &[TrackDecisions], split: usize) -> (Vec<SessionTrial>, Vec<TrackTrial>) {
+    let time_of = |s: &TrackSequence, frame: u32| s.frames.iter().position(|&f| f == frame).map(|i| s.times_s[i]);
     let tracks: Vec<TrackTrial> = seqs
         .iter()
-        .zip(engages)
-        .map(|(s, e)| {
-            let onset = s.labels.iter().position(|&l| l).map(|i| s.frames[i]);
+        .zip(decided)
+        .map(|(s, d)| {
+            let onset = s.labels.iter().position(|&l| l).map(|i| (s.frames[i], s.times_s[i]));
+            let first = d.engages.first().map(|&f| (f, time_of(s, f).unwrap_or(f64::NAN)));
             TrackTrial {
                 session: s.session.clone(),
                 track: s.track,
                 intent: onset.is_some(),
-                engaged: !e.is_empty(),
+                engaged: first.is_some(),
                 frames: s.frames.len(),
-                lag_frames: onset.zip(e.first()).map(|(o, &f)| i64::from(f) - i64::from(o)),
+                seconds: observed_seconds(s),
+                lag_frames: onset.zip(first).map(|(o, f)| i64::from(f.0) - i64::from(o.0)),
+                lag_s: onset.zip(first).map(|(o, f)| f.1 - o.1),
+                flicker: if onset.is_some() { d.flicker } else { 0 },
             }
         })
         .collect();
@@ -222,9 +275,13 @@ pub fn score_trials(seqs: &[TrackSequence], engages: &[Vec<u32>], split: usize) 
     let trials = sessions
         .into_iter()
         .map(|id| {
-            let of = || seqs.iter().zip(engages).zip(&tracks).filter(move |((s, _), _)| s.session == id);
-            let onset = of().filter_map(|((s, _), _)| s.labels.iter().position(|&l| l).map(|i| s.frames[i])).min();
-            let first = of().filter_map(|((_, e), _)| e.first().copied()).min();
+            let of = || seqs.iter().zip(decided).zip(&tracks).filter(move |((s, _), _)| s.session == id);
+            let onset = of()
+                .filter_map(|((s, _), _)| s.labels.iter().position(|&l| l).map(|i| (s.frames[i], s.times_s[i])))
+                .min_by(|a, b| a.0.cmp(&b.0));
+            let first = of()
+                .filter_map(|((s, d), _)| d.engages.first().map(|&f| (f, time_of(s, f).unwrap_or(f64::NAN))))
+                .min_by(|a, b| a.0.cmp(&b.0));
             let mut frames: Vec<u32> = of().flat_map(|((s, _), _)| s.frames.iter().copied()).collect();
             frames.sort_unstable();
             frames.dedup();
@@ -233,11 +290,13 @@ pub fn score_trials(seqs: &[TrackSequence], engages: &[Vec<u32>], split: usize) 
                 split,
                 interaction: onset.is_some(),
                 detected: first.is_some(),
-                engagements: of().map(|((_, e), _)| e.len()).sum(),
-                false_engagements: of().filter(|(_, t)| !t.intent).map(|((_, e), _)| e.len()).sum(),
-                first_engage_frame: first,
-                onset_frame: onset,
-                lag_frames: onset.zip(first).map(|(o, f)| i64::from(f) - i64::from(o)),
+                engagements: of().map(|((_, d), _)| d.engages.len()).sum(),
+                false_engagements: of().filter(|(_, t)| !t.intent).map(|((_, d), _)| d.engages.len()).sum(),
+                first_engage_frame: first.map(|f| f.0),
+                onset_frame: onset.map(|o| o.0),
+                lag_frames: onset.zip(first).map(|(o, f)| i64::from(f.0) - i64::from(o.0)),
+                lag_s: onset.zip(first).map(|(o, f)| f.1 - o.1),
+                flicker: of().map(|(_, t)| t.flicker).sum(),
                 frames: frames.len(),
             }
         })
@@ -254,22 +313,29 @@ pub fn replay_trials(
     rule: &EngagementConfig,
     split: usize,
 ) -> (Vec<SessionTrial>, Vec<TrackTrial>) {
-    let engages: Vec<Vec<u32>> = seqs.iter().zip(probs).map(|(s, p)| engage_frames(s, p, rule)).collect();
-    score_trials(seqs, &engages, split)
+    let decided: Vec<TrackDecisions> = seqs.iter().zip(probs).map(|(s, p)| decisions(s, p, rule)).collect();
+    score_trials(seqs, &decided, split)
 }
 
-/// The candidate rules [`tune_rule`] ranks: tau 0.30..=0.90 in steps of 0.05, 5, 7, 9 or 11 of
-/// 15 frames to engage, release at 1, 3 or 5 (below the engage level); with `gates`, each of
-/// them also under every gate of [`gate_grid`].
+/// The candidate rules [`tune_rule`] ranks, in seconds: tau 0.30..=0.90 in steps of 0.05; a
+/// release threshold at tau or 0.1 or 0.2 below it; 0.2, 0.35 or 0.5 s above tau within the
+/// last 0.5 or 1 s to engage (the engage time at most the window); release after 0.5, 1 or 2 s
+/// below; with `gates`, each of them also under every gate of [`gate_grid`].
 pub fn rule_grid(gates: bool) -> Vec<EngagementConfig> {
     let gate_options: Vec<Option<ApproachGate>> =
         std::iter::once(None).chain(if gates { gate_grid() } else { Vec::new() }.into_iter().map(Some)).collect();
     let mut out = Vec::new();
     for gate in gate_options {
-        for engage_frames in [5, 7, 9, 11] {
-            for release_frames in [1, 3, 5].into_iter().filter(|&r| r < engage_frames) {
-                for t in 6..=18 {
-                    out.push(EngagementConfig { tau: t as f32 / 20.0, engage_frames, release_frames, gate });
+        for window_s in [0.5f32, 1.0] {
+            for engage_s in [0.2f32, 0.35, 0.5].into_iter().filter(|&e| e <= window_s) {
+                for release_s in [0.5f32, 1.0, 2.0] {
+                    for t in 6..=18 {
+                        let tau = t as f32 / 20.0;
+                        for below in [0.0f32, 0.1, 0.2] {
+                            let release_tau = ((tau - below) * 100.0).round() / 100.0;
+                            out.push(EngagementConfig { tau, release_tau, engage_s, window_s, release_s, gate });
+                        }
+                    }
                 }
             }
         }
@@ -281,7 +347,8 @@ pub fn rule_grid(gates: bool) -> Vec<EngagementConfig> {
 /// per second or any, and scale rate at least -0.1 or -0.05 per second or any (not both any).
 /// Why these: on the release, 95 % of intent frames move sideways at most 0.25 box heights/s
 /// and 95 % have a scale rate above -0.02/s, where a quarter of no-intent frames move faster
-/// than 0.16 and a tenth shrink faster than -0.056 (times at the assumed 10 fps).
+/// than 0.16 and a tenth shrink faster than -0.056 (measured with times at an assumed 10 fps:
+/// at the release's 28 fps the same people move 2.8 times as many box heights a second).
 pub fn gate_grid() -> Vec<ApproachGate> {
     let mut out = Vec::new();
     for max_lateral_speed in [0.2, 0.3, 0.45, f32::INFINITY] {
@@ -296,10 +363,12 @@ pub fn gate_grid() -> Vec<ApproachGate> {
 
 /// The engagement rule for a model, chosen on validation sessions (never a test fold) by a rule
 /// declared before any result was seen: highest session-level trial accuracy; among those, the
-/// highest track-level accuracy; then the fewest false engagements per minute; then the
-/// candidate closest to `preferred` (the paper's rule at the model's threshold): no gate before
-/// a gate, then fewest changes to engage frames, then release, then tau. With `gates`, the
-/// candidates include [`gate_grid`]'s gates.
+/// highest track-level accuracy; then the least flicker per interaction; then the fewest false
+/// engagements per minute; then the candidate closest to `preferred` (the paper's rule at the
+/// model's threshold): no gate before a gate, then the nearest engage time, window, release
+/// time, tau and release threshold. With `gates`, the candidates include [`gate_grid`]'s gates.
+/// `seqs` may hold the validation sessions as cameras at several rates deliver them (each
+/// copy a session of its own): the rule is then chosen on all of them at once.
 pub fn tune_rule(
     seqs: &[TrackSequence],
     probs: &[Vec<Option<f32>>],
@@ -310,19 +379,21 @@ pub fn tune_rule(
     let distance = |r: &EngagementConfig| {
         (
             r.gate != preferred.gate,
-            r.engage_frames.abs_diff(preferred.engage_frames),
-            r.release_frames.abs_diff(preferred.release_frames),
+            (r.engage_s - preferred.engage_s).abs(),
+            (r.window_s - preferred.window_s).abs(),
+            (r.release_s - preferred.release_s).abs(),
             (r.tau - preferred.tau).abs(),
+            (r.release_tau - preferred.release_tau).abs(),
         )
     };
     let mut grid = rule_grid(gates);
     grid.push(preferred);
     grid.sort_by(|a, b| distance(a).partial_cmp(&distance(b)).unwrap_or(std::cmp::Ordering::Equal));
-    let mut best: Option<((f64, f64, f64), EngagementConfig)> = None;
+    let mut best: Option<((f64, f64, f64, f64), EngagementConfig)> = None;
     for rule in grid {
         let (s, t) = replay_trials(seqs, probs, &rule, 0);
         let o = summarise(s, t, vec![rule], fps);
-        let key = (o.sessions.accuracy, o.tracks.accuracy, -o.false_engagements_per_min);
+        let key = (o.sessions.accuracy, o.tracks.accuracy, -o.flicker_per_interaction, -o.false_engagements_per_min);
         // Strictly better only: ties keep the candidate nearer the preferred rule.
         if best.as_ref().is_none_or(|(k, _)| key > *k) {
             best = Some((key, rule));
@@ -343,24 +414,27 @@ pub fn rule_on(fitted: &crate::protocol::Fitted, valid: &[TrackSequence], set: F
 /// How the offline trials run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OfflineTrialsConfig {
-    /// Frames per second for times and rates.
+    /// Frames per second of recordings without times (the release).
     pub fps: f64,
     /// Fixed tau for every split; `None`: the split's rule (tuned, or the paper's at the fitted
     /// threshold).
     pub tau: Option<f32>,
-    /// Frames above tau among the last 15 to engage; `None`: the split's rule.
-    pub engage_frames: Option<usize>,
-    /// An engaged track disengages at or below this many; `None`: the split's rule.
-    pub release_frames: Option<usize>,
+    /// Seconds above tau within the rule's window to engage; `None`: the split's rule.
+    pub engage_s: Option<f32>,
+    /// Seconds below the release threshold that release; `None`: the split's rule.
+    pub release_s: Option<f32>,
 }
 
 impl OfflineTrialsConfig {
-    /// `rule` with this configuration's overrides.
+    /// `rule` with this configuration's overrides (a fixed tau releases at itself).
     pub fn rule(&self, rule: EngagementConfig) -> EngagementConfig {
+        let engage_s = self.engage_s.unwrap_or(rule.engage_s);
         EngagementConfig {
             tau: self.tau.unwrap_or(rule.tau),
-            engage_frames: self.engage_frames.unwrap_or(rule.engage_frames),
-            release_frames: self.release_frames.unwrap_or(rule.release_frames),
+            release_tau: self.tau.unwrap_or(rule.release_tau),
+            engage_s,
+            window_s: rule.window_s.max(engage_s),
+            release_s: self.release_s.unwrap_or(rule.release_s),
             gate: rule.gate,
         }
     }
@@ -388,18 +462,25 @@ pub fn run_offline_trials(
         split_rules.push(rule);
         let mut header =
             CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::Value::Null);
+        // Streamed as `run` would stream the checkpoint `train` makes of this configuration.
+        header.stepping = Some(fitted.feed.stepping);
+        header.rate_hz = Some(fitted.feed.rate_hz);
         header.temperature = fitted.temperature.map(|t| t as f32);
         header.engagement = Some(rule);
         let checkpoint = Checkpoint { header, model: fitted.model };
-        let mut engages: Vec<Vec<u32>> = vec![Vec::new(); test.len()];
+        let mut decided: Vec<TrackDecisions> = vec![TrackDecisions::default(); test.len()];
         for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
-            for e in stream_session(&checkpoint, rule, session, trials.fps).iter().filter(|e| e.event == EventKind::Engage) {
-                if let Some(k) = test.iter().position(|s| s.session == session.meta.id && s.track == e.track) {
-                    engages[k].push(e.frame as u32);
+            for e in stream_session(&checkpoint, rule, session, trials.fps) {
+                let Some(k) = test.iter().position(|s| s.session == session.meta.id && s.track == e.track) else { continue };
+                let labelled_intent = || test[k].frames.iter().position(|&f| u64::from(f) == e.frame).is_some_and(|i| test[k].labels[i]);
+                match (e.event, e.reason) {
+                    (EventKind::Engage, _) => decided[k].engages.push(e.frame as u32),
+                    (EventKind::Disengage, Some(beckon_runtime::DisengageReason::IntentFell)) if labelled_intent() => decided[k].flicker += 1,
+                    _ => {}
                 }
             }
         }
-        let (s, t) = score_trials(&test, &engages, i + 1);
+        let (s, t) = score_trials(&test, &decided, i + 1);
         session_trials.extend(s);
         track_trials.extend(t);
         progress(i);
@@ -414,22 +495,22 @@ pub fn summarise(
     split_rules: Vec<EngagementConfig>,
     fps: f64,
 ) -> OfflineTrials {
-    let session_lags: Vec<i64> = session_trials.iter().filter_map(|t| t.lag_frames).collect();
-    let track_lags: Vec<i64> = track_trials.iter().filter_map(|t| t.lag_frames).collect();
-    let no_intent_frames: usize = track_trials.iter().filter(|t| !t.intent).map(|t| t.frames).sum();
-    let minutes = no_intent_frames as f64 / fps / 60.0;
+    let lags = |v: &mut dyn Iterator<Item = (Option<i64>, Option<f64>)>| -> Vec<(i64, f64)> {
+        v.filter_map(|(f, s)| f.zip(s.filter(|x| x.is_finite()))).collect()
+    };
+    let session_lags = lags(&mut session_trials.iter().map(|t| (t.lag_frames, t.lag_s)));
+    let track_lags = lags(&mut track_trials.iter().map(|t| (t.lag_frames, t.lag_s)));
+    let minutes = track_trials.iter().filter(|t| !t.intent).map(|t| t.seconds).sum::<f64>() / 60.0;
     let false_engagements: usize = session_trials.iter().map(|t| t.false_engagements).sum();
+    let interactions = track_trials.iter().filter(|t| t.intent).count();
+    let flicker: usize = track_trials.iter().map(|t| t.flicker).sum();
     OfflineTrials {
         fps,
-        sessions: LevelOutcome::of(
-            session_trials.iter().map(|t| t.detected),
-            session_trials.iter().map(|t| t.interaction),
-            &session_lags,
-            fps,
-        ),
-        tracks: LevelOutcome::of(track_trials.iter().map(|t| t.engaged), track_trials.iter().map(|t| t.intent), &track_lags, fps),
+        sessions: LevelOutcome::of(session_trials.iter().map(|t| t.detected), session_trials.iter().map(|t| t.interaction), &session_lags),
+        tracks: LevelOutcome::of(track_trials.iter().map(|t| t.engaged), track_trials.iter().map(|t| t.intent), &track_lags),
         false_engagements_per_min: if minutes > 0.0 { false_engagements as f64 / minutes } else { 0.0 },
         no_intent_track_minutes: minutes,
+        flicker_per_interaction: if interactions > 0 { flicker as f64 / interactions as f64 } else { 0.0 },
         session_trials,
         track_trials,
         split_rules,

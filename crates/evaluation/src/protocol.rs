@@ -71,6 +71,54 @@ pub struct ExperimentConfig {
     /// training session); validation sessions never.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub standardise_sessions: Option<Vec<String>>,
+    /// Beyond the paper: train and validate on the sessions as cameras at these rates (frames
+    /// per second) deliver them from the data's own rate, each rate a copy of every sequence
+    /// (empty: the data as recorded). What makes one model serve cameras from 5 to 30 fps.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub camera_rates: Vec<u16>,
+    /// How the runtime will step the model, which the training windows follow (`None`: the
+    /// clock, at `rate_hz`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stepping: Option<beckon_models::Stepping>,
+    /// The data's frame rate, and with the clock its steps per second (`None`: the release's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+}
+
+impl ExperimentConfig {
+    /// How the runtime feeds a model of this configuration.
+    pub fn feed(&self) -> crate::stress::Feed {
+        crate::stress::Feed {
+            stepping: self.stepping.unwrap_or(beckon_models::Stepping::Clock),
+            rate_hz: self.rate_hz.unwrap_or(beckon_features::RELEASE_RATE_HZ),
+        }
+    }
+}
+
+/// `sequences` as cameras at each of `rates` deliver them to a model fed as `feed` (one copy
+/// per rate, each camera's first frame at a phase drawn from `seed` per sequence and rate);
+/// with `tag`, each copy's session id gets `@Nfps`, so that trials count each copy as a
+/// session of its own. No rates: the sequences as they are.
+pub fn at_camera_rates(sequences: &[TrackSequence], rates: &[u16], feed: crate::stress::Feed, seed: u64, tag: bool) -> Vec<TrackSequence> {
+    if rates.is_empty() {
+        return sequences.to_vec();
+    }
+    let mut rng = beckon_models::SplitMix64::new(seed ^ 0x0CA3_E7A5);
+    let mut out = Vec::with_capacity(sequences.len() * rates.len());
+    for &fps in rates {
+        let period = 1.0 / f64::from(fps.max(1));
+        for s in sequences {
+            let phase = rng.open_unit() * period;
+            let mut copy = crate::stress::as_camera_feeds(std::slice::from_ref(s), f64::from(fps), phase, feed);
+            for c in &mut copy {
+                if tag {
+                    c.session = format!("{}@{fps}fps", c.session);
+                }
+            }
+            out.extend(copy);
+        }
+    }
+    out
 }
 
 /// Where a fine-tuning starts: a model and what was fitted with it (its standardiser,
@@ -172,6 +220,9 @@ impl ExperimentConfig {
             mask_below: None,
             repeat_sessions: std::collections::BTreeMap::new(),
             standardise_sessions: None,
+            camera_rates: Vec::new(),
+            stepping: None,
+            rate_hz: None,
         }
     }
 
@@ -269,16 +320,28 @@ pub struct StressOutcome {
     #[serde(default)]
     pub trial_accuracy: f64,
     /// Median lag of the first engagement after the labelled onset over sessions with intent
-    /// that engaged, in seconds (frames at [`crate::stress::Stress::frames_per_second`]).
+    /// that engaged, in seconds of the frames' times.
     #[serde(default)]
     pub lag_median_s: Option<f64>,
+    /// Median lag of the engagements after the onset only, in seconds.
+    #[serde(default)]
+    pub lag_after_onset_median_s: Option<f64>,
+    /// Sessions whose first engagement came at or before the onset.
+    #[serde(default)]
+    pub engaged_at_or_before_onset: usize,
+    /// Disengagements inside labelled interactions, per track with intent.
+    #[serde(default)]
+    pub flicker_per_interaction: f64,
+    /// False engagements per minute of observed no-intent tracks.
+    #[serde(default)]
+    pub false_engagements_per_min: f64,
 }
 
-/// Trial accuracy and median onset lag (in seconds, at `fps`) of session trials.
-pub fn trial_facts(trials: &[crate::offline_trials::SessionTrial], fps: f64) -> (f64, Option<f64>) {
+/// Trial accuracy and median onset lag (in seconds of the frames' times) of session trials.
+pub fn trial_facts(trials: &[crate::offline_trials::SessionTrial]) -> (f64, Option<f64>) {
     let right = trials.iter().filter(|t| t.detected == t.interaction).count();
     let accuracy = if trials.is_empty() { f64::NAN } else { right as f64 / trials.len() as f64 };
-    let lag = beckon_core::median_of(trials.iter().filter_map(|t| t.lag_frames).map(|l| l as f64 / fps).collect());
+    let lag = beckon_core::median_of(trials.iter().filter_map(|t| t.lag_s).filter(|l| l.is_finite()).collect());
     (accuracy, lag)
 }
 
@@ -416,6 +479,8 @@ pub struct Fitted {
     pub kept_epoch: usize,
     /// Seconds of training.
     pub train_seconds: f64,
+    /// How the runtime feeds the model.
+    pub feed: crate::stress::Feed,
 }
 
 /// The one training path: `beckon train` and every protocol's split call it.
@@ -449,6 +514,11 @@ pub fn fit_from(
         }
     };
     let inner = if cfg.remedies.is_empty() { inner } else { crate::stress::remedy(&inner, &cfg.remedies, cfg.train.seed) };
+    // As the runtime will see them: from cameras at each rate (or as recorded), stepped as it
+    // steps the model. Validation likewise, each rate's copy a session of its own.
+    let feed = cfg.feed();
+    let inner = at_camera_rates(&inner, &cfg.camera_rates, feed, cfg.train.seed, false);
+    let valid = at_camera_rates(&valid, &cfg.camera_rates, feed, cfg.train.seed ^ 0x7A11D, true);
     let mut train_w = windows(&inner, cfg.train_stride);
     if !cfg.repeat_sessions.is_empty() {
         // Repeated in place, so a window's copies stay beside it before the epoch's shuffle.
@@ -527,6 +597,7 @@ pub fn fit_from(
         history: trained.history,
         kept_epoch: trained.kept_epoch,
         train_seconds,
+        feed,
     })
 }
 
@@ -602,6 +673,8 @@ pub struct Scorer<'a> {
     pub temperature: Option<f64>,
     /// Its engagement rule, for the trials.
     pub rule: beckon_models::EngagementConfig,
+    /// How the runtime feeds it (what a camera-rate stress gives it).
+    pub feed: crate::stress::Feed,
 }
 
 impl<'a> Scorer<'a> {
@@ -616,6 +689,7 @@ impl<'a> Scorer<'a> {
             // would, and `eval model` on the saved model gives the split's numbers.
             temperature: fitted.temperature.map(|t| f64::from(t as f32)),
             rule: fitted.rule(),
+            feed: fitted.feed,
         }
     }
 
@@ -628,6 +702,7 @@ impl<'a> Scorer<'a> {
             threshold: c.header.threshold,
             temperature: c.header.temperature.map(f64::from),
             rule: c.header.engagement_rule(None),
+            feed: crate::stress::Feed::of(&c.header),
         }
     }
 }
@@ -663,25 +738,30 @@ pub struct TestOutcome {
 /// and `beckon eval model` both score here, so a checkpoint scored on the sessions a protocol
 /// tested it on gets the protocol's numbers.
 pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate::stress::Stress], seed: u64) -> TestOutcome {
-    let Scorer { model, standardiser: st, features, threshold, temperature, rule } = *scorer;
+    let Scorer { model, standardiser: st, features, threshold, temperature, rule, feed } = *scorer;
     let (w, frame_scores, window_scores) = test_scores(model, test, st, features, temperature);
     // The same model on the test side as another perception stack would give it.
     let stress = stresses
         .iter()
         .map(|&s| {
-            let stressed = crate::stress::apply(s, test, seed);
+            let stressed = crate::stress::apply(s, test, seed, feed);
             let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
             // Trials as the runtime would play them: its rule counts the stressed steps.
             let probs = crate::offline_trials::live_probabilities(model, &stressed, st, features, temperature);
-            let (sessions, _) = crate::offline_trials::replay_trials(&stressed, &probs, &rule, 0);
-            let (trial_accuracy, lag_median_s) = trial_facts(&sessions, s.frames_per_second());
+            let (sessions, tracks) = crate::offline_trials::replay_trials(&stressed, &probs, &rule, 0);
+            let (trial_accuracy, lag_median_s) = trial_facts(&sessions);
+            let o = crate::offline_trials::summarise(sessions, tracks, Vec::new(), crate::offline_trials::ASSUMED_FPS);
             StressOutcome {
                 stress: s,
                 frame: level_metrics(&fs, &ft, threshold),
                 window: level_metrics(&ws, &wt, threshold),
                 trial_accuracy,
                 lag_median_s,
+                lag_after_onset_median_s: o.sessions.lag.after_onset_median_s,
+                engaged_at_or_before_onset: o.sessions.lag.at_or_before_onset,
+                flicker_per_interaction: o.flicker_per_interaction,
+                false_engagements_per_min: o.false_engagements_per_min,
             }
         })
         .collect();

@@ -114,16 +114,19 @@ impl ConfigReport {
                     window_auroc: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.window.auroc)),
                     trial_accuracy: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.trial_accuracy)),
                     trial_accuracy_lost: f(&|s| {
-                        let clean = crate::protocol::trial_facts(&s.session_trials, crate::offline_trials::ASSUMED_FPS).0;
+                        let clean = crate::protocol::trial_facts(&s.session_trials).0;
                         clean - s.stress.get(k).map_or(f64::NAN, |o| o.trial_accuracy)
                     }),
                     lag_added_s: f(&|s| {
-                        let clean = crate::protocol::trial_facts(&s.session_trials, crate::offline_trials::ASSUMED_FPS).1;
+                        let clean = crate::protocol::trial_facts(&s.session_trials).1;
                         match (s.stress.get(k).and_then(|o| o.lag_median_s), clean) {
                             (Some(stressed), Some(clean)) => stressed - clean,
                             _ => f64::NAN,
                         }
                     }),
+                    lag_after_onset_s: f(&|s| s.stress.get(k).and_then(|o| o.lag_after_onset_median_s).unwrap_or(f64::NAN)),
+                    flicker_per_interaction: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.flicker_per_interaction)),
+                    false_engagements_per_min: f(&|s| s.stress.get(k).map_or(f64::NAN, |o| o.false_engagements_per_min)),
                 })
                 .collect(),
             trials: crate::offline_trials::summarise(
@@ -142,6 +145,11 @@ impl ConfigReport {
             splits,
         }
     }
+}
+
+/// One split's test sessions as trials.
+fn split_trials(s: &SplitOutcome) -> crate::offline_trials::OfflineTrials {
+    crate::offline_trials::summarise(s.session_trials.clone(), s.track_trials.clone(), Vec::new(), crate::offline_trials::ASSUMED_FPS)
 }
 
 /// One stress test over the splits.
@@ -164,6 +172,12 @@ pub struct StressSummary {
     /// Stressed minus clean median onset lag, in seconds, per split (paired; NaN where a side
     /// has no lag).
     pub lag_added_s: Summary,
+    /// Median lag of the engagements after the onset under it, in seconds, per split.
+    pub lag_after_onset_s: Summary,
+    /// Disengagements inside labelled interactions per interaction under it.
+    pub flicker_per_interaction: Summary,
+    /// False engagements per minute under it.
+    pub false_engagements_per_min: Summary,
 }
 
 /// A whole run of a protocol.
@@ -337,7 +351,8 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(
         md,
         "\n## Offline trials\n\nEvery test session is a trial of the live engagement rule (detected: an engage fired; interaction: its labels hold \
-         intent), pooled over splits; false engagements per minute of observed no-intent tracks at {} fps.\n",
+         intent), pooled over splits; false engagements per minute of observed no-intent tracks, in the frames' times (recordings \
+         without times, the release: {} fps).\n",
         crate::offline_trials::ASSUMED_FPS
     );
     let _ = writeln!(md, "| configuration | sessions TP/FP/TN/FN | accuracy | precision | recall | F1 | track accuracy | track recall | false engagements / min | rule per split |");
@@ -349,7 +364,7 @@ pub fn markdown(r: &Report) -> String {
             .iter()
             .map(|r| {
                 let gate = r.gate.map(|g| format!(" lateral<={} scale>={}", g.max_lateral_speed, g.min_scale_rate)).unwrap_or_default();
-                format!("{:.2}/{}/{}{gate}", r.tau, r.engage_frames, r.release_frames)
+                format!("{:.2}/{:.2}s of {:.2}s/<{:.2} for {:.2}s{gate}", r.tau, r.engage_s, r.window_s, r.release_tau, r.release_s)
             })
             .collect();
         let _ = writeln!(
@@ -369,33 +384,36 @@ pub fn markdown(r: &Report) -> String {
             rules.join(", ")
         );
     }
-    let _ = writeln!(md, "\nRule: tau / frames of 15 to engage / release at.");
+    let _ = writeln!(md, "\nRule: tau / seconds above it within a window to engage / release threshold and seconds below it to release.");
     let stressed: Vec<_> = r.configs.iter().filter(|(_, c)| !c.stress.is_empty()).collect();
     if !stressed.is_empty() {
         let _ = writeln!(md, "\n## Stress tests: the same models on a changed test side\n");
         let _ = writeln!(
             md,
-            "| configuration | stress | frame AUROC | AUROC lost (clean - stressed) | frame F1 | window AUROC | trial accuracy | trials lost | onset lag added (s) |"
+            "| configuration | stress | frame AUROC | AUROC lost (clean - stressed) | frame F1 | window AUROC | trial accuracy | trials lost | onset lag added (s) | lag after onset (s) | flicker / interaction | false engagements / min |"
         );
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
         for (k, c) in stressed {
             let _ = writeln!(
                 md,
-                "| {k} | none | {} | — | {} | {} | {} | — | — |",
+                "| {k} | none | {} | — | {} | {} | {} | — | — | {} | {} | {} |",
                 cell(&c.frame_auroc),
                 cell(&c.frame_macro_f1),
                 cell(&c.window_auroc),
                 cell(&Summary::of(
                     c.splits
                         .iter()
-                        .map(|s| crate::protocol::trial_facts(&s.session_trials, crate::offline_trials::ASSUMED_FPS).0)
+                        .map(|s| crate::protocol::trial_facts(&s.session_trials).0)
                         .collect()
-                ))
+                )),
+                cell(&Summary::of(c.splits.iter().map(|s| split_trials(s).sessions.lag.after_onset_median_s.unwrap_or(f64::NAN)).collect())),
+                cell(&Summary::of(c.splits.iter().map(|s| split_trials(s).flicker_per_interaction).collect())),
+                cell(&Summary::of(c.splits.iter().map(|s| split_trials(s).false_engagements_per_min).collect()))
             );
             for s in &c.stress {
                 let _ = writeln!(
                     md,
-                    "| {k} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {k} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     s.stress.name(),
                     cell(&s.frame_auroc),
                     cell(&s.frame_auroc_lost),
@@ -403,7 +421,10 @@ pub fn markdown(r: &Report) -> String {
                     cell(&s.window_auroc),
                     cell(&s.trial_accuracy),
                     cell(&s.trial_accuracy_lost),
-                    cell(&s.lag_added_s)
+                    cell(&s.lag_added_s),
+                    cell(&s.lag_after_onset_s),
+                    cell(&s.flicker_per_interaction),
+                    cell(&s.false_engagements_per_min)
                 );
             }
         }

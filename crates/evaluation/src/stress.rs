@@ -7,8 +7,8 @@
 //! the split's standardiser; a frame with no face (all-zero emotion) keeps no face.
 
 use beckon_core::{EMOTIONS, KEYPOINTS};
-use beckon_features::{FrameVector, TrackSequence, POSE_DIMS};
-use beckon_models::SplitMix64;
+use beckon_features::{FrameVector, TrackSequence, POSE_DIMS, WINDOW_LEN};
+use beckon_models::{SplitMix64, Stepping};
 use serde::{Deserialize, Serialize};
 
 /// One way of changing the test side.
@@ -36,27 +36,39 @@ pub enum Stress {
     /// The same on every third frame (`--perceive-every 3`).
     #[serde(rename = "perceive-every-3")]
     PerceiveEvery3,
-    /// The test side as a camera at `fps` frames a second would deliver it (the release's
-    /// steps at the model's rate, [`MODEL_RATE_HZ`]): each camera frame carries the latest step
-    /// at or before its time (a faster camera repeats steps, a slower one skips them). With
-    /// `clock` the model steps at its own rate on the latest camera frame, holding it when the
-    /// camera is slower (the runtime's clock); without, it steps once per camera frame and its
-    /// windows and rule count camera frames (the runtime before the clock).
+    /// The test side as a camera at `fps` frames a second would deliver it from the release's
+    /// own rate ([`beckon_features::RELEASE_RATE_HZ`]): each camera frame shows the latest
+    /// recorded frame at or before its time (a camera faster than the recording shows each
+    /// once, a slower one skips some), the motion values measured again over the frames shown,
+    /// and the model stepped on them as its runtime steps it ([`Feed`]).
     Camera {
         /// The camera's frame rate.
         fps: u16,
-        /// Whether the model steps on its own clock.
-        clock: bool,
     },
 }
 
-/// The rate the release's steps are taken at (assumed: it has no timestamps) and that its
-/// models declare.
-pub const MODEL_RATE_HZ: f64 = crate::offline_trials::ASSUMED_FPS;
+/// How a model's runtime takes a camera's frames: what a stress that changes the frames'
+/// times gives the model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feed {
+    /// Per perceived frame, or on a clock.
+    pub stepping: Stepping,
+    /// The clock's steps per second (with [`Stepping::Clock`]).
+    pub rate_hz: f64,
+}
+
+impl Feed {
+    /// How the runtime feeds the model of `header`.
+    pub fn of(header: &beckon_models::CheckpointHeader) -> Self {
+        Self { stepping: header.stepping(), rate_hz: header.rate_hz() }
+    }
+}
+
+/// The camera rates every rate-robustness report scores: 30, 15, 10 and 5 fps.
+pub const CAMERA_RATES: [u16; 4] = [30, 15, 10, 5];
 
 impl Stress {
-    /// Every stress, in report order (the camera rates: 30 and 5 fps, each with and without the
-    /// clock).
+    /// Every stress, in report order (the camera rates: 30, 15, 10 and 5 fps).
     pub const ALL: [Stress; 12] = [
         Stress::EmotionMarginal,
         Stress::EmotionPermuted,
@@ -66,13 +78,13 @@ impl Stress {
         Stress::ConfidenceWarp,
         Stress::PerceiveEvery2,
         Stress::PerceiveEvery3,
-        Stress::Camera { fps: 30, clock: true },
-        Stress::Camera { fps: 30, clock: false },
-        Stress::Camera { fps: 5, clock: true },
-        Stress::Camera { fps: 5, clock: false },
+        Stress::Camera { fps: 30 },
+        Stress::Camera { fps: 15 },
+        Stress::Camera { fps: 10 },
+        Stress::Camera { fps: 5 },
     ];
 
-    /// The kebab-case name reports and flags use (`camera-30fps`, `camera-5fps-no-clock`).
+    /// The kebab-case name reports and flags use (`camera-30fps`).
     pub fn name(self) -> String {
         let fixed = match self {
             Stress::EmotionMarginal => "emotion-marginal",
@@ -83,7 +95,7 @@ impl Stress {
             Stress::ConfidenceWarp => "confidence-warp",
             Stress::PerceiveEvery2 => "perceive-every-2",
             Stress::PerceiveEvery3 => "perceive-every-3",
-            Stress::Camera { fps, clock } => return format!("camera-{fps}fps{}", if clock { "" } else { "-no-clock" }),
+            Stress::Camera { fps } => return format!("camera-{fps}fps"),
         };
         fixed.to_owned()
     }
@@ -91,23 +103,10 @@ impl Stress {
     /// The stress a name gives ([`Stress::name`]'s inverse; any camera rate from 1 to 240 fps).
     pub fn parse(name: &str) -> Option<Stress> {
         if let Some(rest) = name.strip_prefix("camera-") {
-            let (rate, clock) = match rest.strip_suffix("-no-clock") {
-                Some(r) => (r, false),
-                None => (rest, true),
-            };
-            let fps: u16 = rate.strip_suffix("fps")?.parse().ok()?;
-            return (1..=240).contains(&fps).then_some(Stress::Camera { fps, clock });
+            let fps: u16 = rest.strip_suffix("fps")?.parse().ok()?;
+            return (1..=240).contains(&fps).then_some(Stress::Camera { fps });
         }
         Stress::ALL.into_iter().find(|s| s.name() == name)
-    }
-
-    /// Steps a second of the stressed sequences' frames: a camera's rate when the model steps
-    /// on its frames, else the model's.
-    pub fn frames_per_second(self) -> f64 {
-        match self {
-            Stress::Camera { fps, clock: false } => f64::from(fps),
-            _ => MODEL_RATE_HZ,
-        }
     }
 }
 
@@ -131,7 +130,7 @@ fn power(e: &mut [f32], exponent: f32) {
 }
 
 /// `sequences` changed by `stress` (seeded where random).
-pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<TrackSequence> {
+pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64, feed: Feed) -> Vec<TrackSequence> {
     let mut out = sequences.to_vec();
     let frames = out.iter_mut().flat_map(|s| s.features.iter_mut());
     match stress {
@@ -161,72 +160,75 @@ pub fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<Trac
             }
         }
         Stress::ConfidenceWarp => frames.for_each(|v| (0..KEYPOINTS).for_each(|k| v[3 * k + 2] = v[3 * k + 2].powi(3))),
-        Stress::PerceiveEvery2 => return hold_between_perceived(sequences, 2),
-        Stress::PerceiveEvery3 => return hold_between_perceived(sequences, 3),
-        Stress::Camera { fps, clock } => return at_camera_rate(sequences, f64::from(fps), clock),
+        Stress::PerceiveEvery2 | Stress::PerceiveEvery3 => {
+            let every = if stress == Stress::PerceiveEvery2 { 2 } else { 3 };
+            return match feed.stepping {
+                // Held frames take no step: the model sees the perceived frames, their motion
+                // measured between them.
+                Stepping::PerFrame => sequences
+                    .iter()
+                    .map(|s| s.remeasured(&(0..s.frames.len()).filter(|&i| s.frames[i] % every == 0).collect::<Vec<_>>()))
+                    .collect(),
+                Stepping::Clock => hold_between_perceived(sequences, every),
+            };
+        }
+        Stress::Camera { fps } => return as_camera_feeds(sequences, f64::from(fps), 0.0, feed),
     }
     out
 }
 
-/// The largest integer `n` with `n <= x`, forgiving a rounding error below it (so that 3 x 10 /
-/// 30 is 1, not 0.999...).
-fn floor_of(x: f64) -> i64 {
-    (x + 1e-9).floor() as i64
-}
-
-/// Each track as a camera at `camera_fps` delivers it, stepped per camera frame or (`clock`) by
-/// the runtime's own [`beckon_runtime::ModelClock`] at [`MODEL_RATE_HZ`]. Camera frame j (time
-/// j / fps) shows release step floor(j x 10 / fps), where the track was seen at it. With the
-/// clock, each camera frame takes the model steps due by its time, as live: at 30 or 15 fps
-/// every step is taken once, by the first frame showing it (the model gets its own steps
-/// back); at 5 fps frame j takes steps 2j - 1 and 2j, both on its observation (the step the
-/// camera did not see filled from the frame that came after it, as the runtime fills it). A
-/// filled step keeps its own label where the track was seen then (the truth at its time),
-/// else the filling frame's.
-fn at_camera_rate(sequences: &[TrackSequence], camera_fps: f64, clock: bool) -> Vec<TrackSequence> {
-    let ends = session_ends(sequences);
+/// Each track as a camera at `camera_fps` (its frames at `phase_s + j / fps`) delivers it
+/// ([`TrackSequence::as_camera`]), then stepped as `feed` says: once per camera frame, or by the
+/// runtime's own [`beckon_runtime::ModelClock`] at `feed.rate_hz` started at the session's
+/// first camera frame, each frame taking the steps due by its time — those it repeats are the
+/// track's previous frame vector held (as the runtime holds it), the last is the frame's own;
+/// a frame between steps takes none. Steps keep the frame's time, label and frame index.
+pub fn as_camera_feeds(sequences: &[TrackSequence], camera_fps: f64, phase_s: f64, feed: Feed) -> Vec<TrackSequence> {
     sequences
         .iter()
         .map(|s| {
-            let at: std::collections::HashMap<u32, usize> = s.frames.iter().enumerate().map(|(i, &f)| (f, i)).collect();
-            let last = s.frames.last().copied().unwrap_or(0);
-            let step_of_camera = |j: i64| floor_of(j as f64 * MODEL_RATE_HZ / camera_fps);
-            let mut out = TrackSequence { frames: Vec::new(), features: Vec::new(), labels: Vec::new(), ..s.clone() };
-            if clock {
-                // The session's camera frames up to its last step, through one clock from its
-                // first frame: the steps each frame takes do not depend on who is in it.
-                let end = i64::from(ends.get(s.session.as_str()).copied().unwrap_or(last).max(last));
-                let mut model_clock = beckon_runtime::ModelClock::new(MODEL_RATE_HZ);
-                let mut j = 0i64;
-                while step_of_camera(j) <= end {
-                    let taken = model_clock.advance(j as f64 / camera_fps);
-                    let shown = u32::try_from(step_of_camera(j)).ok().and_then(|d| at.get(&d));
-                    if let (Some(&i), true) = (shown, taken > 0) {
-                        let newest = model_clock.step_index();
-                        for k in newest + 1 - taken..=newest {
-                            let Ok(k) = u32::try_from(k) else { continue };
-                            out.frames.push(k);
-                            out.features.push(s.features[i]);
-                            out.labels.push(at.get(&k).map_or(s.labels[i], |&own| s.labels[own]));
-                        }
-                    }
-                    j += 1;
-                }
-            } else {
-                // Every camera frame whose step is one of the track's.
-                let cameras = (f64::from(last + 1) * camera_fps / MODEL_RATE_HZ - 1e-9).ceil() as i64;
-                for j in 0..cameras.max(0) {
-                    let (Ok(frame), Ok(step)) = (u32::try_from(j), u32::try_from(step_of_camera(j))) else { continue };
-                    if let Some(&i) = at.get(&step) {
-                        out.frames.push(frame);
-                        out.features.push(s.features[i]);
-                        out.labels.push(s.labels[i]);
-                    }
-                }
+            let seen = s.as_camera(camera_fps, phase_s);
+            match feed.stepping {
+                Stepping::PerFrame => seen,
+                Stepping::Clock => through_clock(&seen, feed.rate_hz, phase_s),
             }
-            out
         })
         .collect()
+}
+
+/// `seen` (a camera's frames of one track) stepped by a model clock at `rate_hz` started at
+/// `start_s` (see [`as_camera_feeds`]).
+fn through_clock(seen: &TrackSequence, rate_hz: f64, start_s: f64) -> TrackSequence {
+    let mut clock = beckon_runtime::ModelClock::starting_at(rate_hz, start_s);
+    let mut steps: Vec<(usize, bool)> = Vec::new();
+    for (i, &t) in seen.times_s.iter().enumerate() {
+        let due = clock.advance(t);
+        if due == 0 {
+            continue;
+        }
+        if let Some(&(prev, _)) = steps.last() {
+            let held = (due - 1).min(WINDOW_LEN as u64);
+            steps.extend(std::iter::repeat_n((prev, true), held as usize));
+        }
+        steps.push((i, false));
+    }
+    let mut out = seen.pick(&[]);
+    // A held step is the previous frame vector at this frame's time, label and index.
+    let mut at = 0;
+    for (k, &(i, held)) in steps.iter().enumerate() {
+        if !held {
+            at = i;
+        } else {
+            // The frame that takes it is the next real step's.
+            at = steps[k..].iter().find(|(_, h)| !h).map_or(at, |&(j, _)| j);
+        }
+        out.frames.push(seen.frames[at]);
+        out.times_s.push(seen.times_s[at]);
+        out.boxes.push(seen.boxes[at]);
+        out.features.push(seen.features[i]);
+        out.labels.push(seen.labels[at]);
+    }
+    out
 }
 
 /// Each session's last frame with anyone seen.
@@ -252,11 +254,15 @@ fn hold_between_perceived(sequences: &[TrackSequence], every: u32) -> Vec<TrackS
         .iter()
         .map(|s| {
             let end = ends.get(s.session.as_str()).copied().unwrap_or(0);
-            let mut out = TrackSequence { frames: Vec::new(), features: Vec::new(), labels: Vec::new(), ..s.clone() };
+            let mut out = s.pick(&[]);
+            let period = s.times_s.windows(2).map(|w| w[1] - w[0]).find(|&d| d > 0.0).unwrap_or(1.0 / crate::offline_trials::ASSUMED_FPS)
+                / f64::from(s.frames.windows(2).map(|w| w[1].saturating_sub(w[0])).find(|&d| d > 0).unwrap_or(1));
             for (i, &f) in s.frames.iter().enumerate().filter(|(_, &f)| f % every == 0) {
                 for h in f..=f.saturating_add(every - 1).min(end.max(f)) {
                     let own = s.frames[i..].iter().take(every as usize).position(|&g| g == h);
                     out.frames.push(h);
+                    out.times_s.push(s.times_s[i] + f64::from(h - f) * period);
+                    out.boxes.push(s.boxes[i]);
                     out.features.push(s.features[i]);
                     out.labels.push(own.map_or(s.labels[i], |j| s.labels[i + j]));
                 }
@@ -350,14 +356,16 @@ mod tests {
             v
         };
         let features = vec![frame([0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.4]), frame([0.0; EMOTIONS]), frame([0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0])];
-        vec![TrackSequence {
-            session: "s".into(),
-            scene: None,
-            track: 1,
-            frames: vec![0, 1, 2],
-            features,
-            labels: vec![false, false, true],
-        }]
+        vec![TrackSequence::of_frames("s", 1, vec![0, 1, 2], features, vec![false, false, true])]
+    }
+
+    /// The runtime's feed before rate-robust models: a clock at 10 steps a second.
+    const CLOCK_10: Feed = Feed { stepping: Stepping::Clock, rate_hz: 10.0 };
+    /// Per perceived frame.
+    const PER_FRAME: Feed = Feed { stepping: Stepping::PerFrame, rate_hz: 28.0 };
+
+    fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<TrackSequence> {
+        super::apply(stress, sequences, seed, CLOCK_10)
     }
 
     fn emo(s: &[TrackSequence], f: usize) -> Vec<f32> {
@@ -406,6 +414,8 @@ mod tests {
         let mut s = crafted();
         // Frames 0, 1, 2, then a gap: 5 (not perceived, 4 unseen), 6 (perceived), 7.
         s[0].frames = vec![0, 1, 2, 5, 6, 7];
+        s[0].times_s = s[0].frames.iter().map(|&f| f64::from(f) / 28.0).collect();
+        s[0].boxes = vec![[0.0; 4]; 6];
         let extra = s[0].features.clone();
         s[0].features.extend(extra);
         for (i, v) in s[0].features.iter_mut().enumerate() {
@@ -425,34 +435,36 @@ mod tests {
         assert_eq!(firsts(&three), vec![0.0, 0.0, 0.0, 4.0, 4.0]);
         assert_eq!(three[0].labels, vec![false, false, true, true, false]);
 
-        // Camera rates. With the clock, 30 and 15 fps give the model its own steps back ...
-        for fps in [30, 15] {
-            let c = apply(Stress::Camera { fps, clock: true }, &s, 1);
-            assert_eq!((&c[0].frames, &c[0].features, &c[0].labels), (&s[0].frames, &s[0].features, &s[0].labels), "{fps} fps");
-        }
-        // ... and at 5 fps camera frame j (step 2j) takes steps 2j - 1 and 2j: step 1 is filled
-        // from step 2, steps 3-4 had no track (step 4 unseen), step 5 from step 6.
-        let c5 = apply(Stress::Camera { fps: 5, clock: true }, &s, 1);
-        assert_eq!((c5[0].frames.clone(), firsts(&c5)), (vec![0, 1, 2, 5, 6], vec![0.0, 2.0, 2.0, 4.0, 4.0]));
-        assert_eq!(c5[0].labels, [false, false, true, true, true], "each step's own label");
-        // Without it the model steps per camera frame: each step three times at 30 fps ...
-        let n30 = apply(Stress::Camera { fps: 30, clock: false }, &s, 1);
-        assert_eq!(n30[0].frames, [0, 1, 2, 3, 4, 5, 6, 7, 8, 15, 16, 17, 18, 19, 20, 21, 22, 23]);
-        assert_eq!(firsts(&n30), [0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4, 5, 5, 5].map(|v| v as f32));
-        // ... and every second one at 5 fps (camera frame j is step 2j; step 4 had no track).
-        let n5 = apply(Stress::Camera { fps: 5, clock: false }, &s, 1);
-        assert_eq!(
-            (n5[0].frames.clone(), firsts(&n5), n5[0].labels.clone()),
-            (vec![0, 1, 3], vec![0.0, 2.0, 4.0], vec![false, true, true])
-        );
+        // Per-frame stepping: the frames perceived are the steps, their step times measured
+        // again between them.
+        let two = super::apply(Stress::PerceiveEvery2, &s, 1, PER_FRAME);
+        assert_eq!((two[0].frames.clone(), firsts(&two)), (vec![0, 2, 6], vec![0.0, 2.0, 4.0]));
+        assert!((two[0].features[2][beckon_features::TRAJECTORY.start + 5] - 4.0 / 28.0).abs() < 1e-6);
+
+        // Camera rates from the release's 28 fps (frames 0, 1, 2, 5, 6, 7 at f / 28 s).
+        let step_time = |t: &[TrackSequence], i: usize| t[0].features[i][beckon_features::TRAJECTORY.start + 5];
+        // Per frame: a 30 fps camera shows every frame once; the step time is measured again.
+        let c30 = super::apply(Stress::Camera { fps: 30 }, &s, 1, PER_FRAME);
+        assert_eq!((c30[0].frames.clone(), firsts(&c30)), (s[0].frames.clone(), firsts(&s)));
+        assert!((step_time(&c30, 3) - 3.0 / 28.0).abs() < 1e-6 && step_time(&c30, 0) == 0.0);
+        // A 5 fps camera (0, 0.2, 0.4 s) shows frames 0, 5 (0.179 s) and 7 (0.25 s).
+        let c5 = super::apply(Stress::Camera { fps: 5 }, &s, 1, PER_FRAME);
+        assert_eq!((c5[0].frames.clone(), firsts(&c5), c5[0].labels.clone()), (vec![0, 5, 7], vec![0.0, 3.0, 5.0], vec![false, true, false]));
+        assert!((step_time(&c5, 1) - 5.0 / 28.0).abs() < 1e-6 && (step_time(&c5, 2) - 2.0 / 28.0).abs() < 1e-6);
+        // On a 10 Hz clock: from the 30 fps camera, frames 0, 2 (0.071 s, within 0.3 of the
+        // step at 0.1 s) and 5 take a step each, the others none ...
+        let k30 = apply(Stress::Camera { fps: 30 }, &s, 1);
+        assert_eq!((k30[0].frames.clone(), firsts(&k30)), (vec![0, 2, 5], vec![0.0, 2.0, 3.0]));
+        // ... and from the 5 fps camera frame 5 takes two steps, the first holding frame 0.
+        let k5 = apply(Stress::Camera { fps: 5 }, &s, 1);
+        assert_eq!((k5[0].frames.clone(), firsts(&k5), k5[0].labels.clone()), (vec![0, 5, 5], vec![0.0, 0.0, 3.0], vec![false, true, true]));
         // Names round-trip, any rate parses, nonsense does not.
-        for stress in Stress::ALL.into_iter().chain([Stress::Camera { fps: 15, clock: false }]) {
+        for stress in Stress::ALL.into_iter().chain([Stress::Camera { fps: 7 }]) {
             assert_eq!(Stress::parse(&stress.name()), Some(stress), "{}", stress.name());
         }
         assert_eq!(Stress::parse("camera-0fps"), None);
         assert_eq!(Stress::parse("camera-30"), None);
-        assert_eq!(Stress::Camera { fps: 30, clock: false }.frames_per_second(), 30.0);
-        assert_eq!(Stress::Camera { fps: 30, clock: true }.frames_per_second(), 10.0);
+        assert_eq!(Stress::parse("camera-30fps-no-clock"), None);
     }
 
     #[test]

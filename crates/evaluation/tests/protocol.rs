@@ -29,7 +29,7 @@ fn sessions(n: usize, offset: f32) -> Vec<TrackSequence> {
                     v
                 })
                 .collect();
-            TrackSequence { session: format!("s{s:02}"), scene: None, track: 1, frames: (0..40).collect(), features, labels }
+            TrackSequence::of_frames(&format!("s{s:02}"), 1, (0..40).collect(), features, labels)
         })
         .collect()
 }
@@ -162,7 +162,7 @@ fn stress_tests_find_what_the_model_leans_on() {
     let mut rng = SplitMix64::new(4);
     let seqs: Vec<TrackSequence> = (0..12)
         .map(|s| {
-            let labels: Vec<bool> = (0..40).map(|t| s % 2 == 1 && t >= 20).collect();
+            let labels: Vec<bool> = (0..120).map(|t| s % 2 == 1 && t >= 60).collect();
             let features = labels
                 .iter()
                 .map(|&l| {
@@ -176,14 +176,15 @@ fn stress_tests_find_what_the_model_leans_on() {
                     v
                 })
                 .collect();
-            TrackSequence { session: format!("s{s:02}"), scene: None, track: 1, frames: (0..40).collect(), features, labels }
+            TrackSequence::of_frames(&format!("s{s:02}"), 1, (0..120).collect(), features, labels)
         })
         .collect();
     let base = config();
-    let train = TrainConfig { epochs: 40, ..base.train.clone() };
-    let camera = |fps, clock| Stress::Camera { fps, clock };
-    let stress = vec![Stress::EmotionMarginal, Stress::KeypointJitter, camera(30, true), camera(30, false), camera(5, false)];
-    let cfg = ExperimentConfig { stress, train, ..base };
+    let train = TrainConfig { epochs: 15, ..base.train.clone() };
+    let camera = |fps| Stress::Camera { fps };
+    let stress = vec![Stress::EmotionMarginal, Stress::KeypointJitter, camera(30), camera(5)];
+    // Stepped once per perceived frame, as the runtime steps a rate-robust model.
+    let cfg = ExperimentConfig { stress, train, stepping: Some(beckon_models::Stepping::PerFrame), ..base };
     let splits = cross_subject_splits(&seqs, 3, 2).unwrap();
     let (train, test) = &splits[0];
     let o = run_split(&seqs, train, test, &cfg, &mut |_| {}).unwrap();
@@ -191,15 +192,15 @@ fn stress_tests_find_what_the_model_leans_on() {
     assert_eq!(o.stress.iter().map(|s| s.stress).collect::<Vec<_>>(), cfg.stress);
     assert!(o.stress[0].frame.auroc < 0.75, "emotion marginal {}", o.stress[0].frame.auroc);
     assert!(o.stress[1].frame.auroc > 0.95, "keypoint jitter {}", o.stress[1].frame.auroc);
-    // A 30 fps camera on the model's clock gives the model its own steps back: the same
-    // frames, the same trials and lags.
-    let clean = beckon_evaluation::protocol::trial_facts(&o.session_trials, 10.0);
+    // A 30 fps camera of a 28 fps recording shows every frame once: the same frames, the same
+    // trials and lags.
+    let clean = beckon_evaluation::protocol::trial_facts(&o.session_trials);
     assert_eq!(o.stress[2].frame.auroc.to_bits(), o.frame.auroc.to_bits());
     assert_eq!((o.stress[2].trial_accuracy, o.stress[2].lag_median_s), clean);
-    // Without the clock the model reads three camera frames as three steps: its windows span a
-    // third of the time, and its lag, in seconds, is another.
-    assert_ne!(o.stress[3].frame.auroc.to_bits(), o.frame.auroc.to_bits());
-    assert!(o.stress[3].trial_accuracy.is_finite() && o.stress[4].trial_accuracy.is_finite());
+    // A 5 fps camera shows about one frame in six: another, shorter test side, scored all the same.
+    assert!(o.stress[3].trial_accuracy.is_finite() && o.stress[3].frame.auroc.is_finite());
+    let frames = |c: &beckon_evaluation::metrics::Confusion| c.tp + c.fp + c.tn + c.fn_;
+    assert!(frames(&o.stress[3].frame.confusion) < frames(&o.frame.confusion) / 4);
     let report = beckon_evaluation::ConfigReport::new(cfg.clone(), vec![o]);
     assert!(report.stress[0].frame_auroc_lost.mean > 0.2);
     assert_eq!((report.stress[2].trial_accuracy_lost.mean, report.stress[2].lag_added_s.mean), (0.0, 0.0));

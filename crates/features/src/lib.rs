@@ -20,22 +20,33 @@ pub const MULTIMODAL_DIMS: usize = POSE_DIMS + EMOTIONS;
 /// (see [`set_geometry`]).
 pub const GEOMETRY_DIMS: usize = 6;
 /// Beyond the paper, after the geometry: where the track's last second says the person is
-/// going (see [`set_trajectory`]).
-pub const TRAJECTORY_DIMS: usize = 5;
+/// going, and the time since its previous step (see [`set_trajectory`]).
+pub const TRAJECTORY_DIMS: usize = 6;
 /// Where the geometry values lie in a [`FrameVector`].
 pub const GEOMETRY: std::ops::Range<usize> = MULTIMODAL_DIMS..MULTIMODAL_DIMS + GEOMETRY_DIMS;
 /// Where the trajectory values lie in a [`FrameVector`].
 pub const TRAJECTORY: std::ops::Range<usize> = GEOMETRY.end..GEOMETRY.end + TRAJECTORY_DIMS;
 /// Values per frame vector.
 pub const FRAME_DIMS: usize = TRAJECTORY.end;
-/// Frames a track may go unseen and still be the same stretch: the live runtime forgets it
-/// after this, and motion features restart from zero.
+/// Frames a track may go unseen and still keep its id in outputs that count frames (ROS 2 ids,
+/// `--perceive-every`'s bound).
 pub const TRACK_MEMORY_FRAMES: u64 = 5;
-/// The frame rate that turns frames into seconds in the motion values: the release's, which is
-/// about 10 fps (assumed: it has no timestamps).
-pub const FRAME_RATE_HZ: f32 = 10.0;
-/// Frames of a track's past the trajectory values read (one second at [`FRAME_RATE_HZ`]).
-pub const TRAJECTORY_FRAMES: u64 = 10;
+/// Seconds a track may go unseen and still be the same stretch: the live runtime forgets it
+/// after this, and motion values restart from zero. Why 0.5 s: a 5 fps camera that drops one
+/// frame (a 0.4 s gap) keeps the track; at the release's rate it is 14 frames, beyond the
+/// tracker's own 5-frame memory, so the release's tracks are cut where the tracker cut them.
+pub const TRACK_MEMORY_S: f64 = 0.5;
+/// The release's frame rate, in frames per second. It has no timestamps; the walking cadence
+/// of its people gives a step period of 14.9 frames (median over 30 walking tracks, sessions'
+/// quartiles 10.5-16.1), which at a free walking cadence of 1.7-2.0 steps/s is 25-30 fps:
+/// 27.6 at the midpoint, taken as 28 (docs/results.md, "The release's frame rate").
+pub const RELEASE_RATE_HZ: f64 = 28.0;
+/// The spread of that estimate, in frames per second (the cadence's 1.7-2.0 steps/s).
+pub const RELEASE_RATE_SPREAD_HZ: (f64, f64) = (25.0, 30.0);
+/// The span of a track's past that the trajectory values read, in seconds.
+pub const TRAJECTORY_SPAN_S: f64 = 1.0;
+/// Most boxes of that span kept (a camera faster than 40 fps is thinned to 40 a second).
+const TRAJECTORY_POINTS: usize = 40;
 /// Coordinates (u and v of every keypoint) that the standardiser touches.
 pub const COORD_DIMS: usize = 2 * KEYPOINTS;
 /// Frames per window.
@@ -159,12 +170,11 @@ pub fn frame_vector(obs: &Observation) -> FrameVector {
     v
 }
 
-/// The whole frame vector of `obs` on a track whose previous observation, `frames_ago` frames
-/// before, was `previous` (`None` at a track's start or after more than
-/// [`TRACK_MEMORY_FRAMES`]), in an image of `image_size` (width, height; `None`: unknown, the
-/// geometry stays zero). The trajectory values stay zero: they need the track's last second,
-/// which [`TrackHistory::vector`] keeps.
-pub fn frame_vector_in(obs: &Observation, previous: Option<(&Observation, u32)>, image_size: Option<[u32; 2]>) -> FrameVector {
+/// The whole frame vector of `obs` on a track whose previous observation was `previous`
+/// (`None` at a track's start or after more than [`TRACK_MEMORY_S`]), in an image of `image_size` (width, height; `None`: unknown, the
+/// geometry stays zero); `previous` is `(observation, seconds before)`. The trajectory values
+/// stay zero: they need the track's last second, which [`TrackHistory::vector`] keeps.
+pub fn frame_vector_in(obs: &Observation, previous: Option<(&Observation, f64)>, image_size: Option<[u32; 2]>) -> FrameVector {
     let mut v = frame_vector(obs);
     if let Some(size) = image_size {
         set_geometry(&mut v, obs, previous.map(|(p, ago)| (p.box_in_image, ago)), size);
@@ -172,41 +182,72 @@ pub fn frame_vector_in(obs: &Observation, previous: Option<(&Observation, u32)>,
     v
 }
 
-/// A track's recent boxes, from which its motion values come. Training data and the live
-/// runtime both build every frame vector through one of these per track, so both see the same
-/// motion for the same frames.
+/// A track's recent boxes and their times, from which its motion values come. Training data
+/// and the live runtime both build every frame vector through one of these per track, so both
+/// see the same motion for the same frames; every motion value is per second of the frames'
+/// own times, so a camera at another rate gives the same values for the same movement.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrackHistory {
-    /// (frame, box in image pixels) of the observations within the last
-    /// [`TRAJECTORY_FRAMES`], oldest first.
-    past: std::collections::VecDeque<(u64, [f32; 4])>,
+    /// (time in seconds, box in image pixels) of the observations within the last
+    /// [`TRAJECTORY_SPAN_S`], oldest first, at most [`TRAJECTORY_POINTS`] a second.
+    past: std::collections::VecDeque<(f64, [f32; 4])>,
+    /// The previous observation's time and box.
+    last: Option<(f64, [f32; 4])>,
 }
 
 impl TrackHistory {
-    /// The frame vector of `obs`, seen at `frame` (after every frame this history was given),
-    /// in an image of `image_size`; then `obs` joins the history. A gap of more than
-    /// [`TRACK_MEMORY_FRAMES`] since the last observation starts the motion afresh.
-    pub fn vector(&mut self, frame: u64, obs: &Observation, image_size: Option<[u32; 2]>) -> FrameVector {
-        if self.past.back().is_some_and(|&(last, _)| frame <= last || frame - last > TRACK_MEMORY_FRAMES) {
-            self.past.clear();
-        }
+    /// The frame vector of `obs`, seen at `time_s` seconds (after every time this history was
+    /// given), in an image of `image_size`; then `obs` joins the history. A time that does not
+    /// move forward, or a gap of more than [`TRACK_MEMORY_S`], starts the motion afresh.
+    pub fn vector(&mut self, time_s: f64, obs: &Observation, image_size: Option<[u32; 2]>) -> FrameVector {
         let mut v = frame_vector(obs);
-        if let Some(size) = image_size {
-            let previous = self.past.back().map(|&(f, b)| (b, u32::try_from(frame - f).unwrap_or(u32::MAX)));
-            set_geometry(&mut v, obs, previous, size);
-            // On the stack: this runs for every track on every frame.
-            let mut past = [(0f32, [0f32; 4]); TRAJECTORY_FRAMES as usize];
-            let n = self.past.len().min(past.len());
-            for (slot, &(f, b)) in past.iter_mut().zip(self.past.iter().skip(self.past.len() - n)) {
-                *slot = ((f as f32 - frame as f32) / FRAME_RATE_HZ, b);
-            }
-            set_trajectory(&mut v, obs, &past[..n]);
+        set_frame_values(&mut v, obs, image_size);
+        self.motion(&mut v, time_s, obs.box_in_image, image_size);
+        v
+    }
+
+    /// Writes the values of `v` that depend on the track's past (the geometry's two rates, the
+    /// trajectory's motion values and the step time) for a box seen at `time_s`, then adds the
+    /// box to the history. The values of the frame alone are left as they are, so a sequence
+    /// resampled as a slower camera would deliver it gets its motion again from its own times.
+    pub fn motion(&mut self, v: &mut FrameVector, time_s: f64, box_in_image: [f32; 4], image_size: Option<[u32; 2]>) {
+        if self.last.is_some_and(|(last, _)| !(time_s > last) || time_s - last > TRACK_MEMORY_S) {
+            self.past.clear();
+            self.last = None;
         }
-        self.past.push_back((frame, obs.box_in_image));
-        while self.past.front().is_some_and(|&(f, _)| frame - f >= TRAJECTORY_FRAMES) {
+        let step_s = self.last.map_or(0.0, |(last, _)| time_s - last);
+        v[TRAJECTORY.start + 5] = step_s as f32;
+        if let Some(size) = image_size {
+            set_geometry_rates(v, box_in_image, self.last.map(|(t, b)| (b, time_s - t)), size);
+            // On the stack: this runs for every track on every frame.
+            let mut past = [(0f32, [0f32; 4]); TRAJECTORY_POINTS];
+            let n = self.past.len().min(past.len());
+            for (slot, &(t, b)) in past.iter_mut().zip(self.past.iter().skip(self.past.len() - n)) {
+                *slot = ((t - time_s) as f32, b);
+            }
+            set_trajectory(v, box_in_image, &past[..n]);
+        }
+        self.last = Some((time_s, box_in_image));
+        if self.past.back().is_none_or(|&(t, _)| time_s - t >= TRAJECTORY_SPAN_S / TRAJECTORY_POINTS as f64 - 1e-9) {
+            self.past.push_back((time_s, box_in_image));
+        }
+        // Kept: boxes at most the span before the next frame can be (1 ms of slack for times
+        // that are multiples of a period).
+        while self.past.front().is_some_and(|&(t, _)| time_s - t > TRAJECTORY_SPAN_S - 1e-3) {
             self.past.pop_front();
         }
-        v
+        if self.past.len() > TRAJECTORY_POINTS {
+            self.past.pop_front();
+        }
+    }
+}
+
+/// The values of one frame that need no past: box height, centre and head yaw in the geometry,
+/// facing in the trajectory (0 where the image size is unknown; see [`set_geometry`]).
+pub fn set_frame_values(v: &mut FrameVector, obs: &Observation, image_size: Option<[u32; 2]>) {
+    if let Some(size) = image_size {
+        set_geometry(v, obs, None, size);
+        v[TRAJECTORY.start + 4] = facing(obs);
     }
 }
 
@@ -217,20 +258,13 @@ const YAW_MIN_CONFIDENCE: f32 = 0.3;
 
 /// Writes the geometry values (indices 58..64), what box normalisation throws away and a camera
 /// change should not break: box height over image height (distance); box centre x over image
-/// width and centre y over image height, each minus 0.5 (where in view); the per-frame rates
-/// of the height and of the centre x, times 10 and clipped to [-2, 2] (approach and passing
-/// by; 0 without a previous observation); and head yaw, the nose's x minus the eyes' midpoint,
-/// over the eye distance, clipped to [-2, 2] (0 unless nose and both eyes have confidence
-/// >= 0.3).
-pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<([f32; 4], u32)>, image_size: [u32; 2]) {
-    let (w_img, h_img) = (image_size[0].max(1) as f32, image_size[1].max(1) as f32);
-    let place = |b: [f32; 4]| ((b[3] - b[1]) / h_img, (b[0] + b[2]) / 2.0 / w_img - 0.5, (b[1] + b[3]) / 2.0 / h_img - 0.5);
-    let (h, cx, cy) = place(obs.box_in_image);
-    let (dh, dcx) = previous.filter(|&(_, ago)| ago >= 1).map_or((0.0, 0.0), |(p, ago)| {
-        let (ph, pcx, _) = place(p);
-        let rate = |now: f32, before: f32| (10.0 * (now - before) / ago as f32).clamp(-RATE_CLIP, RATE_CLIP);
-        (rate(h, ph), rate(cx, pcx))
-    });
+/// width and centre y over image height, each minus 0.5 (where in view); the rates of the
+/// height and of the centre x per second, clipped to [-2, 2] (approach and passing by; 0
+/// without a previous observation), from `previous` = (box, seconds before); and head yaw, the
+/// nose's x minus the eyes' midpoint, over the eye distance, clipped to [-2, 2] (0 unless nose
+/// and both eyes have confidence >= 0.3).
+pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<([f32; 4], f64)>, image_size: [u32; 2]) {
+    let (h, cx, cy) = place_in_image(obs.box_in_image, image_size);
     let [nose, left_eye, right_eye] = [0, 1, 2].map(|k| obs.keypoints_in_image[k]);
     let eye_distance = (left_eye[0] - right_eye[0]).abs();
     let yaw = if [nose, left_eye, right_eye].iter().all(|k| k[2] >= YAW_MIN_CONFIDENCE) && eye_distance > 1e-3 {
@@ -238,7 +272,26 @@ pub fn set_geometry(v: &mut FrameVector, obs: &Observation, previous: Option<([f
     } else {
         0.0
     };
-    v[GEOMETRY].copy_from_slice(&[h, cx, cy, dh, dcx, yaw]);
+    v[GEOMETRY].copy_from_slice(&[h, cx, cy, 0.0, 0.0, yaw]);
+    set_geometry_rates(v, obs.box_in_image, previous, image_size);
+}
+
+/// Box height over image height, centre x over width - 0.5, centre y over height - 0.5.
+fn place_in_image(b: [f32; 4], image_size: [u32; 2]) -> (f32, f32, f32) {
+    let (w_img, h_img) = (image_size[0].max(1) as f32, image_size[1].max(1) as f32);
+    ((b[3] - b[1]) / h_img, (b[0] + b[2]) / 2.0 / w_img - 0.5, (b[1] + b[3]) / 2.0 / h_img - 0.5)
+}
+
+/// The geometry's two rates per second (see [`set_geometry`]).
+fn set_geometry_rates(v: &mut FrameVector, now: [f32; 4], previous: Option<([f32; 4], f64)>, image_size: [u32; 2]) {
+    let (h, cx, _) = place_in_image(now, image_size);
+    let (dh, dcx) = previous.filter(|&(_, ago)| ago > 0.0).map_or((0.0, 0.0), |(p, ago)| {
+        let (ph, pcx, _) = place_in_image(p, image_size);
+        let rate = |now: f32, before: f32| ((now - before) / ago as f32).clamp(-RATE_CLIP, RATE_CLIP);
+        (rate(h, ph), rate(cx, pcx))
+    });
+    v[GEOMETRY.start + 3] = dh;
+    v[GEOMETRY.start + 4] = dcx;
 }
 
 /// Clip of the scale rate, in 1/s (the box doubling in half a second is already extreme).
@@ -255,7 +308,7 @@ const ACCEL_MIN_SPAN_S: f32 = 0.3;
 /// Least-squares fit of `y` on the polynomial in `t` of `degree` (1 or 2): its coefficients,
 /// constant first; `None` when the points cannot determine it.
 fn poly_fit(points: &[(f32, f32)], degree: usize) -> Option<[f64; 3]> {
-    // Normal equations in f64: at most 11 points over one second, well conditioned.
+    // Normal equations in f64: at most 41 points over one second, well conditioned.
     let n = degree + 1;
     let mut a = [[0f64; 4]; 3];
     for &(t, y) in points {
@@ -312,9 +365,9 @@ pub fn facing(obs: &Observation) -> f32 {
     (1.0 - (k[0][0] - (k[a][0] + k[b][0]) / 2.0).abs() / half).clamp(0.0, 1.0)
 }
 
-/// Writes the trajectory values (after the geometry), from `past`: the track's earlier boxes
-/// within its last second (the newest [`TRAJECTORY_FRAMES`] of them are read), each with its
-/// time in seconds before now (negative), oldest first.
+/// Writes the trajectory's motion values (the first four after the geometry) for a box `now`,
+/// from `past`: the track's earlier boxes within its last second, each with its time in seconds
+/// before now (negative), oldest first.
 /// With h the box height and x the box centre's x, both in pixels, and fits over `past` and now:
 /// 1. scale rate, d ln h / dt in 1/s: the slope of a least-squares line through ln h (> 0
 ///    approaching, < 0 leaving), clipped to [-2, 2];
@@ -324,20 +377,23 @@ pub fn facing(obs: &Observation) -> f32 {
 /// 3. time to contact over [`TTC_MAX_S`]: h / (dh/dt) = 1 / (scale rate) seconds while
 ///    approaching faster than 1 / 10 s, else 10 s; so 1 means "not coming";
 /// 4. lateral speed, dx/dt over the current h, in box heights per second: the slope of a
-///    least-squares line through x (passing by), clipped to [-3, 3];
-/// 5. facing, see [`facing`].
+///    least-squares line through x (passing by), clipped to [-3, 3].
+///
+/// The two after them: 5. facing, see [`facing`] (a value of the frame alone); 6. the step
+/// time, seconds since the track's previous observation (0 at its start): what tells the model
+/// a 5 fps camera from a 30 fps one.
 ///
 /// Every value is a ratio of pixel lengths or a log of one, so an image of another size gives
-/// the same. Without a past the motion values are 0 and time to contact is 1.
-pub fn set_trajectory(v: &mut FrameVector, obs: &Observation, past: &[(f32, [f32; 4])]) {
+/// the same; every rate is per second of the frames' times, so a camera at another rate gives
+/// the same for the same movement. Without a past the motion values are 0 and time to contact
+/// is 1.
+pub fn set_trajectory(v: &mut FrameVector, now: [f32; 4], past: &[(f32, [f32; 4])]) {
     let height = |b: &[f32; 4]| (b[3] - b[1]).max(1e-3);
     let centre = |b: &[f32; 4]| (b[0] + b[2]) / 2.0;
-    let now = &obs.box_in_image;
-    // The newest TRAJECTORY_FRAMES of `past` and now, on the stack (every track, every frame).
-    let past = &past[past.len().saturating_sub(TRAJECTORY_FRAMES as usize)..];
-    let mut log_h = [(0f32, 0f32); TRAJECTORY_FRAMES as usize + 1];
+    let past = &past[past.len().saturating_sub(TRAJECTORY_POINTS)..];
+    let mut log_h = [(0f32, 0f32); TRAJECTORY_POINTS + 1];
     let mut xs = log_h;
-    for (i, (t, b)) in past.iter().chain(std::iter::once(&(0.0, *now))).enumerate() {
+    for (i, (t, b)) in past.iter().chain(std::iter::once(&(0.0, now))).enumerate() {
         log_h[i] = (*t, height(b).ln());
         xs[i] = (*t, centre(b));
     }
@@ -350,8 +406,8 @@ pub fn set_trajectory(v: &mut FrameVector, obs: &Observation, past: &[(f32, [f32
         0.0
     };
     let ttc = if rate > 1.0 / TTC_MAX_S { (1.0 / rate).min(TTC_MAX_S) } else { TTC_MAX_S };
-    let lateral = poly_fit(xs, 1).map_or(0.0, |c| c[1] as f32 / height(now)).clamp(-LATERAL_CLIP, LATERAL_CLIP);
-    v[TRAJECTORY].copy_from_slice(&[rate, accel, ttc / TTC_MAX_S, lateral, facing(obs)]);
+    let lateral = poly_fit(xs, 1).map_or(0.0, |c| c[1] as f32 / height(&now)).clamp(-LATERAL_CLIP, LATERAL_CLIP);
+    v[TRAJECTORY.start..TRAJECTORY.start + 4].copy_from_slice(&[rate, accel, ttc / TTC_MAX_S, lateral]);
 }
 
 /// Why features could not be built.
@@ -373,6 +429,10 @@ pub enum FeatureError {
     /// A saved standardiser has the wrong size.
     #[error("standardiser holds {0} means and {1} deviations, expected {COORD_DIMS} each")]
     BadStandardiser(usize, usize),
+    /// A saved standardiser's statistics cannot standardise (a deviation that is zero, negative
+    /// or not a number maps every value to infinity or nothing).
+    #[error("standardiser coordinate {0}: mean {1} and deviation {2} cannot standardise (the deviation must be a positive number)")]
+    BadStatistics(usize, String, String),
     /// A saved standardiser's mask threshold is not a confidence.
     #[error("standardiser masks below confidence {0}, which is not in [0, 1]")]
     BadMask(String),
@@ -461,6 +521,9 @@ impl Standardiser {
         if let Some(t) = self.mask_below.filter(|t| !(0.0..=1.0).contains(t)) {
             return Err(FeatureError::BadMask(t.to_string()));
         }
+        if let Some((j, (&m, &sd))) = self.mean.iter().zip(&self.sd).enumerate().find(|(_, (m, sd))| !(m.is_finite() && sd.is_finite() && **sd > 0.0)) {
+            return Err(FeatureError::BadStatistics(j, m.to_string(), sd.to_string()));
+        }
         Ok(())
     }
 
@@ -493,30 +556,145 @@ pub struct TrackSequence {
     pub track: u32,
     /// Frame index of each step.
     pub frames: Vec<u32>,
+    /// Seconds since the session's start of each step (from the frames' times, else the
+    /// session's rate, else [`RELEASE_RATE_HZ`]).
+    pub times_s: Vec<f64>,
+    /// The person's box in image pixels at each step (the motion values' source).
+    pub boxes: Vec<[f32; 4]>,
+    /// The session's image size (`None`: no geometry or motion values).
+    pub image_size: Option<[u32; 2]>,
     /// Unstandardised frame vectors.
     pub features: Vec<FrameVector>,
     /// Intent label of each step.
     pub labels: Vec<bool>,
 }
 
+impl TrackSequence {
+    /// A sequence of `features` at `frames` of the release's rate, with no boxes or image size
+    /// (for data made by hand: the motion values are whatever `features` holds).
+    pub fn of_frames(session: &str, track: u32, frames: Vec<u32>, features: Vec<FrameVector>, labels: Vec<bool>) -> Self {
+        let times_s = frames.iter().map(|&f| f64::from(f) / RELEASE_RATE_HZ).collect();
+        let boxes = vec![[0.0; 4]; frames.len()];
+        Self { session: session.to_owned(), scene: None, track, frames, times_s, boxes, image_size: None, features, labels }
+    }
+
+    /// The steps `keep` (ascending indices) of this sequence.
+    pub fn pick(&self, keep: &[usize]) -> Self {
+        Self {
+            frames: keep.iter().map(|&i| self.frames[i]).collect(),
+            times_s: keep.iter().map(|&i| self.times_s[i]).collect(),
+            boxes: keep.iter().map(|&i| self.boxes[i]).collect(),
+            features: keep.iter().map(|&i| self.features[i]).collect(),
+            labels: keep.iter().map(|&i| self.labels[i]).collect(),
+            ..self.clone_meta()
+        }
+    }
+
+    /// Steps `range` of this sequence.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Self {
+        Self {
+            frames: self.frames[range.clone()].to_vec(),
+            times_s: self.times_s[range.clone()].to_vec(),
+            boxes: self.boxes[range.clone()].to_vec(),
+            features: self.features[range.clone()].to_vec(),
+            labels: self.labels[range].to_vec(),
+            ..self.clone_meta()
+        }
+    }
+
+    fn clone_meta(&self) -> Self {
+        Self {
+            session: self.session.clone(),
+            scene: self.scene.clone(),
+            track: self.track,
+            frames: Vec::new(),
+            times_s: Vec::new(),
+            boxes: Vec::new(),
+            image_size: self.image_size,
+            features: Vec::new(),
+            labels: Vec::new(),
+        }
+    }
+
+    /// The track as a camera at `fps` frames a second would deliver it, its first frame at
+    /// `phase_s` (in [0, 1 / fps)) after the session's start: camera frame j shows the latest
+    /// step at or before `phase_s + j / fps`; a step shown twice (a camera faster than the
+    /// recording) is one step, a step no camera frame shows is gone. The motion values are
+    /// measured again over the steps kept, from their own times, as the runtime would measure
+    /// them from that camera; every value of a frame alone is kept.
+    pub fn as_camera(&self, fps: f64, phase_s: f64) -> Self {
+        self.remeasured(&camera_steps(&self.times_s, fps, phase_s))
+    }
+
+    /// The steps `keep` (ascending indices), their motion values measured again over the steps
+    /// kept (see [`TrackSequence::as_camera`]).
+    pub fn remeasured(&self, keep: &[usize]) -> Self {
+        let mut out = self.pick(keep);
+        let mut history = TrackHistory::default();
+        for i in 0..out.features.len() {
+            history.motion(&mut out.features[i], out.times_s[i], out.boxes[i], out.image_size);
+        }
+        out
+    }
+}
+
+/// Which of the steps at `times_s` (ascending) a camera at `fps`, its frames at `phase_s +
+/// j / fps`, shows: for each camera frame, the latest step at or before its time (1 µs of
+/// slack), each step once.
+pub fn camera_steps(times_s: &[f64], fps: f64, phase_s: f64) -> Vec<usize> {
+    let mut keep: Vec<usize> = Vec::new();
+    let (Some(&first), Some(&last)) = (times_s.first(), times_s.last()) else { return keep };
+    if !(fps > 0.0) {
+        return keep;
+    }
+    let period = 1.0 / fps;
+    // The first camera frame at or after the track's first step.
+    let mut j = ((first - phase_s) / period - 1e-6).ceil().max(0.0);
+    let mut i = 0;
+    loop {
+        let t = phase_s + j * period;
+        if t > last + period {
+            break;
+        }
+        while i + 1 < times_s.len() && times_s[i + 1] <= t + 1e-6 {
+            i += 1;
+        }
+        if times_s[i] <= t + 1e-6 && keep.last() != Some(&i) {
+            keep.push(i);
+        }
+        j += 1.0;
+    }
+    keep
+}
+
 /// The labelled track sequences of `sessions`, in session then track order.
 pub fn track_sequences(sessions: &[Session]) -> Result<Vec<TrackSequence>, FeatureError> {
     let mut out = Vec::new();
     for s in sessions {
+        let fps = s.frame_rate().unwrap_or(RELEASE_RATE_HZ);
+        let times: std::collections::HashMap<u32, f64> =
+            s.frames.iter().map(|f| (f.frame, f.time_s.filter(|t| t.is_finite()).unwrap_or(f64::from(f.frame) / fps))).collect();
         for track in s.tracks() {
+            let n = track.observations.len();
             let mut seq = TrackSequence {
                 session: s.meta.id.clone(),
                 scene: s.meta.scene.clone(),
                 track: track.id,
-                frames: Vec::with_capacity(track.observations.len()),
-                features: Vec::with_capacity(track.observations.len()),
-                labels: Vec::with_capacity(track.observations.len()),
+                frames: Vec::with_capacity(n),
+                times_s: Vec::with_capacity(n),
+                boxes: Vec::with_capacity(n),
+                image_size: s.meta.image_size,
+                features: Vec::with_capacity(n),
+                labels: Vec::with_capacity(n),
             };
             let mut history = TrackHistory::default();
             for (frame, obs) in track.observations {
                 let label = obs.label.ok_or_else(|| FeatureError::Unlabelled { session: s.meta.id.clone(), frame, track: track.id })?;
+                let time_s = times.get(&frame).copied().unwrap_or(f64::from(frame) / fps);
                 seq.frames.push(frame);
-                seq.features.push(history.vector(u64::from(frame), obs, s.meta.image_size));
+                seq.times_s.push(time_s);
+                seq.boxes.push(obs.box_in_image);
+                seq.features.push(history.vector(time_s, obs, s.meta.image_size));
                 seq.labels.push(label);
             }
             out.push(seq);
@@ -643,9 +821,9 @@ mod tests {
         now.keypoints_in_image[0][0] = 215.0;
         now.keypoints_in_image[1][0] = 200.0;
         now.keypoints_in_image[2][0] = 220.0;
-        // Two frames before, the box was 40 px shorter and 20 px further left.
+        // 0.2 s before, the box was 40 px shorter and 20 px further left.
         let before = obs([80.0, 90.0, 280.0, 450.0], None);
-        let v = frame_vector_in(&now, Some((&before, 2)), Some([640, 480]));
+        let v = frame_vector_in(&now, Some((&before, 0.2)), Some([640, 480]));
         let want =
             [400.0 / 480.0, 200.0 / 640.0 - 0.5, 250.0 / 480.0 - 0.5, 10.0 * (40.0 / 480.0) / 2.0, 10.0 * (20.0 / 640.0) / 2.0, 0.25];
         for (got, want) in v[GEOMETRY].iter().zip(want) {
@@ -671,9 +849,18 @@ mod tests {
         o
     }
 
-    fn trajectory_of(track: &[Observation]) -> Vec<[f32; TRAJECTORY_DIMS]> {
+    /// The first five trajectory values of a track seen at `fps`.
+    fn trajectory_at(track: &[Observation], fps: f64) -> Vec<[f32; 5]> {
         let mut history = TrackHistory::default();
-        track.iter().enumerate().map(|(f, o)| history.vector(f as u64, o, Some([640, 480]))[TRAJECTORY].try_into().unwrap()).collect()
+        track
+            .iter()
+            .enumerate()
+            .map(|(f, o)| history.vector(f as f64 / fps, o, Some([640, 480]))[TRAJECTORY.start..TRAJECTORY.start + 5].try_into().unwrap())
+            .collect()
+    }
+
+    fn trajectory_of(track: &[Observation]) -> Vec<[f32; 5]> {
+        trajectory_at(track, 10.0)
     }
 
     fn near(got: &[f32], want: &[f32], tol: f32) -> bool {
@@ -726,18 +913,82 @@ mod tests {
     fn a_gap_beyond_the_track_memory_restarts_the_motion() {
         let mut history = TrackHistory::default();
         let [a, b] = [walker(100.0, 200.0, 100.0, true), walker(200.0, 300.0, 200.0, true)];
-        history.vector(0, &a, Some([640, 480]));
-        let near_in_time = history.clone().vector(TRACK_MEMORY_FRAMES, &b, Some([640, 480]));
+        history.vector(0.0, &a, Some([640, 480]));
+        let near_in_time = history.clone().vector(TRACK_MEMORY_S, &b, Some([640, 480]));
         assert!(near_in_time[TRAJECTORY][0] > 0.0 && near_in_time[GEOMETRY][3] > 0.0);
-        let after_gap = history.vector(TRACK_MEMORY_FRAMES + 1, &b, Some([640, 480]));
-        assert_eq!(
-            &after_gap[MULTIMODAL_DIMS..],
-            &frame_vector_in(&b, None, Some([640, 480]))[MULTIMODAL_DIMS..GEOMETRY.end]
-                .iter()
-                .copied()
-                .chain([0.0, 0.0, 1.0, 0.0, 1.0])
-                .collect::<Vec<_>>()[..]
-        );
+        assert_eq!(near_in_time[TRAJECTORY.start + 5], TRACK_MEMORY_S as f32, "the step time");
+        let after_gap = history.clone().vector(TRACK_MEMORY_S + 0.01, &b, Some([640, 480]));
+        let mut fresh = frame_vector_in(&b, None, Some([640, 480]));
+        fresh[TRAJECTORY].copy_from_slice(&[0.0, 0.0, 1.0, 0.0, 1.0, 0.0]);
+        assert_eq!(&after_gap[MULTIMODAL_DIMS..], &fresh[MULTIMODAL_DIMS..]);
+        // A time that goes back is a restart too, never a negative step.
+        let back = history.vector(-1.0, &b, Some([640, 480]));
+        assert_eq!(&back[MULTIMODAL_DIMS..], &fresh[MULTIMODAL_DIMS..]);
+    }
+
+    #[test]
+    fn motion_values_are_per_second_at_any_camera_rate() {
+        // The same walk up (ln h growing 0.5 /s) and across (0.6 box heights/s at the start)
+        // seen at 30, 15, 10 and 5 fps: after a second, the same values within fit noise.
+        for fps in [30.0, 15.0, 10.0, 5.0] {
+            let n = (3.0 * fps) as usize;
+            let track: Vec<Observation> = (0..n)
+                .map(|f| {
+                    let t = f as f32 / fps as f32;
+                    walker(100.0 + 60.0 * t, 100.0 * (0.5 * t).exp(), 100.0 + 60.0 * t, true)
+                })
+                .collect();
+            let tr = trajectory_at(&track, fps);
+            let last = tr[n - 1];
+            assert!((last[0] - 0.5).abs() < 1e-3, "{fps} fps: scale rate {}", last[0]);
+            // Lateral: 60 px/s over the current height (100 e^(0.5 t) px at t = (n-1)/fps).
+            let h = 100.0 * (0.5 * (n - 1) as f32 / fps as f32).exp();
+            assert!((last[3] - 60.0 / h).abs() < 0.02, "{fps} fps: lateral {} vs {}", last[3], 60.0 / h);
+        }
+    }
+
+    #[test]
+    fn a_camera_view_keeps_the_latest_step_and_measures_motion_again() {
+        // Steps at 28 fps; a camera at 10 fps (phase 0) shows steps 0, 2 (0.0714 <= 0.1), 5, 8, ...
+        let times: Vec<f64> = (0..29).map(|i| i as f64 / 28.0).collect();
+        let keep = camera_steps(&times, 10.0, 0.0);
+        assert_eq!(&keep[..4], &[0, 2, 5, 8]);
+        assert_eq!(*keep.last().unwrap(), 28);
+        // A faster camera shows every step once; a phase moves the grid.
+        assert_eq!(camera_steps(&times, 30.0, 0.0), (0..29).collect::<Vec<_>>());
+        assert_eq!(&camera_steps(&times, 5.0, 0.1)[..2], &[2, 8]);
+        assert!(camera_steps(&[], 5.0, 0.0).is_empty() && camera_steps(&times, 0.0, 0.0).is_empty());
+        // A walker at 28 fps seen at 5 fps: the motion values come from the 5 fps steps' times
+        // (step time 0.2 s, the same scale rate), not copied from the 28 fps ones.
+        let frames: Vec<beckon_core::Frame> = (0..84u32)
+            .map(|f| {
+                let t = f as f32 / 28.0;
+                let mut o = walker(320.0, 100.0 * (0.5 * t).exp(), 320.0, true);
+                o.track = Some(1);
+                beckon_core::Frame { frame: f, time_s: None, persons: vec![o] }
+            })
+            .collect();
+        let meta = beckon_core::SessionMeta {
+            id: "s".into(),
+            scene: None,
+            recorded: None,
+            source: "t".into(),
+            image_size: Some([640, 480]),
+            fps: None,
+        };
+        let seq = &track_sequences(&[Session { meta, frames }]).unwrap()[0];
+        assert!((seq.times_s[28] - 1.0).abs() < 1e-12, "the release's rate: 28 fps");
+        let slow = seq.as_camera(5.0, 0.0);
+        // Camera frames at 0, 0.2, ..., 3.0 s: the last shows frame 83 (2.96 s).
+        assert_eq!((slow.frames.len(), slow.frames[15]), (16, 83));
+        assert!((slow.features[5][TRAJECTORY.start + 5] - 0.2).abs() < 0.02, "step time {}", slow.features[5][TRAJECTORY.start + 5]);
+        assert!((seq.features[56][TRAJECTORY.start + 5] - 1.0 / 28.0).abs() < 1e-4);
+        let at = |s: &TrackSequence, f: u32| s.features[s.frames.iter().position(|&x| x == f).unwrap()];
+        let (fast, slow_v) = (at(seq, 56), at(&slow, 56));
+        assert!((fast[TRAJECTORY.start] - 0.5).abs() < 1e-3 && (slow_v[TRAJECTORY.start] - 0.5).abs() < 1e-3);
+        // The frame's own values are kept: pose, box place, yaw, facing.
+        assert_eq!(fast[..GEOMETRY.start + 3], slow_v[..GEOMETRY.start + 3]);
+        assert_eq!((fast[GEOMETRY.start + 5], fast[TRAJECTORY.start + 4]), (slow_v[GEOMETRY.start + 5], slow_v[TRAJECTORY.start + 4]));
     }
 
     #[test]
@@ -829,13 +1080,8 @@ mod tests {
 
     #[test]
     fn windows_strides_and_labels() {
-        let seq = |n: usize, onset: usize| TrackSequence {
-            session: "s".into(),
-            scene: None,
-            track: 1,
-            frames: (0..n as u32).collect(),
-            features: vec![[0.0; FRAME_DIMS]; n],
-            labels: (0..n).map(|t| t >= onset).collect(),
+        let seq = |n: usize, onset: usize| {
+            TrackSequence::of_frames("s", 1, (0..n as u32).collect(), vec![[0.0; FRAME_DIMS]; n], (0..n).map(|t| t >= onset).collect())
         };
         let seqs = vec![seq(20, 10), seq(14, 0), seq(15, 0)];
         let w = windows(&seqs, 1);

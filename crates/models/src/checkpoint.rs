@@ -31,17 +31,40 @@ pub(crate) const FIRST_VERSION: u32 = 1;
 
 /// The frame layout this build computes; a checkpoint must name it, or the first 58 values of
 /// it ([`FEATURE_LAYOUT_V1`], for models that read no more).
-pub const FEATURE_LAYOUT: &str = "beckon-frame-v3: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
+pub const FEATURE_LAYOUT: &str = "beckon-frame-v4: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
      (angry..neutral), no face = zeros, then box height / image height, box centre x / width - 0.5, centre y / height - 0.5, \
-     10 x their per-frame rates of height and centre x, head yaw, then over the track's last second at 10 fps: d ln h / dt, \
-     d2 ln h / dt2, time to contact / 10 s, lateral speed in box heights / s, facing";
-/// The layout before the trajectory values: its 64 values are the first 64 of today's.
-pub const FEATURE_LAYOUT_V2: &str = "beckon-frame-v2: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities \
-     (angry..neutral), no face = zeros, then box height / image height, box centre x / width - 0.5, centre y / height - 0.5, \
-     10 x their per-frame rates of height and centre x, head yaw";
+     their rates of height and centre x per second of the frames' times, head yaw, then over the track's last second of frame \
+     times: d ln h / dt, d2 ln h / dt2, time to contact / 10 s, lateral speed in box heights / s, facing, seconds since the \
+     track's previous step";
+/// Layouts whose motion values counted frames at an assumed 10 fps: refused, a model trained on
+/// them reads another scale of motion than this build computes.
+const FEATURE_LAYOUTS_IN_FRAMES: [&str; 2] = ["beckon-frame-v3", "beckon-frame-v2"];
 /// The paper's 58 values, as checkpoints before the geometry values name them.
 pub const FEATURE_LAYOUT_V1: &str =
     "beckon-frame-v1: 17 COCO keypoints x (u in box, v in box, confidence), then 7 emotion probabilities (angry..neutral), no face = zeros";
+
+/// How the runtime steps a track's model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stepping {
+    /// Once per perceived frame, whatever the camera's rate; the step time is in the frame
+    /// vector and the rule counts seconds. A frame that is not perceived (held) does not step
+    /// the model, so it never reads as a person standing still.
+    PerFrame,
+    /// At the checkpoint's `rate_hz` on the source's timestamps: a faster camera's extra frames
+    /// take no step, a slower camera's missing steps repeat its last frame vector.
+    Clock,
+}
+
+impl Stepping {
+    /// Its name in flags and cards.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stepping::PerFrame => "per-frame",
+            Stepping::Clock => "clock",
+        }
+    }
+}
 
 /// Everything but the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -70,11 +93,18 @@ pub struct CheckpointHeader {
     /// rule at `threshold`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engagement: Option<EngagementConfig>,
-    /// Model steps per second: the rate the training windows were cut at, at which the
-    /// runtime steps each track's model whatever the camera's rate (`None`, files written
-    /// before it: [`ASSUMED_RATE_HZ`]).
+    /// The frame rate of the training data (the release's: [`beckon_features::RELEASE_RATE_HZ`]);
+    /// with [`Stepping::Clock`], the model's steps per second (`None`, files written before
+    /// it: [`ASSUMED_RATE_HZ`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
+    /// How the runtime steps the model (`None`, files written before it: the clock).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stepping: Option<Stepping>,
+    /// The camera rates (frames per second) the training windows were cut at, as cameras at
+    /// those rates deliver the training data (empty: the data's own rate only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub camera_rates: Vec<f64>,
 }
 
 /// The rate of checkpoints that declare none, and of recordings without frame times (the
@@ -115,7 +145,14 @@ impl CheckpointHeader {
             temperature: None,
             engagement: None,
             rate_hz: None,
+            stepping: None,
+            camera_rates: Vec::new(),
         }
+    }
+
+    /// How the runtime steps this model.
+    pub fn stepping(&self) -> Stepping {
+        self.stepping.unwrap_or(Stepping::Clock)
     }
 
     /// The model's steps per second (see [`CheckpointHeader::rate_hz`]).
@@ -161,9 +198,19 @@ impl CheckpointHeader {
             ),
             (
                 "rate",
-                match self.rate_hz {
-                    Some(r) => format!("{r} model steps per second"),
-                    None => format!("{ASSUMED_RATE_HZ} model steps per second (assumed: the file declares none)"),
+                match (self.rate_hz, self.stepping()) {
+                    (Some(r), Stepping::PerFrame) => format!("trained on data at {r} fps; steps once per perceived frame"),
+                    (Some(r), Stepping::Clock) => format!("{r} model steps per second"),
+                    (None, _) => format!("{ASSUMED_RATE_HZ} model steps per second (assumed: the file declares none)"),
+                },
+            ),
+            (
+                "camera rates",
+                if self.camera_rates.is_empty() {
+                    "the data's own rate only".to_owned()
+                } else {
+                    let rates: Vec<String> = self.camera_rates.iter().map(|r| format!("{r}")).collect();
+                    format!("trained and validated as cameras at {} fps deliver the data", rates.join(", "))
                 },
             ),
             ("threshold", format!("{}", self.threshold)),
@@ -171,17 +218,7 @@ impl CheckpointHeader {
             (
                 "engagement rule",
                 format!(
-                    "p > {} in at least {} of {} frames, release at {} or fewer{} ({})",
-                    rule.tau,
-                    rule.engage_frames,
-                    self.window_len,
-                    rule.release_frames,
-                    rule.gate
-                        .map(|g| format!(
-                            ", engaging only while lateral speed <= {} box heights/s and scale rate >= {}/s",
-                            g.max_lateral_speed, g.min_scale_rate
-                        ))
-                        .unwrap_or_default(),
+                    "{rule} ({})",
                     if self.engagement.is_some() { "chosen on validation sessions" } else { "the paper's at the threshold" }
                 ),
             ),
@@ -303,8 +340,32 @@ pub(crate) fn read_container<H: serde::de::DeserializeOwned>(
     versions: std::ops::RangeInclusive<u32>,
     what: &str,
 ) -> Result<(u32, H, Vec<u8>), ModelError> {
-    let bytes = std::fs::read(path).map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))?;
+    let bytes = read_checked(path, magic, what)?;
     parse_container(path, &bytes, magic, versions, what)
+}
+
+/// The bytes of the file at `path` once its first bytes are `magic`: a file that is not a
+/// container is refused before it is read whole (a 1 GiB file of zeros costs a few bytes).
+fn read_checked(path: &Path, magic: &[u8], what: &str) -> Result<Vec<u8>, ModelError> {
+    use std::io::Read;
+    let fail = |d: String| ModelError::Checkpoint(path.display().to_string(), d);
+    let mut file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let mut head = vec![0u8; magic.len()];
+    let mut got = 0;
+    while got < head.len() {
+        match file.read(&mut head[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(fail(e.to_string())),
+        }
+    }
+    if head[..got] != *magic {
+        return Err(fail(format!("not a {what} (bad magic)")));
+    }
+    let mut bytes = head;
+    file.read_to_end(&mut bytes).map_err(|e| fail(e.to_string()))?;
+    Ok(bytes)
 }
 
 /// As [`read_container`], on the bytes of the file `path` names (for errors only).
@@ -342,7 +403,16 @@ pub(crate) fn parse_container<H: serde::de::DeserializeOwned>(
 /// burn's record from the weight bytes of a container.
 pub(crate) fn weights_record(path: &Path, weights: Vec<u8>) -> Result<ModuleRecord, ModelError> {
     ModuleRecord::from_bytes(Bytes::from_bytes_vec(weights))
-        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights: {e:?}")))
+        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights are truncated or damaged ({})", plain(&format!("{e:?}")))))
+}
+
+/// burn's error text without its Rust wrapping (`Io("Validation error: x")` -> `Validation error: x`).
+fn plain(debug: &str) -> String {
+    let mut s = debug.trim();
+    while let Some(open) = s.find("(\"").filter(|&i| s[..i].chars().all(char::is_alphanumeric)) {
+        s = s[open + 2..].trim_end_matches(')').trim_end_matches('"');
+    }
+    s.replace("\\\"", "\"")
 }
 
 /// Writes `model` with `header` to `path`, atomically.
@@ -352,7 +422,7 @@ pub fn save(path: &Path, header: &CheckpointHeader, model: &TemporalModel) -> Re
 
 /// Reads a checkpoint and rebuilds its model on the CPU.
 pub fn load(path: &Path) -> Result<Checkpoint, ModelError> {
-    let bytes = std::fs::read(path).map_err(|e| ModelError::Checkpoint(path.display().to_string(), e.to_string()))?;
+    let bytes = read_checked(path, MAGIC, "Beckon checkpoint")?;
     load_bytes(path, &bytes)
 }
 
@@ -364,11 +434,20 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
         parse_container(path, bytes, MAGIC, FIRST_VERSION..=CHECKPOINT_VERSION, "Beckon checkpoint")?;
     let layout_ok = match header.feature_layout.as_str() {
         FEATURE_LAYOUT => header.frame_dims == FRAME_DIMS,
-        // Older layouts are prefixes of today's: a model reading no further still fits.
-        FEATURE_LAYOUT_V2 => header.frame_dims == beckon_features::GEOMETRY.end && header.features.end() <= header.frame_dims,
+        // The paper's 58 values are the first 58 of today's: a model reading no further fits.
         FEATURE_LAYOUT_V1 => header.frame_dims == MULTIMODAL_DIMS && header.features.end() <= MULTIMODAL_DIMS,
         _ => false,
     };
+    if FEATURE_LAYOUTS_IN_FRAMES.iter().any(|l| header.feature_layout.starts_with(&format!("{l}:"))) && header.features.end() > MULTIMODAL_DIMS {
+        return Err(fail(format!(
+            "feature layout `{}` measured motion in frames at an assumed 10 fps; this build measures it per second of the \
+             frames' times: train the model again",
+            header.feature_layout.split(':').next().unwrap_or("")
+        )));
+    }
+    let layout_ok = layout_ok
+        || (FEATURE_LAYOUTS_IN_FRAMES.iter().any(|l| header.feature_layout.starts_with(&format!("{l}:")))
+            && header.features.end() <= MULTIMODAL_DIMS);
     if !layout_ok || header.window_len != WINDOW_LEN {
         return Err(fail(format!(
             "feature layout `{}` ({} values, {}-frame windows) differs from this build's `{FEATURE_LAYOUT}`",
@@ -389,6 +468,9 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
         return Err(fail(format!("model: {problem}")));
     }
     header.standardiser.validate().map_err(|e| fail(e.to_string()))?;
+    if !(0.0..=1.0).contains(&header.threshold) {
+        return Err(fail(format!("threshold {} is not a probability in [0, 1]: no probability could cross it", header.threshold)));
+    }
     if let Some(t) = header.temperature.filter(|t| !(t.is_finite() && *t > 0.0)) {
         return Err(fail(format!("temperature {t} is not a positive number")));
     }

@@ -12,7 +12,7 @@ pub mod temporal;
 pub mod train;
 mod transformer_train;
 
-pub use checkpoint::{Checkpoint, CheckpointHeader};
+pub use checkpoint::{Checkpoint, CheckpointHeader, Stepping};
 pub use engagement::{ApproachGate, Engagement, EngagementConfig, EngagementPhase, Transition};
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{

@@ -55,7 +55,7 @@ fn toy_sequences() -> Vec<TrackSequence> {
                 .iter()
                 .map(|&l| std::array::from_fn(|i| rng.below(100) as f32 / 100.0 + if l && i == 3 { 1.0 } else { 0.0 }))
                 .collect();
-            TrackSequence { session: format!("s{s}"), scene: None, track: 1, frames: (0..30).collect(), features, labels }
+            TrackSequence::of_frames(&format!("s{s}"), 1, (0..30).collect(), features, labels)
         })
         .collect()
 }
@@ -88,7 +88,7 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     let bytes = std::fs::read(&path).unwrap();
     // Same length, so only the header's layout string changes.
     let mut other = bytes.clone();
-    let at = other.windows(15).position(|w| w == b"beckon-frame-v3").unwrap();
+    let at = other.windows(15).position(|w| w == b"beckon-frame-v4").unwrap();
     other[at + 14] = b'9';
     std::fs::write(dir.join("layout.bkn"), &other).unwrap();
     let e = checkpoint::load(&dir.join("layout.bkn")).unwrap_err().to_string();
@@ -112,11 +112,43 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     std::fs::write(dir.join("huge.bkn"), with_header(&|h| h["model"]["d_hidden"] = serde_json::json!(1u64 << 40))).unwrap();
     let e = checkpoint::load(&dir.join("huge.bkn")).unwrap_err().to_string();
     assert!(e.contains("d_hidden") && e.contains("huge.bkn"), "{e}");
-    let bad_rule = with_header(&|h| h["engagement"] = serde_json::json!({"tau": 0.5, "engage_frames": 3, "release_frames": 5}));
+    let bad_rule = with_header(&|h| h["engagement"] = serde_json::json!({"tau": 0.5, "release_tau": 0.5, "engage_s": 0.5, "window_s": 0.25, "release_s": 0.4}));
     std::fs::write(dir.join("rule.bkn"), bad_rule).unwrap();
     assert!(checkpoint::load(&dir.join("rule.bkn")).unwrap_err().to_string().contains("engagement rule"));
     std::fs::write(dir.join("x.bkn"), b"PK\x03\x04 not ours").unwrap();
     assert!(checkpoint::load(&dir.join("x.bkn")).unwrap_err().to_string().contains("bad magic"));
+    // Cut in its weights: said in words, not in Rust's debug text.
+    std::fs::write(dir.join("cut.bkn"), &bytes[..bytes.len() - 64]).unwrap();
+    let e = checkpoint::load(&dir.join("cut.bkn")).unwrap_err().to_string();
+    assert!(e.contains("truncated or damaged") && !e.contains("Io(") && !e.contains("\\\""), "{e}");
+    // Values that cannot work: a threshold no probability crosses, a deviation of zero.
+    std::fs::write(dir.join("tau.bkn"), with_header(&|h| h["threshold"] = serde_json::json!(2.0))).unwrap();
+    let e = checkpoint::load(&dir.join("tau.bkn")).unwrap_err().to_string();
+    assert!(e.contains("threshold 2") && e.contains("tau.bkn"), "{e}");
+    std::fs::write(dir.join("sd.bkn"), with_header(&|h| h["standardiser"]["sd"] = serde_json::json!(vec![0.0; 34]))).unwrap();
+    let e = checkpoint::load(&dir.join("sd.bkn")).unwrap_err().to_string();
+    assert!(e.contains("deviation") && e.contains("sd.bkn"), "{e}");
+    // The magic is checked before the file is read whole: a pipe that sends zeros and never
+    // ends is refused after its first bytes (reading it whole would wait forever).
+    let fifo = dir.join("endless.bkn");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            use std::io::Write;
+            let mut w = std::fs::OpenOptions::new().write(true).open(&fifo).unwrap();
+            // Until the reader goes away (a broken pipe), or a bound that a whole read would need.
+            for _ in 0..4096 {
+                if w.write_all(&[0u8; 4096]).is_err() {
+                    return true;
+                }
+            }
+            false
+        })
+    };
+    let e = checkpoint::load(&fifo).unwrap_err().to_string();
+    assert!(e.contains("bad magic"), "{e}");
+    assert!(writer.join().unwrap(), "the reader kept reading a file that is not a checkpoint");
     std::fs::remove_dir_all(dir).unwrap();
 }
 

@@ -1,9 +1,9 @@
 //! From tracked observations to events a robot can act on.
 //!
 //! Per track, a [`Streamer`] gives the frame's intent probability exactly as the evaluation
-//! scores it; the engagement rule is the paper's (p > tau for at least 7 of the last 15 frames)
-//! with hysteresis: an engaged track disengages only when at most `release_frames` of its last
-//! 15 frames are above tau, or when the tracker loses it.
+//! scores it; the engagement rule counts seconds with hysteresis (p above tau for `engage_s`
+//! of the last `window_s` seconds engages; below `release_tau` for `release_s` seconds, or the
+//! tracker losing the track, releases).
 
 pub mod bench;
 pub mod frame_loop;
@@ -17,9 +17,9 @@ pub use frame_loop::{run_frames, LateFrames, LoopConfig, LoopFrame, Reconnect, R
 pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_core::Observation;
-use beckon_features::{TrackHistory, TRACK_MEMORY_FRAMES};
+use beckon_features::{TrackHistory, TRACK_MEMORY_FRAMES, TRACK_MEMORY_S};
 pub use beckon_models::engagement::{Engagement, EngagementConfig, EngagementPhase, Transition};
-use beckon_models::{Checkpoint, Streamer};
+use beckon_models::{Checkpoint, Stepping, Streamer};
 use serde::Serialize;
 
 /// What happened to a track's engagement. Serialised as `"engage"` / `"disengage"`: the
@@ -37,7 +37,7 @@ pub enum EventKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DisengageReason {
-    /// At most `release_frames` of the last 15 probabilities were above tau.
+    /// The probability stayed below the rule's release threshold for its release time.
     IntentFell,
     /// The tracker forgot the track, or the source ended.
     TrackLost,
@@ -122,6 +122,12 @@ impl ModelClock {
         Self { rate_hz, start_s: None, steps: 0 }
     }
 
+    /// A clock at `rate_hz` whose first step is due at `start_s` (a session's first frame), no
+    /// step taken yet.
+    pub fn starting_at(rate_hz: f64, start_s: f64) -> Self {
+        Self { rate_hz, start_s: start_s.is_finite().then_some(start_s), steps: 0 }
+    }
+
     /// The steps due at a frame at `time_s`: 1 at the first frame, then the ticks passed since
     /// the frame before (0 between ticks; a time that goes back gives none). A frame without a
     /// usable time (not finite) takes one step, as frames did before the clock.
@@ -149,15 +155,15 @@ impl ModelClock {
 struct PerTrack<'a> {
     streamer: Streamer<'a>,
     rule: Engagement,
-    /// The model step at which it was last in a frame, perceived or held.
-    seen_step: u64,
+    /// The time it was last in a frame, perceived or held.
+    seen_s: f64,
     /// Its latest probability (a frame between model steps shows it).
     probability: Option<f32>,
     /// Whether its model has stepped yet.
     stepped: bool,
     /// The last perceived observation.
     last: Observation,
-    /// Its recent boxes, for the motion features (perceived frames only).
+    /// Its recent boxes and their times, for the motion features (perceived frames only).
     history: TrackHistory,
     /// Its frame vector, which frames not perceived repeat.
     last_vector: beckon_features::FrameVector,
@@ -179,7 +185,7 @@ impl PerTrack<'_> {
         self.probability = p;
         self.stepped = true;
         let event = p.and_then(|p| {
-            let (event, reason) = match self.rule.update(p, v, rule)? {
+            let (event, reason) = match self.rule.update(p, at.time_s, v, rule)? {
                 Transition::Engage => (EventKind::Engage, None),
                 Transition::Disengage => (EventKind::Disengage, Some(DisengageReason::IntentFell)),
             };
@@ -230,33 +236,36 @@ pub struct IntentRuntime<'a> {
     weights: std::sync::Arc<beckon_models::StepWeights>,
     rule: EngagementConfig,
     tracks: BTreeMap<u32, PerTrack<'a>>,
-    /// Model steps a track may be unseen before it is dropped (the tracker's memory, at the
-    /// model's rate).
-    pub forget_after: u64,
+    /// Seconds a track may be unseen before it is dropped.
+    pub forget_after_s: f64,
+    /// How the model steps: once per perceived frame, or on its clock.
+    stepping: Stepping,
     clock: ModelClock,
     /// Model steps the last frame took.
     last_steps: u64,
 }
 
-/// Model steps a track may go unseen before the runtime drops it (frames, at the model's rate):
-/// when it comes back (under the same id) it starts afresh, with a new window, no engagement
-/// and no motion.
+/// Frames a track may go unseen before outputs that count frames forget its id (ROS 2).
 pub const FORGET_AFTER_FRAMES: u64 = TRACK_MEMORY_FRAMES;
 
-/// The stretches of one track the runtime streams as one, given the frames it was seen in
-/// (ascending): a new stretch starts after a gap of more than `forget_after` frames. Offline
+/// Seconds a track may go unseen before the runtime drops it: when it comes back (under the
+/// same id) it starts afresh, with a new window, no engagement and no motion.
+pub const FORGET_AFTER_S: f64 = TRACK_MEMORY_S;
+
+/// The stretches of one track the runtime streams as one, given the times it was seen at
+/// (ascending): a new stretch starts after a gap of more than `forget_after_s` seconds. Offline
 /// scoring cuts tracks here so that it sees exactly the windows the runtime sees.
-pub fn live_stretches(frames: &[u32], forget_after: u64) -> Vec<std::ops::Range<usize>> {
+pub fn live_stretches(times_s: &[f64], forget_after_s: f64) -> Vec<std::ops::Range<usize>> {
     let mut out = Vec::new();
     let mut start = 0;
-    for i in 1..frames.len() {
-        if u64::from(frames[i]).saturating_sub(u64::from(frames[i - 1])) > forget_after {
+    for i in 1..times_s.len() {
+        if times_s[i] - times_s[i - 1] > forget_after_s {
             out.push(start..i);
             start = i;
         }
     }
-    if !frames.is_empty() {
-        out.push(start..frames.len());
+    if !times_s.is_empty() {
+        out.push(start..times_s.len());
     }
     out
 }
@@ -278,14 +287,16 @@ impl<'a> IntentRuntime<'a> {
             weights: beckon_models::StepWeights::of(checkpoint),
             rule,
             tracks: BTreeMap::new(),
-            forget_after: FORGET_AFTER_FRAMES,
+            forget_after_s: FORGET_AFTER_S,
+            stepping: checkpoint.header.stepping(),
             clock: ModelClock::new(checkpoint.header.rate_hz()),
             last_steps: 0,
         }
     }
 
-    /// How many model steps the last frame took (0: a frame between steps; more than 1: a
-    /// source slower than the model, or a frame dropped).
+    /// How many model steps the last frame took (per-frame stepping: 1 for a perceived frame,
+    /// 0 for a held one; on the clock, 0: a frame between steps; more than 1: a source slower
+    /// than the model, or a frame dropped).
     pub fn last_steps(&self) -> u64 {
         self.last_steps
     }
@@ -302,14 +313,16 @@ impl<'a> IntentRuntime<'a> {
     ) -> (Vec<Event>, Vec<TrackState>) {
         let mut events = Vec::new();
         let mut states = Vec::new();
-        let steps = self.clock.advance(time_s);
+        let steps = match self.stepping {
+            Stepping::PerFrame => 1,
+            Stepping::Clock => self.clock.advance(time_s),
+        };
         self.last_steps = steps;
-        let step = self.clock.step_index();
         for obs in observations {
             let Some(id) = obs.track else { continue };
             // Back after longer than the tracker's memory: the old stretch ended unseen. This
             // does not depend on which frames in between were fed.
-            if let Some(old) = self.tracks.get(&id).filter(|t| step.saturating_sub(t.seen_step) > self.forget_after) {
+            if let Some(old) = self.tracks.get(&id).filter(|t| time_s - t.seen_s > self.forget_after_s) {
                 if old.rule.engaged() {
                     events.push(Event::track_lost(id, frame, time_s, old.last.box_in_image));
                 }
@@ -319,22 +332,22 @@ impl<'a> IntentRuntime<'a> {
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
                 streamer: Streamer::sharing(ckpt, std::sync::Arc::clone(weights)),
                 rule: Engagement::default(),
-                seen_step: step,
+                seen_s: time_s,
                 probability: None,
                 stepped: false,
                 last: obs.clone(),
                 history: TrackHistory::default(),
                 last_vector: [0.0; beckon_features::FRAME_DIMS],
             });
-            t.seen_step = step;
+            t.seen_s = time_s;
             t.last = obs.clone();
             if steps == 0 {
                 // Between model steps: the frame moves the box, not the model.
                 states.push(t.state(&self.rule, id, obs.box_in_image));
                 continue;
             }
-            // Motion is measured in model steps, as training measured it in the data's frames.
-            let v = t.history.vector(step, obs, image_size);
+            // Motion is measured per second of the frames' own times, as training measured it.
+            let v = t.history.vector(time_s, obs, image_size);
             states.push(t.steps(steps, &v, &self.rule, At { id, frame, time_s, box_in_image: obs.box_in_image }, &mut events));
             t.last_vector = v;
         }
@@ -342,11 +355,10 @@ impl<'a> IntentRuntime<'a> {
         (events, states)
     }
 
-    /// Drops the tracks unseen for longer than `forget_after` model steps: an engaged one
-    /// disengages.
+    /// Drops the tracks unseen for longer than `forget_after_s`: an engaged one disengages.
     fn forget(&mut self, frame: u64, time_s: f64, events: &mut Vec<Event>) {
-        let (forget, step) = (self.forget_after, self.clock.step_index());
-        let lost: Vec<u32> = self.tracks.iter().filter(|(_, t)| step.saturating_sub(t.seen_step) > forget).map(|(&id, _)| id).collect();
+        let forget = self.forget_after_s;
+        let lost: Vec<u32> = self.tracks.iter().filter(|(_, t)| time_s - t.seen_s > forget).map(|(&id, _)| id).collect();
         for id in lost {
             if let Some(t) = self.tracks.remove(&id) {
                 if t.rule.engaged() {
@@ -356,19 +368,23 @@ impl<'a> IntentRuntime<'a> {
         }
     }
 
-    /// A frame that was not perceived (`--perceive-every`): each track of `observations` (the
-    /// last perceived frame's) streams its last frame vector again and counts as seen; motion
-    /// stays measured between perceived frames. What the evaluation's `perceive-every` stresses
-    /// do to the release's test tracks.
+    /// A frame that was not perceived (`--perceive-every`, or a frame the run is behind for):
+    /// each track of `observations` (the last perceived frame's) counts as seen. Stepped per
+    /// frame, the model does not step: a held frame shows nothing new, and the next perceived
+    /// frame's step time says how long it was. On the clock, the steps due stream the track's
+    /// last frame vector again (motion stays measured between perceived frames): what the
+    /// evaluation's `perceive-every` stresses do to the release's test tracks.
     pub fn repeat(&mut self, frame: u64, time_s: f64, observations: &[Observation]) -> (Vec<Event>, Vec<TrackState>) {
         let mut events = Vec::new();
         let mut states = Vec::new();
-        let steps = self.clock.advance(time_s);
+        let steps = match self.stepping {
+            Stepping::PerFrame => 0,
+            Stepping::Clock => self.clock.advance(time_s),
+        };
         self.last_steps = steps;
-        let step = self.clock.step_index();
         for id in observations.iter().filter_map(|o| o.track) {
             let Some(t) = self.tracks.get_mut(&id) else { continue };
-            t.seen_step = step;
+            t.seen_s = time_s;
             let (v, box_in_image) = (t.last_vector, t.last.box_in_image);
             if steps == 0 || !t.stepped {
                 states.push(t.state(&self.rule, id, box_in_image));
@@ -467,9 +483,9 @@ mod tests {
 
     #[test]
     fn stretches_split_where_the_runtime_forgets() {
-        assert_eq!(live_stretches(&[], 5), Vec::<std::ops::Range<usize>>::new());
-        // 9 - 4 = 5 frames is within memory; 15 - 9 = 6 is not.
-        assert_eq!(live_stretches(&[3, 4, 9, 15, 16], 5), vec![0..3, 3..5]);
-        assert_eq!(live_stretches(&[0, 6, 12], 5), vec![0..1, 1..2, 2..3]);
+        assert_eq!(live_stretches(&[], 0.5), Vec::<std::ops::Range<usize>>::new());
+        // 0.8 - 0.4 = 0.4 s is within memory; 1.5 - 0.8 = 0.7 s is not.
+        assert_eq!(live_stretches(&[0.3, 0.4, 0.8, 1.5, 1.6], 0.5), vec![0..3, 3..5]);
+        assert_eq!(live_stretches(&[0.0, 0.6, 1.2], 0.5), vec![0..1, 1..2, 2..3]);
     }
 }

@@ -11,7 +11,7 @@
 //!
 //! ## Messages on `/ws`
 //! Text messages are JSON objects with a `type`:
-//! - `hello` (first, once): `source`, `rule` (`tau`, `engage_frames`, `release_frames`),
+//! - `hello` (first, once): `source`, `rule` (`tau`, `release_tau`, `engage_s`, `window_s`, `release_s`),
 //!   `history_s` (how far back the `frame` messages that follow reach);
 //! - `frame` (one per processed frame, the last [`HISTORY_S`] seconds replayed on connect):
 //!   `frame`, `time_s`, `tracks` (as `--frames` writes them: `track`, `probability`, `engaged`,

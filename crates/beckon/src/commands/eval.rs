@@ -91,17 +91,18 @@ pub enum EvalCommand {
         /// Folds.
         #[arg(long, default_value_t = 5, value_parser = super::values::at_least_two)]
         folds: usize,
-        /// Frames per second for times and rates (the release has no timestamps: an assumption).
-        #[arg(long, default_value_t = 10.0, value_parser = super::values::frame_rate)]
+        /// Frames per second of recordings without times (the release: 28, its walking
+        /// cadence's estimate).
+        #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::frame_rate)]
         fps: f64,
-        /// Frames above tau among the last 15 to engage [default: the split's rule: tuned with
-        /// --tune-rule, else the paper's 7].
-        #[arg(long, value_parser = super::values::window_frames)]
-        engage_frames: Option<usize>,
-        /// An engaged track disengages when at most this many of its last 15 are above tau
-        /// [default: the split's rule: tuned with --tune-rule, else 3].
-        #[arg(long, value_parser = super::values::window_frames)]
-        release_frames: Option<usize>,
+        /// Seconds above tau within the rule's window to engage [default: the split's rule:
+        /// tuned with --tune-rule, else the paper's 7 of 15 frames at 28 fps, 0.25 s].
+        #[arg(long, value_parser = super::values::seconds)]
+        engage_s: Option<f32>,
+        /// Seconds below the release threshold that release an engaged track [default: the
+        /// split's rule: tuned with --tune-rule, else 12 frames at 28 fps, 0.43 s].
+        #[arg(long, value_parser = super::values::seconds)]
+        release_s: Option<f32>,
         /// Folder for offline_trials.json and offline_trials.md.
         #[arg(long)]
         out: PathBuf,
@@ -526,7 +527,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             eval_model(&model, &data, &out, &stresses(&stress), seed, threads)
         }
         EvalCommand::Trials(args) => super::trials::run(args),
-        EvalCommand::OfflineTrials { data, folds, fps, engage_frames, release_frames, out, model } => {
+        EvalCommand::OfflineTrials { data, folds, fps, engage_s, release_s, out, model } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
             let model = model.with_recipe(Some(Recipe::Paper));
@@ -535,7 +536,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             let [cfg] = cfg;
             let sessions = loaded.sessions;
             let splits = beckon_evaluation::cross_subject_splits(&seqs, folds, model.seed)?;
-            let trials_cfg = OfflineTrialsConfig { fps, tau: None, engage_frames, release_frames };
+            let trials_cfg = OfflineTrialsConfig { fps, tau: None, engage_s, release_s };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let pb = progress::bar(splits.len(), "splits");
             let trials = run_offline_trials(&sessions, &seqs, &splits, &cfg, &trials_cfg, &mut |_| pb.inc(1))?;

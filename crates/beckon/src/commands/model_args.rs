@@ -96,6 +96,9 @@ impl Recipe {
 pub const DEFAULT_RECIPE_ARCH: ArchArg = ArchArg::Gru;
 /// The default recipe's features.
 pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::PoseTrajectory;
+/// The default recipe's camera rates (`--camera-rates`): the rates robots' cameras run at, from
+/// a loaded Raspberry Pi's 5 fps to a laptop's 30.
+pub const DEFAULT_RECIPE_CAMERA_RATES: [u16; 4] = beckon_evaluation::stress::CAMERA_RATES;
 /// Whether the default recipe's rule may gate on the path (`--tune-gate`).
 pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
 /// The default recipe's share of validation sessions.
@@ -156,9 +159,10 @@ pub struct ModelArgs {
     /// probabilities: scored by the evaluation, stored in the checkpoint, streamed by `run`.
     #[arg(long)]
     pub calibrate: bool,
-    /// Choose the engagement rule (tau, frames to engage, release) on the validation sessions by
-    /// their trial outcome: highest session accuracy, then track accuracy, then fewest false
-    /// engagements; stored in the checkpoint and used by `run`.
+    /// Choose the engagement rule (in seconds: tau and time above it to engage, release
+    /// threshold and time below it to release) on the validation sessions by their trial
+    /// outcome: highest session accuracy, then track accuracy, then least flicker, then fewest
+    /// false engagements; stored in the checkpoint and used by `run`.
     #[arg(long)]
     pub tune_rule: bool,
     /// With --tune-rule: the candidates also include approach gates, so the rule may engage only
@@ -176,6 +180,26 @@ pub struct ModelArgs {
     /// stays as the indicator. Stored in the checkpoint's standardiser.
     #[arg(long, value_parser = super::values::probability)]
     pub mask_below: Option<f32>,
+    /// Beyond the paper: train, validate and choose the rule on the data as cameras at these
+    /// frame rates deliver it from its own rate (comma-separated frames per second, 1-240; each
+    /// rate a copy of every track, its motion values measured over the frames such a camera
+    /// shows), so that one model serves all of them [default: none, the data as recorded; the
+    /// default recipe: 30,15,10,5].
+    #[arg(long, value_delimiter = ',', value_parser = clap::value_parser!(u16).range(1..=240))]
+    pub camera_rates: Vec<u16>,
+    /// Train on the data as recorded only, even under the default recipe.
+    #[arg(long, conflicts_with = "camera_rates")]
+    pub no_camera_rates: bool,
+    /// How the runtime steps the model, which training follows: `per-frame` (once per perceived
+    /// frame, the step time an input; held frames take no step) or `clock` (at the data's rate
+    /// on the frames' times, missing steps holding the last frame) [default: per-frame with
+    /// camera rates, else clock].
+    #[arg(long, value_enum)]
+    pub stepping: Option<SteppingArg>,
+    /// With `--stepping clock`: the clock's steps per second [default: the data's frame rate
+    /// (the release: 28)].
+    #[arg(long, value_parser = super::values::frame_rate)]
+    pub clock_hz: Option<f64>,
     /// Decision threshold on the per-frame probability.
     #[arg(long, default_value_t = 0.5, value_parser = super::values::probability)]
     pub tau: f32,
@@ -185,8 +209,25 @@ pub struct ModelArgs {
     /// Worker threads for tensor kernels, and for `eval` the folds trained side by side
     /// [default: the cores this process may use]. The same data, seed and thread count give the
     /// same numbers bit for bit.
-    #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::at_least_one)]
+    #[arg(long, default_value_t = super::values::cores(), value_parser = super::values::threads)]
     pub threads: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SteppingArg {
+    /// Once per perceived frame, whatever the camera's rate.
+    PerFrame,
+    /// On a clock at the data's rate.
+    Clock,
+}
+
+impl From<SteppingArg> for beckon_models::Stepping {
+    fn from(s: SteppingArg) -> Self {
+        match s {
+            SteppingArg::PerFrame => beckon_models::Stepping::PerFrame,
+            SteppingArg::Clock => beckon_models::Stepping::Clock,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -311,6 +352,9 @@ impl ModelArgs {
             out.tune_rule = true;
             out.calibrate = true;
             out.tune_gate |= DEFAULT_RECIPE_TUNE_GATE;
+            if out.camera_rates.is_empty() && !out.no_camera_rates {
+                out.camera_rates = DEFAULT_RECIPE_CAMERA_RATES.to_vec();
+            }
         }
         out
     }
@@ -380,6 +424,16 @@ impl ModelArgs {
             tune_gate: self.tune_gate,
             remedies: RemedyArg::remedies(&self.remedies),
             mask_below: self.mask_below,
+            camera_rates: if self.no_camera_rates { Vec::new() } else { self.camera_rates.clone() },
+            stepping: Some(self.stepping.map_or(
+                if self.camera_rates.is_empty() || self.no_camera_rates {
+                    beckon_models::Stepping::Clock
+                } else {
+                    beckon_models::Stepping::PerFrame
+                },
+                Into::into,
+            )),
+            rate_hz: self.clock_hz,
             ..ExperimentConfig::new(model, features, train, self.train_stride.max(1))
         })
     }

@@ -74,7 +74,7 @@ pub struct PerceptionArgs {
     #[arg(long, default_value_t = 0.25, value_parser = super::values::probability)]
     pub score_threshold: f32,
     /// Intra-op threads per model (ONNX Runtime; tract runs single-threaded).
-    #[arg(long, default_value_t = 1, value_parser = super::values::at_least_one)]
+    #[arg(long, default_value_t = 1, value_parser = super::values::threads)]
     pub threads: usize,
     /// The inference engine.
     #[arg(long, value_enum, default_value = "ort")]

@@ -248,9 +248,10 @@ pub struct RunArgs {
     /// A bag's image topic (sensor_msgs/Image or CompressedImage) [default: its only one].
     #[arg(long)]
     pub topic: Option<String>,
-    /// Intent checkpoint from `beckon train`. Each track's model steps at its rate (`rate_hz`:
-    /// 10 for the release's) on the source's timestamps, whatever the camera's rate: a faster
-    /// camera steps it on some frames, a slower one several times a frame (docs/running.md).
+    /// Intent checkpoint from `beckon train`. Motion values and the engagement rule count
+    /// seconds of the source's timestamps; the default model steps once per perceived frame
+    /// (trained for cameras from 5 to 30 fps), a checkpoint with `stepping: clock` at its
+    /// `rate_hz` whatever the camera's rate (`beckon models card` says which; docs/running.md).
     #[arg(long)]
     pub model: PathBuf,
     #[command(flatten)]
@@ -338,9 +339,17 @@ pub fn run_outputs(
         beckon_sources::writer::VideoWriter::check(p).map_err(|e| anyhow::anyhow!("--out-video: {e}"))?;
     }
     let record = record.and_then(|r| r.record.as_deref().map(|dir| (dir, r)));
-    if let Some((dir, _)) = record {
-        beckon_dataset::native::check_recordable(dir).map_err(|e| anyhow::anyhow!("--record: {e}"))?;
-    }
+    // Held for the run: a labelling page on the same dataset is refused while it records.
+    let _claim = match record {
+        Some((dir, _)) => {
+            beckon_dataset::native::check_recordable(dir).map_err(|e| anyhow::anyhow!("--record: {e}"))?;
+            Some(
+                beckon_dataset::native::claim(dir, beckon_dataset::native::DatasetUse::Recording)
+                    .map_err(|e| anyhow::anyhow!("--record: {e}"))?,
+            )
+        }
+        None => None,
+    };
     let stop = crate::signals::stop_on_signals()?;
     // ROS 2 first: a bad domain or node name fails before any file is opened.
     let mut ros2 = outputs.ros2.start()?;
@@ -397,12 +406,23 @@ pub fn run_outputs(
         }
     }
     outcome?;
-    if summary.ended_early {
+    if summary.stamps_corrected > 0 {
         eprintln!(
-            "beckon: warning: {name}: the source ended after {} of the {} frames its header declares (truncated or damaged?)",
-            summary.frames_read,
-            summary.frames_declared.unwrap_or(0)
+            "beckon: warning: {name}: {} frames' timestamps did not move forward; their times continue one frame period after the frame before",
+            summary.stamps_corrected
         );
+    }
+    if summary.ended_early {
+        match summary.frames_declared {
+            Some(declared) => eprintln!(
+                "beckon: warning: {name}: the source ended after {} of the {declared} frames its header declares (truncated or damaged?)",
+                summary.frames_read
+            ),
+            None => eprintln!(
+                "beckon: warning: {name}: the recording was cut off (never closed by its recorder); {} frames read",
+                summary.frames_read
+            ),
+        }
         return Err(super::EndedEarly.into());
     }
     Ok(summary)

@@ -116,10 +116,10 @@ pub struct TrainArgs {
     /// rule (measured in docs/results.md: trials 0.77 kept, 0.88 re-chosen, at four sessions).
     #[arg(long, requires = "init", value_name = "DIR")]
     pub rule_from: Option<PathBuf>,
-    /// The training data's frames per second, declared in the checkpoint as the model's steps
-    /// per second (the runtime steps the model at it whatever the camera) [default: the data's
-    /// frame times; recordings without (the release): 10, assumed; with --init: the
-    /// checkpoint's].
+    /// The training data's frames per second, declared in the checkpoint (with `--stepping
+    /// clock`, the model's steps per second, at which the runtime steps it whatever the camera)
+    /// [default: the data's frame times; recordings without (the release): 28, its walking
+    /// cadence's estimate (25-30); with --init: the checkpoint's].
     #[arg(long, value_parser = super::values::frame_rate)]
     pub rate_hz: Option<f64>,
     #[command(flatten)]
@@ -142,6 +142,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     let mut cfg = model_args.experiment_for(model_args.arch(), model_args.features(), init_ckpt.is_some())?;
     let loaded = args.data.load()?;
+    let rate_hz = args.rate_hz.or(init_ckpt.as_ref().map(|c| c.header.rate_hz())).unwrap_or_else(|| data_rate(&loaded.sessions));
+    // The clock's rate is the data's unless given.
+    let rate_hz = cfg.rate_hz.filter(|_| cfg.feed().stepping == beckon_models::Stepping::Clock).unwrap_or(rate_hz);
+    cfg.rate_hz = Some(rate_hz);
+    if let (Some(c), None, false) = (&init_ckpt, model_args.stepping, model_args.recipe.is_some()) {
+        // Fine-tuning keeps how the checkpoint is stepped and the rates it was trained for.
+        cfg.stepping = Some(c.header.stepping());
+        if cfg.camera_rates.is_empty() && !model_args.no_camera_rates {
+            cfg.camera_rates = c.header.camera_rates.iter().map(|&r| r.round() as u16).collect();
+        }
+    }
     let data = loaded.dirs();
     let seqs = track_sequences(&loaded.sessions).with_context(|| format!("{data}: training needs labelled data"))?;
     args.data.apply(&loaded, &seqs, cfg.train_stride, &mut cfg);
@@ -203,8 +214,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, training);
     header.temperature = fitted.temperature.map(|t| t as f32);
     header.engagement = fitted.tuned_rule;
-    let rate_hz = args.rate_hz.or(init_ckpt.as_ref().map(|c| c.header.rate_hz())).unwrap_or_else(|| data_rate(&loaded.sessions));
-    if let Some(s) = loaded.sessions.iter().find(|s| s.frame_rate().is_some_and(|r| (r / rate_hz - 1.0).abs() > 0.1)) {
+    let clocked = cfg.feed().stepping == beckon_models::Stepping::Clock;
+    if let Some(s) = loaded.sessions.iter().filter(|_| clocked).find(|s| s.frame_rate().is_some_and(|r| (r / rate_hz - 1.0).abs() > 0.1)) {
         eprintln!(
             "warning: session {} runs at {:.3} fps, not the model's {rate_hz}: its windows span another time than the model's",
             beckon_core::escaped_id(&s.meta.id),
@@ -212,9 +223,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
         );
     }
     header.rate_hz = Some(rate_hz);
+    header.stepping = Some(cfg.feed().stepping);
+    header.camera_rates = cfg.camera_rates.iter().map(|&r| f64::from(r)).collect();
     checkpoint::save(&args.out, &header, &fitted.model)?;
     eprintln!(
-        "wrote {} ({} {} on {} windows, {} epochs, tau {:.2}; engagement rule {:?})",
+        "wrote {} ({} {} on {} windows, {} epochs, tau {:.2}; engagement rule: {})",
         args.out.display(),
         cfg.arch.name(),
         cfg.features.name(),
@@ -227,8 +240,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 }
 
 /// The frames per second of training data: the median of its sessions' rates, else (no session
-/// has frame times: the release) the assumed [`beckon_models::checkpoint::ASSUMED_RATE_HZ`].
-fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
-    beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect())
-        .unwrap_or(beckon_models::checkpoint::ASSUMED_RATE_HZ)
+/// has frame times: the release) the release's, [`beckon_features::RELEASE_RATE_HZ`].
+pub fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
+    beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect()).unwrap_or(beckon_features::RELEASE_RATE_HZ)
 }

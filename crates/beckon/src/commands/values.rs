@@ -42,6 +42,18 @@ pub fn workers(s: &str) -> Result<usize, String> {
     Ok(n)
 }
 
+/// Threads from 1 to [`WORKERS_PER_CORE`] x the cores this process may use: more only contend
+/// for the same cores, and each holds a stack and buffers of its own (`--threads 10000` held
+/// 682 MB and never finished).
+pub fn threads(s: &str) -> Result<usize, String> {
+    let n = at_least(s, 1)?;
+    let most = WORKERS_PER_CORE * cores();
+    if n > most {
+        return Err(format!("{n} threads on {} cores: at most {most} (more only wait for the same cores)", cores()));
+    }
+    Ok(n)
+}
+
 /// `s` as a number in [0, 1] (`what` names it in the error).
 fn unit<T: std::str::FromStr + PartialOrd + From<u8>>(s: &str, what: &str) -> Result<T, String>
 where
@@ -130,13 +142,13 @@ fn at_least(s: &str, min: usize) -> Result<usize, String> {
     }
 }
 
-/// Frames of a 15-frame window: 0 to 15.
-pub fn window_frames(s: &str) -> Result<usize, String> {
-    let v: usize = number(s)?;
-    if v <= beckon_features::WINDOW_LEN {
+/// A time of the engagement rule: more than 0 and at most 60 seconds.
+pub fn seconds(s: &str) -> Result<f32, String> {
+    let v: f32 = number(s)?;
+    if v > 0.0 && v <= 60.0 {
         Ok(v)
     } else {
-        Err(format!("{v} is more than the {}-frame window", beckon_features::WINDOW_LEN))
+        Err(format!("{v} is not a time in (0, 60] seconds"))
     }
 }
 
@@ -155,7 +167,9 @@ mod tests {
         }
         assert!(non_negative("0").is_ok() && non_negative("-0.1").is_err() && non_negative("NaN").is_err());
         assert!(at_least_one("0").is_err() && at_least_one("-1").is_err() && at_least_one("3") == Ok(3));
-        assert!(at_least_two("1").is_err() && window_frames("16").is_err() && window_frames("15") == Ok(15));
+        assert!(threads("0").is_err() && threads("10000").is_err() && threads("1") == Ok(1));
+        assert!(threads(&(WORKERS_PER_CORE * cores() + 1).to_string()).unwrap_err().contains("at most"));
+        assert!(at_least_two("1").is_err() && seconds("0").is_err() && seconds("61").is_err() && seconds("NaN").is_err() && seconds("0.5") == Ok(0.5));
         assert!(share("0.2") == Ok(0.2) && share("1.5").is_err());
         assert!(frame_rate("1e-20").is_err() && frame_rate("1e-308").is_err() && frame_rate("inf").is_err());
         assert!(frame_rate("30") == Ok(30.0) && frame_rate("1001").is_err());

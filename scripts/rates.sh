@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# Issue 39's comparison: one recipe (the default's GRU on pose-trajectory, validation 0.2, rule
+# tuned, calibrated) trained three ways, each scored as cameras at 30, 15, 10 and 5 fps deliver
+# the release (28 fps) to it, for seeds 42, 1 and 2:
+#   per-frame   trained as cameras at 30/15/10/5 fps deliver the data; stepped once per
+#               perceived frame (the new default)
+#   clock-10    trained the same way, stepped on a 10 Hz clock, held frames repeating
+#   as-recorded trained on the recording's own frames, stepped on a clock at its 28 fps
+#               (the shipped recipe before issue 39, at the real rate)
+# Cross-subject 5-fold everywhere; cross-scene both directions for per-frame and as-recorded.
+# Two runs at a time, one thread each. Then scripts/rates_table.py OUT prints the tables.
+#
+#   bash scripts/rates.sh [OUT]     (default results/rates; several hours on two cores)
+#   SEEDS="42" ONLY="per-frame" ... (a subset)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-results/rates}
+BECKON=${BECKON:-${CARGO_TARGET_DIR:-target}/release/beckon}
+DATA=${DATA:-../shared/data/mint-rvae/Env1_2}
+mkdir -p "$OUT"
+CONFIGS=(
+  "per-frame=--camera-rates 30,15,10,5 --stepping per-frame"
+  "as-recorded=--no-camera-rates --stepping clock"
+  "clock-10=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10"
+)
+COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
+jobs=()
+for seed in ${SEEDS:-42 1 2}; do
+  for c in "${CONFIGS[@]}"; do
+    name=${c%%=*}
+    if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then continue; fi
+    flags="${c#*=} $COMMON --seed $seed"
+    jobs+=("eval cross-subject --data $DATA $flags --out $OUT/$name/s$seed/cross-subject")
+    if [ "$name" != clock-10 ] && [ -z "${NO_SCENES:-}" ]; then
+      jobs+=("eval cross-scene --data $DATA --train-scenes env1 --test-scenes env2 $flags --out $OUT/$name/s$seed/env1-env2")
+      jobs+=("eval cross-scene --data $DATA --train-scenes env2 --test-scenes env1 $flags --out $OUT/$name/s$seed/env2-env1")
+    fi
+  done
+done
+run() {
+  local dir=${1##*--out }
+  [ -f "$dir/report.json" ] && return 0 # finished before: resume
+  mkdir -p "$dir"
+  # shellcheck disable=SC2086
+  "$BECKON" $1 >"$dir/stdout.txt" 2>"$dir/stderr.txt" || echo "failed: $1" >&2
+}
+export -f run
+export BECKON
+printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -I{} bash -c 'run "$@"' _ {}
+echo "done: python3 scripts/rates_table.py $OUT"

@@ -1,0 +1,133 @@
+#!/usr/bin/env python3
+"""Issue 39's comparison side by side, and the rule of models/README.md ("The default at every
+camera rate") applied.
+
+    python3 scripts/rates_table.py DIR     (DIR as written by scripts/rates.sh)
+
+Reads DIR/<config>/s<seed>/<protocol>/report.json and prints, per configuration and protocol, a
+Markdown table of mean ± sd over the seeds found (each seed's value is the mean over its folds):
+at the release's own rate and as cameras at 30, 15, 10 and 5 fps deliver it, frame AUROC, offline
+trial accuracy, the median onset lag after the labelled onset (s), engagements at or before the
+onset, flicker per interaction and false engagements a minute. Then the rule's scores.
+"""
+import json
+import math
+import statistics
+import sys
+from pathlib import Path
+
+RATES = ["camera-30fps", "camera-15fps", "camera-10fps", "camera-5fps"]
+CANDIDATES = ["per-frame", "clock-10"]
+
+
+def config(path):
+    report = json.loads(path.read_text())
+    (c,) = report["configs"].values()
+    return c
+
+
+def finite(xs):
+    return [x for x in xs if x is not None and isinstance(x, (int, float)) and math.isfinite(x)]
+
+
+def fold_mean(summary):
+    v = finite(summary.get("folds", [])) if isinstance(summary, dict) else []
+    return statistics.mean(v) if v else float("nan")
+
+
+def clean_row(c):
+    """Per split: AUROC, trial accuracy, lag after onset, at-or-before count, flicker, false/min."""
+    t = c["trials"]
+    return {
+        "auroc": fold_mean(c["frame_auroc"]),
+        "trials": t["sessions"]["accuracy"],
+        "lag": t["sessions"]["lag"].get("after_onset_median_s"),
+        "early": t["sessions"]["lag"].get("at_or_before_onset"),
+        "flicker": t.get("flicker_per_interaction"),
+        "false": t.get("false_engagements_per_min"),
+    }
+
+
+def stress_row(s):
+    return {
+        "auroc": fold_mean(s["frame_auroc"]),
+        "trials": fold_mean(s["trial_accuracy"]),
+        "lag": fold_mean(s.get("lag_after_onset_s", {})),
+        "early": None,
+        "flicker": fold_mean(s.get("flicker_per_interaction", {})),
+        "false": fold_mean(s.get("false_engagements_per_min", {})),
+    }
+
+
+def collect(d):
+    """{protocol: {rate: {metric: [per seed]}}}"""
+    out = {}
+    for seed_dir in sorted(d.glob("s*")):
+        for proto_dir in sorted(seed_dir.iterdir()):
+            f = proto_dir / "report.json"
+            if not f.is_file():
+                continue
+            c = config(f)
+            rows = {"release (28 fps)": clean_row(c)}
+            for s in c.get("stress", []):
+                name = s["stress"] if isinstance(s["stress"], str) else next(iter(s["stress"]))
+                if isinstance(s["stress"], dict):
+                    name = f"camera-{s['stress']['camera']['fps']}fps"
+                rows[name] = stress_row(s)
+            for rate, r in rows.items():
+                for k, v in r.items():
+                    out.setdefault(proto_dir.name, {}).setdefault(rate, {}).setdefault(k, []).append(v)
+    return out
+
+
+def cell(xs, digits=3):
+    v = finite(xs)
+    if not v:
+        return "—"
+    m = statistics.mean(v)
+    sd = statistics.stdev(v) if len(v) > 1 else 0.0
+    return f"{m:.{digits}f} ± {sd:.{digits}f} ({len(v)})"
+
+
+def main():
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/rates")
+    scores = {}
+    for d in sorted(p for p in root.iterdir() if p.is_dir()):
+        data = collect(d)
+        for proto, rates in data.items():
+            print(f"\n### {d.name}, {proto}\n")
+            print("| camera | frame AUROC | trial accuracy | lag after onset (s) | at/before onset | flicker / interaction | false eng. / min |")
+            print("|---|---|---|---|---|---|---|")
+            for rate in ["release (28 fps)"] + RATES:
+                r = rates.get(rate)
+                if not r:
+                    continue
+                print(f"| {rate} | {cell(r['auroc'])} | {cell(r['trials'])} | {cell(r['lag'], 2)} | {cell(r['early'], 1)} | {cell(r['flicker'])} | {cell(r['false'], 2)} |")
+            if proto == "cross-subject" and d.name in CANDIDATES and all(rate in rates for rate in RATES):
+                own = statistics.mean(finite(rates["release (28 fps)"]["auroc"]))
+                au = [statistics.mean(finite(rates[r]["auroc"])) for r in RATES]
+                tr = [statistics.mean(finite(rates[r]["trials"])) for r in RATES]
+                own_tr = statistics.mean(finite(rates["release (28 fps)"]["trials"]))
+                eligible = all(abs(a - own) <= 0.02 for a in au)
+                score = statistics.mean((a + t) / 2 for a, t in zip(au, tr))
+                scores[d.name] = (eligible, score, max(own_tr - t for t in tr))
+    if scores:
+        print("\n### The rule (models/README.md, issue 39)\n")
+        print("| candidate | eligible (AUROC within 0.02 at every rate) | score | worst-rate trial loss |")
+        print("|---|---|---|---|")
+        for k, (e, s, w) in scores.items():
+            print(f"| {k} | {'yes' if e else 'no'} | {s:.4f} | {w:.3f} |")
+        ranked = sorted(
+            (k for k in scores if scores[k][0]),
+            key=lambda k: (-scores[k][1], CANDIDATES.index(k)),
+        )
+        if ranked:
+            best = ranked[0]
+            for k in ranked[1:]:
+                if scores[best][1] - scores[k][1] <= 0.005 and (scores[k][2], CANDIDATES.index(k)) < (scores[best][2], CANDIDATES.index(best)):
+                    best = k
+            print(f"\nThe rule picks **{best}**.")
+
+
+if __name__ == "__main__":
+    main()
