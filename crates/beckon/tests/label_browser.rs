@@ -232,6 +232,22 @@ fn a_recorded_session_is_labelled_in_chromium_and_a_stale_page_cannot_overwrite_
         assert!(data.join(format!("label-backups/{id}.2.jsonl")).is_file());
     }
 
+    // A save as large as an hour at 30 fps with five people (540,000 marks, ~20 MB: past axum's
+    // 2 MB default body limit, which answered 413 in plain text) is taken; the marks here all
+    // name one observation, and the later counts.
+    let (_, session) = http_request(&addr, "GET", &format!("/api/session?token={token}&id={id}"), &addr, "", "");
+    let version = serde_json::from_str::<Value>(&session).unwrap()["version"].as_str().unwrap().to_owned();
+    // The page marked this observation; the last of the marks takes its label away.
+    assert!(labels_of(&file)[at][&track].is_boolean());
+    let marks: Vec<Value> =
+        (0..540_000).map(|k| json!({"frame": at, "track": track, "label": if k == 539_999 { Value::Null } else { json!(k % 2 == 0) }})).collect();
+    let big = json!({"version": version, "marks": marks}).to_string();
+    assert!(big.len() > 16 << 20, "{} bytes", big.len());
+    let (status, reply) = http_request(&addr, "POST", &format!("/api/save?token={token}&id={id}"), &addr, json_type, &big);
+    assert_eq!(status, 200, "{}", &reply[..reply.len().min(300)]);
+    assert!(reply.contains("\"changed\":1"), "{reply}");
+    assert_eq!(labels_of(&file)[at][&track], Value::Null);
+
     drop(browser);
     // Ctrl-C ends the page at once.
     // SAFETY: signalling our own child.

@@ -5,8 +5,9 @@
 //! A session's version is a hash of its file's bytes: a labeller reads it with the session and
 //! sends it back with its labels; another save (another page, another process, an editor) in
 //! between changes the bytes, so the second save is refused instead of silently replacing the
-//! first. Saves in one process are serialised by their caller; between processes the check
-//! and the rename are a few milliseconds apart.
+//! first. The check, the backup and the write happen under the dataset's lock (the one
+//! recorders take to list a session), so two processes saving from one version can never both
+//! succeed, and no two saves name the same backup.
 
 use std::path::{Path, PathBuf};
 
@@ -78,7 +79,7 @@ pub fn entry(dir: &Path, id: &str) -> Result<ManifestSession, LabelError> {
 /// Session `id` of the dataset `dir` and its version.
 pub fn read_versioned(dir: &Path, id: &str) -> Result<(Session, String), LabelError> {
     let entry = entry(dir, id)?;
-    let path = dir.join(&entry.file);
+    let path = crate::native::inside(dir, &entry.file)?;
     let bytes = std::fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
     let version = fnv1a(&bytes);
     Ok((read_session(dir, &entry)?, version))
@@ -89,59 +90,90 @@ pub fn read_versioned(dir: &Path, id: &str) -> Result<(Session, String), LabelEr
 pub struct Saved {
     /// The session's new version.
     pub version: String,
-    /// Where the labels it replaced are kept.
-    pub backup: PathBuf,
+    /// Where the labels it replaced are kept (`None`: nothing changed, nothing written).
+    pub backup: Option<PathBuf>,
     /// Observations whose label changed.
     pub changed: usize,
 }
 
+/// Backups kept per session: the oldest beyond these are removed at each save.
+pub const BACKUPS_KEPT: usize = 20;
+
 /// Sets the labels `marks` name in session `id` of the dataset `dir`, if its file is still at
-/// `version`; every other observation, and every other field, stays as it was. The file before
-/// the save is kept as `label-backups/ID.N.jsonl` (N counting up from 1).
+/// `version`; every other observation, and every other field, stays as it was. Two marks of one
+/// observation: the later counts. The file before the save is kept as
+/// `label-backups/ID.N.jsonl` (N counting up from 1; the newest [`BACKUPS_KEPT`] are kept); a
+/// save that changes nothing writes nothing.
 pub fn save_labels(dir: &Path, id: &str, version: &str, marks: &[LabelMark]) -> Result<Saved, LabelError> {
+    let _lock = crate::native::manifest_lock(dir)?;
     let entry = entry(dir, id)?;
-    let path = dir.join(&entry.file);
+    let path = crate::native::inside(dir, &entry.file)?;
     let before = std::fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
     if fnv1a(&before) != version {
         return Err(LabelError::Conflict { path });
     }
     let mut session = read_session(dir, &entry)?;
-    let mut changed = 0;
+    let original = session.clone();
     for m in marks {
         let person = session
             .frames
             .get_mut(m.frame as usize)
             .and_then(|f| f.persons.iter_mut().find(|p| p.track == Some(m.track)))
             .ok_or(LabelError::NoObservation { path: path.clone(), frame: m.frame, track: m.track })?;
-        changed += usize::from(person.label != m.label);
         person.label = m.label;
+    }
+    let changed = session
+        .frames
+        .iter()
+        .zip(&original.frames)
+        .flat_map(|(a, b)| a.persons.iter().zip(&b.persons))
+        .filter(|(a, b)| a.label != b.label)
+        .count();
+    if changed == 0 {
+        return Ok(Saved { version: version.to_owned(), backup: None, changed });
     }
     let backups = dir.join(BACKUPS);
     std::fs::create_dir_all(&backups).map_err(|e| DatasetError::io(&backups, e))?;
     let backup = next_backup(&backups, id)?;
     write_atomic(&backup, |w| w.write_all(&before))?;
+    prune_backups(&backups, id);
     let mut after = Vec::with_capacity(before.len());
     for frame in &session.frames {
         serde_json::to_writer(&mut after, frame).map_err(|e| DatasetError::file(&path, e.to_string()))?;
         after.push(b'\n');
     }
     write_atomic(&path, |w| w.write_all(&after))?;
-    Ok(Saved { version: fnv1a(&after), backup, changed })
+    Ok(Saved { version: fnv1a(&after), backup: Some(backup), changed })
 }
 
-/// `ID.N.jsonl` in `backups` with N one more than the highest there.
-fn next_backup(backups: &Path, id: &str) -> Result<PathBuf, LabelError> {
+/// The numbers N of the `ID.N.jsonl` backups in `backups`.
+fn backup_numbers(backups: &Path, id: &str) -> Result<Vec<u32>, LabelError> {
     let prefix = format!("{id}.");
-    let highest = std::fs::read_dir(backups)
+    Ok(std::fs::read_dir(backups)
         .map_err(|e| DatasetError::io(backups, e))?
         .filter_map(Result::ok)
         .filter_map(|e| {
             let name = e.file_name().into_string().ok()?;
             name.strip_prefix(&prefix)?.strip_suffix(".jsonl")?.parse::<u32>().ok()
         })
-        .max()
-        .unwrap_or(0);
+        .collect())
+}
+
+/// `ID.N.jsonl` in `backups` with N one more than the highest there.
+fn next_backup(backups: &Path, id: &str) -> Result<PathBuf, LabelError> {
+    let highest = backup_numbers(backups, id)?.into_iter().max().unwrap_or(0);
     Ok(backups.join(format!("{id}.{}.jsonl", highest + 1)))
+}
+
+/// Removes all but the newest [`BACKUPS_KEPT`] backups of `id` (best effort: a backup that
+/// cannot be removed stays).
+fn prune_backups(backups: &Path, id: &str) {
+    let Ok(mut numbers) = backup_numbers(backups, id) else { return };
+    numbers.sort_unstable();
+    let old = numbers.len().saturating_sub(BACKUPS_KEPT);
+    for n in &numbers[..old] {
+        let _ = std::fs::remove_file(backups.join(format!("{id}.{n}.jsonl")));
+    }
 }
 
 #[cfg(test)]

@@ -83,16 +83,31 @@ pub fn read_manifest(dir: &Path) -> Result<Manifest, DatasetError> {
         if !valid_id(&s.meta.id) || !seen.insert(s.meta.id.as_str()) {
             return Err(DatasetError::file(&path, format!("session id `{}` is invalid or repeated", s.meta.id)));
         }
-        if [Some(&s.file), s.video.as_ref()].into_iter().flatten().any(|f| f.contains("..") || Path::new(f).is_absolute()) {
-            return Err(DatasetError::file(&path, format!("session `{}`: file `{}` must stay inside the dataset", s.meta.id, s.file)));
+        for (field, f) in [("file", Some(&s.file)), ("video", s.video.as_ref())] {
+            if let Some(f) = f.filter(|f| f.contains("..") || Path::new(f).is_absolute()) {
+                return Err(DatasetError::file(&path, format!("session `{}`: its {field} `{f}` must stay inside the dataset", s.meta.id)));
+            }
         }
     }
     Ok(manifest)
 }
 
+/// `relative` (a manifest's file or video) inside the dataset `dir`, once its links are
+/// resolved: a name that stays inside as written but is a link to outside (a symlinked session
+/// file or video) is refused, so nothing outside the dataset is read, served or rewritten.
+pub fn inside(dir: &Path, relative: &str) -> Result<PathBuf, DatasetError> {
+    let path = dir.join(relative);
+    let real = path.canonicalize().map_err(|e| DatasetError::io(&path, e))?;
+    let root = dir.canonicalize().map_err(|e| DatasetError::io(dir, e))?;
+    if !real.starts_with(&root) {
+        return Err(DatasetError::file(&path, format!("is a link to {}, outside the dataset {}: refused", real.display(), root.display())));
+    }
+    Ok(path)
+}
+
 /// Reads one session of a manifest.
 pub fn read_session(dir: &Path, entry: &ManifestSession) -> Result<Session, DatasetError> {
-    let path: PathBuf = dir.join(&entry.file);
+    let path: PathBuf = inside(dir, &entry.file)?;
     let file = std::fs::File::open(&path).map_err(|e| DatasetError::io(&path, e))?;
     let mut frames = Vec::with_capacity(entry.frames);
     for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
@@ -212,8 +227,9 @@ pub struct SessionRecorder {
     frames: usize,
 }
 
-/// Serialises the manifest's read-modify-write between recorders of one folder.
-fn manifest_lock(dir: &Path) -> Result<std::fs::File, DatasetError> {
+/// Serialises the manifest's read-modify-write between recorders of one folder, and label
+/// saves' version check and write between processes.
+pub(crate) fn manifest_lock(dir: &Path) -> Result<std::fs::File, DatasetError> {
     let path = dir.join(".beckon-dataset.lock");
     let f = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).map_err(|e| DatasetError::io(&path, e))?;
     f.lock().map_err(|e| DatasetError::io(&path, e))?;
@@ -228,7 +244,7 @@ fn manifest_or_new(dir: &Path) -> Result<Manifest, DatasetError> {
     let foreign = std::fs::read_dir(dir)
         .map_err(|e| DatasetError::io(dir, e))?
         .flatten()
-        .any(|e| !matches!(e.file_name().to_str(), Some("sessions" | ".beckon-dataset.lock")));
+        .any(|e| !matches!(e.file_name().to_str(), Some("sessions" | ".beckon-dataset.lock" | USE_LOCK)));
     if foreign {
         return Err(DatasetError::file(dir, format!("holds files but no {MANIFEST}: not a Beckon dataset to record into")));
     }
@@ -239,6 +255,61 @@ fn manifest_or_new(dir: &Path) -> Result<Manifest, DatasetError> {
         emotion_order: EMOTION_NAMES.iter().map(|s| s.to_string()).collect(),
         sessions: Vec::new(),
     })
+}
+
+/// The file whose lock says who uses a dataset for a whole run (see [`claim`]).
+const USE_LOCK: &str = ".beckon-dataset-use.lock";
+
+/// What a run does with a dataset for as long as it holds it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DatasetUse {
+    /// `beckon label`: it alone (its page reads and saves sessions).
+    Labelling,
+    /// `beckon run --record`: several recordings may share it.
+    Recording,
+}
+
+/// A dataset claimed for a run; dropping it (or the process ending) lets it go.
+#[derive(Debug)]
+pub struct DatasetClaim {
+    _file: std::fs::File,
+}
+
+/// Claims the dataset `dir` (created if missing) for `what`: a labelling server has it alone,
+/// recordings share it. A second `beckon label`, or a recording while one labels (or a label
+/// server while one records), is refused with who holds it — a lock the operating system drops
+/// when its holder ends, so a killed run never leaves the dataset locked.
+pub fn claim(dir: &Path, what: DatasetUse) -> Result<DatasetClaim, DatasetError> {
+    std::fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))?;
+    let path = dir.join(USE_LOCK);
+    let file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path).map_err(|e| DatasetError::io(&path, e))?;
+    let got = match what {
+        DatasetUse::Labelling => file.try_lock(),
+        DatasetUse::Recording => file.try_lock_shared(),
+    };
+    match got {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            let holder = holder.trim();
+            let who = match what {
+                DatasetUse::Labelling if holder.is_empty() => "a recording (`beckon run --record`) is writing into it".to_owned(),
+                DatasetUse::Labelling => format!("it is in use by {holder}, or a recording (`beckon run --record`) is writing into it"),
+                DatasetUse::Recording => format!("{} is labelling it; stop it first", if holder.is_empty() { "`beckon label`" } else { holder }),
+            };
+            return Err(DatasetError::file(dir, format!("the dataset is busy: {who}")));
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(DatasetError::io(&path, e)),
+    }
+    if what == DatasetUse::Labelling {
+        // Who holds it, for the next one refused (a recorder shares the lock and writes nothing).
+        use std::io::{Seek, Write};
+        let me = format!("`beckon label` (process {})\n", std::process::id());
+        let _ = file.set_len(0);
+        let _ = (&file).seek(std::io::SeekFrom::Start(0));
+        let _ = (&file).write_all(me.as_bytes());
+    }
+    Ok(DatasetClaim { _file: file })
 }
 
 /// Whether sessions can be recorded into `dir`: missing, empty, or a Beckon dataset (checked

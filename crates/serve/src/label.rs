@@ -139,7 +139,8 @@ impl LabelServer {
             .route("/api/sessions", get(sessions))
             .route("/api/session", get(session))
             .route("/api/frame", get(frame))
-            .route("/api/save", post(save))
+            // axum's own 2 MB body limit would refuse a long session's save before `save` sees it.
+            .route("/api/save", post(save).layer(axum::extract::DefaultBodyLimit::max(MAX_SAVE_BYTES)))
             .with_state(Arc::clone(&shared));
         let (shutdown, server) = crate::serve_on(listener, app, limits, "beckon-label")?;
         let for_decoder = Arc::clone(&shared);
@@ -400,7 +401,7 @@ async fn save(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap, b
                 StatusCode::OK,
                 &serde_json::json!({
                     "version": saved.version,
-                    "backup": relative(&shared.config.dataset, &saved.backup),
+                    "backup": saved.backup.as_deref().map(|b| relative(&shared.config.dataset, b)),
                     "changed": saved.changed,
                 }),
             ),
@@ -502,7 +503,7 @@ fn forget_far_frames(f: &mut Frames) {
 fn open_video(config: &LabelConfig, id: &str) -> Result<(beckon_sources::Source, Option<Session>), String> {
     let entry = beckon_dataset::labels::entry(&config.dataset, id).map_err(|e| e.to_string())?;
     let Some(video) = &entry.video else { return Err(format!("session {id} was recorded without its video")) };
-    let path = config.dataset.join(video);
+    let path = native::inside(&config.dataset, video).map_err(|e| e.to_string())?;
     let source = beckon_sources::Source::open(&path).map_err(|e| e.to_string())?;
     let session = if config.blur_faces { Some(native::read_session(&config.dataset, &entry).map_err(|e| e.to_string())?) } else { None };
     Ok((source, session))

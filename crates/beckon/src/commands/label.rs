@@ -62,6 +62,9 @@ pub fn label(args: LabelArgs) -> Result<()> {
         )),
         None => None,
     };
+    // Held while the page serves: a second labelling page, or a recording, on this dataset is
+    // refused (two pages saving one session would each report saved).
+    let _claim = native::claim(&args.data, native::DatasetUse::Labelling)?;
     let (addr, host_name, access) = args.access.access(&args.serve)?;
     let stop = crate::signals::stop_on_signals()?;
     let server = LabelServer::start(LabelConfig {
