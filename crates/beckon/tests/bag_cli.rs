@@ -276,15 +276,31 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     for (a, r) in again.iter().zip(&records) {
         assert!((a["time_s"].as_f64().unwrap() - r["time_s"].as_f64().unwrap()).abs() < 1e-6);
     }
-    // A recording cut off (the robot switched off) plays up to its last complete chunk; a file
-    // that is no MCAP is refused as such.
+    // A recording cut off (the robot switched off) plays up to its last complete chunk and is
+    // reported as cut off (exit 3, as a truncated video); a file that is no MCAP is refused as
+    // such.
     let mcap = std::fs::read(bag.join("run-bag_0.mcap")).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &mcap[..mcap.len() * 3 / 5]).unwrap();
     let o = run_on(&cut, &model, &models, &replayed, &[]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("cut off"), "{err}");
     let kept = json_lines(&replayed).len();
     assert!((1..40).contains(&kept), "{kept} of 40 frames from 60 % of the file");
+    // In its rosbag2 folder, metadata.yaml's count says how many frames are missing.
+    let folder = dir.join("cut-bag");
+    std::fs::create_dir_all(&folder).unwrap();
+    std::fs::copy(bag.join("metadata.yaml"), folder.join("metadata.yaml")).unwrap();
+    std::fs::write(folder.join("run-bag_0.mcap"), &mcap[..mcap.len() / 2]).unwrap();
+    let o = run_on(&folder, &model, &models, &replayed, &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("of the 40 frames"), "{err}");
+    // Its first 100 kB hold no frame at all: still cut off, not an empty bag that played.
+    std::fs::write(folder.join("run-bag_0.mcap"), &mcap[..(100 * 1024).min(mcap.len() / 4)]).unwrap();
+    let o = run_on(&folder, &model, &models, &replayed, &[]);
+    assert_ne!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     // Ctrl-C ends a run with a complete bag: every frame processed is in it. (795 frames at 320
     // take ~20 s here: after 3 s it is mid-run.)
     let stopped = dir.join("stopped");
@@ -301,6 +317,33 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     assert!(summary["stop_signal"] == 2 && (1..795).contains(&processed), "{err}");
     let got: Value = serde_json::from_slice(&tool(&python, &["read", s(&stopped)]).stdout).unwrap();
     assert_eq!(got["connections"]["/humans/bodies/tracked"]["count"].as_u64().unwrap(), processed + 1);
+    // A second Ctrl-C ends it at once, and nothing half-written stays under any name: no bag
+    // temporary with people's images, no video temporary, no recording's session temporary.
+    let (s2, rec) = (dir.join("s2"), dir.join("rec"));
+    let mut args = run_args(&shared, &model, "320");
+    args.extend(["--mcap", s(&s2), "--mcap-frames", "--record", s(&rec), "--record-video", "--events", "/dev/null"].map(str::to_owned));
+    let child = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    for _ in 0..2 {
+        assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+        std::thread::sleep(std::time::Duration::from_millis(30));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut left = Vec::new();
+    let mut todo = vec![dir.clone()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap().flatten() {
+            let (p, name) = (e.path(), e.file_name().to_string_lossy().into_owned());
+            if p.is_dir() {
+                todo.push(p);
+            } else if name.ends_with(".partial") || name.ends_with(".tmp") {
+                left.push(p);
+            }
+        }
+    }
+    assert!(left.is_empty(), "half-written files left: {left:?}");
+    assert!(!s2.exists() || std::fs::read_dir(&s2).unwrap().next().is_none() || s2.join("metadata.yaml").is_file(), "s2 holds an unfinished bag");
     std::fs::write(&cut, b"not a bag").unwrap();
     let o = run_on(&cut, &model, &models, &replayed, &[]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"), "{}", String::from_utf8_lossy(&o.stderr));

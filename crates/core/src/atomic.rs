@@ -94,6 +94,42 @@ fn process_runs(pid: u32) -> bool {
     !proc.is_dir() || proc.join(pid.to_string()).exists()
 }
 
+/// Temporaries being written, and folders made for outputs, that [`remove_in_progress`] removes
+/// when the process must end at once (a second Ctrl-C): nothing half-written stays under any
+/// name.
+static IN_PROGRESS: std::sync::Mutex<Vec<(PathBuf, bool)>> = std::sync::Mutex::new(Vec::new());
+
+fn in_progress() -> std::sync::MutexGuard<'static, Vec<(PathBuf, bool)>> {
+    IN_PROGRESS.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Notes the temporary `path` as being written (until [`done_with`]).
+pub fn writing(path: &Path) {
+    in_progress().push((path.to_owned(), false));
+}
+
+/// Notes the folder `dir` as made for an output being written: removed with the temporaries if
+/// it is empty then (until [`done_with`]).
+pub fn made_folder(dir: &Path) {
+    in_progress().push((dir.to_owned(), true));
+}
+
+/// `path` is committed or removed: no longer in progress.
+pub fn done_with(path: &Path) {
+    in_progress().retain(|(p, _)| p != path);
+}
+
+/// Removes every temporary still being written and then every folder made for them that is
+/// empty; returns how many files it removed. For a process about to end at once.
+pub fn remove_in_progress() -> usize {
+    let all = std::mem::take(&mut *in_progress());
+    let removed = all.iter().filter(|(p, dir)| !dir && std::fs::remove_file(p).is_ok()).count();
+    for (p, _) in all.iter().filter(|(_, dir)| *dir).rev() {
+        let _ = std::fs::remove_dir(p);
+    }
+    removed
+}
+
 /// An output being written: to a temporary that [`OutputFile::commit`] renames into place, or
 /// straight through to a FIFO or device. Dropped uncommitted, the temporary is removed.
 #[derive(Debug)]
@@ -112,6 +148,7 @@ impl OutputFile {
                 remove_stale_temporaries(p);
                 let tmp = temporary_for(p).ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "not a file path"))?;
                 let f = std::fs::File::create(&tmp)?;
+                writing(&tmp);
                 (Some(tmp), f)
             }
             // No truncation and no creation: what stands there keeps its kind and permissions.
@@ -144,6 +181,7 @@ impl OutputFile {
             if done.is_err() {
                 let _ = std::fs::remove_file(&tmp);
             }
+            done_with(&tmp);
             return done;
         }
         Ok(())
@@ -163,7 +201,8 @@ impl Write for OutputFile {
 impl Drop for OutputFile {
     fn drop(&mut self) {
         if let Some(tmp) = self.tmp.take() {
-            let _ = std::fs::remove_file(tmp);
+            let _ = std::fs::remove_file(&tmp);
+            done_with(&tmp);
         }
     }
 }

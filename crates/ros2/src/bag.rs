@@ -220,6 +220,11 @@ impl BagSink {
     /// written over another; a symlink to an empty folder is written through).
     pub fn create(dir: &Path, config: &BagConfig) -> Result<Self, BagError> {
         let folder = |detail: String| BagError::Folder { path: dir.to_owned(), detail };
+        // rosbag2 names the file after its folder, and metadata.yaml lists it as text: a name
+        // that is not UTF-8 would be a bag no reader finds its file in.
+        if dir.file_name().is_some_and(|n| n.to_str().is_none()) {
+            return Err(folder("the folder's name is not UTF-8, which rosbag2's metadata.yaml needs".into()));
+        }
         let meta = std::fs::metadata(dir);
         let created_dir = meta.is_err();
         match meta {
@@ -236,7 +241,11 @@ impl BagSink {
         let stem = dir.file_name().and_then(|n| n.to_str()).filter(|n| !n.is_empty() && !n.starts_with('.')).unwrap_or("beckon");
         let file_name = format!("{stem}_0.mcap");
         let temporary = dir.join(format!(".{file_name}.partial"));
+        if created_dir {
+            beckon_core::atomic::made_folder(dir);
+        }
         let file = File::create(&temporary).map_err(|e| BagError::Write { path: temporary.clone(), detail: e.to_string() })?;
+        beckon_core::atomic::writing(&temporary);
         let options = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("beckon ", env!("CARGO_PKG_VERSION")))
@@ -351,6 +360,8 @@ impl BagSink {
         drop(file);
         let path = self.mcap_path();
         std::fs::rename(&self.temporary, &path).map_err(|e| self.write_error(e))?;
+        beckon_core::atomic::done_with(&self.temporary);
+        beckon_core::atomic::done_with(&self.dir);
         let meta = self.dir.join("metadata.yaml");
         let io = |e: std::io::Error| write_error(&meta, e);
         let mut out = beckon_core::atomic::OutputFile::create(&meta).map_err(io)?;
@@ -367,6 +378,8 @@ impl Drop for BagSink {
             if self.created_dir {
                 let _ = std::fs::remove_dir(&self.dir);
             }
+            beckon_core::atomic::done_with(&self.temporary);
+            beckon_core::atomic::done_with(&self.dir);
         }
     }
 }

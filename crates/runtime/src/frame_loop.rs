@@ -109,6 +109,10 @@ pub struct RunSummary {
     pub ended_early: bool,
     /// Times the source was lost and reopened (`--reconnect`).
     pub reconnects: usize,
+    /// Frames whose timestamp did not move forward (a stamp out of order, a clock set back):
+    /// their time is the previous frame's plus one period instead, so that times never go back
+    /// or stand still; `run` warns.
+    pub stamps_corrected: usize,
 }
 
 /// A sink could not write.
@@ -245,8 +249,10 @@ pub fn run_frames(
         frames_declared: None,
         ended_early: false,
         reconnects: 0,
+        stamps_corrected: 0,
     };
     let mut people = BTreeSet::new();
+    let mut last_time_s = f64::NEG_INFINITY;
     let mut last = (0u64, 0.0f64);
     // The first pass's: times run on across passes from its time 0.
     let mut start_unix_ns: Option<i64> = None;
@@ -312,7 +318,16 @@ pub fn run_frames(
                     start_unix_ns = source.start_unix_ns();
                 }
                 read_in_pass += 1;
-                let (index, time_s) = (index_offset + f.index as u64, time_offset + f.time_s);
+                let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
+                let (index, mut time_s) = (index_offset + f.index as u64, time_offset + f.time_s);
+                if summary.frames_read > 1 && !(time_s > last_time_s) {
+                    // Kept monotonic: every output, the model's clock and a recording read it.
+                    time_s = last_time_s + period_s;
+                    summary.stamps_corrected += 1;
+                }
+                last_time_s = time_s;
+                let mut f = f;
+                f.time_s = time_s - time_offset;
                 pass_end = (f.index as u64 + 1, f.time_s);
                 // Realtime holds the source's clock: a file is not read faster than it plays...
                 let ahead_s = time_s - started.elapsed().as_secs_f64();
@@ -322,7 +337,6 @@ pub fn run_frames(
                 // ...and a frame the pipeline is behind for — the next one is already due — is
                 // dropped, as a camera would. Lateness within one frame period is the jitter of
                 // waking up and of uneven frames, not being behind.
-                let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
                 let behind = config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + period_s;
                 if behind && config.late_frames == LateFrames::Drop {
                     summary.frames_dropped += 1;
@@ -347,6 +361,7 @@ pub fn run_frames(
             if let Some(declared) = summary.frames_declared {
                 summary.ended_early |= read_in_pass + declared / 100 + 1 < declared;
             }
+            summary.ended_early |= source.cut_off();
             index_offset += pass_end.0;
             time_offset += pass_end.1 + 1.0 / summary.source_fps.unwrap_or(30.0);
             if lost_at.is_some() {

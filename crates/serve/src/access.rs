@@ -48,6 +48,13 @@ pub enum AccessError {
     /// The WebSocket was opened by another site's page.
     #[error("origin `{0}` is not the view's")]
     Origin(String),
+    /// The browser says another site's page made the request (an image or script embedded in
+    /// it), though it sent no Origin.
+    #[error("the request came from another site's page (Sec-Fetch-Site: {0})")]
+    FetchSite(String),
+    /// A host name the server is to answer to is not a host name.
+    #[error("--serve-host `{0}` is not a host name (letters, digits, '-' and '.') or an address")]
+    BadHostName(String),
 }
 
 impl Access {
@@ -73,6 +80,15 @@ impl Access {
             }
             (None, false) => Some(Self::random_token()?),
         };
+        let name_ok = |n: &str| {
+            n.parse::<IpAddr>().is_ok()
+                || (!n.is_empty()
+                    && n.len() <= 253
+                    && n.split('.').all(|l| !l.is_empty() && l.len() <= 63 && !l.starts_with('-') && l.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')))
+        };
+        if let Some(bad) = host_names.iter().find(|n| !name_ok(n)) {
+            return Err(AccessError::BadHostName(bad.chars().take(80).collect()));
+        }
         Ok(Self { token, host_names })
     }
 
@@ -158,9 +174,17 @@ impl Checker {
         self.token(uri)
     }
 
-    /// `GET /ws` (the upgrade).
+    /// `GET /ws` (the upgrade), and every request the page itself makes (frames, saves).
     pub(crate) fn socket(&self, uri: &Uri, headers: &HeaderMap) -> Result<(), AccessError> {
         let host = self.host(headers)?;
+        // The page's own requests are same-origin; another page embedding a frame is not, even
+        // with no token to guess (`--serve-no-token`) and no Origin sent (an <img>).
+        if let Some(site) = headers.get("sec-fetch-site") {
+            let site = site.to_str().unwrap_or("");
+            if !(site.eq_ignore_ascii_case("same-origin") || site.eq_ignore_ascii_case("none")) {
+                return Err(AccessError::FetchSite(site.chars().take(40).collect()));
+            }
+        }
         if let Some(origin) = headers.get(header::ORIGIN) {
             let origin = origin.to_str().unwrap_or("");
             if !origin.eq_ignore_ascii_case(&format!("http://{host}")) {
@@ -239,6 +263,18 @@ mod tests {
     }
 
     #[test]
+    fn another_sites_embedded_request_is_refused_without_a_token_too() {
+        let c = Access::checked("127.0.0.1:8080".parse().unwrap(), None, true, vec![]).unwrap().checker("127.0.0.1:8080".parse().unwrap());
+        let uri: Uri = "/api/frame?id=s&frame=1".parse().unwrap();
+        let mut h = headers("127.0.0.1:8080", None);
+        assert_eq!(c.socket(&uri, &h), Ok(()), "no Sec-Fetch-Site (curl): the token alone decides");
+        for (site, ok) in [("same-origin", true), ("none", true), ("cross-site", false), ("same-site", false)] {
+            h.insert("sec-fetch-site", HeaderValue::from_static(site));
+            assert_eq!(c.socket(&uri, &h).is_ok(), ok, "{site}");
+        }
+    }
+
+    #[test]
     fn token_host_and_origin_are_each_required() {
         let c = checker("127.0.0.1:8080", &[]);
         let good: Uri = format!("/ws?token={}", "a".repeat(32)).parse().unwrap();
@@ -283,6 +319,14 @@ mod tests {
         assert_eq!(Access::checked(lo, Some("short".into()), false, vec![]), Err(AccessError::BadToken));
         assert_eq!(Access::checked(lo, Some("x".repeat(20) + "&y"), false, vec![]), Err(AccessError::BadToken));
         assert_eq!(Access::checked(any, Some("k".repeat(20)), false, vec![]).unwrap().token, Some("k".repeat(20)));
+        // Host names are names or addresses.
+        assert_eq!(Access::checked(lo, None, false, vec!["a b".into()]), Err(AccessError::BadHostName("a b".into())));
+        for bad in ["", "-x.local", "a..b", "x/y", "h:80"] {
+            assert!(Access::checked(lo, None, false, vec![bad.into()]).is_err(), "{bad}");
+        }
+        for good in ["robot.local", "robot-7", "10.0.0.7", "fe80::1"] {
+            assert!(Access::checked(lo, None, false, vec![good.into()]).is_ok(), "{good}");
+        }
         assert_eq!(checker("[::1]:81", &[]).url(None), format!("http://[::1]:81/?token={}", "a".repeat(32)));
     }
 }

@@ -65,13 +65,24 @@ impl ImageKind {
 /// belong to its reader).
 pub fn is_bag(path: &Path) -> bool {
     if path.is_dir() {
-        return path.join("metadata.yaml").is_file() || mcap_files(path).is_ok_and(|f| !f.is_empty());
+        let compressed = || {
+            std::fs::read_dir(path).into_iter().flatten().flatten().any(|e| {
+                let name = e.file_name().to_string_lossy().to_ascii_lowercase();
+                name.ends_with(".mcap.zstd") || name.ends_with(".mcap.zst")
+            })
+        };
+        return path.join("metadata.yaml").is_file() || mcap_files(path).is_ok_and(|f| !f.is_empty()) || compressed();
     }
     if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
         return false;
     }
     // A file named .mcap is one (a damaged one is then refused as such, not as a video).
     if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
+        return true;
+    }
+    // A compressed one, to be refused as such.
+    let name = path.file_name().map(|n| n.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    if name.ends_with(".mcap.zstd") || name.ends_with(".mcap.zst") {
         return true;
     }
     let mut magic = [0u8; 8];
@@ -117,6 +128,8 @@ struct ImageTopic {
 struct Contents {
     images: Vec<ImageTopic>,
     topics: BTreeMap<String, String>,
+    /// A file has no summary: its recording was cut off before it was closed.
+    cut_off: bool,
 }
 
 /// A ROS 2 bag's image topic, frame by frame.
@@ -126,6 +139,8 @@ pub struct BagSource {
     kind: ImageKind,
     fps: Option<f64>,
     frames_hint: Option<usize>,
+    /// A file of the bag was cut off (no summary): reading it to its end is not the whole bag.
+    cut_off: bool,
     messages: MessageReader,
     index: usize,
     first_ns: Option<i64>,
@@ -142,7 +157,17 @@ impl BagSource {
     /// Opens the bag at `path` on `topic`, or on its only image topic.
     pub fn open(path: &Path, topic: Option<&str>) -> Result<Self, SourceError> {
         let err = |detail: String| SourceError::Open { path: path.to_owned(), detail };
+        let compressed_file = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("zstd") || e.eq_ignore_ascii_case("zst"));
+        if compressed_file && path.is_file() {
+            return Err(err("a zstd-compressed bag file (rosbag2's `--compression-mode file`): `zstd -d` it to its .mcap first".into()));
+        }
         let files = if path.is_dir() { mcap_files(path).map_err(|e| err(e.to_string()))? } else { vec![path.to_owned()] };
+        if files.is_empty() && path.is_dir() && std::fs::read_dir(path).into_iter().flatten().flatten().any(|e| {
+            let name = e.file_name().to_string_lossy().to_ascii_lowercase();
+            name.ends_with(".mcap.zstd") || name.ends_with(".mcap.zst")
+        }) {
+            return Err(err("its .mcap files are zstd-compressed whole (rosbag2's `--compression-mode file`): `zstd -d` them first".into()));
+        }
         if files.is_empty() {
             return Err(err(
                 "a rosbag2 folder without .mcap files: only the MCAP storage is read; `rosbags-convert --src IN --dst OUT --dst-storage mcap --compress zstd --compress-mode storage` (PyPI's rosbags) converts a .db3 bag".into(),
@@ -174,13 +199,16 @@ impl BagSource {
             },
         };
         let fps = probe_rate(&files, &chosen.name).map_err(|(file, e)| SourceError::Open { path: file, detail: e })?;
+        // A cut-off file has no count of its own; the folder's metadata.yaml may still say it.
+        let declared = chosen.messages.or_else(|| path.is_dir().then(|| declared_count(&path.join("metadata.yaml"), &chosen.name)).flatten());
         Ok(Self {
             path: path.to_owned(),
             messages: MessageReader::new(files, &chosen.name),
             topic: chosen.name,
             kind: chosen.kind,
             fps,
-            frames_hint: chosen.messages.and_then(|n| usize::try_from(n).ok()).filter(|&n| n > 0),
+            frames_hint: declared.and_then(|n| usize::try_from(n).ok()).filter(|&n| n > 0),
+            cut_off: contents.cut_off,
             index: 0,
             first_ns: None,
             last_time_s: 0.0,
@@ -197,9 +225,15 @@ impl BagSource {
         self.fps
     }
 
-    /// The topic's message count, from the bag's summary.
+    /// The topic's message count, from the bag's summary, else its folder's `metadata.yaml`.
     pub fn len_hint(&self) -> Option<usize> {
         self.frames_hint
+    }
+
+    /// Whether a file of the bag was cut off before its recorder closed it (no summary section):
+    /// its last complete chunk is where the recording stops, not where the bag ended.
+    pub fn cut_off(&self) -> bool {
+        self.cut_off
     }
 
     /// The first frame's stamp (Unix nanoseconds), once it is read.
@@ -262,7 +296,10 @@ fn contents(files: &[PathBuf]) -> Result<Contents, FileError> {
                 }
                 counts = s.stats.map(|st| st.channel_message_counts);
             }
-            None => channels = scan_channels(file)?,
+            None => {
+                channels = scan_channels(file)?;
+                out.cut_off = true;
+            }
         }
         for (id, topic, schema, encoding) in channels {
             out.topics.entry(topic.clone()).or_insert_with(|| schema.clone());
@@ -279,6 +316,23 @@ fn contents(files: &[PathBuf]) -> Result<Contents, FileError> {
         }
     }
     Ok(out)
+}
+
+/// The `message_count` rosbag2's `metadata.yaml` at `path` gives `topic` (the count that follows
+/// the topic's `name:` line), if it gives one.
+fn declared_count(path: &Path, topic: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let unquote = |v: &str| v.trim().trim_matches(|c| c == '"' || c == '\'').to_owned();
+    let mut in_topic = false;
+    for line in text.lines() {
+        let line = line.trim_start().trim_start_matches("- ");
+        if let Some(name) = line.strip_prefix("name:") {
+            in_topic = unquote(name) == topic;
+        } else if let Some(n) = line.strip_prefix("message_count:").filter(|_| in_topic) {
+            return n.trim().parse().ok();
+        }
+    }
+    None
 }
 
 /// The summary section of an MCAP file, `None` when it has none (a recording cut off).
@@ -354,7 +408,12 @@ fn each_record(file: &Path, f: &mut dyn FnMut(Record<'_>) -> bool) -> Result<(),
 /// A reader of `file` whose records are bounded by its size.
 fn linear_reader(file: &File) -> LinearReader {
     let len = file.metadata().map_or(0, |m| m.len());
-    LinearReader::new_with_options(mcap::sans_io::linear_reader::LinearReaderOptions::default().with_record_length_limit(record_limit(len)))
+    // Chunk CRCs checked: a damaged chunk is an error, not frames of garbage.
+    LinearReader::new_with_options(
+        mcap::sans_io::linear_reader::LinearReaderOptions::default()
+            .with_record_length_limit(record_limit(len))
+            .with_validate_chunk_crcs(true),
+    )
 }
 
 /// The messages of one topic through a bag's files in order: (log time, CDR bytes).
@@ -437,6 +496,13 @@ impl<'a> Cdr<'a> {
         let little_endian = match head[1] {
             0x00 => false,
             0x01 => true,
+            // zstd's magic, 28 b5 2f fd: rosbag2's per-message compression.
+            _ if data.starts_with(&[0x28, 0xb5, 0x2f, 0xfd]) => {
+                return Err("the message is zstd-compressed on its own (rosbag2's `--compression-mode message`), which is not read: \
+                     `rosbags-convert --src IN --dst OUT --dst-storage mcap --compress zstd --compress-mode storage` (PyPI's rosbags) \
+                     rewrites it with the chunk compression that is"
+                    .into())
+            }
             other => return Err(format!("CDR encapsulation {other:#04x} is not plain CDR (0x00 / 0x01)")),
         };
         Ok(Self { body, at: 0, little_endian })
@@ -722,6 +788,9 @@ mod tests {
         cut.truncate(20);
         assert!(decode(ImageKind::Raw, &cut).unwrap_err().contains("ends inside a field"));
         assert!(decode(ImageKind::Raw, &[0, 2, 0, 0, 1]).unwrap_err().contains("not plain CDR"));
+        // A message compressed on its own says so, not "encapsulation 0xb5".
+        let e = decode(ImageKind::Raw, &[0x28, 0xb5, 0x2f, 0xfd, 0, 0, 0, 0]).unwrap_err();
+        assert!(e.contains("zstd-compressed on its own") && !e.contains("0xb5"), "{e}");
     }
 
     /// A small MCAP file of `frames` 2 x 2 `rgb8` images on `/cam`, `compression` for its chunks.
@@ -764,6 +833,10 @@ mod tests {
                 n += 1;
             }
             assert_eq!(n, 6);
+            assert!(!bag.cut_off(), "a finished bag is whole");
+            // Its first 60 %: cut off (no summary), said so.
+            std::fs::write(&path, &good[..good.len() * 3 / 5]).unwrap();
+            assert!(BagSource::open(&path, None).is_ok_and(|b| b.cut_off()));
             // Every prefix and every byte inverted: frames then an end or a one-line error.
             let mut damaged: Vec<Vec<u8>> = (0..good.len()).map(|k| good[..k].to_vec()).collect();
             damaged.extend((0..good.len()).map(|k| {
@@ -796,6 +869,13 @@ mod tests {
         std::fs::write(dir.join("old.bag"), b"#ROSBAG V2.0\n").unwrap();
         std::fs::write(dir.join("db3/metadata.yaml"), b"rosbag2_bagfile_information: {}\n").unwrap();
         std::fs::write(dir.join("db3/db3_0.db3"), b"").unwrap();
+        std::fs::create_dir_all(dir.join("zst")).unwrap();
+        std::fs::write(dir.join("zst/zst_0.mcap.zstd"), [0x28, 0xb5, 0x2f, 0xfd, 0, 0]).unwrap();
+        std::fs::write(dir.join("one.mcap.zstd"), [0x28, 0xb5, 0x2f, 0xfd, 0, 0]).unwrap();
+        for path in ["zst", "one.mcap.zstd"] {
+            let e = crate::Source::open(&dir.join(path)).unwrap_err().to_string();
+            assert!(e.contains("zstd -d") && !e.contains(".db3"), "{path}: {e}");
+        }
         for (path, says) in [("old.bag", "a ROS 1 bag"), ("db3", "without .mcap files")] {
             let e = crate::Source::open(&dir.join(path)).unwrap_err().to_string();
             assert!(e.contains(says) && e.contains("rosbags-convert"), "{e}");

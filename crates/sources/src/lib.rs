@@ -218,6 +218,12 @@ impl Source {
         }
     }
 
+    /// Whether the source is known to be cut off (a ROS 2 bag whose file was never closed):
+    /// read to its end, it still did not give what was recorded.
+    pub fn cut_off(&self) -> bool {
+        matches!(self, Source::Bag(b) if b.cut_off())
+    }
+
     /// Unix nanoseconds of the first frame's time 0, for a source whose frames carry absolute
     /// stamps (a ROS 2 bag), once its first frame is read.
     pub fn start_unix_ns(&self) -> Option<i64> {

@@ -79,6 +79,10 @@ impl VideoWriter {
                 let _ = std::fs::remove_file(&probe);
                 Ok(())
             }
+            // "Not found" from a folder that is there: one that takes no new files (/proc, /sys).
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && folder.is_dir() => {
+                Err(err(path, format!("cannot create a file in {}: the folder takes no new files (a special file system?)", folder.display())))
+            }
             Err(e) => Err(err(path, format!("cannot create a file in {}: {}", folder.display(), io_cause(&e)))),
         }
     }
@@ -104,6 +108,7 @@ impl VideoWriter {
             beckon_core::atomic::OutputTarget::Replace(p) => {
                 beckon_core::atomic::remove_stale_temporaries(p);
                 let tmp = beckon_core::atomic::temporary_for(p).ok_or_else(|| err(path, "not a file path"))?;
+                beckon_core::atomic::writing(&tmp);
                 (Some(tmp.clone()), tmp)
             }
             beckon_core::atomic::OutputTarget::WriteThrough(p) => (None, p.clone()),
@@ -215,6 +220,7 @@ impl VideoWriter {
         self.output.write_trailer().map_err(|e| err(&self.path, e))?;
         if let Some(tmp) = &self.tmp {
             std::fs::rename(tmp, &self.path).map_err(|e| err(&self.path, e))?;
+            beckon_core::atomic::done_with(tmp);
         }
         self.finished = true;
         Ok(())
@@ -225,6 +231,7 @@ impl Drop for VideoWriter {
     fn drop(&mut self) {
         if let Some(tmp) = self.tmp.as_ref().filter(|_| !self.finished) {
             let _ = std::fs::remove_file(tmp);
+            beckon_core::atomic::done_with(tmp);
         }
     }
 }

@@ -325,7 +325,12 @@ pub fn run(args: DoctorArgs) -> Result<()> {
         }
     }
     if ready {
-        println!("ready: `beckon run --source /dev/video0 --model models/default.bkn --serve` (or a video file as --source)");
+        // The camera the check found, else a file: never a camera just said not to be there.
+        let camera = (0..10).map(|k| format!("/dev/video{k}")).find(|p| std::path::Path::new(p).exists());
+        match camera {
+            Some(cam) => println!("ready: `beckon run --source {cam} --model models/default.bkn --serve`"),
+            None => println!("ready: `beckon run --source VIDEO_FILE --model models/default.bkn --serve` (no camera here; a video file, image folder or ROS 2 bag as --source)"),
+        }
         Ok(())
     } else {
         Err(super::NotReady.into())
