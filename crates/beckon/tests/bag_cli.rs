@@ -343,7 +343,10 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
         }
     }
     assert!(left.is_empty(), "half-written files left: {left:?}");
-    assert!(!s2.exists() || std::fs::read_dir(&s2).unwrap().next().is_none() || s2.join("metadata.yaml").is_file(), "s2 holds an unfinished bag");
+    assert!(
+        !s2.exists() || std::fs::read_dir(&s2).unwrap().next().is_none() || s2.join("metadata.yaml").is_file(),
+        "s2 holds an unfinished bag"
+    );
     std::fs::write(&cut, b"not a bag").unwrap();
     let o = run_on(&cut, &model, &models, &replayed, &[]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"), "{}", String::from_utf8_lossy(&o.stderr));

@@ -239,8 +239,9 @@ fn a_recorded_session_is_labelled_in_chromium_and_a_stale_page_cannot_overwrite_
     let version = serde_json::from_str::<Value>(&session).unwrap()["version"].as_str().unwrap().to_owned();
     // The page marked this observation; the last of the marks takes its label away.
     assert!(labels_of(&file)[at][&track].is_boolean());
-    let marks: Vec<Value> =
-        (0..540_000).map(|k| json!({"frame": at, "track": track, "label": if k == 539_999 { Value::Null } else { json!(k % 2 == 0) }})).collect();
+    let marks: Vec<Value> = (0..540_000)
+        .map(|k| json!({"frame": at, "track": track, "label": if k == 539_999 { Value::Null } else { json!(k % 2 == 0) }}))
+        .collect();
     let big = json!({"version": version, "marks": marks}).to_string();
     assert!(big.len() > 16 << 20, "{} bytes", big.len());
     let (status, reply) = http_request(&addr, "POST", &format!("/api/save?token={token}&id={id}"), &addr, json_type, &big);

@@ -429,7 +429,10 @@ fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
     assert_eq!(card["features"], "pose (51 values per frame, layout beckon-frame-v4)");
     assert_eq!(card["fine-tuned from"], base.to_str().unwrap());
     assert_eq!(card["epochs run"], "0");
-    assert!(card["engagement rule"].as_str().unwrap().starts_with("p > 0.50 for 0.25 s of 0.54 s to engage, below 0.50 for 0.43 s"), "{card}");
+    assert!(
+        card["engagement rule"].as_str().unwrap().starts_with("p > 0.50 for 0.25 s of 0.54 s to engage, below 0.50 for 0.43 s"),
+        "{card}"
+    );
     let text = String::from_utf8(beckon(&["models", "card", base.to_str().unwrap()]).stdout).unwrap();
     assert!(text.contains("  optimiser: Adam lr 0.001, batch 64") && !text.contains("fine-tuned from"), "{text}");
     // The rule chosen again after fine-tuning, on the sessions the base held out for validation.

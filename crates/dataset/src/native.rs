@@ -282,7 +282,13 @@ pub struct DatasetClaim {
 pub fn claim(dir: &Path, what: DatasetUse) -> Result<DatasetClaim, DatasetError> {
     std::fs::create_dir_all(dir).map_err(|e| DatasetError::io(dir, e))?;
     let path = dir.join(USE_LOCK);
-    let file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path).map_err(|e| DatasetError::io(&path, e))?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&path)
+        .map_err(|e| DatasetError::io(&path, e))?;
     let got = match what {
         DatasetUse::Labelling => file.try_lock(),
         DatasetUse::Recording => file.try_lock_shared(),
@@ -295,7 +301,9 @@ pub fn claim(dir: &Path, what: DatasetUse) -> Result<DatasetClaim, DatasetError>
             let who = match what {
                 DatasetUse::Labelling if holder.is_empty() => "a recording (`beckon run --record`) is writing into it".to_owned(),
                 DatasetUse::Labelling => format!("it is in use by {holder}, or a recording (`beckon run --record`) is writing into it"),
-                DatasetUse::Recording => format!("{} is labelling it; stop it first", if holder.is_empty() { "`beckon label`" } else { holder }),
+                DatasetUse::Recording => {
+                    format!("{} is labelling it; stop it first", if holder.is_empty() { "`beckon label`" } else { holder })
+                }
             };
             return Err(DatasetError::file(dir, format!("the dataset is busy: {who}")));
         }

@@ -91,7 +91,8 @@ fn a_save_changes_labels_only_keeps_a_backup_and_refuses_a_stale_page() {
     for k in 0..25u32 {
         version = save_labels(&dir, "s1", &version, &[LabelMark { frame: 5, track: 2, label: Some(k % 2 == 0) }]).unwrap().version;
     }
-    let kept: Vec<String> = std::fs::read_dir(dir.join("label-backups")).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    let kept: Vec<String> =
+        std::fs::read_dir(dir.join("label-backups")).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
     assert_eq!(kept.len(), beckon_dataset::labels::BACKUPS_KEPT, "{kept:?}");
     assert!(kept.contains(&"s1.28.jsonl".to_owned()) && !kept.contains(&"s1.8.jsonl".to_owned()), "{kept:?}");
     assert_eq!(std::fs::read(dir.join("sessions/s2.jsonl")).unwrap().len(), original.len(), "another session untouched");

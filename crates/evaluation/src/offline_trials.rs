@@ -475,7 +475,9 @@ pub fn run_offline_trials(
                 let labelled_intent = || test[k].frames.iter().position(|&f| u64::from(f) == e.frame).is_some_and(|i| test[k].labels[i]);
                 match (e.event, e.reason) {
                     (EventKind::Engage, _) => decided[k].engages.push(e.frame as u32),
-                    (EventKind::Disengage, Some(beckon_runtime::DisengageReason::IntentFell)) if labelled_intent() => decided[k].flicker += 1,
+                    (EventKind::Disengage, Some(beckon_runtime::DisengageReason::IntentFell)) if labelled_intent() => {
+                        decided[k].flicker += 1
+                    }
                     _ => {}
                 }
             }

@@ -400,13 +400,10 @@ pub fn markdown(r: &Report) -> String {
                 cell(&c.frame_auroc),
                 cell(&c.frame_macro_f1),
                 cell(&c.window_auroc),
+                cell(&Summary::of(c.splits.iter().map(|s| crate::protocol::trial_facts(&s.session_trials).0).collect())),
                 cell(&Summary::of(
-                    c.splits
-                        .iter()
-                        .map(|s| crate::protocol::trial_facts(&s.session_trials).0)
-                        .collect()
+                    c.splits.iter().map(|s| split_trials(s).sessions.lag.after_onset_median_s.unwrap_or(f64::NAN)).collect()
                 )),
-                cell(&Summary::of(c.splits.iter().map(|s| split_trials(s).sessions.lag.after_onset_median_s.unwrap_or(f64::NAN)).collect())),
                 cell(&Summary::of(c.splits.iter().map(|s| split_trials(s).flicker_per_interaction).collect())),
                 cell(&Summary::of(c.splits.iter().map(|s| split_trials(s).false_engagements_per_min).collect()))
             );

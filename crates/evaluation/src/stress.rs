@@ -449,7 +449,10 @@ mod tests {
         assert!((step_time(&c30, 3) - 3.0 / 28.0).abs() < 1e-6 && step_time(&c30, 0) == 0.0);
         // A 5 fps camera (0, 0.2, 0.4 s) shows frames 0, 5 (0.179 s) and 7 (0.25 s).
         let c5 = super::apply(Stress::Camera { fps: 5 }, &s, 1, PER_FRAME);
-        assert_eq!((c5[0].frames.clone(), firsts(&c5), c5[0].labels.clone()), (vec![0, 5, 7], vec![0.0, 3.0, 5.0], vec![false, true, false]));
+        assert_eq!(
+            (c5[0].frames.clone(), firsts(&c5), c5[0].labels.clone()),
+            (vec![0, 5, 7], vec![0.0, 3.0, 5.0], vec![false, true, false])
+        );
         assert!((step_time(&c5, 1) - 5.0 / 28.0).abs() < 1e-6 && (step_time(&c5, 2) - 2.0 / 28.0).abs() < 1e-6);
         // On a 10 Hz clock: from the 30 fps camera, frames 0, 2 (0.071 s, within 0.3 of the
         // step at 0.1 s) and 5 take a step each, the others none ...
@@ -457,7 +460,10 @@ mod tests {
         assert_eq!((k30[0].frames.clone(), firsts(&k30)), (vec![0, 2, 5], vec![0.0, 2.0, 3.0]));
         // ... and from the 5 fps camera frame 5 takes two steps, the first holding frame 0.
         let k5 = apply(Stress::Camera { fps: 5 }, &s, 1);
-        assert_eq!((k5[0].frames.clone(), firsts(&k5), k5[0].labels.clone()), (vec![0, 5, 5], vec![0.0, 0.0, 3.0], vec![false, true, true]));
+        assert_eq!(
+            (k5[0].frames.clone(), firsts(&k5), k5[0].labels.clone()),
+            (vec![0, 5, 5], vec![0.0, 0.0, 3.0], vec![false, true, true])
+        );
         // Names round-trip, any rate parses, nonsense does not.
         for stress in Stress::ALL.into_iter().chain([Stress::Camera { fps: 7 }]) {
             assert_eq!(Stress::parse(&stress.name()), Some(stress), "{}", stress.name());

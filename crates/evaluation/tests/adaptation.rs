@@ -32,7 +32,10 @@ fn sessions(n: usize, scene: &str, signal: f32, seed: u64) -> Vec<TrackSequence>
                     v
                 })
                 .collect();
-            TrackSequence { scene: Some(scene.into()), ..TrackSequence::of_frames(&format!("{scene}-{s:02}"), 1, (0..40).collect(), features, labels) }
+            TrackSequence {
+                scene: Some(scene.into()),
+                ..TrackSequence::of_frames(&format!("{scene}-{s:02}"), 1, (0..40).collect(), features, labels)
+            }
         })
         .collect()
 }

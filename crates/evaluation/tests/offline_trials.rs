@@ -168,7 +168,9 @@ fn replayed_trials_equal_streamed_trials() {
                 let i = test[k].frames.iter().position(|&f| u64::from(f) == e.frame);
                 match (e.event, e.reason) {
                     (EventKind::Engage, _) => decided[k].engages.push(e.frame as u32),
-                    (EventKind::Disengage, Some(DisengageReason::IntentFell)) if i.is_some_and(|i| test[k].labels[i]) => decided[k].flicker += 1,
+                    (EventKind::Disengage, Some(DisengageReason::IntentFell)) if i.is_some_and(|i| test[k].labels[i]) => {
+                        decided[k].flicker += 1
+                    }
                     _ => {}
                 }
             }
@@ -362,5 +364,7 @@ fn a_session_decides_alike_at_5_and_30_fps() {
     // steps each; with motion in seconds and the rule in seconds it holds up here too.
     let as_recorded = ExperimentConfig { camera_rates: Vec::new(), stepping: Some(beckon_models::Stepping::Clock), ..robust };
     let (fast_before, slow_before, median_before) = rate_gap(&checkpoint_of(&as_recorded), rule, &test_sessions);
-    eprintln!("trained as recorded, clock at 28: trials right {fast_before:.3} at 30 fps, {slow_before:.3} at 5 fps; {median_before:.2} s apart");
+    eprintln!(
+        "trained as recorded, clock at 28: trials right {fast_before:.3} at 30 fps, {slow_before:.3} at 5 fps; {median_before:.2} s apart"
+    );
 }

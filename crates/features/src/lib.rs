@@ -211,7 +211,9 @@ impl TrackHistory {
     /// box to the history. The values of the frame alone are left as they are, so a sequence
     /// resampled as a slower camera would deliver it gets its motion again from its own times.
     pub fn motion(&mut self, v: &mut FrameVector, time_s: f64, box_in_image: [f32; 4], image_size: Option<[u32; 2]>) {
-        if self.last.is_some_and(|(last, _)| !(time_s > last) || time_s - last > TRACK_MEMORY_S) {
+        // Not later than the last (or not a number), or after a gap: afresh.
+        let afresh = |last: f64| time_s.partial_cmp(&last) != Some(std::cmp::Ordering::Greater) || time_s - last > TRACK_MEMORY_S;
+        if self.last.is_some_and(|(last, _)| afresh(last)) {
             self.past.clear();
             self.last = None;
         }
@@ -521,7 +523,9 @@ impl Standardiser {
         if let Some(t) = self.mask_below.filter(|t| !(0.0..=1.0).contains(t)) {
             return Err(FeatureError::BadMask(t.to_string()));
         }
-        if let Some((j, (&m, &sd))) = self.mean.iter().zip(&self.sd).enumerate().find(|(_, (m, sd))| !(m.is_finite() && sd.is_finite() && **sd > 0.0)) {
+        if let Some((j, (&m, &sd))) =
+            self.mean.iter().zip(&self.sd).enumerate().find(|(_, (m, sd))| !(m.is_finite() && sd.is_finite() && **sd > 0.0))
+        {
             return Err(FeatureError::BadStatistics(j, m.to_string(), sd.to_string()));
         }
         Ok(())
@@ -644,7 +648,7 @@ impl TrackSequence {
 pub fn camera_steps(times_s: &[f64], fps: f64, phase_s: f64) -> Vec<usize> {
     let mut keep: Vec<usize> = Vec::new();
     let (Some(&first), Some(&last)) = (times_s.first(), times_s.last()) else { return keep };
-    if !(fps > 0.0) {
+    if fps.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
         return keep;
     }
     let period = 1.0 / fps;

@@ -402,8 +402,9 @@ pub(crate) fn parse_container<H: serde::de::DeserializeOwned>(
 
 /// burn's record from the weight bytes of a container.
 pub(crate) fn weights_record(path: &Path, weights: Vec<u8>) -> Result<ModuleRecord, ModelError> {
-    ModuleRecord::from_bytes(Bytes::from_bytes_vec(weights))
-        .map_err(|e| ModelError::Checkpoint(path.display().to_string(), format!("weights are truncated or damaged ({})", plain(&format!("{e:?}")))))
+    ModuleRecord::from_bytes(Bytes::from_bytes_vec(weights)).map_err(|e| {
+        ModelError::Checkpoint(path.display().to_string(), format!("weights are truncated or damaged ({})", plain(&format!("{e:?}"))))
+    })
 }
 
 /// burn's error text without its Rust wrapping (`Io("Validation error: x")` -> `Validation error: x`).
@@ -438,7 +439,9 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
         FEATURE_LAYOUT_V1 => header.frame_dims == MULTIMODAL_DIMS && header.features.end() <= MULTIMODAL_DIMS,
         _ => false,
     };
-    if FEATURE_LAYOUTS_IN_FRAMES.iter().any(|l| header.feature_layout.starts_with(&format!("{l}:"))) && header.features.end() > MULTIMODAL_DIMS {
+    if FEATURE_LAYOUTS_IN_FRAMES.iter().any(|l| header.feature_layout.starts_with(&format!("{l}:")))
+        && header.features.end() > MULTIMODAL_DIMS
+    {
         return Err(fail(format!(
             "feature layout `{}` measured motion in frames at an assumed 10 fps; this build measures it per second of the \
              frames' times: train the model again",

@@ -140,7 +140,7 @@ impl EngagementConfig {
             return Some(format!("release tau {} must be a probability at most tau {}", self.release_tau, self.tau));
         }
         for (name, s) in [("engage", self.engage_s), ("window", self.window_s), ("release", self.release_s)] {
-            if !(s > 0.0 && s <= 60.0) {
+            if !(s.is_finite() && s > 0.0 && s <= 60.0) {
                 return Some(format!("{name} time {s} s is not in (0, 60] seconds"));
             }
         }
@@ -291,7 +291,17 @@ mod tests {
     fn the_same_probabilities_over_time_decide_alike_at_5_and_30_fps() {
         let rule = EngagementConfig { tau: 0.6, release_tau: 0.4, engage_s: 0.6, window_s: 1.0, release_s: 1.0, gate: None };
         // p(t): low until 2 s, high until 6 s, in the band (0.5) until 8 s, low after.
-        let p = |t: f64| if t < 2.0 { 0.1 } else if t < 6.0 { 0.9 } else if t < 8.0 { 0.5 } else { 0.1 };
+        let p = |t: f64| {
+            if t < 2.0 {
+                0.1
+            } else if t < 6.0 {
+                0.9
+            } else if t < 8.0 {
+                0.5
+            } else {
+                0.1
+            }
+        };
         let times = |fps: f64| -> Vec<(f64, Transition)> {
             let ps: Vec<f32> = (0..(10.0 * fps) as usize).map(|i| p(i as f64 / fps)).collect();
             run(&rule, &ps, fps).into_iter().map(|(i, t)| (i as f64 / fps, t)).collect()
@@ -322,7 +332,20 @@ mod tests {
         }
         assert_eq!(
             phases,
-            [Disengaged, Engaging, Engaging, Engaged, Engaged, Engaged, Disengaging, Disengaging, Disengaging, Disengaging, Disengaged, Disengaged]
+            [
+                Disengaged,
+                Engaging,
+                Engaging,
+                Engaged,
+                Engaged,
+                Engaged,
+                Disengaging,
+                Disengaging,
+                Disengaging,
+                Disengaging,
+                Disengaged,
+                Disengaged
+            ]
         );
     }
 

@@ -112,7 +112,9 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     std::fs::write(dir.join("huge.bkn"), with_header(&|h| h["model"]["d_hidden"] = serde_json::json!(1u64 << 40))).unwrap();
     let e = checkpoint::load(&dir.join("huge.bkn")).unwrap_err().to_string();
     assert!(e.contains("d_hidden") && e.contains("huge.bkn"), "{e}");
-    let bad_rule = with_header(&|h| h["engagement"] = serde_json::json!({"tau": 0.5, "release_tau": 0.5, "engage_s": 0.5, "window_s": 0.25, "release_s": 0.4}));
+    let bad_rule = with_header(&|h| {
+        h["engagement"] = serde_json::json!({"tau": 0.5, "release_tau": 0.5, "engage_s": 0.5, "window_s": 0.25, "release_s": 0.4})
+    });
     std::fs::write(dir.join("rule.bkn"), bad_rule).unwrap();
     assert!(checkpoint::load(&dir.join("rule.bkn")).unwrap_err().to_string().contains("engagement rule"));
     std::fs::write(dir.join("x.bkn"), b"PK\x03\x04 not ours").unwrap();

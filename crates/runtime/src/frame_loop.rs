@@ -320,7 +320,7 @@ pub fn run_frames(
                 read_in_pass += 1;
                 let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
                 let (index, mut time_s) = (index_offset + f.index as u64, time_offset + f.time_s);
-                if summary.frames_read > 1 && !(time_s > last_time_s) {
+                if summary.frames_read > 1 && time_s.partial_cmp(&last_time_s) != Some(std::cmp::Ordering::Greater) {
                     // Kept monotonic: every output, the model's clock and a recording read it.
                     time_s = last_time_s + period_s;
                     summary.stamps_corrected += 1;

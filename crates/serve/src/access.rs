@@ -84,7 +84,9 @@ impl Access {
             n.parse::<IpAddr>().is_ok()
                 || (!n.is_empty()
                     && n.len() <= 253
-                    && n.split('.').all(|l| !l.is_empty() && l.len() <= 63 && !l.starts_with('-') && l.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')))
+                    && n.split('.').all(|l| {
+                        !l.is_empty() && l.len() <= 63 && !l.starts_with('-') && l.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')
+                    }))
         };
         if let Some(bad) = host_names.iter().find(|n| !name_ok(n)) {
             return Err(AccessError::BadHostName(bad.chars().take(80).collect()));

@@ -162,11 +162,16 @@ impl BagSource {
             return Err(err("a zstd-compressed bag file (rosbag2's `--compression-mode file`): `zstd -d` it to its .mcap first".into()));
         }
         let files = if path.is_dir() { mcap_files(path).map_err(|e| err(e.to_string()))? } else { vec![path.to_owned()] };
-        if files.is_empty() && path.is_dir() && std::fs::read_dir(path).into_iter().flatten().flatten().any(|e| {
-            let name = e.file_name().to_string_lossy().to_ascii_lowercase();
-            name.ends_with(".mcap.zstd") || name.ends_with(".mcap.zst")
-        }) {
-            return Err(err("its .mcap files are zstd-compressed whole (rosbag2's `--compression-mode file`): `zstd -d` them first".into()));
+        if files.is_empty()
+            && path.is_dir()
+            && std::fs::read_dir(path).into_iter().flatten().flatten().any(|e| {
+                let name = e.file_name().to_string_lossy().to_ascii_lowercase();
+                name.ends_with(".mcap.zstd") || name.ends_with(".mcap.zst")
+            })
+        {
+            return Err(
+                err("its .mcap files are zstd-compressed whole (rosbag2's `--compression-mode file`): `zstd -d` them first".into()),
+            );
         }
         if files.is_empty() {
             return Err(err(
@@ -200,7 +205,8 @@ impl BagSource {
         };
         let fps = probe_rate(&files, &chosen.name).map_err(|(file, e)| SourceError::Open { path: file, detail: e })?;
         // A cut-off file has no count of its own; the folder's metadata.yaml may still say it.
-        let declared = chosen.messages.or_else(|| path.is_dir().then(|| declared_count(&path.join("metadata.yaml"), &chosen.name)).flatten());
+        let declared =
+            chosen.messages.or_else(|| path.is_dir().then(|| declared_count(&path.join("metadata.yaml"), &chosen.name)).flatten());
         Ok(Self {
             path: path.to_owned(),
             messages: MessageReader::new(files, &chosen.name),

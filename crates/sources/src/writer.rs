@@ -80,9 +80,10 @@ impl VideoWriter {
                 Ok(())
             }
             // "Not found" from a folder that is there: one that takes no new files (/proc, /sys).
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound && folder.is_dir() => {
-                Err(err(path, format!("cannot create a file in {}: the folder takes no new files (a special file system?)", folder.display())))
-            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && folder.is_dir() => Err(err(
+                path,
+                format!("cannot create a file in {}: the folder takes no new files (a special file system?)", folder.display()),
+            )),
             Err(e) => Err(err(path, format!("cannot create a file in {}: {}", folder.display(), io_cause(&e)))),
         }
     }

@@ -25,9 +25,9 @@ pub struct ReplayArgs {
     pub model: PathBuf,
     #[command(flatten)]
     pub outputs: OutputArgs,
-    /// Frames per second of a session without a rate of its own (the release has none): the
-    /// recording's rate, which the model's clock reads (at the model's own rate, every frame
-    /// steps it; at 30, every third), and the playing speed with --realtime.
+    /// Frames per second of a session without a rate of its own (the release has none; 28 is its
+    /// walking cadence's estimate): the frames' times, in which the motion values and the
+    /// engagement rule count seconds, and the playing speed with --realtime.
     #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::frame_rate)]
     pub fps: f64,
     /// Play at the session's rate rather than as fast as possible (for watching with --serve).

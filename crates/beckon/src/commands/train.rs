@@ -242,5 +242,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
 /// The frames per second of training data: the median of its sessions' rates, else (no session
 /// has frame times: the release) the release's, [`beckon_features::RELEASE_RATE_HZ`].
 pub fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
-    beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect()).unwrap_or(beckon_features::RELEASE_RATE_HZ)
+    beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect())
+        .unwrap_or(beckon_features::RELEASE_RATE_HZ)
 }

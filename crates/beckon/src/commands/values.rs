@@ -169,7 +169,13 @@ mod tests {
         assert!(at_least_one("0").is_err() && at_least_one("-1").is_err() && at_least_one("3") == Ok(3));
         assert!(threads("0").is_err() && threads("10000").is_err() && threads("1") == Ok(1));
         assert!(threads(&(WORKERS_PER_CORE * cores() + 1).to_string()).unwrap_err().contains("at most"));
-        assert!(at_least_two("1").is_err() && seconds("0").is_err() && seconds("61").is_err() && seconds("NaN").is_err() && seconds("0.5") == Ok(0.5));
+        assert!(
+            at_least_two("1").is_err()
+                && seconds("0").is_err()
+                && seconds("61").is_err()
+                && seconds("NaN").is_err()
+                && seconds("0.5") == Ok(0.5)
+        );
         assert!(share("0.2") == Ok(0.2) && share("1.5").is_err());
         assert!(frame_rate("1e-20").is_err() && frame_rate("1e-308").is_err() && frame_rate("inf").is_err());
         assert!(frame_rate("30") == Ok(30.0) && frame_rate("1001").is_err());
