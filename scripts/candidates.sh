@@ -50,14 +50,7 @@ for seed in 42 1 2; do
   done
 done
 
-run() {
-  local dir=${1##*--out }
-  [ -f "$dir/report.json" ] && return 0 # finished before: resume
-  mkdir -p "$dir"
-  # shellcheck disable=SC2086
-  "$BECKON" $1 >"$dir/stdout.txt" 2>"$dir/stderr.txt" || echo "failed: $1" >&2
-}
-export -f run
-export BECKON
-printf '%s\n' "${jobs[@]}" | xargs -P "${PARALLEL:-2}" -I{} bash -c 'run "$@"' _ {}
+# shellcheck source=scripts/jobs.sh
+source "$(dirname "$0")/jobs.sh"
+run_jobs "${jobs[@]}"
 echo "done: python3 scripts/candidates_table.py $OUT"

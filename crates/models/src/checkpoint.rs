@@ -161,10 +161,15 @@ impl CheckpointHeader {
     }
 
     /// The engagement rule a runtime of this checkpoint uses: the stored one, else the
-    /// paper's at the threshold; `tau` overrides the threshold of either.
+    /// paper's at the threshold; `tau` overrides the threshold of either (the release threshold
+    /// moves with it, keeping the rule's hysteresis).
     pub fn engagement_rule(&self, tau: Option<f32>) -> EngagementConfig {
         let rule = self.engagement.unwrap_or_else(|| EngagementConfig::paper(self.threshold));
-        EngagementConfig { tau: tau.unwrap_or(rule.tau), ..rule }
+        match tau {
+            // The release threshold keeps its distance below tau (never below 0).
+            Some(t) => EngagementConfig { tau: t, release_tau: (t - (rule.tau - rule.release_tau)).clamp(0.0, t), ..rule },
+            None => rule,
+        }
     }
 
     /// A checkpoint's facts as a model card lists them, `(field, value)` in order: the model,

@@ -414,6 +414,11 @@ mod tests {
 
     /// 30 frames of one person standing still.
     fn recorded() -> Source {
+        Source::Recorded(Recorded::new(still_person(), 10.0))
+    }
+
+    /// The session of [`recorded`].
+    fn still_person() -> Session {
         let person = Observation {
             track: Some(1),
             box_in_image: [100.0, 50.0, 200.0, 400.0],
@@ -424,7 +429,7 @@ mod tests {
         };
         let frames = (0..30).map(|f| Frame { frame: f, time_s: None, persons: vec![person.clone()] }).collect();
         let meta = SessionMeta { id: "s".into(), scene: None, recorded: None, source: "t".into(), image_size: Some([640, 480]), fps: None };
-        Source::Recorded(Recorded::new(Session { meta, frames }, 10.0))
+        Session { meta, frames }
     }
 
     /// A folder whose only frame is not an image: reading it fails, as an unplugged camera does.
@@ -505,5 +510,39 @@ mod tests {
         outcome.unwrap();
         assert_eq!((summary.stop_signal, summary.reconnects), (Some(2), 0));
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[derive(Default)]
+    struct Times(Vec<f64>);
+
+    impl Sink for Times {
+        fn frame(&mut self, frame: &LoopFrame<'_>, _: &Step) -> Result<(), SinkError> {
+            self.0.push(frame.time_s);
+            Ok(())
+        }
+        fn finish(&mut self, _: &[Event], _: &RunSummary) -> Result<(), SinkError> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn timestamps_that_go_back_are_kept_monotonic_and_counted() {
+        let ckpt = checkpoint();
+        let rule = ckpt.header.engagement_rule(None);
+        // A clock set back after frame 9 (times 5.0 s .. then 0.0 s ..), and one stamp repeated.
+        let mut session = still_person();
+        for f in &mut session.frames {
+            f.time_s = Some(if f.frame < 10 { 5.0 + f64::from(f.frame) / 10.0 } else { f64::from(f.frame - 10) / 10.0 });
+        }
+        session.frames[3].time_s = session.frames[2].time_s;
+        let source = Source::Recorded(Recorded::new(session, 10.0));
+        let mut pipeline = Pipeline::recorded(&ckpt, rule);
+        let mut times = Times::default();
+        let (summary, outcome) = run_frames("s", source, &mut || Ok(recorded()), &mut pipeline, &LoopConfig::default(), &mut [&mut times]);
+        outcome.unwrap();
+        assert!(times.0.windows(2).all(|w| w[1] > w[0]), "{:?}", times.0);
+        // Frame 3 (a repeat) and frames 10.. until the set-back clock passes the last time.
+        assert!(summary.stamps_corrected >= 2, "{summary:?}");
+        assert!(times.0.iter().all(|&t| t >= 5.0), "no frame at time 0: {:?}", times.0);
     }
 }

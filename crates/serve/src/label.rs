@@ -48,8 +48,13 @@ const JPEG_QUALITY: u8 = 85;
 /// Frames decoded ahead of the one asked for, so playing does not wait on the decoder.
 const READ_AHEAD: usize = 30;
 
-/// Frames held in memory at most; those furthest behind the one asked for go first.
-const MAX_HELD_FRAMES: usize = 3000;
+/// JPEG bytes held in memory at most (about 700 frames of 640 x 480); those furthest behind
+/// the one asked for go first. Frames decoded on the way to one further on are not encoded or
+/// kept at all, so a jump to the end of a long session costs decoding only.
+pub const MAX_HELD_BYTES: usize = 48 << 20;
+
+/// Frames behind the one asked for that are kept when decoded (stepping back a little is free).
+const KEEP_BEHIND: usize = 60;
 
 /// How long a frame request waits for the decoder.
 const FRAME_WAIT: Duration = Duration::from_secs(30);
@@ -463,6 +468,10 @@ fn decode_frames(shared: &Shared) {
             continue;
         }
         match next {
+            Ok(Some(_)) if f.want.as_ref().is_some_and(|(_, n)| frame_index_of(&f) + KEEP_BEHIND < *n) => {
+                // On the way to a frame further on: decoded, not encoded or kept.
+                f.jpegs.push(None);
+            }
             Ok(Some(mut frame)) => {
                 if shared.config.blur_faces {
                     let persons = session.as_ref().and_then(|s| s.frames.get(frame.index)).map_or(&[][..], |fr| &fr.persons[..]);
@@ -481,20 +490,29 @@ fn decode_frames(shared: &Shared) {
     }
 }
 
-/// Keeps at most [`MAX_HELD_FRAMES`] in memory, dropping those furthest before the one wanted.
+/// The index the next decoded frame takes.
+fn frame_index_of(f: &Frames) -> usize {
+    f.jpegs.len()
+}
+
+/// Keeps at most [`MAX_HELD_BYTES`] of JPEGs in memory: drops the frames more than
+/// [`KEEP_BEHIND`] before the one wanted first (oldest first), then those furthest after it,
+/// then the few just behind it.
 fn forget_far_frames(f: &mut Frames) {
-    let held = f.jpegs.iter().filter(|j| j.is_some()).count();
-    if held <= MAX_HELD_FRAMES {
+    let mut held: usize = f.jpegs.iter().flatten().map(Bytes::len).sum();
+    if held <= MAX_HELD_BYTES {
         return;
     }
-    let want = f.want.as_ref().map_or(0, |(_, n)| *n);
-    let mut extra = held - MAX_HELD_FRAMES;
-    for j in f.jpegs.iter_mut().take(want.saturating_sub(READ_AHEAD)) {
-        if extra == 0 {
+    let want = f.want.as_ref().map_or(0, |(_, n)| *n).min(f.jpegs.len());
+    let near = want.saturating_sub(KEEP_BEHIND);
+    let (far_behind, rest) = f.jpegs.split_at_mut(near);
+    let (just_behind, ahead) = rest.split_at_mut(want - near);
+    for j in far_behind.iter_mut().chain(ahead.iter_mut().rev()).chain(just_behind.iter_mut()) {
+        if held <= MAX_HELD_BYTES {
             break;
         }
-        if j.take().is_some() {
-            extra -= 1;
+        if let Some(b) = j.take() {
+            held -= b.len();
         }
     }
 }
@@ -507,4 +525,25 @@ fn open_video(config: &LabelConfig, id: &str) -> Result<(beckon_sources::Source,
     let source = beckon_sources::Source::open(&path).map_err(|e| e.to_string())?;
     let session = if config.blur_faces { Some(native::read_session(&config.dataset, &entry).map_err(|e| e.to_string())?) } else { None };
     Ok((source, session))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn held_frames_stay_under_the_byte_bound_keeping_those_near_the_one_asked_for() {
+        // 3,000 frames of 70 kB (a 640 x 480 JPEG): 210 MB if all were kept.
+        let frame = Bytes::from(vec![0u8; 70_000]);
+        let mut f = Frames { want: Some(("s".into(), 2_000)), id: Some("s".into()), ..Frames::default() };
+        for _ in 0..3_000 {
+            f.jpegs.push(Some(frame.clone()));
+            forget_far_frames(&mut f);
+        }
+        let held: usize = f.jpegs.iter().flatten().map(Bytes::len).sum();
+        assert!(held <= MAX_HELD_BYTES, "{held} bytes held");
+        // The frames around the one asked for are the ones kept.
+        assert!((1_990..2_030).all(|n| f.jpegs[n].is_some()));
+        assert!(f.jpegs[0].is_none() && f.jpegs[2_999].is_none());
+    }
 }

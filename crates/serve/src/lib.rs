@@ -209,6 +209,7 @@ fn serve_on(
             runtime.block_on(async move {
                 let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
                 let listener = limits::CappedListener::new(listener, limits);
+                let app = app.layer(axum::middleware::map_response(close_refused));
                 let serving = axum::serve(listener, app).with_graceful_shutdown(async {
                     let _ = stopped.await;
                 });
@@ -218,6 +219,15 @@ fn serve_on(
         })
         .map_err(ServeError::Start)?;
     Ok((shutdown, server))
+}
+
+/// A refused request's connection is closed after the refusal: it holds no place under the
+/// connection bound (see [`limits`]).
+async fn close_refused(mut response: axum::response::Response) -> axum::response::Response {
+    if response.status() == axum::http::StatusCode::FORBIDDEN {
+        response.headers_mut().insert(axum::http::header::CONNECTION, axum::http::HeaderValue::from_static("close"));
+    }
+    response
 }
 
 /// A lock that a panicked holder did not leave unusable (the data are plain values).

@@ -43,11 +43,13 @@ fn connections_are_capped_and_unanswered_ones_closed() {
     .unwrap();
     let addr = view.local_addr();
     assert!(get_page(addr).starts_with("HTTP/1.1 200"), "the page loads");
-    // Three sockets that send nothing hold every place; a fourth is closed as it comes.
+    // Three sockets that send nothing hold every place; a fourth takes the place of the
+    // oldest, which is closed for it.
     let mut idle: Vec<TcpStream> = (0..3).map(|_| TcpStream::connect(addr).unwrap()).collect();
     std::thread::sleep(Duration::from_millis(100));
-    let mut extra = TcpStream::connect(addr).unwrap();
-    assert!(closed_within(&mut extra, Duration::from_millis(300)), "over the cap: closed at once");
+    let extra = TcpStream::connect(addr).unwrap();
+    assert!(closed_within(&mut idle[0], Duration::from_millis(300)), "over the cap: the oldest unanswered one is closed");
+    idle[0] = extra;
     // The idle ones are closed once their time is up, and the page loads again.
     let start = Instant::now();
     for s in &mut idle {
@@ -70,5 +72,71 @@ fn connections_are_capped_and_unanswered_ones_closed() {
     }
     assert!(closed_within(&mut slow, Duration::from_secs(2)), "a slow header holds its connection");
     assert!(started.elapsed() < Duration::from_secs(3));
+    drop(view);
+}
+
+#[test]
+fn one_local_process_holding_80_connections_cannot_keep_the_operator_out() {
+    // The default bounds (64 places, 10 s to a first answer). A hostile local process opens 80
+    // connections and reopens each one the server closes, for 4 s; meanwhile the operator's 30
+    // requests with the token must each be answered.
+    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let access = Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap();
+    let view = LiveView::start(&ServeConfig {
+        addr,
+        source: "test".into(),
+        rule: EngagementConfig::paper(0.5),
+        access,
+        blur_faces: false,
+        limits: Limits::default(),
+    })
+    .unwrap();
+    let addr = view.local_addr();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let hostile = {
+        let stop = std::sync::Arc::clone(&stop);
+        std::thread::spawn(move || {
+            let mut held: Vec<TcpStream> = (0..80).filter_map(|_| TcpStream::connect(addr).ok()).collect();
+            let (mut reopened, started) = (0usize, Instant::now());
+            while !stop.load(std::sync::atomic::Ordering::SeqCst) && started.elapsed() < Duration::from_secs(20) {
+                for s in &mut held {
+                    s.set_nonblocking(true).unwrap();
+                    let mut b = [0u8; 1];
+                    let closed = match s.read(&mut b) {
+                        Ok(0) => true,
+                        Ok(_) => false,
+                        Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
+                    };
+                    if closed {
+                        if let Ok(n) = TcpStream::connect(addr) {
+                            *s = n;
+                            reopened += 1;
+                        }
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            reopened
+        })
+    };
+    std::thread::sleep(Duration::from_millis(300));
+    let started = Instant::now();
+    let mut served = 0;
+    for _ in 0..30 {
+        served += usize::from(get_page(addr).starts_with("HTTP/1.1 200"));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let reopened = hostile.join().unwrap();
+    assert_eq!(served, 30, "{served} of 30 of the operator's requests answered while 80 connections were held ({reopened} reopened)");
+    assert!(reopened > 0, "the hostile connections were closed to make room");
+    assert!(started.elapsed() < Duration::from_secs(15));
+    // A refused request is answered and its connection closed: refusals hold no place.
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(s, "GET / HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut out = String::new();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let _ = s.read_to_string(&mut out);
+    assert!(out.starts_with("HTTP/1.1 403") && out.to_ascii_lowercase().contains("connection: close"), "{out}");
     drop(view);
 }

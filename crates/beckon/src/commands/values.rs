@@ -32,26 +32,27 @@ pub fn frame_rate(s: &str) -> Result<f64, String> {
 /// and more than two per core only queue for the same cores.
 pub const WORKERS_PER_CORE: usize = 2;
 
-/// A worker count from 1 to [`WORKERS_PER_CORE`] x the cores this process may use.
-pub fn workers(s: &str) -> Result<usize, String> {
+/// A count of `what` from 1 to [`WORKERS_PER_CORE`] x the cores this process may use; `why`
+/// ends the error.
+fn per_core(s: &str, what: &str, why: &str) -> Result<usize, String> {
     let n = at_least(s, 1)?;
     let most = WORKERS_PER_CORE * cores();
     if n > most {
-        return Err(format!("{n} workers on {} cores: at most {most} (each holds its own models, ~80 MB)", cores()));
+        return Err(format!("{n} {what} on {} cores: at most {most} ({why})", cores()));
     }
     Ok(n)
+}
+
+/// A worker count from 1 to [`WORKERS_PER_CORE`] x the cores this process may use.
+pub fn workers(s: &str) -> Result<usize, String> {
+    per_core(s, "workers", "each holds its own models, ~80 MB")
 }
 
 /// Threads from 1 to [`WORKERS_PER_CORE`] x the cores this process may use: more only contend
 /// for the same cores, and each holds a stack and buffers of its own (`--threads 10000` held
 /// 682 MB and never finished).
 pub fn threads(s: &str) -> Result<usize, String> {
-    let n = at_least(s, 1)?;
-    let most = WORKERS_PER_CORE * cores();
-    if n > most {
-        return Err(format!("{n} threads on {} cores: at most {most} (more only wait for the same cores)", cores()));
-    }
-    Ok(n)
+    per_core(s, "threads", "more only wait for the same cores")
 }
 
 /// `s` as a number in [0, 1] (`what` names it in the error).
