@@ -73,9 +73,8 @@ impl From<FeaturesArg> for FeatureSet {
 /// A named set of model and training flags; flags given beside it override it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Recipe {
-    /// How models/default.bkn is made: a GRU on the default's features at the paper's size,
-    /// trained as cameras at 30, 15, 10 and 5 fps deliver the data and stepped on a 10 Hz clock,
-    /// a fifth of the training sessions held out, on which the engagement rule is tuned
+    /// How models/default.bkn is made: a GRU on the default's features at the paper's size, a
+    /// fifth of the training sessions held out, on which the engagement rule is tuned
     /// (--tune-rule) and a temperature fitted (--calibrate); 100 epochs.
     Default,
     /// The paper's Table I settings: the multimodal Transformer, every training session trained
@@ -100,11 +99,6 @@ pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::PoseTrajectory;
 /// The default recipe's camera rates (`--camera-rates`): the rates robots' cameras run at, from
 /// a loaded Raspberry Pi's 5 fps to a laptop's 30.
 pub const DEFAULT_RECIPE_CAMERA_RATES: [u16; 4] = beckon_evaluation::stress::CAMERA_RATES;
-/// How the default recipe's model is stepped, and its clock's rate (models/README.md, "The
-/// default at every camera rate": `clock-10`, chosen by the rule declared before the runs).
-pub const DEFAULT_RECIPE_STEPPING: SteppingArg = SteppingArg::Clock;
-/// See [`DEFAULT_RECIPE_STEPPING`].
-pub const DEFAULT_RECIPE_CLOCK_HZ: f64 = 10.0;
 /// Whether the default recipe's rule may gate on the path (`--tune-gate`).
 pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
 /// The default recipe's share of validation sessions.
@@ -113,9 +107,7 @@ pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
 /// Model and training flags. Without a recipe the defaults are the paper's (section V.A).
 #[derive(Debug, Clone, Args)]
 pub struct ModelArgs {
-    /// Start from a named set of flags; flags given beside it override it (`default`: the GRU on
-    /// pose-trajectory, camera rates 30,15,10,5, a 10 Hz clock, validation 0.2, rule tuned,
-    /// calibrated) [default: `default`
+    /// Start from a named set of flags; flags given beside it override it [default: `default`
     /// for `train` and `eval adaptation` (the model you deploy), `paper` for the paper's
     /// protocols (`eval cross-subject`, `cross-scene`, `offline-trials`: they reproduce its
     /// Table I); with `train --init`: none, the checkpoint is the starting point].
@@ -362,10 +354,6 @@ impl ModelArgs {
             out.tune_gate |= DEFAULT_RECIPE_TUNE_GATE;
             if out.camera_rates.is_empty() && !out.no_camera_rates {
                 out.camera_rates = DEFAULT_RECIPE_CAMERA_RATES.to_vec();
-            }
-            if out.stepping.is_none() {
-                out.stepping = Some(DEFAULT_RECIPE_STEPPING);
-                out.clock_hz = out.clock_hz.or(Some(DEFAULT_RECIPE_CLOCK_HZ));
             }
         }
         out
