@@ -20,7 +20,7 @@ DATA=${DATA:-../shared/data/mint-rvae/Env1_2}
 mkdir -p "$OUT"
 CONFIGS=(
   "per-frame=--camera-rates 30,15,10,5 --stepping per-frame"
-  "as-recorded=--no-camera-rates --stepping clock"
+  "as-recorded=--no-camera-rates --stepping clock --clock-hz 28"
   "clock-10=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"

@@ -182,3 +182,17 @@ fn a_session_file_linked_to_outside_the_dataset_is_neither_read_nor_rewritten() 
     assert_eq!(read_versioned(&dir.join("data"), "s1").unwrap().0, session("s1"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_manifest_names_the_field_that_leaves_the_dataset() {
+    let dir = std::env::temp_dir().join(format!("beckon-labels-manifest-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    write_dataset(&dir, &[session("s1")]).unwrap();
+    let path = dir.join(beckon_dataset::native::MANIFEST);
+    let mut m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    m["sessions"][0]["video"] = serde_json::json!("../../etc/passwd");
+    std::fs::write(&path, serde_json::to_string(&m).unwrap()).unwrap();
+    let e = beckon_dataset::native::read_manifest(&dir).unwrap_err().to_string();
+    assert!(e.contains("its video `../../etc/passwd`") && !e.contains("sessions/s1.jsonl"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -733,32 +733,18 @@ pub struct TestOutcome {
     pub onset_curves: Vec<Vec<(i64, f32)>>,
 }
 
-/// A camera rate above any recording's: each recorded frame shown once (see [`score_test`]).
-const CLOCKED_CLEAN_FPS: f64 = 1000.0;
-
 /// Scores `scorer` on `test`: every frame with a full window, every window, each stress (drawn
 /// from `seed`), and every session and track as a trial of the live rule. The protocols' splits
 /// and `beckon eval model` both score here, so a checkpoint scored on the sessions a protocol
 /// tested it on gets the protocol's numbers.
 pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate::stress::Stress], seed: u64) -> TestOutcome {
     let Scorer { model, standardiser: st, features, threshold, temperature, rule, feed } = *scorer;
-    // The test side as the runtime steps the model on it: a clocked model through its clock
-    // (every recorded frame shown once, as a camera faster than the recording shows them).
-    let recorded = test;
-    let clocked;
-    let test = match feed.stepping {
-        beckon_models::Stepping::PerFrame => test,
-        beckon_models::Stepping::Clock => {
-            clocked = crate::stress::as_camera_feeds(test, CLOCKED_CLEAN_FPS, 0.0, feed);
-            &clocked[..]
-        }
-    };
     let (w, frame_scores, window_scores) = test_scores(model, test, st, features, temperature);
     // The same model on the test side as another perception stack would give it.
     let stress = stresses
         .iter()
         .map(|&s| {
-            let stressed = crate::stress::apply(s, recorded, seed, feed);
+            let stressed = crate::stress::apply(s, test, seed, feed);
             let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
             // Trials as the runtime would play them: its rule counts the stressed steps.

@@ -499,6 +499,11 @@ mod tests {
         assert!(e.contains("not empty"), "{e}");
         let e = BagSink::create(&root.join("file"), &config).unwrap_err().to_string();
         assert!(e.contains("not a folder"), "{e}");
+        // A name that is not UTF-8 would be a bag whose metadata.yaml names another file.
+        use std::os::unix::ffi::OsStrExt;
+        let odd = root.join(std::ffi::OsStr::from_bytes(b"bag-\xff"));
+        let e = BagSink::create(&odd, &config).unwrap_err().to_string();
+        assert!(e.contains("not UTF-8") && !odd.exists(), "{e}");
         // A new folder: only the hidden temporary until the end.
         let mut sink = BagSink::create(&root.join("new"), &config).unwrap();
         let names = |d: &str| {

@@ -236,3 +236,17 @@ impl Drop for VideoWriter {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_folder_that_takes_no_new_files_is_named_as_such() {
+        // /proc exists but creating a file in it reports "not found": not "the folder does not exist".
+        let e = VideoWriter::check(Path::new("/proc/x.mp4")).unwrap_err().to_string();
+        assert!(e.contains("takes no new files") && !e.contains("does not exist"), "{e}");
+        let e = VideoWriter::check(Path::new("/nonexistent-beckon-folder/x.mp4")).unwrap_err().to_string();
+        assert!(e.contains("does not exist"), "{e}");
+    }
+}
