@@ -61,6 +61,9 @@ enum Command {
     /// Benchmarks: latency and throughput on this machine.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
+    /// ROS 2 without ROS's tools: the image topics on a domain.
+    #[command(subcommand)]
+    Ros2(commands::ros2::Ros2Command),
     /// Whether this machine is ready, in a few seconds: models installed and verified (sha256),
     /// ONNX Runtime loads, FFmpeg and its H.264 encoder, cameras, the CPU's vector units, DDS,
     /// the live view's port; then a short speed test and the input size it recommends. One line
@@ -106,6 +109,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(cmd) => commands::bench::run(cmd),
         Command::Doctor(args) => commands::doctor::run(args),
         Command::Models(cmd) => commands::models::run(cmd),
+        Command::Ros2(cmd) => commands::ros2::run(cmd),
         Command::Rvae(cmd) => commands::rvae::run(cmd),
     };
     match result {

@@ -10,11 +10,11 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 mod common;
-use common::{json_lines, run_args, setup, shared};
+use common::{cyclone_python, in_loopback_netns, json_lines, run_args, setup, shared};
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader, Read};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 use serde_json::Value;
@@ -26,26 +26,6 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// vtest.avi's frame size.
 const WIDTH: f32 = 768.0;
 const HEIGHT: f32 = 576.0;
-
-/// The subscriber's Python, from the venv scripts/setup.sh --tests makes.
-fn cyclone_python() -> Option<PathBuf> {
-    let python = std::env::var_os("BECKON_CYCLONEDDS_PYTHON")
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache/beckon/venv-cyclonedds/bin/python")))?;
-    let ok = python.is_file() && Command::new(&python).args(["-c", "import cyclonedds"]).output().is_ok_and(|o| o.status.success());
-    let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-    match (ok && root, std::env::var_os("CI").is_some()) {
-        (true, _) => Some(python),
-        (false, true) => panic!("CI needs root and the cyclonedds venv (scripts/setup.sh --tests)"),
-        (false, false) => None,
-    }
-}
-
-/// Runs `script` in a fresh network namespace with only loopback, up, multicast-capable.
-fn in_loopback_netns(script: &str) -> std::process::Output {
-    let setup = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && ";
-    Command::new("unshare").args(["-n", "bash", "-c"]).arg(format!("set -e; {setup}{script}")).output().unwrap()
-}
 
 /// A header's stamp in Unix nanoseconds.
 fn stamp_ns(header: &Value) -> i64 {

@@ -32,8 +32,9 @@ const JPEG_QUALITY: u8 = 80;
 /// What the bag holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BagConfig {
-    /// `header.frame_id` of every stamped message.
-    pub frame_id: String,
+    /// `header.frame_id` of every stamped message (`None`: the source's, else
+    /// [`DEFAULT_FRAME_ID`](crate::DEFAULT_FRAME_ID)).
+    pub frame_id: Option<String>,
     /// The annotated frames (`--mcap-frames`): the engagement rule's threshold for the bars,
     /// and whether faces are blurred first.
     pub frames: Option<FramesConfig>,
@@ -257,7 +258,7 @@ impl BagSink {
             file_name,
             temporary,
             writer: Some(writer),
-            messages: Messages::new(&config.frame_id),
+            messages: Messages::new(config.frame_id.as_deref()),
             frames: config.frames,
             canvas: image::RgbImage::new(0, 0),
             topics: BTreeMap::new(),
@@ -494,7 +495,7 @@ mod tests {
         std::fs::create_dir_all(root.join("full")).unwrap();
         std::fs::write(root.join("full/x"), b"x").unwrap();
         std::fs::write(root.join("file"), b"x").unwrap();
-        let config = BagConfig { frame_id: "cam".into(), frames: None };
+        let config = BagConfig { frame_id: Some("cam".into()), frames: None };
         let e = BagSink::create(&root.join("full"), &config).unwrap_err().to_string();
         assert!(e.contains("not empty"), "{e}");
         let e = BagSink::create(&root.join("file"), &config).unwrap_err().to_string();

@@ -36,6 +36,7 @@
 //! for reliable retransmissions before it is shut down.
 
 pub mod bag;
+pub mod camera;
 pub mod convert;
 pub mod msgs;
 mod publisher;
@@ -50,6 +51,7 @@ use beckon_core::Observation;
 use beckon_runtime::{Event, EventKind, LoopFrame, RunSummary, Sink, SinkError, Step, TrackState, FORGET_AFTER_FRAMES};
 
 pub use crate::bag::{BagConfig, BagSink, FramesConfig};
+pub use crate::camera::{ImageTopic, ImageType, Participant, TopicOptions, TopicSource};
 use crate::convert::{body_id, face_id, person_id};
 use crate::msgs::{
     Bool, EngagementLevel, Expression, Float32, Header, IdsList, Intent, Level, NormalizedRegionOfInterest2D, Skeleton2D, StringMsg, Time,
@@ -76,16 +78,18 @@ const PENDING_MAX: usize = 10_000;
 /// Where and as whom to publish.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Ros2Config {
-    /// The DDS domain (ROS_DOMAIN_ID), 0..=232.
-    pub domain_id: u16,
     /// The node's namespace (`/` for none). Topics are absolute (`/humans/...`), as REP-155
     /// names them: the namespace only names the node.
     pub namespace: String,
     /// The node's name.
     pub node_name: String,
-    /// `header.frame_id` of every stamped message: the camera's optical frame.
-    pub frame_id: String,
+    /// `header.frame_id` of every stamped message: the camera's optical frame; `None`: the
+    /// source's own (a ROS 2 camera topic's), else [`DEFAULT_FRAME_ID`].
+    pub frame_id: Option<String>,
 }
+
+/// The camera frame messages are stamped in when neither the user nor the source names one.
+pub const DEFAULT_FRAME_ID: &str = "camera_color_optical_frame";
 
 /// ROS 2's longest node name (rmw's `RMW_NODE_NAME_MAX_NAME_LENGTH`).
 pub const NODE_NAME_MAX: usize = 255;
@@ -282,7 +286,8 @@ struct Known {
 /// Turns frames into messages: the part of the sink that needs no network (tested as is).
 #[derive(Debug)]
 pub struct Messages {
-    frame_id: String,
+    /// Chosen at the first frame when not given: the source's, else [`DEFAULT_FRAME_ID`].
+    frame_id: Option<String>,
     /// Unix nanoseconds of the source's time 0, set at the first frame.
     epoch_ns: Option<i64>,
     known: BTreeMap<u32, Known>,
@@ -301,13 +306,16 @@ pub struct FrameMessages {
 }
 
 impl Messages {
-    /// Messages stamped in `frame_id`.
-    pub fn new(frame_id: &str) -> Self {
-        Self { frame_id: frame_id.to_owned(), epoch_ns: None, known: BTreeMap::new() }
+    /// Messages stamped in `frame_id` (`None`: the source's, else [`DEFAULT_FRAME_ID`]).
+    pub fn new(frame_id: Option<&str>) -> Self {
+        Self { frame_id: frame_id.map(str::to_owned), epoch_ns: None, known: BTreeMap::new() }
     }
 
     pub(crate) fn header(&self, time_s: f64) -> Header {
-        Header { stamp: Time::from_unix_ns(self.epoch_ns.unwrap_or(0).saturating_add(ns(time_s))), frame_id: self.frame_id.clone() }
+        Header {
+            stamp: Time::from_unix_ns(self.epoch_ns.unwrap_or(0).saturating_add(ns(time_s))),
+            frame_id: self.frame_id.clone().unwrap_or_else(|| DEFAULT_FRAME_ID.to_owned()),
+        }
     }
 
     /// The messages of one processed frame; `now_unix_ns` anchors the source's clock to the
@@ -317,6 +325,9 @@ impl Messages {
         // A source with its own stamps (a bag) keeps them; a camera's frames were captured
         // `latency_s` before now.
         self.epoch_ns.get_or_insert(frame.source_start_unix_ns.unwrap_or(now_unix_ns - ns(latency_s) - ns(frame.time_s)));
+        if self.frame_id.is_none() {
+            self.frame_id = Some(frame.source_frame_id.unwrap_or(DEFAULT_FRAME_ID).to_owned());
+        }
         let size = [frame.image.width(), frame.image.height()];
         let header = self.header(frame.time_s);
         let mut out = FrameMessages::default();
@@ -445,14 +456,13 @@ pub struct Ros2Sink {
 }
 
 impl Ros2Sink {
-    /// Starts the participant and the node (a DDS error, such as a domain id out of range, is
-    /// returned here, before any frame).
-    pub fn start(config: &Ros2Config) -> Result<Self, Ros2Error> {
+    /// Starts the node on `participant` (a DDS error is returned here, before any frame).
+    pub fn start(config: &Ros2Config, participant: &Participant) -> Result<Self, Ros2Error> {
         let stats = Arc::new(Ros2Stats::default());
         let (queue, rx) = mpsc::sync_channel(QUEUE_FRAMES);
-        let thread = publisher::spawn(config, rx, Arc::clone(&stats))?;
+        let thread = publisher::spawn(config, participant, rx, Arc::clone(&stats))?;
         Ok(Self {
-            messages: Messages::new(&config.frame_id),
+            messages: Messages::new(config.frame_id.as_deref()),
             queue: Some(queue),
             thread: Some(thread),
             stats,
@@ -593,9 +603,15 @@ mod tests {
     #[test]
     fn a_frame_becomes_the_ros4hri_topics_and_latched_values_go_once() {
         let image = RgbImage::new(200, 100);
-        let at =
-            |index: u64| LoopFrame { index, time_s: index as f64 * 0.1, image: &image, source_fps: Some(10.0), source_start_unix_ns: None };
-        let mut m = Messages::new("cam");
+        let at = |index: u64| LoopFrame {
+            index,
+            time_s: index as f64 * 0.1,
+            image: &image,
+            source_fps: Some(10.0),
+            source_start_unix_ns: None,
+            source_frame_id: None,
+        };
+        let mut m = Messages::new(Some("cam"));
         // Track 1 with a face, track 2 without, and a duplicate detection without a track.
         let first = step(
             vec![person(Some(1), 0.0, true), person(None, 5.0, false), person(Some(2), 100.0, false)],
@@ -697,7 +713,7 @@ mod tests {
     fn a_full_queue_drops_the_stream_but_keeps_what_must_arrive() {
         let (tx, rx) = mpsc::sync_channel(1);
         let mut sink = Ros2Sink {
-            messages: Messages::new("cam"),
+            messages: Messages::new(Some("cam")),
             queue: Some(tx),
             thread: None,
             stats: Arc::new(Ros2Stats::default()),

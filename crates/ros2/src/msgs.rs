@@ -46,6 +46,11 @@ impl Time {
         let ns = ns.clamp(0, i64::from(i32::MAX) * 1_000_000_000 + 999_999_999);
         Self { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
     }
+
+    /// Nanoseconds after the Unix epoch.
+    pub fn to_unix_ns(self) -> i64 {
+        i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)
+    }
 }
 
 /// `std_msgs/Header`.

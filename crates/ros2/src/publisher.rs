@@ -1,18 +1,19 @@
-//! The publishing thread: owns the DDS participant, the node and one writer per topic, created
-//! when a topic is first published and dropped when its person is forgotten.
+//! The publishing thread: owns the node (on the run's one DDS participant) and one writer per
+//! topic, created when a topic is first published and dropped when its person is forgotten.
 
 use std::any::Any;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::mpsc::{self, Receiver};
+use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
 use ros2_client::qos::{Durability as QosDurability, History, WhenFull};
-use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
+use ros2_client::{MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile};
 use serde::Serialize;
 
+use crate::camera::Participant;
 use crate::msgs::{IdsList, Intent, RosType};
 use crate::{Command, Durability, Outgoing, Payload, Ros2Config, Ros2Error, END_GRACE, INTENTS_TOPIC, TRACKED_TOPICS};
 
@@ -68,47 +69,35 @@ fn qos(durability: Durability) -> QosProfile {
     base.durability(kept).history(History::KeepLast { depth: usize::from(durability.depth()) })
 }
 
-/// Starts the thread; returns once the participant and node exist (or could not be made).
-pub(crate) fn spawn(config: &Ros2Config, rx: Receiver<Command>, stats: Arc<Ros2Stats>) -> Result<JoinHandle<()>, Ros2Error> {
-    let domain_id = config.domain_id;
-    let config = config.clone();
-    let (ready_tx, ready_rx) = mpsc::sync_channel::<Result<(), Ros2Error>>(1);
-    let thread = std::thread::Builder::new()
+/// Starts the thread; returns once the node exists on `participant` (or could not be made).
+pub(crate) fn spawn(
+    config: &Ros2Config,
+    participant: &Participant,
+    rx: Receiver<Command>,
+    stats: Arc<Ros2Stats>,
+) -> Result<JoinHandle<()>, Ros2Error> {
+    let node = open(config, participant)?;
+    let participant = participant.clone();
+    std::thread::Builder::new()
         .name("beckon-ros2".into())
-        .spawn(move || match open(&config) {
-            Ok((context, node)) => {
-                let _ = ready_tx.send(Ok(()));
-                serve(node, &rx, &stats);
-                drop(context);
-            }
-            Err(e) => {
-                let _ = ready_tx.send(Err(e));
-            }
+        .spawn(move || {
+            serve(node, &rx, &stats);
+            // The participant goes when its last user does (the camera's subscription may share it).
+            drop(participant);
         })
-        .map_err(Ros2Error::Thread)?;
-    match ready_rx.recv() {
-        Ok(Ok(())) => Ok(thread),
-        Ok(Err(e)) => {
-            let _ = thread.join();
-            Err(e)
-        }
-        Err(_) => {
-            let _ = thread.join();
-            Err(Ros2Error::Start { domain_id, reason: "the publishing thread ended while starting".into() })
-        }
-    }
+        .map_err(Ros2Error::Thread)
 }
 
-fn open(config: &Ros2Config) -> Result<(Context, Node), Ros2Error> {
+fn open(config: &Ros2Config, participant: &Participant) -> Result<Node, Ros2Error> {
     let name = NodeName::new(&config.namespace, &config.node_name).map_err(|e| Ros2Error::Name {
         namespace: config.namespace.clone(),
         name: config.node_name.clone(),
         reason: e.to_string(),
     })?;
-    let start = |reason: String| Ros2Error::Start { domain_id: config.domain_id, reason };
-    let context = Context::with_options(ContextOptions::new().domain_id(config.domain_id)).map_err(|e| start(e.to_string()))?;
-    let node = context.new_node(name, NodeOptions::new().enable_rosout(false)).map_err(|e| start(e.to_string()))?;
-    Ok((context, node))
+    participant
+        .context()
+        .new_node(name, NodeOptions::new().enable_rosout(false))
+        .map_err(|e| Ros2Error::Start { domain_id: participant.domain_id(), reason: e.to_string() })
 }
 
 /// One writer per topic, of whichever message type the topic carries.

@@ -74,6 +74,8 @@ pub struct LoopFrame<'a> {
     /// Unix nanoseconds of `time_s` 0 when the source carries absolute stamps (a ROS 2 bag's
     /// images): outputs that stamp their messages keep the source's times.
     pub source_start_unix_ns: Option<i64>,
+    /// The camera's coordinate frame as the source names it (a ROS 2 topic's `header.frame_id`).
+    pub source_frame_id: Option<&'a str>,
 }
 
 /// What a run did; written by `beckon run` as its summary line. The field names are public.
@@ -85,7 +87,8 @@ pub struct RunSummary {
     pub frames_read: usize,
     /// Frames the pipeline processed.
     pub frames_processed: usize,
-    /// Frames dropped because the pipeline was behind the source's clock (`--realtime`).
+    /// Frames dropped because the pipeline was behind the source's clock (`--realtime`), or
+    /// skipped by a live source (a ROS 2 topic) because a newer image had come.
     pub frames_dropped: usize,
     /// Frames the pipeline was behind for, processed without perception (`--realtime`).
     #[serde(default)]
@@ -113,6 +116,11 @@ pub struct RunSummary {
     /// their time is the previous frame's plus one period instead, so that times never go back
     /// or stand still; `run` warns.
     pub stamps_corrected: usize,
+    /// Unix nanoseconds of `time_s` 0 when the source's frames carry absolute stamps (a ROS 2
+    /// bag or topic): a frame's stamp is this plus its `time_s`, to line the outputs up with
+    /// the robot's other logs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source_start_unix_ns: Option<i64>,
 }
 
 /// A sink could not write.
@@ -206,18 +214,32 @@ fn deliver(
     summary: &mut RunSummary,
     people: &mut BTreeSet<u32>,
     last: &mut (u64, f64),
-    source_start_unix_ns: Option<i64>,
+    stamps: &SourceStamps,
 ) -> Result<(), RunError> {
     let Done { image, index, time_s, step } = d;
     people.extend(step.observations.iter().filter_map(|o| o.track));
     summary.engagements += step.events.iter().filter(|e| e.event == EventKind::Engage).count();
-    let frame = LoopFrame { index, time_s, image: &image, source_fps: summary.source_fps, source_start_unix_ns };
+    let frame = LoopFrame {
+        index,
+        time_s,
+        image: &image,
+        source_fps: summary.source_fps,
+        source_start_unix_ns: stamps.start_unix_ns,
+        source_frame_id: stamps.frame_id.as_deref(),
+    };
     for sink in sinks.iter_mut() {
         sink.frame(&frame, &step)?;
     }
     summary.frames_processed += 1;
     *last = (index, time_s);
     Ok(())
+}
+
+/// What the first pass's source says of its stamps, once its first frame is read.
+#[derive(Debug, Default)]
+struct SourceStamps {
+    start_unix_ns: Option<i64>,
+    frame_id: Option<String>,
 }
 
 /// Runs `pipeline` over the frames of `source` (opened by the caller, so that a bad source fails
@@ -250,12 +272,13 @@ pub fn run_frames(
         ended_early: false,
         reconnects: 0,
         stamps_corrected: 0,
+        source_start_unix_ns: None,
     };
     let mut people = BTreeSet::new();
     let mut last_time_s = f64::NEG_INFINITY;
     let mut last = (0u64, 0.0f64);
     // The first pass's: times run on across passes from its time 0.
-    let mut start_unix_ns: Option<i64> = None;
+    let mut stamps = SourceStamps::default();
     let mut outcome: Result<(), RunError> = (|| {
         // Index and clock carry on across passes.
         let (mut index_offset, mut time_offset) = (0u64, 0.0f64);
@@ -286,6 +309,7 @@ pub fn run_frames(
             summary.frames_declared = source.len_hint();
             let mut pass_end = (0u64, 0.0f64);
             let mut read_in_pass = 0usize;
+            let mut skipped_in_pass = 0usize;
             loop {
                 if config.max_frames.is_some_and(|m| summary.frames_read >= m) {
                     return Ok(());
@@ -304,7 +328,15 @@ pub fn run_frames(
                     }
                     (Err(e), None) => return Err(e.into()),
                 };
+                // A live source's skipped frames count as dropped, as they happen.
+                summary.frames_dropped += source.skipped().saturating_sub(skipped_in_pass);
+                skipped_in_pass = source.skipped();
                 let Some(f) = next else {
+                    // A live topic ends when asked to stop while it waits for an image.
+                    if let Some(signal) = requested(config.stop) {
+                        summary.stop_signal = Some(signal);
+                        return Ok(());
+                    }
                     // A live source (no length) that ends has gone away too.
                     if let (Some(r), None) = (config.reconnect, source.len_hint()) {
                         (r.notify)(&format!("{source_name}: the source ended; reopening every {:.1} s", r.every.as_secs_f64()));
@@ -315,7 +347,8 @@ pub fn run_frames(
                 let decode_ms = t.elapsed().as_secs_f64() * 1e3;
                 summary.frames_read += 1;
                 if summary.frames_read == 1 {
-                    start_unix_ns = source.start_unix_ns();
+                    stamps = SourceStamps { start_unix_ns: source.start_unix_ns(), frame_id: source.frame_id() };
+                    summary.source_start_unix_ns = stamps.start_unix_ns;
                 }
                 read_in_pass += 1;
                 let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
@@ -330,14 +363,16 @@ pub fn run_frames(
                 f.time_s = time_s - time_offset;
                 pass_end = (f.index as u64 + 1, f.time_s);
                 // Realtime holds the source's clock: a file is not read faster than it plays...
+                // (a live source is that clock: it gives a frame when one comes, the newest).
+                let realtime = config.realtime && !source.is_live();
                 let ahead_s = time_s - started.elapsed().as_secs_f64();
-                if config.realtime && ahead_s > 0.0 {
+                if realtime && ahead_s > 0.0 {
                     std::thread::sleep(std::time::Duration::from_secs_f64(ahead_s));
                 }
                 // ...and a frame the pipeline is behind for — the next one is already due — is
                 // dropped, as a camera would. Lateness within one frame period is the jitter of
                 // waking up and of uneven frames, not being behind.
-                let behind = config.realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + period_s;
+                let behind = realtime && summary.frames_processed > 0 && started.elapsed().as_secs_f64() > time_s + period_s;
                 if behind && config.late_frames == LateFrames::Drop {
                     summary.frames_dropped += 1;
                     continue;
@@ -351,7 +386,7 @@ pub fn run_frames(
                 };
                 let done = pushed.map_err(|source| RunError::Perception { source_name: source_name.to_owned(), frame: index, source })?;
                 for d in done {
-                    deliver(d, sinks, &mut summary, &mut people, &mut last, start_unix_ns)?;
+                    deliver(d, sinks, &mut summary, &mut people, &mut last, &stamps)?;
                 }
                 if config.repeat_for_s.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {
                     return Ok(());
@@ -362,6 +397,8 @@ pub fn run_frames(
                 summary.ended_early |= read_in_pass + declared / 100 + 1 < declared;
             }
             summary.ended_early |= source.cut_off();
+            // A live source measures its rate as frames come.
+            summary.source_fps = summary.source_fps.or_else(|| source.fps());
             index_offset += pass_end.0;
             time_offset += pass_end.1 + 1.0 / summary.source_fps.unwrap_or(30.0);
             if lost_at.is_some() {
@@ -377,7 +414,7 @@ pub fn run_frames(
     match pipeline.flush() {
         Ok(done) => {
             for d in done {
-                if let Err(e) = deliver(d, sinks, &mut summary, &mut people, &mut last, start_unix_ns) {
+                if let Err(e) = deliver(d, sinks, &mut summary, &mut people, &mut last, &stamps) {
                     outcome = outcome.and(Err(e));
                     break;
                 }

@@ -51,7 +51,7 @@ pub enum ImageKind {
 impl ImageKind {
     /// The type of a channel's schema name, `None` when it is not an image (both the ROS 2
     /// spelling `pkg/msg/Type` and the short `pkg/Type` are accepted).
-    fn of_schema(name: &str) -> Option<Self> {
+    pub fn of_schema(name: &str) -> Option<Self> {
         match name {
             "sensor_msgs/msg/Image" | "sensor_msgs/Image" => Some(Self::Raw),
             "sensor_msgs/msg/CompressedImage" | "sensor_msgs/CompressedImage" => Some(Self::Compressed),
@@ -568,17 +568,25 @@ fn decode(kind: ImageKind, data: &[u8]) -> Result<(i64, RgbImage), String> {
         }
         ImageKind::Compressed => {
             let format = cdr.string()?;
-            if format.contains("compressedDepth") {
-                return Err(format!("format {format:?} is a depth image, not a camera's"));
-            }
-            let img = image::load_from_memory(cdr.bytes()?).map_err(|e| format!("format {format:?}: not a readable JPEG or PNG ({e})"))?;
-            if img.width() == 0 || img.height() == 0 {
-                return Err("image is 0 x 0 pixels".into());
-            }
-            img.to_rgb8()
+            compressed_image(&format, cdr.bytes()?)?
         }
     };
     Ok((stamp, image))
+}
+
+/// `sensor_msgs/CompressedImage`'s data (`format` as the message names it) as RGB: a JPEG or PNG.
+pub fn compressed_image(format: &str, data: &[u8]) -> Result<RgbImage, String> {
+    if format.contains("compressedDepth") {
+        return Err(format!("format {format:?} is a depth image, not a camera's"));
+    }
+    let img = image::load_from_memory(data).map_err(|e| format!("format {format:?}: not a readable JPEG or PNG ({e})"))?;
+    if img.width() == 0 || img.height() == 0 {
+        return Err("image is 0 x 0 pixels".into());
+    }
+    if img.width() > MAX_SIDE || img.height() > MAX_SIDE {
+        return Err(format!("{} x {} pixels is larger than any camera's ({MAX_SIDE} a side at most)", img.width(), img.height()));
+    }
+    Ok(img.to_rgb8())
 }
 
 /// `sensor_msgs/Image` pixels as RGB. The encodings of colour cameras' drivers: `rgb8`,
@@ -587,7 +595,7 @@ fn decode(kind: ImageKind, data: &[u8]) -> Result<(i64, RgbImage), String> {
 /// the four 8-bit Bayer mosaics of machine-vision cameras (`bayer_rggb8`, `bayer_bggr8`,
 /// `bayer_gbrg8`, `bayer_grbg8`; each pixel the colours of its 2 x 2 cell, the two greens
 /// averaged — half the sensor's colour resolution, enough for a person detector).
-fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) -> Result<RgbImage, String> {
+pub fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) -> Result<RgbImage, String> {
     if width == 0 || height == 0 {
         return Err("image is 0 x 0 pixels".into());
     }

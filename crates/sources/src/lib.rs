@@ -1,5 +1,6 @@
 //! Where frames come from: a video file (decoded by FFmpeg), a folder of PNG/JPEG images, a ROS 2
-//! bag's image topic (MCAP), or a recorded session's tracked observations (replay).
+//! bag's image topic (MCAP), a recorded session's tracked observations (replay), or a live source
+//! that another crate implements ([`LiveSource`]: a ROS 2 camera topic, in `beckon-ros2`).
 //! Each frame is an RGB image with its time in seconds from the start.
 
 pub mod bag;
@@ -137,6 +138,28 @@ pub enum Source {
     Bag(Box<BagSource>),
     /// A recorded session's tracked observations on a blank canvas.
     Recorded(Recorded),
+    /// Frames as they happen, on the source's own clock (a ROS 2 camera topic).
+    Live(Box<dyn LiveSource>),
+}
+
+/// A source whose frames come on their own clock, whatever the reader does — a camera driver's
+/// topic. It never queues: when the reader asks, it gets the newest frame, and the frames that
+/// came meanwhile are skipped and counted ([`skipped`](Self::skipped)), as a camera drops the
+/// frames nobody reads. Implemented outside this crate (its transport is not a file's).
+pub trait LiveSource: Send {
+    /// The source as the user named it (`ros2:/camera/image_raw`).
+    fn name(&self) -> &str;
+    /// Waits for the next frame (the newest); `None` when the source has ended (asked to stop,
+    /// or silent for longer than it may be). `index` counts the skipped frames too.
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError>;
+    /// The rate frames arrive at, once measured.
+    fn fps(&self) -> Option<f64>;
+    /// Unix nanoseconds of time 0 (the first frame's stamp), once a frame has come.
+    fn start_unix_ns(&self) -> Option<i64>;
+    /// Frames that came and were replaced by a newer one before the reader asked.
+    fn skipped(&self) -> usize;
+    /// The camera's coordinate frame, as its frames name it (ROS's `header.frame_id`).
+    fn frame_id(&self) -> Option<String>;
 }
 
 /// How to open a source, beyond its path.
@@ -155,6 +178,7 @@ impl std::fmt::Debug for Source {
             Source::Images(i) => write!(f, "Images({})", i.dir.display()),
             Source::Bag(b) => write!(f, "Bag({})", b.topic()),
             Source::Recorded(r) => write!(f, "Recorded({})", r.id()),
+            Source::Live(l) => write!(f, "Live({})", l.name()),
         }
     }
 }
@@ -205,6 +229,7 @@ impl Source {
             Source::Images(i) => i.fps,
             Source::Bag(b) => b.fps(),
             Source::Recorded(r) => Some(r.fps()),
+            Source::Live(l) => l.fps(),
         }
     }
 
@@ -215,6 +240,7 @@ impl Source {
             Source::Images(i) => Some(i.files.len()),
             Source::Bag(b) => b.len_hint(),
             Source::Recorded(r) => Some(r.len()),
+            Source::Live(_) => None,
         }
     }
 
@@ -225,10 +251,33 @@ impl Source {
     }
 
     /// Unix nanoseconds of the first frame's time 0, for a source whose frames carry absolute
-    /// stamps (a ROS 2 bag), once its first frame is read.
+    /// stamps (a ROS 2 bag or topic), once its first frame is read.
     pub fn start_unix_ns(&self) -> Option<i64> {
         match self {
             Source::Bag(b) => b.start_unix_ns(),
+            Source::Live(l) => l.start_unix_ns(),
+            _ => None,
+        }
+    }
+
+    /// Whether frames come on the source's own clock ([`LiveSource`]): reading it never runs
+    /// ahead of them, and it drops what the reader is too slow for itself.
+    pub fn is_live(&self) -> bool {
+        matches!(self, Source::Live(_))
+    }
+
+    /// Frames a live source skipped because the reader was busy (0 for any other source).
+    pub fn skipped(&self) -> usize {
+        match self {
+            Source::Live(l) => l.skipped(),
+            _ => 0,
+        }
+    }
+
+    /// The camera's coordinate frame as a live source's frames name it.
+    pub fn frame_id(&self) -> Option<String> {
+        match self {
+            Source::Live(l) => l.frame_id(),
             _ => None,
         }
     }
@@ -240,6 +289,7 @@ impl Source {
             Source::Images(i) => i.next_frame(),
             Source::Bag(b) => b.next_frame(),
             Source::Recorded(r) => Ok(r.next_frame()),
+            Source::Live(l) => l.next_frame(),
         }
     }
 }

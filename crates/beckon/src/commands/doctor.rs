@@ -221,15 +221,23 @@ fn cpu_check() -> Check {
 
 fn dds_check() -> Check {
     let domain = std::env::var("ROS_DOMAIN_ID").ok().and_then(|v| v.trim().parse::<u16>().ok()).unwrap_or(0);
-    let config =
-        beckon_ros2::Ros2Config { domain_id: domain, namespace: "/".into(), node_name: "beckon_doctor".into(), frame_id: "camera".into() };
-    match beckon_ros2::Ros2Sink::start(&config) {
-        Ok(sink) => {
+    let config = beckon_ros2::Ros2Config { namespace: "/".into(), node_name: "beckon_doctor".into(), frame_id: None };
+    let started = beckon_ros2::Participant::open(domain).and_then(|p| beckon_ros2::Ros2Sink::start(&config, &p).map(|s| (p, s)));
+    match started {
+        Ok((participant, sink)) => {
             drop(sink);
+            // A moment of discovery, so that a camera driver's topic can be named.
+            std::thread::sleep(std::time::Duration::from_millis(1500));
+            let cameras: Vec<String> = participant.image_topics().into_iter().map(|t| t.name).collect();
+            let seen = if cameras.is_empty() {
+                "no image topic seen".to_owned()
+            } else {
+                format!("image topics: {} (`--source ros2:TOPIC`)", cameras.join(", "))
+            };
             Check {
                 status: Status::Ok,
                 what: "ROS 2 (DDS)",
-                detail: format!("a participant starts on domain {domain} (--ros2 works)"),
+                detail: format!("a participant starts on domain {domain} (--ros2 works); {seen}"),
                 fix: None,
             }
         }

@@ -10,6 +10,7 @@ pub mod model_args;
 pub mod models;
 pub mod perceive;
 pub mod replay;
+pub mod ros2;
 pub mod run;
 pub mod rvae;
 pub mod train;

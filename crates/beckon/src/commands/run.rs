@@ -76,10 +76,10 @@ pub struct BagArgs {
 
 impl BagArgs {
     /// The bag's sink, its folder checked and its file started.
-    fn start(&self, frame_id: &str, tau: f32, blur_faces: bool) -> Result<Option<BagSink>> {
+    fn start(&self, frame_id: Option<&str>, tau: f32, blur_faces: bool) -> Result<Option<BagSink>> {
         let Some(dir) = self.mcap.as_deref() else { return Ok(None) };
         let frames = self.mcap_frames.then_some(FramesConfig { tau, blur_faces });
-        Ok(Some(BagSink::create(dir, &BagConfig { frame_id: frame_id.to_owned(), frames })?))
+        Ok(Some(BagSink::create(dir, &BagConfig { frame_id: frame_id.map(str::to_owned), frames })?))
     }
 }
 
@@ -108,11 +108,11 @@ pub struct Ros2Args {
     /// ENGAGE_WITH on /intents per engagement (docs/ros2.md).
     #[arg(long)]
     pub ros2: bool,
-    /// With --ros2: the DDS domain, 0-232 [default: $ROS_DOMAIN_ID, else 0; an empty
-    /// ROS_DOMAIN_ID is 0, as in ROS 2].
-    #[arg(long, value_parser = domain_id)]
+    /// With --ros2 or a `ros2:` source: the DDS domain, 0-232 [default: $ROS_DOMAIN_ID, else 0;
+    /// an empty ROS_DOMAIN_ID is 0, as in ROS 2].
+    #[arg(long, value_parser = super::values::ros_domain_id)]
     pub ros_domain_id: Option<u16>,
-    /// With --ros2: the node's name (ROS 2's rule: letters, digits and `_`, not starting with
+    /// With --ros2 or a `ros2:` source: the node's name (ROS 2's rule: letters, digits and `_`, not starting with
     /// a digit, at most 255 characters).
     #[arg(long, default_value = "beckon", value_parser = node_name)]
     pub ros_node: String,
@@ -120,16 +120,13 @@ pub struct Ros2Args {
     /// them; ROS 2's rule: `/`, or `/`-separated parts of letters, digits and `_`).
     #[arg(long, default_value = "/", value_parser = namespace)]
     pub ros_namespace: String,
-    /// With --ros2 or --mcap: header.frame_id of every stamped message (the camera's optical frame).
-    #[arg(long, default_value = "camera_color_optical_frame")]
-    pub ros_frame_id: String,
-}
-
-/// A DDS domain id as ROS 2 reads one (`--ros-domain-id` or `ROS_DOMAIN_ID`): 0-232, spaces
-/// around it ignored; an empty or unset ROS_DOMAIN_ID is 0.
-fn domain_id(value: &str) -> Result<u16, String> {
-    let v = value.trim();
-    v.parse::<u16>().ok().filter(|d| *d <= 232).ok_or_else(|| format!("`{v}` is not a ROS 2 domain id (0-232)"))
+    /// With --ros2 or --mcap: header.frame_id of every stamped message (the camera's optical
+    /// frame) [default: a `ros2:` source's own, else camera_color_optical_frame].
+    #[arg(long)]
+    pub ros_frame_id: Option<String>,
+    /// The run's one DDS participant, shared by a `ros2:` source and --ros2.
+    #[arg(skip)]
+    pub participant: std::sync::OnceLock<beckon_ros2::Participant>,
 }
 
 fn node_name(value: &str) -> Result<String, String> {
@@ -192,26 +189,24 @@ impl OutputArgs {
 }
 
 impl Ros2Args {
+    /// The run's DDS participant, joined at the first call.
+    pub fn participant(&self) -> Result<&beckon_ros2::Participant> {
+        if let Some(p) = self.participant.get() {
+            return Ok(p);
+        }
+        let p = beckon_ros2::Participant::open(super::values::domain_from_env(self.ros_domain_id)?)?;
+        Ok(self.participant.get_or_init(|| p))
+    }
+
     fn start(&self) -> Result<Option<Ros2Sink>> {
         if !self.ros2 {
             return Ok(None);
         }
-        let domain_id = match (self.ros_domain_id, std::env::var("ROS_DOMAIN_ID")) {
-            (Some(d), _) => d,
-            (None, Ok(v)) if !v.trim().is_empty() => {
-                // Read only with --ros2, and a bad value is a usage error like the flag's.
-                domain_id(&v).map_err(|e| super::UsageError(format!("ROS_DOMAIN_ID: {e}")))?
-            }
-            (None, _) => 0,
-        };
-        let config = Ros2Config {
-            domain_id,
-            namespace: self.ros_namespace.clone(),
-            node_name: self.ros_node.clone(),
-            frame_id: self.ros_frame_id.clone(),
-        };
-        let sink = Ros2Sink::start(&config)?;
-        eprintln!("beckon: publishing ROS 2 topics on domain {} as node {}", config.domain_id, self.node_path());
+        let config =
+            Ros2Config { namespace: self.ros_namespace.clone(), node_name: self.ros_node.clone(), frame_id: self.ros_frame_id.clone() };
+        let participant = self.participant()?;
+        let sink = Ros2Sink::start(&config, participant)?;
+        eprintln!("beckon: publishing ROS 2 topics on domain {} as node {}", participant.domain_id(), self.node_path());
         Ok(Some(sink))
     }
 
@@ -241,10 +236,17 @@ pub struct RecordArgs {
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// A video file, a camera (/dev/videoN, through FFmpeg's video4linux2 device), a folder
-    /// of frames, or a ROS 2 bag (a rosbag2 folder or an .mcap file; frame times from the
-    /// images' stamps).
+    /// of frames, a ROS 2 bag (a rosbag2 folder or an .mcap file; frame times from the images'
+    /// stamps), or `ros2:TOPIC`: a live ROS 2 image topic (sensor_msgs/Image or
+    /// CompressedImage, as a camera driver publishes it; e.g. ros2:/camera/image_raw), on the
+    /// domain of --ros-domain-id, read as a camera: the newest image when the pipeline is ready,
+    /// the ones it was too busy for skipped (`frames_dropped`), times from header.stamp.
     #[arg(long)]
     pub source: PathBuf,
+    /// With a `ros2:` source: end the run when no image has come for this many seconds
+    /// [default: keep waiting, saying so after 5 s without one].
+    #[arg(long, value_name = "SECONDS", value_parser = super::values::positive)]
+    pub topic_timeout: Option<f64>,
     /// A bag's image topic (sensor_msgs/Image or CompressedImage) [default: its only one].
     #[arg(long)]
     pub topic: Option<String>,
@@ -286,11 +288,41 @@ pub struct RunArgs {
     pub perception: PerceptionArgs,
 }
 
+/// The live ROS 2 topic a `--source ros2:TOPIC` names.
+fn ros2_topic(source: &Path) -> Option<&str> {
+    source.to_str().and_then(|s| s.strip_prefix("ros2:"))
+}
+
+/// Opens what `--source` names: a live ROS 2 topic (on the run's participant), else a path; a
+/// reopen gives up when a signal asks the run to end.
+fn open_source(args: &RunArgs, options: &SourceOptions) -> Result<Source, SourceError> {
+    let stop = || crate::signals::stopped_by().is_some();
+    let Some(topic) = ros2_topic(&args.source) else { return Source::open_until(&args.source, options, &stop) };
+    let ros2 = &args.outputs.ros2;
+    let participant = ros2.participant().map_err(|e| SourceError::Open { path: args.source.clone(), detail: format!("{e:#}") })?;
+    let topic_options = beckon_ros2::TopicOptions {
+        topic: topic.to_owned(),
+        node_name: format!("{}_camera", ros2.ros_node),
+        namespace: ros2.ros_namespace.clone(),
+        silence_note: Duration::from_secs(5),
+        end_after: args.topic_timeout.map(Duration::from_secs_f64),
+        stop: || crate::signals::stopped_by().is_some(),
+        notify: |m| eprintln!("beckon: {m}"),
+    };
+    Ok(Source::Live(Box::new(beckon_ros2::TopicSource::open(participant, topic_options)?)))
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
+    if ros2_topic(&args.source).is_some() && args.topic.is_some() {
+        return Err(super::UsageError("--topic is for a bag; a `ros2:` source names its topic itself".into()).into());
+    }
+    if ros2_topic(&args.source).is_none() && args.topic_timeout.is_some() {
+        return Err(super::UsageError("--topic-timeout is for a `ros2:` source".into()).into());
+    }
     // The source opens before any output is created: a bad source leaves nothing behind.
     let options = SourceOptions { topic: args.topic.clone(), ..SourceOptions::default() };
-    let source = Source::open_with(&args.source, &options)?;
+    let source = open_source(&args, &options)?;
     let rule = super::engagement_rule(&ckpt, args.tau)?;
     let mut pipeline = Pipeline::with_workers(&ckpt, args.perception.perceivers()?, rule)?;
     let name = args.source.display().to_string();
@@ -300,7 +332,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let realtime = realtime_for(&args.source, args.realtime);
     let looping = LoopConfig { max_frames: args.max_frames, realtime, late_frames, reconnect, ..LoopConfig::default() };
     // A reopen waiting on a FIFO's writer gives up when a signal asks the run to end.
-    let mut reopen = || Source::open_until(&args.source, &options, &|| crate::signals::stopped_by().is_some());
+    let mut reopen = || open_source(&args, &options);
     run_outputs(&name, source, &mut reopen, &mut pipeline, rule, &args.outputs, &inputs, looping, Some(&args.record)).map(|_| ())
 }
 
@@ -353,7 +385,7 @@ pub fn run_outputs(
     let stop = crate::signals::stop_on_signals()?;
     // ROS 2 first: a bad domain or node name fails before any file is opened.
     let mut ros2 = outputs.ros2.start()?;
-    let mut bag = outputs.bag.start(&outputs.ros2.ros_frame_id, rule.tau, outputs.blur_faces)?;
+    let mut bag = outputs.bag.start(outputs.ros2.ros_frame_id.as_deref(), rule.tau, outputs.blur_faces)?;
     // Outputs open before the first frame, so a bad path fails before any work.
     let mut events = EventsSink::open(&LinesTarget::of_path(&outputs.events))?;
     let mut frames = outputs.frames.as_deref().map(FramesSink::open).transpose()?;
@@ -430,7 +462,8 @@ pub fn run_outputs(
 
 #[cfg(test)]
 mod tests {
-    use super::{domain_id, namespace, node_name, realtime_for};
+    use super::super::values::ros_domain_id as domain_id;
+    use super::{namespace, node_name, realtime_for};
     use std::path::Path;
 
     #[test]

@@ -9,6 +9,23 @@ where
     s.trim().parse::<T>().map_err(|e| format!("`{s}`: {e}"))
 }
 
+/// A DDS domain id as ROS 2 reads one (`--ros-domain-id` or `ROS_DOMAIN_ID`): 0-232, spaces
+/// around it ignored.
+pub fn ros_domain_id(value: &str) -> Result<u16, String> {
+    let v = value.trim();
+    v.parse::<u16>().ok().filter(|d| *d <= 232).ok_or_else(|| format!("`{v}` is not a ROS 2 domain id (0-232)"))
+}
+
+/// The domain a flag gives, else ROS_DOMAIN_ID (read only when ROS 2 is used; a bad value is a
+/// usage error like the flag's; empty or unset is 0, as in ROS 2).
+pub fn domain_from_env(flag: Option<u16>) -> anyhow::Result<u16> {
+    Ok(match (flag, std::env::var("ROS_DOMAIN_ID")) {
+        (Some(d), _) => d,
+        (None, Ok(v)) if !v.trim().is_empty() => ros_domain_id(&v).map_err(|e| super::UsageError(format!("ROS_DOMAIN_ID: {e}")))?,
+        (None, _) => 0,
+    })
+}
+
 /// The cores this process may use (1 when unknown): the default worker threads.
 pub fn cores() -> usize {
     std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)

@@ -60,3 +60,24 @@ pub fn run_args(shared: &Path, model: &Path, size: &str) -> Vec<String> {
 pub fn json_lines(path: &Path) -> Vec<Value> {
     std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
+
+/// Cyclone DDS's Python, from the venv scripts/setup.sh --tests makes (the ROS 2 tests' other
+/// side); `None` skips on a developer machine without it or without root (for the namespace).
+pub fn cyclone_python() -> Option<PathBuf> {
+    let python = std::env::var_os("BECKON_CYCLONEDDS_PYTHON")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".cache/beckon/venv-cyclonedds/bin/python")))?;
+    let ok = python.is_file() && Command::new(&python).args(["-c", "import cyclonedds"]).output().is_ok_and(|o| o.status.success());
+    let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+    match (ok && root, std::env::var_os("CI").is_some()) {
+        (true, _) => Some(python),
+        (false, true) => panic!("CI needs root and the cyclonedds venv (scripts/setup.sh --tests)"),
+        (false, false) => None,
+    }
+}
+
+/// Runs `script` in a fresh network namespace with only loopback, up, multicast-capable.
+pub fn in_loopback_netns(script: &str) -> std::process::Output {
+    let setup = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && ";
+    Command::new("unshare").args(["-n", "bash", "-c"]).arg(format!("set -e; {setup}{script}")).output().unwrap()
+}

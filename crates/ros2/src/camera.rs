@@ -1,0 +1,619 @@
+//! The robot's own camera: a live ROS 2 image topic (`sensor_msgs/Image` or `CompressedImage`)
+//! as a [`LiveSource`] of the frame loop (`run --source ros2:TOPIC`), over the same DDS
+//! participant as the ROS4HRI output.
+//!
+//! A thread owns the subscription and keeps only the newest message: the pipeline, when it asks,
+//! decodes that one, and the messages it replaced are counted as skipped — a camera's frames are
+//! never queued behind a busy CPU. The message type is the one the topic's publishers announce
+//! in discovery; the reader is best effort and volatile, which matches camera drivers'
+//! sensor-data QoS and reliable publishers alike.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use beckon_sources::bag::{compressed_image, raw_image};
+use beckon_sources::{LiveSource, SourceError, SourceFrame};
+use ros2_client::dds::rustdds::mio1::{Events, Interest, Poll, Token};
+use ros2_client::qos::History;
+use ros2_client::{Context, MessageTypeName, Name, Node, NodeName, NodeOptions, QosProfile, Subscription};
+use serde::Deserialize;
+
+use crate::msgs::Header;
+use crate::Ros2Error;
+
+/// The DDS name of `sensor_msgs/msg/Image`.
+const IMAGE_DDS: &str = "sensor_msgs::msg::dds_::Image_";
+/// The DDS name of `sensor_msgs/msg/CompressedImage`.
+const COMPRESSED_DDS: &str = "sensor_msgs::msg::dds_::CompressedImage_";
+
+/// The UDP receive buffer each DDS socket asks for: a camera's image arrives as a burst of
+/// fragments (a 640 x 480 bgr8 image is 0.9 MB, a 4K one 25 MB) and best effort loses the whole
+/// image if one is dropped. The kernel caps it at `net.core.rmem_max` (Linux's default 4 MiB
+/// holds raw images up to about 1080p; docs/ros2.md says how to raise it for raw 4K).
+const SOCKET_RECEIVE_BUFFER: usize = 64 << 20;
+
+/// How often the threads look at their stop flags and the topic's discovery.
+const POLL: Duration = Duration::from_millis(100);
+
+/// A DDS participant (ROS 2's `Context`) on one domain, shared by the camera's subscription and
+/// the ROS4HRI publisher: one participant in the graph, as a ROS 2 node has.
+#[derive(Clone)]
+pub struct Participant {
+    context: Context,
+    domain_id: u16,
+}
+
+impl std::fmt::Debug for Participant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Participant").field("domain_id", &self.domain_id).finish_non_exhaustive()
+    }
+}
+
+impl Participant {
+    /// Joins `domain_id` (0-232).
+    pub fn open(domain_id: u16) -> Result<Self, Ros2Error> {
+        let start = |e: String| Ros2Error::Start { domain_id, reason: e };
+        let participant = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain_id)
+            .socket_receive_buffer_size(SOCKET_RECEIVE_BUFFER)
+            .build()
+            .map_err(|e| start(e.to_string()))?;
+        let context = Context::from_domain_participant(participant).map_err(|e| start(e.to_string()))?;
+        Ok(Self { context, domain_id })
+    }
+
+    /// The domain joined.
+    pub fn domain_id(&self) -> u16 {
+        self.domain_id
+    }
+
+    pub(crate) fn context(&self) -> &Context {
+        &self.context
+    }
+
+    /// The image topics this participant has discovered publishers of, by name, with each
+    /// publisher's reliability and durability.
+    pub fn image_topics(&self) -> Vec<ImageTopic> {
+        let mut topics: Vec<ImageTopic> = Vec::new();
+        for w in self.context.domain_participant().discovered_writers() {
+            let data = &w.publication_topic_data;
+            let Some(kind) = ImageType::of_dds(&data.type_name) else { continue };
+            let Some(name) = data.topic_name.strip_prefix("rt") else { continue };
+            let qos = QosProfile::from(&data.qos());
+            let publisher = PublisherQos {
+                reliable: matches!(qos.reliability, ros2_client::qos::Reliability::Reliable { .. }),
+                transient_local: qos.durability == ros2_client::qos::Durability::TransientLocal,
+            };
+            match topics.iter_mut().find(|t| t.name == name && t.kind == kind) {
+                Some(t) => t.publishers.push(publisher),
+                None => topics.push(ImageTopic { name: name.to_owned(), kind, publishers: vec![publisher] }),
+            }
+        }
+        topics.sort_by(|a, b| a.name.cmp(&b.name));
+        topics
+    }
+
+    /// The ROS types of `topic`'s publishers as discovered (`pkg/msg/Type`), sorted, unique.
+    fn publisher_types(&self, topic: &str) -> Vec<String> {
+        let dds_name = format!("rt{topic}");
+        let mut types: Vec<String> = self
+            .context
+            .domain_participant()
+            .discovered_writers()
+            .into_iter()
+            .filter(|w| w.publication_topic_data.topic_name == dds_name)
+            .map(|w| ros_type_name(&w.publication_topic_data.type_name))
+            .collect();
+        types.sort();
+        types.dedup();
+        types
+    }
+}
+
+/// `pkg::msg::dds_::Type_` as ROS 2 spells it, `pkg/msg/Type` (other names as they are).
+fn ros_type_name(dds: &str) -> String {
+    match dds.split_once("::msg::dds_::") {
+        Some((pkg, ty)) => format!("{pkg}/msg/{}", ty.strip_suffix('_').unwrap_or(ty)),
+        None => dds.to_owned(),
+    }
+}
+
+/// The two image types a camera topic carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ImageType {
+    /// `sensor_msgs/msg/Image`.
+    Raw,
+    /// `sensor_msgs/msg/CompressedImage`.
+    Compressed,
+}
+
+impl ImageType {
+    fn of_dds(name: &str) -> Option<Self> {
+        match name {
+            IMAGE_DDS => Some(Self::Raw),
+            COMPRESSED_DDS => Some(Self::Compressed),
+            _ => None,
+        }
+    }
+
+    /// The type's ROS name.
+    pub fn ros_name(self) -> &'static str {
+        match self {
+            Self::Raw => "sensor_msgs/msg/Image",
+            Self::Compressed => "sensor_msgs/msg/CompressedImage",
+        }
+    }
+}
+
+/// An image topic seen in discovery.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ImageTopic {
+    /// Its ROS name (`/camera/image_raw`).
+    pub name: String,
+    /// Its type.
+    pub kind: ImageType,
+    /// One entry per publisher.
+    pub publishers: Vec<PublisherQos>,
+}
+
+/// What a publisher offers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PublisherQos {
+    /// Reliable (else best effort, as camera drivers' sensor-data QoS).
+    pub reliable: bool,
+    /// Transient local (else volatile).
+    pub transient_local: bool,
+}
+
+impl std::fmt::Display for PublisherQos {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let r = if self.reliable { "reliable" } else { "best effort" };
+        let d = if self.transient_local { "transient local" } else { "volatile" };
+        write!(f, "{r}, {d}")
+    }
+}
+
+/// A CDR byte sequence read at once (serde's default would read it byte by byte).
+#[derive(Debug, Default)]
+struct Bytes(Vec<u8>);
+
+impl<'de> Deserialize<'de> for Bytes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Bytes;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a byte sequence")
+            }
+            fn visit_byte_buf<E>(self, v: Vec<u8>) -> Result<Bytes, E> {
+                Ok(Bytes(v))
+            }
+            fn visit_bytes<E>(self, v: &[u8]) -> Result<Bytes, E> {
+                Ok(Bytes(v.to_vec()))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Bytes, A::Error> {
+                let mut v = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 24));
+                while let Some(b) = seq.next_element::<u8>()? {
+                    v.push(b);
+                }
+                Ok(Bytes(v))
+            }
+        }
+        d.deserialize_byte_buf(Visit)
+    }
+}
+
+/// `sensor_msgs/msg/Image`.
+#[derive(Debug, Deserialize)]
+struct ImageMsg {
+    header: Header,
+    height: u32,
+    width: u32,
+    encoding: String,
+    _is_bigendian: u8,
+    step: u32,
+    data: Bytes,
+}
+
+/// `sensor_msgs/msg/CompressedImage`.
+#[derive(Debug, Deserialize)]
+struct CompressedImageMsg {
+    header: Header,
+    format: String,
+    data: Bytes,
+}
+
+/// One message, not yet decoded (a replaced one costs no decoding).
+#[derive(Debug)]
+enum Message {
+    Raw(ImageMsg),
+    Compressed(CompressedImageMsg),
+}
+
+impl Message {
+    fn header(&self) -> &Header {
+        match self {
+            Message::Raw(m) => &m.header,
+            Message::Compressed(m) => &m.header,
+        }
+    }
+
+    fn image(&self) -> Result<image::RgbImage, String> {
+        match self {
+            Message::Raw(m) => raw_image(m.width, m.height, &m.encoding, m.step, &m.data.0),
+            Message::Compressed(m) => compressed_image(&m.format, &m.data.0),
+        }
+    }
+}
+
+/// What the subscription thread hands over.
+#[derive(Debug, Default)]
+struct Slot {
+    /// The newest message not yet taken, with its number (from 0) and when it came.
+    latest: Option<(usize, Message, Instant)>,
+    /// Messages received in all.
+    received: usize,
+    /// Messages replaced before they were taken.
+    skipped: usize,
+    /// A fault that ends the source (a publisher of another type).
+    fault: Option<String>,
+}
+
+#[derive(Debug, Default)]
+struct Shared {
+    slot: Mutex<Slot>,
+    arrived: Condvar,
+    stop: AtomicBool,
+}
+
+/// How a topic is read.
+#[derive(Debug, Clone)]
+pub struct TopicOptions {
+    /// The topic's ROS name (`/camera/image_raw`).
+    pub topic: String,
+    /// The subscribing node's name and namespace.
+    pub node_name: String,
+    /// See `node_name`.
+    pub namespace: String,
+    /// Silence after which it says so (and again when images are back).
+    pub silence_note: Duration,
+    /// Silence after the last image after which the source ends (`None`: it waits for ever;
+    /// before the first image it always waits).
+    pub end_after: Option<Duration>,
+    /// Asked to stop (a signal): the wait for an image ends.
+    pub stop: fn() -> bool,
+    /// Told what happens (no publisher yet, silence, images back), for a log line.
+    pub notify: fn(&str),
+}
+
+/// A live ROS 2 image topic as a source.
+pub struct TopicSource {
+    name: String,
+    options: TopicOptions,
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<()>>,
+    first_stamp_ns: Option<i64>,
+    last_stamp_ns: Option<i64>,
+    frame_id: Option<String>,
+    size: Option<(u32, u32)>,
+    /// Stamps and message numbers of the first and the latest frames taken, for the rate.
+    rate_from: Option<(i64, usize)>,
+    rate_to: Option<(i64, usize)>,
+    /// The last time an image came (or the subscription started).
+    last_image_at: Instant,
+    silent_said: bool,
+    unstamped_said: bool,
+}
+
+impl std::fmt::Debug for TopicSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TopicSource").field("name", &self.name).finish_non_exhaustive()
+    }
+}
+
+impl TopicSource {
+    /// Starts reading `options.topic` on `participant`: returns at once; the first
+    /// [`next_frame`](LiveSource::next_frame) waits for a publisher and its first image.
+    pub fn open(participant: &Participant, options: TopicOptions) -> Result<Self, SourceError> {
+        let name = format!("ros2:{}", options.topic);
+        let err = |detail: String| SourceError::Open { path: name.clone().into(), detail };
+        let topic_name = Name::parse(&options.topic).map_err(|e| err(format!("not a ROS 2 topic name ({e})")))?;
+        if !topic_name.is_absolute() {
+            return Err(err("the topic name must be absolute (start with `/`)".into()));
+        }
+        let node_name = NodeName::new(&options.namespace, &options.node_name).map_err(|e| err(format!("node name: {e}")))?;
+        let node = participant
+            .context()
+            .new_node(node_name, NodeOptions::new().enable_rosout(false))
+            .map_err(|e| err(format!("cannot start a node on domain {} ({e})", participant.domain_id())))?;
+        let shared = Arc::new(Shared::default());
+        let thread = {
+            let (shared, participant, options, name) = (Arc::clone(&shared), participant.clone(), options.clone(), name.clone());
+            std::thread::Builder::new()
+                .name("beckon-ros2-camera".into())
+                .spawn(move || subscribe(node, &participant, &topic_name, &options, &name, &shared))
+                .map_err(|e| err(format!("cannot start its thread ({e})")))?
+        };
+        Ok(Self {
+            name,
+            options,
+            shared,
+            thread: Some(thread),
+            first_stamp_ns: None,
+            last_stamp_ns: None,
+            frame_id: None,
+            size: None,
+            rate_from: None,
+            rate_to: None,
+            last_image_at: Instant::now(),
+            silent_said: false,
+            unstamped_said: false,
+        })
+    }
+
+    fn frame_error(&self, frame: usize, detail: String) -> SourceError {
+        SourceError::Frame { path: self.name.clone().into(), frame, detail }
+    }
+}
+
+impl Drop for TopicSource {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl LiveSource for TopicSource {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
+        let (number, message, arrived_at) = {
+            let mut slot = self.shared.slot.lock().unwrap_or_else(PoisonError::into_inner);
+            loop {
+                if let Some(fault) = slot.fault.take() {
+                    return Err(SourceError::Open { path: self.name.clone().into(), detail: fault });
+                }
+                if let Some(latest) = slot.latest.take() {
+                    break latest;
+                }
+                if (self.options.stop)() {
+                    return Ok(None);
+                }
+                let silent = self.last_image_at.elapsed();
+                if !self.silent_said && silent >= self.options.silence_note && slot.received > 0 {
+                    let more = match self.options.end_after {
+                        Some(end) => format!("ending after {:.1} s without one", end.as_secs_f64()),
+                        None => "waiting".to_owned(),
+                    };
+                    (self.options.notify)(&format!("{}: no image for {:.1} s; {more}", self.name, self.options.silence_note.as_secs_f64()));
+                    self.silent_said = true;
+                }
+                // Only images that stop end it: before the first one, it waits for a publisher.
+                if let Some(end) = self.options.end_after.filter(|end| silent >= *end && self.size.is_some()) {
+                    (self.options.notify)(&format!("{}: no image for {:.1} s: the source ends", self.name, end.as_secs_f64()));
+                    return Ok(None);
+                }
+                slot = self.shared.arrived.wait_timeout(slot, POLL).unwrap_or_else(PoisonError::into_inner).0;
+            }
+        };
+        if self.silent_said {
+            let after = self.last_image_at.elapsed().as_secs_f64();
+            (self.options.notify)(&format!("{}: images again after {after:.1} s", self.name));
+            self.silent_said = false;
+        }
+        self.last_image_at = arrived_at;
+        let image = message.image().map_err(|e| self.frame_error(number, e))?;
+        let size = (image.width(), image.height());
+        match self.size {
+            None => self.size = Some(size),
+            Some(first) if first != size => {
+                return Err(self.frame_error(
+                    number,
+                    format!(
+                        "the image size changed from {} x {} to {} x {} (the run ends; with --reconnect it starts again at the new size)",
+                        first.0, first.1, size.0, size.1
+                    ),
+                ))
+            }
+            Some(_) => {}
+        }
+        let header = message.header();
+        let mut stamp_ns = header.stamp.to_unix_ns();
+        if stamp_ns == 0 {
+            // A driver that does not stamp: the time it came is the best there is.
+            if !self.unstamped_said {
+                (self.options.notify)(&format!("{}: images carry no stamp (0): frame times are their arrival times", self.name));
+                self.unstamped_said = true;
+            }
+            stamp_ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+        }
+        let first = *self.first_stamp_ns.get_or_insert(stamp_ns);
+        self.last_stamp_ns = Some(stamp_ns);
+        self.frame_id.get_or_insert_with(|| header.frame_id.clone());
+        self.rate_from.get_or_insert((stamp_ns, number));
+        self.rate_to = Some((stamp_ns, number));
+        // Stamps that go back are the frame loop's to keep monotonic (it warns).
+        let time_s = (stamp_ns - first) as f64 / 1e9;
+        Ok(Some(SourceFrame { index: number, time_s, image, observations: None }))
+    }
+
+    fn fps(&self) -> Option<f64> {
+        let ((t0, n0), (t1, n1)) = (self.rate_from?, self.rate_to?);
+        (n1 > n0 && t1 > t0).then(|| (n1 - n0) as f64 / ((t1 - t0) as f64 / 1e9))
+    }
+
+    fn start_unix_ns(&self) -> Option<i64> {
+        self.first_stamp_ns
+    }
+
+    fn skipped(&self) -> usize {
+        self.shared.slot.lock().unwrap_or_else(PoisonError::into_inner).skipped
+    }
+
+    fn frame_id(&self) -> Option<String> {
+        self.frame_id.clone()
+    }
+}
+
+/// The subscription thread: waits for the topic's publishers, subscribes with their type, and
+/// keeps the newest message in the slot.
+fn subscribe(mut node: Node, participant: &Participant, topic: &Name, options: &TopicOptions, name: &str, shared: &Shared) {
+    let fault = |why: String| {
+        shared.slot.lock().unwrap_or_else(PoisonError::into_inner).fault = Some(why);
+        shared.arrived.notify_all();
+    };
+    let started = Instant::now();
+    let mut waiting_said = false;
+    let kind = loop {
+        if shared.stop.load(Ordering::SeqCst) {
+            return;
+        }
+        let types = participant.publisher_types(&options.topic);
+        let images: Vec<ImageType> = types
+            .iter()
+            .filter_map(|t| match t.as_str() {
+                "sensor_msgs/msg/Image" => Some(ImageType::Raw),
+                "sensor_msgs/msg/CompressedImage" => Some(ImageType::Compressed),
+                _ => None,
+            })
+            .collect();
+        match (images.first(), types.len()) {
+            (Some(&k), 1) => break k,
+            (_, 0) => {}
+            _ => {
+                return fault(format!(
+                    "its publishers carry {}, not sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage (alone)",
+                    types.join(" and ")
+                ))
+            }
+        }
+        if !waiting_said && started.elapsed() >= Duration::from_secs(1) {
+            (options.notify)(&format!("{name}: no publisher yet on domain {}; waiting", participant.domain_id()));
+            waiting_said = true;
+        }
+        std::thread::sleep(POLL);
+    };
+    // Sensor data: best effort (matches best-effort and reliable publishers), volatile, and
+    // only the newest kept — the slot keeps one anyway.
+    let qos = QosProfile::subscription_default().reliability_best_effort().history(History::KeepLast { depth: 2 });
+    let type_name = match kind {
+        ImageType::Raw => MessageTypeName::new("sensor_msgs", "Image"),
+        ImageType::Compressed => MessageTypeName::new("sensor_msgs", "CompressedImage"),
+    };
+    let t = match node.create_topic(topic, type_name, &qos) {
+        Ok(t) => t,
+        Err(e) => return fault(format!("cannot make the topic ({e})")),
+    };
+    let made = match kind {
+        ImageType::Raw => node.create_subscription::<ImageMsg>(&t, Some(qos)).map(Reader::Raw),
+        ImageType::Compressed => node.create_subscription::<CompressedImageMsg>(&t, Some(qos)).map(Reader::Compressed),
+    };
+    let mut reader = match made {
+        Ok(r) => r,
+        Err(e) => return fault(format!("cannot subscribe ({e})")),
+    };
+    let Ok(mut poll) = Poll::new() else { return fault("cannot poll the subscription".into()) };
+    let registered = match &mut reader {
+        Reader::Raw(s) => poll.registry().register(s, Token(0), Interest::READABLE),
+        Reader::Compressed(s) => poll.registry().register(s, Token(0), Interest::READABLE),
+    };
+    if let Err(e) = registered {
+        return fault(format!("cannot poll the subscription ({e})"));
+    }
+    let mut events = Events::with_capacity(4);
+    let mut bad_samples_said = false;
+    while !shared.stop.load(Ordering::SeqCst) {
+        // Readable is edge-triggered: everything that came is taken each time, and the timeout
+        // looks at the stop flag.
+        let _ = poll.poll(&mut events, Some(POLL));
+        loop {
+            let taken = match &reader {
+                Reader::Raw(s) => s.take().map(|m| m.map(|(m, _)| Message::Raw(m))),
+                Reader::Compressed(s) => s.take().map(|m| m.map(|(m, _)| Message::Compressed(m))),
+            };
+            match taken {
+                Ok(Some(message)) => {
+                    let mut slot = shared.slot.lock().unwrap_or_else(PoisonError::into_inner);
+                    let number = slot.received;
+                    slot.received += 1;
+                    if slot.latest.replace((number, message, Instant::now())).is_some() {
+                        slot.skipped += 1;
+                    }
+                    drop(slot);
+                    shared.arrived.notify_all();
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    // A sample that does not decode as the type: said once, the next ones read.
+                    if !bad_samples_said {
+                        (options.notify)(&format!("{name}: a message could not be read as {} ({e}); skipped", kind.ros_name()));
+                        bad_samples_said = true;
+                    }
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// The subscription, of the type the topic carries.
+enum Reader {
+    Raw(Subscription<ImageMsg>),
+    Compressed(Subscription<CompressedImageMsg>),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dds_type_names_read_as_ros_names() {
+        assert_eq!(ros_type_name(IMAGE_DDS), "sensor_msgs/msg/Image");
+        assert_eq!(ros_type_name("std_msgs::msg::dds_::String_"), "std_msgs/msg/String");
+        assert_eq!(ros_type_name("odd"), "odd");
+        assert_eq!(ImageType::of_dds(COMPRESSED_DDS), Some(ImageType::Compressed));
+        assert_eq!(ImageType::of_dds("std_msgs::msg::dds_::String_"), None);
+    }
+
+    #[test]
+    fn an_image_message_decodes_from_cdr_with_its_bytes_at_once() {
+        // sensor_msgs/Image as rmw lays it out (little endian, no encapsulation header: the
+        // reader strips it): stamp, frame_id, height, width, encoding, is_bigendian, step, data.
+        let mut b: Vec<u8> = Vec::new();
+        let string = |b: &mut Vec<u8>, s: &str| {
+            while !b.len().is_multiple_of(4) {
+                b.push(0);
+            }
+            b.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+            b.extend_from_slice(s.as_bytes());
+            b.push(0);
+        };
+        let u32_at = |b: &mut Vec<u8>, v: u32| {
+            while !b.len().is_multiple_of(4) {
+                b.push(0);
+            }
+            b.extend_from_slice(&v.to_le_bytes());
+        };
+        u32_at(&mut b, 7);
+        u32_at(&mut b, 500);
+        string(&mut b, "cam");
+        u32_at(&mut b, 1);
+        u32_at(&mut b, 2);
+        string(&mut b, "bgr8");
+        b.push(0);
+        u32_at(&mut b, 6);
+        u32_at(&mut b, 6);
+        b.extend_from_slice(&[1, 2, 3, 4, 5, 6]);
+        let (m, _): (ImageMsg, usize) = cdr_encoding::from_bytes::<ImageMsg, byteorder::LittleEndian>(&b).unwrap();
+        assert_eq!((m.header.stamp.to_unix_ns(), m.header.frame_id.as_str()), (7_000_000_500, "cam"));
+        assert_eq!((m.width, m.height, m.encoding.as_str(), m.step), (2, 1, "bgr8", 6));
+        let img = Message::Raw(m).image().unwrap();
+        assert_eq!(img.get_pixel(0, 0).0, [3, 2, 1], "bgr8 read as RGB");
+        assert_eq!(img.get_pixel(1, 0).0, [6, 5, 4]);
+    }
+}
