@@ -3,7 +3,8 @@
 # + face + emotion) on ONNX Runtime and on tract, against Python onnxruntime running the same
 # ONNX file model-only, at 320 / 480 / 640, one thread. The Python side runs in a venv this
 # script makes (~/.cache/beckon/bench-venv) with the same onnxruntime version Beckon loads.
-# Usage: bash scripts/bench_perception.sh [IMAGE]   (after `beckon models install`)
+# Usage: bash scripts/bench_perception.sh [IMAGE]   (after `beckon models install`; builds with
+# --features tract)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 image="${1:-../shared/media/astronaut.png}"
@@ -13,7 +14,8 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv" || { echo "bench: python3 -m venv failed (apt-get install python3-venv)" >&2; exit 1; }
   "$venv/bin/python" -m pip install --quiet --disable-pip-version-check onnxruntime==1.32.0 numpy
 fi
-cargo build --release --locked --quiet
+# tract is a cargo feature, off in the default build.
+cargo build --release --locked --quiet --features tract
 for size in 320 480 640; do
   py=$("$venv/bin/python" - "$models/yolo11n-pose-$size.onnx" "$size" <<'PY'
 import sys, time

@@ -7,11 +7,12 @@
 #   clock-10    trained the same way, stepped on a 10 Hz clock, held frames repeating
 #   as-recorded trained on the recording's own frames, stepped on a clock at its 28 fps
 #               (the shipped recipe before issue 39, at the real rate)
-# Cross-subject 5-fold everywhere; cross-scene both directions for per-frame and as-recorded.
-# Two runs at a time, one thread each. Then scripts/rates_table.py OUT prints the tables.
+# Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
+# thread each. Then scripts/rates_table.py OUT prints the tables.
 #
 #   bash scripts/rates.sh [OUT]     (default results/rates; several hours on two cores)
-#   SEEDS="42" ONLY="per-frame" ... (a subset)
+#   SEEDS="42" ONLY="per-frame" ... (a subset; NO_SCENES=1: no cross-scene; NO_SUBJECTS=1: only
+#                                    cross-scene)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-results/rates}
@@ -30,8 +31,10 @@ for seed in ${SEEDS:-42 1 2}; do
     name=${c%%=*}
     if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then continue; fi
     flags="${c#*=} $COMMON --seed $seed"
-    jobs+=("eval cross-subject --data $DATA $flags --out $OUT/$name/s$seed/cross-subject")
-    if [ "$name" != clock-10 ] && [ -z "${NO_SCENES:-}" ]; then
+    if [ -z "${NO_SUBJECTS:-}" ]; then
+      jobs+=("eval cross-subject --data $DATA $flags --out $OUT/$name/s$seed/cross-subject")
+    fi
+    if [ -z "${NO_SCENES:-}" ]; then
       jobs+=("eval cross-scene --data $DATA --train-scenes env1 --test-scenes env2 $flags --out $OUT/$name/s$seed/env1-env2")
       jobs+=("eval cross-scene --data $DATA --train-scenes env2 --test-scenes env1 $flags --out $OUT/$name/s$seed/env2-env1")
     fi

@@ -12,3 +12,11 @@ cargo clippy --workspace --all-targets --release --locked -- -D warnings
 # ~/.cache/beckon/models is installed and verified).
 cargo run --release --locked --quiet -- models install
 cargo test --workspace --release --locked
+# With --tract (CI passes it): the features left out of the default build — tract, perception's
+# second engine, and the ONNX writer's differential test that decodes with tract's protobuf
+# types — linted and tested too (tract costs ~5 min of CPU to build).
+if [ "${1:-}" = "--tract" ]; then
+  features="beckon/tract,beckon-perception/tract,beckon-weights/tract"
+  cargo clippy --workspace --all-targets --release --locked --features "$features" -- -D warnings
+  cargo test --release --locked -p beckon-perception -p beckon-weights --features "$features"
+fi

@@ -60,3 +60,23 @@ fn a_missing_onnx_runtime_is_reported_with_the_command_that_installs_it() {
     assert!(line.contains("/nonexistent/libonnxruntime.so") && line.contains("fix: beckon models install"), "{line}");
     assert!(out.contains("not ready"), "{out}");
 }
+
+#[test]
+fn the_ready_line_names_a_camera_only_when_one_exists() {
+    let dir = std::env::temp_dir().join(format!("beckon-doctor-ready-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    fake_models(&dir);
+    let ort = beckon_perception::default_ort_library();
+    if !ort.is_file() {
+        return; // no ONNX Runtime on this machine: doctor is not ready (the test above covers that)
+    }
+    let (code, out) = doctor(&["--models", dir.to_str().unwrap(), "--ort-lib", ort.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{out}");
+    let ready = out.lines().find(|l| l.starts_with("ready: ")).unwrap_or_else(|| panic!("{out}"));
+    let camera = (0..10).map(|k| format!("/dev/video{k}")).find(|p| std::path::Path::new(p).exists());
+    match camera {
+        Some(cam) => assert!(ready.contains(&format!("--source {cam} ")), "{ready}"),
+        None => assert!(!ready.contains("/dev/video") && ready.contains("no camera here"), "{ready}"),
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -40,7 +40,8 @@ fn plot_err(path: &Path) -> impl Fn(String) -> EvalError + '_ {
     move |e| EvalError::Plot(path.display().to_string(), e)
 }
 
-/// Draws into a temporary PNG beside `path`, then renames it into place.
+/// Draws into an RGB buffer, encodes it as PNG (image's encoder: plotters' own would bring a
+/// second version of image and png into the build) and writes it atomically to `path`.
 fn atomic_png(
     path: &Path,
     size: (u32, u32),
@@ -48,15 +49,20 @@ fn atomic_png(
 ) -> Result<(), EvalError> {
     font()?;
     let err = plot_err(path);
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp.png", std::process::id()));
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
     {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        let root = BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
         draw(&root).map_err(&err)?;
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    let image = image::RgbImage::from_raw(size.0, size.1, rgb).ok_or_else(|| err("short plot buffer".into()))?;
+    beckon_core::atomic::write_atomic(path, |w| {
+        let mut png = Vec::new();
+        image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(std::io::Error::other)?;
+        w.write_all(&png)
+    })
+    .map_err(|e| err(e.to_string()))
 }
 
 type Chart<'a, 'b> =

@@ -88,14 +88,20 @@ pub enum Engine {
         /// The library.
         library: PathBuf,
     },
-    /// tract, pure Rust: no native library at all (slower on YOLO).
+    /// tract, pure Rust: no native library at all (slower on YOLO). Only in a build with the
+    /// `tract` feature (it is ~40 % of a cold build); elsewhere loading a model says so.
     Tract,
 }
 
+/// Whether this build has the tract engine (the `tract` cargo feature).
+pub const HAS_TRACT: bool = cfg!(feature = "tract");
+
+#[cfg(feature = "tract")]
 type TractPlan = std::sync::Arc<tract_onnx::prelude::TypedRunnableModel>;
 
 enum Backend {
     Ort(Session),
+    #[cfg(feature = "tract")]
     Tract(TractPlan),
 }
 
@@ -135,6 +141,15 @@ impl OnnxModel {
                         .map_err(|e| err(e.to_string()))?,
                 )
             }
+            #[cfg(not(feature = "tract"))]
+            Engine::Tract => {
+                let _ = input_dims;
+                return Err(err(
+                    "this build has no tract engine: build with `cargo build --release --features tract`, or use ONNX Runtime (the default)"
+                        .into(),
+                ));
+            }
+            #[cfg(feature = "tract")]
             Engine::Tract => {
                 use tract_onnx::prelude::*;
                 let fact = f32::fact(input_dims);
@@ -182,6 +197,7 @@ impl OnnxModel {
                     Some(names) => names.iter().map(|n| extract(outputs.get(*n).ok_or_else(|| err(format!("no output `{n}`")))?)).collect(),
                 }
             }
+            #[cfg(feature = "tract")]
             Backend::Tract(plan) => {
                 use tract_onnx::prelude::*;
                 let tensor = tract_onnx::prelude::Tensor::from_shape(dims, &input).map_err(|e| err(format!("tract: {e}")))?;

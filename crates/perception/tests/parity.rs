@@ -56,12 +56,23 @@ fn yolo_matches_the_reference_on_every_image_and_size() {
     yolo_parity(&shared, || Engine::Ort { library: default_ort_library() });
 }
 
+#[cfg(feature = "tract")]
 #[test]
 fn yolo_matches_the_reference_on_tract_too() {
     let Some(shared) = shared() else { return };
     yolo_parity(&shared, || Engine::Tract);
 }
 
+#[cfg(not(feature = "tract"))]
+#[test]
+fn without_the_tract_feature_the_tract_engine_says_how_to_get_it() {
+    let Some(shared) = shared() else { return };
+    let path = shared.join("models/reference").join(YoloSize::S320.file_name());
+    let e = beckon_perception::OnnxModel::load(&Engine::Tract, &path, 1, &[1, 3, 320, 320]).unwrap_err().to_string();
+    assert!(e.contains("--features tract"), "{e}");
+}
+
+#[cfg(feature = "tract")]
 #[test]
 fn astronaut_is_happy_on_tract_too() {
     let Some(shared) = shared() else { return };

@@ -830,6 +830,33 @@ mod tests {
     }
 
     #[test]
+    fn a_pixel_changed_inside_a_chunk_fails_its_crc_instead_of_playing() {
+        let dir = std::env::temp_dir().join(format!("beckon-bag-crc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("b.mcap");
+        let mut bag = small_bag(6, None);
+        // Frame 3's pixels, [3; 12], in its (uncompressed) chunk: one of them changed.
+        let at = bag.windows(12).position(|w| w == [3u8; 12]).unwrap();
+        bag[at] = 200;
+        std::fs::write(&path, &bag).unwrap();
+        // Refused at opening (the rate probe reads the first frames) or while playing.
+        let mut played = Vec::new();
+        let error = match BagSource::open(&path, None) {
+            Err(e) => e.to_string(),
+            Ok(mut source) => loop {
+                match source.next_frame() {
+                    Ok(Some(f)) => played.push(f.image.get_pixel(0, 0).0[0]),
+                    Ok(None) => panic!("a damaged chunk played to the end: {played:?}"),
+                    Err(e) => break e.to_string(),
+                }
+            },
+        };
+        assert!(error.contains("Chunk CRC failed") && error.contains("b.mcap"), "{error}");
+        assert!(!played.contains(&200), "the changed pixel never reaches a frame: {played:?}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn a_bag_plays_on_its_stamps_and_any_damage_is_an_error_or_an_end_never_a_panic() {
         let dir = std::env::temp_dir().join(format!("beckon-bag-damage-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

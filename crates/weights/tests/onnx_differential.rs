@@ -1,6 +1,8 @@
 //! Our ONNX writer against an independent protobuf decoder: tract's `ModelProto` (prost, from
 //! `onnx.proto`) decodes a graph with every attribute and initialiser kind we emit, and the
 //! converted models of ../shared/models/source, into exactly the graph we built.
+//! Needs the `tract` feature (`cargo test -p beckon-weights --features tract`; CI runs it).
+#![cfg(feature = "tract")]
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_weights::onnx::{Attr, Graph, IR_VERSION, OPSET};

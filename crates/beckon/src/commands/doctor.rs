@@ -95,7 +95,7 @@ fn ort_check(library: &std::path::Path) -> Check {
             detail: e.to_string(),
             fix: Some(
                 "beckon models install (puts libonnxruntime.so from the onnxruntime wheel into the models folder), or --ort-lib / \
-                 BECKON_ORT_LIB naming one; `--engine tract` runs without it, ~5x slower"
+                 BECKON_ORT_LIB naming one; `--engine tract` (a build with `--features tract`) runs without it, ~5x slower"
                     .into(),
             ),
         },

@@ -36,7 +36,7 @@ pub enum ShapeArg {
 pub enum EngineArg {
     /// ONNX Runtime (the library from the onnxruntime wheel).
     Ort,
-    /// tract: pure Rust, no native library (slower on YOLO).
+    /// tract: pure Rust, no native library (slower on YOLO); in a build with `--features tract`.
     Tract,
 }
 
