@@ -13,5 +13,5 @@ cd "$(dirname "$0")/.."
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$HOME/.cache/beckon/target}
 for run in $(seq "${1:-3}"); do
   cargo test --release --locked -q -p beckon --test ros2_camera -- --test-threads 1 --nocapture a_live 2>&1 |
-    grep -E "^(latency|raw|compressed):" | sed "s/^/run $run: /"
+    grep -oE "(latency,|raw:|compressed:).*" | sed "s/^/run $run: /"
 done

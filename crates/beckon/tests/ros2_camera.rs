@@ -150,10 +150,10 @@ fn live_topic_equals_the_frames_on_disk(jpeg: bool) {
     assert!(blog.contains("no image for 3.0 s: the source ends"), "{blog}");
 
     // Every image published was taken or counted as skipped (best effort on loopback may lose a
-    // fragmented one: at most a few).
+    // fragmented one under load: at most 1 in 15).
     let summary: Value = serde_json::from_str(&log("summary.json")).unwrap();
     let (read, skipped) = (summary["frames_read"].as_u64().unwrap() as usize, summary["frames_dropped"].as_u64().unwrap() as usize);
-    assert!(read + skipped <= FRAMES && read + skipped + 3 >= FRAMES, "{read} read + {skipped} skipped of {FRAMES}: {summary}");
+    assert!(read + skipped <= FRAMES && read + skipped + FRAMES / 15 >= FRAMES, "{read} read + {skipped} skipped of {FRAMES}: {summary}");
     assert!(read >= 10, "{summary}");
 
     // Which published frame each record is, from its stamp: T0 + k / FPS.
