@@ -27,17 +27,7 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-
-@dataclass
-class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
-
-
-@dataclass
-class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time
-    frame_id: str
+from std_msgs import Header, String, Time
 
 
 @dataclass
@@ -92,11 +82,6 @@ class Intent(IdlStruct, typename="hri_actions_msgs::msg::dds_::Intent_"):
     modality: str
     priority: uint8
     confidence: float32
-
-
-@dataclass
-class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
-    data: str
 
 
 @dataclass
