@@ -24,8 +24,9 @@ enum Command {
     Perceive(commands::perceive::PerceiveArgs),
     /// Perceive and track a video or a folder of frames and write a Beckon dataset.
     Extract(commands::perceive::ExtractArgs),
-    /// Run the live pipeline on a video, a camera (/dev/videoN) or a frame folder and emit
-    /// engage/disengage events (and, with --out-video, an annotated video).
+    /// Run the live pipeline on a video, a camera (/dev/videoN), a frame folder, a ROS 2 bag or
+    /// a live ROS 2 image topic (ros2:TOPIC) and emit engage/disengage events (and, with
+    /// --out-video, an annotated video; with --ros2, the ROS4HRI topics).
     ///
     /// Exit codes: 0 when the source ends normally, 1 on an error (bad source, model or frame;
     /// events written so far are flushed and kept), 2 on a wrong command line, 130 after
