@@ -18,5 +18,5 @@ cargo test --workspace --release --locked
 if [ "${1:-}" = "--tract" ]; then
   features="beckon/tract,beckon-perception/tract,beckon-weights/tract"
   cargo clippy --workspace --all-targets --release --locked --features "$features" -- -D warnings
-  cargo test --release --locked -p beckon-perception -p beckon-weights --features "$features"
+  cargo test --release --locked -p beckon-perception -p beckon-weights --features beckon-perception/tract,beckon-weights/tract
 fi
