@@ -94,7 +94,7 @@ impl Participant {
         topics
     }
 
-    /// The ROS types of `topic`'s publishers as discovered (`pkg/msg/Type`), sorted, unique.
+    /// The DDS type names of `topic`'s publishers as discovered, sorted, unique.
     fn publisher_types(&self, topic: &str) -> Vec<String> {
         let dds_name = format!("rt{topic}");
         let mut types: Vec<String> = self
@@ -103,7 +103,7 @@ impl Participant {
             .discovered_writers()
             .into_iter()
             .filter(|w| w.publication_topic_data.topic_name == dds_name)
-            .map(|w| ros_type_name(&w.publication_topic_data.type_name))
+            .map(|w| w.publication_topic_data.type_name)
             .collect();
         types.sort();
         types.dedup();
@@ -294,7 +294,6 @@ pub struct TopicSource {
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
     first_stamp_ns: Option<i64>,
-    last_stamp_ns: Option<i64>,
     frame_id: Option<String>,
     size: Option<(u32, u32)>,
     /// Stamps and message numbers of the first and the latest frames taken, for the rate.
@@ -341,7 +340,6 @@ impl TopicSource {
             shared,
             thread: Some(thread),
             first_stamp_ns: None,
-            last_stamp_ns: None,
             frame_id: None,
             size: None,
             rate_from: None,
@@ -385,7 +383,7 @@ impl LiveSource for TopicSource {
                     return Ok(None);
                 }
                 let silent = self.last_image_at.elapsed();
-                if !self.silent_said && silent >= self.options.silence_note && slot.received > 0 {
+                if !self.silent_said && silent >= self.options.silence_note && self.size.is_some() {
                     let more = match self.options.end_after {
                         Some(end) => format!("ending after {:.1} s without one", end.as_secs_f64()),
                         None => "waiting".to_owned(),
@@ -433,7 +431,6 @@ impl LiveSource for TopicSource {
             stamp_ns = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
         }
         let first = *self.first_stamp_ns.get_or_insert(stamp_ns);
-        self.last_stamp_ns = Some(stamp_ns);
         self.frame_id.get_or_insert_with(|| header.frame_id.clone());
         self.rate_from.get_or_insert((stamp_ns, number));
         self.rate_to = Some((stamp_ns, number));
@@ -474,23 +471,17 @@ fn subscribe(mut node: Node, participant: &Participant, topic: &Name, options: &
             return;
         }
         let types = participant.publisher_types(&options.topic);
-        let images: Vec<ImageType> = types
-            .iter()
-            .filter_map(|t| match t.as_str() {
-                "sensor_msgs/msg/Image" => Some(ImageType::Raw),
-                "sensor_msgs/msg/CompressedImage" => Some(ImageType::Compressed),
-                _ => None,
-            })
-            .collect();
-        match (images.first(), types.len()) {
-            (Some(&k), 1) => break k,
-            (_, 0) => {}
-            _ => {
-                return fault(format!(
-                    "its publishers carry {}, not sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage (alone)",
-                    types.join(" and ")
-                ))
+        if let [one] = types.as_slice() {
+            if let Some(kind) = ImageType::of_dds(one) {
+                break kind;
             }
+        }
+        if !types.is_empty() {
+            let named: Vec<String> = types.iter().map(|t| ros_type_name(t)).collect();
+            return fault(format!(
+                "its publishers carry {}, not sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage (alone)",
+                named.join(" and ")
+            ));
         }
         if !waiting_said && started.elapsed() >= Duration::from_secs(1) {
             (options.notify)(&format!("{name}: no publisher yet on domain {}; waiting", participant.domain_id()));
