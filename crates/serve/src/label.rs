@@ -4,9 +4,9 @@
 //! Served like the live view and behind the same doors ([`crate::access`]): the run's token on
 //! every request, a Host naming this server, and an Origin that is the page's own on every
 //! request a browser sends one with (saves included, so another site's page cannot post
-//! labels). Recorded frames (`run --record-video`) are decoded on a thread of their own, kept
-//! in memory as JPEG for the session open (blurred first with `--blur-faces`) and never written
-//! anywhere.
+//! labels). Recorded frames (`run --record-video`) are decoded on a thread of their own (a far
+//! frame reached by seeking, [`beckon_sources::VideoSource::seek_frame`]), kept in memory as JPEG
+//! for the session open (blurred first with `--blur-faces`) and never written anywhere.
 //!
 //! ## Endpoints (all take `token=`)
 //! - `GET /`: the page;
@@ -49,9 +49,14 @@ const JPEG_QUALITY: u8 = 85;
 const READ_AHEAD: usize = 30;
 
 /// JPEG bytes held in memory at most (about 700 frames of 640 x 480); those furthest behind
-/// the one asked for go first. Frames decoded on the way to one further on are not encoded or
-/// kept at all, so a jump to the end of a long session costs decoding only.
+/// the one asked for go first.
 pub const MAX_HELD_BYTES: usize = 48 << 20;
+
+/// A frame asked for further ahead than this, or behind the decoder, is reached by seeking
+/// (to the key frame before it) rather than by decoding every frame on the way: a jump costs
+/// at most a key frame interval of decoding wherever it lands. Frames decoded on the way to
+/// one further on are not encoded or kept.
+const SEEK_AHEAD: usize = 2 * READ_AHEAD;
 
 /// Frames behind the one asked for that are kept when decoded (stepping back a little is free).
 const KEEP_BEHIND: usize = 60;
@@ -93,10 +98,54 @@ struct Frames {
     want: Option<(String, usize)>,
     /// The session they are of.
     id: Option<String>,
-    jpegs: Vec<Option<Bytes>>,
+    /// The frames held, as JPEG, by index.
+    jpegs: BTreeMap<usize, Bytes>,
+    /// The index of the frame the decoder gives next.
+    next: usize,
+    /// The video's frame count, when its timestamps tell it.
+    count: Option<usize>,
+    /// The decoder has reached the end (from where it last started).
     ended: bool,
     error: Option<String>,
     closed: bool,
+}
+
+/// What the decoder does next for the frame asked for.
+#[derive(Debug, PartialEq, Eq)]
+enum Step {
+    /// Open the session's video (another session, or one read from its start only).
+    Open,
+    /// Seek to the frame asked for.
+    Seek(usize),
+    /// Decode the next frame.
+    Decode,
+    /// Nothing until asked again.
+    Wait,
+}
+
+impl Frames {
+    /// The decoder's next step towards frame `n` of session `id`, with read-ahead.
+    fn step(&self, id: &str, n: usize, seekable: bool) -> Step {
+        if self.id.as_deref() != Some(id) {
+            return Step::Open;
+        }
+        if self.error.is_some() || self.count.is_some_and(|c| n >= c) {
+            return Step::Wait;
+        }
+        if self.jpegs.contains_key(&n) {
+            // Read ahead of a frame held, from where the decoder is, if that is near.
+            let near = self.next > n && self.next <= n + READ_AHEAD;
+            return if near && !self.ended { Step::Decode } else { Step::Wait };
+        }
+        let behind = n < self.next;
+        let far = n > self.next + SEEK_AHEAD;
+        match (behind, far, seekable) {
+            (true, _, true) | (_, true, true) => Step::Seek(n),
+            (true, _, false) => Step::Open,
+            _ if self.ended => Step::Wait,
+            _ => Step::Decode,
+        }
+    }
 }
 
 struct Shared {
@@ -356,13 +405,13 @@ async fn frame(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) 
         let deadline = std::time::Instant::now() + FRAME_WAIT;
         loop {
             if frames.id.as_deref() == Some(id.as_str()) {
-                if let Some(Some(jpeg)) = frames.jpegs.get(n) {
+                if let Some(jpeg) = frames.jpegs.get(&n) {
                     return ([(header::CONTENT_TYPE, "image/jpeg"), (header::CACHE_CONTROL, "no-store")], jpeg.clone()).into_response();
                 }
                 if let Some(e) = &frames.error {
                     return error_response(StatusCode::NOT_FOUND, e);
                 }
-                if frames.ended && n >= frames.jpegs.len() {
+                if frames.count.is_some_and(|c| n >= c) || (frames.ended && n >= frames.next) {
                     return error_response(StatusCode::NOT_FOUND, format!("session {id} has no video frame {n}"));
                 }
             }
@@ -423,108 +472,139 @@ fn relative(dir: &Path, path: &Path) -> String {
     path.strip_prefix(dir).unwrap_or(path).display().to_string()
 }
 
-/// The decoder thread: decodes the video of the session asked for, towards the frame asked for
-/// and [`READ_AHEAD`] beyond, into JPEGs held in [`Frames`].
+/// The decoder thread: decodes the video of the session asked for, from the frame asked for
+/// (seeking to it) and [`READ_AHEAD`] beyond, into JPEGs held in [`Frames`].
 fn decode_frames(shared: &Shared) {
     let mut source: Option<(beckon_sources::Source, Option<Session>)> = None;
     loop {
-        let (id, reset) = {
+        let (id, step) = {
             let mut f = lock(&shared.frames);
             loop {
                 if f.closed {
                     return;
                 }
+                let seekable = source.as_ref().is_some_and(|(s, _)| matches!(s, beckon_sources::Source::Video(_)));
                 if let Some((id, n)) = f.want.clone() {
-                    // Asked for a frame dropped from memory: decode from the start again.
-                    let dropped = f.id.as_deref() == Some(id.as_str()) && f.jpegs.get(n).is_some_and(Option::is_none);
-                    if f.id.as_deref() != Some(id.as_str()) || dropped {
-                        break (id, true);
-                    }
-                    if !f.ended && f.error.is_none() && f.jpegs.len() <= n + READ_AHEAD {
-                        break (id, false);
+                    let step = f.step(&id, n, seekable);
+                    if step != Step::Wait {
+                        break (id, step);
                     }
                 }
                 f = shared.wake.wait(f).unwrap_or_else(PoisonError::into_inner);
             }
         };
-        if reset {
-            let opened = open_video(&shared.config, &id);
-            let mut f = lock(&shared.frames);
-            (f.id, f.jpegs, f.ended, f.error) = (Some(id), Vec::new(), false, None);
-            match opened {
-                Ok(s) => source = Some(s),
-                Err(e) => {
-                    source = None;
-                    f.error = Some(e);
+        match step {
+            Step::Open => {
+                let opened = open_video(&shared.config, &id);
+                let mut f = lock(&shared.frames);
+                (f.id, f.jpegs, f.next, f.count, f.ended, f.error) = (Some(id), BTreeMap::new(), 0, None, false, None);
+                match opened {
+                    Ok((s, session, count)) => {
+                        f.count = count;
+                        source = Some((s, session));
+                    }
+                    Err(e) => {
+                        source = None;
+                        f.error = Some(e);
+                    }
                 }
             }
-            shared.ready.notify_all();
-            continue;
-        }
-        let Some((src, session)) = source.as_mut() else { continue };
-        let next = src.next_frame();
-        let mut f = lock(&shared.frames);
-        if f.id.as_deref() != Some(id.as_str()) {
-            continue;
-        }
-        match next {
-            Ok(Some(_)) if f.want.as_ref().is_some_and(|(_, n)| frame_index_of(&f) + KEEP_BEHIND < *n) => {
-                // On the way to a frame further on: decoded, not encoded or kept.
-                f.jpegs.push(None);
-            }
-            Ok(Some(mut frame)) => {
-                if shared.config.blur_faces {
-                    let persons = session.as_ref().and_then(|s| s.frames.get(frame.index)).map_or(&[][..], |fr| &fr.persons[..]);
-                    beckon_runtime::overlay::blur_faces(&mut frame.image, persons);
+            Step::Seek(n) => {
+                let Some((src, _)) = source.as_mut() else { continue };
+                let sought = src.seek_frame(n);
+                let mut f = lock(&shared.frames);
+                match sought {
+                    Ok(beckon_sources::Seek::At) => (f.next, f.ended) = (n, false),
+                    Ok(beckon_sources::Seek::PastTheEnd) => (f.next, f.ended) = (n, true),
+                    // Not seekable after all: from the start.
+                    Ok(beckon_sources::Seek::NotSeekable) => f.id = None,
+                    Err(e) => f.error = Some(e.to_string()),
                 }
-                let mut jpeg = Vec::with_capacity(64 * 1024);
-                let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY);
-                let encoded = frame.image.write_with_encoder(encoder).ok().map(|()| Bytes::from(jpeg));
-                f.jpegs.push(encoded);
-                forget_far_frames(&mut f);
             }
-            Ok(None) => f.ended = true,
-            Err(e) => f.error = Some(e.to_string()),
+            Step::Decode => {
+                let Some((src, session)) = source.as_mut() else { continue };
+                let next = src.next_frame();
+                let mut f = lock(&shared.frames);
+                if f.id.as_deref() != Some(id.as_str()) {
+                    continue;
+                }
+                match next {
+                    Ok(Some(frame)) => {
+                        f.next = frame.index + 1;
+                        // On the way to a frame further on: decoded, not encoded or kept.
+                        if f.want.as_ref().is_none_or(|(_, n)| frame.index + KEEP_BEHIND >= *n) {
+                            let index = frame.index;
+                            let blur = shared.config.blur_faces.then_some(session.as_ref()).flatten();
+                            drop(f);
+                            let encoded = encode(frame, blur);
+                            f = lock(&shared.frames);
+                            if f.id.as_deref() != Some(id.as_str()) {
+                                continue;
+                            }
+                            if let Some(jpeg) = encoded {
+                                f.jpegs.insert(index, jpeg);
+                            }
+                            forget_far_frames(&mut f);
+                        }
+                    }
+                    Ok(None) => f.ended = true,
+                    Err(e) => f.error = Some(e.to_string()),
+                }
+            }
+            Step::Wait => continue,
         }
         shared.ready.notify_all();
     }
 }
 
-/// The index the next decoded frame takes.
-fn frame_index_of(f: &Frames) -> usize {
-    f.jpegs.len()
+/// A frame as the page shows it: faces blurred (with the session's observations), as JPEG.
+fn encode(mut frame: beckon_sources::SourceFrame, blur: Option<&Session>) -> Option<Bytes> {
+    if let Some(session) = blur {
+        let persons = session.frames.get(frame.index).map_or(&[][..], |fr| &fr.persons[..]);
+        beckon_runtime::overlay::blur_faces(&mut frame.image, persons);
+    }
+    let mut jpeg = Vec::with_capacity(64 * 1024);
+    let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY);
+    frame.image.write_with_encoder(encoder).ok().map(|()| Bytes::from(jpeg))
 }
 
 /// Keeps at most [`MAX_HELD_BYTES`] of JPEGs in memory: drops the frames more than
 /// [`KEEP_BEHIND`] before the one wanted first (oldest first), then those furthest after it,
 /// then the few just behind it.
 fn forget_far_frames(f: &mut Frames) {
-    let mut held: usize = f.jpegs.iter().flatten().map(Bytes::len).sum();
+    let mut held: usize = f.jpegs.values().map(Bytes::len).sum();
     if held <= MAX_HELD_BYTES {
         return;
     }
-    let want = f.want.as_ref().map_or(0, |(_, n)| *n).min(f.jpegs.len());
+    let want = f.want.as_ref().map_or(0, |(_, n)| *n);
     let near = want.saturating_sub(KEEP_BEHIND);
-    let (far_behind, rest) = f.jpegs.split_at_mut(near);
-    let (just_behind, ahead) = rest.split_at_mut(want - near);
-    for j in far_behind.iter_mut().chain(ahead.iter_mut().rev()).chain(just_behind.iter_mut()) {
+    let far_behind = f.jpegs.range(..near).map(|(&i, _)| i);
+    let ahead = f.jpegs.range(want..).rev().map(|(&i, _)| i);
+    let just_behind = f.jpegs.range(near..want).map(|(&i, _)| i);
+    let order: Vec<usize> = far_behind.chain(ahead).chain(just_behind).collect();
+    for i in order {
         if held <= MAX_HELD_BYTES {
             break;
         }
-        if let Some(b) = j.take() {
+        if let Some(b) = f.jpegs.remove(&i) {
             held -= b.len();
         }
     }
 }
 
-/// The video of session `id` and, to blur faces, its observations.
-fn open_video(config: &LabelConfig, id: &str) -> Result<(beckon_sources::Source, Option<Session>), String> {
+/// The video of session `id`, to blur faces its observations, and its frame count when the
+/// video's timestamps tell it.
+fn open_video(config: &LabelConfig, id: &str) -> Result<(beckon_sources::Source, Option<Session>, Option<usize>), String> {
     let entry = beckon_dataset::labels::entry(&config.dataset, id).map_err(|e| e.to_string())?;
     let Some(video) = &entry.video else { return Err(format!("session {id} was recorded without its video")) };
     let path = native::inside(&config.dataset, video).map_err(|e| e.to_string())?;
-    let source = beckon_sources::Source::open(&path).map_err(|e| e.to_string())?;
+    let mut source = beckon_sources::Source::open(&path).map_err(|e| e.to_string())?;
+    let count = match &mut source {
+        beckon_sources::Source::Video(v) => Some(v.frame_count().map_err(|e| e.to_string())?).filter(|&c| c > 0),
+        _ => None,
+    };
     let session = if config.blur_faces { Some(native::read_session(&config.dataset, &entry).map_err(|e| e.to_string())?) } else { None };
-    Ok((source, session))
+    Ok((source, session, count))
 }
 
 #[cfg(test)]
@@ -536,14 +616,33 @@ mod tests {
         // 3,000 frames of 70 kB (a 640 x 480 JPEG): 210 MB if all were kept.
         let frame = Bytes::from(vec![0u8; 70_000]);
         let mut f = Frames { want: Some(("s".into(), 2_000)), id: Some("s".into()), ..Frames::default() };
-        for _ in 0..3_000 {
-            f.jpegs.push(Some(frame.clone()));
+        for i in 0..3_000 {
+            f.jpegs.insert(i, frame.clone());
             forget_far_frames(&mut f);
         }
-        let held: usize = f.jpegs.iter().flatten().map(Bytes::len).sum();
+        let held: usize = f.jpegs.values().map(Bytes::len).sum();
         assert!(held <= MAX_HELD_BYTES, "{held} bytes held");
         // The frames around the one asked for are the ones kept.
-        assert!((1_990..2_030).all(|n| f.jpegs[n].is_some()));
-        assert!(f.jpegs[0].is_none() && f.jpegs[2_999].is_none());
+        assert!((1_990..2_030).all(|n| f.jpegs.contains_key(&n)));
+        assert!(!f.jpegs.contains_key(&0) && !f.jpegs.contains_key(&2_999));
+    }
+
+    #[test]
+    fn a_frame_far_ahead_or_behind_is_sought_one_near_is_decoded_to() {
+        let mut f = Frames { id: Some("s".into()), next: 100, count: Some(10_000), ..Frames::default() };
+        assert_eq!(f.step("other", 5, true), Step::Open);
+        // Just ahead: decode on; far ahead or behind: seek (or, unseekable, decode on / reopen).
+        assert_eq!(f.step("s", 100 + SEEK_AHEAD, true), Step::Decode);
+        assert_eq!(f.step("s", 101 + SEEK_AHEAD, true), Step::Seek(101 + SEEK_AHEAD));
+        assert_eq!(f.step("s", 9_999, false), Step::Decode);
+        assert_eq!(f.step("s", 50, true), Step::Seek(50));
+        assert_eq!(f.step("s", 50, false), Step::Open);
+        // Past the video's end: nothing to do (the request is answered 404).
+        assert_eq!(f.step("s", 10_000, true), Step::Wait);
+        // A frame held: read ahead of it while the decoder is near, then wait.
+        f.jpegs.insert(90, Bytes::from_static(b"jpeg"));
+        assert_eq!(f.step("s", 90, true), Step::Decode);
+        f.next = 90 + READ_AHEAD + 1;
+        assert_eq!(f.step("s", 90, true), Step::Wait);
     }
 }

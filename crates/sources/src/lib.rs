@@ -128,6 +128,17 @@ pub struct SourceFrame {
     pub observations: Option<Vec<beckon_core::Observation>>,
 }
 
+/// What [`Source::seek_frame`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Seek {
+    /// The next frame read is the one asked for.
+    At,
+    /// The source has fewer frames: the next read is the end.
+    PastTheEnd,
+    /// This kind of source is read from its start only; nothing moved.
+    NotSeekable,
+}
+
 /// A source of frames.
 pub enum Source {
     /// A video file.
@@ -282,6 +293,15 @@ impl Source {
         }
     }
 
+    /// Moves to frame `n`, so that the next frame read is frame `n`: a video seeks
+    /// ([`VideoSource::seek_frame`]); other sources cannot.
+    pub fn seek_frame(&mut self, n: usize) -> Result<Seek, SourceError> {
+        match self {
+            Source::Video(v) => Ok(if v.seek_frame(n)? { Seek::At } else { Seek::PastTheEnd }),
+            _ => Ok(Seek::NotSeekable),
+        }
+    }
+
     /// The next frame, or `None` at the end.
     pub fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
         match self {
@@ -354,6 +374,16 @@ pub struct VideoSource {
     pending: std::collections::VecDeque<SourceFrame>,
     /// The first frame's timestamp: times count from it (cameras stamp with the clock).
     first_pts: Option<i64>,
+    /// Every frame's timestamp in presentation order, read from the packets when a seek first
+    /// needs it: a frame's index is its place here, wherever decoding started.
+    pts_index: Option<Vec<i64>>,
+    /// Frames before this index are decoded (to reach a frame after a seek) but not converted
+    /// or returned.
+    skip_before: usize,
+    /// Frames the decoder has produced since the file was opened, those skipped included.
+    decoded: usize,
+    /// The index of the frame decoded last.
+    last_decoded: Option<usize>,
 }
 
 impl std::fmt::Debug for VideoSource {
@@ -428,16 +458,144 @@ impl VideoSource {
             flushed: false,
             pending: Default::default(),
             first_pts: None,
+            pts_index: None,
+            skip_before: 0,
+            decoded: 0,
+            last_decoded: None,
         })
+    }
+
+    /// Frames the decoder has produced since the file was opened (those passed over on the way
+    /// to a frame included): the work a reader's requests cost.
+    pub fn frames_decoded(&self) -> usize {
+        self.decoded
+    }
+
+    /// The frame count, from the packets' timestamps (read once, without decoding).
+    pub fn frame_count(&mut self) -> Result<usize, SourceError> {
+        Ok(self.index_pts()?.map_or(0, <[i64]>::len))
+    }
+
+    /// Reads every packet's timestamp of the video stream, without decoding, once. `None` when
+    /// a packet has none (frames then have no place but their count from the start).
+    fn index_pts(&mut self) -> Result<Option<&[i64]>, SourceError> {
+        if self.pts_index.is_none() {
+            let local = format!("file:{}", self.path.display());
+            let mut options = ffmpeg::Dictionary::new();
+            options.set("protocol_whitelist", "file");
+            let mut input = ffmpeg::format::input_with_dictionary(&local, options)
+                .map_err(|e| SourceError::Open { path: self.path.clone(), detail: format!("not a video FFmpeg can read ({e})") })?;
+            let mut all = Vec::new();
+            let mut complete = true;
+            for (stream, packet) in input.packets() {
+                if stream.index() != self.stream {
+                    continue;
+                }
+                match packet.pts() {
+                    Some(pts) => all.push(pts),
+                    None => complete = false,
+                }
+            }
+            all.sort_unstable();
+            all.dedup();
+            self.pts_index = Some(if complete { all } else { Vec::new() });
+        }
+        Ok(self.pts_index.as_deref().filter(|p| !p.is_empty()))
+    }
+
+    /// Moves to frame `n`: the next frame read is frame `n` (or the end, past the last). Seeks
+    /// to the key frame at or before it and decodes from there, so a jump costs at most a key
+    /// frame interval of decoding, wherever `n` is. A file without timestamps on every packet
+    /// (or one whose seek lands after `n`) is decoded from the start instead. Returns whether
+    /// the file has frame `n`.
+    pub fn seek_frame(&mut self, n: usize) -> Result<bool, SourceError> {
+        let frame_err = |path: &Path, detail: String| SourceError::Frame { path: path.to_owned(), frame: n, detail };
+        let Some(index) = self.index_pts()? else {
+            // No timestamps to place frames by: from the start, counting.
+            self.rewind_to_start()?;
+            self.skip_before = n;
+            return Ok(self.frames_hint.is_none_or(|len| n < len));
+        };
+        let count = index.len();
+        let (first, target) = (index[0], index.get(n).copied());
+        self.first_pts = Some(first);
+        let Some(target) = target else {
+            self.pending.clear();
+            self.flushed = true;
+            self.index = count;
+            return Ok(false);
+        };
+        // Stream time base -> FFmpeg's microseconds (seeking with no stream named takes them),
+        // rounded down so that the key frame found is at or before the target.
+        let target_us = (target as f64 * self.time_base * 1e6).floor() as i64;
+        let path = self.path.clone();
+        self.rewind(target_us).map_err(|e| frame_err(&path, e.to_string()))?;
+        self.skip_before = n;
+        // A container that cannot seek exactly may land after the target: then from the start.
+        let landed = self.peek_next_index()?;
+        if landed.is_some_and(|i| i > n) {
+            self.rewind_to_start()?;
+            self.skip_before = n;
+        }
+        Ok(true)
+    }
+
+    /// Seeks the file to the key frame at or before `us` (FFmpeg's microseconds) and empties
+    /// the decoder.
+    fn rewind(&mut self, us: i64) -> Result<(), SourceError> {
+        self.input.seek(us, ..us).map_err(|e| SourceError::Frame {
+            path: self.path.clone(),
+            frame: self.index,
+            detail: format!("seek failed: {e}"),
+        })?;
+        self.decoder.flush();
+        self.pending.clear();
+        self.flushed = false;
+        Ok(())
+    }
+
+    fn rewind_to_start(&mut self) -> Result<(), SourceError> {
+        self.input.seek(i64::MIN, ..).map_err(|e| SourceError::Frame {
+            path: self.path.clone(),
+            frame: self.index,
+            detail: format!("seek failed: {e}"),
+        })?;
+        self.decoder.flush();
+        self.pending.clear();
+        self.flushed = false;
+        self.index = 0;
+        Ok(())
+    }
+
+    /// Decodes until the decoder gives a frame and returns that frame's index (`None` at the
+    /// end): where a seek landed. Frames before [`skip_before`](Self::skip_before) are not kept.
+    fn peek_next_index(&mut self) -> Result<Option<usize>, SourceError> {
+        let before = self.decoded;
+        while self.decoded == before && !self.flushed {
+            self.read_packet()?;
+        }
+        Ok(if self.decoded > before { self.last_decoded } else { None })
     }
 
     fn drain(&mut self) -> Result<(), SourceError> {
         let mut decoded = ffmpeg::frame::Video::empty();
         while self.decoder.receive_frame(&mut decoded).is_ok() {
+            self.decoded += 1;
+            let pts = decoded.timestamp();
+            // Its place among the file's frames when they are indexed, else the count so far.
+            let index = match (pts, &self.pts_index) {
+                (Some(pts), Some(all)) if !all.is_empty() => all.binary_search(&pts).unwrap_or_else(|i| i),
+                _ => self.index,
+            };
+            self.index = index + 1;
+            self.last_decoded = Some(index);
+            if index < self.skip_before {
+                continue;
+            }
             let mut rgb = ffmpeg::frame::Video::empty();
             self.scaler.run(&decoded, &mut rgb).map_err(|e| SourceError::Frame {
                 path: self.path.clone(),
-                frame: self.index,
+                frame: index,
                 detail: e.to_string(),
             })?;
             let (w, h) = (rgb.width(), rgb.height());
@@ -449,20 +607,52 @@ impl VideoSource {
             }
             let image = RgbImage::from_raw(w, h, buf).ok_or_else(|| SourceError::Frame {
                 path: self.path.clone(),
-                frame: self.index,
+                frame: index,
                 detail: "short frame".into(),
             })?;
-            let time_s = match decoded.timestamp() {
+            let time_s = match pts {
                 Some(pts) => {
                     let first = *self.first_pts.get_or_insert(pts);
                     (pts - first) as f64 * self.time_base
                 }
-                None => self.index as f64 / self.fps.unwrap_or(25.0),
+                None => index as f64 / self.fps.unwrap_or(25.0),
             };
-            self.pending.push_back(SourceFrame { index: self.index, time_s, image, observations: None });
-            self.index += 1;
+            self.pending.push_back(SourceFrame { index, time_s, image, observations: None });
         }
         Ok(())
+    }
+
+    /// Reads one packet into the decoder and takes what it decodes.
+    fn read_packet(&mut self) -> Result<(), SourceError> {
+        let mut packet = ffmpeg::Packet::empty();
+        match packet.read(&mut self.input) {
+            Ok(()) => {
+                if packet.stream() != self.stream {
+                    return Ok(());
+                }
+                // A corrupt packet is skipped, as players do; the decoder resynchronises.
+                if self.decoder.send_packet(&packet).is_err() {
+                    return Ok(());
+                }
+            }
+            Err(ffmpeg::Error::Eof) => {
+                let _ = self.decoder.send_eof();
+                self.flushed = true;
+            }
+            // Corrupt data: skip it and read on (the demuxer resynchronises).
+            Err(ffmpeg::Error::InvalidData) => return Ok(()),
+            // A live device with nothing ready yet.
+            Err(ffmpeg::Error::Other { errno }) if errno == ffmpeg::util::error::EAGAIN => {
+                std::thread::sleep(std::time::Duration::from_millis(2));
+                return Ok(());
+            }
+            // Anything else (a camera unplugged, an I/O error) ends the stream with an error,
+            // never as if the source had ended normally.
+            Err(e) => {
+                return Err(SourceError::Frame { path: self.path.clone(), frame: self.index, detail: format!("read failed: {e}") });
+            }
+        }
+        self.drain()
     }
 
     fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
@@ -473,35 +663,77 @@ impl VideoSource {
             if self.flushed {
                 return Ok(None);
             }
-            let mut packet = ffmpeg::Packet::empty();
-            match packet.read(&mut self.input) {
-                Ok(()) => {
-                    if packet.stream() != self.stream {
-                        continue;
-                    }
-                    // A corrupt packet is skipped, as players do; the decoder resynchronises.
-                    if self.decoder.send_packet(&packet).is_err() {
-                        continue;
-                    }
-                }
-                Err(ffmpeg::Error::Eof) => {
-                    let _ = self.decoder.send_eof();
-                    self.flushed = true;
-                }
-                // Corrupt data: skip it and read on (the demuxer resynchronises).
-                Err(ffmpeg::Error::InvalidData) => continue,
-                // A live device with nothing ready yet.
-                Err(ffmpeg::Error::Other { errno }) if errno == ffmpeg::util::error::EAGAIN => {
-                    std::thread::sleep(std::time::Duration::from_millis(2));
-                    continue;
-                }
-                // Anything else (a camera unplugged, an I/O error) ends the stream with an error,
-                // never as if the source had ended normally.
-                Err(e) => {
-                    return Err(SourceError::Frame { path: self.path.clone(), frame: self.index, detail: format!("read failed: {e}") });
-                }
-            }
-            self.drain()?;
+            self.read_packet()?;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every frame of `path` decoded from the start: (index, time, pixels).
+    fn decode_all(path: &Path) -> Vec<(usize, f64, Vec<u8>)> {
+        let mut v = VideoSource::open(path).unwrap();
+        std::iter::from_fn(|| v.next_frame().unwrap()).map(|f| (f.index, f.time_s, f.image.into_raw())).collect()
+    }
+
+    /// Seeks a fresh source to each of `targets` in turn and checks the frame read next is that
+    /// frame of a decoding from the start, pixel for pixel, and that each jump decoded at most
+    /// `max_decoded_per_jump` frames.
+    fn check_seeks(path: &Path, targets: &[usize], max_decoded_per_jump: usize) {
+        let all = decode_all(path);
+        let mut v = VideoSource::open(path).unwrap();
+        assert_eq!(v.frame_count().unwrap(), all.len(), "{}", path.display());
+        for &n in targets {
+            let before = v.frames_decoded();
+            assert!(v.seek_frame(n).unwrap(), "frame {n}");
+            let f = v.next_frame().unwrap().unwrap();
+            let cost = v.frames_decoded() - before;
+            assert_eq!((f.index, f.time_s), (all[n].0, all[n].1), "frame {n}");
+            assert!(f.image.as_raw() == &all[n].2, "frame {n} of {}: other pixels after the seek", path.display());
+            assert!(cost <= max_decoded_per_jump, "frame {n}: {cost} frames decoded to reach it");
+            eprintln!("{}: frame {n} reached decoding {cost} frames", path.display());
+        }
+        // Past the end: nothing more, and back again.
+        assert!(!v.seek_frame(all.len()).unwrap());
+        assert!(v.next_frame().unwrap().is_none());
+        assert!(v.seek_frame(3).unwrap());
+        assert_eq!(v.next_frame().unwrap().unwrap().index, 3);
+    }
+
+    #[test]
+    fn a_video_written_by_beckon_seeks_to_any_frame_decoding_at_most_a_key_frame_interval() {
+        let path = std::env::temp_dir().join(format!("beckon-seek-{}.mp4", std::process::id()));
+        // 90 frames at 30 fps, each its own picture (a bar whose place is the frame's number).
+        let mut w = VideoWriter::create(&path, 64, 48, 30.0).unwrap();
+        for i in 0..90u32 {
+            let image = RgbImage::from_fn(64, 48, |x, y| {
+                if (x + y / 8) % 64 == (i * 5) % 64 {
+                    image::Rgb([250, 250, 250])
+                } else {
+                    image::Rgb([20, 40, 60])
+                }
+            });
+            w.write(&image).unwrap();
+        }
+        w.finish().unwrap();
+        // Key frames every 30 frames: a jump decodes at most those since the last one (+ the
+        // decoder's delay).
+        check_seeks(&path, &[75, 89, 10, 45, 44, 0], 30 + 8);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn a_real_avi_seeks_to_any_frame_as_decoded_from_the_start() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/media/vtest.avi");
+        if !path.exists() {
+            eprintln!("skipped: {} is not there", path.display());
+            return;
+        }
+        // OpenCV's sample (MPEG-4 Part 2 in AVI, 795 frames): its key frames are far apart, so
+        // only the result is checked against decoding from the start, and that the last frame
+        // costs less than decoding everything.
+        check_seeks(&path, &[794, 400, 17, 793], 700);
     }
 }

@@ -1,0 +1,96 @@
+//! The labelling page's frames: any frame of a long recorded video is served as that frame,
+//! whatever was asked before it — a jump far ahead, back to the start, to the last frame — and a
+//! frame past the end is a 404 at once. Loopback only.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::Path;
+use std::time::Duration;
+
+use beckon_core::SessionMeta;
+use beckon_dataset::native::SessionRecorder;
+use beckon_serve::label::{LabelConfig, LabelServer};
+use beckon_serve::{Access, Limits};
+use beckon_sources::{Source, VideoWriter};
+use image::{Rgb, RgbImage};
+
+const TOKEN: &str = "label-frames-test-token";
+const FRAMES: u32 = 240;
+
+/// Frame `i`: a white bar whose column is the frame's number, on a dark ground.
+fn picture(i: u32) -> RgbImage {
+    RgbImage::from_fn(96, 64, |x, _| if x / 2 == i % 48 { Rgb([250, 250, 250]) } else { Rgb([20, 40, 60]) })
+}
+
+/// (status, body) of `GET path`.
+fn get(addr: SocketAddr, path: &str) -> (u16, Vec<u8>) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(40))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut out = Vec::new();
+    s.read_to_end(&mut out).unwrap();
+    let head_end = out.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+    let status = std::str::from_utf8(&out[9..12]).unwrap().parse().unwrap();
+    (status, out[head_end + 4..].to_vec())
+}
+
+/// Mean absolute difference of two images' values.
+fn distance(a: &RgbImage, b: &RgbImage) -> f64 {
+    a.as_raw().iter().zip(b.as_raw()).map(|(&x, &y)| f64::from(x.abs_diff(y))).sum::<f64>() / a.as_raw().len() as f64
+}
+
+fn record(dir: &Path) -> Vec<RgbImage> {
+    let meta =
+        SessionMeta { id: "long".into(), scene: None, recorded: None, source: "test".into(), image_size: Some([96, 64]), fps: Some(30.0) };
+    let mut session = SessionRecorder::create(dir, meta).unwrap();
+    for i in 0..FRAMES {
+        session.push(Some(f64::from(i) / 30.0), &[]).unwrap();
+    }
+    session.finish(Some("videos/long.mp4".into())).unwrap();
+    std::fs::create_dir_all(dir.join("videos")).unwrap();
+    let mut video = VideoWriter::create(&dir.join("videos/long.mp4"), 96, 64, 30.0).unwrap();
+    for i in 0..FRAMES {
+        video.write(&picture(i)).unwrap();
+    }
+    video.finish().unwrap();
+    // The frames as decoding from the start gives them (the encoder's losses included).
+    let mut source = Source::open(&dir.join("videos/long.mp4")).unwrap();
+    std::iter::from_fn(|| source.next_frame().unwrap()).map(|f| f.image).collect()
+}
+
+#[test]
+fn any_frame_of_a_long_video_is_served_as_that_frame_in_any_order() {
+    let dir = std::env::temp_dir().join(format!("beckon-label-frames-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let decoded = record(&dir);
+    assert_eq!(decoded.len(), FRAMES as usize);
+    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let server = LabelServer::start(LabelConfig {
+        addr,
+        access: Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap(),
+        limits: Limits::default(),
+        dataset: dir.clone(),
+        suggest: None,
+        fps: 30.0,
+        blur_faces: false,
+        probabilities: None,
+    })
+    .unwrap();
+    let addr = server.local_addr();
+    // Far ahead, back to the start, the last, just behind it, the middle, one step on.
+    for n in [200usize, 3, 239, 236, 120, 121, 0] {
+        let (status, body) = get(addr, &format!("/api/frame?id=long&frame={n}&token={TOKEN}"));
+        assert_eq!(status, 200, "frame {n}: {}", String::from_utf8_lossy(&body));
+        let served = image::load_from_memory(&body).unwrap().to_rgb8();
+        let own = distance(&served, &decoded[n]);
+        // The bar moves two columns a frame: the neighbours differ by far more than JPEG's loss.
+        let next = distance(&served, &decoded[(n + 1) % FRAMES as usize]);
+        let prev = distance(&served, &decoded[(n + FRAMES as usize - 1) % FRAMES as usize]);
+        assert!(own < 3.0 && own * 3.0 < next.min(prev), "frame {n}: {own:.2} from itself, {next:.2} / {prev:.2} from its neighbours");
+    }
+    let (status, body) = get(addr, &format!("/api/frame?id=long&frame={FRAMES}&token={TOKEN}"));
+    assert_eq!(status, 404, "{}", String::from_utf8_lossy(&body));
+    drop(server);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
