@@ -39,7 +39,8 @@ fn write_frames(shared: &Path, dir: &Path, jpeg: bool) {
         let mut f = source.next_frame().unwrap().unwrap();
         f.image = image::imageops::resize(&f.image, 640, 480, image::imageops::FilterType::Triangle);
         if jpeg {
-            let mut out = std::fs::File::create(dir.join(format!("{k:04}.jpg"))).unwrap();
+            // Buffered: the encoder writes a few bytes at a time (unbuffered, ~0.1 s a frame).
+            let mut out = std::io::BufWriter::new(std::fs::File::create(dir.join(format!("{k:04}.jpg"))).unwrap());
             image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90).encode_image(&f.image).unwrap();
         } else {
             f.image.save(dir.join(format!("{k:04}.png"))).unwrap();
@@ -272,7 +273,7 @@ fn faulty(
         let first =
             image::open(frames_dir.join("0000.jpg")).unwrap().resize_exact(3840, 2160, image::imageops::FilterType::Triangle).to_rgb8();
         std::fs::create_dir_all(dir.join("big")).unwrap();
-        let mut out = std::fs::File::create(dir.join("big/0000.jpg")).unwrap();
+        let mut out = std::io::BufWriter::new(std::fs::File::create(dir.join("big/0000.jpg")).unwrap());
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90).encode_image(&first).unwrap();
     }
     let mut args = vec!["--events", "EVENTS", "--ros-domain-id", "44"];
