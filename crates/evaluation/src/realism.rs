@@ -167,6 +167,9 @@ pub struct RealismExperiment {
     pub split: SplitBy,
     /// Calibration: real tracks of even index against those of odd index (no synthetic windows).
     pub real_halves: bool,
+    /// Draw synthetic windows through the observation model (beyond the paper), with these
+    /// parts drawn; fitted on the real windows and their reconstructions.
+    pub sampler: Option<beckon_models::rvae_sampler::SamplerParts>,
     /// The dataset (for the report).
     pub data: String,
     /// The RVAE file (for the report).
@@ -204,6 +207,10 @@ pub struct RealismReport {
     pub latent: LatentSource,
     /// Whether this was the real-halves calibration.
     pub real_halves: bool,
+    /// The observation model's parts drawn, when on.
+    pub sampler: Option<beckon_models::rvae_sampler::SamplerParts>,
+    /// Summary checks of the real windows and of the synthetic ones (before blanking).
+    pub summary: WindowSummaries,
     /// The dataset.
     pub data: String,
     /// The RVAE file.
@@ -215,6 +222,15 @@ pub struct RealismReport {
     /// t-SNE coordinates per class `(label, [x, y] per window)`, for the plot.
     #[serde(skip)]
     pub tsne: Vec<(String, Vec<[f64; 2]>)>,
+}
+
+/// The summary checks of both classes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WindowSummaries {
+    /// Of the real windows.
+    pub real: beckon_models::rvae_sampler::WindowSummary,
+    /// Of the synthetic (or second real) windows.
+    pub synthetic: beckon_models::rvae_sampler::WindowSummary,
 }
 
 /// Zeroes the chosen parts of `[n * 15 * 59]` windows.
@@ -285,8 +301,13 @@ pub fn run_experiment(
             "--real-halves with --split sessions would split only one half by session; use --split windows".into(),
         ));
     }
-    if x.real_halves && (x.observation_noise || x.latent != LatentSource::Prior) {
-        return Err(EvalError::Realism("--real-halves scores real against real: it takes no --latent or --observation-noise".into()));
+    if x.real_halves && (x.observation_noise || x.latent != LatentSource::Prior || x.sampler.is_some()) {
+        return Err(EvalError::Realism(
+            "--real-halves scores real against real: it takes no --latent, --observation-noise or --sampler".into(),
+        ));
+    }
+    if x.observation_noise && x.sampler.is_some() {
+        return Err(EvalError::Realism("--observation-noise and --sampler are two noise models: choose one".into()));
     }
     let real_windows = beckon_features::windows(seqs, 1);
     let mut real =
@@ -303,6 +324,17 @@ pub fn run_experiment(
     if let Some(sd) = &noise_sd {
         beckon_models::rvae_train::add_observation_noise(&mut synth, sd, x.seed);
     }
+    if let Some(parts) = x.sampler {
+        use beckon_models::rvae_train::{decode_latents, posterior_means};
+        let reconstructed = decode_latents(rvae, &posterior_means(rvae, &real));
+        let sampler = beckon_models::rvae_sampler::ObservationSampler::fit(&real, &reconstructed, parts)
+            .ok_or_else(|| EvalError::Realism("no real windows to fit the observation model on".into()))?;
+        sampler.apply(&mut synth, x.seed);
+    }
+    let summary = WindowSummaries {
+        real: beckon_models::rvae_sampler::WindowSummary::of(&real),
+        synthetic: beckon_models::rvae_sampler::WindowSummary::of(&synth),
+    };
     let per = RVAE_WINDOW;
     let n_real = (real.len() / per).min(synth.len() / per);
     blank(&mut real, &x.blank);
@@ -331,6 +363,8 @@ pub fn run_experiment(
         observation_noise_sd: noise_sd,
         latent: x.latent,
         real_halves: x.real_halves,
+        sampler: x.sampler,
+        summary,
         data: x.data.clone(),
         model: x.model.clone(),
         seed: x.seed,

@@ -55,3 +55,59 @@ fn a_session_split_keeps_each_session_on_one_side() {
     let (tr, te) = split_windows(n_real, n_real, RealismSplit::Windows, 5).unwrap();
     assert!(!sessions(&tr).is_disjoint(&sessions(&te)));
 }
+
+/// Real-looking windows: random-walk coordinates, confidences near 1, keypoint 0 lost (at the
+/// origin, confidence ~0) in one 3-frame run of every 10, emotion present.
+fn tracks(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = SplitMix64::new(seed);
+    let mut out = vec![0f32; n * RVAE_WINDOW];
+    for (w, win) in out.chunks_exact_mut(RVAE_WINDOW).enumerate() {
+        let start = w % 10;
+        let mut walk: Vec<f32> = (0..34).map(|_| rng.normal() as f32).collect();
+        for (t, f) in win.chunks_exact_mut(RVAE_FRAME).enumerate() {
+            for k in 0..17 {
+                walk[2 * k] += 0.3 * rng.normal() as f32;
+                walk[2 * k + 1] += 0.3 * rng.normal() as f32;
+                if k == 0 && (start..start + 3).contains(&(t % 10)) {
+                    (f[3 * k], f[3 * k + 1], f[3 * k + 2]) = (-2.0, -2.0, 0.02 * rng.open_unit() as f32);
+                } else {
+                    (f[3 * k], f[3 * k + 1], f[3 * k + 2]) = (walk[2 * k], walk[2 * k + 1], 1.0 - 0.02 * rng.open_unit() as f32);
+                }
+            }
+            f[51] = 0.8;
+            f[52] = 0.2;
+        }
+    }
+    out
+}
+
+/// What a decoder of conditional means makes of them: each value's window mean, every frame.
+fn means(real: &[f32]) -> Vec<f32> {
+    let mut out = real.to_vec();
+    for (o, r) in out.chunks_exact_mut(RVAE_WINDOW).zip(real.chunks_exact(RVAE_WINDOW)) {
+        for j in 0..51 {
+            let m = (0..WINDOW_LEN).map(|t| r[t * RVAE_FRAME + j]).sum::<f32>() / WINDOW_LEN as f32;
+            (0..WINDOW_LEN).for_each(|t| o[t * RVAE_FRAME + j] = m);
+        }
+    }
+    out
+}
+
+#[test]
+fn the_observation_model_makes_means_harder_to_tell_from_real_windows() {
+    use beckon_models::rvae_sampler::{ObservationSampler, SamplerParts};
+    let real = tracks(800, 1);
+    // Fitted on one set of real windows and their "reconstructions", applied to the means of
+    // another set.
+    let sampler = ObservationSampler::fit(&real, &means(&real), SamplerParts::ALL).unwrap();
+    let other = tracks(800, 2);
+    let smooth = means(&other);
+    let mut drawn = smooth.clone();
+    sampler.apply(&mut drawn, 5);
+    let of_means = realism(&real, &smooth, 30, 3, RealismSplit::Windows).unwrap();
+    let of_draws = realism(&real, &drawn, 30, 3, RealismSplit::Windows).unwrap();
+    eprintln!("means {:.3}, draws {:.3}", of_means.accuracy, of_draws.accuracy);
+    // Measured: 0.875 and 0.509.
+    assert!(of_means.accuracy > 0.8, "{of_means:?}");
+    assert!(of_draws.accuracy < 0.65, "means {of_means:?}, draws {of_draws:?}");
+}

@@ -6,6 +6,7 @@ pub mod engagement;
 mod gru_train;
 mod hand;
 pub mod rvae;
+pub mod rvae_sampler;
 pub mod rvae_train;
 pub mod streaming;
 pub mod temporal;

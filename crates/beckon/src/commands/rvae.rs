@@ -100,7 +100,48 @@ pub enum RvaeCommand {
         /// discriminator.
         #[arg(long)]
         real_halves: bool,
+        /// Beyond the paper: draw synthetic windows through an observation model fitted on the
+        /// real windows and their reconstructions — keypoints lost and found with real
+        /// persistence, AR(1) coordinate and confidence-logit jitter with the real innovations,
+        /// faces missed, emotion jitter — instead of the decoder's means. `all`, or the parts
+        /// to draw.
+        #[arg(long, value_delimiter = ',')]
+        sampler: Vec<SamplerArg>,
     },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SamplerArg {
+    /// Every part.
+    All,
+    /// Keypoints lost and found.
+    Lost,
+    /// Coordinate jitter of seen keypoints.
+    Coordinates,
+    /// Confidences of seen keypoints (logit space).
+    Confidences,
+    /// Faces found and missed.
+    Face,
+    /// Emotion jitter.
+    Emotion,
+}
+
+/// The parts `--sampler` names (`None` without it).
+fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::SamplerParts> {
+    if args.is_empty() {
+        return None;
+    }
+    if args.contains(&SamplerArg::All) {
+        return Some(beckon_models::rvae_sampler::SamplerParts::ALL);
+    }
+    let has = |a| args.contains(&a);
+    Some(beckon_models::rvae_sampler::SamplerParts {
+        lost: has(SamplerArg::Lost),
+        coordinates: has(SamplerArg::Coordinates),
+        confidences: has(SamplerArg::Confidences),
+        face: has(SamplerArg::Face),
+        emotion: has(SamplerArg::Emotion),
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -205,6 +246,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             latent,
             split,
             real_halves,
+            sampler,
         } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
@@ -218,6 +260,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                 latent: latent.into(),
                 split: split.into(),
                 real_halves,
+                sampler: sampler_parts(&sampler),
                 data: data.display().to_string(),
                 model: model.display().to_string(),
             };
@@ -241,6 +284,14 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                 serde_json::to_writer_pretty(&mut *f, &r)?;
                 writeln!(f)
             })?;
+            let (sr, ss) = (r.summary.real, r.summary.synthetic);
+            eprintln!(
+                "summary, {a} / {b}: median step {:.4} / {:.4}, confidence q10-50-90 {:.3}-{:.3}-{:.3} / {:.3}-{:.3}-{:.3}, keypoints lost {:.3} / {:.3}, frames without a face {:.3} / {:.3}",
+                sr.median_step, ss.median_step,
+                sr.confidence_quantiles[0], sr.confidence_quantiles[1], sr.confidence_quantiles[2],
+                ss.confidence_quantiles[0], ss.confidence_quantiles[1], ss.confidence_quantiles[2],
+                sr.lost_share, ss.lost_share, sr.no_face_share, ss.no_face_share
+            );
             let score = r.realism;
             if json {
                 println!("{}", serde_json::to_string(&score)?);
