@@ -11,13 +11,14 @@
 //!   correlation gives the real runs of lost frames; a lost keypoint takes the real lost
 //!   coordinates and a confidence drawn from the real lost ones;
 //! - **coordinates of a seen keypoint**: the decoder's mean with its lost share taken out, plus
-//!   an AR(1) residual per value (coefficient and spread fitted on real minus reconstruction),
-//!   its innovations resampled from the real ones (heavy tails kept);
-//! - **confidence of a seen keypoint**, in logit space: the real mean logit plus an AR(1)
-//!   deviation, innovations resampled;
+//!   an AR(1) residual per value (coefficient and spread fitted on real minus reconstruction)
+//!   whose innovations are whole real innovation vectors, resampled as one: heavy tails kept, and
+//!   the body's values move together as they do in real tracks;
+//! - **confidence of a seen keypoint**, in logit space: the decoder's plus a joint AR(1) residual
+//!   of the 17 (real minus reconstruction), innovations resampled as vectors;
 //! - **face present**, per frame, through a copula with the real share and persistence; a frame
 //!   without a face has an all-zero emotion vector, as the release marks it;
-//! - **emotion**, in log space: the decoder's log-probabilities plus an AR(1) residual per class.
+//! - **emotion**, in log space: the decoder's log-probabilities plus a joint AR(1) residual.
 //!
 //! Everything works on RVAE window values `[n * 15 * 59]` (standardised coordinates, raw
 //! confidences, emotion probabilities, label) and is seeded.
@@ -51,73 +52,99 @@ pub struct SamplerParts {
     pub face: bool,
     /// Emotion jitter.
     pub emotion: bool,
+    /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
+    /// windows (median step).
+    pub match_step: bool,
 }
 
 impl SamplerParts {
-    /// Every part drawn.
-    pub const ALL: Self = Self { lost: true, coordinates: true, confidences: true, face: true, emotion: true };
+    /// Every part drawn, the jitter as fitted.
+    pub const ALL: Self = Self { lost: true, coordinates: true, confidences: true, face: true, emotion: true, match_step: false };
 }
 
-/// A persistent residual: x_t = phi x_{t-1} + sd sqrt(1 - phi^2) eta_t, eta resampled from the
-/// real standardised innovations (x_0 = sd eta_0).
+/// A persistent residual vector whose values move together: per value an AR(1) (coefficient,
+/// spread, mean) whose innovations are whole real innovation vectors, resampled as one, so the
+/// real correlation between values (a body moves as one) is kept. Values missing in a real
+/// frame (a lost keypoint) count as at their mean.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Ar1 {
-    /// Lag-1 coefficient.
-    pub phi: f32,
-    /// Stationary spread.
-    pub sd: f32,
-    /// Standardised innovations (unit variance), at most 4,096.
-    pub innovations: Vec<f32>,
+pub struct JointAr1 {
+    /// Per value: lag-1 coefficient.
+    pub phi: Vec<f32>,
+    /// Per value: stationary spread.
+    pub sd: Vec<f32>,
+    /// Per value: mean.
+    pub mean: Vec<f32>,
+    /// Standardised innovation vectors, at most 4,096.
+    pub innovations: Vec<Vec<f32>>,
+    /// Standardised first vectors of real runs, at most 4,096.
+    pub starts: Vec<Vec<f32>>,
 }
 
-impl Ar1 {
-    /// Fits series (each a run of consecutive values) by their lag-1 correlation and spread.
-    fn fit(series: &[Vec<f32>]) -> Self {
-        let all: Vec<f64> = series.iter().flatten().map(|&v| f64::from(v)).collect();
-        let n = all.len().max(1) as f64;
-        let mean = all.iter().sum::<f64>() / n;
-        let var = (all.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).max(1e-12);
-        let (mut num, mut den) = (0f64, 0f64);
-        for s in series {
-            for w in s.windows(2) {
-                num += (f64::from(w[0]) - mean) * (f64::from(w[1]) - mean);
-                den += (f64::from(w[0]) - mean).powi(2);
+impl JointAr1 {
+    /// Fits runs of consecutive frames, each frame `d` values (`None`: missing).
+    fn fit(runs: &[Vec<Vec<Option<f32>>>], d: usize) -> Self {
+        let (mut sum, mut sq, mut count) = (vec![0f64; d], vec![0f64; d], vec![0usize; d]);
+        for frame in runs.iter().flatten() {
+            for (j, v) in frame.iter().enumerate() {
+                if let Some(v) = v {
+                    sum[j] += f64::from(*v);
+                    sq[j] += f64::from(*v).powi(2);
+                    count[j] += 1;
+                }
             }
         }
-        let phi = if den > 0.0 { (num / den).clamp(0.0, 0.99) } else { 0.0 };
-        let sd = var.sqrt();
-        let scale = sd * (1.0 - phi * phi).sqrt();
-        let mut innovations: Vec<f32> = Vec::new();
-        for s in series {
-            for w in s.windows(2) {
-                let e = ((f64::from(w[1]) - mean) - phi * (f64::from(w[0]) - mean)) / scale.max(1e-12);
-                innovations.push(e as f32);
+        let mean: Vec<f64> = (0..d).map(|j| sum[j] / count[j].max(1) as f64).collect();
+        let sd: Vec<f64> = (0..d).map(|j| (sq[j] / count[j].max(1) as f64 - mean[j].powi(2)).max(1e-12).sqrt()).collect();
+        let z = |v: Option<f32>, j: usize| v.map_or(0.0, |v| (f64::from(v) - mean[j]) / sd[j]);
+        let (mut num, mut den) = (vec![0f64; d], vec![0f64; d]);
+        for run in runs {
+            for w in run.windows(2) {
+                for j in 0..d {
+                    if let (Some(_), Some(_)) = (w[0][j], w[1][j]) {
+                        num[j] += z(w[0][j], j) * z(w[1][j], j);
+                        den[j] += z(w[0][j], j).powi(2);
+                    }
+                }
             }
         }
-        if innovations.is_empty() {
-            innovations.push(0.0);
+        let phi: Vec<f64> = (0..d).map(|j| if den[j] > 0.0 { (num[j] / den[j]).clamp(0.0, 0.99) } else { 0.0 }).collect();
+        let (mut innovations, mut starts) = (Vec::new(), Vec::new());
+        for run in runs {
+            if let Some(first) = run.first() {
+                starts.push((0..d).map(|j| z(first[j], j) as f32).collect::<Vec<f32>>());
+            }
+            for w in run.windows(2) {
+                let e: Vec<f32> = (0..d)
+                    .map(|j| match (w[0][j], w[1][j]) {
+                        (Some(_), Some(_)) => ((z(w[1][j], j) - phi[j] * z(w[0][j], j)) / (1.0 - phi[j] * phi[j]).sqrt()) as f32,
+                        _ => 0.0,
+                    })
+                    .collect();
+                innovations.push(e);
+            }
         }
-        // Every k-th, to keep at most POOL in their order of appearance (deterministic).
-        let step = innovations.len().div_ceil(POOL);
-        let mut innovations: Vec<f32> = innovations.into_iter().step_by(step.max(1)).collect();
-        // Unit variance, so that the stationary spread is `sd` whatever the pool's.
-        let v = innovations.iter().map(|e| f64::from(*e).powi(2)).sum::<f64>() / innovations.len() as f64;
-        if v > 0.0 {
-            let k = (1.0 / v.sqrt()) as f32;
-            innovations.iter_mut().for_each(|e| *e *= k);
-        }
-        Self { phi: phi as f32, sd: sd as f32, innovations }
+        let thin_vectors = |v: Vec<Vec<f32>>| -> Vec<Vec<f32>> {
+            if v.is_empty() {
+                return vec![vec![0.0; d]];
+            }
+            let step = v.len().div_ceil(POOL).max(1);
+            v.into_iter().step_by(step).collect()
+        };
+        let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        Self { phi: f32s(&phi), sd: f32s(&sd), mean: f32s(&mean), innovations: thin_vectors(innovations), starts: thin_vectors(starts) }
     }
 
-    /// `steps` values of the process, seeded by `rng`.
-    fn draw(&self, steps: usize, rng: &mut SplitMix64) -> Vec<f32> {
+    /// `steps` vectors of the process, seeded by `rng`.
+    fn draw(&self, steps: usize, rng: &mut SplitMix64) -> Vec<Vec<f32>> {
+        let d = self.phi.len();
+        let mut z = self.starts[rng.below(self.starts.len())].clone();
         let mut out = Vec::with_capacity(steps);
-        let mut pick = || self.innovations[rng.below(self.innovations.len())];
-        let mut x = self.sd * pick();
-        let scale = self.sd * (1.0 - self.phi * self.phi).sqrt();
         for _ in 0..steps {
-            out.push(x);
-            x = self.phi * x + scale * pick();
+            out.push((0..d).map(|j| self.mean[j] + self.sd[j] * z[j]).collect());
+            let e = &self.innovations[rng.below(self.innovations.len())];
+            for j in 0..d {
+                z[j] = self.phi[j] * z[j] + (1.0 - self.phi[j] * self.phi[j]).sqrt() * e[j];
+            }
         }
         out
     }
@@ -188,12 +215,10 @@ pub struct KeypointModel {
     pub lost_confidences: Vec<f32>,
     /// Persistence of being lost.
     pub lost_persistence: Persistence,
-    /// Mean logit of the confidence when seen.
-    pub seen_logit: f32,
-    /// Deviation of the seen confidence's logit from its mean.
-    pub logit: Ar1,
-    /// Residual of each coordinate when seen (real minus the reconstruction's seen part).
-    pub coordinates: [Ar1; 2],
+    /// The lost probability read off a mean, scaled so that over the reconstructions of the
+    /// real windows it averages the real lost share (the decoder's means sit below the seen
+    /// confidence for reasons other than loss).
+    pub lost_scale: f32,
 }
 
 /// The fitted observation model ([module docs](self)).
@@ -205,8 +230,14 @@ pub struct ObservationSampler {
     pub no_face_share: f32,
     /// Persistence of a missing face.
     pub no_face_persistence: Persistence,
-    /// Residual of each emotion class's log-probability (real minus reconstruction).
-    pub emotion: Vec<Ar1>,
+    /// Residual of the 34 coordinates of seen keypoints (real minus the reconstruction's seen
+    /// part), jointly.
+    pub coordinates: JointAr1,
+    /// Residual of the 17 seen confidences' logits (real minus reconstruction), jointly.
+    pub logits: JointAr1,
+    /// Residual of the 7 emotion log-probabilities (real minus reconstruction, centred per
+    /// frame), jointly.
+    pub emotion: JointAr1,
     /// The parts drawn.
     pub parts: SamplerParts,
 }
@@ -278,7 +309,7 @@ impl KeypointModel {
         if self.lost_share <= 0.0 || span <= 1e-6 {
             return self.lost_share;
         }
-        ((self.seen_confidence - mean) / span).clamp(0.0, 1.0)
+        (self.lost_scale * (self.seen_confidence - mean) / span).clamp(0.0, 1.0)
     }
 
     /// A decoded mean coordinate `mean` (value `i` of 2) with its lost share `p` taken out.
@@ -302,7 +333,6 @@ impl ObservationSampler {
             let (mut lost_frames, mut stay, mut was_lost) = (0usize, 0usize, 0usize);
             let (mut seen_sum, mut lost_sum) = (0f64, 0f64);
             let (mut lost_u, mut lost_v, mut lost_c) = (Vec::new(), Vec::new(), Vec::new());
-            let mut logits = Vec::new();
             for w in 0..n {
                 for t in 0..WINDOW_LEN {
                     let c = at(real, w, t, 3 * k + 2);
@@ -314,7 +344,6 @@ impl ObservationSampler {
                         lost_c.push(c);
                     } else {
                         seen_sum += f64::from(c);
-                        logits.push(logit(c));
                     }
                     if t > 0 && lost(w, t - 1, k) {
                         was_lost += 1;
@@ -327,7 +356,6 @@ impl ObservationSampler {
             let lost_share = lost_frames as f64 / frames as f64;
             let seen_confidence = (seen_sum / seen_frames.max(1) as f64) as f32;
             let lost_confidence = (lost_sum / lost_frames.max(1) as f64) as f32;
-            let seen_logit = logits.iter().map(|&v| f64::from(v)).sum::<f64>() / logits.len().max(1) as f64;
             let mut model = KeypointModel {
                 lost_share: lost_share as f32,
                 seen_confidence,
@@ -335,34 +363,41 @@ impl ObservationSampler {
                 lost_coordinates: [median(lost_u), median(lost_v)],
                 lost_confidences: thin(lost_c),
                 lost_persistence: Persistence::fit(lost_share, stay as f64 / was_lost.max(1) as f64),
-                seen_logit: seen_logit as f32,
-                logit: Ar1::fit(&[]),
-                coordinates: [Ar1::fit(&[]), Ar1::fit(&[])],
+                lost_scale: 1.0,
             };
-            // Runs of seen frames: the confidence logit's deviation and the coordinates' residual
-            // from the reconstruction's seen part.
-            let (mut logit_runs, mut u_runs, mut v_runs) = (Vec::new(), Vec::new(), Vec::new());
-            for w in 0..n {
-                let (mut lr, mut ur, mut vr) = (Vec::new(), Vec::new(), Vec::new());
-                for t in 0..=WINDOW_LEN {
-                    if t == WINDOW_LEN || lost(w, t, k) {
-                        for (run, runs) in [(&mut lr, &mut logit_runs), (&mut ur, &mut u_runs), (&mut vr, &mut v_runs)] {
-                            if run.len() >= 2 {
-                                runs.push(std::mem::take(run));
-                            }
-                            run.clear();
-                        }
+            let mean_p = (0..n)
+                .flat_map(|w| (0..WINDOW_LEN).map(move |t| (w, t)))
+                .map(|(w, t)| f64::from(model.lost_probability(at(reconstructed, w, t, 3 * k + 2))))
+                .sum::<f64>()
+                / frames as f64;
+            if mean_p > 0.0 {
+                model.lost_scale = (lost_share / mean_p) as f32;
+            }
+            keypoints.push(model);
+        }
+        // Per window, one run of frames: the coordinates' residual from the reconstruction's
+        // seen part and the confidences' logit deviation, with lost keypoints missing.
+        let (mut coordinate_runs, mut logit_runs) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for w in 0..n {
+            let (mut cr, mut lr) = (Vec::with_capacity(WINDOW_LEN), Vec::with_capacity(WINDOW_LEN));
+            for t in 0..WINDOW_LEN {
+                let (mut c, mut l) = (Vec::with_capacity(2 * KEYPOINTS), Vec::with_capacity(KEYPOINTS));
+                for (k, m) in keypoints.iter().enumerate() {
+                    if lost(w, t, k) {
+                        c.extend([None, None]);
+                        l.push(None);
                         continue;
                     }
-                    let p = model.lost_probability(at(reconstructed, w, t, 3 * k + 2));
-                    lr.push(logit(at(real, w, t, 3 * k + 2)) - model.seen_logit);
-                    ur.push(at(real, w, t, 3 * k) - model.seen_part(at(reconstructed, w, t, 3 * k), 0, p));
-                    vr.push(at(real, w, t, 3 * k + 1) - model.seen_part(at(reconstructed, w, t, 3 * k + 1), 1, p));
+                    let p = m.lost_probability(at(reconstructed, w, t, 3 * k + 2));
+                    c.push(Some(at(real, w, t, 3 * k) - m.seen_part(at(reconstructed, w, t, 3 * k), 0, p)));
+                    c.push(Some(at(real, w, t, 3 * k + 1) - m.seen_part(at(reconstructed, w, t, 3 * k + 1), 1, p)));
+                    l.push(Some(logit(at(real, w, t, 3 * k + 2)) - logit(at(reconstructed, w, t, 3 * k + 2))));
                 }
+                cr.push(c);
+                lr.push(l);
             }
-            model.logit = Ar1::fit(&logit_runs);
-            model.coordinates = [Ar1::fit(&u_runs), Ar1::fit(&v_runs)];
-            keypoints.push(model);
+            coordinate_runs.push(cr);
+            logit_runs.push(lr);
         }
         // Faces.
         let (mut no_face, mut stay, mut was) = (0usize, 0usize, 0usize);
@@ -379,35 +414,53 @@ impl ObservationSampler {
         let no_face_share = no_face as f64 / (n * WINDOW_LEN) as f64;
         // Emotion: log-probability residuals on frames with a face, centred per frame (a
         // softmax does not see a common shift).
-        let mut emotion_runs: Vec<Vec<Vec<f32>>> = vec![Vec::new(); EMOTIONS];
+        let mut emotion_runs = Vec::with_capacity(n);
         for w in 0..n {
-            let mut runs: Vec<Vec<f32>> = vec![Vec::new(); EMOTIONS];
-            for t in 0..=WINDOW_LEN {
-                if t == WINDOW_LEN || !face(w, t) {
-                    for (e, run) in runs.iter_mut().enumerate() {
-                        if run.len() >= 2 {
-                            emotion_runs[e].push(std::mem::take(run));
-                        }
-                        run.clear();
+            let run: Vec<Vec<Option<f32>>> = (0..WINDOW_LEN)
+                .map(|t| {
+                    if !face(w, t) {
+                        return vec![None; EMOTIONS];
                     }
-                    continue;
-                }
-                let r: Vec<f32> = (0..EMOTIONS)
-                    .map(|e| (at(real, w, t, POSE_DIMS + e) + 1e-4).ln() - (at(reconstructed, w, t, POSE_DIMS + e) + 1e-4).ln())
-                    .collect();
-                let mean = r.iter().sum::<f32>() / EMOTIONS as f32;
-                for (e, run) in runs.iter_mut().enumerate() {
-                    run.push(r[e] - mean);
-                }
-            }
+                    let r: Vec<f32> = (0..EMOTIONS)
+                        .map(|e| (at(real, w, t, POSE_DIMS + e) + 1e-4).ln() - (at(reconstructed, w, t, POSE_DIMS + e) + 1e-4).ln())
+                        .collect();
+                    let mean = r.iter().sum::<f32>() / EMOTIONS as f32;
+                    r.iter().map(|v| Some(v - mean)).collect()
+                })
+                .collect();
+            emotion_runs.push(run);
         }
-        Some(Self {
+        let mut sampler = Self {
             keypoints,
             no_face_share: no_face_share as f32,
             no_face_persistence: Persistence::fit(no_face_share, stay as f64 / was.max(1) as f64),
-            emotion: emotion_runs.iter().map(|runs| Ar1::fit(runs)).collect(),
+            coordinates: JointAr1::fit(&coordinate_runs, 2 * KEYPOINTS),
+            logits: JointAr1::fit(&logit_runs, KEYPOINTS),
+            emotion: JointAr1::fit(&emotion_runs, EMOTIONS),
             parts,
-        })
+        };
+        if parts.coordinates && parts.match_step {
+            sampler.match_step(real, reconstructed);
+        }
+        Some(sampler)
+    }
+
+    /// Scales the coordinate residual so that the reconstructions, drawn through this model,
+    /// move as much as the real windows (median step): the residual of real minus
+    /// reconstruction also holds the reconstruction's slow errors, which add to the step
+    /// when drawn as a persistent process. Two multiplicative corrections, on training data.
+    fn match_step(&mut self, real: &[f32], reconstructed: &[f32]) {
+        let target = WindowSummary::of(real).median_step;
+        for round in 0..2u64 {
+            let mut drawn = reconstructed.to_vec();
+            self.apply(&mut drawn, 0x57E9 + round);
+            let got = WindowSummary::of(&drawn).median_step;
+            if !(got > 0.0 && target > 0.0) {
+                return;
+            }
+            let k = target / got;
+            self.coordinates.sd.iter_mut().for_each(|sd| *sd *= k);
+        }
     }
 
     /// Turns decoded means `windows` (`[n * 15 * 59]`, as [`crate::Rvae::generate`] gives them)
@@ -417,13 +470,13 @@ impl ObservationSampler {
         let parts = self.parts;
         for win in windows.chunks_exact_mut(RVAE_WINDOW) {
             let frame = |t: usize| t * RVAE_FRAME;
+            let still = |d: usize| vec![vec![0f32; d]; WINDOW_LEN];
+            let dc = if parts.coordinates { self.coordinates.draw(WINDOW_LEN, &mut rng) } else { still(2 * KEYPOINTS) };
+            let dl = if parts.confidences { self.logits.draw(WINDOW_LEN, &mut rng) } else { still(KEYPOINTS) };
             for (k, m) in self.keypoints.iter().enumerate() {
                 let (u, v, c) = (3 * k, 3 * k + 1, 3 * k + 2);
                 let p: Vec<f32> = (0..WINDOW_LEN).map(|t| m.lost_probability(win[frame(t) + c])).collect();
                 let lost = if parts.lost { m.lost_persistence.draw(&p, &mut rng) } else { vec![false; WINDOW_LEN] };
-                let du = if parts.coordinates { m.coordinates[0].draw(WINDOW_LEN, &mut rng) } else { vec![0.0; WINDOW_LEN] };
-                let dv = if parts.coordinates { m.coordinates[1].draw(WINDOW_LEN, &mut rng) } else { vec![0.0; WINDOW_LEN] };
-                let dl = if parts.confidences { m.logit.draw(WINDOW_LEN, &mut rng) } else { vec![0.0; WINDOW_LEN] };
                 for t in 0..WINDOW_LEN {
                     let f = frame(t);
                     if lost[t] {
@@ -441,10 +494,10 @@ impl ObservationSampler {
                         win[f + u] = m.seen_part(win[f + u], 0, p[t]);
                         win[f + v] = m.seen_part(win[f + v], 1, p[t]);
                     }
-                    win[f + u] += du[t];
-                    win[f + v] += dv[t];
+                    win[f + u] += dc[t][2 * k];
+                    win[f + v] += dc[t][2 * k + 1];
                     if parts.confidences {
-                        win[f + c] = sigmoid(m.seen_logit + dl[t]);
+                        win[f + c] = sigmoid(logit(win[f + c]) + dl[t][k]);
                     }
                 }
             }
@@ -454,8 +507,7 @@ impl ObservationSampler {
                 } else {
                     vec![false; WINDOW_LEN]
                 };
-                let de: Vec<Vec<f32>> =
-                    self.emotion.iter().map(|a| if parts.emotion { a.draw(WINDOW_LEN, &mut rng) } else { vec![0.0; WINDOW_LEN] }).collect();
+                let de = if parts.emotion { self.emotion.draw(WINDOW_LEN, &mut rng) } else { vec![vec![0f32; EMOTIONS]; WINDOW_LEN] };
                 for t in 0..WINDOW_LEN {
                     let e0 = frame(t) + POSE_DIMS;
                     let emo = &mut win[e0..e0 + EMOTIONS];
@@ -472,7 +524,7 @@ impl ObservationSampler {
                             continue;
                         }
                     }
-                    let logs: Vec<f32> = emo.iter().enumerate().map(|(e, &x)| (x + 1e-4).ln() + de[e][t]).collect();
+                    let logs: Vec<f32> = emo.iter().enumerate().map(|(e, &x)| (x + 1e-4).ln() + de[t][e]).collect();
                     let top = logs.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                     let total: f32 = logs.iter().map(|l| (l - top).exp()).sum();
                     for (x, l) in emo.iter_mut().zip(&logs) {
@@ -584,7 +636,7 @@ mod tests {
 
     #[test]
     fn draws_from_smooth_means_have_the_real_windows_summary() {
-        let real = real_like(400, 1);
+        let real = real_like(2000, 1);
         let means = means_of(&real);
         let sampler = ObservationSampler::fit(&real, &means, SamplerParts::ALL).unwrap();
         let k0 = &sampler.keypoints[0];

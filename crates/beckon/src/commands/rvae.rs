@@ -124,6 +124,9 @@ pub enum SamplerArg {
     Face,
     /// Emotion jitter.
     Emotion,
+    /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
+    /// windows (median step).
+    MatchStep,
 }
 
 /// The parts `--sampler` names (`None` without it).
@@ -132,7 +135,8 @@ fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::Sam
         return None;
     }
     if args.contains(&SamplerArg::All) {
-        return Some(beckon_models::rvae_sampler::SamplerParts::ALL);
+        let match_step = args.contains(&SamplerArg::MatchStep);
+        return Some(beckon_models::rvae_sampler::SamplerParts { match_step, ..beckon_models::rvae_sampler::SamplerParts::ALL });
     }
     let has = |a| args.contains(&a);
     Some(beckon_models::rvae_sampler::SamplerParts {
@@ -141,6 +145,7 @@ fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::Sam
         confidences: has(SamplerArg::Confidences),
         face: has(SamplerArg::Face),
         emotion: has(SamplerArg::Emotion),
+        match_step: has(SamplerArg::MatchStep),
     })
 }
 
