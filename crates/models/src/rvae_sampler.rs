@@ -55,11 +55,16 @@ pub struct SamplerParts {
     /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
     /// windows (median step).
     pub match_step: bool,
+    /// Coordinate jitter as whole real residual sequences (a random real window's 15 frames of
+    /// real minus reconstruction, lost keypoints at 0) instead of the AR(1) process: every
+    /// temporal structure of real jitter kept, bursts included.
+    pub bootstrap: bool,
 }
 
 impl SamplerParts {
     /// Every part drawn, the jitter as fitted.
-    pub const ALL: Self = Self { lost: true, coordinates: true, confidences: true, face: true, emotion: true, match_step: false };
+    pub const ALL: Self =
+        Self { lost: true, coordinates: true, confidences: true, face: true, emotion: true, match_step: false, bootstrap: false };
 }
 
 /// A persistent residual vector whose values move together: per value an AR(1) (coefficient,
@@ -235,6 +240,9 @@ pub struct ObservationSampler {
     pub coordinates: JointAr1,
     /// Residual of the 17 seen confidences' logits (real minus reconstruction), jointly.
     pub logits: JointAr1,
+    /// Whole real coordinate residual windows `[15 * 34]` (lost keypoints at 0), at most 4,096,
+    /// with [`SamplerParts::bootstrap`].
+    pub residual_windows: Vec<Vec<f32>>,
     /// Residual of the 7 emotion log-probabilities (real minus reconstruction, centred per
     /// frame), jointly.
     pub emotion: JointAr1,
@@ -434,6 +442,14 @@ impl ObservationSampler {
             keypoints,
             no_face_share: no_face_share as f32,
             no_face_persistence: Persistence::fit(no_face_share, stay as f64 / was.max(1) as f64),
+            residual_windows: if parts.bootstrap {
+                let all: Vec<Vec<f32>> =
+                    coordinate_runs.iter().map(|run| run.iter().flatten().map(|v| v.unwrap_or(0.0)).collect()).collect();
+                let step = all.len().div_ceil(POOL).max(1);
+                all.into_iter().step_by(step).collect()
+            } else {
+                Vec::new()
+            },
             coordinates: JointAr1::fit(&coordinate_runs, 2 * KEYPOINTS),
             logits: JointAr1::fit(&logit_runs, KEYPOINTS),
             emotion: JointAr1::fit(&emotion_runs, EMOTIONS),
@@ -471,7 +487,14 @@ impl ObservationSampler {
         for win in windows.chunks_exact_mut(RVAE_WINDOW) {
             let frame = |t: usize| t * RVAE_FRAME;
             let still = |d: usize| vec![vec![0f32; d]; WINDOW_LEN];
-            let dc = if parts.coordinates { self.coordinates.draw(WINDOW_LEN, &mut rng) } else { still(2 * KEYPOINTS) };
+            let dc = match (parts.coordinates, self.residual_windows.is_empty()) {
+                (true, false) => {
+                    let r = &self.residual_windows[rng.below(self.residual_windows.len())];
+                    r.chunks_exact(2 * KEYPOINTS).map(<[f32]>::to_vec).collect()
+                }
+                (true, true) => self.coordinates.draw(WINDOW_LEN, &mut rng),
+                (false, _) => still(2 * KEYPOINTS),
+            };
             let dl = if parts.confidences { self.logits.draw(WINDOW_LEN, &mut rng) } else { still(KEYPOINTS) };
             for (k, m) in self.keypoints.iter().enumerate() {
                 let (u, v, c) = (3 * k, 3 * k + 1, 3 * k + 2);
@@ -636,9 +659,19 @@ mod tests {
 
     #[test]
     fn draws_from_smooth_means_have_the_real_windows_summary() {
+        draws_have_the_real_summary(SamplerParts::ALL);
+    }
+
+    #[test]
+    fn draws_with_bootstrapped_residuals_have_the_real_windows_summary() {
+        draws_have_the_real_summary(SamplerParts { bootstrap: true, ..SamplerParts::ALL });
+    }
+
+    fn draws_have_the_real_summary(parts: SamplerParts) {
         let real = real_like(2000, 1);
         let means = means_of(&real);
-        let sampler = ObservationSampler::fit(&real, &means, SamplerParts::ALL).unwrap();
+        let sampler = ObservationSampler::fit(&real, &means, parts).unwrap();
+        assert_eq!(sampler.residual_windows.is_empty(), !parts.bootstrap);
         let k0 = &sampler.keypoints[0];
         // Keypoint 0 is lost 3 frames in 10, in runs: its persistence is far above chance.
         assert!((k0.lost_share - 0.3).abs() < 0.05, "{}", k0.lost_share);

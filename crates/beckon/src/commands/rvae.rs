@@ -127,6 +127,8 @@ pub enum SamplerArg {
     /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
     /// windows (median step).
     MatchStep,
+    /// Coordinate jitter as whole real residual sequences instead of the AR(1) process.
+    Bootstrap,
 }
 
 /// The parts `--sampler` names (`None` without it).
@@ -135,8 +137,8 @@ fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::Sam
         return None;
     }
     if args.contains(&SamplerArg::All) {
-        let match_step = args.contains(&SamplerArg::MatchStep);
-        return Some(beckon_models::rvae_sampler::SamplerParts { match_step, ..beckon_models::rvae_sampler::SamplerParts::ALL });
+        let (match_step, bootstrap) = (args.contains(&SamplerArg::MatchStep), args.contains(&SamplerArg::Bootstrap));
+        return Some(beckon_models::rvae_sampler::SamplerParts { match_step, bootstrap, ..beckon_models::rvae_sampler::SamplerParts::ALL });
     }
     let has = |a| args.contains(&a);
     Some(beckon_models::rvae_sampler::SamplerParts {
@@ -146,6 +148,7 @@ fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::Sam
         face: has(SamplerArg::Face),
         emotion: has(SamplerArg::Emotion),
         match_step: has(SamplerArg::MatchStep),
+        bootstrap: has(SamplerArg::Bootstrap),
     })
 }
 
