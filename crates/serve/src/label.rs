@@ -106,6 +106,9 @@ struct Frames {
     count: Option<usize>,
     /// The decoder has reached the end (from where it last started).
     ended: bool,
+    /// The frame the decoder last sought: if it is still not held once the decoder is past it,
+    /// it cannot be decoded (a damaged packet), and seeking to it again would loop.
+    sought: Option<usize>,
     error: Option<String>,
     closed: bool,
 }
@@ -124,6 +127,11 @@ enum Step {
 }
 
 impl Frames {
+    /// Whether frame `n` was sought and the decoder went past it without it.
+    fn unreadable(&self, n: usize) -> bool {
+        self.sought == Some(n) && n < self.next && !self.jpegs.contains_key(&n)
+    }
+
     /// The decoder's next step towards frame `n` of session `id`, with read-ahead.
     fn step(&self, id: &str, n: usize, seekable: bool) -> Step {
         if self.id.as_deref() != Some(id) {
@@ -136,6 +144,9 @@ impl Frames {
             // Read ahead of a frame held, from where the decoder is, if that is near.
             let near = self.next > n && self.next <= n + READ_AHEAD;
             return if near && !self.ended { Step::Decode } else { Step::Wait };
+        }
+        if self.unreadable(n) {
+            return Step::Wait;
         }
         let behind = n < self.next;
         let far = n > self.next + SEEK_AHEAD;
@@ -411,6 +422,9 @@ async fn frame(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) 
                 if let Some(e) = &frames.error {
                     return error_response(StatusCode::NOT_FOUND, e);
                 }
+                if frames.unreadable(n) {
+                    return error_response(StatusCode::NOT_FOUND, format!("frame {n} of session {id} cannot be decoded"));
+                }
                 if frames.count.is_some_and(|c| n >= c) || (frames.ended && n >= frames.next) {
                     return error_response(StatusCode::NOT_FOUND, format!("session {id} has no video frame {n}"));
                 }
@@ -497,7 +511,7 @@ fn decode_frames(shared: &Shared) {
             Step::Open => {
                 let opened = open_video(&shared.config, &id);
                 let mut f = lock(&shared.frames);
-                (f.id, f.jpegs, f.next, f.count, f.ended, f.error) = (Some(id), BTreeMap::new(), 0, None, false, None);
+                (f.id, f.jpegs, f.next, f.count, f.ended, f.error, f.sought) = (Some(id), BTreeMap::new(), 0, None, false, None, None);
                 match opened {
                     Ok((s, session, count)) => {
                         f.count = count;
@@ -514,7 +528,7 @@ fn decode_frames(shared: &Shared) {
                 let sought = src.seek_frame(n);
                 let mut f = lock(&shared.frames);
                 match sought {
-                    Ok(beckon_sources::Seek::At) => (f.next, f.ended) = (n, false),
+                    Ok(beckon_sources::Seek::At) => (f.next, f.ended, f.sought) = (n, false, Some(n)),
                     Ok(beckon_sources::Seek::PastTheEnd) => (f.next, f.ended) = (n, true),
                     // Not seekable after all: from the start.
                     Ok(beckon_sources::Seek::NotSeekable) => f.id = None,
@@ -530,9 +544,13 @@ fn decode_frames(shared: &Shared) {
                 }
                 match next {
                     Ok(Some(frame)) => {
-                        f.next = frame.index + 1;
+                        // `next` moves past a frame only once it is held (a request waiting for
+                        // it must never see the decoder past it without it).
+                        let next = frame.index + 1;
                         // On the way to a frame further on: decoded, not encoded or kept.
-                        if f.want.as_ref().is_none_or(|(_, n)| frame.index + KEEP_BEHIND >= *n) {
+                        if f.want.as_ref().is_some_and(|(_, n)| frame.index + KEEP_BEHIND < *n) {
+                            f.next = next;
+                        } else {
                             let index = frame.index;
                             let blur = shared.config.blur_faces.then_some(session.as_ref()).flatten();
                             drop(f);
@@ -543,7 +561,12 @@ fn decode_frames(shared: &Shared) {
                             }
                             if let Some(jpeg) = encoded {
                                 f.jpegs.insert(index, jpeg);
+                                // Found: if it is dropped from memory later, it is sought again.
+                                if f.sought == Some(index) {
+                                    f.sought = None;
+                                }
                             }
+                            f.next = next;
                             forget_far_frames(&mut f);
                         }
                     }
@@ -644,5 +667,9 @@ mod tests {
         assert_eq!(f.step("s", 90, true), Step::Decode);
         f.next = 90 + READ_AHEAD + 1;
         assert_eq!(f.step("s", 90, true), Step::Wait);
+        // Sought, and the decoder went past it without it (a damaged frame): not sought again.
+        f.sought = Some(50);
+        assert_eq!(f.step("s", 50, true), Step::Wait);
+        assert!(f.unreadable(50) && !f.unreadable(90));
     }
 }

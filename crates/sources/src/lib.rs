@@ -509,10 +509,9 @@ impl VideoSource {
     /// (or one whose seek lands after `n`) is decoded from the start instead. Returns whether
     /// the file has frame `n`.
     pub fn seek_frame(&mut self, n: usize) -> Result<bool, SourceError> {
-        let frame_err = |path: &Path, detail: String| SourceError::Frame { path: path.to_owned(), frame: n, detail };
         let Some(index) = self.index_pts()? else {
             // No timestamps to place frames by: from the start, counting.
-            self.rewind_to_start()?;
+            self.rewind(None, n)?;
             self.skip_before = n;
             return Ok(self.frames_hint.is_none_or(|len| n < len));
         };
@@ -528,42 +527,32 @@ impl VideoSource {
         // Stream time base -> FFmpeg's microseconds (seeking with no stream named takes them),
         // rounded down so that the key frame found is at or before the target.
         let target_us = (target as f64 * self.time_base * 1e6).floor() as i64;
-        let path = self.path.clone();
-        self.rewind(target_us).map_err(|e| frame_err(&path, e.to_string()))?;
+        self.rewind(Some(target_us), n)?;
         self.skip_before = n;
         // A container that cannot seek exactly may land after the target: then from the start.
         let landed = self.peek_next_index()?;
         if landed.is_some_and(|i| i > n) {
-            self.rewind_to_start()?;
+            self.rewind(None, n)?;
             self.skip_before = n;
         }
         Ok(true)
     }
 
-    /// Seeks the file to the key frame at or before `us` (FFmpeg's microseconds) and empties
-    /// the decoder.
-    fn rewind(&mut self, us: i64) -> Result<(), SourceError> {
-        self.input.seek(us, ..us).map_err(|e| SourceError::Frame {
-            path: self.path.clone(),
-            frame: self.index,
-            detail: format!("seek failed: {e}"),
-        })?;
+    /// Seeks the file to the key frame at or before `us` (FFmpeg's microseconds; `None`: the
+    /// file's start, frame counting from 0 again) and empties the decoder; an error names
+    /// `frame`, the one sought.
+    fn rewind(&mut self, us: Option<i64>, frame: usize) -> Result<(), SourceError> {
+        let sought = match us {
+            Some(us) => self.input.seek(us, ..us),
+            None => self.input.seek(i64::MIN, ..),
+        };
+        sought.map_err(|e| SourceError::Frame { path: self.path.clone(), frame, detail: format!("seek failed: {e}") })?;
         self.decoder.flush();
         self.pending.clear();
         self.flushed = false;
-        Ok(())
-    }
-
-    fn rewind_to_start(&mut self) -> Result<(), SourceError> {
-        self.input.seek(i64::MIN, ..).map_err(|e| SourceError::Frame {
-            path: self.path.clone(),
-            frame: self.index,
-            detail: format!("seek failed: {e}"),
-        })?;
-        self.decoder.flush();
-        self.pending.clear();
-        self.flushed = false;
-        self.index = 0;
+        if us.is_none() {
+            self.index = 0;
+        }
         Ok(())
     }
 
