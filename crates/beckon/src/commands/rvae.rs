@@ -104,7 +104,8 @@ pub enum RvaeCommand {
         /// real windows and their reconstructions — keypoints lost and found with real
         /// persistence, AR(1) coordinate and confidence-logit jitter with the real innovations,
         /// faces missed, emotion jitter — instead of the decoder's means. `all`, or the parts
-        /// to draw.
+        /// to draw; the least told apart so far: `lost,coordinates,face,emotion,bootstrap`
+        /// (docs/results.md).
         #[arg(long, value_delimiter = ',')]
         sampler: Vec<SamplerArg>,
     },
