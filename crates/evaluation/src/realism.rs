@@ -325,8 +325,7 @@ pub fn run_experiment(
         beckon_models::rvae_train::add_observation_noise(&mut synth, sd, x.seed);
     }
     if let Some(parts) = x.sampler {
-        use beckon_models::rvae_train::{decode_latents, posterior_means};
-        let reconstructed = decode_latents(rvae, &posterior_means(rvae, &real));
+        let reconstructed = synthetic_windows(rvae, &real, LatentSource::Posterior, x.seed)?;
         let sampler = beckon_models::rvae_sampler::ObservationSampler::fit(&real, &reconstructed, parts)
             .ok_or_else(|| EvalError::Realism("no real windows to fit the observation model on".into()))?;
         sampler.apply(&mut synth, x.seed);

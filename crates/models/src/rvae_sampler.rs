@@ -128,13 +128,7 @@ impl JointAr1 {
                 innovations.push(e);
             }
         }
-        let thin_vectors = |v: Vec<Vec<f32>>| -> Vec<Vec<f32>> {
-            if v.is_empty() {
-                return vec![vec![0.0; d]];
-            }
-            let step = v.len().div_ceil(POOL).max(1);
-            v.into_iter().step_by(step).collect()
-        };
+        let thin_vectors = |v: Vec<Vec<f32>>| if v.is_empty() { vec![vec![0.0; d]] } else { thin(v) };
         let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
         Self { phi: f32s(&phi), sd: f32s(&sd), mean: f32s(&mean), innovations: thin_vectors(innovations), starts: thin_vectors(starts) }
     }
@@ -294,8 +288,8 @@ fn median(mut v: Vec<f32>) -> f32 {
     v[v.len() / 2]
 }
 
-/// Every k-th value, at most [`POOL`].
-fn thin(v: Vec<f32>) -> Vec<f32> {
+/// Every k-th item, at most [`POOL`], in their order.
+fn thin<T>(v: Vec<T>) -> Vec<T> {
     let step = v.len().div_ceil(POOL).max(1);
     v.into_iter().step_by(step).collect()
 }
@@ -443,10 +437,7 @@ impl ObservationSampler {
             no_face_share: no_face_share as f32,
             no_face_persistence: Persistence::fit(no_face_share, stay as f64 / was.max(1) as f64),
             residual_windows: if parts.bootstrap {
-                let all: Vec<Vec<f32>> =
-                    coordinate_runs.iter().map(|run| run.iter().flatten().map(|v| v.unwrap_or(0.0)).collect()).collect();
-                let step = all.len().div_ceil(POOL).max(1);
-                all.into_iter().step_by(step).collect()
+                thin(coordinate_runs.iter().map(|run| run.iter().flatten().map(|v| v.unwrap_or(0.0)).collect()).collect())
             } else {
                 Vec::new()
             },

@@ -358,6 +358,14 @@ impl ImageFolder {
     }
 }
 
+/// Opens `path` as a local file only: `concat:a|b` or `http:...` in a name is not a protocol,
+/// and a playlist may not pull in anything but local files.
+fn open_local_file(path: &Path) -> Result<ffmpeg::format::context::Input, ffmpeg::Error> {
+    let mut options = ffmpeg::Dictionary::new();
+    options.set("protocol_whitelist", "file");
+    ffmpeg::format::input_with_dictionary(&format!("file:{}", path.display()), options)
+}
+
 /// A video file decoded by FFmpeg, converted to RGB.
 /// (Debug shows the path: FFmpeg's contexts have no Debug.)
 pub struct VideoSource {
@@ -416,12 +424,7 @@ impl VideoSource {
                 .map_err(|e| err(format!("cannot open the camera ({e})")))?
                 .input()
         } else {
-            // A path is a file: `concat:a|b` or `http:...` in a name is not a protocol, and a
-            // playlist may not pull in anything but local files.
-            let mut options = ffmpeg::Dictionary::new();
-            options.set("protocol_whitelist", "file");
-            let local = format!("file:{}", path.display());
-            ffmpeg::format::input_with_dictionary(&local, options).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?
+            open_local_file(path).map_err(|e| err(format!("not a video FFmpeg can read ({e})")))?
         };
         let stream = input.streams().best(ffmpeg::media::Type::Video).ok_or_else(|| err("no video stream".into()))?;
         let index = stream.index();
@@ -480,10 +483,7 @@ impl VideoSource {
     /// a packet has none (frames then have no place but their count from the start).
     fn index_pts(&mut self) -> Result<Option<&[i64]>, SourceError> {
         if self.pts_index.is_none() {
-            let local = format!("file:{}", self.path.display());
-            let mut options = ffmpeg::Dictionary::new();
-            options.set("protocol_whitelist", "file");
-            let mut input = ffmpeg::format::input_with_dictionary(&local, options)
+            let mut input = open_local_file(&self.path)
                 .map_err(|e| SourceError::Open { path: self.path.clone(), detail: format!("not a video FFmpeg can read ({e})") })?;
             let mut all = Vec::new();
             let mut complete = true;
@@ -512,7 +512,6 @@ impl VideoSource {
         let Some(index) = self.index_pts()? else {
             // No timestamps to place frames by: from the start, counting.
             self.rewind(None, n)?;
-            self.skip_before = n;
             return Ok(self.frames_hint.is_none_or(|len| n < len));
         };
         let count = index.len();
@@ -528,19 +527,17 @@ impl VideoSource {
         // rounded down so that the key frame found is at or before the target.
         let target_us = (target as f64 * self.time_base * 1e6).floor() as i64;
         self.rewind(Some(target_us), n)?;
-        self.skip_before = n;
         // A container that cannot seek exactly may land after the target: then from the start.
         let landed = self.peek_next_index()?;
         if landed.is_some_and(|i| i > n) {
             self.rewind(None, n)?;
-            self.skip_before = n;
         }
         Ok(true)
     }
 
     /// Seeks the file to the key frame at or before `us` (FFmpeg's microseconds; `None`: the
-    /// file's start, frame counting from 0 again) and empties the decoder; an error names
-    /// `frame`, the one sought.
+    /// file's start, frame counting from 0 again), empties the decoder and passes over the
+    /// frames before `frame`, the one sought (which an error names).
     fn rewind(&mut self, us: Option<i64>, frame: usize) -> Result<(), SourceError> {
         let sought = match us {
             Some(us) => self.input.seek(us, ..us),
@@ -550,6 +547,7 @@ impl VideoSource {
         self.decoder.flush();
         self.pending.clear();
         self.flushed = false;
+        self.skip_before = frame;
         if us.is_none() {
             self.index = 0;
         }
