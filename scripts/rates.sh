@@ -7,6 +7,8 @@
 #   clock-10    trained the same way, stepped on a 10 Hz clock, held frames repeating
 #   as-recorded trained on the recording's own frames, stepped on a clock at its 28 fps
 #               (the shipped recipe before issue 39, at the real rate)
+#   clock-10-deployment  clock-10 with the rule ranked by its deployment cost (models/README.md,
+#               "The rule's ranking for a robot")
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -23,6 +25,7 @@ CONFIGS=(
   "per-frame=--camera-rates 30,15,10,5 --stepping per-frame"
   "as-recorded=--no-camera-rates --stepping clock --clock-hz 28"
   "clock-10=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10"
+  "clock-10-deployment=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()

@@ -8,7 +8,8 @@ Reads DIR/<config>/s<seed>/<protocol>/report.json and prints, per configuration 
 Markdown table of mean ± sd over the seeds found (each seed's value is the mean over its folds):
 at the release's own rate and as cameras at 30, 15, 10 and 5 fps deliver it, frame AUROC, offline
 trial accuracy, the median onset lag after the labelled onset (s), engagements at or before the
-onset, flicker per interaction and false engagements a minute. Then the rule's scores.
+onset, flicker per interaction and false engagements a minute. Then the rule's scores, and
+the rule of "The rule's ranking for a robot" (clock-10 against clock-10-deployment).
 """
 import json
 import math
@@ -111,6 +112,7 @@ def main():
                 eligible = all(abs(a - own) <= 0.02 for a in au)
                 score = statistics.mean((a + t) / 2 for a, t in zip(au, tr))
                 scores[d.name] = (eligible, score, max(own_tr - t for t in tr))
+    ranking_rule(root)
     if scores:
         print("\n### The rule (models/README.md, issue 39)\n")
         print("| candidate | eligible (AUROC within 0.02 at every rate) | score | worst-rate trial loss |")
@@ -127,6 +129,39 @@ def main():
                 if scores[best][1] - scores[k][1] <= 0.005 and (scores[k][2], CANDIDATES.index(k)) < (scores[best][2], CANDIDATES.index(best)):
                     best = k
             print(f"\nThe rule picks **{best}**.")
+
+
+GOALS = {"lag": 0.5, "flicker": 0.05, "false": 0.3}
+
+
+def cost(r):
+    """The deployment cost of a rate's row: each goal's metric over its goal, summed."""
+    total = 0.0
+    for k, goal in GOALS.items():
+        v = finite(r[k])
+        total += (statistics.mean(v) if v else 0.0) / goal
+    return total
+
+
+def ranking_rule(root):
+    """models/README.md, "The rule's ranking for a robot": cross-subject, per camera rate."""
+    base, alt = root / "clock-10", root / "clock-10-deployment"
+    if not (base.is_dir() and alt.is_dir()):
+        return
+    a, b = collect(base).get("cross-subject", {}), collect(alt).get("cross-subject", {})
+    if not all(r in a and r in b for r in RATES):
+        return
+    print("\n### The rule's ranking (models/README.md, issue 39)\n")
+    print("| camera | trial accuracy, trials / deployment | deployment cost, trials / deployment | frame AUROC, trials / deployment |")
+    print("|---|---|---|---|")
+    ok = True
+    for r in RATES:
+        ta, tb = statistics.mean(finite(a[r]["trials"])), statistics.mean(finite(b[r]["trials"]))
+        ca, cb = cost(a[r]), cost(b[r])
+        aa, ab = statistics.mean(finite(a[r]["auroc"])), statistics.mean(finite(b[r]["auroc"]))
+        ok = ok and tb >= ta - 0.01 and cb < ca
+        print(f"| {r} | {ta:.3f} / {tb:.3f} | {ca:.2f} / {cb:.2f} | {aa:.3f} / {ab:.3f} |")
+    print(f"\nThe rule picks **{'deployment' if ok else 'trials'}**.")
 
 
 if __name__ == "__main__":

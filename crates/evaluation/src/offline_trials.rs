@@ -361,20 +361,51 @@ pub fn gate_grid() -> Vec<ApproachGate> {
     out
 }
 
+/// Issue 39's deployment goals, which [`RuleRanking::Deployment`] counts a rule's cost in: the
+/// median engagement lag after the labelled onset (seconds), ...
+pub const LAG_GOAL_S: f64 = 0.5;
+/// ... disengagements inside a labelled interaction, per interaction, ...
+pub const FLICKER_GOAL: f64 = 0.05;
+/// ... and engagements of tracks without intent per minute they were observed.
+pub const FALSE_ENGAGEMENTS_GOAL_PER_MIN: f64 = 0.3;
+
+/// How [`tune_rule`] ranks the candidate rules on validation sessions; each declared before its
+/// results were seen. Both put session-level trial accuracy first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RuleRanking {
+    /// Then track-level accuracy, then the least flicker, then the fewest false engagements.
+    #[default]
+    Trials,
+    /// Then the least [`deployment_cost`] (how late, how flickering and how often wrongly a
+    /// robot would greet, each in units of its goal), then track-level accuracy.
+    Deployment,
+}
+
+/// A rule's cost to a robot, in units of the goals: the median lag after the onset over
+/// [`LAG_GOAL_S`] (none engaged after an onset: 0), plus flicker over [`FLICKER_GOAL`], plus
+/// false engagements a minute over [`FALSE_ENGAGEMENTS_GOAL_PER_MIN`]. 3.0 is each at its goal.
+pub fn deployment_cost(o: &OfflineTrials) -> f64 {
+    o.sessions.lag.after_onset_median_s.filter(|v| v.is_finite()).unwrap_or(0.0).max(0.0) / LAG_GOAL_S
+        + o.flicker_per_interaction / FLICKER_GOAL
+        + o.false_engagements_per_min / FALSE_ENGAGEMENTS_GOAL_PER_MIN
+}
+
 /// The engagement rule for a model, chosen on validation sessions (never a test fold) by a rule
-/// declared before any result was seen: highest session-level trial accuracy; among those, the
-/// highest track-level accuracy; then the least flicker per interaction; then the fewest false
-/// engagements per minute; then the candidate closest to `preferred` (the paper's rule at the
-/// model's threshold): no gate before a gate, then the nearest engage time, window, release
-/// time, tau and release threshold. With `gates`, the candidates include [`gate_grid`]'s gates.
-/// `seqs` may hold the validation sessions as cameras at several rates deliver them (each
-/// copy a session of its own): the rule is then chosen on all of them at once.
+/// declared before any result was seen: highest session-level trial accuracy; among those, as
+/// `ranking` says ([`RuleRanking`]); then the candidate closest to `preferred` (the paper's rule
+/// at the model's threshold): no gate before a gate, then the nearest engage time, window,
+/// release time, tau and release threshold. With `gates`, the candidates include
+/// [`gate_grid`]'s gates. `seqs` may hold the validation sessions as cameras at several rates
+/// deliver them (each copy a session of its own): the rule is then chosen on all of them at
+/// once.
 pub fn tune_rule(
     seqs: &[TrackSequence],
     probs: &[Vec<Option<f32>>],
     preferred: EngagementConfig,
     fps: f64,
     gates: bool,
+    ranking: RuleRanking,
 ) -> EngagementConfig {
     let distance = |r: &EngagementConfig| {
         (
@@ -393,7 +424,10 @@ pub fn tune_rule(
     for rule in grid {
         let (s, t) = replay_trials(seqs, probs, &rule, 0);
         let o = summarise(s, t, vec![rule], fps);
-        let key = (o.sessions.accuracy, o.tracks.accuracy, -o.flicker_per_interaction, -o.false_engagements_per_min);
+        let key = match ranking {
+            RuleRanking::Trials => (o.sessions.accuracy, o.tracks.accuracy, -o.flicker_per_interaction, -o.false_engagements_per_min),
+            RuleRanking::Deployment => (o.sessions.accuracy, -deployment_cost(&o), o.tracks.accuracy, 0.0),
+        };
         // Strictly better only: ties keep the candidate nearer the preferred rule.
         if best.as_ref().is_none_or(|(k, _)| key > *k) {
             best = Some((key, rule));
@@ -406,9 +440,15 @@ pub fn tune_rule(
 /// on, such as the validation sessions of the model it was fine-tuned from — by
 /// [`tune_rule`]'s ranking, from the paper's rule at its threshold. Fine-tuning moves the
 /// probabilities under a rule chosen for the model before it (docs/results.md).
-pub fn rule_on(fitted: &crate::protocol::Fitted, valid: &[TrackSequence], set: FeatureSet, gates: bool) -> EngagementConfig {
+pub fn rule_on(
+    fitted: &crate::protocol::Fitted,
+    valid: &[TrackSequence],
+    set: FeatureSet,
+    gates: bool,
+    ranking: RuleRanking,
+) -> EngagementConfig {
     let probs = live_probabilities(&fitted.model, valid, &fitted.standardiser, set, fitted.temperature);
-    tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), ASSUMED_FPS, gates)
+    tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), ASSUMED_FPS, gates, ranking)
 }
 
 /// How the offline trials run.

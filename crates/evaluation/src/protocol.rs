@@ -55,6 +55,9 @@ pub struct ExperimentConfig {
     /// ([`crate::offline_trials::gate_grid`]), so the rule may also ask where the person goes.
     #[serde(default)]
     pub tune_gate: bool,
+    /// How the rule's candidates are ranked on the validation sessions (with `tune_rule`).
+    #[serde(default, skip_serializing_if = "is_default_ranking")]
+    pub rule_ranking: crate::offline_trials::RuleRanking,
     /// Training-time remedies against another perception stack (beyond the paper).
     #[serde(default)]
     pub remedies: Vec<crate::stress::Remedy>,
@@ -83,6 +86,10 @@ pub struct ExperimentConfig {
     /// The data's frame rate, and with the clock its steps per second (`None`: the release's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
+}
+
+fn is_default_ranking(r: &crate::offline_trials::RuleRanking) -> bool {
+    *r == crate::offline_trials::RuleRanking::default()
 }
 
 impl ExperimentConfig {
@@ -216,6 +223,7 @@ impl ExperimentConfig {
             calibrate: false,
             tune_rule: false,
             tune_gate: false,
+            rule_ranking: crate::offline_trials::RuleRanking::Trials,
             remedies: Vec::new(),
             mask_below: None,
             repeat_sessions: std::collections::BTreeMap::new(),
@@ -579,6 +587,7 @@ pub fn fit_from(
             beckon_models::EngagementConfig::paper(threshold),
             crate::offline_trials::ASSUMED_FPS,
             cfg.tune_gate,
+            cfg.rule_ranking,
         )
     });
     let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));
@@ -739,12 +748,16 @@ pub struct TestOutcome {
 /// tested it on gets the protocol's numbers.
 pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate::stress::Stress], seed: u64) -> TestOutcome {
     let Scorer { model, standardiser: st, features, threshold, temperature, rule, feed } = *scorer;
+    // The recording at its own rate as the runtime steps it: a clocked model takes its clock's
+    // steps, not one per recorded frame (the stresses start from the recording itself).
+    let recorded = test;
+    let test = &*crate::stress::as_recorded_feeds(recorded, feed);
     let (w, frame_scores, window_scores) = test_scores(model, test, st, features, temperature);
     // The same model on the test side as another perception stack would give it.
     let stress = stresses
         .iter()
         .map(|&s| {
-            let stressed = crate::stress::apply(s, test, seed, feed);
+            let stressed = crate::stress::apply(s, recorded, seed, feed);
             let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
             // Trials as the runtime would play them: its rule counts the stressed steps.

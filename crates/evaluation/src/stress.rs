@@ -196,6 +196,28 @@ pub fn as_camera_feeds(sequences: &[TrackSequence], camera_fps: f64, phase_s: f6
         .collect()
 }
 
+/// The recorded `sequences` stepped as `feed` says, as the runtime steps a recording played at
+/// its own rate: as they are, once per frame; or through a [`beckon_runtime::ModelClock`] at
+/// `feed.rate_hz` started at each session's first frame (as `replay` and the offline trials
+/// start it), a frame between ticks taking no step.
+pub fn as_recorded_feeds(sequences: &[TrackSequence], feed: Feed) -> std::borrow::Cow<'_, [TrackSequence]> {
+    match feed.stepping {
+        Stepping::PerFrame => std::borrow::Cow::Borrowed(sequences),
+        Stepping::Clock => {
+            let mut starts: std::collections::HashMap<&str, f64> = std::collections::HashMap::new();
+            for s in sequences {
+                if let Some(&t) = s.times_s.first() {
+                    let start = starts.entry(s.session.as_str()).or_insert(t);
+                    *start = start.min(t);
+                }
+            }
+            std::borrow::Cow::Owned(
+                sequences.iter().map(|s| through_clock(s, feed.rate_hz, starts.get(s.session.as_str()).copied().unwrap_or(0.0))).collect(),
+            )
+        }
+    }
+}
+
 /// `seen` (a camera's frames of one track) stepped by a model clock at `rate_hz` started at
 /// `start_s` (see [`as_camera_feeds`]).
 fn through_clock(seen: &TrackSequence, rate_hz: f64, start_s: f64) -> TrackSequence {

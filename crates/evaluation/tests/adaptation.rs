@@ -64,6 +64,9 @@ fn a_saved_model_scored_as_it_is_gets_its_splits_numbers() {
         CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), fitted.threshold, serde_json::Value::Null);
     header.temperature = fitted.temperature.map(|t| t as f32);
     header.engagement = fitted.tuned_rule;
+    // As `beckon train` declares them: the runtime steps the model, and `eval model` scores
+    // it, as the split did (a clock at the data's rate).
+    (header.stepping, header.rate_hz) = (Some(fitted.feed.stepping), Some(fitted.feed.rate_hz));
     let path = std::env::temp_dir().join(format!("beckon-adapt-{}.bkn", std::process::id()));
     checkpoint::save(&path, &header, &fitted.model).unwrap();
     let loaded = checkpoint::load(&path).unwrap();

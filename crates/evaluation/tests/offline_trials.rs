@@ -5,8 +5,8 @@
 
 use beckon_core::{Frame, Observation, Session, SessionMeta};
 use beckon_evaluation::offline_trials::{
-    live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, stream_session, tune_rule, OfflineTrialsConfig,
-    TrackDecisions,
+    deployment_cost, live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, stream_session, summarise, tune_rule,
+    OfflineTrials, OfflineTrialsConfig, RuleRanking, TrackDecisions, LAG_GOAL_S,
 };
 use beckon_evaluation::stress::{apply, Stress};
 use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
@@ -253,7 +253,7 @@ fn the_rule_is_tuned_by_the_declared_ranking() {
                 .collect()
         })
         .collect();
-    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, false);
+    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, false, RuleRanking::Trials);
     assert_eq!((rule.engage_s, rule.window_s, rule.release_s, rule.release_tau), (0.2, 0.5, 0.5, 0.55), "{rule:?}");
     assert!((rule.tau - 0.55).abs() < 1e-6, "{rule:?}");
     let (s, t) = replay_trials(&seqs, &probs, &rule, 0);
@@ -262,6 +262,47 @@ fn the_rule_is_tuned_by_the_declared_ranking() {
     let (_, t) = replay_trials(&seqs, &probs, &EngagementConfig::paper(0.5), 0);
     assert!(t.iter().any(|t| t.engaged && !t.intent));
     assert!(rule_grid(false).iter().all(|r| r.problem().is_none()));
+}
+
+#[test]
+fn the_deployment_ranking_engages_sooner_where_trials_tie() {
+    // The passer-by sits at 0.3; the intent track at 0.7 for its first 0.25 s of intent (of
+    // 0.7 s), 0.95 after. Every tau in [0.3, 0.95) gets every trial right: ranked by trials the
+    // tie goes to the tau nearest the preferred 0.9 (waiting out the 0.25 s), ranked by
+    // deployment cost to one below 0.7 that engages 0.2 s after the onset.
+    let sessions = sessions();
+    let seqs: Vec<_> = track_sequences(&sessions).unwrap().into_iter().filter(|s| s.session == "s0" || s.session == "s2").collect();
+    let probs: Vec<Vec<Option<f32>>> = seqs
+        .iter()
+        .map(|s| {
+            let onset = s.labels.iter().position(|&l| l);
+            (0..s.labels.len())
+                .map(|i| {
+                    let p = match onset {
+                        _ if s.track == 2 => 0.3,
+                        Some(o) if i >= o && s.times_s[i] - s.times_s[o] < 0.25 => 0.7,
+                        Some(o) if i >= o => 0.95,
+                        _ => 0.1,
+                    };
+                    (i >= 14).then_some(p)
+                })
+                .collect()
+        })
+        .collect();
+    let outcome = |rule: &EngagementConfig| {
+        let (s, t) = replay_trials(&seqs, &probs, rule, 0);
+        assert!(s.iter().all(|t| t.detected == t.interaction) && t.iter().all(|t| t.engaged == t.intent), "{rule:?}");
+        summarise(s, t, vec![*rule], 28.0)
+    };
+    let by_trials = tune_rule(&seqs, &probs, EngagementConfig::paper(0.9), 28.0, false, RuleRanking::Trials);
+    let by_cost = tune_rule(&seqs, &probs, EngagementConfig::paper(0.9), 28.0, false, RuleRanking::Deployment);
+    assert!(by_trials.tau >= 0.7 && by_cost.tau < 0.7, "{by_trials:?} / {by_cost:?}");
+    let (slow, fast) = (outcome(&by_trials), outcome(&by_cost));
+    let lag = |o: &OfflineTrials| o.sessions.lag.after_onset_median_s.unwrap();
+    assert!(lag(&slow) > 0.4 && lag(&fast) < 0.3, "{} / {}", lag(&slow), lag(&fast));
+    assert!(deployment_cost(&fast) < deployment_cost(&slow));
+    // The cost is in units of the goals: the lag alone here.
+    assert!((deployment_cost(&fast) - lag(&fast) / LAG_GOAL_S).abs() < 1e-9);
 }
 
 #[test]
@@ -283,9 +324,9 @@ fn a_tuned_gate_stops_a_passer_by_that_no_threshold_can() {
         let (s, t) = replay_trials(&seqs, &probs, rule, 0);
         s.iter().all(|t| t.detected == t.interaction) && t.iter().all(|t| t.engaged == t.intent)
     };
-    let ungated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, false);
+    let ungated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, false, RuleRanking::Trials);
     assert!(ungated.gate.is_none() && !all_right(&ungated), "{ungated:?}");
-    let gated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, true);
+    let gated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, true, RuleRanking::Trials);
     let gate = gated.gate.expect("a gate");
     assert!(all_right(&gated), "{gated:?}");
     // The gate that won reads the lateral speed (the scale rate alone cannot tell them apart).

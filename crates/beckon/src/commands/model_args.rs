@@ -171,6 +171,12 @@ pub struct ModelArgs {
     /// values whatever features the model reads.
     #[arg(long)]
     pub tune_gate: bool,
+    /// With --tune-rule: how candidates of equal session accuracy are ranked: `trials` (track
+    /// accuracy, then flicker, then false engagements) or `deployment` (the median lag after
+    /// the labelled onset over 0.5 s, plus flicker over 0.05 per interaction, plus false
+    /// engagements over 0.3 a minute, least first; then track accuracy).
+    #[arg(long, value_enum, default_value_t = RuleRankingArg::Trials)]
+    pub rule_ranking: RuleRankingArg,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
     /// every one): each changes a seeded half of the training tracks (see docs/training.md).
     #[arg(long, value_enum, value_delimiter = ',')]
@@ -226,6 +232,23 @@ impl From<SteppingArg> for beckon_models::Stepping {
         match s {
             SteppingArg::PerFrame => beckon_models::Stepping::PerFrame,
             SteppingArg::Clock => beckon_models::Stepping::Clock,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RuleRankingArg {
+    /// Track accuracy, then flicker, then false engagements.
+    Trials,
+    /// The lag, flicker and false engagements in units of their goals, summed.
+    Deployment,
+}
+
+impl From<RuleRankingArg> for beckon_evaluation::offline_trials::RuleRanking {
+    fn from(r: RuleRankingArg) -> Self {
+        match r {
+            RuleRankingArg::Trials => Self::Trials,
+            RuleRankingArg::Deployment => Self::Deployment,
         }
     }
 }
@@ -422,6 +445,7 @@ impl ModelArgs {
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
             tune_gate: self.tune_gate,
+            rule_ranking: self.rule_ranking.into(),
             remedies: RemedyArg::remedies(&self.remedies),
             mask_below: self.mask_below,
             camera_rates: if self.no_camera_rates { Vec::new() } else { self.camera_rates.clone() },

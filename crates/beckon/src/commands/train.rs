@@ -186,7 +186,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
             dir.display(),
             ids.len()
         );
-        fitted.tuned_rule = Some(beckon_evaluation::offline_trials::rule_on(&fitted, &valid, cfg.features, cfg.tune_gate));
+        fitted.tuned_rule =
+            Some(beckon_evaluation::offline_trials::rule_on(&fitted, &valid, cfg.features, cfg.tune_gate, cfg.rule_ranking));
     }
     let rule = fitted.rule();
     let facts = TrainingFacts::of(&data, &seqs, &fitted, &cfg);
