@@ -202,6 +202,11 @@ pub struct AugmentConfig {
     pub target_share: f64,
     /// Most windows drawn from the prior per split.
     pub max_draws: usize,
+    /// Beyond the paper: draw each synthetic window through an observation model with these
+    /// parts, fitted on the split's training windows and the RVAE's reconstructions of them
+    /// (`None`: the decoder's means, as the paper samples).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampler: Option<beckon_models::rvae_sampler::SamplerParts>,
 }
 
 impl ExperimentConfig {
@@ -236,7 +241,11 @@ impl ExperimentConfig {
 
     /// The configuration key used in reports, e.g. `transformer/multimodal`.
     pub fn key(&self) -> String {
-        let rvae = if self.augment.is_some() { "+rvae" } else { "" };
+        let rvae = match &self.augment {
+            Some(a) if a.sampler.is_some() => "+rvae-drawn",
+            Some(_) => "+rvae",
+            None => "",
+        };
         let robust = if self.remedies.is_empty() { "" } else { "+robust" };
         let masked = if self.mask_below.is_some() { "+mask" } else { "" };
         let gated = if self.tune_rule && self.tune_gate { "+gate" } else { "" };
@@ -547,8 +556,18 @@ pub fn fit_from(
         }
         // Fitted on this split's training windows only: the test side never reaches it.
         let full = batch(&inner, &train_w, &st, FeatureSet::Multimodal);
-        let (rvae, history) = train_rvae(&aug.model, &rvae_windows(&full)?, &aug.train, &mut |_| {})?;
-        let (augmented, info) = rebalance(&train_b, cfg.features, &rvae, aug.target_share, aug.train.seed ^ 0x5A3D, aug.max_draws);
+        let real = rvae_windows(&full)?;
+        let (rvae, history) = train_rvae(&aug.model, &real, &aug.train, &mut |_| {})?;
+        let sampler = match aug.sampler {
+            Some(parts) => {
+                use beckon_models::rvae_train::{decode_latents, posterior_means};
+                let reconstructed = decode_latents(&rvae, &posterior_means(&rvae, &real));
+                beckon_models::rvae_sampler::ObservationSampler::fit(&real, &reconstructed, parts)
+            }
+            None => None,
+        };
+        let seed = aug.train.seed ^ 0x5A3D;
+        let (augmented, info) = rebalance(&train_b, cfg.features, &rvae, sampler.as_ref(), aug.target_share, seed, aug.max_draws);
         train_b = augmented;
         rebalance_info = Some(info);
         rvae_final = history.last().cloned();

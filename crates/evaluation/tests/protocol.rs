@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_evaluation::protocol::ProtocolRun;
+use beckon_evaluation::AugmentConfig;
 use beckon_evaluation::{cross_subject_splits, run_protocol, run_split, DataFacts, ExperimentConfig};
 use beckon_features::{FeatureSet, TrackSequence, FRAME_DIMS, MULTIMODAL_DIMS};
 use beckon_models::{Arch, SplitMix64, TemporalConfig, TrainConfig};
@@ -137,20 +138,37 @@ fn the_rvae_sees_training_sessions_only() {
     let seqs = sessions(8, 0.0);
     let train_ids: Vec<String> = (2..8).map(|s| format!("s{s:02}")).collect();
     let test_ids: Vec<String> = vec!["s00".into(), "s01".into()];
-    let aug = beckon_evaluation::AugmentConfig {
+    let aug = AugmentConfig {
         model: beckon_models::RvaeConfig::new(),
         train: beckon_models::RvaeTrainConfig::scaled(2, 1),
         target_share: 0.5,
         max_draws: 512,
+        sampler: None,
     };
-    let cfg = ExperimentConfig { train: TrainConfig { epochs: 1, ..config().train }, augment: Some(aug), ..config() };
+    let cfg = ExperimentConfig { train: TrainConfig { epochs: 1, ..config().train }, augment: Some(aug.clone()), ..config() };
     assert_eq!(cfg.key(), "gru/multimodal+rvae");
     let out = run_split(&seqs, &train_ids, &test_ids, &cfg, &mut |_| {}).unwrap();
     assert!(!out.rvae_sessions.is_empty());
     assert!(out.rvae_sessions.iter().all(|s| train_ids.contains(s) && !test_ids.contains(s)), "{:?}", out.rvae_sessions);
-    let info = out.rebalance.unwrap();
+    let info = out.rebalance.clone().unwrap();
     assert!(info.share_before < 0.5);
     assert!(out.train_windows >= 6 * 26, "real training windows kept");
+    // Drawn through the observation model, fitted on the same training side: the same windows
+    // drawn from the prior (their labels as they were), drawn again, train another model.
+    let longer = AugmentConfig { train: beckon_models::RvaeTrainConfig::scaled(8, 1), max_draws: 4096, ..aug };
+    let plain = ExperimentConfig { augment: Some(longer.clone()), ..cfg.clone() };
+    let drawn = AugmentConfig { sampler: Some(beckon_models::rvae_sampler::SamplerParts::ALL), ..longer };
+    let cfg_drawn = ExperimentConfig { augment: Some(drawn), ..cfg };
+    assert_eq!(cfg_drawn.key(), "gru/multimodal+rvae-drawn");
+    let (out, out_drawn) = (
+        run_split(&seqs, &train_ids, &test_ids, &plain, &mut |_| {}).unwrap(),
+        run_split(&seqs, &train_ids, &test_ids, &cfg_drawn, &mut |_| {}).unwrap(),
+    );
+    assert_eq!(out_drawn.rvae_sessions, out.rvae_sessions);
+    assert_eq!(out_drawn.rebalance, out.rebalance);
+    let info = out.rebalance.unwrap();
+    assert!(info.added_windows > 0, "{info:?}");
+    assert_ne!(out_drawn.frame_scores, out.frame_scores, "the drawn windows train another model");
 }
 
 /// Stress tests score the trained model again on a changed test side: on a toy whose only

@@ -331,10 +331,13 @@ pub struct Rebalance {
 /// Appends synthetic positive windows (>= 7 of 15 frames labelled intent) to `train` until the
 /// intent share of its frames reaches `target_share`, drawing at most `max_draws` windows.
 /// `train` holds the features of `set`; synthetic windows are in the same standardised space.
+/// With `sampler`, each drawn window is the decoder's means drawn through that observation model
+/// (keypoints lost, real jitter, faces missed; [`crate::rvae_sampler`]) before it is kept.
 pub fn rebalance(
     train: &WindowBatch,
     set: FeatureSet,
     model: &Rvae,
+    sampler: Option<&crate::rvae_sampler::ObservationSampler>,
     target_share: f64,
     seed: u64,
     max_draws: usize,
@@ -348,7 +351,10 @@ pub fn rebalance(
     let mut round = 0u64;
     while positives / total.max(1.0) < target_share && drawn < max_draws {
         let k = 256.min(max_draws - drawn);
-        let synth = sample_windows(model, k, seed.wrapping_add(round));
+        let mut synth = sample_windows(model, k, seed.wrapping_add(round));
+        if let Some(o) = sampler {
+            o.apply(&mut synth, seed.wrapping_add(round));
+        }
         round += 1;
         drawn += k;
         for w in synth.chunks_exact(RVAE_WINDOW) {

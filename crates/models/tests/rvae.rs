@@ -3,6 +3,7 @@
 
 use beckon_features::{FeatureSet, WindowBatch, MULTIMODAL_DIMS, WINDOW_LEN};
 use beckon_models::rvae::{reconstruction_terms, Decoded};
+use beckon_models::rvae_sampler::{ObservationSampler, SamplerParts};
 use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
 use beckon_models::{
     load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME,
@@ -99,11 +100,34 @@ fn training_lowers_the_loss_and_samples_are_well_formed() {
     // Rebalancing with a model of all-intent windows lifts a 0 % intent set to the target.
     let real =
         WindowBatch { inputs: vec![0.0; 20 * WINDOW_LEN * MULTIMODAL_DIMS], frame_labels: vec![0; 20 * WINDOW_LEN], dims: MULTIMODAL_DIMS };
-    let (aug, info) = rebalance(&real, FeatureSet::Multimodal, &model, 0.5, 4, 5000);
+    let (aug, info) = rebalance(&real, FeatureSet::Multimodal, &model, None, 0.5, 4, 5000);
     assert_eq!(info.share_before, 0.0);
     assert!(info.share_after >= 0.5, "{info:?}");
     assert_eq!(aug.len(), 20 + info.added_windows);
     assert_eq!(&aug.inputs[..real.inputs.len()], &real.inputs[..], "real windows untouched");
+    // Drawn through an observation model fitted on the toy windows and their reconstructions,
+    // the added windows move as real ones do: frame to frame more than the decoder's smooth
+    // means, and not as they were drawn without it.
+    let reconstructed = decode_latents(&model, &posterior_means(&model, &data));
+    let sampler = ObservationSampler::fit(&data, &reconstructed, SamplerParts::ALL).unwrap();
+    let (drawn, drawn_info) = rebalance(&real, FeatureSet::Multimodal, &model, Some(&sampler), 0.5, 4, 5000);
+    assert!(drawn_info.share_after >= 0.5, "{drawn_info:?}");
+    let added = |b: &WindowBatch| b.inputs[real.inputs.len()..].to_vec();
+    assert_ne!(added(&drawn), added(&aug));
+    let step = |v: &[f32]| {
+        let d = MULTIMODAL_DIMS;
+        let (mut sum, mut n) = (0f64, 0usize);
+        for w in v.chunks_exact(WINDOW_LEN * d) {
+            for t in 1..WINDOW_LEN {
+                for k in 0..17 {
+                    sum += f64::from((w[t * d + 3 * k] - w[(t - 1) * d + 3 * k]).abs());
+                    n += 1;
+                }
+            }
+        }
+        sum / n.max(1) as f64
+    };
+    assert!(step(&added(&drawn)) > 1.5 * step(&added(&aug)), "{} against {}", step(&added(&drawn)), step(&added(&aug)));
 
     // Saved and loaded, the model draws the same windows.
     let path = std::env::temp_dir().join(format!("beckon-rvae-{}.rvae", std::process::id()));

@@ -280,7 +280,8 @@ pub struct CommonArgs {
     #[command(flatten)]
     data: super::train::DataArgs,
     /// Run all 3 architectures x {pose, emotion, multimodal} (ignores --arch/--features); with
-    /// --augment rvae (or none,rvae) also multimodal+rvae: the four variants of the paper's Table I.
+    /// --augment rvae (or none,rvae) also multimodal+rvae: the four variants of the paper's Table I
+    /// (and multimodal+rvae-drawn with rvae-drawn).
     #[arg(long)]
     all: bool,
     /// Folder for report.md, report.json and the plots.
@@ -349,15 +350,15 @@ fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool, stress: &[Stress]) ->
 }
 
 fn table_one(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
-    let augment = aug.augment(args.seed);
+    let augments = aug.augments(args.seed);
     if !all {
         let plain = args.experiment(args.arch(), args.features())?;
         let mut out = Vec::new();
         if aug.without_augment() {
             out.push(plain.clone());
         }
-        if augment.is_some() {
-            out.push(ExperimentConfig { augment, ..plain });
+        for a in augments {
+            out.push(ExperimentConfig { augment: Some(a), ..plain.clone() });
         }
         return Ok(out);
     }
@@ -366,9 +367,9 @@ fn table_one(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<Exper
         for f in [FeatureSet::Pose, FeatureSet::Emotion, FeatureSet::Multimodal] {
             out.push(args.experiment(arch, f)?);
         }
-        if augment.is_some() {
+        for a in &augments {
             let mut c = args.experiment(arch, FeatureSet::Multimodal)?;
-            c.augment = augment.clone();
+            c.augment = Some(a.clone());
             out.push(c);
         }
     }

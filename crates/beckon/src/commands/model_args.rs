@@ -279,8 +279,55 @@ impl RemedyArg {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum AugmentArg {
+    /// No rebalancing.
     None,
+    /// MINT-RVAE's windows as the paper draws them: the decoder's means.
     Rvae,
+    /// Beyond the paper: MINT-RVAE's windows drawn through the observation model
+    /// (`--rvae-sampler`), fitted on the split's training windows.
+    RvaeDrawn,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SamplerArg {
+    /// Every part.
+    All,
+    /// Keypoints lost and found.
+    Lost,
+    /// Coordinate jitter of seen keypoints.
+    Coordinates,
+    /// Confidences of seen keypoints (logit space).
+    Confidences,
+    /// Faces found and missed.
+    Face,
+    /// Emotion jitter.
+    Emotion,
+    /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
+    /// windows (median step).
+    MatchStep,
+    /// Coordinate jitter as whole real residual sequences instead of the AR(1) process.
+    Bootstrap,
+}
+
+/// The parts `--sampler` (or `--rvae-sampler`) names (`None` without it).
+pub fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::SamplerParts> {
+    if args.is_empty() {
+        return None;
+    }
+    if args.contains(&SamplerArg::All) {
+        let (match_step, bootstrap) = (args.contains(&SamplerArg::MatchStep), args.contains(&SamplerArg::Bootstrap));
+        return Some(beckon_models::rvae_sampler::SamplerParts { match_step, bootstrap, ..beckon_models::rvae_sampler::SamplerParts::ALL });
+    }
+    let has = |a| args.contains(&a);
+    Some(beckon_models::rvae_sampler::SamplerParts {
+        lost: has(SamplerArg::Lost),
+        coordinates: has(SamplerArg::Coordinates),
+        confidences: has(SamplerArg::Confidences),
+        face: has(SamplerArg::Face),
+        emotion: has(SamplerArg::Emotion),
+        match_step: has(SamplerArg::MatchStep),
+        bootstrap: has(SamplerArg::Bootstrap),
+    })
 }
 
 /// Rebalancing flags of `beckon eval`.
@@ -291,10 +338,15 @@ pub struct AugmentArgs {
     /// their deltas in report.md.
     #[arg(long, value_enum, value_delimiter = ',', default_value = "none")]
     pub augment: Vec<AugmentArg>,
-    /// With --augment rvae: add synthetic intent windows until this share of training frames
+    /// With --augment rvae or rvae-drawn: add synthetic intent windows until this share of training frames
     /// is intent.
     #[arg(long, default_value_t = 0.5, value_parser = super::values::share)]
     pub target_share: f64,
+    /// With --augment rvae-drawn: the observation model's parts (see `beckon rvae realism
+    /// --sampler`); the default is the variant least told apart from real windows
+    /// (docs/results.md).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "lost,coordinates,face,emotion,bootstrap")]
+    pub rvae_sampler: Vec<SamplerArg>,
     #[command(flatten)]
     pub rvae: RvaeArgs,
 }
@@ -321,13 +373,23 @@ impl AugmentArgs {
         self.augment.is_empty() || self.augment.contains(&AugmentArg::None)
     }
 
-    pub fn augment(&self, seed: u64) -> Option<beckon_evaluation::AugmentConfig> {
-        self.augment.contains(&AugmentArg::Rvae).then(|| beckon_evaluation::AugmentConfig {
+    /// The rebalancings asked for, in the order `rvae`, `rvae-drawn`.
+    pub fn augments(&self, seed: u64) -> Vec<beckon_evaluation::AugmentConfig> {
+        let config = |sampler| beckon_evaluation::AugmentConfig {
             model: self.rvae.model_config(),
             train: self.rvae.train_config(seed),
             target_share: self.target_share,
             max_draws: 50_000,
-        })
+            sampler,
+        };
+        let mut out = Vec::new();
+        if self.augment.contains(&AugmentArg::Rvae) {
+            out.push(config(None));
+        }
+        if self.augment.contains(&AugmentArg::RvaeDrawn) {
+            out.push(config(sampler_parts(&self.rvae_sampler)));
+        }
+        out
     }
 }
 

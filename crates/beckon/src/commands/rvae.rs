@@ -11,7 +11,7 @@ use beckon_models::{load_rvae, sample_windows, sampled_records, save_rvae};
 use clap::Subcommand;
 
 use super::data::load;
-use super::model_args::RvaeArgs;
+use super::model_args::{sampler_parts, RvaeArgs, SamplerArg};
 use crate::progress;
 
 #[derive(Debug, Subcommand)]
@@ -109,48 +109,6 @@ pub enum RvaeCommand {
         #[arg(long, value_delimiter = ',')]
         sampler: Vec<SamplerArg>,
     },
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum SamplerArg {
-    /// Every part.
-    All,
-    /// Keypoints lost and found.
-    Lost,
-    /// Coordinate jitter of seen keypoints.
-    Coordinates,
-    /// Confidences of seen keypoints (logit space).
-    Confidences,
-    /// Faces found and missed.
-    Face,
-    /// Emotion jitter.
-    Emotion,
-    /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
-    /// windows (median step).
-    MatchStep,
-    /// Coordinate jitter as whole real residual sequences instead of the AR(1) process.
-    Bootstrap,
-}
-
-/// The parts `--sampler` names (`None` without it).
-fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler::SamplerParts> {
-    if args.is_empty() {
-        return None;
-    }
-    if args.contains(&SamplerArg::All) {
-        let (match_step, bootstrap) = (args.contains(&SamplerArg::MatchStep), args.contains(&SamplerArg::Bootstrap));
-        return Some(beckon_models::rvae_sampler::SamplerParts { match_step, bootstrap, ..beckon_models::rvae_sampler::SamplerParts::ALL });
-    }
-    let has = |a| args.contains(&a);
-    Some(beckon_models::rvae_sampler::SamplerParts {
-        lost: has(SamplerArg::Lost),
-        coordinates: has(SamplerArg::Coordinates),
-        confidences: has(SamplerArg::Confidences),
-        face: has(SamplerArg::Face),
-        emotion: has(SamplerArg::Emotion),
-        match_step: has(SamplerArg::MatchStep),
-        bootstrap: has(SamplerArg::Bootstrap),
-    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
