@@ -9,6 +9,8 @@
 #               (the shipped recipe before issue 39, at the real rate)
 #   clock-10-deployment  clock-10 with the rule ranked by its deployment cost (models/README.md,
 #               "The rule's ranking for a robot")
+#   clock-10-lead  clock-10-deployment trained on labels whose onsets come 0.5 s earlier
+#               (models/README.md, "Anticipation")
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -26,6 +28,7 @@ CONFIGS=(
   "as-recorded=--no-camera-rates --stepping clock --clock-hz 28"
   "clock-10=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10"
   "clock-10-deployment=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment"
+  "clock-10-lead=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --label-lead-s 0.5"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()

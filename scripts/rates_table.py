@@ -144,24 +144,30 @@ def cost(r):
 
 
 def ranking_rule(root):
-    """models/README.md, "The rule's ranking for a robot": cross-subject, per camera rate."""
-    base, alt = root / "clock-10", root / "clock-10-deployment"
-    if not (base.is_dir() and alt.is_dir()):
-        return
-    a, b = collect(base).get("cross-subject", {}), collect(alt).get("cross-subject", {})
-    if not all(r in a and r in b for r in RATES):
-        return
-    print("\n### The rule's ranking (models/README.md, issue 39)\n")
-    print("| camera | trial accuracy, trials / deployment | deployment cost, trials / deployment | frame AUROC, trials / deployment |")
-    print("|---|---|---|---|")
-    ok = True
-    for r in RATES:
-        ta, tb = statistics.mean(finite(a[r]["trials"])), statistics.mean(finite(b[r]["trials"]))
-        ca, cb = cost(a[r]), cost(b[r])
-        aa, ab = statistics.mean(finite(a[r]["auroc"])), statistics.mean(finite(b[r]["auroc"]))
-        ok = ok and tb >= ta - 0.01 and cb < ca
-        print(f"| {r} | {ta:.3f} / {tb:.3f} | {ca:.2f} / {cb:.2f} | {aa:.3f} / {ab:.3f} |")
-    print(f"\nThe rule picks **{'deployment' if ok else 'trials'}**.")
+    """models/README.md, "The rule's ranking for a robot" and "Anticipation": cross-subject,
+    per camera rate, each candidate against its base."""
+    rules = [
+        ("The rule's ranking", "clock-10", "clock-10-deployment", False, ("trials", "deployment")),
+        ("Anticipation", "clock-10-deployment", "clock-10-lead", True, ("no lead", "lead 0.5 s")),
+    ]
+    for title, base, alt, auroc_bound, (na, nb) in rules:
+        if not ((root / base).is_dir() and (root / alt).is_dir()):
+            continue
+        a, b = collect(root / base).get("cross-subject", {}), collect(root / alt).get("cross-subject", {})
+        if not all(r in a and r in b for r in RATES):
+            continue
+        print(f"\n### {title} (models/README.md, issue 39): {base} / {alt}\n")
+        print("| camera | trial accuracy | deployment cost | frame AUROC | lag after onset (s) |")
+        print("|---|---|---|---|---|")
+        ok = True
+        for r in RATES:
+            m = lambda d, k: statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
+            ta, tb = m(a, "trials"), m(b, "trials")
+            ca, cb = cost(a[r]), cost(b[r])
+            aa, ab = m(a, "auroc"), m(b, "auroc")
+            ok = ok and tb >= ta - 0.01 and cb < ca and (not auroc_bound or ab >= aa - 0.01)
+            print(f"| {r} | {ta:.3f} / {tb:.3f} | {ca:.2f} / {cb:.2f} | {aa:.3f} / {ab:.3f} | {m(a, 'lag'):.2f} / {m(b, 'lag'):.2f} |")
+        print(f"\nThe rule picks **{nb if ok else na}**.")
 
 
 if __name__ == "__main__":

@@ -86,6 +86,10 @@ pub struct ExperimentConfig {
     /// The data's frame rate, and with the clock its steps per second (`None`: the release's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
+    /// Beyond the paper: train on labels whose intent onsets come this many seconds earlier
+    /// ([`TrackSequence::with_label_lead`]); validation and test keep the labels as they are.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub label_lead_s: Option<f64>,
 }
 
 fn is_default_ranking(r: &crate::offline_trials::RuleRanking) -> bool {
@@ -236,6 +240,7 @@ impl ExperimentConfig {
             camera_rates: Vec::new(),
             stepping: None,
             rate_hz: None,
+            label_lead_s: None,
         }
     }
 
@@ -531,6 +536,10 @@ pub fn fit_from(
         }
     };
     let inner = if cfg.remedies.is_empty() { inner } else { crate::stress::remedy(&inner, &cfg.remedies, cfg.train.seed) };
+    let inner = match cfg.label_lead_s {
+        Some(lead) => inner.iter().map(|s| s.with_label_lead(lead)).collect(),
+        None => inner,
+    };
     // As the runtime will see them: from cameras at each rate (or as recorded), stepped as it
     // steps the model. Validation likewise, each rate's copy a session of its own.
     let feed = cfg.feed();

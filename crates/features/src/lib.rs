@@ -574,6 +574,25 @@ pub struct TrackSequence {
 }
 
 impl TrackSequence {
+    /// The same track with each intent onset moved `lead_s` seconds earlier: a step is labelled
+    /// intent when it is, or when a step of this track within the next `lead_s` seconds is (an
+    /// interaction's end stays where it is). Training on these labels teaches a model to rise
+    /// by the labelled onset rather than a window's worth of evidence after it.
+    pub fn with_label_lead(&self, lead_s: f64) -> Self {
+        let mut out = self.clone();
+        if lead_s > 0.0 {
+            // From the end: the next labelled step ahead of each step.
+            let mut next_intent: Option<f64> = None;
+            for i in (0..self.labels.len()).rev() {
+                if self.labels[i] {
+                    next_intent = Some(self.times_s[i]);
+                }
+                out.labels[i] = next_intent.is_some_and(|t| t - self.times_s[i] <= lead_s + 1e-9);
+            }
+        }
+        out
+    }
+
     /// A sequence of `features` at `frames` of the release's rate, with no boxes or image size
     /// (for data made by hand: the motion values are whatever `features` holds).
     pub fn of_frames(session: &str, track: u32, frames: Vec<u32>, features: Vec<FrameVector>, labels: Vec<bool>) -> Self {
@@ -798,6 +817,19 @@ mod tests {
             *kp = [box_in_image[0] + 10.0 * k as f32, box_in_image[1] + 20.0 * k as f32, 0.5 + 0.01 * k as f32];
         }
         Observation { track: Some(1), box_in_image, score: None, keypoints_in_image: kps, emotion, label: Some(false) }
+    }
+
+    #[test]
+    fn a_label_lead_moves_each_onset_earlier_and_no_end() {
+        // 28 fps: intent at steps 20-29 and 40-44; a 0.25 s lead labels the 7 steps before each.
+        let labels: Vec<bool> = (0..60).map(|i| (20..30).contains(&i) || (40..45).contains(&i)).collect();
+        let s = TrackSequence::of_frames("s", 1, (0..60).collect(), vec![[0.0; FRAME_DIMS]; 60], labels.clone());
+        let led = s.with_label_lead(0.25);
+        let intent: Vec<usize> = (0..60).filter(|&i| led.labels[i]).collect();
+        let expected: Vec<usize> = (13..30).chain(33..45).collect();
+        assert_eq!(intent, expected);
+        assert_eq!(s.with_label_lead(0.0).labels, labels);
+        assert_eq!((led.features.len(), led.frames), (60, s.frames.clone()));
     }
 
     #[test]

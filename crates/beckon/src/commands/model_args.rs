@@ -177,6 +177,11 @@ pub struct ModelArgs {
     /// engagements over 0.3 a minute, least first; then track accuracy).
     #[arg(long, value_enum, default_value_t = RuleRankingArg::Trials)]
     pub rule_ranking: RuleRankingArg,
+    /// Beyond the paper: train on labels whose intent onsets come this many seconds earlier
+    /// (validation and test keep the labels as they are), so that the model rises by the
+    /// labelled onset rather than after it.
+    #[arg(long, value_parser = super::values::non_negative)]
+    pub label_lead_s: Option<f64>,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
     /// every one): each changes a seeded half of the training tracks (see docs/training.md).
     #[arg(long, value_enum, value_delimiter = ',')]
@@ -520,6 +525,7 @@ impl ModelArgs {
                 Into::into,
             )),
             rate_hz: self.clock_hz,
+            label_lead_s: self.label_lead_s.filter(|&l| l > 0.0),
             ..ExperimentConfig::new(model, features, train, self.train_stride.max(1))
         })
     }

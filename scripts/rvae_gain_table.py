@@ -1,0 +1,50 @@
+#!/usr/bin/env python3
+"""Issue 42, item 3, from scripts/rvae_gain.sh's runs: per direction, frame AUROC and offline
+trial accuracy of each model (mean ± sd over the seeds found), and each MINT-RVAE variant's gain
+over no rebalancing (per seed, the same split; mean ± sd of the gains).
+
+    python3 scripts/rvae_gain_table.py DIR
+"""
+import json
+import statistics
+import sys
+from pathlib import Path
+
+
+def mean_sd(xs, signed=False):
+    if not xs:
+        return "—"
+    sd = statistics.stdev(xs) if len(xs) > 1 else 0.0
+    return f"{statistics.mean(xs):{'+' if signed else ''}.3f} ± {sd:.3f} ({len(xs)})"
+
+
+def main():
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/rvae-gain")
+    runs = {}
+    for f in sorted(root.glob("s*/*/report.json")):
+        direction = f.parent.name
+        r = json.loads(f.read_text())
+        for key, c in r["configs"].items():
+            variant = "rvae-drawn" if key.endswith("+rvae-drawn") else "rvae" if key.endswith("+rvae") else "none"
+            folds = c["frame_auroc"]["folds"]
+            runs.setdefault(direction, {}).setdefault(f.parent.parent.name, {})[variant] = {
+                "auroc": statistics.mean(folds),
+                "trials": c["trials"]["sessions"]["accuracy"],
+            }
+    for direction, seeds in runs.items():
+        print(f"\n### {direction}\n")
+        print("| model | frame AUROC | trial accuracy | AUROC gain over none | trial gain over none |")
+        print("|---|---|---|---|---|")
+        for v in ["none", "rvae", "rvae-drawn"]:
+            have = [s for s in seeds.values() if v in s]
+            au = [s[v]["auroc"] for s in have]
+            tr = [s[v]["trials"] for s in have]
+            both = [s for s in have if "none" in s]
+            ga = [s[v]["auroc"] - s["none"]["auroc"] for s in both]
+            gt = [s[v]["trials"] - s["none"]["trials"] for s in both]
+            gains = ("—", "—") if v == "none" else (mean_sd(ga, True), mean_sd(gt, True))
+            print(f"| {v} | {mean_sd(au)} | {mean_sd(tr)} | {gains[0]} | {gains[1]} |")
+
+
+if __name__ == "__main__":
+    main()
