@@ -81,13 +81,14 @@ def collect(d):
     return out
 
 
-def cell(xs, digits=3):
+def cell(xs, digits=3, signed=False):
+    """Mean ± sd (count) of the finite values; `signed`: a gain, its sign always shown."""
     v = finite(xs)
     if not v:
         return "—"
     m = statistics.mean(v)
     sd = statistics.stdev(v) if len(v) > 1 else 0.0
-    return f"{m:.{digits}f} ± {sd:.{digits}f} ({len(v)})"
+    return f"{m:{'+' if signed else ''}.{digits}f} ± {sd:.{digits}f} ({len(v)})"
 
 
 def main():

@@ -10,12 +10,8 @@ import statistics
 import sys
 from pathlib import Path
 
-
-def mean_sd(xs, signed=False):
-    if not xs:
-        return "—"
-    sd = statistics.stdev(xs) if len(xs) > 1 else 0.0
-    return f"{statistics.mean(xs):{'+' if signed else ''}.3f} ± {sd:.3f} ({len(xs)})"
+sys.path.insert(0, str(Path(__file__).parent))
+from rates_table import cell  # noqa: E402  (mean ± sd (count), one format for both tables)
 
 
 def main():
@@ -42,8 +38,8 @@ def main():
             both = [s for s in have if "none" in s]
             ga = [s[v]["auroc"] - s["none"]["auroc"] for s in both]
             gt = [s[v]["trials"] - s["none"]["trials"] for s in both]
-            gains = ("—", "—") if v == "none" else (mean_sd(ga, True), mean_sd(gt, True))
-            print(f"| {v} | {mean_sd(au)} | {mean_sd(tr)} | {gains[0]} | {gains[1]} |")
+            gains = ("—", "—") if v == "none" else (cell(ga, signed=True), cell(gt, signed=True))
+            print(f"| {v} | {cell(au)} | {cell(tr)} | {gains[0]} | {gains[1]} |")
 
 
 if __name__ == "__main__":

@@ -455,6 +455,7 @@ fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
     assert!(h.engagement.is_some() && h.training["rule_from"] == fx.as_str(), "{:?} {}", h.engagement, h.training);
     let card = String::from_utf8(beckon(&["models", "card", ruled.to_str().unwrap()]).stdout).unwrap();
     assert!(card.contains(&format!("  rule chosen on: {fx}")), "{card}");
+    assert!(card.contains("  rule ranked by: trials") && !card.contains("labels led by"), "{card}");
     // A checkpoint that held nothing out has nothing to choose on: one line saying so.
     let paper = out.join("paper.bkn");
     assert!(beckon(&[

@@ -236,6 +236,8 @@ impl CheckpointHeader {
             ("standardise on", "standardise_on"),
             ("fine-tuned from", "init"),
             ("rule chosen on", "rule_from"),
+            ("rule ranked by", "rule_ranking"),
+            ("labels led by (s)", "label_lead_s"),
             ("training sessions", "sessions"),
             ("training windows", "train_windows"),
             ("train stride", "train_stride"),

@@ -101,6 +101,12 @@ pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::PoseTrajectory;
 pub const DEFAULT_RECIPE_CAMERA_RATES: [u16; 4] = beckon_evaluation::stress::CAMERA_RATES;
 /// Whether the default recipe's rule may gate on the path (`--tune-gate`).
 pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
+/// How the default recipe ranks its rule's candidates (`--rule-ranking`; models/README.md, "The
+/// rule's ranking for a robot").
+pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Trials;
+/// The default recipe's label lead in seconds (`--label-lead-s`; models/README.md,
+/// "Anticipation"); `None`: the labels as they are.
+pub const DEFAULT_RECIPE_LABEL_LEAD_S: Option<f64> = None;
 /// The default recipe's share of validation sessions.
 pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
 
@@ -174,12 +180,14 @@ pub struct ModelArgs {
     /// With --tune-rule: how candidates of equal session accuracy are ranked: `trials` (track
     /// accuracy, then flicker, then false engagements) or `deployment` (the median lag after
     /// the labelled onset over 0.5 s, plus flicker over 0.05 per interaction, plus false
-    /// engagements over 0.3 a minute, least first; then track accuracy).
-    #[arg(long, value_enum, default_value_t = RuleRankingArg::Trials)]
-    pub rule_ranking: RuleRankingArg,
+    /// engagements over 0.3 a minute, least first; then track accuracy) [default: trials; the
+    /// default recipe: see models/README.md].
+    #[arg(long, value_enum)]
+    pub rule_ranking: Option<RuleRankingArg>,
     /// Beyond the paper: train on labels whose intent onsets come this many seconds earlier
     /// (validation and test keep the labels as they are), so that the model rises by the
-    /// labelled onset rather than after it.
+    /// labelled onset rather than after it [default: 0; the default recipe: see
+    /// models/README.md].
     #[arg(long, value_parser = super::values::non_negative)]
     pub label_lead_s: Option<f64>,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
@@ -442,6 +450,8 @@ impl ModelArgs {
             out.tune_rule = true;
             out.calibrate = true;
             out.tune_gate |= DEFAULT_RECIPE_TUNE_GATE;
+            out.rule_ranking = out.rule_ranking.or(Some(DEFAULT_RECIPE_RULE_RANKING));
+            out.label_lead_s = out.label_lead_s.or(DEFAULT_RECIPE_LABEL_LEAD_S);
             if out.camera_rates.is_empty() && !out.no_camera_rates {
                 out.camera_rates = DEFAULT_RECIPE_CAMERA_RATES.to_vec();
             }
@@ -512,7 +522,7 @@ impl ModelArgs {
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
             tune_gate: self.tune_gate,
-            rule_ranking: self.rule_ranking.into(),
+            rule_ranking: self.rule_ranking.unwrap_or(RuleRankingArg::Trials).into(),
             remedies: RemedyArg::remedies(&self.remedies),
             mask_below: self.mask_below,
             camera_rates: if self.no_camera_rates { Vec::new() } else { self.camera_rates.clone() },

@@ -194,6 +194,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let mut training = serde_json::to_value(&facts)?;
     if let Some(obj) = training.as_object_mut() {
         obj.insert("recipe".into(), serde_json::json!(model_args.recipe.map(Recipe::name)));
+        if cfg.tune_rule || args.rule_from.is_some() {
+            obj.insert("rule_ranking".into(), serde_json::to_value(cfg.rule_ranking)?);
+        }
+        if let Some(lead) = cfg.label_lead_s {
+            obj.insert("label_lead_s".into(), serde_json::json!(lead));
+        }
     }
     if let (Some(dir), Some(obj)) = (&args.rule_from, training.as_object_mut()) {
         obj.insert("rule_from".into(), serde_json::json!(dir.display().to_string()));
