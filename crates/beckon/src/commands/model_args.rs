@@ -103,7 +103,7 @@ pub const DEFAULT_RECIPE_CAMERA_RATES: [u16; 4] = beckon_evaluation::stress::CAM
 pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
 /// How the default recipe ranks its rule's candidates (`--rule-ranking`; models/README.md, "The
 /// rule's ranking for a robot").
-pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Trials;
+pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Deployment;
 /// The default recipe's label lead in seconds (`--label-lead-s`; models/README.md,
 /// "Anticipation"); `None`: the labels as they are.
 pub const DEFAULT_RECIPE_LABEL_LEAD_S: Option<f64> = None;
