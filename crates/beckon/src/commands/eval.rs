@@ -184,6 +184,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
     beckon_models::set_threads(a.model.threads);
     let started = Instant::now();
     // Adaptation starts from the model a team deploys: the default recipe unless told.
+    Recipe::refuse_rebalancing(a.model.recipe, "eval adaptation")?;
     let model = a.model.with_recipe(Some(Recipe::Default));
     let cfg = model.experiment(model.arch(), model.features())?;
     let loaded = super::data::load_many(&a.data)?;
@@ -342,7 +343,7 @@ fn stresses(args: &[StressArg]) -> Vec<Stress> {
 /// architecture, plus multimodal+rvae when `--augment rvae` is on.
 fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool, stress: &[Stress]) -> Result<Vec<ExperimentConfig>> {
     // The paper's protocols reproduce its Table I: its recipe unless told.
-    let mut out = table_one(&args.with_recipe(Some(Recipe::Paper)), aug, all)?;
+    let mut out = table_one(&args.with_recipe(Some(Recipe::Paper)), &aug.with_recipe(args.recipe), all)?;
     for c in &mut out {
         c.stress = stress.to_vec();
     }
@@ -531,6 +532,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
         EvalCommand::OfflineTrials { data, folds, fps, engage_s, release_s, out, model } => {
             beckon_models::set_threads(model.threads);
             let started = Instant::now();
+            Recipe::refuse_rebalancing(model.recipe, "eval offline-trials")?;
             let model = model.with_recipe(Some(Recipe::Paper));
             let mut cfg = [model.experiment(model.arch(), model.features())?];
             let (loaded, facts, seqs) = load_for(&data, &mut cfg)?;

@@ -80,6 +80,10 @@ pub enum Recipe {
     /// The paper's Table I settings: the multimodal Transformer, every training session trained
     /// on, tau 0.5 and the paper's rule (7 of 15 frames).
     Paper,
+    /// The paper's settings with each split's training windows rebalanced by MINT-RVAE drawn
+    /// through the observation model (`--augment rvae-drawn`), for the protocols of `beckon eval
+    /// cross-subject` and `cross-scene`; chosen by issue 42's rule (docs/results.md).
+    Rvae,
 }
 
 impl Recipe {
@@ -88,7 +92,18 @@ impl Recipe {
         match self {
             Recipe::Default => "default",
             Recipe::Paper => "paper",
+            Recipe::Rvae => "rvae",
         }
+    }
+
+    /// Refuses `--recipe rvae` where `command` trains without rebalancing.
+    pub fn refuse_rebalancing(recipe: Option<Recipe>, command: &str) -> anyhow::Result<()> {
+        if recipe == Some(Recipe::Rvae) {
+            anyhow::bail!(
+                "--recipe rvae rebalances each split's training windows; `{command}` does not rebalance (use `beckon eval cross-subject` or `cross-scene` with it)"
+            );
+        }
+        Ok(())
     }
 }
 
@@ -381,6 +396,16 @@ pub struct RvaeArgs {
 }
 
 impl AugmentArgs {
+    /// These flags under `recipe`: `--recipe rvae` without an `--augment` of its own rebalances
+    /// with MINT-RVAE drawn through the observation model.
+    pub fn with_recipe(&self, recipe: Option<Recipe>) -> Self {
+        let mut out = self.clone();
+        if recipe == Some(Recipe::Rvae) && out.augment == [AugmentArg::None] {
+            out.augment = vec![AugmentArg::RvaeDrawn];
+        }
+        out
+    }
+
     /// Whether a run without augmentation was asked for too (or only it).
     pub fn without_augment(&self) -> bool {
         self.augment.is_empty() || self.augment.contains(&AugmentArg::None)

@@ -132,6 +132,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // Fine-tuning continues the checkpoint's model: its backbone, features and sizes unless given.
     // Training makes what the default recipe makes unless told; fine-tuning starts from the
     // checkpoint, with no recipe unless one is named.
+    Recipe::refuse_rebalancing(args.model.recipe, "train")?;
     let mut model_args = args.model.with_recipe(if init_ckpt.is_some() { None } else { Some(Recipe::Default) });
     if let Some(c) = &init_ckpt {
         let h = &c.header;
