@@ -150,7 +150,7 @@ fn the_rvae_sees_training_sessions_only() {
     let out = run_split(&seqs, &train_ids, &test_ids, &cfg, &mut |_| {}).unwrap();
     assert!(!out.rvae_sessions.is_empty());
     assert!(out.rvae_sessions.iter().all(|s| train_ids.contains(s) && !test_ids.contains(s)), "{:?}", out.rvae_sessions);
-    let info = out.rebalance.clone().unwrap();
+    let info = out.rebalance.unwrap();
     assert!(info.share_before < 0.5);
     assert!(out.train_windows >= 6 * 26, "real training windows kept");
     // Drawn through the observation model, fitted on the same training side: the same windows
