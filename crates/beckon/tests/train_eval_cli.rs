@@ -302,8 +302,8 @@ fn cross_scene_tests_every_session_of_a_dataset_without_scenes() {
     // Neither --test-scenes nor --test-data: refused by the command line.
     let o = beckon(&[&args[..], &["--out", report.to_str().unwrap()]].concat());
     assert_eq!(o.status.code(), Some(2));
-    // --recipe rvae: the paper's model rebalanced with MINT-RVAE drawn through the observation
-    // model, fitted on the training side; refused where nothing is rebalanced.
+    // --recipe rvae: the paper's model rebalanced with MINT-RVAE, fitted on the training side;
+    // refused where nothing is rebalanced.
     let rvae = out.join("rvae");
     let o = beckon(
         &[&args[..], &["--recipe", "rvae", "--rvae-epochs", "1", "--test-data", other.to_str().unwrap(), "--out", rvae.to_str().unwrap()]]
@@ -312,9 +312,9 @@ fn cross_scene_tests_every_session_of_a_dataset_without_scenes() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: Json = serde_json::from_str(&std::fs::read_to_string(rvae.join("report.json")).unwrap()).unwrap();
     let keys: Vec<&String> = r["configs"].as_object().unwrap().keys().collect();
-    assert_eq!(keys, ["gru/multimodal+rvae-drawn"]);
-    let c = &r["configs"]["gru/multimodal+rvae-drawn"];
-    assert_eq!(c["settings"]["augment"]["sampler"]["bootstrap"], true, "{}", c["settings"]);
+    assert_eq!(keys, ["gru/multimodal+rvae"]);
+    let c = &r["configs"]["gru/multimodal+rvae"];
+    assert!(c["settings"]["augment"].is_object() && c["settings"]["augment"].get("sampler").is_none(), "{}", c["settings"]);
     assert!(c["splits"][0]["rvae_sessions"].as_array().unwrap().iter().all(|s| !s.as_str().unwrap().starts_with("test:")));
     let o = beckon(&["train", "--data", &fixtures(), "--recipe", "rvae", "--out", out.join("no.bkn").to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);

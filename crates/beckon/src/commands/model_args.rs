@@ -80,9 +80,10 @@ pub enum Recipe {
     /// The paper's Table I settings: the multimodal Transformer, every training session trained
     /// on, tau 0.5 and the paper's rule (7 of 15 frames).
     Paper,
-    /// The paper's settings with each split's training windows rebalanced by MINT-RVAE drawn
-    /// through the observation model (`--augment rvae-drawn`), for the protocols of `beckon eval
-    /// cross-subject` and `cross-scene`; chosen by issue 42's rule (docs/results.md).
+    /// The paper's settings with each split's training windows rebalanced by MINT-RVAE as the
+    /// paper draws it (`--augment rvae`), for the protocols of `beckon eval cross-subject` and
+    /// `cross-scene`: it lifted env2 -> env1 frame AUROC by more than its sd and lost in neither
+    /// direction (issue 42's rule; docs/results.md, "Does realism buy intent?").
     Rvae,
 }
 
@@ -397,11 +398,11 @@ pub struct RvaeArgs {
 
 impl AugmentArgs {
     /// These flags under `recipe`: `--recipe rvae` without an `--augment` of its own rebalances
-    /// with MINT-RVAE drawn through the observation model.
+    /// with MINT-RVAE.
     pub fn with_recipe(&self, recipe: Option<Recipe>) -> Self {
         let mut out = self.clone();
         if recipe == Some(Recipe::Rvae) && out.augment == [AugmentArg::None] {
-            out.augment = vec![AugmentArg::RvaeDrawn];
+            out.augment = vec![AugmentArg::Rvae];
         }
         out
     }
