@@ -15,7 +15,14 @@ cargo run --release --locked --quiet -- models install
 # (pytorch-reader, hdf5-reader) whose features (flate2's zlib-rs, parking_lot's defaults) would,
 # unified across the workspace, rebuild image, burn and everything above them a second time;
 # apart, the workspace's tests reuse the release build's dependencies as they are (issue 43).
-cargo test --workspace --release --locked --exclude beckon-formats
+# The workspace's test binaries are built once and run two at a time (scripts/run_tests.py): cargo
+# runs them one after another, and the slowest mostly wait on sockets and subprocesses (4:46 ->
+# 3:17 here); then the doc tests.
+built=$(mktemp)
+trap 'rm -f "$built"' EXIT
+cargo test --workspace --release --locked --exclude beckon-formats --no-run --message-format=json >"$built"
+python3 scripts/run_tests.py "$built"
+cargo test --workspace --release --locked --exclude beckon-formats --doc
 cargo test --release --locked -p beckon-formats
 # With --tract (CI passes it): the features left out of the default build — tract, perception's
 # second engine, and the ONNX writer's differential test that decodes with tract's protobuf
