@@ -120,9 +120,6 @@ pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
 /// How the default recipe ranks its rule's candidates (`--rule-ranking`; models/README.md, "The
 /// rule's ranking for a robot").
 pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Deployment;
-/// The default recipe's label lead in seconds (`--label-lead-s`; models/README.md,
-/// "Anticipation"); `None`: the labels as they are.
-pub const DEFAULT_RECIPE_LABEL_LEAD_S: Option<f64> = None;
 /// The default recipe's share of validation sessions.
 pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
 
@@ -183,8 +180,8 @@ pub struct ModelArgs {
     pub calibrate: bool,
     /// Choose the engagement rule (in seconds: tau and time above it to engage, release
     /// threshold and time below it to release) on the validation sessions by their trial
-    /// outcome: highest session accuracy, then track accuracy, then least flicker, then fewest
-    /// false engagements; stored in the checkpoint and used by `run`.
+    /// outcome: highest session accuracy, then as --rule-ranking says; stored in the checkpoint
+    /// and used by `run`.
     #[arg(long)]
     pub tune_rule: bool,
     /// With --tune-rule: the candidates also include approach gates, so the rule may engage only
@@ -197,13 +194,13 @@ pub struct ModelArgs {
     /// accuracy, then flicker, then false engagements) or `deployment` (the median lag after
     /// the labelled onset over 0.5 s, plus flicker over 0.05 per interaction, plus false
     /// engagements over 0.3 a minute, least first; then track accuracy) [default: trials; the
-    /// default recipe: see models/README.md].
+    /// default recipe: deployment].
     #[arg(long, value_enum)]
     pub rule_ranking: Option<RuleRankingArg>,
     /// Beyond the paper: train on labels whose intent onsets come this many seconds earlier
     /// (validation and test keep the labels as they are), so that the model rises by the
-    /// labelled onset rather than after it [default: 0; the default recipe: see
-    /// models/README.md].
+    /// labelled onset rather than after it [default: 0, the default recipe's too: a 0.5 s lead
+    /// lost accuracy at every camera rate (models/README.md, "Anticipation")].
     #[arg(long, value_parser = super::values::non_negative)]
     pub label_lead_s: Option<f64>,
     /// Training-time remedies against another perception stack, comma-separated (`all` for
@@ -477,7 +474,6 @@ impl ModelArgs {
             out.calibrate = true;
             out.tune_gate |= DEFAULT_RECIPE_TUNE_GATE;
             out.rule_ranking = out.rule_ranking.or(Some(DEFAULT_RECIPE_RULE_RANKING));
-            out.label_lead_s = out.label_lead_s.or(DEFAULT_RECIPE_LABEL_LEAD_S);
             if out.camera_rates.is_empty() && !out.no_camera_rates {
                 out.camera_rates = DEFAULT_RECIPE_CAMERA_RATES.to_vec();
             }
