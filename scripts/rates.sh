@@ -11,6 +11,8 @@
 #               "The rule's ranking for a robot")
 #   clock-10-lead  clock-10-deployment trained on labels whose onsets come 0.5 s earlier
 #               (models/README.md, "Anticipation")
+#   clock-15, clock-20  clock-10-deployment on a 15 or 20 Hz clock (models/README.md, "The
+#               model's clock: 15 or 20 steps a second")
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -29,6 +31,8 @@ CONFIGS=(
   "clock-10=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10"
   "clock-10-deployment=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment"
   "clock-10-lead=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --label-lead-s 0.5"
+  "clock-15=--camera-rates 30,15,10,5 --stepping clock --clock-hz 15 --rule-ranking deployment"
+  "clock-20=--camera-rates 30,15,10,5 --stepping clock --clock-hz 20 --rule-ranking deployment"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()
