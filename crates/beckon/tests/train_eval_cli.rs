@@ -138,6 +138,22 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     let o = beckon(&["train", "--data", &fixtures(), "--validation-share", "0", "--out", out.join("x.bkn").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--recipe paper"), "{}", String::from_utf8_lossy(&o.stderr));
+    // A stress that does not exist is refused in one line that names only stresses that do.
+    let o = beckon(&[
+        "eval",
+        "cross-subject",
+        "--data",
+        &fixtures(),
+        "--stress",
+        "camera-30fps-no-clock",
+        "--out",
+        out.join("e").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("`camera-30fps-no-clock` is not a stress") && err.contains("camera-Nfps (N from 1 to 240)"), "{err}");
+    assert!(!err.contains("no-clock (N"), "{err}");
+    assert!(!out.join("e").exists());
     std::fs::remove_dir_all(out).unwrap();
 }
 

@@ -297,11 +297,12 @@ pub struct CommonArgs {
     /// emotion-marginal, emotion-permuted, emotion-sharpened, emotion-flattened,
     /// keypoint-jitter (u, v plus noise of sd 0.025 box), confidence-warp (cubed),
     /// perceive-every-2, perceive-every-3 (the frames between repeat the last perceived), and
-    /// camera-Nfps for any N from 1 to 240 (the test tracks as a camera at N fps delivers them,
-    /// each frame the latest 10 Hz step: repeated when faster, skipped when slower; the model on
-    /// its clock), camera-Nfps-no-clock (the model stepping once per camera frame). `all` holds
-    /// camera-30fps and camera-5fps, each with and without the clock. report.md gets a table of
-    /// the AUROC and trial accuracy lost, and the onset lag added, under each.
+    /// camera-Nfps for any N from 1 to 240 (the test tracks as a camera at N fps delivers them
+    /// from the recording's own rate: each camera frame the latest recorded frame at or before
+    /// its time, repeated when the camera is faster, skipped when slower; the model stepped as
+    /// its checkpoint says, per frame or on its clock). `all` holds camera-30fps, -15fps, -10fps
+    /// and -5fps. report.md gets a table of the AUROC and trial accuracy lost, and the onset lag
+    /// added, under each.
     #[arg(long, value_delimiter = ',', value_parser = stress_arg)]
     stress: Vec<StressArg>,
 }
@@ -322,7 +323,7 @@ fn stress_arg(s: &str) -> Result<StressArg, String> {
     }
     Stress::parse(s).map(StressArg::One).ok_or_else(|| {
         let names: Vec<String> = Stress::ALL.iter().map(|s| s.name()).filter(|n| !n.starts_with("camera-")).collect();
-        format!("`{s}` is not a stress: all, {}, camera-Nfps or camera-Nfps-no-clock (N from 1 to 240)", names.join(", "))
+        format!("`{s}` is not a stress: all, {}, or camera-Nfps (N from 1 to 240)", names.join(", "))
     })
 }
 
