@@ -7,16 +7,22 @@
 # scripts/rvae_gain_table.py OUT prints the gains with their sd.
 #
 #   bash scripts/rvae_gain.sh [OUT]     (default results/rvae-gain; ~1 h on two cores)
+#   PROTOCOLS=cross-subject SEEDS=42 ... (cross-subject 5-fold instead: ~2 h a seed at one thread,
+#                                         the five folds' RVAEs most of it)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-results/rvae-gain}
 BECKON=${BECKON:-${CARGO_TARGET_DIR:-target}/release/beckon}
 DATA=${DATA:-../shared/data/mint-rvae/Env1_2}
+COMMON="--recipe paper --augment none,rvae,rvae-drawn --threads 1"
 jobs=()
 for seed in ${SEEDS:-42 1 2}; do
-  for dir in "env1 env2" "env2 env1"; do
-    set -- $dir
-    jobs+=("eval cross-scene --data $DATA --train-scenes $1 --test-scenes $2 --recipe paper --augment none,rvae,rvae-drawn --threads 1 --seed $seed --out $OUT/s$seed/$1-$2")
+  for protocol in ${PROTOCOLS:-env1-env2 env2-env1}; do
+    case $protocol in
+      cross-subject) jobs+=("eval cross-subject --data $DATA $COMMON --seed $seed --out $OUT/s$seed/cross-subject") ;;
+      env*-env*) jobs+=("eval cross-scene --data $DATA --train-scenes ${protocol%-*} --test-scenes ${protocol#*-} $COMMON --seed $seed --out $OUT/s$seed/$protocol") ;;
+      *) echo "unknown protocol $protocol (cross-subject, env1-env2, env2-env1)" >&2; exit 2 ;;
+    esac
   done
 done
 # shellcheck source=scripts/jobs.sh
