@@ -8,8 +8,10 @@ Reads DIR/<config>/s<seed>/<protocol>/report.json and prints, per configuration 
 Markdown table of mean ± sd over the seeds found (each seed's value is the mean over its folds):
 at the release's own rate and as cameras at 30, 15, 10 and 5 fps deliver it, frame AUROC, offline
 trial accuracy, the median onset lag after the labelled onset (s), engagements at or before the
-onset, flicker per interaction and false engagements a minute. Then the rule's scores, and
-the rule of "The rule's ranking for a robot" (clock-10 against clock-10-deployment).
+onset, flicker per interaction and false engagements a minute. Then the rule's scores, the
+rules of "The rule's ranking for a robot" (clock-10 against clock-10-deployment) and
+"Anticipation", and that of "The model's clock" (clock-15 and clock-20 against
+clock-10-deployment).
 """
 import json
 import math
@@ -114,6 +116,7 @@ def main():
                 score = statistics.mean((a + t) / 2 for a, t in zip(au, tr))
                 scores[d.name] = (eligible, score, max(own_tr - t for t in tr))
     ranking_rule(root)
+    clock_rule(root)
     if scores:
         print("\n### The rule (models/README.md, issue 39)\n")
         print("| candidate | eligible (AUROC within 0.02 at every rate) | score | worst-rate trial loss |")
@@ -169,6 +172,48 @@ def ranking_rule(root):
             ok = ok and tb >= ta - 0.01 and cb < ca and (not auroc_bound or ab >= aa - 0.01)
             print(f"| {r} | {ta:.3f} / {tb:.3f} | {ca:.2f} / {cb:.2f} | {aa:.3f} / {ab:.3f} | {m(a, 'lag'):.2f} / {m(b, 'lag'):.2f} |")
         print(f"\nThe rule picks **{nb if ok else na}**.")
+
+
+def clock_rule(root):
+    """models/README.md, "The model's clock": each candidate eligible when, at every camera rate,
+    cross-subject, its mean trial accuracy and frame AUROC are at most 0.01 below the base's and
+    its deployment cost lower, and in each cross-scene direction its mean trial accuracy at most
+    0.02 below; the eligible one of lowest mean cross-subject cost over the rates wins."""
+    base, candidates = "clock-10-deployment", ["clock-15", "clock-20"]
+    if not (root / base).is_dir() or not any((root / c).is_dir() for c in candidates):
+        return
+    b = collect(root / base)
+    m = lambda d, r, k: statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
+    print(f"\n### The model's clock (models/README.md, issue 39): against {base}\n")
+    print("| candidate | camera | trials, cross-subject | frame AUROC | deployment cost | trials env1-env2 | trials env2-env1 |")
+    print("|---|---|---|---|---|---|---|")
+    eligible, pending = {}, []
+    for c in candidates:
+        if not (root / c).is_dir():
+            pending.append(c)
+            continue
+        d = collect(root / c)
+        protos = ["cross-subject", "env1-env2", "env2-env1"]
+        if not all(p in d and p in b and all(r in d[p] and r in b[p] for r in RATES) for p in protos):
+            print(f"| {c} | (not every protocol and rate has run) | | | | | |")
+            pending.append(c)
+            continue
+        ok, costs = True, []
+        for r in RATES:
+            x, y = d["cross-subject"], b["cross-subject"]
+            tr, au, co = (m(x, r, "trials"), m(y, r, "trials")), (m(x, r, "auroc"), m(y, r, "auroc")), (cost(x[r]), cost(y[r]))
+            scenes = [(m(d[p], r, "trials"), m(b[p], r, "trials")) for p in protos[1:]]
+            ok = ok and tr[0] >= tr[1] - 0.01 and au[0] >= au[1] - 0.01 and co[0] < co[1] and all(t >= u - 0.02 for t, u in scenes)
+            costs.append(co[0])
+            cells = [f"{p:.3f} / {q:.3f}" for p, q in [tr, au]] + [f"{co[0]:.2f} / {co[1]:.2f}"] + [f"{p:.3f} / {q:.3f}" for p, q in scenes]
+            print(f"| {c} | {r} | " + " | ".join(cells) + " |")
+        if ok:
+            eligible[c] = statistics.mean(costs)
+    if pending:
+        print(f"\nEach cell: the candidate / {base}. Not decided: {', '.join(pending)} still to run.")
+        return
+    pick = min(eligible, key=eligible.get) if eligible else "clock-10 (none eligible)"
+    print(f"\nEach cell: the candidate / {base}. Eligible: {', '.join(eligible) or 'none'}. The rule picks **{pick}**.")
 
 
 if __name__ == "__main__":
