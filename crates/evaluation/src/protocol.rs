@@ -284,7 +284,7 @@ pub struct SplitOutcome {
     pub rvae_final: Option<RvaeEpoch>,
     /// Sessions whose windows the RVAE was fitted on (the training side only).
     pub rvae_sessions: Vec<String>,
-    /// Seconds spent training the RVAE, when on.
+    /// Seconds spent training the RVAE, when on (one fit, shared by the variants of a split).
     pub rvae_seconds: Option<f64>,
     /// Frame-level metrics.
     pub frame: LevelMetrics,
@@ -493,7 +493,7 @@ pub struct Fitted {
     pub rvae_final: Option<RvaeEpoch>,
     /// Sessions whose windows the RVAE was fitted on.
     pub rvae_sessions: Vec<String>,
-    /// Seconds spent training the RVAE, when on.
+    /// Seconds spent training the RVAE, when on (one fit, shared by the variants of a split).
     pub rvae_seconds: Option<f64>,
     /// Every epoch.
     pub history: Vec<EpochStats>,
@@ -503,6 +503,38 @@ pub struct Fitted {
     pub train_seconds: f64,
     /// How the runtime feeds the model.
     pub feed: crate::stress::Feed,
+}
+
+/// RVAEs this process has fitted, with what determines each (its windows, network and
+/// training, seed included; see [`fitted_rvae`]); the last few only.
+type RvaeMemo = std::sync::Mutex<Vec<(u64, beckon_models::Rvae, Vec<RvaeEpoch>)>>;
+static FITTED_RVAES: RvaeMemo = std::sync::Mutex::new(Vec::new());
+/// Splits whose RVAE is remembered: a 5-fold protocol's, with room to spare.
+const RVAES_KEPT: usize = 8;
+
+/// The RVAE `aug` fits on `real` windows, and its epochs: fitted, or — when this process has
+/// fitted one on the same windows with the same network and training — that one. Training is
+/// seeded, so a second fit would repeat the first: with `--augment rvae,rvae-drawn` both
+/// variants of a split draw from one RVAE (the same as fitted apart), fitted once, not twice.
+fn fitted_rvae(aug: &AugmentConfig, real: &[f32]) -> Result<(beckon_models::Rvae, Vec<RvaeEpoch>), EvalError> {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    real.len().hash(&mut h);
+    real.iter().for_each(|v| v.to_bits().hash(&mut h));
+    format!("{:?} {:?}", aug.model, aug.train).hash(&mut h);
+    let key = h.finish();
+    // A poisoned memo (a panic elsewhere while it was held) is only a lost shortcut: fit again.
+    if let Some((_, rvae, history)) = FITTED_RVAES.lock().ok().and_then(|m| m.iter().find(|e| e.0 == key).cloned()) {
+        return Ok((rvae, history));
+    }
+    let (rvae, history) = train_rvae(&aug.model, real, &aug.train, &mut |_| {})?;
+    if let Ok(mut m) = FITTED_RVAES.lock() {
+        if m.len() >= RVAES_KEPT {
+            m.remove(0);
+        }
+        m.push((key, rvae.clone(), history.clone()));
+    }
+    Ok((rvae, history))
 }
 
 /// The one training path: `beckon train` and every protocol's split call it.
@@ -566,7 +598,7 @@ pub fn fit_from(
         // Fitted on this split's training windows only: the test side never reaches it.
         let full = batch(&inner, &train_w, &st, FeatureSet::Multimodal);
         let real = rvae_windows(&full)?;
-        let (rvae, history) = train_rvae(&aug.model, &real, &aug.train, &mut |_| {})?;
+        let (rvae, history) = fitted_rvae(aug, &real)?;
         let sampler = match aug.sampler {
             Some(parts) => {
                 use beckon_models::rvae_train::{decode_latents, posterior_means};

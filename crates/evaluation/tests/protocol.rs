@@ -166,6 +166,10 @@ fn the_rvae_sees_training_sessions_only() {
     );
     assert_eq!(out_drawn.rvae_sessions, out.rvae_sessions);
     assert_eq!(out_drawn.rebalance, out.rebalance);
+    // Both variants draw from one RVAE fitted once: its epochs are the same record, seconds
+    // included (two fits would time differently).
+    assert_eq!(out_drawn.rvae_final, out.rvae_final);
+    assert_eq!(out_drawn.rvae_seconds, out.rvae_seconds);
     let info = out.rebalance.unwrap();
     assert!(info.added_windows > 0, "{info:?}");
     assert_ne!(out_drawn.frame_scores, out.frame_scores, "the drawn windows train another model");
