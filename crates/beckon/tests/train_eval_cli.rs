@@ -103,8 +103,28 @@ fn augment_none_and_rvae_run_side_by_side_on_the_same_splits() {
 fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     let out = tmp("train");
     let ckpt = out.join("m.bkn");
-    let o =
-        beckon(&["train", "--data", &fixtures(), "--arch", "lstm", "--features", "pose", "--epochs", "2", "--out", ckpt.to_str().unwrap()]);
+    // The fixtures' tracks last about a second: too short for the default's 10 Hz clock, which
+    // says so in seconds; stepped per frame they train.
+    let o = beckon(&["train", "--data", &fixtures(), "--epochs", "1", "--out", ckpt.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("on the model's 10 Hz clock a track needs 1.40 s") && err.trim_end().lines().count() == 1, "{err}");
+    assert!(!ckpt.exists());
+    let o = beckon(&[
+        "train",
+        "--data",
+        &fixtures(),
+        "--arch",
+        "lstm",
+        "--features",
+        "pose",
+        "--stepping",
+        "per-frame",
+        "--epochs",
+        "2",
+        "--out",
+        ckpt.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c = beckon_models::checkpoint::load(&ckpt).unwrap();
     assert_eq!(c.header.features, beckon_features::FeatureSet::Pose);
@@ -121,6 +141,8 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
         "lstm",
         "--features",
         "pose",
+        "--stepping",
+        "per-frame",
         "--epochs",
         "2",
         "--out",
@@ -164,28 +186,41 @@ fn recipes_by_name_and_flags_over_them() {
     let out = tmp("recipes");
     let shipped =
         beckon_models::checkpoint::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn").as_path()).unwrap().header;
-    let train = |name: &str, flags: &[&str]| {
+    let train_on = |data: &str, name: &str, flags: &[&str]| {
         let ckpt = out.join(name);
-        let o = beckon(
-            &[&["train", "--data", &fixtures(), "--epochs", "1", "--threads", "1", "--out", ckpt.to_str().unwrap()][..], flags].concat(),
-        );
+        let o =
+            beckon(&[&["train", "--data", data, "--epochs", "1", "--threads", "1", "--out", ckpt.to_str().unwrap()][..], flags].concat());
         assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
         beckon_models::checkpoint::load(&ckpt).unwrap().header
     };
-    let d = train("default.bkn", &[]);
-    assert_eq!(d.training["recipe"], "default");
-    // The shipped model's backbone, features, size and decision-making, fitted on the data.
-    assert_eq!((d.model.arch, d.features, d.model.d_hidden), (shipped.model.arch, shipped.features, shipped.model.d_hidden));
-    assert!(!d.training["validation_sessions"].as_array().unwrap().is_empty());
-    assert!(d.engagement.is_some() && d.temperature.is_some(), "rule tuned and temperature fitted: {:?} {:?}", d.engagement, d.temperature);
+    let train = |name: &str, flags: &[&str]| train_on(&fixtures(), name, flags);
+    // The default on the release (the fixtures' tracks are too short for its clock).
+    let release = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/mint-rvae/Env1_2");
+    if release.is_dir() {
+        let d = train_on(release.to_str().unwrap(), "default.bkn", &[]);
+        assert_eq!(d.training["recipe"], "default");
+        // The shipped model's backbone, features, size and decision-making, fitted on the data.
+        assert_eq!((d.model.arch, d.features, d.model.d_hidden), (shipped.model.arch, shipped.features, shipped.model.d_hidden));
+        assert!(!d.training["validation_sessions"].as_array().unwrap().is_empty());
+        assert!(
+            d.engagement.is_some() && d.temperature.is_some(),
+            "rule tuned and temperature fitted: {:?} {:?}",
+            d.engagement,
+            d.temperature
+        );
+        // Stepped as the shipped model is, on its clock, trained for its camera rates.
+        assert_eq!((d.stepping, d.rate_hz, &d.camera_rates), (shipped.stepping, shipped.rate_hz, &shipped.camera_rates));
+    } else {
+        assert!(std::env::var_os("CI").is_none(), "CI must have ../shared");
+    }
     let p = train("paper.bkn", &["--recipe", "paper"]);
     assert_eq!(p.training["recipe"], "paper");
     assert_eq!((p.model.arch, p.features), (beckon_models::Arch::Transformer, beckon_features::FeatureSet::Multimodal));
     assert!(p.training["validation_sessions"].as_array().unwrap().is_empty() && p.engagement.is_none() && p.temperature.is_none());
-    let o = train("over.bkn", &["--features", "pose-geometry", "--hidden", "32"]);
+    let o = train("over.bkn", &["--features", "pose-geometry", "--hidden", "32", "--stepping", "per-frame"]);
     assert_eq!(
-        (o.features, o.model.d_hidden, o.training["recipe"].as_str()),
-        (beckon_features::FeatureSet::PoseGeometry, 32, Some("default"))
+        (o.features, o.model.d_hidden, o.training["recipe"].as_str(), o.stepping),
+        (beckon_features::FeatureSet::PoseGeometry, 32, Some("default"), Some(beckon_models::Stepping::PerFrame))
     );
     assert!(o.engagement.is_some());
     // The card says which recipe.
@@ -417,6 +452,8 @@ fn fine_tuning_refuses_another_model_and_zero_epochs_change_no_score() {
         "pose",
         "--hidden",
         "12",
+        "--stepping",
+        "per-frame",
         "--epochs",
         "2",
         "--out",

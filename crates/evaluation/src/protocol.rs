@@ -575,6 +575,7 @@ pub fn fit_from(
     // As the runtime will see them: from cameras at each rate (or as recorded), stepped as it
     // steps the model. Validation likewise, each rate's copy a session of its own.
     let feed = cfg.feed();
+    let longest_s = inner.iter().filter_map(|s| Some(s.times_s.last()? - s.times_s.first()?)).fold(0.0f64, f64::max);
     let inner = at_camera_rates(&inner, &cfg.camera_rates, feed, cfg.train.seed, false);
     let valid = at_camera_rates(&valid, &cfg.camera_rates, feed, cfg.train.seed ^ 0x7A11D, true);
     let mut train_w = windows(&inner, cfg.train_stride);
@@ -584,6 +585,14 @@ pub fn fit_from(
             .into_iter()
             .flat_map(|w| std::iter::repeat_n(w, cfg.repeat_sessions.get(&inner[w.sequence].session).copied().unwrap_or(1).max(1)))
             .collect();
+    }
+    if train_w.is_empty() && feed.stepping == beckon_models::Stepping::Clock {
+        // Say it in seconds: on a clock, how long a track must be depends on the clock.
+        return Err(EvalError::Sessions(format!(
+            "no training windows: on the model's {} Hz clock a track needs {:.2} s ({WINDOW_LEN} steps); the longest training track here is {longest_s:.2} s (a faster --clock-hz, or --stepping per-frame, needs less)",
+            feed.rate_hz,
+            (WINDOW_LEN - 1) as f64 / feed.rate_hz
+        )));
     }
     let mut train_b = batch(&inner, &train_w, &st, cfg.features);
     let (mut rebalance_info, mut rvae_final, mut rvae_sessions, mut rvae_seconds) = (None, None, Vec::new(), None);

@@ -120,6 +120,11 @@ pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
 /// How the default recipe ranks its rule's candidates (`--rule-ranking`; models/README.md, "The
 /// rule's ranking for a robot").
 pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Deployment;
+/// How the default recipe's models are stepped (`--stepping`), and on what clock (`--clock-hz`;
+/// models/README.md, "The default at every camera rate" and "The model's clock").
+pub const DEFAULT_RECIPE_STEPPING: SteppingArg = SteppingArg::Clock;
+/// See [`DEFAULT_RECIPE_STEPPING`].
+pub const DEFAULT_RECIPE_CLOCK_HZ: f64 = 10.0;
 /// The default recipe's share of validation sessions.
 pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
 
@@ -224,12 +229,12 @@ pub struct ModelArgs {
     pub no_camera_rates: bool,
     /// How the runtime steps the model, which training follows: `per-frame` (once per perceived
     /// frame, the step time an input; held frames take no step) or `clock` (at the data's rate
-    /// on the frames' times, missing steps holding the last frame) [default: per-frame with
-    /// camera rates, else clock].
+    /// on the frames' times, missing steps holding the last frame) [default: the default
+    /// recipe's, a 10 Hz clock; without it, per-frame with camera rates, else clock].
     #[arg(long, value_enum)]
     pub stepping: Option<SteppingArg>,
-    /// With `--stepping clock`: the clock's steps per second [default: the data's frame rate
-    /// (the release: 28)].
+    /// With `--stepping clock`: the clock's steps per second [default: 10 under the default
+    /// recipe with camera rates; otherwise the data's frame rate (the release: 28)].
     #[arg(long, value_parser = super::values::frame_rate)]
     pub clock_hz: Option<f64>,
     /// Decision threshold on the per-frame probability.
@@ -476,6 +481,13 @@ impl ModelArgs {
             out.rule_ranking = out.rule_ranking.or(Some(DEFAULT_RECIPE_RULE_RANKING));
             if out.camera_rates.is_empty() && !out.no_camera_rates {
                 out.camera_rates = DEFAULT_RECIPE_CAMERA_RATES.to_vec();
+            }
+            // As recorded (`--no-camera-rates`) keeps the clock at the data's own rate.
+            if !out.no_camera_rates {
+                out.stepping = out.stepping.or(Some(DEFAULT_RECIPE_STEPPING));
+                if out.stepping == Some(SteppingArg::Clock) {
+                    out.clock_hz = out.clock_hz.or(Some(DEFAULT_RECIPE_CLOCK_HZ));
+                }
             }
         }
         out
