@@ -110,21 +110,12 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("on the model's 10 Hz clock a track needs 1.40 s") && err.trim_end().lines().count() == 1, "{err}");
     assert!(!ckpt.exists());
-    let o = beckon(&[
-        "train",
-        "--data",
-        &fixtures(),
-        "--arch",
-        "lstm",
-        "--features",
-        "pose",
-        "--stepping",
-        "per-frame",
-        "--epochs",
-        "2",
-        "--out",
-        ckpt.to_str().unwrap(),
-    ]);
+    let lstm = |to: &Path| {
+        let fx = fixtures();
+        let args = ["train", "--data", &fx, "--arch", "lstm", "--features", "pose", "--stepping", "per-frame", "--epochs", "2", "--out"];
+        beckon(&[&args[..], &[to.to_str().unwrap()]].concat())
+    };
+    let o = lstm(&ckpt);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c = beckon_models::checkpoint::load(&ckpt).unwrap();
     assert_eq!(c.header.features, beckon_features::FeatureSet::Pose);
@@ -133,21 +124,7 @@ fn train_writes_a_checkpoint_and_bad_flags_are_refused() {
     assert_eq!(c.header.training["epochs_run"], 2);
     // The same training again writes the same bytes (burn's random parameter ids are numbered).
     let again = out.join("again.bkn");
-    let o = beckon(&[
-        "train",
-        "--data",
-        &fixtures(),
-        "--arch",
-        "lstm",
-        "--features",
-        "pose",
-        "--stepping",
-        "per-frame",
-        "--epochs",
-        "2",
-        "--out",
-        again.to_str().unwrap(),
-    ]);
+    let o = lstm(&again);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::fs::read(&again).unwrap() == std::fs::read(&ckpt).unwrap(), "two identical trainings, two different files");
 
