@@ -575,7 +575,6 @@ pub fn fit_from(
     // As the runtime will see them: from cameras at each rate (or as recorded), stepped as it
     // steps the model. Validation likewise, each rate's copy a session of its own.
     let feed = cfg.feed();
-    let longest_s = inner.iter().filter_map(|s| Some(s.times_s.last()? - s.times_s.first()?)).fold(0.0f64, f64::max);
     let inner = at_camera_rates(&inner, &cfg.camera_rates, feed, cfg.train.seed, false);
     let valid = at_camera_rates(&valid, &cfg.camera_rates, feed, cfg.train.seed ^ 0x7A11D, true);
     let mut train_w = windows(&inner, cfg.train_stride);
@@ -588,6 +587,7 @@ pub fn fit_from(
     }
     if train_w.is_empty() && feed.stepping == beckon_models::Stepping::Clock {
         // Say it in seconds: on a clock, how long a track must be depends on the clock.
+        let longest_s = inner.iter().filter_map(|s| Some(s.times_s.last()? - s.times_s.first()?)).fold(0.0f64, f64::max);
         return Err(EvalError::Sessions(format!(
             "no training windows: on the model's {} Hz clock a track needs {:.2} s ({WINDOW_LEN} steps); the longest training track here is {longest_s:.2} s (a faster --clock-hz, or --stepping per-frame, needs less)",
             feed.rate_hz,
