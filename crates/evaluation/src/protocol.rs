@@ -610,8 +610,7 @@ pub fn fit_from(
         let (rvae, history) = fitted_rvae(aug, &real)?;
         let sampler = match aug.sampler {
             Some(parts) => {
-                use beckon_models::rvae_train::{decode_latents, posterior_means};
-                let reconstructed = decode_latents(&rvae, &posterior_means(&rvae, &real));
+                let reconstructed = beckon_models::rvae_train::reconstructions(&rvae, &real);
                 beckon_models::rvae_sampler::ObservationSampler::fit(&real, &reconstructed, parts)
             }
             None => None,

@@ -256,7 +256,7 @@ pub fn synthetic_windows(rvae: &beckon_models::Rvae, real: &[f32], latent: Laten
     let n = real.len() / (RVAE_WINDOW);
     Ok(match latent {
         LatentSource::Prior => beckon_models::sample_windows(rvae, n, seed),
-        LatentSource::Posterior => decode_latents(rvae, &posterior_means(rvae, real)),
+        LatentSource::Posterior => beckon_models::rvae_train::reconstructions(rvae, real),
         LatentSource::Fitted => {
             let g = LatentGaussian::fit(&posterior_means(rvae, real), rvae.d_latent())
                 .ok_or_else(|| EvalError::Realism("posterior means do not fit a Gaussian".into()))?;

@@ -10,6 +10,14 @@
 //! Next-frame prediction as the paper trains it (frames 1..T-1 predict 2..T), plus one step the
 //! paper leaves implicit: the first frame is predicted from an all-zero start frame, so that
 //! generation can decode a whole 15-frame window from h alone.
+//!
+//! Beyond the paper ([`RvaeConfig::d_step_latent`]): a latent per decoder step, as in a VRNN
+//! (Chung et al. 2015). The paper's decoder is deterministic given h, so a window's frame-to-frame
+//! motion is its conditional mean: smooth. With a step latent z_t the output MLP reads
+//! `[s_t, z_t]`; in training z_t is drawn from a posterior that sees the frame to predict, and a
+//! prior p(z_t | s_t) is fitted to it by a per-step KL; generation draws z_t from that prior, so
+//! each step's innovation is a learned, body-wide (low-dimensional) draw that the recurrence
+//! carries on — randomness correlated in time and across keypoints, as real motion is.
 
 use burn::config::Config;
 use burn::module::Module;
@@ -48,7 +56,39 @@ pub struct RvaeConfig {
     /// whose face probability is at most 0.5.
     #[config(default = false)]
     pub face_head: bool,
+    /// Beyond the paper: the size of a latent drawn at every decoder step (a VRNN); 0, the
+    /// paper's decoder, for none.
+    #[config(default = 0)]
+    pub d_step_latent: usize,
 }
+
+/// The per-step latent of [`RvaeConfig::d_step_latent`]: a prior from the decoder state and a
+/// posterior from the state and the frame to predict, each a diagonal Gaussian.
+#[derive(Module, Debug)]
+pub struct StepLatent {
+    prior: Linear,
+    prior_mu: Linear,
+    prior_logvar: Linear,
+    post: Linear,
+    post_mu: Linear,
+    post_logvar: Linear,
+}
+
+/// Where a decoder step's latent comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepDraw {
+    /// The learned prior p(z_t | s_t): generation, and one-step predictions that must not see
+    /// the frame they predict.
+    Prior,
+    /// The posterior q(z_t | s_t, x_t) from the true frame: training.
+    Posterior,
+}
+
+/// Width of the step latent's hidden layers.
+const STEP_HIDDEN: usize = 64;
+/// Log-variances of the step latent are kept in this range: a Gaussian with exp(-8) variance is
+/// already a point, and one with exp(8) no latent the decoder can read.
+const STEP_LOGVAR: (f32, f32) = (-8.0, 8.0);
 
 /// The MINT-RVAE network.
 #[derive(Module, Debug)]
@@ -68,8 +108,10 @@ pub struct Rvae {
     out1: Linear,
     out2: Linear,
     face: Option<Linear>,
+    step_latent: Option<StepLatent>,
     d_latent: usize,
     d_decoder: usize,
+    d_step_latent: usize,
 }
 
 impl RvaeConfig {
@@ -89,13 +131,30 @@ impl RvaeConfig {
             logvar: lin(self.d_encoder, self.d_latent),
             dec_init: lin(self.d_latent, self.d_decoder),
             dec_gru: GruConfig::new(RVAE_FRAME + self.d_latent, self.d_decoder, true).init(device),
-            out1: lin(self.d_decoder, 128),
+            out1: lin(self.d_decoder + self.d_step_latent, 128),
             out2: lin(128, RVAE_FRAME),
             face: self.face_head.then(|| lin(128, 1)),
+            step_latent: (self.d_step_latent > 0).then(|| StepLatent {
+                prior: lin(self.d_decoder, STEP_HIDDEN),
+                prior_mu: lin(STEP_HIDDEN, self.d_step_latent),
+                prior_logvar: lin(STEP_HIDDEN, self.d_step_latent),
+                post: lin(self.d_decoder + RVAE_FRAME, STEP_HIDDEN),
+                post_mu: lin(STEP_HIDDEN, self.d_step_latent),
+                post_logvar: lin(STEP_HIDDEN, self.d_step_latent),
+            }),
             d_latent: self.d_latent,
             d_decoder: self.d_decoder,
+            d_step_latent: self.d_step_latent,
         }
     }
+}
+
+/// One decoder step's outputs (see `Rvae::step`).
+struct Step {
+    raw: Tensor<2>,
+    face: Option<Tensor<2>>,
+    state: Tensor<2>,
+    kl: Option<Tensor<2>>,
 }
 
 /// Decoder outputs for a sequence of steps.
@@ -109,6 +168,9 @@ pub struct Decoded {
     pub label_logits: Tensor<3>,
     /// Face-present logits `[batch, T, 1]`, with [`RvaeConfig::face_head`].
     pub face_logits: Option<Tensor<3>>,
+    /// KL(posterior || prior) of the step latents per dimension `[batch, T, d_step_latent]`,
+    /// when they were drawn from the posterior.
+    pub step_kl: Option<Tensor<3>>,
 }
 
 /// The loss terms of eqs. (10)-(16), each a scalar.
@@ -126,6 +188,9 @@ pub struct RvaeLoss {
     pub kl: Tensor<1>,
     /// BCE of the face-present head (zero without it).
     pub face: Tensor<1>,
+    /// Free-bits KL of the step latents to their prior, summed over dimensions and averaged
+    /// over steps (zero without them).
+    pub step_kl: Tensor<1>,
 }
 
 /// Loss weights and schedules.
@@ -146,6 +211,18 @@ pub struct RvaeLossConfig {
     /// Weight of the face-present BCE (beyond the paper; used only with the face head).
     #[serde(default = "one")]
     pub alpha_face: f64,
+    /// Largest weight of the step latents' KL (beyond the paper; used only with them). Unlike
+    /// eta it reaches its full value: a step prior fitted under a small weight lets the posterior
+    /// carry what the prior cannot draw.
+    #[serde(default = "one")]
+    pub beta_step: f64,
+    /// Epochs of linear warm-up of that weight.
+    #[serde(default = "step_warmup")]
+    pub step_warmup_epochs: f64,
+}
+
+fn step_warmup() -> f64 {
+    30.0
 }
 
 fn one() -> f64 {
@@ -162,6 +239,8 @@ impl Default for RvaeLossConfig {
             eta_max: 0.8,
             warmup_epochs: 5000.0,
             alpha_face: 1.0,
+            beta_step: 1.0,
+            step_warmup_epochs: step_warmup(),
         }
     }
 }
@@ -170,6 +249,11 @@ impl RvaeLossConfig {
     /// eta(e) = eta_max * min(e / E_warm, 1).
     pub fn eta(&self, epoch: usize) -> f64 {
         self.eta_max * (epoch as f64 / self.warmup_epochs).min(1.0)
+    }
+
+    /// The step latents' KL weight: beta_step * min(e / E_step, 1).
+    pub fn beta(&self, epoch: usize) -> f64 {
+        self.beta_step * (epoch as f64 / self.step_warmup_epochs.max(1.0)).min(1.0)
     }
 }
 
@@ -187,15 +271,39 @@ impl Rvae {
         (self.mu.forward(last.clone()), self.logvar.forward(last))
     }
 
-    /// One decoder step: previous frame `[batch, 59]`, latent `[batch, L]`, state `[batch, H]`
-    /// -> (raw output `[batch, 59]`, face logit `[batch, 1]` with the face head, new state).
-    fn step(&self, prev: Tensor<2>, h: Tensor<2>, state: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>, Tensor<2>) {
+    /// One decoder step: previous frame `[batch, 59]`, latent `[batch, L]`, state `[batch, H]`,
+    /// and with step latents the true frame `[batch, 59]` for their posterior -> (raw output
+    /// `[batch, 59]`, face logit `[batch, 1]` with the face head, new state, the step latent's
+    /// KL per dimension `[batch, d_step_latent]` when drawn from its posterior).
+    fn step(&self, prev: Tensor<2>, h: Tensor<2>, state: Tensor<2>, truth: Option<Tensor<2>>) -> Step {
         let [b, _] = prev.dims();
         let input = Tensor::cat(vec![prev, h], 1).unsqueeze_dim::<3>(1);
         let s: Tensor<2> = self.dec_gru.forward(input, Some(state)).reshape([b, self.d_decoder]);
-        let hidden = relu(self.out1.forward(s.clone()));
+        let (read, kl) = match &self.step_latent {
+            None => (s.clone(), None),
+            Some(sl) => {
+                let (lo, hi) = STEP_LOGVAR;
+                let p = relu(sl.prior.forward(s.clone()));
+                let (p_mu, p_lv) = (sl.prior_mu.forward(p.clone()), sl.prior_logvar.forward(p).clamp(lo, hi));
+                let eps = Tensor::<2>::random([b, self.d_step_latent], Distribution::Normal(0.0, 1.0), &s.device());
+                let (z, kl) = match truth {
+                    None => (p_mu + (p_lv * 0.5).exp() * eps, None),
+                    Some(x) => {
+                        let q = relu(sl.post.forward(Tensor::cat(vec![s.clone(), x], 1)));
+                        let (q_mu, q_lv) = (sl.post_mu.forward(q.clone()), sl.post_logvar.forward(q).clamp(lo, hi));
+                        // KL(N(q_mu, e^q_lv) || N(p_mu, e^p_lv)) per dimension.
+                        let kl = ((p_lv.clone() - q_lv.clone()) + (q_lv.clone().exp() + (q_mu.clone() - p_mu).powi_scalar(2)) / p_lv.exp()
+                            - 1.0)
+                            * 0.5;
+                        (q_mu + (q_lv * 0.5).exp() * eps, Some(kl))
+                    }
+                };
+                (Tensor::cat(vec![s.clone(), z], 1), kl)
+            }
+        };
+        let hidden = relu(self.out1.forward(read));
         let face = self.face.as_ref().map(|f| f.forward(hidden.clone()));
-        (self.out2.forward(hidden), face, s)
+        Step { raw: self.out2.forward(hidden), face, state: s, kl }
     }
 
     /// A raw output turned into a frame as the next step reads it (softmax emotion, sigmoid
@@ -214,31 +322,40 @@ impl Rvae {
 
     /// Decodes `steps` frames from latents `h` `[batch, L]`. With `truth` `[batch, steps, 59]`,
     /// step `i + 1` reads the true frame `i` where `teacher[b][i]` is set (scheduled sampling),
-    /// else the model's own (detached) prediction.
-    pub fn decode(&self, h: Tensor<2>, steps: usize, truth: Option<(&Tensor<3>, &[Vec<bool>])>) -> Decoded {
+    /// else the model's own (detached) prediction. Step latents (if any) are drawn as `draw`
+    /// says; [`StepDraw::Posterior`] needs `truth`, without it they come from the prior.
+    pub fn decode(&self, h: Tensor<2>, steps: usize, truth: Option<(&Tensor<3>, &[Vec<bool>])>, draw: StepDraw) -> Decoded {
         let [b, _] = h.dims();
         let device = h.device();
         let mut state = self.dec_init.forward(h.clone()).tanh();
         let mut prev = Tensor::<2>::zeros([b, RVAE_FRAME], &device);
         let mut outputs = Vec::with_capacity(steps);
         let mut faces = Vec::with_capacity(steps);
+        let mut kls = Vec::with_capacity(steps);
         for i in 0..steps {
-            let (raw, face, s) = self.step(prev, h.clone(), state);
-            state = s;
-            let predicted = Self::as_frame(raw.clone(), face.as_ref()).detach();
-            if let Some(f) = face {
+            let true_i = truth.map(|(x, _)| -> Tensor<2> { x.clone().slice([0..b, i..i + 1, 0..RVAE_FRAME]).reshape([b, RVAE_FRAME]) });
+            let posterior = match draw {
+                StepDraw::Posterior if self.step_latent.is_some() => true_i.clone(),
+                _ => None,
+            };
+            let out = self.step(prev, h.clone(), state, posterior);
+            state = out.state;
+            let predicted = Self::as_frame(out.raw.clone(), out.face.as_ref()).detach();
+            if let Some(f) = out.face {
                 faces.push(f.unsqueeze_dim::<3>(1));
             }
-            prev = match truth {
-                Some((x, teacher)) => {
-                    let true_i: Tensor<2> = x.clone().slice([0..b, i..i + 1, 0..RVAE_FRAME]).reshape([b, RVAE_FRAME]);
+            if let Some(kl) = out.kl {
+                kls.push(kl.unsqueeze_dim::<3>(1));
+            }
+            prev = match (truth, true_i) {
+                (Some((_, teacher)), Some(true_i)) => {
                     let m: Vec<f32> = teacher.iter().map(|t| f32::from(u8::from(t.get(i).copied().unwrap_or(true)))).collect();
                     let m = Tensor::<2>::from_data(TensorData::new(m, [b, 1]), &device);
                     true_i * m.clone() + predicted * (m.neg() + 1.0)
                 }
-                None => predicted,
+                _ => predicted,
             };
-            outputs.push(raw.unsqueeze_dim::<3>(1));
+            outputs.push(out.raw.unsqueeze_dim::<3>(1));
         }
         let raw = Tensor::cat(outputs, 1);
         let [_, t, _] = raw.dims();
@@ -247,6 +364,7 @@ impl Rvae {
             emotion_logits: raw.clone().slice([0..b, 0..t, POSE..POSE + EMO]),
             label_logits: raw.slice([0..b, 0..t, POSE + EMO..RVAE_FRAME]),
             face_logits: (!faces.is_empty()).then(|| Tensor::cat(faces, 1)),
+            step_kl: (!kls.is_empty()).then(|| Tensor::cat(kls, 1)),
         }
     }
 
@@ -256,7 +374,7 @@ impl Rvae {
         let (mu, logvar) = self.encode(x.clone());
         let eps = Tensor::<2>::random(mu.dims(), Distribution::Normal(0.0, 1.0), &mu.device());
         let h = mu.clone() + (logvar.clone() * 0.5).exp() * eps;
-        let d = self.decode(h, t, Some((&x, teacher)));
+        let d = self.decode(h, t, Some((&x, teacher)), StepDraw::Posterior);
         let (pose, emotion, intent) = reconstruction_terms(&d, &x);
         let kl_d = ((mu.powi_scalar(2) + logvar.clone().exp() - logvar - 1.0) * 0.5).mean_dim(0);
         let kl = kl_d.clamp_min(cfg.free_bits).sum();
@@ -274,7 +392,19 @@ impl Rvae {
             }
             None => Tensor::<1>::zeros([1], &x.device()),
         };
-        RvaeLoss { total, pose, emotion, intent, kl, face }
+        let step_kl = match &d.step_kl {
+            Some(kl) => {
+                // Free bits per dimension and step, over the batch; then summed over dimensions
+                // and averaged over steps, as the window latent's KL is per window.
+                let [_, _, k] = kl.dims();
+                let per: Tensor<2> = kl.clone().mean_dim(0).reshape([t, k]);
+                let step_kl = per.clamp_min(cfg.free_bits).sum_dim(1).mean();
+                total = total + step_kl.clone() * cfg.beta(epoch);
+                step_kl
+            }
+            None => Tensor::<1>::zeros([1], &x.device()),
+        };
+        RvaeLoss { total, pose, emotion, intent, kl, face, step_kl }
     }
 
     /// Draws `n` windows of `steps` frames from the prior, fully autoregressively.
@@ -290,11 +420,30 @@ impl Rvae {
         self.d_latent
     }
 
+    /// Size of the per-step latent (0: the paper's decoder).
+    pub fn d_step_latent(&self) -> usize {
+        self.d_step_latent
+    }
+
     /// Decodes latents `h` `[n, d_latent]` fully autoregressively into `[n * steps * 59]` values,
     /// as [`Rvae::sample`] returns them.
     pub fn generate(&self, h: Tensor<2>, steps: usize) -> Vec<f32> {
         let [n, _] = h.dims();
-        let d = self.decode(h, steps, None);
+        Self::frames_of(self.decode(h, steps, None, StepDraw::Prior), n, steps)
+    }
+
+    /// Reconstructions of windows `x` `[n, T, 59]`, as [`Rvae::sample`] returns values: each
+    /// encoded to its posterior mean, decoded reading its own previous frames, the step latents
+    /// (if any) from their posterior given the window's frames. For the paper's decoder this is
+    /// [`Rvae::generate`] of the posterior means.
+    pub fn reconstruct(&self, x: Tensor<3>) -> Vec<f32> {
+        let [n, t, _] = x.dims();
+        let (mu, _) = self.encode(x.clone());
+        let own = vec![vec![false; t]; n];
+        Self::frames_of(self.decode(mu, t, Some((&x, &own)), StepDraw::Posterior), n, t)
+    }
+
+    fn frames_of(d: Decoded, n: usize, steps: usize) -> Vec<f32> {
         let pose: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
         let emo: Vec<f32> = softmax(d.emotion_logits, 2).into_data().try_to_vec::<f32>().unwrap_or_default();
         let label: Vec<f32> = sigmoid(d.label_logits).into_data().try_to_vec::<f32>().unwrap_or_default();
@@ -450,12 +599,41 @@ mod tests {
             prev = [raw[..POSE].to_vec(), emo.iter().map(|e| e / sum).collect(), vec![sigmoid64(raw[POSE + EMO])]].concat();
             raws.push(raw);
         }
-        let d = rvae.decode(h, 2, None);
+        let d = rvae.decode(h, 2, None, StepDraw::Prior);
         let (pose, emo, label) = (values(d.pose), values(d.emotion_logits), values(d.label_logits));
         for (t, raw) in raws.iter().enumerate() {
             assert_close(&pose[t * POSE..(t + 1) * POSE], &raw[..POSE], "pose");
             assert_close(&emo[t * EMO..(t + 1) * EMO], &raw[POSE..POSE + EMO], "emotion logits");
             assert_close(&label[t..t + 1], &raw[POSE + EMO..], "label logit");
         }
+    }
+    /// A step latent's KL to its prior on one decoder step, against eq. KL(N(q) || N(p)) written
+    /// out in f64 from the model's weights: prior from the GRU state, posterior from the state
+    /// and the true frame.
+    #[test]
+    fn the_step_latents_kl_against_hand_computed_values() {
+        let cfg = RvaeConfig::new().with_d_encoder(4).with_d_decoder(5).with_d_latent(3).with_d_step_latent(2);
+        let (rvae, prev, h, truth) = crate::with_seed(12, |dev| {
+            let r = |shape| Tensor::<2>::random(shape, Distribution::Normal(0.0, 1.0), dev);
+            (cfg.init(dev), r([1, RVAE_FRAME]), r([1, 3]), r([1, RVAE_FRAME]))
+        });
+        let sl = rvae.step_latent.as_ref().unwrap();
+        let hs = values(h.clone());
+        let s0: Vec<f64> = linear(&rvae.dec_init, &hs).into_iter().map(f64::tanh).collect();
+        let s = gru_step(&rvae.dec_gru, &[values(prev.clone()), hs.clone()].concat(), &s0);
+        let p = relu64(linear(&sl.prior, &s));
+        let (p_mu, p_lv) = (linear(&sl.prior_mu, &p), linear(&sl.prior_logvar, &p));
+        let q = relu64(linear(&sl.post, &[s.clone(), values(truth.clone())].concat()));
+        let (q_mu, q_lv) = (linear(&sl.post_mu, &q), linear(&sl.post_logvar, &q));
+        let want: Vec<f64> =
+            (0..2).map(|j| 0.5 * (p_lv[j] - q_lv[j] + (q_lv[j].exp() + (q_mu[j] - p_mu[j]).powi(2)) / p_lv[j].exp() - 1.0)).collect();
+        let state = rvae.dec_init.forward(h.clone()).tanh();
+        let out = rvae.step(prev.clone(), h.clone(), state.clone(), Some(truth));
+        assert_close(&values(out.kl.unwrap()), &want, "step KL");
+        assert_close(&values(out.state), &s, "state");
+        // From the prior there is no KL, and the output reads a draw: not the posterior's.
+        let drawn = rvae.step(prev, h, state, None);
+        assert!(drawn.kl.is_none());
+        assert!(want.iter().all(|k| *k >= 0.0));
     }
 }

@@ -53,7 +53,7 @@ pub struct SamplerParts {
     /// Emotion jitter.
     pub emotion: bool,
     /// Scale the coordinate jitter so that drawn reconstructions move as much as the real
-    /// windows (median step).
+    /// windows (median step); with `bootstrap`, the real residual sequences are scaled.
     pub match_step: bool,
     /// Coordinate jitter as whole real residual sequences (a random real window's 15 frames of
     /// real minus reconstruction, lost keypoints at 0) instead of the AR(1) process: every
@@ -466,7 +466,13 @@ impl ObservationSampler {
                 return;
             }
             let k = target / got;
-            self.coordinates.sd.iter_mut().for_each(|sd| *sd *= k);
+            if self.residual_windows.is_empty() {
+                self.coordinates.sd.iter_mut().for_each(|sd| *sd *= k);
+            } else {
+                // A decoder with step latents already moves: its reconstructions' own motion and
+                // a real residual, drawn apart, add up to more than the real step.
+                self.residual_windows.iter_mut().flatten().for_each(|r| *r *= k);
+            }
         }
     }
 
@@ -691,6 +697,37 @@ mod tests {
         assert_eq!(again, drawn);
         sampler.apply(&mut again, 8);
         assert_ne!(again, drawn);
+    }
+
+    #[test]
+    fn matched_bootstrapped_residuals_over_moving_means_keep_the_real_step() {
+        // Means that already move (as a decoder with step latents draws them): each value its
+        // own walk, at 0.6 of the real one's pace. Real residual sequences (real minus those
+        // means) added as they are move about 1.3 times too much; matched, the draws keep the
+        // real step.
+        let real = real_like(2000, 2);
+        let mut rng = SplitMix64::new(5);
+        let mut moving = means_of(&real);
+        for w in moving.chunks_exact_mut(RVAE_WINDOW) {
+            let mut walk = [0f32; POSE_DIMS];
+            for t in 0..WINDOW_LEN {
+                for (j, x) in walk.iter_mut().enumerate().filter(|(j, _)| j % 3 != 2) {
+                    *x += 0.03 * rng.normal() as f32;
+                    w[t * RVAE_FRAME + j] += *x;
+                }
+            }
+        }
+        let step_of = |parts: SamplerParts| {
+            let sampler = ObservationSampler::fit(&real, &moving, parts).unwrap();
+            let mut drawn = moving.clone();
+            sampler.apply(&mut drawn, 3);
+            WindowSummary::of(&drawn).median_step
+        };
+        let bootstrap = SamplerParts { bootstrap: true, ..SamplerParts::ALL };
+        let (r, plain, matched) =
+            (WindowSummary::of(&real).median_step, step_of(bootstrap), step_of(SamplerParts { match_step: true, ..bootstrap }));
+        assert!(plain > 1.2 * r, "unmatched {plain} against real {r}");
+        assert!((matched - r).abs() <= 0.2 * r, "matched {matched} against real {r}");
     }
 
     #[test]

@@ -11,7 +11,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{read_container, weights_record, write_container, FIRST_VERSION};
-use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
+use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, StepDraw, RVAE_FRAME, RVAE_WINDOW};
 use crate::train::SplitMix64;
 use crate::ModelError;
 
@@ -46,6 +46,7 @@ impl RvaeTrainConfig {
         let mut c = Self::paper(seed);
         c.epochs = epochs.max(1);
         c.loss.warmup_epochs = 5000.0 * c.epochs as f64 / 700.0;
+        c.loss.step_warmup_epochs = (c.epochs as f64 / 4.0).max(1.0);
         c
     }
 
@@ -77,6 +78,9 @@ pub struct RvaeEpoch {
     /// Face-present BCE (0 without the face head).
     #[serde(default)]
     pub face: f64,
+    /// Free-bits KL of the step latents (0 without them).
+    #[serde(default)]
+    pub step_kl: f64,
     /// Teacher-forcing probability used.
     pub teacher_forcing: f64,
     /// Wall time.
@@ -119,7 +123,7 @@ pub fn train_rvae(
             let started = Instant::now();
             rng.shuffle(&mut order);
             let tf = tc.teacher_forcing(epoch);
-            let mut sums = [0f64; 6];
+            let mut sums = [0f64; 7];
             for chunk in order.chunks(tc.batch_size.max(2)) {
                 // BatchNorm needs more than one row per batch.
                 if chunk.len() < 2 {
@@ -133,7 +137,9 @@ pub fn train_rvae(
                 let masks = teacher_masks(&mut rng, chunk.len(), WINDOW_LEN, tf);
                 let loss = model.loss(x, &masks, &tc.loss, epoch);
                 let w = chunk.len() as f64;
-                for (s, t) in sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl, &loss.face]) {
+                for (s, t) in
+                    sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl, &loss.face, &loss.step_kl])
+                {
                     let v: f32 = t.clone().into_scalar();
                     *s += f64::from(v) * w;
                 }
@@ -152,6 +158,7 @@ pub fn train_rvae(
                 intent: sums[3] / nf,
                 kl: sums[4] / nf,
                 face: sums[5] / nf,
+                step_kl: sums[6] / nf,
                 teacher_forcing: tf,
                 seconds: started.elapsed().as_secs_f64(),
             };
@@ -208,6 +215,14 @@ pub fn decode_latents(model: &Rvae, latents: &[f32]) -> Vec<f32> {
         }
         out
     })
+}
+
+/// Reconstructions `[n * 15 * 59]` of `windows` (see [`Rvae::reconstruct`]): for the paper's
+/// decoder, [`decode_latents`] of [`posterior_means`]; with step latents, their posteriors too.
+pub fn reconstructions(model: &Rvae, windows: &[f32]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(windows.len());
+    in_window_batches(windows, |_, x| out.extend(model.reconstruct(x)));
+    out
 }
 
 /// A full-covariance Gaussian over latents, fitted to training windows' posterior means: the
@@ -288,7 +303,8 @@ pub fn residual_sd(model: &Rvae, windows: &[f32]) -> Vec<f32> {
     in_window_batches(windows, |chunk, x| {
         let (mu, _) = model.encode(x.clone());
         let teacher = vec![vec![true; WINDOW_LEN]; chunk.len() / (RVAE_WINDOW)];
-        let d = model.decode(mu, WINDOW_LEN, Some((&x, &teacher)));
+        // Step latents from their prior: a one-step prediction must not see the frame it predicts.
+        let d = model.decode(mu, WINDOW_LEN, Some((&x, &teacher)), StepDraw::Prior);
         let pred: Vec<f32> = d.pose.into_data().try_to_vec::<f32>().unwrap_or_default();
         for (f, truth) in chunk.chunks_exact(RVAE_FRAME).enumerate() {
             for j in 0..POSE_DIMS {
@@ -395,11 +411,12 @@ pub struct RvaeHeader {
 }
 
 /// An RVAE configuration as saved, with fields added since filled by their defaults (files
-/// written before the face head have no `face_head`: they have none).
+/// written before the face head have no `face_head`: they have none; nor step latents).
 fn rvae_config_with_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<RvaeConfig, D::Error> {
     let mut v = serde_json::Value::deserialize(d)?;
     if let Some(m) = v.as_object_mut() {
         m.entry("face_head").or_insert(serde_json::Value::Bool(false));
+        m.entry("d_step_latent").or_insert(serde_json::Value::from(0));
     }
     serde_json::from_value(v).map_err(serde::de::Error::custom)
 }

@@ -4,7 +4,7 @@
 use beckon_features::{FeatureSet, WindowBatch, MULTIMODAL_DIMS, WINDOW_LEN};
 use beckon_models::rvae::{reconstruction_terms, Decoded};
 use beckon_models::rvae_sampler::{ObservationSampler, SamplerParts};
-use beckon_models::rvae_train::{decode_latents, posterior_means, LatentGaussian};
+use beckon_models::rvae_train::{decode_latents, posterior_means, reconstructions, LatentGaussian};
 use beckon_models::{
     load_rvae, rebalance, sample_windows, save_rvae, train_rvae, RvaeConfig, RvaeHeader, RvaeTrainConfig, SplitMix64, RVAE_FRAME,
     RVAE_WINDOW,
@@ -41,6 +41,7 @@ fn loss_terms_by_hand() {
         emotion_logits: t3(vec![0.0; 7], [1, 1, 7]),
         label_logits: t3(vec![0.0], [1, 1, 1]),
         face_logits: None,
+        step_kl: None,
     };
     let (p, e, i) = reconstruction_terms(&d, &t3(truth, [1, 1, RVAE_FRAME]));
     // Pose: 0.8 x (0.125 + 4.5) x (0.5 + 0.1) + 0.2 x 0 = 2.22.
@@ -172,14 +173,16 @@ fn the_face_head_learns_when_faces_are_missing() {
 }
 
 #[test]
-fn headers_written_before_the_face_head_still_load() {
+fn headers_written_before_the_face_head_and_step_latents_still_load() {
     let st = beckon_features::Standardiser { mean: vec![0.0; 34], sd: vec![1.0; 34], fitted_frames: 1, mask_below: None };
     let header = RvaeHeader { model: RvaeConfig::new(), standardiser: st, feature_layout: "x".into(), training: serde_json::Value::Null };
     let mut v = serde_json::to_value(&header).unwrap();
     assert_eq!(v["model"]["face_head"], false);
     v["model"].as_object_mut().unwrap().remove("face_head");
+    v["model"].as_object_mut().unwrap().remove("d_step_latent");
     let old: RvaeHeader = serde_json::from_value(v).unwrap();
     assert!(!old.model.face_head);
+    assert_eq!(old.model.d_step_latent, 0, "no step latents");
     assert_eq!(old, header);
 }
 
@@ -218,6 +221,7 @@ fn posterior_means_decode_closer_to_their_windows_than_prior_draws() {
     let means = posterior_means(&model, &data);
     assert_eq!(means.len(), 64 * model.d_latent());
     let recon = decode_latents(&model, &means);
+    assert_eq!(reconstructions(&model, &data), recon, "the paper's decoder reconstructs from the posterior means alone");
     let prior = sample_windows(&model, 64, 1);
     let err = |w: &[f32]| -> f64 {
         w.chunks_exact(RVAE_FRAME)
@@ -226,4 +230,43 @@ fn posterior_means_decode_closer_to_their_windows_than_prior_draws() {
             .sum()
     };
     assert!(err(&recon) < 0.5 * err(&prior), "reconstruction {} vs prior {}", err(&recon), err(&prior));
+}
+
+#[test]
+fn step_latents_draw_motion_that_the_papers_decoder_averages_away() {
+    // Toy windows whose keypoints all move together in a random walk from a random start (a body
+    // moving as one, steps of sd 0.15): the paper's decoder, deterministic given h, returns a
+    // smooth conditional mean; with a latent per step the draws move frame to frame as the walk
+    // does.
+    let mut rng = SplitMix64::new(4);
+    let mut data = toy(96, true, 6);
+    for win in data.chunks_exact_mut(RVAE_WINDOW) {
+        let (mut u, mut v) = (rng.normal() as f32, rng.normal() as f32);
+        for f in win.chunks_exact_mut(RVAE_FRAME) {
+            u += 0.15 * rng.normal() as f32;
+            v += 0.15 * rng.normal() as f32;
+            for k in 0..17 {
+                f[3 * k] = u + 0.1 * k as f32;
+                f[3 * k + 1] = v - 0.05 * k as f32;
+            }
+        }
+    }
+    // Median over windows and frames of |mean u step| across keypoints.
+    let step = |w: &[f32]| {
+        let mut steps: Vec<f32> = Vec::new();
+        for win in w.chunks_exact(RVAE_WINDOW) {
+            let u = |t: usize| (0..17).map(|k| win[t * RVAE_FRAME + 3 * k]).sum::<f32>() / 17.0;
+            steps.extend((1..WINDOW_LEN).map(|t| (u(t) - u(t - 1)).abs()));
+        }
+        steps.sort_by(f32::total_cmp);
+        steps[steps.len() / 2]
+    };
+    let tc = RvaeTrainConfig::scaled(40, 3);
+    let (paper, _) = train_rvae(&RvaeConfig::new(), &data, &tc, &mut |_| {}).unwrap();
+    let (vrnn, history) = train_rvae(&RvaeConfig::new().with_d_step_latent(4), &data, &tc, &mut |_| {}).unwrap();
+    assert!(history.iter().all(|e| e.step_kl > 0.0), "the step KL is reported");
+    let (real, means, drawn) = (step(&data), step(&sample_windows(&paper, 96, 1)), step(&sample_windows(&vrnn, 96, 1)));
+    assert!(drawn > 2.0 * means, "step latents {drawn} against the paper's decoder {means} (real {real})");
+    assert!(drawn > 0.5 * real && drawn < 2.0 * real, "step latents {drawn} against real {real}");
+    assert_ne!(sample_windows(&vrnn, 4, 1), sample_windows(&vrnn, 4, 2), "draws differ by seed");
 }

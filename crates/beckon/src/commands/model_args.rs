@@ -396,6 +396,11 @@ pub struct RvaeArgs {
     /// frames with no face (all-zero emotion) as 23 % of real windows do.
     #[arg(long)]
     pub rvae_face_head: bool,
+    /// Beyond the paper: a latent of this size drawn at every decoder step (a VRNN), so that
+    /// synthetic motion carries learned, body-wide randomness from step to step instead of the
+    /// decoder's smooth mean; 0, the paper's decoder, for none.
+    #[arg(long, default_value_t = 0)]
+    pub rvae_step_latent: usize,
 }
 
 impl AugmentArgs {
@@ -445,7 +450,7 @@ impl RvaeArgs {
 
     /// The RVAE's network configuration.
     pub fn model_config(&self) -> beckon_models::RvaeConfig {
-        beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head)
+        beckon_models::RvaeConfig::new().with_face_head(self.rvae_face_head).with_d_step_latent(self.rvae_step_latent)
     }
 }
 
