@@ -10,12 +10,13 @@
 #   PROTOCOLS=cross-subject SEEDS=42 ... (cross-subject 5-fold instead: ~2 h a seed at one thread,
 #                                         the five folds' RVAEs most of it)
 #   AUGMENT=none,rvae ...                (fewer models a run)
+#   EXTRA="--rvae-step-latent 8" ...     (more flags for every run: here the decoder with step latents)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-results/rvae-gain}
 BECKON=${BECKON:-${CARGO_TARGET_DIR:-target}/release/beckon}
 DATA=${DATA:-../shared/data/mint-rvae/Env1_2}
-COMMON="--recipe paper --augment ${AUGMENT:-none,rvae,rvae-drawn} --threads 1"
+COMMON="--recipe paper --augment ${AUGMENT:-none,rvae,rvae-drawn} --threads 1 ${EXTRA:-}"
 jobs=()
 for seed in ${SEEDS:-42 1 2}; do
   for protocol in ${PROTOCOLS:-env1-env2 env2-env1}; do

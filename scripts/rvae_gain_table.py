@@ -3,7 +3,8 @@
 trial accuracy of each model (mean ± sd over the seeds found), and each MINT-RVAE variant's gain
 over no rebalancing (per seed, the same split; mean ± sd of the gains).
 
-    python3 scripts/rvae_gain_table.py DIR
+    python3 scripts/rvae_gain_table.py DIR [DIR ...]   (runs of one seed and direction in several
+                                                     DIRs, e.g. models added later, are merged)
 """
 import json
 import statistics
@@ -15,9 +16,9 @@ from rates_table import cell  # noqa: E402  (mean ± sd (count), one format for 
 
 
 def main():
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/rvae-gain")
+    roots = [Path(a) for a in sys.argv[1:]] or [Path("results/rvae-gain")]
     runs = {}
-    for f in sorted(root.glob("s*/*/report.json")):
+    for f in sorted(f for root in roots for f in root.glob("s*/*/report.json")):
         direction = f.parent.name
         r = json.loads(f.read_text())
         for key, c in r["configs"].items():

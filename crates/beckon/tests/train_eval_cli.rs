@@ -295,6 +295,36 @@ fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
     let o = realism("c", &["--real-halves", "--split", "sessions"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--real-halves"));
     assert!(!out.join("c").exists());
+
+    // The decoder with a latent per step: saved with its size, and drawn through the
+    // observation model fitted on its reconstructions.
+    let stepped = out.join("stepped.rvae");
+    let o = beckon(&[
+        "rvae",
+        "train",
+        "--data",
+        &fixtures(),
+        "--out",
+        stepped.to_str().unwrap(),
+        "--rvae-epochs",
+        "2",
+        "--stride",
+        "1",
+        "--rvae-step-latent",
+        "3",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (header, _) = beckon_models::load_rvae(&stepped).unwrap();
+    assert_eq!(header.model.d_step_latent, 3);
+    assert!(header.training["final"]["step_kl"].as_f64().unwrap() > 0.0, "{}", header.training["final"]);
+    let d = out.join("d");
+    let data = fixtures();
+    let args = ["rvae", "realism", "--data", &data, "--model", stepped.to_str().unwrap(), "--epochs", "1", "--tsne-points", "5"];
+    let o =
+        beckon(&[&args[..], &["--sampler", "lost,coordinates,face,emotion,bootstrap", "--out", d.to_str().unwrap(), "--json"]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: Json = serde_json::from_str(&std::fs::read_to_string(d.join("realism.json")).unwrap()).unwrap();
+    assert!((0.0..=1.0).contains(&j["accuracy"].as_f64().unwrap()));
     std::fs::remove_dir_all(out).unwrap();
 }
 
