@@ -237,6 +237,12 @@ pub struct ObservationSampler {
     /// Whole real coordinate residual windows `[15 * 34]` (lost keypoints at 0), at most 4,096,
     /// with [`SamplerParts::bootstrap`].
     pub residual_windows: Vec<Vec<f32>>,
+    /// The same real windows' confidence logit residuals `[15 * 17]` (lost keypoints at 0), with
+    /// [`SamplerParts::bootstrap`] and [`SamplerParts::confidences`]: drawn with the window's
+    /// coordinate residual, so that a keypoint whose confidence dips also jitters, as in real
+    /// detections.
+    #[serde(default)]
+    pub residual_logit_windows: Vec<Vec<f32>>,
     /// Residual of the 7 emotion log-probabilities (real minus reconstruction, centred per
     /// frame), jointly.
     pub emotion: JointAr1,
@@ -436,16 +442,22 @@ impl ObservationSampler {
             keypoints,
             no_face_share: no_face_share as f32,
             no_face_persistence: Persistence::fit(no_face_share, stay as f64 / was.max(1) as f64),
-            residual_windows: if parts.bootstrap {
-                thin(coordinate_runs.iter().map(|run| run.iter().flatten().map(|v| v.unwrap_or(0.0)).collect()).collect())
-            } else {
-                Vec::new()
-            },
+            residual_windows: Vec::new(),
+            residual_logit_windows: Vec::new(),
             coordinates: JointAr1::fit(&coordinate_runs, 2 * KEYPOINTS),
             logits: JointAr1::fit(&logit_runs, KEYPOINTS),
             emotion: JointAr1::fit(&emotion_runs, EMOTIONS),
             parts,
         };
+        if parts.bootstrap {
+            let flat = |run: &Vec<Vec<Option<f32>>>| -> Vec<f32> { run.iter().flatten().map(|v| v.unwrap_or(0.0)).collect() };
+            let pairs = thin(coordinate_runs.iter().zip(&logit_runs).map(|(c, l)| (flat(c), flat(l))).collect());
+            let (coordinates, logits): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
+            sampler.residual_windows = coordinates;
+            if parts.confidences {
+                sampler.residual_logit_windows = logits;
+            }
+        }
         if parts.coordinates && parts.match_step {
             sampler.match_step(real, reconstructed);
         }
@@ -484,15 +496,20 @@ impl ObservationSampler {
         for win in windows.chunks_exact_mut(RVAE_WINDOW) {
             let frame = |t: usize| t * RVAE_FRAME;
             let still = |d: usize| vec![vec![0f32; d]; WINDOW_LEN];
-            let dc = match (parts.coordinates, self.residual_windows.is_empty()) {
-                (true, false) => {
-                    let r = &self.residual_windows[rng.below(self.residual_windows.len())];
-                    r.chunks_exact(2 * KEYPOINTS).map(<[f32]>::to_vec).collect()
-                }
-                (true, true) => self.coordinates.draw(WINDOW_LEN, &mut rng),
+            // With bootstrap, one real window's residuals: its coordinates and, with confidences
+            // drawn, its confidence logits.
+            let real_window = (!self.residual_windows.is_empty()).then(|| rng.below(self.residual_windows.len()));
+            let rows = |v: &[f32], d: usize| -> Vec<Vec<f32>> { v.chunks_exact(d).map(<[f32]>::to_vec).collect() };
+            let dc = match (parts.coordinates, real_window) {
+                (true, Some(i)) => rows(&self.residual_windows[i], 2 * KEYPOINTS),
+                (true, None) => self.coordinates.draw(WINDOW_LEN, &mut rng),
                 (false, _) => still(2 * KEYPOINTS),
             };
-            let dl = if parts.confidences { self.logits.draw(WINDOW_LEN, &mut rng) } else { still(KEYPOINTS) };
+            let dl = match (parts.confidences, real_window.and_then(|i| self.residual_logit_windows.get(i))) {
+                (true, Some(l)) => rows(l, KEYPOINTS),
+                (true, None) => self.logits.draw(WINDOW_LEN, &mut rng),
+                (false, _) => still(KEYPOINTS),
+            };
             for (k, m) in self.keypoints.iter().enumerate() {
                 let (u, v, c) = (3 * k, 3 * k + 1, 3 * k + 2);
                 let p: Vec<f32> = (0..WINDOW_LEN).map(|t| m.lost_probability(win[frame(t) + c])).collect();
@@ -669,6 +686,9 @@ mod tests {
         let means = means_of(&real);
         let sampler = ObservationSampler::fit(&real, &means, parts).unwrap();
         assert_eq!(sampler.residual_windows.is_empty(), !parts.bootstrap);
+        // With confidences too, one real window's logit residuals beside each coordinate one.
+        let logit_windows = if parts.bootstrap && parts.confidences { sampler.residual_windows.len() } else { 0 };
+        assert_eq!(sampler.residual_logit_windows.len(), logit_windows);
         let k0 = &sampler.keypoints[0];
         // Keypoint 0 is lost 3 frames in 10, in runs: its persistence is far above chance.
         assert!((k0.lost_share - 0.3).abs() < 0.05, "{}", k0.lost_share);
