@@ -23,6 +23,9 @@ def main():
         r = json.loads(f.read_text())
         for key, c in r["configs"].items():
             variant = "rvae-drawn" if key.endswith("+rvae-drawn") else "rvae" if key.endswith("+rvae") else "none"
+            step = ((c["settings"].get("augment") or {}).get("model") or {}).get("d_step_latent", 0)
+            if variant != "none" and step:
+                variant += f" (step latent {step})"  # the decoder with a latent per step
             folds = c["frame_auroc"]["folds"]
             runs.setdefault(direction, {}).setdefault(f.parent.parent.name, {})[variant] = {
                 "auroc": statistics.mean(folds),
@@ -32,7 +35,8 @@ def main():
         print(f"\n### {direction}\n")
         print("| model | frame AUROC | trial accuracy | AUROC gain over none | trial gain over none |")
         print("|---|---|---|---|---|")
-        for v in ["none", "rvae", "rvae-drawn"]:
+        found = sorted({v for s in seeds.values() for v in s if v not in ("none", "rvae", "rvae-drawn")})
+        for v in ["none", "rvae", "rvae-drawn", *found]:
             have = [s for s in seeds.values() if v in s]
             au = [s[v]["auroc"] for s in have]
             tr = [s[v]["trials"] for s in have]
