@@ -187,6 +187,16 @@ fn recipes_by_name_and_flags_over_them() {
         );
         // Stepped as the shipped model is, on its clock, trained for its camera rates.
         assert_eq!((d.stepping, d.rate_hz, &d.camera_rates), (shipped.stepping, shipped.rate_hz, &shipped.camera_rates));
+        // Its clock is 10 Hz; the card still says the rate the release was recorded at.
+        assert_eq!((d.training["data_rate_hz"].as_f64(), shipped.training["data_rate_hz"].as_f64()), (Some(28.0), Some(28.0)));
+        let card = beckon(&["models", "card", Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn").to_str().unwrap()]);
+        let card = String::from_utf8_lossy(&card.stdout);
+        assert!(
+            card.contains(
+                "  data rate: frames recorded at 28 fps (no frame times: taken at the release's walking-cadence estimate, 25-30 fps)\n"
+            ),
+            "{card}"
+        );
     } else {
         assert!(std::env::var_os("CI").is_none(), "CI must have ../shared");
     }

@@ -210,6 +210,14 @@ impl CheckpointHeader {
                 },
             ),
             (
+                "data rate",
+                match (t.get("data_rate_hz").and_then(serde_json::Value::as_f64), get("data_rate_from")) {
+                    (Some(r), Some(from)) => format!("frames recorded at {r} fps ({from})"),
+                    (Some(r), None) => format!("frames recorded at {r} fps"),
+                    _ => "not recorded (files written before it)".to_owned(),
+                },
+            ),
+            (
                 "camera rates",
                 if self.camera_rates.is_empty() {
                     "the data's own rate only".to_owned()

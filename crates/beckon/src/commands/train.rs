@@ -194,6 +194,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let facts = TrainingFacts::of(&data, &seqs, &fitted, &cfg);
     let mut training = serde_json::to_value(&facts)?;
     if let Some(obj) = training.as_object_mut() {
+        // The rate the data's frames were recorded at, and its evidence: with a clock the
+        // checkpoint's own rate is the clock's, so the card would not say it otherwise.
+        let (data_rate_hz, from) = data_rate_evidence(&loaded.sessions);
+        obj.insert("data_rate_hz".into(), serde_json::json!(data_rate_hz));
+        obj.insert("data_rate_from".into(), serde_json::json!(from));
         obj.insert("recipe".into(), serde_json::json!(model_args.recipe.map(Recipe::name)));
         if cfg.tune_rule || args.rule_from.is_some() {
             obj.insert("rule_ranking".into(), serde_json::to_value(cfg.rule_ranking)?);
@@ -250,6 +255,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
 /// The frames per second of training data: the median of its sessions' rates, else (no session
 /// has frame times: the release) the release's, [`beckon_features::RELEASE_RATE_HZ`].
 pub fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
-    beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect())
-        .unwrap_or(beckon_features::RELEASE_RATE_HZ)
+    data_rate_evidence(sessions).0
+}
+
+/// [`data_rate`] and what it rests on, as the model card says it.
+pub fn data_rate_evidence(sessions: &[beckon_core::Session]) -> (f64, String) {
+    match beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect()) {
+        Some(r) => (r, "the sessions' frame times (median)".to_owned()),
+        None => {
+            let (lo, hi) = beckon_features::RELEASE_RATE_SPREAD_HZ;
+            (beckon_features::RELEASE_RATE_HZ, format!("no frame times: taken at the release's walking-cadence estimate, {lo}-{hi} fps"))
+        }
+    }
 }
