@@ -398,8 +398,8 @@ pub struct RvaeArgs {
     pub rvae_face_head: bool,
     /// Beyond the paper: a latent of this size drawn at every decoder step (a VRNN), so that
     /// synthetic motion carries learned, body-wide randomness from step to step instead of the
-    /// decoder's smooth mean; 0, the paper's decoder, for none.
-    #[arg(long, default_value_t = 0)]
+    /// decoder's smooth mean; 0, the paper's decoder, for none (at most 256).
+    #[arg(long, default_value_t = 0, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=256))]
     pub rvae_step_latent: usize,
 }
 
