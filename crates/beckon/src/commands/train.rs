@@ -143,7 +143,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     }
     let mut cfg = model_args.experiment_for(model_args.arch(), model_args.features(), init_ckpt.is_some())?;
     let loaded = args.data.load()?;
-    let rate_hz = args.rate_hz.or(init_ckpt.as_ref().map(|c| c.header.rate_hz())).unwrap_or_else(|| data_rate(&loaded.sessions));
+    let (data_rate_hz, data_rate_from) = data_rate(&loaded.sessions);
+    let rate_hz = args.rate_hz.or(init_ckpt.as_ref().map(|c| c.header.rate_hz())).unwrap_or(data_rate_hz);
     // The clock's rate is the data's unless given.
     let rate_hz = cfg.rate_hz.filter(|_| cfg.feed().stepping == beckon_models::Stepping::Clock).unwrap_or(rate_hz);
     cfg.rate_hz = Some(rate_hz);
@@ -196,9 +197,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     if let Some(obj) = training.as_object_mut() {
         // The rate the data's frames were recorded at, and its evidence: with a clock the
         // checkpoint's own rate is the clock's, so the card would not say it otherwise.
-        let (data_rate_hz, from) = data_rate_evidence(&loaded.sessions);
         obj.insert("data_rate_hz".into(), serde_json::json!(data_rate_hz));
-        obj.insert("data_rate_from".into(), serde_json::json!(from));
+        obj.insert("data_rate_from".into(), serde_json::json!(data_rate_from));
         obj.insert("recipe".into(), serde_json::json!(model_args.recipe.map(Recipe::name)));
         if cfg.tune_rule || args.rule_from.is_some() {
             obj.insert("rule_ranking".into(), serde_json::to_value(cfg.rule_ranking)?);
@@ -252,14 +252,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// The frames per second of training data: the median of its sessions' rates, else (no session
-/// has frame times: the release) the release's, [`beckon_features::RELEASE_RATE_HZ`].
-pub fn data_rate(sessions: &[beckon_core::Session]) -> f64 {
-    data_rate_evidence(sessions).0
-}
-
-/// [`data_rate`] and what it rests on, as the model card says it.
-pub fn data_rate_evidence(sessions: &[beckon_core::Session]) -> (f64, String) {
+/// The frames per second of training data — the median of its sessions' rates, else (no session
+/// has frame times: the release) the release's, [`beckon_features::RELEASE_RATE_HZ`] — and what
+/// it rests on, as the model card says it.
+pub fn data_rate(sessions: &[beckon_core::Session]) -> (f64, String) {
     match beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect()) {
         Some(r) => (r, "the sessions' frame times (median)".to_owned()),
         None => {
