@@ -216,7 +216,7 @@ pub struct RvaeLossConfig {
     /// carry what the prior cannot draw.
     #[serde(default = "one")]
     pub beta_step: f64,
-    /// Epochs of linear warm-up of that weight.
+    /// Epochs of linear warm-up of that weight (the presets: a quarter of their epochs).
     #[serde(default = "step_warmup")]
     pub step_warmup_epochs: f64,
 }

@@ -61,6 +61,9 @@ fn schedules_follow_the_paper() {
     let scaled = RvaeTrainConfig::scaled(140, 1);
     assert!((scaled.loss.warmup_epochs - 1000.0).abs() < 1e-9);
     assert!((scaled.loss.eta(140) - paper.loss.eta(700)).abs() < 1e-12, "same end point, scaled");
+    // The step latents' KL weight is full after a quarter of the epochs in either preset.
+    assert_eq!((paper.loss.step_warmup_epochs, scaled.loss.step_warmup_epochs), (175.0, 35.0));
+    assert!((paper.loss.beta(175) - 1.0).abs() < 1e-12 && paper.loss.beta(87) < 0.5);
     assert_eq!(scaled.teacher_forcing(1), 1.0);
     assert_eq!(scaled.teacher_forcing(140), 0.0);
     assert!((scaled.teacher_forcing(70) - (1.0 - 69.0 / 139.0)).abs() < 1e-12);
