@@ -36,8 +36,7 @@ impl RvaeTrainConfig {
     /// The paper's preset: 700 epochs, KL warm-up over 5000 epochs (so eta only reaches
     /// 0.8 * 700 / 5000 = 0.112).
     pub fn paper(seed: u64) -> Self {
-        let mut loss = RvaeLossConfig::default();
-        loss.step_warmup_epochs = 700.0 / 4.0;
+        let loss = RvaeLossConfig { step_warmup_epochs: 700.0 / 4.0, ..RvaeLossConfig::default() };
         Self { epochs: 700, batch_size: 64, learning_rate: 1e-3, weight_decay: 1e-5, seed, loss }
     }
 
