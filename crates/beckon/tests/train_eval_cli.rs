@@ -330,11 +330,23 @@ fn rvae_train_then_realism_by_session_and_the_real_halves_calibration() {
     let d = out.join("d");
     let data = fixtures();
     let args = ["rvae", "realism", "--data", &data, "--model", stepped.to_str().unwrap(), "--epochs", "1", "--tsne-points", "5"];
-    let o =
-        beckon(&[&args[..], &["--sampler", "lost,coordinates,face,emotion,bootstrap", "--out", d.to_str().unwrap(), "--json"]].concat());
+    let o = beckon(
+        &[
+            &args[..],
+            &["--sampler", "lost,coordinates,face,emotion,bootstrap,confidence-marginals", "--out", d.to_str().unwrap(), "--json"],
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let j: Json = serde_json::from_str(&std::fs::read_to_string(d.join("realism.json")).unwrap()).unwrap();
     assert!((0.0..=1.0).contains(&j["accuracy"].as_f64().unwrap()));
+    // The part implies confidences, drawn through their marginals.
+    assert_eq!(
+        (&j["sampler"]["confidences"], &j["sampler"]["confidence_marginals"]),
+        (&Json::Bool(true), &Json::Bool(true)),
+        "{}",
+        j["sampler"]
+    );
     std::fs::remove_dir_all(out).unwrap();
 }
 

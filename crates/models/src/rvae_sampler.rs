@@ -15,7 +15,12 @@
 //!   whose innovations are whole real innovation vectors, resampled as one: heavy tails kept, and
 //!   the body's values move together as they do in real tracks;
 //! - **confidence of a seen keypoint**, in logit space: the decoder's plus a joint AR(1) residual
-//!   of the 17 (real minus reconstruction), innovations resampled as vectors;
+//!   of the 17 (real minus reconstruction), innovations resampled as vectors; or, with
+//!   [`SamplerParts::confidence_marginals`], through each keypoint's real marginal: the decoder's
+//!   value becomes a rank among the reconstructions', its normal score is mixed with a joint
+//!   AR(1) residual of the 17 as real and reconstructed scores are correlated, and the result is
+//!   read back off the real seen confidences' quantiles (a Gaussian copula: the real
+//!   distribution exactly, never below the lost threshold, with real persistence);
 //! - **face present**, per frame, through a copula with the real share and persistence; a frame
 //!   without a face has an all-zero emotion vector, as the release marks it;
 //! - **emotion**, in log space: the decoder's log-probabilities plus a joint AR(1) residual.
@@ -59,12 +64,106 @@ pub struct SamplerParts {
     /// real minus reconstruction, lost keypoints at 0) instead of the AR(1) process: every
     /// temporal structure of real jitter kept, bursts included.
     pub bootstrap: bool,
+    /// With `confidences`: each keypoint's seen confidences drawn through its real marginal (a
+    /// Gaussian copula on the decoder's rank, module docs) instead of logit jitter.
+    #[serde(default)]
+    pub confidence_marginals: bool,
 }
 
 impl SamplerParts {
     /// Every part drawn, the jitter as fitted.
-    pub const ALL: Self =
-        Self { lost: true, coordinates: true, confidences: true, face: true, emotion: true, match_step: false, bootstrap: false };
+    pub const ALL: Self = Self {
+        lost: true,
+        coordinates: true,
+        confidences: true,
+        face: true,
+        emotion: true,
+        match_step: false,
+        bootstrap: false,
+        confidence_marginals: false,
+    };
+}
+
+/// Points of a [`Quantiles`] table.
+const QUANTILES: usize = 201;
+
+/// A distribution as [`QUANTILES`] equally spaced quantiles (minimum to maximum): ranks of
+/// values and values of ranks, linear between the points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Quantiles(pub Vec<f32>);
+
+impl Quantiles {
+    /// The quantiles of `v` (`None` when it is empty).
+    fn of(mut v: Vec<f32>) -> Option<Self> {
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f32::total_cmp);
+        let last = (v.len() - 1) as f64;
+        Some(Self((0..QUANTILES).map(|i| v[(last * i as f64 / (QUANTILES - 1) as f64).round() as usize]).collect()))
+    }
+
+    /// The rank of `x` in [0, 1].
+    fn rank(&self, x: f32) -> f64 {
+        let q = &self.0;
+        let i = q.partition_point(|&v| v <= x);
+        if i == 0 {
+            return 0.0;
+        }
+        if i == q.len() {
+            return 1.0;
+        }
+        let within = f64::from(x - q[i - 1]) / f64::from(q[i] - q[i - 1]);
+        (i as f64 - 1.0 + within) / (q.len() - 1) as f64
+    }
+
+    /// The value of rank `u` in [0, 1].
+    fn value(&self, u: f64) -> f32 {
+        let q = &self.0;
+        let at = u.clamp(0.0, 1.0) * (q.len() - 1) as f64;
+        let i = (at.floor() as usize).min(q.len() - 2);
+        let within = (at - i as f64) as f32;
+        q[i] + within * (q[i + 1] - q[i])
+    }
+
+    /// The normal score of `x`: its rank kept off 0 and 1 by half a step. A value that ties
+    /// several points (a saturated confidence) has a span of ranks;
+    /// `unit` in [0, 1] places it in that span, so that with uniform units the scores of the
+    /// fitted values are standard normal, ties included.
+    fn score(&self, x: f32, unit: f64) -> f64 {
+        let q = &self.0;
+        let (lo, hi) = (q.partition_point(|&v| v < x), q.partition_point(|&v| v <= x));
+        let rank = if hi >= lo + 2 { (lo as f64 + unit * (hi - 1 - lo) as f64) / (q.len() - 1) as f64 } else { self.rank(x) };
+        let half = 0.5 / (q.len() - 1) as f64;
+        inverse_normal_cdf(rank.clamp(half, 1.0 - half))
+    }
+}
+
+/// One keypoint's seen confidences as a Gaussian copula (module docs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ConfidenceMarginal {
+    /// The real confidences of frames in which it is seen.
+    pub real: Quantiles,
+    /// The reconstructions' confidences of those frames.
+    pub decoded: Quantiles,
+    /// Correlation of the real and reconstructed normal scores.
+    pub rho: f32,
+}
+
+impl ConfidenceMarginal {
+    /// The confidence drawn for a decoded `mean` with standardised copula residual `r`.
+    fn draw(&self, mean: f32, r: f32) -> f32 {
+        let rho = f64::from(self.rho);
+        let z = rho * self.decoded.score(mean, 0.5) + (1.0 - rho * rho).sqrt() * f64::from(r);
+        self.real.value(normal_cdf(z))
+    }
+
+    /// The copula residual of a real confidence `real` against its reconstruction `decoded`,
+    /// ties placed by `units` ([`Quantiles::score`]).
+    fn residual(&self, real: f32, decoded: f32, units: (f64, f64)) -> f32 {
+        let rho = f64::from(self.rho);
+        ((self.real.score(real, units.0) - rho * self.decoded.score(decoded, units.1)) / (1.0 - rho * rho).sqrt()) as f32
+    }
 }
 
 /// A persistent residual vector whose values move together: per value an AR(1) (coefficient,
@@ -237,12 +336,20 @@ pub struct ObservationSampler {
     /// Whole real coordinate residual windows `[15 * 34]` (lost keypoints at 0), at most 4,096,
     /// with [`SamplerParts::bootstrap`].
     pub residual_windows: Vec<Vec<f32>>,
-    /// The same real windows' confidence logit residuals `[15 * 17]` (lost keypoints at 0), with
+    /// The same real windows' confidence residuals `[15 * 17]` (lost keypoints at 0), with
     /// [`SamplerParts::bootstrap`] and [`SamplerParts::confidences`]: drawn with the window's
     /// coordinate residual, so that a keypoint whose confidence dips also jitters, as in real
-    /// detections.
+    /// detections. Logit residuals, or with [`SamplerParts::confidence_marginals`] copula
+    /// residuals.
     #[serde(default)]
     pub residual_logit_windows: Vec<Vec<f32>>,
+    /// Per keypoint, its seen confidences' copula, with [`SamplerParts::confidence_marginals`]
+    /// (`None`: never seen in the real windows).
+    #[serde(default)]
+    pub confidence_marginals: Vec<Option<ConfidenceMarginal>>,
+    /// The copula residuals of the 17 seen confidences, jointly (standardised normal scores).
+    #[serde(default)]
+    pub confidence_scores: Option<JointAr1>,
     /// Residual of the 7 emotion log-probabilities (real minus reconstruction, centred per
     /// frame), jointly.
     pub emotion: JointAr1,
@@ -444,6 +551,8 @@ impl ObservationSampler {
             no_face_persistence: Persistence::fit(no_face_share, stay as f64 / was.max(1) as f64),
             residual_windows: Vec::new(),
             residual_logit_windows: Vec::new(),
+            confidence_marginals: Vec::new(),
+            confidence_scores: None,
             coordinates: JointAr1::fit(&coordinate_runs, 2 * KEYPOINTS),
             logits: JointAr1::fit(&logit_runs, KEYPOINTS),
             emotion: JointAr1::fit(&emotion_runs, EMOTIONS),
@@ -454,14 +563,83 @@ impl ObservationSampler {
             let pairs = thin(coordinate_runs.iter().zip(&logit_runs).map(|(c, l)| (flat(c), flat(l))).collect());
             let (coordinates, logits): (Vec<_>, Vec<_>) = pairs.into_iter().unzip();
             sampler.residual_windows = coordinates;
-            if parts.confidences {
+            if parts.confidences && !parts.confidence_marginals {
                 sampler.residual_logit_windows = logits;
             }
+        }
+        if parts.confidences && parts.confidence_marginals {
+            sampler.fit_confidence_marginals(real, reconstructed);
         }
         if parts.coordinates && parts.match_step {
             sampler.match_step(real, reconstructed);
         }
         Some(sampler)
+    }
+
+    /// Fits each keypoint's seen-confidence copula and the joint AR(1) of their residuals; the
+    /// correlation and the residuals on at most [`POOL`] windows (every k-th). (Fitted over every
+    /// frame instead, so that a keypoint is lost when its drawn confidence is, it drew too few
+    /// losses and was told apart more easily: docs/results.md.)
+    fn fit_confidence_marginals(&mut self, real: &[f32], reconstructed: &[f32]) {
+        let n = real.len() / RVAE_WINDOW;
+        let seen = |w: usize, t: usize, k: usize| at(real, w, t, 3 * k + 2) >= LOST_CONFIDENCE;
+        let pairs = |k: usize, windows: &mut dyn Iterator<Item = usize>| -> Vec<(f32, f32)> {
+            let mut out = Vec::new();
+            for w in windows {
+                for t in (0..WINDOW_LEN).filter(|&t| seen(w, t, k)) {
+                    out.push((at(real, w, t, 3 * k + 2), at(reconstructed, w, t, 3 * k + 2)));
+                }
+            }
+            out
+        };
+        let step = n.div_ceil(POOL).max(1);
+        let mut marginals = Vec::with_capacity(KEYPOINTS);
+        for k in 0..KEYPOINTS {
+            let (r, d): (Vec<f32>, Vec<f32>) = pairs(k, &mut (0..n)).into_iter().unzip();
+            let (Some(real_q), Some(decoded_q)) = (Quantiles::of(r), Quantiles::of(d)) else {
+                marginals.push(None);
+                continue;
+            };
+            let mut rng = SplitMix64::new(0xC0_9A1A + k as u64);
+            let scores: Vec<(f64, f64)> = pairs(k, &mut (0..n).step_by(step))
+                .into_iter()
+                .map(|(r, d)| (real_q.score(r, rng.open_unit()), decoded_q.score(d, rng.open_unit())))
+                .collect();
+            let count = scores.len() as f64;
+            let (mx, my) = scores.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / count, b + y / count));
+            let (sxy, sxx, syy) = scores
+                .iter()
+                .fold((0.0, 0.0, 0.0), |(a, b, c), (x, y)| (a + (x - mx) * (y - my), b + (x - mx).powi(2), c + (y - my).powi(2)));
+            let rho = if sxx > 0.0 && syy > 0.0 { (sxy / (sxx * syy).sqrt()).clamp(0.0, 0.99) } else { 0.0 };
+            marginals.push(Some(ConfidenceMarginal { real: real_q, decoded: decoded_q, rho: rho as f32 }));
+        }
+        // Ties are placed once per window and keypoint, so that a run of tied frames keeps one
+        // score and its persistence.
+        let mut rng = SplitMix64::new(0xC0_9A1B);
+        let runs: Vec<Vec<Vec<Option<f32>>>> = (0..n)
+            .step_by(step)
+            .map(|w| {
+                let units: Vec<(f64, f64)> = (0..KEYPOINTS).map(|_| (rng.open_unit(), rng.open_unit())).collect();
+                (0..WINDOW_LEN)
+                    .map(|t| {
+                        (0..KEYPOINTS)
+                            .map(|k| match &marginals[k] {
+                                Some(m) if seen(w, t, k) => {
+                                    Some(m.residual(at(real, w, t, 3 * k + 2), at(reconstructed, w, t, 3 * k + 2), units[k]))
+                                }
+                                _ => None,
+                            })
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        self.confidence_scores = Some(JointAr1::fit(&runs, KEYPOINTS));
+        self.confidence_marginals = marginals;
+        if self.parts.bootstrap {
+            // The same windows as the coordinates' residuals (thin keeps every k-th, as here).
+            self.residual_logit_windows = runs.iter().map(|run| run.iter().flatten().map(|v| v.unwrap_or(0.0)).collect()).collect();
+        }
     }
 
     /// Scales the coordinate residual so that the reconstructions, drawn through this model,
@@ -505,14 +683,17 @@ impl ObservationSampler {
                 (true, None) => self.coordinates.draw(WINDOW_LEN, &mut rng),
                 (false, _) => still(2 * KEYPOINTS),
             };
-            let dl = match (parts.confidences, real_window.and_then(|i| self.residual_logit_windows.get(i))) {
-                (true, Some(l)) => rows(l, KEYPOINTS),
-                (true, None) => self.logits.draw(WINDOW_LEN, &mut rng),
-                (false, _) => still(KEYPOINTS),
+            // The confidences' residuals (copula or logit): the real window's, else an AR(1)'s.
+            let dl = match (parts.confidences, real_window.and_then(|i| self.residual_logit_windows.get(i)), &self.confidence_scores) {
+                (true, Some(l), _) => rows(l, KEYPOINTS),
+                (true, None, Some(scores)) => scores.draw(WINDOW_LEN, &mut rng),
+                (true, None, None) => self.logits.draw(WINDOW_LEN, &mut rng),
+                (false, ..) => still(KEYPOINTS),
             };
             for (k, m) in self.keypoints.iter().enumerate() {
                 let (u, v, c) = (3 * k, 3 * k + 1, 3 * k + 2);
                 let p: Vec<f32> = (0..WINDOW_LEN).map(|t| m.lost_probability(win[frame(t) + c])).collect();
+                let marginal = self.confidence_marginals.get(k).and_then(Option::as_ref).filter(|_| parts.confidences);
                 let lost = if parts.lost { m.lost_persistence.draw(&p, &mut rng) } else { vec![false; WINDOW_LEN] };
                 for t in 0..WINDOW_LEN {
                     let f = frame(t);
@@ -534,7 +715,10 @@ impl ObservationSampler {
                     win[f + u] += dc[t][2 * k];
                     win[f + v] += dc[t][2 * k + 1];
                     if parts.confidences {
-                        win[f + c] = sigmoid(logit(win[f + c]) + dl[t][k]);
+                        win[f + c] = match marginal {
+                            Some(cm) => cm.draw(win[f + c], dl[t][k]),
+                            None => sigmoid(logit(win[f + c]) + dl[t][k]),
+                        };
                     }
                 }
             }
@@ -681,12 +865,22 @@ mod tests {
         draws_have_the_real_summary(SamplerParts { bootstrap: true, ..SamplerParts::ALL });
     }
 
+    #[test]
+    fn draws_with_confidence_marginals_have_the_real_windows_summary() {
+        draws_have_the_real_summary(SamplerParts { confidence_marginals: true, ..SamplerParts::ALL });
+    }
+
+    #[test]
+    fn draws_with_bootstrapped_residuals_and_confidence_marginals_have_the_real_windows_summary() {
+        draws_have_the_real_summary(SamplerParts { bootstrap: true, confidence_marginals: true, ..SamplerParts::ALL });
+    }
+
     fn draws_have_the_real_summary(parts: SamplerParts) {
         let real = real_like(2000, 1);
         let means = means_of(&real);
         let sampler = ObservationSampler::fit(&real, &means, parts).unwrap();
         assert_eq!(sampler.residual_windows.is_empty(), !parts.bootstrap);
-        // With confidences too, one real window's logit residuals beside each coordinate one.
+        // With confidences too, one real window's confidence residuals beside each coordinate one.
         let logit_windows = if parts.bootstrap && parts.confidences { sampler.residual_windows.len() } else { 0 };
         assert_eq!(sampler.residual_logit_windows.len(), logit_windows);
         let k0 = &sampler.keypoints[0];
@@ -706,6 +900,20 @@ mod tests {
         assert!(near(d.lost_share, r.lost_share), "lost: drawn {d:?} real {r:?}");
         assert!(near(d.no_face_share, r.no_face_share), "no face: drawn {d:?} real {r:?}");
         assert!((d.confidence_quantiles[1] - r.confidence_quantiles[1]).abs() < 0.01, "conf: drawn {d:?} real {r:?}");
+        // Keypoint 0's losses come in runs, as the real ones (P(lost | lost before) = 2/3).
+        let stay = |v: &[f32]| {
+            let (mut was, mut kept) = (0usize, 0usize);
+            for w in v.chunks_exact(RVAE_WINDOW) {
+                for t in 1..WINDOW_LEN {
+                    if w[(t - 1) * RVAE_FRAME + 2] < LOST_CONFIDENCE {
+                        was += 1;
+                        kept += usize::from(w[t * RVAE_FRAME + 2] < LOST_CONFIDENCE);
+                    }
+                }
+            }
+            kept as f64 / was.max(1) as f64
+        };
+        assert!((stay(&drawn) - stay(&real)).abs() < 0.15, "runs: drawn {} real {}", stay(&drawn), stay(&real));
         // A drawn emotion vector is a distribution or all zero.
         for f in drawn.chunks_exact(RVAE_FRAME) {
             let s: f32 = f[POSE_DIMS..POSE_DIMS + EMOTIONS].iter().sum();
@@ -748,6 +956,76 @@ mod tests {
             (WindowSummary::of(&real).median_step, step_of(bootstrap), step_of(SamplerParts { match_step: true, ..bootstrap }));
         assert!(plain > 1.2 * r, "unmatched {plain} against real {r}");
         assert!((matched - r).abs() <= 0.2 * r, "matched {matched} against real {r}");
+    }
+
+    #[test]
+    fn confidence_marginals_draw_the_real_distribution_and_its_persistence() {
+        // Real seen confidences skewed towards 1 with a long low tail, persistent in time (an
+        // AR(1) of 0.8 under a monotone map); the decoder's means their window mean, whose low
+        // tail is far too high.
+        let mut real = real_like(2000, 4);
+        let mut rng = SplitMix64::new(9);
+        for w in real.chunks_exact_mut(RVAE_WINDOW) {
+            for k in 1..KEYPOINTS {
+                let mut a = rng.normal();
+                for t in 0..WINDOW_LEN {
+                    w[t * RVAE_FRAME + 3 * k + 2] = (1.0 - 0.6 * normal_cdf(a).powi(4)) as f32;
+                    a = 0.8 * a + 0.6 * rng.normal();
+                }
+            }
+        }
+        let means = means_of(&real);
+        let sampler = ObservationSampler::fit(&real, &means, SamplerParts { confidence_marginals: true, ..SamplerParts::ALL }).unwrap();
+        assert!(sampler.residual_logit_windows.is_empty() && sampler.confidence_scores.is_some());
+        let rho = sampler.confidence_marginals[1].as_ref().map_or(0.0, |m| m.rho);
+        assert!(rho > 0.3 && rho < 0.99, "rho {rho}");
+        let mut drawn = means.clone();
+        sampler.apply(&mut drawn, 11);
+        // Keypoints 1.. are never lost, so every value is a seen confidence.
+        let series = |v: &[f32]| -> Vec<Vec<f32>> {
+            v.chunks_exact(RVAE_WINDOW)
+                .flat_map(|w| (1..KEYPOINTS).map(move |k| (0..WINDOW_LEN).map(|t| w[t * RVAE_FRAME + 3 * k + 2]).collect()))
+                .collect()
+        };
+        let quantile = |v: &[f32], p: f64| {
+            let mut all: Vec<f32> = series(v).concat();
+            all.sort_by(f32::total_cmp);
+            all[((all.len() - 1) as f64 * p) as usize]
+        };
+        let lag1 = |v: &[f32]| {
+            let pairs: Vec<(f64, f64)> =
+                series(v).iter().flat_map(|s| s.windows(2).map(|p| (f64::from(p[0]), f64::from(p[1]))).collect::<Vec<_>>()).collect();
+            let n = pairs.len() as f64;
+            let (ma, mb) = pairs.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+            let (sab, saa, sbb) = pairs
+                .iter()
+                .fold((0.0, 0.0, 0.0), |(p, q, r), (x, y)| (p + (x - ma) * (y - mb), q + (x - ma).powi(2), r + (y - mb).powi(2)));
+            sab / (saa * sbb).sqrt()
+        };
+        for p in [0.1, 0.5, 0.9] {
+            let (r, d) = (quantile(&real, p), quantile(&drawn, p));
+            assert!((r - d).abs() < 0.02, "quantile {p}: real {r}, drawn {d}");
+        }
+        // The means alone miss the low tail; the draws never go below the lowest real value.
+        assert!(quantile(&means, 0.1) - quantile(&real, 0.1) > 0.05);
+        assert!(quantile(&drawn, 0.0) >= quantile(&real, 0.0) - 1e-6);
+        let (r, d) = (lag1(&real), lag1(&drawn));
+        assert!((r - d).abs() < 0.1, "lag-1 correlation: real {r}, drawn {d}");
+    }
+
+    #[test]
+    fn quantile_tables_rank_and_invert() {
+        let q = Quantiles::of((0..1000).map(|i| i as f32 / 999.0).collect()).unwrap();
+        assert_eq!(q.0.len(), QUANTILES);
+        assert!((q.rank(0.25) - 0.25).abs() < 1e-3 && q.rank(-1.0) == 0.0 && q.rank(2.0) == 1.0);
+        assert!((q.value(0.75) - 0.75).abs() < 1e-3);
+        // Ties: a value shared by half the points ranks at the top of its run.
+        let tied = Quantiles::of([vec![1.0; 500], (0..500).map(|i| i as f32 / 1000.0).collect()].concat()).unwrap();
+        assert!(tied.rank(1.0) == 1.0 && tied.value(0.9) == 1.0 && tied.value(0.25) < 0.5);
+        // Its score spans the run's ranks (0.5-1.0, kept off 1 by half a step) as the unit goes.
+        let (low, high) = (tied.score(1.0, 0.0), tied.score(1.0, 1.0));
+        assert!((low - 0.0).abs() < 0.02 && high > 2.5, "{low} {high}");
+        assert!(Quantiles::of(Vec::new()).is_none());
     }
 
     #[test]

@@ -338,6 +338,9 @@ pub enum SamplerArg {
     MatchStep,
     /// Coordinate jitter as whole real residual sequences instead of the AR(1) process.
     Bootstrap,
+    /// Confidences of seen keypoints through each keypoint's real distribution (a Gaussian
+    /// copula on the decoder's rank) instead of logit jitter; implies `confidences`.
+    ConfidenceMarginals,
 }
 
 /// The parts `--sampler` (or `--rvae-sampler`) names (`None` without it).
@@ -347,13 +350,20 @@ pub fn sampler_parts(args: &[SamplerArg]) -> Option<beckon_models::rvae_sampler:
     }
     if args.contains(&SamplerArg::All) {
         let (match_step, bootstrap) = (args.contains(&SamplerArg::MatchStep), args.contains(&SamplerArg::Bootstrap));
-        return Some(beckon_models::rvae_sampler::SamplerParts { match_step, bootstrap, ..beckon_models::rvae_sampler::SamplerParts::ALL });
+        let confidence_marginals = args.contains(&SamplerArg::ConfidenceMarginals);
+        return Some(beckon_models::rvae_sampler::SamplerParts {
+            match_step,
+            bootstrap,
+            confidence_marginals,
+            ..beckon_models::rvae_sampler::SamplerParts::ALL
+        });
     }
     let has = |a| args.contains(&a);
     Some(beckon_models::rvae_sampler::SamplerParts {
         lost: has(SamplerArg::Lost),
         coordinates: has(SamplerArg::Coordinates),
-        confidences: has(SamplerArg::Confidences),
+        confidences: has(SamplerArg::Confidences) || has(SamplerArg::ConfidenceMarginals),
+        confidence_marginals: has(SamplerArg::ConfidenceMarginals),
         face: has(SamplerArg::Face),
         emotion: has(SamplerArg::Emotion),
         match_step: has(SamplerArg::MatchStep),
@@ -374,9 +384,9 @@ pub struct AugmentArgs {
     #[arg(long, default_value_t = 0.5, value_parser = super::values::share)]
     pub target_share: f64,
     /// With --augment rvae-drawn: the observation model's parts (see `beckon rvae realism
-    /// --sampler`); the default is the variant least told apart from real windows
-    /// (docs/results.md).
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "lost,coordinates,face,emotion,bootstrap")]
+    /// --sampler`); the default is the variant least told apart from real windows on
+    /// validation seeds (docs/results.md).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "lost,coordinates,face,emotion,bootstrap,confidence-marginals")]
     pub rvae_sampler: Vec<SamplerArg>,
     #[command(flatten)]
     pub rvae: RvaeArgs,

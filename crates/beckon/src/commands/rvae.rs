@@ -102,9 +102,10 @@ pub enum RvaeCommand {
         real_halves: bool,
         /// Beyond the paper: draw synthetic windows through an observation model fitted on the
         /// real windows and their reconstructions — keypoints lost and found with real
-        /// persistence, AR(1) coordinate and confidence-logit jitter with the real innovations,
-        /// faces missed, emotion jitter — instead of the decoder's means. `all`, or the parts
-        /// to draw; the least told apart so far: `lost,coordinates,face,emotion,bootstrap` on an
+        /// persistence, AR(1) coordinate and confidence-logit jitter with the real innovations
+        /// (or confidences through each keypoint's real distribution), faces missed, emotion
+        /// jitter — instead of the decoder's means. `all`, or the parts to draw; the least told
+        /// apart so far: `lost,coordinates,face,emotion,bootstrap,confidence-marginals` on an
         /// RVAE trained with `--rvae-step-latent 8` (docs/results.md). With step latents the
         /// reconstructions it is fitted on draw them from their posterior.
         #[arg(long, value_delimiter = ',')]
