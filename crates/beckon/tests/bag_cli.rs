@@ -352,3 +352,41 @@ fn a_bag_run_writes_rosbags_reads_whole_and_it_plays_back() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_bag_of_one_pixel_wide_yuv_images_plays_whole() {
+    // A 1-pixel-wide yuv422 row is half a YUV pair: it panicked (exit 101), and the unwinding
+    // deleted what the run had written. Every frame is now read, and `run` and `extract` end well.
+    let (Some(shared), Some(python)) = (shared(), rosbags_python()) else { return };
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let (dir, model) = setup("bag-odd");
+    let models = shared.join("models/reference");
+    for encoding in ["yuv422", "yuv422_yuy2"] {
+        let bag = dir.join(format!("bag-{encoding}"));
+        tool(&python, &["write-odd", s(&bag), "--encoding", encoding, "--size", "1x4", "--count", "3"]);
+        let frames = dir.join(format!("frames-{encoding}.jsonl"));
+        let o = run_on(&bag, &model, &models, &frames, &["--topic", "/camera/image_raw"]);
+        assert!(o.status.success(), "{encoding}: {}", String::from_utf8_lossy(&o.stderr));
+        let records = json_lines(&frames);
+        assert_eq!(records.len(), 3, "{encoding}: every frame has its record");
+        let data = dir.join(format!("data-{encoding}"));
+        let o = beckon(&[
+            "extract",
+            "--source",
+            s(&bag),
+            "--topic",
+            "/camera/image_raw",
+            "--out",
+            s(&data),
+            "--session",
+            "odd",
+            "--models",
+            s(&models),
+            "--size",
+            "320",
+        ]);
+        assert!(o.status.success(), "{encoding}: {}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(json_lines(&data.join("sessions/odd.jsonl")).iter().filter(|l| l["time_s"].is_number()).count(), 3, "{encoding}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -29,6 +29,10 @@ pub const MCAP_MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 /// An image side larger than this is refused as damaged rather than allocated.
 const MAX_SIDE: u32 = 16_384;
 
+/// An image of more pixels than an 8K camera's (7680 x 4320, 33 MP; 100 MB as RGB) is refused
+/// too, before it is decoded.
+const MAX_PIXELS: u64 = 7680 * 4320;
+
 /// The longest record (a message, a chunk, a chunk's decompressed records) a file of `len`
 /// bytes is read with: a damaged length field must be an error, not an allocation of terabytes.
 /// 16 times the file, for chunks that compress well, within 64 MiB to 1 GiB.
@@ -579,14 +583,35 @@ pub fn compressed_image(format: &str, data: &[u8]) -> Result<RgbImage, String> {
     if format.contains("compressedDepth") {
         return Err(format!("format {format:?} is a depth image, not a camera's"));
     }
-    let img = image::load_from_memory(data).map_err(|e| format!("format {format:?}: not a readable JPEG or PNG ({e})"))?;
-    if img.width() == 0 || img.height() == 0 {
+    let unreadable = |e: &dyn std::fmt::Display| format!("format {format:?}: not a readable JPEG or PNG ({e})");
+    let reader = || image::ImageReader::new(std::io::Cursor::new(data)).with_guessed_format().map_err(|e| unreadable(&e));
+    // The size from the header, before anything is decoded: a 33 KB 1-bit PNG can declare
+    // 16384 x 16384 and decode to 805 MB of RGB.
+    let (width, height) = reader()?.into_dimensions().map_err(|e| unreadable(&e))?;
+    check_size(width, height)?;
+    let mut decoding = reader()?;
+    let mut limits = image::Limits::default();
+    (limits.max_image_width, limits.max_image_height) = (Some(width), Some(height));
+    // The decoded image and its RGB copy, with room for a decoder's rows.
+    limits.max_alloc = Some(2 * 4 * u64::from(width) * u64::from(height) + (16 << 20));
+    decoding.limits(limits);
+    let img = decoding.decode().map_err(|e| unreadable(&e))?;
+    check_size(img.width(), img.height())?;
+    Ok(img.to_rgb8())
+}
+
+/// Refuses an image no camera makes: empty, over [`MAX_SIDE`] a side, or over [`MAX_PIXELS`].
+fn check_size(width: u32, height: u32) -> Result<(), String> {
+    if width == 0 || height == 0 {
         return Err("image is 0 x 0 pixels".into());
     }
-    if img.width() > MAX_SIDE || img.height() > MAX_SIDE {
-        return Err(format!("{} x {} pixels is larger than any camera's ({MAX_SIDE} a side at most)", img.width(), img.height()));
+    if width > MAX_SIDE || height > MAX_SIDE {
+        return Err(format!("{width} x {height} pixels is larger than any camera's ({MAX_SIDE} a side at most)"));
     }
-    Ok(img.to_rgb8())
+    if u64::from(width) * u64::from(height) > MAX_PIXELS {
+        return Err(format!("{width} x {height} pixels is larger than any camera's ({} megapixels at most, 8K)", MAX_PIXELS / 1_000_000));
+    }
+    Ok(())
 }
 
 /// `sensor_msgs/Image` pixels as RGB. The encodings of colour cameras' drivers: `rgb8`,
@@ -596,12 +621,7 @@ pub fn compressed_image(format: &str, data: &[u8]) -> Result<RgbImage, String> {
 /// `bayer_gbrg8`, `bayer_grbg8`; each pixel the colours of its 2 x 2 cell, the two greens
 /// averaged — half the sensor's colour resolution, enough for a person detector).
 pub fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u8]) -> Result<RgbImage, String> {
-    if width == 0 || height == 0 {
-        return Err("image is 0 x 0 pixels".into());
-    }
-    if width > MAX_SIDE || height > MAX_SIDE {
-        return Err(format!("{width} x {height} pixels is larger than any camera's ({MAX_SIDE} a side at most)"));
-    }
+    check_size(width, height)?;
     #[derive(Clone, Copy)]
     enum Layout {
         Rgb,
@@ -669,18 +689,27 @@ pub fn raw_image(width: u32, height: u32, encoding: &str, step: u32, pixels: &[u
                 }
             }
             Layout::Uyvy | Layout::Yuyv => {
-                for pair in line.chunks_exact(4) {
+                let pairs = line.chunks_exact(4);
+                let half = pairs.remainder();
+                // The chroma of the last whole pair, for a last pixel that has only half of one.
+                let mut v_before = 128;
+                for pair in pairs {
                     let (y0, u, y1, v) = match layout {
                         Layout::Uyvy => (pair[1], pair[0], pair[3], pair[2]),
                         _ => (pair[0], pair[1], pair[2], pair[3]),
                     };
                     out.extend_from_slice(&yuv_to_rgb(y0, u, v));
                     out.extend_from_slice(&yuv_to_rgb(y1, u, v));
+                    v_before = v;
                 }
-                // An odd width leaves the last pixel with half a pair: repeat its neighbour.
-                if width % 2 == 1 {
-                    let last = out.len() - 3;
-                    out.extend_from_within(last..last + 3);
+                // An odd width leaves the last pixel its luma and U alone (a 1-pixel-wide image
+                // has nothing else): V comes from the pair before it, or is neutral.
+                if let [a, b] = *half {
+                    let (y, u) = match layout {
+                        Layout::Uyvy => (b, a),
+                        _ => (a, b),
+                    };
+                    out.extend_from_slice(&yuv_to_rgb(y, u, v_before));
                 }
             }
         }
@@ -751,6 +780,16 @@ mod tests {
         assert_eq!(img.as_raw(), &[255, 255, 255, 0, 0, 0]);
         let (_, uyvy) = decode(ImageKind::Raw, &image_message("cam", 2, 1, "yuv422", 4, &[128, 235, 128, 16])).unwrap();
         assert_eq!(uyvy.as_raw(), img.as_raw());
+        // Odd widths: the last pixel has half a pair (its Y and U), down to a 1-pixel-wide image
+        // whose every row is half a pair (a panic before: the neighbour it copied did not exist).
+        for (encoding, row) in [("yuv422_yuy2", [235u8, 128, 16, 128, 235, 128]), ("yuv422", [128, 235, 128, 16, 128, 235])] {
+            let (_, img) = decode(ImageKind::Raw, &image_message("cam", 3, 1, encoding, 6, &row)).unwrap();
+            assert_eq!(img.as_raw(), &[255, 255, 255, 0, 0, 0, 255, 255, 255], "{encoding}");
+            let column = [row[0], row[1], row[0], row[1], row[0], row[1], row[0], row[1]];
+            let (_, img) = decode(ImageKind::Raw, &image_message("cam", 1, 4, encoding, 2, &column)).unwrap();
+            assert_eq!((img.width(), img.height()), (1, 4), "{encoding}");
+            assert!(img.pixels().all(|p| p.0 == [255, 255, 255]), "{encoding}: {:?}", img.as_raw());
+        }
         // Bayer: each 2 x 2 cell's red, mean green and blue, whatever the cell's order.
         for (encoding, cell) in [
             ("bayer_rggb8", [10, 20, 30, 40]),
@@ -766,6 +805,34 @@ mod tests {
             // The last cell is clamped to its one sensor value.
             assert_eq!(img.get_pixel(2, 2).0, [cell[0]; 3], "{encoding}");
         }
+    }
+
+    #[test]
+    fn a_png_declaring_a_huge_image_is_refused_before_it_is_decoded() {
+        // A 1-bit 16384 x 16384 PNG of zeros: ~33 KB compressed, 805 MB as RGB once decoded.
+        let (w, h) = (16_384u32, 16_384u32);
+        let mut png = Vec::new();
+        {
+            let mut encoder = png::Encoder::new(&mut png, w, h);
+            encoder.set_color(png::ColorType::Grayscale);
+            encoder.set_depth(png::BitDepth::One);
+            let mut writer = encoder.write_header().unwrap();
+            let mut stream = writer.stream_writer().unwrap();
+            let row = vec![0u8; (w / 8) as usize];
+            for _ in 0..h {
+                std::io::Write::write_all(&mut stream, &row).unwrap();
+            }
+            stream.finish().unwrap();
+        }
+        assert!(png.len() < 200_000, "{} bytes", png.len());
+        // It passed the side check (16384 a side) and was decoded whole; now its header's size
+        // is refused before decoding (and a decode is bounded by the size its header gives).
+        let e = compressed_image("png", &png).unwrap_err();
+        assert!(e.contains("16384 x 16384") && e.contains("megapixels"), "{e}");
+        // A camera's size still decodes.
+        let mut small = Vec::new();
+        image::RgbImage::new(64, 48).write_to(&mut std::io::Cursor::new(&mut small), image::ImageFormat::Png).unwrap();
+        assert_eq!(compressed_image("png", &small).unwrap().dimensions(), (64, 48));
     }
 
     #[test]

@@ -7,6 +7,10 @@ write OUT --frames DIR --size WxH --times NS0,NS1,...
     /camera/image_raw/compressed (sensor_msgs/msg/CompressedImage) from DIR/NNNN.jpg, and
     /chatter (std_msgs/msg/String); stamps at the given Unix times (nanoseconds), the recorder's log
     time 0.5 s later.
+write-odd OUT --encoding ENC --size WxH --count N
+    A bag of N mid-grey ENC images (yuv422 / yuv422_yuy2, 2 bytes a pixel, rows exactly
+    2 W bytes) on /camera/image_raw, 0.1 s apart: odd widths, down to 1 pixel, end a row on half a
+    YUV pair.
 mcap FILE
     The file's profile, and every message decoded by `mcap-ros2-support` from the file's own
     schemas, counted by schema, as JSON on standard output.
@@ -56,6 +60,23 @@ def write(args):
             msg = Compressed(header=header, format="rgb8; jpeg compressed bgr8", data=data)
             writer.write(jpeg, log, ts.serialize_cdr(msg, Compressed.__msgtype__))
             writer.write(chatter, log, ts.serialize_cdr(String(data=f"frame {i}"), String.__msgtype__))
+
+
+def write_odd(args):
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    Image = ts.types["sensor_msgs/msg/Image"]
+    Header = ts.types["std_msgs/msg/Header"]
+    Time = ts.types["builtin_interfaces/msg/Time"]
+    width, height = (int(v) for v in args.size.split("x"))
+    writer = Writer(Path(args.out), version=9, storage_plugin=StoragePlugin.MCAP)
+    with writer:
+        raw = writer.add_connection("/camera/image_raw", Image.__msgtype__, typestore=ts)
+        for i in range(args.count):
+            ns = 1_765_000_000_000_000_000 + i * 100_000_000
+            header = Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="camera_optical")
+            data = np.full(height * width * 2, 128, dtype=np.uint8)
+            msg = Image(header=header, height=height, width=width, encoding=args.encoding, is_bigendian=0, step=width * 2, data=data)
+            writer.write(raw, ns, ts.serialize_cdr(msg, Image.__msgtype__))
 
 
 def plain(value):
@@ -109,12 +130,17 @@ def main():
     w.add_argument("--frames", required=True)
     w.add_argument("--size", required=True)
     w.add_argument("--times", required=True)
+    o = sub.add_parser("write-odd")
+    o.add_argument("out")
+    o.add_argument("--encoding", required=True)
+    o.add_argument("--size", required=True)
+    o.add_argument("--count", type=int, required=True)
     r = sub.add_parser("read")
     r.add_argument("bag")
     m = sub.add_parser("mcap")
     m.add_argument("file")
     args = p.parse_args()
-    {"write": write, "read": read, "mcap": mcap_counts}[args.cmd](args)
+    {"write": write, "write-odd": write_odd, "read": read, "mcap": mcap_counts}[args.cmd](args)
 
 
 if __name__ == "__main__":
