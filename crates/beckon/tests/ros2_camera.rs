@@ -414,3 +414,42 @@ fn ros2_topics_lists_the_image_topics_with_their_publishers_qos() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn forged_data_frags_neither_take_memory_nor_pass_for_a_camera_that_stopped() {
+    // A camera publishes for 5 s; from 1.5 s on, forged DATA_FRAGs declaring samples of up to
+    // 4 GiB from unknown writers hit every participant's metatraffic and user ports (200 a
+    // second, for 8 s). RustDDS 0.15.1 allocated each declared size: 8.56 GB, then "the source
+    // ends", exit 0. Now: resident memory stays within 100 MB, frames keep flowing, and the
+    // silence after the camera stops, under attack, ends the run with an error that says so.
+    let forge = s(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/forge_datafrag.py"));
+    let Some((log, summary, o, dir)) =
+        faulty("ros2-camera-forged", false, &["--topic-timeout", "3", "--frames", "frames.jsonl"], |beckon, camera| {
+            format!(
+                "{beckon} 2> beckon.log & b=$!; sleep 1; \
+             {camera} --fps 30 --count 150 > camera.log 2>&1 & c=$!; sleep 1.5; \
+             python3 '{forge}' --domain 44 --pid $b --seconds 8 --out forged.json > forge.log 2>&1; \
+             wait $c; rc=0; wait $b || rc=$?; echo \"exit $rc\" >> beckon.log"
+            )
+        })
+    else {
+        return;
+    };
+    assert!(o.status.success(), "{}\n{log}", String::from_utf8_lossy(&o.stderr));
+    let forged: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("forged.json")).unwrap()).unwrap();
+    let grew_mb = (forged["peak_rss_kb"].as_f64().unwrap() - forged["start_rss_kb"].as_f64().unwrap()) / 1024.0;
+    assert!(forged["sent"].as_u64().unwrap() > 500, "{forged}");
+    assert!(grew_mb < 100.0, "resident memory grew {grew_mb:.0} MB under forged fragments: {forged}");
+    let summary = summary.unwrap_or_else(|| panic!("{log}"));
+    assert!(summary["network_refused"].as_u64().is_some_and(|n| n > 100), "the refused samples are counted: {summary}");
+    assert!(summary["frames_read"].as_u64().unwrap() >= 10, "{summary}");
+    // Frames kept coming while the attack went on (it began 1.5 s into the camera's 5 s).
+    let times: Vec<f64> = json_lines(&dir.join("frames.jsonl")).iter().filter_map(|r| r["time_s"].as_f64()).collect();
+    assert!(times.iter().filter(|&&t| t > 2.0).count() >= 5, "frames under attack: {times:?}");
+    assert!(times.last().is_some_and(|&t| t > 4.0), "frames to the camera's end: {times:?}");
+    assert!(log.contains("exit 1"), "{log}");
+    let error = log.lines().find(|l| l.starts_with("beckon: error")).unwrap_or_else(|| panic!("{log}"));
+    assert!(error.contains("while DDS refused") && error.contains("not the camera's end"), "{error}");
+    assert!(!log.contains("the source ends"), "{log}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -34,6 +34,16 @@ const COMPRESSED_DDS: &str = "sensor_msgs::msg::dds_::CompressedImage_";
 /// holds raw images up to about 1080p; docs/ros2.md says how to raise it for raw 4K).
 const SOCKET_RECEIVE_BUFFER: usize = 64 << 20;
 
+/// The largest image message reassembled from DDS fragments: 64 MiB holds a raw 4096 x 4096
+/// rgba8 frame (a 4K bgr8 one is 25 MB). A fragment declaring more is refused before anything is
+/// allocated, and so is one from a writer this participant has not matched.
+pub const MAX_FRAGMENTED_SAMPLE_BYTES: usize = 64 << 20;
+
+/// What incomplete fragmented samples may hold at once, in all: two of the largest. Discovery's
+/// own samples, which any sender may address, have RustDDS's smaller bound (1 MiB each, 8 MiB in
+/// all) apart from this one.
+pub const FRAGMENT_BUDGET_BYTES: usize = 2 * MAX_FRAGMENTED_SAMPLE_BYTES;
+
 /// How often the threads look at their stop flags and the topic's discovery.
 const POLL: Duration = Duration::from_millis(100);
 
@@ -55,6 +65,12 @@ impl Participant {
     /// Joins `domain_id` (0-232).
     pub fn open(domain_id: u16) -> Result<Self, Ros2Error> {
         let start = |e: String| Ros2Error::Start { domain_id, reason: e };
+        use ros2_client::dds::rustdds::{set_fragment_limits, FragmentLimits};
+        set_fragment_limits(FragmentLimits {
+            max_sample_bytes: MAX_FRAGMENTED_SAMPLE_BYTES,
+            budget_bytes: FRAGMENT_BUDGET_BYTES,
+            ..FragmentLimits::default()
+        });
         let participant = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain_id)
             .socket_receive_buffer_size(SOCKET_RECEIVE_BUFFER)
             .build()
@@ -109,6 +125,11 @@ impl Participant {
         types.dedup();
         types
     }
+}
+
+/// Fragmented samples the process's DDS stack has refused so far (patches/rustdds).
+fn refused_now() -> u64 {
+    ros2_client::dds::rustdds::refused_fragmented_samples()
 }
 
 /// `pkg::msg::dds_::Type_` as ROS 2 spells it, `pkg/msg/Type` (other names as they are).
@@ -301,6 +322,10 @@ pub struct TopicSource {
     rate_to: Option<(i64, usize)>,
     /// The last time an image came (or the subscription started).
     last_image_at: Instant,
+    /// The process's refused fragmented samples when the topic was opened, and when the last
+    /// image came.
+    refused_at_open: u64,
+    refused_at_last_image: u64,
     silent_said: bool,
     unstamped_said: bool,
 }
@@ -345,6 +370,8 @@ impl TopicSource {
             rate_from: None,
             rate_to: None,
             last_image_at: Instant::now(),
+            refused_at_open: refused_now(),
+            refused_at_last_image: refused_now(),
             silent_said: false,
             unstamped_said: false,
         })
@@ -393,6 +420,20 @@ impl LiveSource for TopicSource {
                 }
                 // Only images that stop end it: before the first one, it waits for a publisher.
                 if let Some(end) = self.options.end_after.filter(|end| silent >= *end && self.size.is_some()) {
+                    // Silence while the network refuses samples is not a camera that stopped.
+                    let refused = refused_now().saturating_sub(self.refused_at_last_image);
+                    if refused > 0 {
+                        return Err(SourceError::Frame {
+                            path: self.name.clone().into(),
+                            frame: slot.received,
+                            detail: format!(
+                                "no image for {:.1} s while DDS refused {refused} fragmented samples (over {} MiB declared, over the {} MiB bound, or from an unmatched writer): not the camera's end",
+                                end.as_secs_f64(),
+                                MAX_FRAGMENTED_SAMPLE_BYTES >> 20,
+                                FRAGMENT_BUDGET_BYTES >> 20
+                            ),
+                        });
+                    }
                     (self.options.notify)(&format!("{}: no image for {:.1} s: the source ends", self.name, end.as_secs_f64()));
                     return Ok(None);
                 }
@@ -405,6 +446,7 @@ impl LiveSource for TopicSource {
             self.silent_said = false;
         }
         self.last_image_at = arrived_at;
+        self.refused_at_last_image = refused_now();
         let image = message.image().map_err(|e| self.frame_error(number, e))?;
         let size = (image.width(), image.height());
         match self.size {
@@ -450,6 +492,10 @@ impl LiveSource for TopicSource {
 
     fn skipped(&self) -> usize {
         self.shared.slot.lock().unwrap_or_else(PoisonError::into_inner).skipped
+    }
+
+    fn refused(&self) -> u64 {
+        refused_now().saturating_sub(self.refused_at_open)
     }
 
     fn frame_id(&self) -> Option<String> {

@@ -121,6 +121,15 @@ pub struct RunSummary {
     /// the robot's other logs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source_start_unix_ns: Option<i64>,
+    /// Messages a live source's network stack refused before they were frames (DDS fragments
+    /// declaring more than a frame may be, over the reassembly bound, or from an unmatched
+    /// writer: forged packets, or a camera beyond the bounds; docs/ros2.md). Only when any were.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub network_refused: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// A sink could not write.
@@ -273,6 +282,7 @@ pub fn run_frames(
         reconnects: 0,
         stamps_corrected: 0,
         source_start_unix_ns: None,
+        network_refused: 0,
     };
     let mut people = BTreeSet::new();
     let mut last_time_s = f64::NEG_INFINITY;
@@ -319,7 +329,9 @@ pub fn run_frames(
                     return Ok(());
                 }
                 let t = Instant::now();
-                let next = match (source.next_frame(), config.reconnect) {
+                let read = source.next_frame();
+                summary.network_refused = summary.network_refused.max(source.refused());
+                let next = match (read, config.reconnect) {
                     (Ok(f), _) => f,
                     (Err(e), Some(r)) => {
                         (r.notify)(&format!("{e}: the source is lost; reopening every {:.1} s", r.every.as_secs_f64()));

@@ -169,6 +169,12 @@ pub trait LiveSource: Send {
     fn start_unix_ns(&self) -> Option<i64>;
     /// Frames that came and were replaced by a newer one before the reader asked.
     fn skipped(&self) -> usize;
+    /// Messages the network stack refused before they could be frames (a DDS fragment declaring
+    /// more than a frame may be, over its memory bound, or from a writer never matched): what an
+    /// attack, or a camera past the bounds, costs.
+    fn refused(&self) -> u64 {
+        0
+    }
     /// The camera's coordinate frame, as its frames name it (ROS's `header.frame_id`).
     fn frame_id(&self) -> Option<String>;
 }
@@ -275,6 +281,14 @@ impl Source {
     /// ahead of them, and it drops what the reader is too slow for itself.
     pub fn is_live(&self) -> bool {
         matches!(self, Source::Live(_))
+    }
+
+    /// Messages a live source's network stack refused (0 for any other source).
+    pub fn refused(&self) -> u64 {
+        match self {
+            Source::Live(l) => l.refused(),
+            _ => 0,
+        }
     }
 
     /// Frames a live source skipped because the reader was busy (0 for any other source).
