@@ -110,9 +110,13 @@ impl Confusion {
 }
 
 /// Area under the ROC curve by the rank-sum (Mann-Whitney) statistic, ties counted half.
-/// `None` when only one class is present.
+/// `None` when only one class is present, or when a score is NaN or infinite (no rank is
+/// meaningful then: NaN sorted last once passed for a perfect 1.0).
 pub fn auroc(scores: &[f32], truth: &[bool]) -> Option<f64> {
     let n = scores.len().min(truth.len());
+    if scores[..n].iter().any(|s| !s.is_finite()) {
+        return None;
+    }
     let positives = truth[..n].iter().filter(|&&t| t).count();
     let negatives = n - positives;
     if positives == 0 || negatives == 0 {
@@ -172,6 +176,15 @@ pub fn level_metrics(scores: &[f32], truth: &[bool], tau: f32) -> LevelMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn auroc_is_not_computed_over_non_finite_scores() {
+        let truth = [false, true, false, true];
+        assert_eq!(auroc(&[0.1, 0.9, 0.2, 0.8], &truth), Some(1.0));
+        // NaN sorts last: it once gave a model of NaN scores a perfect 1.0.
+        assert_eq!(auroc(&[0.1, f32::NAN, 0.2, f32::NAN], &truth), None);
+        assert_eq!(auroc(&[0.1, 0.9, f32::INFINITY, 0.8], &truth), None);
+    }
 
     #[test]
     fn hand_worked_confusion() {

@@ -433,7 +433,7 @@ pub enum FeatureError {
     BadStandardiser(usize, usize),
     /// A saved standardiser's statistics cannot standardise (a deviation that is zero, negative
     /// or not a number maps every value to infinity or nothing).
-    #[error("standardiser coordinate {0}: mean {1} and deviation {2} cannot standardise (the deviation must be a positive number)")]
+    #[error("standardiser coordinate {0}: mean {1} and deviation {2} cannot standardise (a mean within 1e6 and a deviation in [1e-10, 1e6] can)")]
     BadStatistics(usize, String, String),
     /// A saved standardiser's mask threshold is not a confidence.
     #[error("standardiser masks below confidence {0}, which is not in [0, 1]")]
@@ -523,9 +523,10 @@ impl Standardiser {
         if let Some(t) = self.mask_below.filter(|t| !(0.0..=1.0).contains(t)) {
             return Err(FeatureError::BadMask(t.to_string()));
         }
-        if let Some((j, (&m, &sd))) =
-            self.mean.iter().zip(&self.sd).enumerate().find(|(_, (m, sd))| !(m.is_finite() && sd.is_finite() && **sd > 0.0))
-        {
+        // Coordinates are normalised in the box (of order 1): a mean beyond 1e6 or a deviation
+        // outside [1e-10, 1e6] is no fit of them, and would standardise real values to infinity.
+        let plausible = |m: f32, sd: f32| m.is_finite() && m.abs() <= 1e6 && sd.is_finite() && (1e-10..=1e6).contains(&sd);
+        if let Some((j, (&m, &sd))) = self.mean.iter().zip(&self.sd).enumerate().find(|(_, (m, sd))| !plausible(**m, **sd)) {
             return Err(FeatureError::BadStatistics(j, m.to_string(), sd.to_string()));
         }
         Ok(())

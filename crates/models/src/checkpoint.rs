@@ -13,9 +13,9 @@
 use std::path::Path;
 
 use beckon_features::{FeatureSet, Standardiser, FRAME_DIMS, MULTIMODAL_DIMS, WINDOW_LEN};
-use burn::module::Module;
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::engagement::EngagementConfig;
@@ -506,5 +506,50 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
     } else {
         header.model.init(&device).try_load_record(record).map_err(|e| fail(format!("weights: {e:?}")))?
     };
+    finite_probabilities(&model, header.model.d_input, &device).map_err(fail)?;
     Ok(Checkpoint { header, model })
+}
+
+/// Counts the values of float parameters that are NaN or infinite.
+#[derive(Debug, Default)]
+struct NonFinite {
+    values: usize,
+    params: usize,
+    first_shape: Option<Vec<usize>>,
+}
+
+impl ModuleVisitor for NonFinite {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let shape = t.dims().to_vec();
+        let bad = t.into_data().iter::<f32>().filter(|v| !v.is_finite()).count();
+        if bad > 0 {
+            self.values += bad;
+            self.params += 1;
+            self.first_shape.get_or_insert(shape);
+        }
+    }
+}
+
+/// A model that cannot give finite probabilities is refused at load: NaN or infinite weights (a
+/// damaged or tampered file) would score every frame NaN, which JSON writes as `null` ("not yet
+/// scored") and which sorts as a perfect AUROC. Every weight is looked at, then windows of
+/// standardised values at 0 and at +-8 deviations are scored.
+fn finite_probabilities(model: &TemporalModel, d_input: usize, device: &Device) -> Result<(), String> {
+    let mut count = NonFinite::default();
+    model.visit(&mut count);
+    if let Some(shape) = &count.first_shape {
+        return Err(format!(
+            "weights: {} values of {} parameters are NaN or infinite (the first a {shape:?} tensor): no probability could be computed",
+            count.values, count.params
+        ));
+    }
+    let per = WINDOW_LEN * d_input;
+    let probe: Vec<f32> = [0.0f32, 8.0, -8.0].iter().flat_map(|&v| std::iter::repeat_n(v, per)).collect();
+    let x = Tensor::<3>::from_data(TensorData::new(probe, [3, WINDOW_LEN, d_input]), device);
+    let p = model.probabilities(x).into_data();
+    if p.iter::<f32>().any(|v| !v.is_finite()) {
+        return Err("weights give NaN or infinite probabilities on ordinary inputs".into());
+    }
+    Ok(())
 }

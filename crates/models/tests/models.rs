@@ -130,6 +130,43 @@ fn checkpoints_round_trip_and_refuse_the_wrong_layout() {
     std::fs::write(dir.join("sd.bkn"), with_header(&|h| h["standardiser"]["sd"] = serde_json::json!(vec![0.0; 34]))).unwrap();
     let e = checkpoint::load(&dir.join("sd.bkn")).unwrap_err().to_string();
     assert!(e.contains("deviation") && e.contains("sd.bkn"), "{e}");
+    // Statistics that standardise real values to infinity (probe 4's 3e38 mean, 1e-45 deviation).
+    for (field, value) in [("mean", 3e38f64), ("sd", 1e-45)] {
+        let edited = with_header(&|h| h["standardiser"][field][0] = serde_json::json!(value));
+        std::fs::write(dir.join("stat.bkn"), edited).unwrap();
+        let e = checkpoint::load(&dir.join("stat.bkn")).unwrap_err().to_string();
+        assert!(e.contains("standardiser coordinate 0") && e.contains("stat.bkn"), "{field}: {e}");
+    }
+    // NaN weights load as a model that scores every frame NaN (JSON's null, AUROC's perfect
+    // 1.0): refused in one line. Probe 4 set the last 1 KiB of weights to NaN; here every f32
+    // in the weights whose value is that of a weight of the model is replaced.
+    let some_weight = {
+        let mut v = Vec::new();
+        use burn::module::Module;
+        struct First<'a>(&'a mut Vec<f32>);
+        impl burn::module::ModuleVisitor for First<'_> {
+            fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<burn::tensor::Tensor<D>>) {
+                if self.0.is_empty() {
+                    self.0.extend(p.val().into_data().iter::<f32>());
+                }
+            }
+        }
+        model.visit(&mut First(&mut v));
+        v
+    };
+    let mut nan = bytes.clone();
+    let mut replaced = 0;
+    for w in &some_weight {
+        let pattern = w.to_le_bytes();
+        if let Some(at) = nan.windows(4).rposition(|b| b == pattern) {
+            nan[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+            replaced += 1;
+        }
+    }
+    assert!(replaced > 0);
+    std::fs::write(dir.join("nan.bkn"), &nan).unwrap();
+    let e = checkpoint::load(&dir.join("nan.bkn")).unwrap_err().to_string();
+    assert!(e.contains("NaN or infinite") && e.contains("nan.bkn") && !e.contains('\n'), "{e}");
     // The magic is checked before the file is read whole: a pipe that sends zeros and never
     // ends is refused after its first bytes (reading it whole would wait forever).
     let fifo = dir.join("endless.bkn");
