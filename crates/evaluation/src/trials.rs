@@ -71,18 +71,29 @@ pub enum TrialsError {
     Report(#[from] crate::EvalError),
 }
 
+/// The longest trials file read: some hundred thousand rows.
+const MAX_TRIALS_BYTES: u64 = 16 << 20;
+
 /// Reads a trials CSV: rows `video,label` with label `interaction` or `no_interaction`; an
 /// optional header row `video,label`; a line starting with `#` is a comment, and so is
 /// anything after a `#` that follows the label.
 pub fn read_trials(path: &Path) -> Result<Vec<TrialSpec>, TrialsError> {
     let read_err = |source| TrialsError::Read { path: path.to_owned(), source };
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .comment(Some(b'#'))
-        .trim(csv::Trim::All)
-        .flexible(true)
-        .from_path(path)
-        .map_err(read_err)?;
+    // Read with a bound first: a device or pipe that never ends (/dev/zero) is one endless
+    // record to a CSV reader, and would be held whole.
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, MAX_TRIALS_BYTES + 1), &mut bytes))
+        .map_err(|e| read_err(csv::Error::from(e)))?;
+    if bytes.len() as u64 > MAX_TRIALS_BYTES {
+        return Err(TrialsError::Row {
+            path: path.to_owned(),
+            line: 1,
+            detail: format!("the file is longer than {} MiB: not a list of trials", MAX_TRIALS_BYTES >> 20),
+        });
+    }
+    let mut reader =
+        csv::ReaderBuilder::new().has_headers(false).comment(Some(b'#')).trim(csv::Trim::All).flexible(true).from_reader(bytes.as_slice());
     let base = path.parent().unwrap_or(Path::new("."));
     let mut out = Vec::new();
     for (i, record) in reader.records().enumerate() {
@@ -337,5 +348,12 @@ mod tests {
         std::fs::write(&path, "# nothing\n").unwrap();
         assert!(matches!(read_trials(&path), Err(TrialsError::Empty { .. })));
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn an_endless_file_is_refused_after_its_bound() {
+        // /dev/zero was read into one record without end (6.77 GB in 20 s).
+        let e = read_trials(Path::new("/dev/zero")).unwrap_err().to_string();
+        assert!(e.contains("/dev/zero") && e.contains("longer than 16 MiB"), "{e}");
     }
 }
