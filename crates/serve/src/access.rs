@@ -112,12 +112,23 @@ fn host_port(ip: IpAddr, port: u16) -> String {
     SocketAddr::new(ip, port).to_string()
 }
 
-/// Splits a Host header into its name and port (`[::1]:80` -> (`::1`, 80)).
+/// Splits a Host header into its name and port (`[::1]:80` -> (`::1`, 80)). A Host without a
+/// port means http's default, 80 (RFC 9110, 7.2): browsers leave it out for a page on port 80.
 fn split_host(host: &str) -> Option<(&str, u16)> {
-    let (name, port) = host.rsplit_once(':')?;
-    let port = port.parse().ok()?;
-    let name = name.strip_prefix('[').and_then(|n| n.strip_suffix(']')).unwrap_or(name);
-    Some((name, port))
+    const HTTP_PORT: u16 = 80;
+    if let Some(rest) = host.strip_prefix('[') {
+        let (name, after) = rest.split_once(']')?;
+        let port = match after {
+            "" => HTTP_PORT,
+            p => p.strip_prefix(':')?.parse().ok()?,
+        };
+        return Some((name, port));
+    }
+    match host.rsplit_once(':') {
+        Some((name, port)) => Some((name, port.parse().ok()?)),
+        None if !host.is_empty() => Some((host, HTTP_PORT)),
+        None => None,
+    }
 }
 
 /// Byte-by-byte comparison whose time does not depend on where the first difference is.
@@ -307,6 +318,21 @@ mod tests {
         assert_eq!(v6.page(&good, &headers("[::1]:81", None)), Ok(()));
         assert!(v6.page(&good, &headers("[::2]:81", None)).is_err());
         assert!(v6.page(&good, &headers("", None)).is_err(), "no Host");
+    }
+
+    #[test]
+    fn a_host_without_a_port_is_port_80_as_browsers_send_it() {
+        let good: Uri = format!("/ws?token={}", "a".repeat(32)).parse().unwrap();
+        let c = checker("127.0.0.1:80", &[]);
+        assert_eq!(c.socket(&good, &headers("127.0.0.1", Some("http://127.0.0.1"))), Ok(()));
+        assert_eq!(c.socket(&good, &headers("localhost", Some("http://localhost"))), Ok(()));
+        assert_eq!(c.page(&good, &headers("127.0.0.1:80", None)), Ok(()));
+        let v6 = checker("[::1]:80", &[]);
+        assert_eq!(v6.page(&good, &headers("[::1]", None)), Ok(()));
+        assert!(v6.page(&good, &headers("[::1]x", None)).is_err());
+        // On any other port a Host without one names another server.
+        let c = checker("127.0.0.1:8080", &[]);
+        assert_eq!(c.page(&good, &headers("127.0.0.1", None)), Err(AccessError::Host("127.0.0.1".into())));
     }
 
     #[test]
