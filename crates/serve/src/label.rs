@@ -22,7 +22,7 @@
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -94,8 +94,12 @@ pub struct LabelConfig {
 /// The decoded frames of one session's video.
 #[derive(Default)]
 struct Frames {
-    /// The frame the page asked for last: the decoder works towards it.
+    /// The frame the page asked for last (another session's request gives way to it).
     want: Option<(String, usize)>,
+    /// Every frame a request is waiting for, oldest first (one entry a request): the decoder
+    /// works towards the newest it can still make progress on, then the others — the page asks
+    /// several at once, and a request it is not working for must not wait until it times out.
+    pending: Vec<(String, usize)>,
     /// The session they are of.
     id: Option<String>,
     /// The frames held, as JPEG, by index.
@@ -127,6 +131,22 @@ enum Step {
 }
 
 impl Frames {
+    /// The pending request the decoder works for next and its step: the newest one that is not
+    /// waiting (a frame not yet held, or read-ahead of one held).
+    fn target(&self, seekable: bool) -> Option<(String, usize, Step)> {
+        self.pending.iter().rev().find_map(|(id, n)| match self.step(id, *n, seekable) {
+            Step::Wait => None,
+            step => Some((id.clone(), *n, step)),
+        })
+    }
+
+    /// Whether a decoded frame is worth encoding: a pending request of its session wants it or
+    /// a frame at most [`KEEP_BEHIND`] after it (frames on the way to one further on are not).
+    fn worth_keeping(&self, id: &str, index: usize) -> bool {
+        let mut wanted = self.pending.iter().filter(|(i, _)| i == id).map(|(_, n)| *n).peekable();
+        wanted.peek().is_none() || wanted.any(|n| n >= index && n <= index + KEEP_BEHIND)
+    }
+
     /// Whether frame `n` was sought and the decoder went past it without it.
     fn unreadable(&self, n: usize) -> bool {
         self.sought == Some(n) && n < self.next && !self.jpegs.contains_key(&n)
@@ -207,7 +227,7 @@ impl LabelServer {
             // axum's own 2 MB body limit would refuse a long session's save before `save` sees it.
             .route("/api/save", post(save).layer(axum::extract::DefaultBodyLimit::max(MAX_SAVE_BYTES)))
             .with_state(Arc::clone(&shared));
-        let (shutdown, server) = crate::serve_on(listener, app, limits, "beckon-label")?;
+        let (shutdown, server) = crate::serve_on(listener, app, shared.access.clone(), limits, "beckon-label")?;
         let for_decoder = Arc::clone(&shared);
         let decoder = match std::thread::Builder::new().name("beckon-label-video".into()).spawn(move || decode_frames(&for_decoder)) {
             Ok(d) => d,
@@ -412,10 +432,24 @@ async fn frame(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) 
     blocking(move || {
         let mut frames = lock(&shared.frames);
         frames.want = Some((id.clone(), n));
+        frames.pending.push((id.clone(), n));
         shared.wake.notify_all();
+        let answer = wait_for_frame(&shared, frames, &id, n);
+        let mut frames = lock(&shared.frames);
+        if let Some(at) = frames.pending.iter().position(|(i, k)| i == &id && *k == n) {
+            frames.pending.remove(at);
+        }
+        answer
+    })
+    .await
+}
+
+/// Waits for frame `n` of session `id` (a pending request of `frames`) and answers it.
+fn wait_for_frame(shared: &Shared, mut frames: MutexGuard<'_, Frames>, id: &str, n: usize) -> Response {
+    {
         let deadline = std::time::Instant::now() + FRAME_WAIT;
         loop {
-            if frames.id.as_deref() == Some(id.as_str()) {
+            if frames.id.as_deref() == Some(id) {
                 if let Some(jpeg) = frames.jpegs.get(&n) {
                     return ([(header::CONTENT_TYPE, "image/jpeg"), (header::CACHE_CONTROL, "no-store")], jpeg.clone()).into_response();
                 }
@@ -434,12 +468,11 @@ async fn frame(State(shared): State<Arc<Shared>>, uri: Uri, headers: HeaderMap) 
                 return error_response(StatusCode::SERVICE_UNAVAILABLE, "the video decoder did not answer");
             }
             frames = shared.ready.wait_timeout(frames, left).unwrap_or_else(PoisonError::into_inner).0;
-            if frames.want.as_ref().is_some_and(|(w, _)| w != &id) {
+            if frames.want.as_ref().is_some_and(|(w, _)| w != id) {
                 return error_response(StatusCode::CONFLICT, "another session was opened");
             }
         }
-    })
-    .await
+    }
 }
 
 #[derive(serde::Deserialize)]
@@ -498,6 +531,10 @@ fn decode_frames(shared: &Shared) {
                     return;
                 }
                 let seekable = source.as_ref().is_some_and(|(s, _)| matches!(s, beckon_sources::Source::Video(_)));
+                if let Some((id, _, step)) = f.target(seekable) {
+                    break (id, step);
+                }
+                // Read ahead of the last frame asked once no request waits.
                 if let Some((id, n)) = f.want.clone() {
                     let step = f.step(&id, n, seekable);
                     if step != Step::Wait {
@@ -548,7 +585,7 @@ fn decode_frames(shared: &Shared) {
                         // it must never see the decoder past it without it).
                         let next = frame.index + 1;
                         // On the way to a frame further on: decoded, not encoded or kept.
-                        if f.want.as_ref().is_some_and(|(_, n)| frame.index + KEEP_BEHIND < *n) {
+                        if !f.worth_keeping(&id, frame.index) {
                             f.next = next;
                         } else {
                             let index = frame.index;

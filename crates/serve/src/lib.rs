@@ -198,6 +198,7 @@ fn bind(addr: SocketAddr) -> Result<(std::net::TcpListener, SocketAddr), ServeEr
 fn serve_on(
     listener: std::net::TcpListener,
     app: Router,
+    access: access::Checker,
     limits: Limits,
     name: &str,
 ) -> Result<(tokio::sync::oneshot::Sender<()>, JoinHandle<()>), ServeError> {
@@ -209,7 +210,11 @@ fn serve_on(
             runtime.block_on(async move {
                 let Ok(listener) = tokio::net::TcpListener::from_std(listener) else { return };
                 let listener = limits::CappedListener::new(listener, limits);
-                let app = app.layer(axum::middleware::map_response(close_refused));
+                let access = Arc::new(access);
+                let app = app.layer(axum::middleware::from_fn(move |request: axum::extract::Request, next: axum::middleware::Next| {
+                    checked(Arc::clone(&access), request, next)
+                }));
+                let app = app.into_make_service_with_connect_info::<limits::Connection>();
                 let serving = axum::serve(listener, app).with_graceful_shutdown(async {
                     let _ = stopped.await;
                 });
@@ -221,13 +226,26 @@ fn serve_on(
     Ok((shutdown, server))
 }
 
-/// A refused request's connection is closed after the refusal: it holds no place under the
-/// connection bound (see [`limits`]).
-async fn close_refused(mut response: axum::response::Response) -> axum::response::Response {
-    if response.status() == axum::http::StatusCode::FORBIDDEN {
-        response.headers_mut().insert(axum::http::header::CONNECTION, axum::http::HeaderValue::from_static("close"));
+/// Every request passes the access check before a route sees it or its body is read: the page
+/// (`/`) by its token and Host, everything else (the WebSocket, the label page's API) by token,
+/// Host, Origin and `Sec-Fetch-Site` too. A refused request is answered 403 and its connection
+/// closed, so it holds no place under the connection bound; one that passes makes its connection
+/// trusted (see [`limits`]). Handlers check again: they are also reached by tests without this.
+async fn checked(access: Arc<access::Checker>, request: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    let passed = if request.uri().path() == "/" {
+        access.page(request.uri(), request.headers())
+    } else {
+        access.socket(request.uri(), request.headers())
+    };
+    if passed.is_err() {
+        let mut refused = StatusCode::FORBIDDEN.into_response();
+        refused.headers_mut().insert(axum::http::header::CONNECTION, axum::http::HeaderValue::from_static("close"));
+        return refused;
     }
-    response
+    if let Some(axum::extract::ConnectInfo(connection)) = request.extensions().get::<axum::extract::ConnectInfo<limits::Connection>>() {
+        connection.trust();
+    }
+    next.run(request).await
 }
 
 /// A lock that a panicked holder did not leave unusable (the data are plain values).
@@ -289,7 +307,7 @@ impl LiveView {
             history: Mutex::new(History::default()),
         });
         let app = Router::new().route("/", get(page)).route("/ws", get(upgrade)).with_state(Arc::clone(&shared));
-        let (shutdown, server) = serve_on(listener, app, config.limits, "beckon-serve")?;
+        let (shutdown, server) = serve_on(listener, app, shared.access.clone(), config.limits, "beckon-serve")?;
         let for_encoder = Arc::clone(&shared);
         let encoder = std::thread::Builder::new().name("beckon-view-jpeg".into()).spawn(move || encode_frames(&for_encoder));
         let encoder = match encoder {

@@ -1,13 +1,15 @@
 //! Bounds on what the live view holds for the connections it is offered: at most
-//! `max_connections` at once, and a connection must have been answered within
-//! `first_response_within` of being accepted or it is closed — a client that opens sockets and
-//! sends nothing, or a header a byte at a time, cannot pile them up (hyper reads headers without
-//! a deadline unless given a timer; axum gives it none). When every place is taken, a new
-//! connection takes the place of the oldest one not yet answered (closed for it), so a local
+//! `max_connections` at once, and a connection must have carried a request that passed the
+//! access check (token, Host, Origin: it is then *trusted*) within `first_response_within` of
+//! being accepted, or it is closed — a client that opens sockets and sends nothing, a header a
+//! byte at a time, or requests without the token, cannot pile them up (hyper reads headers
+//! without a deadline unless given a timer; axum gives it none). When every place is taken, a
+//! new connection takes the place of the oldest one not yet trusted (closed for it), so a local
 //! process holding and reopening connections cannot keep the operator out: the operator's
-//! browser sends its request as it connects and, answered, is never the one closed. A refused
-//! request (no token, another Host or Origin) is answered and its connection closed, so refusals
-//! cannot hold places either.
+//! browser sends its request with the token as it connects and, trusted, is never the one closed.
+//! Every request is checked before its body is read or a route answers, and a refused one is
+//! answered 403 and its connection closed (`serve_on`), so no answer without the token — a 404, a
+//! 400 — can make a connection trusted or hold a place.
 
 use std::collections::VecDeque;
 use std::future::Future;
@@ -42,11 +44,11 @@ impl Default for Limits {
 /// How long a new connection waits for the place of the connection closed for it.
 const EVICTION_WAIT: Duration = Duration::from_millis(200);
 
-/// A connection's state that the listener shares with it: whether it was answered, whether it
-/// was closed to make room, and the task to wake when it is.
+/// A connection's state that the listener shares with it: whether a request on it passed the
+/// access check, whether it was closed to make room, and the task to wake when it is.
 #[derive(Default)]
 struct Shared {
-    answered: AtomicBool,
+    trusted: AtomicBool,
     evicted: AtomicBool,
     waker: Mutex<Option<Waker>>,
 }
@@ -65,20 +67,20 @@ pub(crate) struct CappedListener {
     inner: TcpListener,
     permits: Arc<Semaphore>,
     limits: Limits,
-    /// The connections not yet answered, oldest first (answered or closed ones are pruned).
-    unanswered: VecDeque<Arc<Shared>>,
+    /// The connections not yet trusted, oldest first (trusted or closed ones are pruned).
+    untrusted: VecDeque<Arc<Shared>>,
 }
 
 impl CappedListener {
     pub(crate) fn new(inner: TcpListener, limits: Limits) -> Self {
-        Self { inner, permits: Arc::new(Semaphore::new(limits.max_connections)), limits, unanswered: VecDeque::new() }
+        Self { inner, permits: Arc::new(Semaphore::new(limits.max_connections)), limits, untrusted: VecDeque::new() }
     }
 
-    /// Closes the oldest connection not yet answered; whether there was one.
-    fn evict_oldest_unanswered(&mut self) -> bool {
-        // Pruned: answered, evicted, or gone (only this queue still holds it).
-        self.unanswered.retain(|c| !c.answered.load(Ordering::SeqCst) && !c.evicted.load(Ordering::SeqCst) && Arc::strong_count(c) > 1);
-        match self.unanswered.pop_front() {
+    /// Closes the oldest connection not yet trusted; whether there was one.
+    fn evict_oldest_untrusted(&mut self) -> bool {
+        // Pruned: trusted, evicted, or gone (only this queue still holds it).
+        self.untrusted.retain(|c| !c.trusted.load(Ordering::SeqCst) && !c.evicted.load(Ordering::SeqCst) && Arc::strong_count(c) > 1);
+        match self.untrusted.pop_front() {
             Some(oldest) => {
                 oldest.evict();
                 true
@@ -104,9 +106,9 @@ impl axum::serve::Listener for CappedListener {
             };
             let permit = match Arc::clone(&self.permits).try_acquire_owned() {
                 Ok(permit) => Some(permit),
-                // Every place taken: the oldest connection not yet answered makes room (its place
+                // Every place taken: the oldest connection not yet trusted makes room (its place
                 // is free once its task has closed it); with none, this one is closed as it came.
-                Err(_) if self.evict_oldest_unanswered() => {
+                Err(_) if self.evict_oldest_untrusted() => {
                     tokio::time::timeout(EVICTION_WAIT, Arc::clone(&self.permits).acquire_owned()).await.ok().and_then(Result::ok)
                 }
                 Err(_) => None,
@@ -116,7 +118,7 @@ impl axum::serve::Listener for CappedListener {
                 continue;
             };
             let shared = Arc::new(Shared::default());
-            self.unanswered.push_back(Arc::clone(&shared));
+            self.untrusted.push_back(Arc::clone(&shared));
             return (Guarded::new(stream, permit, self.limits.first_response_within, shared), addr);
         }
     }
@@ -126,8 +128,7 @@ impl axum::serve::Listener for CappedListener {
     }
 }
 
-/// A connection with its place under the cap and, until the server first writes to it, a
-/// deadline.
+/// A connection with its place under the cap and, until it is trusted, a deadline.
 pub(crate) struct Guarded {
     inner: TcpStream,
     deadline: Option<Pin<Box<tokio::time::Sleep>>>,
@@ -144,8 +145,13 @@ impl Guarded {
 impl AsyncRead for Guarded {
     fn poll_read(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
         let this = &mut *self;
+        if this.deadline.is_some() && this.shared.trusted.load(Ordering::SeqCst) {
+            // Trusted: from here the connection is the operator's (a WebSocket may stay quiet, a
+            // label frame may wait for its decoding).
+            this.deadline = None;
+        }
         if this.deadline.is_some() {
-            // Until answered, the listener may close it for a newer connection: woken then.
+            // Until trusted, the listener may close it for a newer connection: woken then.
             *this.shared.waker.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some(cx.waker().clone());
             if this.shared.evicted.load(Ordering::SeqCst) {
                 return Poll::Ready(Err(io::Error::new(io::ErrorKind::ConnectionAborted, "closed for a newer connection")));
@@ -163,14 +169,7 @@ impl AsyncRead for Guarded {
 
 impl AsyncWrite for Guarded {
     fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
-        let this = &mut *self;
-        let written = Pin::new(&mut this.inner).poll_write(cx, buf);
-        if matches!(written, Poll::Ready(Ok(n)) if n > 0) {
-            // Answered: from here the connection is the client's (a WebSocket may stay quiet).
-            this.deadline = None;
-            this.shared.answered.store(true, Ordering::SeqCst);
-        }
-        written
+        Pin::new(&mut self.inner).poll_write(cx, buf)
     }
 
     fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
@@ -179,5 +178,27 @@ impl AsyncWrite for Guarded {
 
     fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
         Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
+}
+
+/// A connection as a request sees it (axum's connect info): what marks it trusted.
+#[derive(Clone)]
+pub(crate) struct Connection(Arc<Shared>);
+
+impl Connection {
+    /// A request on this connection passed the access check: it keeps its place and has no
+    /// deadline from now on.
+    pub(crate) fn trust(&self) {
+        self.0.trusted.store(true, Ordering::SeqCst);
+        // A read parked on the deadline is woken to drop it.
+        if let Some(w) = self.0.waker.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take() {
+            w.wake();
+        }
+    }
+}
+
+impl axum::extract::connect_info::Connected<axum::serve::IncomingStream<'_, CappedListener>> for Connection {
+    fn connect_info(stream: axum::serve::IncomingStream<'_, CappedListener>) -> Self {
+        Connection(Arc::clone(&stream.io().shared))
     }
 }

@@ -94,3 +94,98 @@ fn any_frame_of_a_long_video_is_served_as_that_frame_in_any_order() {
     drop(server);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+fn start(dir: &Path) -> LabelServer {
+    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    LabelServer::start(LabelConfig {
+        addr,
+        access: Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap(),
+        limits: Limits::default(),
+        dataset: dir.to_owned(),
+        suggest: None,
+        fps: 30.0,
+        blur_faces: false,
+        probabilities: None,
+    })
+    .unwrap()
+}
+
+#[test]
+fn every_frame_the_page_asks_at_once_is_answered_after_a_jump() {
+    // The page asks frames f..f+5 at once; a click on the timeline then asks six more far away
+    // while they are pending. The decoder worked only towards the last frame asked: 12 of 18
+    // requests were closed unanswered. Every one is now answered with its frame.
+    let dir = std::env::temp_dir().join(format!("beckon-label-burst-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let decoded = record(&dir);
+    let server = start(&dir);
+    let addr = server.local_addr();
+    let ask = |first: usize| -> Vec<std::thread::JoinHandle<(usize, u16, Vec<u8>)>> {
+        (first..first + 6)
+            .map(|n| {
+                std::thread::spawn(move || {
+                    let (status, body) = get(addr, &format!("/api/frame?id=long&frame={n}&token={TOKEN}"));
+                    (n, status, body)
+                })
+            })
+            .collect()
+    };
+    let mut asked = ask(30);
+    std::thread::sleep(Duration::from_millis(20));
+    asked.extend(ask(180));
+    asked.extend(ask(100));
+    for a in asked {
+        let (n, status, body) = a.join().unwrap();
+        assert_eq!(status, 200, "frame {n}: {}", String::from_utf8_lossy(&body));
+        let served = image::load_from_memory(&body).unwrap().to_rgb8();
+        assert!(distance(&served, &decoded[n]) < 3.0, "frame {n} is that frame");
+    }
+    drop(server);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn resident_kb() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    status.lines().find_map(|l| l.strip_prefix("VmRSS:")).unwrap().split_whitespace().next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_tokenless_save_is_refused_before_its_body_is_read() {
+    // 16 concurrent 63 MiB POSTs without the token: the server read each body (64 MiB limit)
+    // before it checked the token, 909 MB for 16. Refused now at the headers: the 403 comes
+    // while the body is still being sent.
+    let dir = std::env::temp_dir().join(format!("beckon-label-body-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    record(&dir);
+    let server = start(&dir);
+    let addr = server.local_addr();
+    let before = resident_kb();
+    let posts: Vec<_> = (0..16)
+        .map(|_| {
+            std::thread::spawn(move || {
+                let mut s = TcpStream::connect(addr).unwrap();
+                s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+                let len = 63usize << 20;
+                write!(
+                    s,
+                    "POST /api/save?id=long HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {len}\r\n\r\n"
+                )
+                .unwrap();
+                // The first MiB of the body, then the answer: a server that reads bodies before
+                // the token waits for the other 62 (and gives no answer in time).
+                let _ = s.write_all(&vec![b' '; 1 << 20]);
+                let mut out = Vec::new();
+                let _ = s.read_to_end(&mut out);
+                String::from_utf8_lossy(&out).into_owned()
+            })
+        })
+        .collect();
+    for p in posts {
+        let answer = p.join().unwrap();
+        assert!(answer.starts_with("HTTP/1.1 403"), "{answer}");
+    }
+    let grew_mb = (resident_kb().saturating_sub(before)) as f64 / 1024.0;
+    assert!(grew_mb < 100.0, "the server grew {grew_mb:.0} MB on 16 tokenless 63 MiB bodies");
+    drop(server);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -140,3 +140,86 @@ fn one_local_process_holding_80_connections_cannot_keep_the_operator_out() {
     assert!(out.starts_with("HTTP/1.1 403") && out.to_ascii_lowercase().contains("connection: close"), "{out}");
     drop(view);
 }
+
+#[test]
+fn tokenless_requests_of_any_kind_hold_no_place_and_the_operator_is_served() {
+    // Probe 4: a tokenless 404 (`/nope`) or a `/ws` without upgrade headers (400) was answered and
+    // kept alive with no deadline; 64 of them reset every new connection, the operator's too.
+    // Now every request is checked first: without the token it is refused and closed, and a
+    // connection that never carried the token can always be closed for a newer one. 200
+    // tokenless connections of four kinds are held, each reopened as soon as it is closed.
+    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let access = Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap();
+    let view = LiveView::start(&ServeConfig {
+        addr,
+        source: "test".into(),
+        rule: EngagementConfig::paper(0.5),
+        access,
+        blur_faces: false,
+        limits: Limits::default(),
+    })
+    .unwrap();
+    let addr = view.local_addr();
+    let requests: [&'static [u8]; 4] = [
+        b"GET /nope HTTP/1.1\r\nHost: HOST\r\n\r\n",
+        b"GET /ws HTTP/1.1\r\nHost: HOST\r\n\r\n",
+        b"GET /nope?token=wrong HTTP/1.1\r\nHost: HOST\r\nConnection: keep-alive\r\n\r\n",
+        b"",
+    ];
+    let open = move |k: usize| {
+        let mut s = TcpStream::connect(addr).ok()?;
+        let request = String::from_utf8_lossy(requests[k % 4]).replace("HOST", &addr.to_string());
+        s.write_all(request.as_bytes()).ok()?;
+        Some(s)
+    };
+    // Each tokenless request is refused with 403 and its connection closed.
+    for k in 0..3 {
+        let mut s = open(k).unwrap();
+        let mut out = String::new();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let _ = s.read_to_string(&mut out);
+        assert!(out.starts_with("HTTP/1.1 403") && out.to_ascii_lowercase().contains("connection: close"), "request {k}: {out}");
+    }
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let hostile = {
+        let stop = std::sync::Arc::clone(&stop);
+        std::thread::spawn(move || {
+            let mut held: Vec<(usize, Option<TcpStream>)> = (0..200).map(|k| (k, open(k))).collect();
+            let (mut reopened, started) = (0usize, Instant::now());
+            while !stop.load(std::sync::atomic::Ordering::SeqCst) && started.elapsed() < Duration::from_secs(20) {
+                for (k, slot) in &mut held {
+                    let closed = match slot {
+                        None => true,
+                        Some(s) => {
+                            s.set_nonblocking(true).unwrap();
+                            let mut b = [0u8; 512];
+                            match s.read(&mut b) {
+                                Ok(0) => true,
+                                // An answer (a 403): read on until the close.
+                                Ok(_) => false,
+                                Err(e) => e.kind() != std::io::ErrorKind::WouldBlock,
+                            }
+                        }
+                    };
+                    if closed {
+                        *slot = open(*k);
+                        reopened += 1;
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            reopened
+        })
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    let mut served = 0;
+    for _ in 0..30 {
+        served += usize::from(get_page(addr).starts_with("HTTP/1.1 200"));
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    let reopened = hostile.join().unwrap();
+    assert_eq!(served, 30, "{served} of 30 of the operator's requests answered while 200 tokenless connections were held");
+    assert!(reopened > 200, "the tokenless connections were closed ({reopened} reopened)");
+    drop(view);
+}
