@@ -177,7 +177,7 @@ impl OutputFile {
         let Some(w) = self.w.take() else { return Ok(()) };
         let file = w.into_inner().map_err(|e| e.into_error())?;
         if let (Some(tmp), OutputTarget::Replace(path)) = (self.tmp.take(), &self.target) {
-            let done = file.sync_all().and_then(|()| std::fs::rename(&tmp, path));
+            let done = file.sync_all().and_then(|()| rename_durably(&tmp, path));
             if done.is_err() {
                 let _ = std::fs::remove_file(&tmp);
             }
@@ -207,6 +207,27 @@ impl Drop for OutputFile {
     }
 }
 
+/// Renames `from` to `to` and syncs the folder that holds `to`, so that the rename itself
+/// survives a power cut (syncing the file alone does not make its new name durable: a save
+/// answered just before the cut could come back as the old file). A file system that cannot
+/// sync a folder is not an error.
+pub fn rename_durably(from: &Path, to: &Path) -> std::io::Result<()> {
+    std::fs::rename(from, to)?;
+    sync_folder_of(to)
+}
+
+/// Syncs the folder that holds `path` (see [`rename_durably`]).
+pub fn sync_folder_of(path: &Path) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    match std::fs::File::open(dir).and_then(|d| d.sync_all()) {
+        Err(e) if matches!(e.kind(), std::io::ErrorKind::InvalidInput | std::io::ErrorKind::Unsupported) => Ok(()),
+        other => other,
+    }
+}
+
 /// Writes `path` with what `fill` writes, by the module's rules; on any error a temporary is
 /// removed and a replaced file is left as it was.
 pub fn write_atomic(path: &Path, fill: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> std::io::Result<()> {
@@ -221,7 +242,7 @@ pub fn commit_file(staged: &Path, dest: &Path) -> std::io::Result<()> {
     let copy = |w: &mut dyn Write| std::io::copy(&mut std::fs::File::open(staged)?, w).map(|_| ());
     match resolve_output(dest)? {
         OutputTarget::Replace(p) => {
-            if std::fs::rename(staged, &p).is_err() {
+            if rename_durably(staged, &p).is_err() {
                 write_atomic(&p, copy)?;
                 std::fs::remove_file(staged)?;
             }

@@ -151,7 +151,8 @@ pub fn write_dataset(dir: &Path, sessions: &[Session]) -> Result<(), DatasetErro
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let staging = dir.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     let _ = std::fs::remove_dir_all(&staging);
-    let result = write_dataset_into(&staging, sessions).and_then(|()| std::fs::rename(&staging, dir).map_err(|e| DatasetError::io(dir, e)));
+    let result = write_dataset_into(&staging, sessions)
+        .and_then(|()| beckon_core::atomic::rename_durably(&staging, dir).map_err(|e| DatasetError::io(dir, e)));
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staging);
     }

@@ -360,7 +360,7 @@ impl BagSink {
         file.sync_all().map_err(|e| self.write_error(e))?;
         drop(file);
         let path = self.mcap_path();
-        std::fs::rename(&self.temporary, &path).map_err(|e| self.write_error(e))?;
+        beckon_core::atomic::rename_durably(&self.temporary, &path).map_err(|e| self.write_error(e))?;
         beckon_core::atomic::done_with(&self.temporary);
         beckon_core::atomic::done_with(&self.dir);
         let meta = self.dir.join("metadata.yaml");

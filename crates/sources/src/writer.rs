@@ -220,7 +220,7 @@ impl VideoWriter {
         self.drain()?;
         self.output.write_trailer().map_err(|e| err(&self.path, e))?;
         if let Some(tmp) = &self.tmp {
-            std::fs::rename(tmp, &self.path).map_err(|e| err(&self.path, e))?;
+            beckon_core::atomic::rename_durably(tmp, &self.path).map_err(|e| err(&self.path, e))?;
             beckon_core::atomic::done_with(tmp);
         }
         self.finished = true;
