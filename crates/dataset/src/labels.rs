@@ -134,15 +134,20 @@ pub fn save_labels(dir: &Path, id: &str, version: &str, marks: &[LabelMark]) -> 
     }
     let backups = dir.join(BACKUPS);
     std::fs::create_dir_all(&backups).map_err(|e| DatasetError::io(&backups, e))?;
-    let backup = next_backup(&backups, id)?;
-    write_atomic(&backup, |w| w.write_all(&before))?;
-    prune_backups(&backups, id);
     let mut after = Vec::with_capacity(before.len());
     for frame in &session.frames {
         serde_json::to_writer(&mut after, frame).map_err(|e| DatasetError::file(&path, e.to_string()))?;
         after.push(b'\n');
     }
-    write_atomic(&path, |w| w.write_all(&after))?;
+    let backup = next_backup(&backups, id)?;
+    write_atomic(&backup, |w| w.write_all(&before))?;
+    // A save that fails (a full disk) leaves no backup of itself, and the old backups are
+    // pruned only once it has happened.
+    if let Err(e) = write_atomic(&path, |w| w.write_all(&after)) {
+        let _ = std::fs::remove_file(&backup);
+        return Err(e.into());
+    }
+    prune_backups(&backups, id);
     Ok(Saved { version: fnv1a(&after), backup: Some(backup), changed })
 }
 
