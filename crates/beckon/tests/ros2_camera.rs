@@ -441,7 +441,7 @@ fn forged_data_frags_neither_take_memory_nor_pass_for_a_camera_that_stopped() {
     assert!(forged["sent"].as_u64().unwrap() > 500, "{forged}");
     assert!(grew_mb < 100.0, "resident memory grew {grew_mb:.0} MB under forged fragments: {forged}");
     let summary = summary.unwrap_or_else(|| panic!("{log}"));
-    assert!(summary["network_refused"].as_u64().is_some_and(|n| n > 100), "the refused samples are counted: {summary}");
+    assert!(summary["messages_refused"].as_u64().is_some_and(|n| n > 100), "the refused samples are counted: {summary}");
     assert!(summary["frames_read"].as_u64().unwrap() >= 10, "{summary}");
     // Frames kept coming while the attack went on (it began 1.5 s into the camera's 5 s).
     let times: Vec<f64> = json_lines(&dir.join("frames.jsonl")).iter().filter_map(|r| r["time_s"].as_f64()).collect();
@@ -451,5 +451,27 @@ fn forged_data_frags_neither_take_memory_nor_pass_for_a_camera_that_stopped() {
     let error = log.lines().find(|l| l.starts_with("beckon: error")).unwrap_or_else(|| panic!("{log}"));
     assert!(error.contains("while DDS refused") && error.contains("not the camera's end"), "{error}");
     assert!(!log.contains("the source ends"), "{log}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn samples_that_never_decode_end_the_wait_in_one_line_and_are_counted() {
+    // A publisher of the Image type's name whose samples cannot be read: the run waited for ever
+    // before its first good image (--topic-timeout applied only after one) and counted nothing.
+    let Some((log, summary, o, dir)) = faulty("ros2-camera-broken", false, &["--topic-timeout", "2"], |beckon, camera| {
+        format!(
+            "{camera} --type broken --fps 10 --count 80 > camera.log 2>&1 & sleep 1; rc=0; {beckon} 2> beckon.log || rc=$?; \
+             echo \"exit $rc\" >> beckon.log; kill %1 || true"
+        )
+    }) else {
+        return;
+    };
+    assert!(o.status.success(), "{}\n{log}", String::from_utf8_lossy(&o.stderr));
+    assert!(log.contains("exit 1"), "{log}");
+    let error = log.lines().find(|l| l.starts_with("beckon: error")).unwrap_or_else(|| panic!("{log}"));
+    assert!(error.contains("no readable image for 2.0 s") && error.contains("could not be read"), "{error}");
+    let summary = summary.unwrap_or_else(|| panic!("{log}"));
+    assert!(summary["messages_refused"].as_u64().is_some_and(|n| n >= 5), "{summary}");
+    assert_eq!(summary["frames_read"].as_u64(), Some(0), "{summary}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -44,6 +44,9 @@ pub const MAX_FRAGMENTED_SAMPLE_BYTES: usize = 64 << 20;
 /// all) apart from this one.
 pub const FRAGMENT_BUDGET_BYTES: usize = 2 * MAX_FRAGMENTED_SAMPLE_BYTES;
 
+/// Frames whose stamps give the rate (their median interval).
+const RATE_FRAMES: usize = 31;
+
 /// How often the threads look at their stop flags and the topic's discovery.
 const POLL: Duration = Duration::from_millis(100);
 
@@ -125,6 +128,23 @@ impl Participant {
         types.dedup();
         types
     }
+}
+
+/// Frames per second from (stamp in ns, message number) pairs of consecutive frames taken: the
+/// median interval per message, so that one stamp that jumps (a clock set, a driver restarted)
+/// moves it by one interval, not by the jump (a 68-year jump made the mean rate 7.8e-9 fps).
+fn median_rate(recent: &std::collections::VecDeque<(i64, usize)>) -> Option<f64> {
+    let mut per_message: Vec<f64> = recent
+        .iter()
+        .zip(recent.iter().skip(1))
+        .filter(|((t0, n0), (t1, n1))| n1 > n0 && t1 > t0)
+        .map(|((t0, n0), (t1, n1))| (t1 - t0) as f64 / 1e9 / (n1 - n0) as f64)
+        .collect();
+    if per_message.is_empty() {
+        return None;
+    }
+    per_message.sort_by(f64::total_cmp);
+    Some(1.0 / per_message[per_message.len() / 2])
 }
 
 /// Fragmented samples the process's DDS stack has refused so far (patches/rustdds).
@@ -277,6 +297,10 @@ struct Slot {
     received: usize,
     /// Messages replaced before they were taken.
     skipped: usize,
+    /// Samples that came but could not be read as the topic's type.
+    undecodable: u64,
+    /// When the first sample came, readable or not: the publisher is there from then on.
+    first_sample_at: Option<Instant>,
     /// A fault that ends the source (a publisher of another type).
     fault: Option<String>,
 }
@@ -317,9 +341,8 @@ pub struct TopicSource {
     first_stamp_ns: Option<i64>,
     frame_id: Option<String>,
     size: Option<(u32, u32)>,
-    /// Stamps and message numbers of the first and the latest frames taken, for the rate.
-    rate_from: Option<(i64, usize)>,
-    rate_to: Option<(i64, usize)>,
+    /// Stamps and message numbers of the latest frames taken, for the rate.
+    recent: std::collections::VecDeque<(i64, usize)>,
     /// The last time an image came (or the subscription started).
     last_image_at: Instant,
     /// The process's refused fragmented samples when the topic was opened, and when the last
@@ -367,8 +390,7 @@ impl TopicSource {
             first_stamp_ns: None,
             frame_id: None,
             size: None,
-            rate_from: None,
-            rate_to: None,
+            recent: std::collections::VecDeque::new(),
             last_image_at: Instant::now(),
             refused_at_open: refused_now(),
             refused_at_last_image: refused_now(),
@@ -409,7 +431,22 @@ impl LiveSource for TopicSource {
                 if (self.options.stop)() {
                     return Ok(None);
                 }
-                let silent = self.last_image_at.elapsed();
+                // Before the first image the wait is for a publisher; once samples come that
+                // cannot be read, the silence counts from the first of them.
+                let silent = match (self.size, slot.first_sample_at) {
+                    (None, Some(first)) if slot.undecodable > 0 => first.elapsed(),
+                    _ => self.last_image_at.elapsed(),
+                };
+                if let Some(end) = self.options.end_after.filter(|end| silent >= *end && self.size.is_none() && slot.undecodable > 0) {
+                    return Err(SourceError::Open {
+                        path: self.name.clone().into(),
+                        detail: format!(
+                            "no readable image for {:.1} s: {} samples came that could not be read as the topic's type",
+                            end.as_secs_f64(),
+                            slot.undecodable
+                        ),
+                    });
+                }
                 if !self.silent_said && silent >= self.options.silence_note && self.size.is_some() {
                     let more = match self.options.end_after {
                         Some(end) => format!("ending after {:.1} s without one", end.as_secs_f64()),
@@ -474,16 +511,17 @@ impl LiveSource for TopicSource {
         }
         let first = *self.first_stamp_ns.get_or_insert(stamp_ns);
         self.frame_id.get_or_insert_with(|| header.frame_id.clone());
-        self.rate_from.get_or_insert((stamp_ns, number));
-        self.rate_to = Some((stamp_ns, number));
+        if self.recent.len() == RATE_FRAMES {
+            self.recent.pop_front();
+        }
+        self.recent.push_back((stamp_ns, number));
         // Stamps that go back are the frame loop's to keep monotonic (it warns).
         let time_s = (stamp_ns - first) as f64 / 1e9;
         Ok(Some(SourceFrame { index: number, time_s, image, observations: None }))
     }
 
     fn fps(&self) -> Option<f64> {
-        let ((t0, n0), (t1, n1)) = (self.rate_from?, self.rate_to?);
-        (n1 > n0 && t1 > t0).then(|| (n1 - n0) as f64 / ((t1 - t0) as f64 / 1e9))
+        median_rate(&self.recent)
     }
 
     fn start_unix_ns(&self) -> Option<i64> {
@@ -495,7 +533,8 @@ impl LiveSource for TopicSource {
     }
 
     fn refused(&self) -> u64 {
-        refused_now().saturating_sub(self.refused_at_open)
+        let undecodable = self.shared.slot.lock().unwrap_or_else(PoisonError::into_inner).undecodable;
+        refused_now().saturating_sub(self.refused_at_open) + undecodable
     }
 
     fn frame_id(&self) -> Option<String> {
@@ -576,6 +615,7 @@ fn subscribe(mut node: Node, participant: &Participant, topic: &Name, options: &
             match taken {
                 Ok(Some(message)) => {
                     let mut slot = shared.slot.lock().unwrap_or_else(PoisonError::into_inner);
+                    slot.first_sample_at.get_or_insert_with(Instant::now);
                     let number = slot.received;
                     slot.received += 1;
                     if slot.latest.replace((number, message, Instant::now())).is_some() {
@@ -586,7 +626,14 @@ fn subscribe(mut node: Node, participant: &Participant, topic: &Name, options: &
                 }
                 Ok(None) => break,
                 Err(e) => {
-                    // A sample that does not decode as the type: said once, the next ones read.
+                    // A sample that does not decode as the type: counted and said once, the next
+                    // ones read.
+                    {
+                        let mut slot = shared.slot.lock().unwrap_or_else(PoisonError::into_inner);
+                        slot.undecodable += 1;
+                        slot.first_sample_at.get_or_insert_with(Instant::now);
+                    }
+                    shared.arrived.notify_all();
                     if !bad_samples_said {
                         (options.notify)(&format!("{name}: a message could not be read as {} ({e}); skipped", kind.ros_name()));
                         bad_samples_said = true;
@@ -607,6 +654,20 @@ enum Reader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_rate_is_the_median_interval_and_survives_a_stamp_jump() {
+        // 30 fps with every third message skipped by the reader, then a 68-year jump.
+        let period = 33_333_333i64;
+        let mut recent: std::collections::VecDeque<(i64, usize)> = (0..20).map(|k| (k as i64 * 3 * period, k * 3)).collect();
+        let fps = median_rate(&recent).unwrap();
+        assert!((fps - 30.0).abs() < 0.01, "{fps}");
+        recent.push_back((68 * 365 * 86_400 * 1_000_000_000, 61));
+        recent.push_back((68 * 365 * 86_400 * 1_000_000_000 + period, 62));
+        let fps = median_rate(&recent).unwrap();
+        assert!((fps - 30.0).abs() < 0.01, "after the jump: {fps}");
+        assert_eq!(median_rate(&std::collections::VecDeque::from([(5, 1)])), None);
+    }
 
     #[test]
     fn dds_type_names_read_as_ros_names() {

@@ -121,11 +121,12 @@ pub struct RunSummary {
     /// the robot's other logs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source_start_unix_ns: Option<i64>,
-    /// Messages a live source's network stack refused before they were frames (DDS fragments
-    /// declaring more than a frame may be, over the reassembly bound, or from an unmatched
-    /// writer: forged packets, or a camera beyond the bounds; docs/ros2.md). Only when any were.
+    /// Messages a live source refused before they were frames: DDS fragments declaring more
+    /// than a frame may be, over the reassembly bound, or from an unmatched writer (forged
+    /// packets, or a camera beyond the bounds), and samples not readable as the topic's type
+    /// (docs/ros2.md). Only when there were any.
     #[serde(default, skip_serializing_if = "is_zero")]
-    pub network_refused: u64,
+    pub messages_refused: u64,
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -282,7 +283,7 @@ pub fn run_frames(
         reconnects: 0,
         stamps_corrected: 0,
         source_start_unix_ns: None,
-        network_refused: 0,
+        messages_refused: 0,
     };
     let mut people = BTreeSet::new();
     let mut last_time_s = f64::NEG_INFINITY;
@@ -330,7 +331,7 @@ pub fn run_frames(
                 }
                 let t = Instant::now();
                 let read = source.next_frame();
-                summary.network_refused = summary.network_refused.max(source.refused());
+                summary.messages_refused = summary.messages_refused.max(source.refused());
                 let next = match (read, config.reconnect) {
                     (Ok(f), _) => f,
                     (Err(e), Some(r)) => {

@@ -169,9 +169,9 @@ pub trait LiveSource: Send {
     fn start_unix_ns(&self) -> Option<i64>;
     /// Frames that came and were replaced by a newer one before the reader asked.
     fn skipped(&self) -> usize;
-    /// Messages the network stack refused before they could be frames (a DDS fragment declaring
-    /// more than a frame may be, over its memory bound, or from a writer never matched): what an
-    /// attack, or a camera past the bounds, costs.
+    /// Messages that never became frames: refused by the network stack (a DDS fragment declaring
+    /// more than a frame may be, over its memory bound, or from a writer never matched), or not
+    /// readable as the topic's type — what an attack, or a camera past the bounds, costs.
     fn refused(&self) -> u64 {
         0
     }
@@ -283,7 +283,7 @@ impl Source {
         matches!(self, Source::Live(_))
     }
 
-    /// Messages a live source's network stack refused (0 for any other source).
+    /// Messages a live source refused before they were frames (0 for any other source).
     pub fn refused(&self) -> u64 {
         match self {
             Source::Live(l) => l.refused(),

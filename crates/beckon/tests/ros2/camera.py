@@ -7,7 +7,8 @@ Frames come from a folder the test wrote: for raw images NNNN.bgr (bgr8 pixels) 
 size.txt ("W H"), for compressed ones NNNN.jpg (sent as they are). Frame k is stamped
 T0 + k / fps, where T0 is a whole second, and published at that wall time; T0 is written to
 --stamps so that the test can tell which frame a stamp is. --type string publishes std_msgs/String
-instead (a publisher of the wrong type).
+instead (a publisher of the wrong type), --type broken samples of the Image type's name that hold
+only a header (samples that cannot be read).
 
 Usage: camera.py --domain N --frames DIR --topic /camera/image_raw --kind raw|compressed
                  [--fps 30] [--count N] [--delay S] [--frame-id F] [--reliable] [--stamps FILE]
@@ -49,6 +50,13 @@ class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedIma
     data: sequence[uint8]
 
 
+@dataclass
+class BrokenImage(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    """The Image type's name over a header alone: samples no reader of sensor_msgs/Image can read."""
+
+    header: Header
+
+
 def bytes_at_once(kind):
     """`data` written from a bytes object at once: the same sequence<octet> on the wire and in
     the type's description, ~70x faster than Cyclone's element-by-element packing of 1.3 MB."""
@@ -68,7 +76,7 @@ def main():
     ap.add_argument("--frames", required=True)
     ap.add_argument("--topic", required=True)
     ap.add_argument("--kind", choices=["raw", "compressed"], default="raw")
-    ap.add_argument("--type", choices=["image", "string"], default="image")
+    ap.add_argument("--type", choices=["image", "string", "broken"], default="image")
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--count", type=int, default=0, help="frames to publish (0: all, once)")
     ap.add_argument("--delay", type=float, default=0.0, help="seconds before the first frame")
@@ -92,6 +100,8 @@ def main():
     participant = DomainParticipant(args.domain)
     if args.type == "string":
         kind = String
+    elif args.type == "broken":
+        kind = BrokenImage
     else:
         kind = Image if args.kind == "raw" else CompressedImage
     writer = DataWriter(participant, Topic(participant, "rt" + args.topic, kind, qos=qos), qos=qos)
@@ -113,6 +123,8 @@ def main():
         header = Header(Time(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000), args.frame_id)
         if args.type == "string":
             writer.write(String(f"frame {k}"))
+        elif args.type == "broken":
+            writer.write(BrokenImage(header))
         elif args.kind == "raw":
             writer.write(Image(header, height, width, "bgr8", 0, width * 3, data))
         else:
