@@ -86,7 +86,26 @@ fn one_line(e: &anyhow::Error) -> String {
             out.push_str(&text);
         }
     }
-    out.replace('\n', " ")
+    shorten(&out.replace('\n', " "))
+}
+
+/// An error line's longest run of text from the input (a path, an encoding string) is kept
+/// to its first and last characters: a 10 MB path is not echoed whole.
+fn shorten(line: &str) -> String {
+    const KEEP: usize = 200;
+    let words: Vec<String> = line
+        .split(' ')
+        .map(|w| {
+            let n = w.chars().count();
+            if n <= 2 * KEEP {
+                return w.to_owned();
+            }
+            let head: String = w.chars().take(KEEP).collect();
+            let tail: String = w.chars().skip(n - KEEP).collect();
+            format!("{head}...({} characters left out)...{tail}", n - 2 * KEEP)
+        })
+        .collect();
+    words.join(" ")
 }
 
 fn main() -> std::process::ExitCode {
@@ -133,7 +152,7 @@ fn main() -> std::process::ExitCode {
 
 #[cfg(test)]
 mod tests {
-    use super::one_line;
+    use super::{one_line, shorten};
 
     /// An error that prints its source in its message, as many libraries' do.
     #[derive(Debug)]
@@ -160,5 +179,14 @@ mod tests {
         let chained = anyhow::Error::new(std::io::Error::other("disk full")).context("writing x.json");
         assert_eq!(one_line(&chained), "writing x.json: disk full");
         assert_eq!(one_line(&anyhow::anyhow!("a\nb")), "a b");
+    }
+
+    #[test]
+    fn a_huge_path_or_string_in_an_error_is_cut_in_its_middle() {
+        let path = format!("/{}x.mp4", "a/".repeat(5_000_000));
+        let line = one_line(&anyhow::anyhow!("{path}: no such file"));
+        assert!(line.len() < 1_000, "{} bytes", line.len());
+        assert!(line.starts_with("/a/a/") && line.ends_with("a/x.mp4: no such file") && line.contains("characters left out"), "{line}");
+        assert_eq!(shorten("short words stay"), "short words stay");
     }
 }
