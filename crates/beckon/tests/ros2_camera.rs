@@ -475,3 +475,29 @@ fn samples_that_never_decode_end_the_wait_in_one_line_and_are_counted() {
     assert_eq!(summary["frames_read"].as_u64(), Some(0), "{summary}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn ros_localhost_discovery_keeps_every_dds_socket_on_loopback() {
+    // ROS 2's ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: the camera is still read, and every UDP
+    // socket Beckon holds is bound to loopback or the multicast group, none to 0.0.0.0.
+    let Some((log, summary, o, dir)) = faulty("ros2-camera-localhost", false, &["--topic-timeout", "2"], |beckon, camera| {
+        format!(
+            "export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; {beckon} 2> beckon.log & b=$!; sleep 1; \
+             {camera} --fps 15 --count 45 > camera.log 2>&1 & c=$!; sleep 2; \
+             ss -Huanp | grep \"pid=$b,\" > sockets.txt || true; wait $c; rc=0; wait $b || rc=$?; echo \"exit $rc\" >> beckon.log"
+        )
+    }) else {
+        return;
+    };
+    assert!(o.status.success(), "{}\n{log}", String::from_utf8_lossy(&o.stderr));
+    assert!(log.contains("exit 0"), "{log}");
+    let summary = summary.unwrap_or_else(|| panic!("{log}"));
+    assert!(summary["frames_read"].as_u64().is_some_and(|n| n >= 10), "the camera was discovered on loopback: {summary}");
+    let sockets = std::fs::read_to_string(dir.join("sockets.txt")).unwrap();
+    let locals: Vec<&str> = sockets.lines().filter_map(|l| l.split_whitespace().nth(3)).collect();
+    assert!(locals.len() >= 4, "Beckon's UDP sockets: {sockets}");
+    for local in &locals {
+        assert!(local.starts_with("127.0.0.1:") || local.starts_with("239.255.0.1:"), "a socket not on loopback: {local}\n{sockets}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -50,6 +50,44 @@ const RATE_FRAMES: usize = 31;
 /// How often the threads look at their stop flags and the topic's discovery.
 const POLL: Duration = Duration::from_millis(100);
 
+/// How far DDS discovery reaches, as ROS 2's own variables say (`ROS_AUTOMATIC_DISCOVERY_RANGE`,
+/// and the older `ROS_LOCALHOST_ONLY`), so that a robot can keep its DDS traffic on loopback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DiscoveryRange {
+    /// Every network of the machine (`SUBNET`, `SYSTEM_DEFAULT`, or neither variable set).
+    Subnet,
+    /// Loopback alone (`LOCALHOST`, or `ROS_LOCALHOST_ONLY=1`): multicast joined and locators
+    /// advertised on loopback only, unicast sockets bound to 127.0.0.1 and multicast ones to
+    /// their group address (patches/rustdds).
+    Localhost,
+}
+
+impl DiscoveryRange {
+    /// The range this process's environment asks for.
+    pub fn from_env() -> Result<Self, Ros2Error> {
+        let var = |name: &str| std::env::var(name).ok();
+        Self::from_vars(var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref(), var("ROS_LOCALHOST_ONLY").as_deref())
+    }
+
+    /// The range of the two variables' values (ROS 2 Jazzy's rules: the range, else
+    /// `ROS_LOCALHOST_ONLY=1`; an empty value is unset).
+    pub fn from_vars(range: Option<&str>, localhost_only: Option<&str>) -> Result<Self, Ros2Error> {
+        let localhost_only = localhost_only.map(str::trim) == Some("1");
+        match range.map(str::trim).map(str::to_ascii_uppercase).as_deref() {
+            None | Some("") | Some("SYSTEM_DEFAULT") if localhost_only => Ok(Self::Localhost),
+            None | Some("") | Some("SYSTEM_DEFAULT") | Some("SUBNET") => Ok(Self::Subnet),
+            Some("LOCALHOST") => Ok(Self::Localhost),
+            Some("OFF") => Err(Ros2Error::Discovery(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE=OFF: a camera's publisher could never be found (ROS_STATIC_PEERS is not read); use LOCALHOST to keep DDS on this machine".into(),
+            )),
+            Some(_) => Err(Ros2Error::Discovery(format!(
+                "ROS_AUTOMATIC_DISCOVERY_RANGE={:?} is not one of SUBNET, LOCALHOST, OFF, SYSTEM_DEFAULT",
+                range.unwrap_or("").chars().take(40).collect::<String>()
+            ))),
+        }
+    }
+}
+
 /// A DDS participant (ROS 2's `Context`) on one domain, shared by the camera's subscription and
 /// the ROS4HRI publisher: one participant in the graph, as a ROS 2 node has.
 #[derive(Clone)]
@@ -65,8 +103,13 @@ impl std::fmt::Debug for Participant {
 }
 
 impl Participant {
-    /// Joins `domain_id` (0-232).
+    /// Joins `domain_id` (0-232), as far as [`DiscoveryRange::from_env`] says.
     pub fn open(domain_id: u16) -> Result<Self, Ros2Error> {
+        Self::open_in(domain_id, DiscoveryRange::from_env()?)
+    }
+
+    /// Joins `domain_id` (0-232) with discovery reaching `range`.
+    pub fn open_in(domain_id: u16, range: DiscoveryRange) -> Result<Self, Ros2Error> {
         let start = |e: String| Ros2Error::Start { domain_id, reason: e };
         use ros2_client::dds::rustdds::{set_fragment_limits, FragmentLimits};
         set_fragment_limits(FragmentLimits {
@@ -74,10 +117,12 @@ impl Participant {
             budget_bytes: FRAGMENT_BUDGET_BYTES,
             ..FragmentLimits::default()
         });
-        let participant = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain_id)
-            .socket_receive_buffer_size(SOCKET_RECEIVE_BUFFER)
-            .build()
-            .map_err(|e| start(e.to_string()))?;
+        let mut builder =
+            ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain_id).socket_receive_buffer_size(SOCKET_RECEIVE_BUFFER);
+        if range == DiscoveryRange::Localhost {
+            builder = builder.with_only_networks([std::net::Ipv4Addr::LOCALHOST]);
+        }
+        let participant = builder.build().map_err(|e| start(e.to_string()))?;
         let context = Context::from_domain_participant(participant).map_err(|e| start(e.to_string()))?;
         Ok(Self { context, domain_id })
     }
@@ -654,6 +699,21 @@ enum Reader {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ros_2_discovery_variables_read_as_jazzy_reads_them() {
+        use DiscoveryRange::{Localhost, Subnet};
+        let range = |r: Option<&str>, l: Option<&str>| DiscoveryRange::from_vars(r, l).map_err(|e| e.to_string());
+        assert_eq!(range(None, None), Ok(Subnet));
+        assert_eq!(range(Some("LOCALHOST"), None), Ok(Localhost));
+        assert_eq!(range(Some("localhost"), Some("0")), Ok(Localhost));
+        assert_eq!(range(None, Some("1")), Ok(Localhost));
+        assert_eq!(range(Some(""), Some("1")), Ok(Localhost));
+        assert_eq!(range(Some("SUBNET"), Some("1")), Ok(Subnet), "the range wins over the older variable");
+        assert_eq!(range(Some("SYSTEM_DEFAULT"), None), Ok(Subnet));
+        assert!(range(Some("OFF"), None).is_err_and(|e| e.contains("OFF") && e.contains("LOCALHOST")));
+        assert!(range(Some("MOON"), None).is_err_and(|e| e.contains("\"MOON\"")));
+    }
 
     #[test]
     fn the_rate_is_the_median_interval_and_survives_a_stamp_jump() {

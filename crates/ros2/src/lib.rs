@@ -51,7 +51,7 @@ use beckon_core::Observation;
 use beckon_runtime::{Event, EventKind, LoopFrame, RunSummary, Sink, SinkError, Step, TrackState, FORGET_AFTER_FRAMES};
 
 pub use crate::bag::{BagConfig, BagSink, FramesConfig};
-pub use crate::camera::{ImageTopic, ImageType, Participant, TopicOptions, TopicSource};
+pub use crate::camera::{DiscoveryRange, ImageTopic, ImageType, Participant, TopicOptions, TopicSource};
 use crate::convert::{body_id, face_id, person_id};
 use crate::msgs::{
     Bool, EngagementLevel, Expression, Float32, Header, IdsList, Intent, Level, NormalizedRegionOfInterest2D, Skeleton2D, StringMsg, Time,
@@ -165,6 +165,9 @@ pub enum Ros2Error {
     /// The publishing thread could not start.
     #[error("--ros2: {0}")]
     Thread(#[source] std::io::Error),
+    /// ROS 2's discovery-range variables ask for what cannot be done here.
+    #[error("{0}")]
+    Discovery(String),
 }
 
 /// How a topic keeps its samples.

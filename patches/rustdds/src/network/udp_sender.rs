@@ -77,7 +77,15 @@ impl UDPSender {
     send_buffer_size: usize,
   ) -> io::Result<Self> {
     let unicast_socket = {
-      let saddr: SocketAddr = SocketAddr::new("0.0.0.0".parse().unwrap(), sender_port);
+      // Beckon's patch: with loopback-only networks the sending socket is bound to loopback too
+      // (it would otherwise be a wildcard socket open to other hosts' datagrams).
+      let loopback_only = only_networks.is_some_and(|n| !n.is_empty() && n.iter().all(IpAddr::is_loopback));
+      let bind: std::net::Ipv4Addr = if loopback_only {
+        std::net::Ipv4Addr::LOCALHOST
+      } else {
+        std::net::Ipv4Addr::UNSPECIFIED
+      };
+      let saddr: SocketAddr = SocketAddr::new(bind.into(), sender_port);
       let raw_socket = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
       Self::set_and_verify_send_buffer(&raw_socket, send_buffer_size);
       raw_socket.bind(&SockAddr::from(saddr))?;
