@@ -555,8 +555,9 @@ impl<'a> Cdr<'a> {
     }
 }
 
-/// A message's stamp (ns) and image.
-fn decode(kind: ImageKind, data: &[u8]) -> Result<(i64, RgbImage), String> {
+/// A CDR `sensor_msgs/Image` or `CompressedImage` (a bag's record: the encapsulation header
+/// first) as its stamp (ns) and image; the entry point of the `ros_image` fuzz target.
+pub fn decode(kind: ImageKind, data: &[u8]) -> Result<(i64, RgbImage), String> {
     let mut cdr = Cdr::new(data)?;
     let stamp = cdr.stamp_ns()?;
     let _frame_id = cdr.string()?;
