@@ -36,7 +36,7 @@ fn replay_streams_the_live_runtime_and_draws_the_labels() {
         &ckpt,
         ckpt.header.engagement_rule(None),
         &session,
-        beckon_evaluation::offline_trials::ASSUMED_FPS,
+        beckon_core::time::RELEASE_RATE_HZ,
     );
     // As text: both sides print the same f32s the same way.
     let expected: String = streamed.iter().map(|e| serde_json::to_string(e).unwrap() + "\n").collect();

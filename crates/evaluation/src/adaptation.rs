@@ -207,7 +207,7 @@ fn row(
     o: &TestOutcome,
 ) -> AdaptationRow {
     let trials =
-        crate::offline_trials::summarise(o.session_trials.clone(), o.track_trials.clone(), Vec::new(), crate::offline_trials::ASSUMED_FPS);
+        crate::offline_trials::summarise(o.session_trials.clone(), o.track_trials.clone(), Vec::new(), beckon_core::time::RELEASE_RATE_HZ);
     AdaptationRow {
         seed,
         k,

@@ -20,9 +20,6 @@ use crate::protocol::{fit, ExperimentConfig, Split};
 use crate::trials::TrialCounts;
 use crate::EvalError;
 
-/// The frame rate of recordings that carry no times (the release's, from its walking cadence).
-pub const ASSUMED_FPS: f64 = beckon_features::RELEASE_RATE_HZ;
-
 /// One session as a trial.
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct SessionTrial {
@@ -242,7 +239,7 @@ pub fn decisions(seq: &TrackSequence, probs: &[Option<f32>], rule: &EngagementCo
 /// the first of each stretch counting the track's median gap.
 fn observed_seconds(seq: &TrackSequence) -> f64 {
     let gaps: Vec<f64> = seq.times_s.windows(2).map(|w| w[1] - w[0]).filter(|&g| g > 0.0 && g <= FORGET_AFTER_S).collect();
-    let typical = beckon_core::median_of(gaps.clone()).unwrap_or(1.0 / ASSUMED_FPS);
+    let typical = beckon_core::median_of(gaps.clone()).unwrap_or(1.0 / beckon_core::time::RELEASE_RATE_HZ);
     let stretches = live_stretches(&seq.times_s, FORGET_AFTER_S).len();
     gaps.iter().sum::<f64>() + stretches as f64 * typical
 }
@@ -403,7 +400,6 @@ pub fn tune_rule(
     seqs: &[TrackSequence],
     probs: &[Vec<Option<f32>>],
     preferred: EngagementConfig,
-    fps: f64,
     gates: bool,
     ranking: RuleRanking,
 ) -> EngagementConfig {
@@ -423,7 +419,8 @@ pub fn tune_rule(
     let mut best: Option<((f64, f64, f64, f64), EngagementConfig)> = None;
     for rule in grid {
         let (s, t) = replay_trials(seqs, probs, &rule, 0);
-        let o = summarise(s, t, vec![rule], fps);
+        // The rate only labels the report's times; the ranking reads none of them.
+        let o = summarise(s, t, vec![rule], beckon_core::time::RELEASE_RATE_HZ);
         let key = match ranking {
             RuleRanking::Trials => (o.sessions.accuracy, o.tracks.accuracy, -o.flicker_per_interaction, -o.false_engagements_per_min),
             RuleRanking::Deployment => (o.sessions.accuracy, -deployment_cost(&o), o.tracks.accuracy, 0.0),
@@ -448,7 +445,7 @@ pub fn rule_on(
     ranking: RuleRanking,
 ) -> EngagementConfig {
     let probs = live_probabilities(&fitted.model, valid, &fitted.standardiser, set, fitted.temperature);
-    tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), ASSUMED_FPS, gates, ranking)
+    tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), gates, ranking)
 }
 
 /// How the offline trials run.

@@ -101,7 +101,7 @@ impl ExperimentConfig {
     pub fn feed(&self) -> crate::stress::Feed {
         crate::stress::Feed {
             stepping: self.stepping.unwrap_or(beckon_models::Stepping::Clock),
-            rate_hz: self.rate_hz.unwrap_or(beckon_features::RELEASE_RATE_HZ),
+            rate_hz: self.rate_hz.unwrap_or(beckon_core::time::RELEASE_RATE_HZ),
         }
     }
 }
@@ -648,15 +648,7 @@ pub fn fit_from(
     };
     let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
         let probs = crate::offline_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
-        // Ranking by false engagements per minute does not depend on the frame rate.
-        crate::offline_trials::tune_rule(
-            &valid,
-            &probs,
-            beckon_models::EngagementConfig::paper(threshold),
-            crate::offline_trials::ASSUMED_FPS,
-            cfg.tune_gate,
-            cfg.rule_ranking,
-        )
+        crate::offline_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), cfg.tune_gate, cfg.rule_ranking)
     });
     let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));
     Ok(Fitted {
@@ -832,7 +824,7 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
             let probs = crate::offline_trials::live_probabilities(model, &stressed, st, features, temperature);
             let (sessions, tracks) = crate::offline_trials::replay_trials(&stressed, &probs, &rule, 0);
             let (trial_accuracy, lag_median_s) = trial_facts(&sessions);
-            let o = crate::offline_trials::summarise(sessions, tracks, Vec::new(), crate::offline_trials::ASSUMED_FPS);
+            let o = crate::offline_trials::summarise(sessions, tracks, Vec::new(), beckon_core::time::RELEASE_RATE_HZ);
             StressOutcome {
                 stress: s,
                 frame: level_metrics(&fs, &ft, threshold),

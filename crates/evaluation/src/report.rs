@@ -82,7 +82,7 @@ pub struct ConfigReport {
     /// Under each stress test: frame AUROC, and the AUROC lost per split (clean - stressed).
     pub stress: Vec<StressSummary>,
     /// Every test session and track as an offline trial of the live rule, pooled over splits
-    /// (rates at [`crate::offline_trials::ASSUMED_FPS`] when recordings have no timestamps).
+    /// (rates at [`beckon_core::time::RELEASE_RATE_HZ`] when recordings have no timestamps).
     pub trials: crate::offline_trials::OfflineTrials,
     /// The experiment settings.
     pub settings: ExperimentConfig,
@@ -139,7 +139,7 @@ impl ConfigReport {
                     .collect(),
                 splits.iter().flat_map(|s| s.track_trials.iter().cloned()).collect(),
                 splits.iter().map(|s| s.rule).collect(),
-                crate::offline_trials::ASSUMED_FPS,
+                beckon_core::time::RELEASE_RATE_HZ,
             ),
             settings,
             splits,
@@ -149,7 +149,7 @@ impl ConfigReport {
 
 /// One split's test sessions as trials.
 fn split_trials(s: &SplitOutcome) -> crate::offline_trials::OfflineTrials {
-    crate::offline_trials::summarise(s.session_trials.clone(), s.track_trials.clone(), Vec::new(), crate::offline_trials::ASSUMED_FPS)
+    crate::offline_trials::summarise(s.session_trials.clone(), s.track_trials.clone(), Vec::new(), beckon_core::time::RELEASE_RATE_HZ)
 }
 
 /// One stress test over the splits.
@@ -353,7 +353,7 @@ pub fn markdown(r: &Report) -> String {
         "\n## Offline trials\n\nEvery test session is a trial of the live engagement rule (detected: an engage fired; interaction: its labels hold \
          intent), pooled over splits; false engagements per minute of observed no-intent tracks, in the frames' times (recordings \
          without times, the release: {} fps).\n",
-        crate::offline_trials::ASSUMED_FPS
+        beckon_core::time::RELEASE_RATE_HZ
     );
     let _ = writeln!(md, "| configuration | sessions TP/FP/TN/FN | accuracy | precision | recall | F1 | track accuracy | track recall | false engagements / min | rule per split |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");

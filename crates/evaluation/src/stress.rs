@@ -37,7 +37,7 @@ pub enum Stress {
     #[serde(rename = "perceive-every-3")]
     PerceiveEvery3,
     /// The test side as a camera at `fps` frames a second would deliver it from the release's
-    /// own rate ([`beckon_features::RELEASE_RATE_HZ`]): each camera frame shows the latest
+    /// own rate ([`beckon_core::time::RELEASE_RATE_HZ`]): each camera frame shows the latest
     /// recorded frame at or before its time (a camera faster than the recording shows each
     /// once, a slower one skips some), the motion values measured again over the frames shown,
     /// and the model stepped on them as its runtime steps it ([`Feed`]).
@@ -277,7 +277,7 @@ fn hold_between_perceived(sequences: &[TrackSequence], every: u32) -> Vec<TrackS
         .map(|s| {
             let end = ends.get(s.session.as_str()).copied().unwrap_or(0);
             let mut out = s.pick(&[]);
-            let period = s.times_s.windows(2).map(|w| w[1] - w[0]).find(|&d| d > 0.0).unwrap_or(1.0 / crate::offline_trials::ASSUMED_FPS)
+            let period = s.times_s.windows(2).map(|w| w[1] - w[0]).find(|&d| d > 0.0).unwrap_or(1.0 / beckon_core::time::RELEASE_RATE_HZ)
                 / f64::from(s.frames.windows(2).map(|w| w[1].saturating_sub(w[0])).find(|&d| d > 0).unwrap_or(1));
             for (i, &f) in s.frames.iter().enumerate().filter(|(_, &f)| f % every == 0) {
                 for h in f..=f.saturating_add(every - 1).min(end.max(f)) {

@@ -253,7 +253,7 @@ fn the_rule_is_tuned_by_the_declared_ranking() {
                 .collect()
         })
         .collect();
-    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, false, RuleRanking::Trials);
+    let rule = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), false, RuleRanking::Trials);
     assert_eq!((rule.engage_s, rule.window_s, rule.release_s, rule.release_tau), (0.2, 0.5, 0.5, 0.55), "{rule:?}");
     assert!((rule.tau - 0.55).abs() < 1e-6, "{rule:?}");
     let (s, t) = replay_trials(&seqs, &probs, &rule, 0);
@@ -294,8 +294,8 @@ fn the_deployment_ranking_engages_sooner_where_trials_tie() {
         assert!(s.iter().all(|t| t.detected == t.interaction) && t.iter().all(|t| t.engaged == t.intent), "{rule:?}");
         summarise(s, t, vec![*rule], 28.0)
     };
-    let by_trials = tune_rule(&seqs, &probs, EngagementConfig::paper(0.9), 28.0, false, RuleRanking::Trials);
-    let by_cost = tune_rule(&seqs, &probs, EngagementConfig::paper(0.9), 28.0, false, RuleRanking::Deployment);
+    let by_trials = tune_rule(&seqs, &probs, EngagementConfig::paper(0.9), false, RuleRanking::Trials);
+    let by_cost = tune_rule(&seqs, &probs, EngagementConfig::paper(0.9), false, RuleRanking::Deployment);
     assert!(by_trials.tau >= 0.7 && by_cost.tau < 0.7, "{by_trials:?} / {by_cost:?}");
     let (slow, fast) = (outcome(&by_trials), outcome(&by_cost));
     let lag = |o: &OfflineTrials| o.sessions.lag.after_onset_median_s.unwrap();
@@ -324,9 +324,9 @@ fn a_tuned_gate_stops_a_passer_by_that_no_threshold_can() {
         let (s, t) = replay_trials(&seqs, &probs, rule, 0);
         s.iter().all(|t| t.detected == t.interaction) && t.iter().all(|t| t.engaged == t.intent)
     };
-    let ungated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, false, RuleRanking::Trials);
+    let ungated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), false, RuleRanking::Trials);
     assert!(ungated.gate.is_none() && !all_right(&ungated), "{ungated:?}");
-    let gated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), 28.0, true, RuleRanking::Trials);
+    let gated = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), true, RuleRanking::Trials);
     let gate = gated.gate.expect("a gate");
     assert!(all_right(&gated), "{gated:?}");
     // The gate that won reads the lateral speed (the scale rate alone cannot tell them apart).

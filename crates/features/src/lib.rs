@@ -36,13 +36,6 @@ pub const TRACK_MEMORY_FRAMES: u64 = 5;
 /// frame (a 0.4 s gap) keeps the track; at the release's rate it is 14 frames, beyond the
 /// tracker's own 5-frame memory, so the release's tracks are cut where the tracker cut them.
 pub const TRACK_MEMORY_S: f64 = 0.5;
-/// The release's frame rate, in frames per second. It has no timestamps; the walking cadence
-/// of its people gives a step period of 14.9 frames (median over 30 walking tracks, sessions'
-/// quartiles 10.5-16.1), which at a free walking cadence of 1.7-2.0 steps/s is 25-30 fps:
-/// 27.6 at the midpoint, taken as 28 (docs/results.md, "The release's frame rate").
-pub const RELEASE_RATE_HZ: f64 = 28.0;
-/// The spread of that estimate, in frames per second (the cadence's 1.7-2.0 steps/s).
-pub const RELEASE_RATE_SPREAD_HZ: (f64, f64) = (25.0, 30.0);
 /// The span of a track's past that the trajectory values read, in seconds.
 pub const TRAJECTORY_SPAN_S: f64 = 1.0;
 /// Most boxes of that span kept (a camera faster than 40 fps is thinned to 40 a second).
@@ -562,7 +555,7 @@ pub struct TrackSequence {
     /// Frame index of each step.
     pub frames: Vec<u32>,
     /// Seconds since the session's start of each step (from the frames' times, else the
-    /// session's rate, else [`RELEASE_RATE_HZ`]).
+    /// session's rate, else [`beckon_core::time::RELEASE_RATE_HZ`]).
     pub times_s: Vec<f64>,
     /// The person's box in image pixels at each step (the motion values' source).
     pub boxes: Vec<[f32; 4]>,
@@ -597,7 +590,7 @@ impl TrackSequence {
     /// A sequence of `features` at `frames` of the release's rate, with no boxes or image size
     /// (for data made by hand: the motion values are whatever `features` holds).
     pub fn of_frames(session: &str, track: u32, frames: Vec<u32>, features: Vec<FrameVector>, labels: Vec<bool>) -> Self {
-        let times_s = frames.iter().map(|&f| f64::from(f) / RELEASE_RATE_HZ).collect();
+        let times_s = frames.iter().map(|&f| beckon_core::time::seconds_at(f64::from(f), beckon_core::time::RELEASE_RATE_HZ)).collect();
         let boxes = vec![[0.0; 4]; frames.len()];
         Self { session: session.to_owned(), scene: None, track, frames, times_s, boxes, image_size: None, features, labels }
     }
@@ -695,7 +688,7 @@ pub fn camera_steps(times_s: &[f64], fps: f64, phase_s: f64) -> Vec<usize> {
 pub fn track_sequences(sessions: &[Session]) -> Result<Vec<TrackSequence>, FeatureError> {
     let mut out = Vec::new();
     for s in sessions {
-        let fps = s.frame_rate().unwrap_or(RELEASE_RATE_HZ);
+        let fps = s.frame_rate().unwrap_or(beckon_core::time::RELEASE_RATE_HZ);
         let times: std::collections::HashMap<u32, f64> =
             s.frames.iter().map(|f| (f.frame, f.time_s.filter(|t| t.is_finite()).unwrap_or(f64::from(f.frame) / fps))).collect();
         for track in s.tracks() {

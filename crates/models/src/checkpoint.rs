@@ -93,9 +93,9 @@ pub struct CheckpointHeader {
     /// rule at `threshold`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engagement: Option<EngagementConfig>,
-    /// The frame rate of the training data (the release's: [`beckon_features::RELEASE_RATE_HZ`]);
+    /// The frame rate of the training data (the release's: [`beckon_core::time::RELEASE_RATE_HZ`]);
     /// with [`Stepping::Clock`], the model's steps per second (`None`, files written before
-    /// it: [`ASSUMED_RATE_HZ`]).
+    /// it: [`beckon_core::time::MODEL_CLOCK_HZ`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
     /// How the runtime steps the model (`None`, files written before it: the clock).
@@ -106,11 +106,6 @@ pub struct CheckpointHeader {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub camera_rates: Vec<f64>,
 }
-
-/// The rate of checkpoints that declare none, and of recordings without frame times (the
-/// release): 10 steps a second, the rate every report has assumed (the release's walking
-/// cadence suggests ~28; docs/results.md).
-pub const ASSUMED_RATE_HZ: f64 = 10.0;
 
 /// The model rates a checkpoint may declare.
 pub const RATE_HZ: std::ops::RangeInclusive<f64> = 0.1..=1000.0;
@@ -157,7 +152,7 @@ impl CheckpointHeader {
 
     /// The model's steps per second (see [`CheckpointHeader::rate_hz`]).
     pub fn rate_hz(&self) -> f64 {
-        self.rate_hz.unwrap_or(ASSUMED_RATE_HZ)
+        self.rate_hz.unwrap_or(beckon_core::time::MODEL_CLOCK_HZ)
     }
 
     /// The engagement rule a runtime of this checkpoint uses: the stored one, else the
@@ -206,7 +201,7 @@ impl CheckpointHeader {
                 match (self.rate_hz, self.stepping()) {
                     (Some(r), Stepping::PerFrame) => format!("trained on data at {r} fps; steps once per perceived frame"),
                     (Some(r), Stepping::Clock) => format!("{r} model steps per second"),
-                    (None, _) => format!("{ASSUMED_RATE_HZ} model steps per second (assumed: the file declares none)"),
+                    (None, _) => format!("{} model steps per second (assumed: the file declares none)", beckon_core::time::MODEL_CLOCK_HZ),
                 },
             ),
             (

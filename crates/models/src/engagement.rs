@@ -6,7 +6,8 @@
 
 use std::collections::VecDeque;
 
-use beckon_features::{FrameVector, RELEASE_RATE_HZ, TRACK_MEMORY_S, TRAJECTORY, WINDOW_LEN, WINDOW_POSITIVE_MIN};
+use beckon_core::time::{MODEL_CLOCK_HZ, RELEASE_RATE_HZ};
+use beckon_features::{FrameVector, TRACK_MEMORY_S, TRAJECTORY, WINDOW_LEN, WINDOW_POSITIVE_MIN};
 use serde::{Deserialize, Serialize};
 
 /// Slack on the rule's sums of seconds (a period added up from floats).
@@ -59,19 +60,18 @@ struct RuleFile {
     gate: Option<ApproachGate>,
 }
 
-/// The rate at which a frame-count rule of an older checkpoint was stepped.
-const LEGACY_RULE_RATE_HZ: f32 = 10.0;
-
 impl From<RuleFile> for EngagementConfig {
     fn from(f: RuleFile) -> Self {
-        let window = WINDOW_LEN as f32 / LEGACY_RULE_RATE_HZ;
+        // A frame-count rule of an older checkpoint counted steps of the model clock.
+        let clock = MODEL_CLOCK_HZ as f32;
+        let window = WINDOW_LEN as f32 / clock;
         Self {
             tau: f.tau,
             release_tau: f.release_tau.unwrap_or(f.tau),
-            engage_s: f.engage_s.unwrap_or(f.engage_frames.unwrap_or(WINDOW_POSITIVE_MIN as f32) / LEGACY_RULE_RATE_HZ),
+            engage_s: f.engage_s.unwrap_or(f.engage_frames.unwrap_or(WINDOW_POSITIVE_MIN as f32) / clock),
             window_s: f.window_s.unwrap_or(window),
             // "At most r of 15 above" is, over a falling probability, 15 - r steps below.
-            release_s: f.release_s.unwrap_or((WINDOW_LEN as f32 - f.release_frames.unwrap_or(3.0)) / LEGACY_RULE_RATE_HZ),
+            release_s: f.release_s.unwrap_or((WINDOW_LEN as f32 - f.release_frames.unwrap_or(3.0)) / clock),
             gate: f.gate,
         }
     }

@@ -2,6 +2,7 @@
 //! and `extract` all go through [`run_frames`]; what differs between them is only which sinks
 //! they hand it. A new output is a new [`Sink`], nothing else.
 
+use beckon_core::time;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -307,7 +308,7 @@ pub fn run_frames(
                     // The frames the outage would have had count, so the runtime forgets the
                     // people it was tracking (they may be gone) instead of joining two moments.
                     let outage_s = since.elapsed().as_secs_f64();
-                    index_offset += (outage_s * s.fps().unwrap_or(30.0)).round() as u64;
+                    index_offset += time::frames_in(outage_s, s.fps().unwrap_or(time::UNSTATED_SOURCE_RATE_HZ)).round() as u64;
                     time_offset += outage_s;
                     summary.reconnects += 1;
                     (r.notify)(&format!("{source_name}: the source is back after {outage_s:.1} s"));
@@ -364,7 +365,7 @@ pub fn run_frames(
                     summary.source_start_unix_ns = stamps.start_unix_ns;
                 }
                 read_in_pass += 1;
-                let period_s = 1.0 / summary.source_fps.filter(|f| *f > 0.0).unwrap_or(30.0);
+                let period_s = time::period_s(summary.source_fps.filter(|f| *f > 0.0).unwrap_or(time::UNSTATED_SOURCE_RATE_HZ));
                 let (index, mut time_s) = (index_offset + f.index as u64, time_offset + f.time_s);
                 if summary.frames_read > 1 && time_s.partial_cmp(&last_time_s) != Some(std::cmp::Ordering::Greater) {
                     // Kept monotonic: every output, the model's clock and a recording read it.
@@ -413,7 +414,7 @@ pub fn run_frames(
             // A live source measures its rate as frames come.
             summary.source_fps = summary.source_fps.or_else(|| source.fps());
             index_offset += pass_end.0;
-            time_offset += pass_end.1 + 1.0 / summary.source_fps.unwrap_or(30.0);
+            time_offset += pass_end.1 + time::period_s(summary.source_fps.unwrap_or(time::UNSTATED_SOURCE_RATE_HZ));
             if lost_at.is_some() {
                 continue;
             }

@@ -189,7 +189,7 @@ impl Sink for VideoSink {
                 &self.path,
                 frame.image.width(),
                 frame.image.height(),
-                frame.source_fps.unwrap_or(25.0),
+                frame.source_fps.unwrap_or(beckon_core::time::UNSTATED_SOURCE_RATE_HZ),
             )?),
         };
         crate::overlay::copy_into(&mut self.canvas, frame.image);

@@ -368,7 +368,12 @@ impl ImageFolder {
         if img.width() == 0 || img.height() == 0 {
             return Err(SourceError::Frame { path: path.clone(), frame: index, detail: "image is 0 x 0 pixels".into() });
         }
-        Ok(Some(SourceFrame { index, time_s: index as f64 / self.fps.unwrap_or(1.0), image: img.to_rgb8(), observations: None }))
+        Ok(Some(SourceFrame {
+            index,
+            time_s: beckon_core::time::seconds_at(index as f64, self.fps.unwrap_or(beckon_core::time::STILLS_RATE_HZ)),
+            image: img.to_rgb8(),
+            observations: None,
+        }))
     }
 }
 
@@ -616,7 +621,7 @@ impl VideoSource {
                     let first = *self.first_pts.get_or_insert(pts);
                     (pts - first) as f64 * self.time_base
                 }
-                None => index as f64 / self.fps.unwrap_or(25.0),
+                None => beckon_core::time::seconds_at(index as f64, self.fps.unwrap_or(beckon_core::time::UNSTATED_SOURCE_RATE_HZ)),
             };
             self.pending.push_back(SourceFrame { index, time_s, image, observations: None });
         }

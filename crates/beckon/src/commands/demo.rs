@@ -126,7 +126,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
             ros2: args.ros2.clone(),
             bag: Default::default(),
         },
-        fps: beckon_evaluation::offline_trials::ASSUMED_FPS,
+        fps: beckon_core::time::RELEASE_RATE_HZ,
         realtime: false,
         tau: None,
     })?;

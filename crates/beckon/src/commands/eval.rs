@@ -93,7 +93,7 @@ pub enum EvalCommand {
         folds: usize,
         /// Frames per second of recordings without times (the release: 28, its walking
         /// cadence's estimate).
-        #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::frame_rate)]
+        #[arg(long, default_value_t = beckon_core::time::RELEASE_RATE_HZ, value_parser = super::values::frame_rate)]
         fps: f64,
         /// Seconds above tau within the rule's window to engage [default: the split's rule:
         /// tuned with --tune-rule, else the paper's 7 of 15 frames at 28 fps, 0.25 s].
@@ -256,7 +256,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
         },
         a.fine_tune_epochs,
         a.fine_tune_lr,
-        beckon_evaluation::offline_trials::ASSUMED_FPS
+        beckon_core::time::RELEASE_RATE_HZ
     );
     let report = AdaptationReport {
         protocol_note: note,
@@ -502,7 +502,7 @@ fn score_checkpoint(
         model.display(),
         h.threshold,
         h.temperature.map(|t| format!(", probabilities scaled by its temperature {t}")).unwrap_or_default(),
-        beckon_evaluation::offline_trials::ASSUMED_FPS
+        beckon_core::time::RELEASE_RATE_HZ
     );
     (settings.key(), settings, outcome, note)
 }

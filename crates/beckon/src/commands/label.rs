@@ -38,7 +38,7 @@ pub struct LabelArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Frames per second of sessions without a rate of their own.
-    #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::frame_rate)]
+    #[arg(long, default_value_t = beckon_core::time::RELEASE_RATE_HZ, value_parser = super::values::frame_rate)]
     pub fps: f64,
     /// Blur every face in the frames the page shows, before they are encoded.
     #[arg(long)]

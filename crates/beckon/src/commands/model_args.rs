@@ -123,8 +123,6 @@ pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Deployme
 /// How the default recipe's models are stepped (`--stepping`), and on what clock (`--clock-hz`;
 /// models/README.md, "The default at every camera rate" and "The model's clock").
 pub const DEFAULT_RECIPE_STEPPING: SteppingArg = SteppingArg::Clock;
-/// See [`DEFAULT_RECIPE_STEPPING`].
-pub const DEFAULT_RECIPE_CLOCK_HZ: f64 = 10.0;
 /// The default recipe's share of validation sessions.
 pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
 
@@ -501,7 +499,7 @@ impl ModelArgs {
             if !out.no_camera_rates {
                 out.stepping = out.stepping.or(Some(DEFAULT_RECIPE_STEPPING));
                 if out.stepping == Some(SteppingArg::Clock) {
-                    out.clock_hz = out.clock_hz.or(Some(DEFAULT_RECIPE_CLOCK_HZ));
+                    out.clock_hz = out.clock_hz.or(Some(beckon_core::time::MODEL_CLOCK_HZ));
                 }
             }
         }

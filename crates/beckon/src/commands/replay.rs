@@ -28,7 +28,7 @@ pub struct ReplayArgs {
     /// Frames per second of a session without a rate of its own (the release has none; 28 is its
     /// walking cadence's estimate): the frames' times, in which the motion values and the
     /// engagement rule count seconds, and the playing speed with --realtime.
-    #[arg(long, default_value_t = beckon_evaluation::offline_trials::ASSUMED_FPS, value_parser = super::values::frame_rate)]
+    #[arg(long, default_value_t = beckon_core::time::RELEASE_RATE_HZ, value_parser = super::values::frame_rate)]
     pub fps: f64,
     /// Play at the session's rate rather than as fast as possible (for watching with --serve).
     #[arg(long)]

@@ -253,14 +253,14 @@ pub fn run(args: TrainArgs) -> Result<()> {
 }
 
 /// The frames per second of training data — the median of its sessions' rates, else (no session
-/// has frame times: the release) the release's, [`beckon_features::RELEASE_RATE_HZ`] — and what
+/// has frame times: the release) the release's, [`beckon_core::time::RELEASE_RATE_HZ`] — and what
 /// it rests on, as the model card says it.
 pub fn data_rate(sessions: &[beckon_core::Session]) -> (f64, String) {
     match beckon_core::median_of(sessions.iter().filter_map(beckon_core::Session::frame_rate).collect()) {
         Some(r) => (r, "the sessions' frame times (median)".to_owned()),
         None => {
-            let (lo, hi) = beckon_features::RELEASE_RATE_SPREAD_HZ;
-            (beckon_features::RELEASE_RATE_HZ, format!("no frame times: taken at the release's walking-cadence estimate, {lo}-{hi} fps"))
+            let (lo, hi) = beckon_core::time::RELEASE_RATE_SPREAD_HZ;
+            (beckon_core::time::RELEASE_RATE_HZ, format!("no frame times: taken at the release's walking-cadence estimate, {lo}-{hi} fps"))
         }
     }
 }
