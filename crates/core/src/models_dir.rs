@@ -182,14 +182,24 @@ mod tests {
     use super::*;
 
     #[test]
-    fn names_match_what_install_writes() {
+    fn every_input_has_a_file_of_its_own_in_the_folder() {
+        // That the names are the ones install writes is install's test (crates/install/tests).
         let d = ModelsDir::at("/m");
-        assert_eq!(d.yolo(480), Path::new("/m/yolo11n-pose-480.onnx"));
-        assert_eq!(d.yolo_for(YoloInput { width: 640, height: 480 }), Path::new("/m/yolo11n-pose-640x480.onnx"));
-        assert_eq!(d.yolo_for(YoloInput::square(320)), d.yolo(320));
+        assert_eq!(d.yolo_for(YoloInput::square(320)), d.yolo(320), "a square input is its size's file");
+        let inputs = installed_yolo_inputs();
         // Three squares and two fitted inputs at each of the three sizes.
-        assert_eq!(installed_files().len(), 9 + 3);
-        assert_eq!(d.manifest(), Path::new("/m/beckon-models.json"));
+        assert_eq!(inputs.len(), 9);
+        let mut paths: Vec<PathBuf> = inputs.iter().map(|&i| d.yolo_for(i)).collect();
+        paths.extend([d.emotion(), d.blazeface(), d.own_ort_library(), d.manifest()]);
+        assert!(paths.iter().all(|p| p.parent() == Some(Path::new("/m"))), "{paths:?}");
+        let n = paths.len();
+        paths.sort();
+        paths.dedup();
+        assert_eq!(paths.len(), n, "two inputs share a file: {paths:?}");
+        // Every installed file is one of these, and the manifest is not among the models.
+        let named: Vec<String> = paths.iter().filter_map(|p| p.file_name()).map(|f| f.to_string_lossy().into_owned()).collect();
+        assert!(installed_files().iter().all(|f| named.contains(f)), "{:?}", installed_files());
+        assert_eq!(installed_files().len(), n - 1);
     }
 
     #[test]

@@ -144,8 +144,22 @@ fn adaptation_at_k_0_is_the_cross_scene_protocol_and_draws_are_nested() {
     assert_eq!(at2.iter().map(|r| r.method).collect::<Vec<_>>(), [Method::ZeroShot, Method::Joint, Method::FineTune]);
     assert!(at2.iter().all(|r| r.tested == 4 && r.given == at2[0].given), "every method on the same sessions");
     assert!(at2[0].given.iter().all(|s| target.contains(s)));
+    // Each cell's gain is its rows' AUROC less the zero-shot row's of the same seed and k (the
+    // zero-shot cell's own gain is 0 by that definition; the others' are what is reported).
     let c = cells(&rows);
-    assert_eq!(c.iter().find(|c| c.k == 2 && c.method == Method::ZeroShot).unwrap().frame_auroc_gain.mean, 0.0);
+    for cell in c.iter().filter(|c| c.k == 2) {
+        let mine: Vec<_> = rows.iter().filter(|r| r.k == 2 && r.method == cell.method).collect();
+        let gains: Vec<f64> = mine
+            .iter()
+            .map(|r| {
+                r.frame_auroc - rows.iter().find(|z| z.method == Method::ZeroShot && z.k == 2 && z.seed == r.seed).unwrap().frame_auroc
+            })
+            .collect();
+        let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+        assert!((cell.frame_auroc_gain.mean - mean).abs() < 1e-12, "{:?}: {} against {mean}", cell.method, cell.frame_auroc_gain.mean);
+    }
+    let joint = c.iter().find(|c| c.k == 2 && c.method == Method::Joint).unwrap();
+    assert!(joint.frame_auroc_gain.mean != 0.0, "another model than the zero-shot one: {joint:?}");
     // Draws: both kinds in the first two, one seeded order whatever k.
     let kinds: Vec<(String, bool)> = (0..6).map(|i| (format!("b-{i:02}"), i % 2 == 1)).collect();
     for seed in 0..20 {

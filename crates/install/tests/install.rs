@@ -53,6 +53,17 @@ fn install_is_idempotent_and_remakes_what_is_damaged() {
         ]
     );
     assert!(is_installed(&cache));
+    // Every file the readers ask ModelsDir for is one install wrote (the names are one code's).
+    let dir = beckon_core::ModelsDir::at(&cache);
+    let mut asked: Vec<PathBuf> = beckon_core::models_dir::installed_yolo_inputs().into_iter().map(|i| dir.yolo_for(i)).collect();
+    asked.extend([320, 480, 640].map(|s| dir.yolo(s)));
+    asked.extend([dir.emotion(), dir.blazeface(), dir.own_ort_library(), dir.manifest()]);
+    for path in &asked {
+        assert!(path.is_file(), "{} is asked for but install did not write it", path.display());
+    }
+    for name in beckon_core::models_dir::installed_files() {
+        assert!(cache.join(&name).is_file(), "{name} is listed as installed but not written");
+    }
     let yolo = std::fs::read(cache.join("yolo11n-pose-320.onnx")).unwrap();
 
     let second = install(&cfg, |_| {}).unwrap();

@@ -351,9 +351,9 @@ mod tests {
         crate::with_seed(3, |dev| {
             let model = TemporalConfig::new(Arch::Transformer, 5, 8).with_n_heads(2).with_d_ff(12).with_dropout(0.0).init(dev);
             let x = Tensor::<3>::random([3, 15, 5], Distribution::Normal(0.0, 1.0), dev);
-            let want = model.forward(x.clone()).into_data().try_to_vec::<f32>().unwrap_or_default();
-            let got = model.forward_train(x, &mut DropoutMasks::new(1)).into_data().try_to_vec::<f32>().unwrap_or_default();
-            assert_eq!(got.len(), 3 * 15 * 2);
+            let want: Vec<f32> = model.forward(x.clone()).into_data().iter::<f32>().collect();
+            let got: Vec<f32> = model.forward_train(x, &mut DropoutMasks::new(1)).into_data().iter::<f32>().collect();
+            assert_eq!((got.len(), want.len()), (3 * 15 * 2, 3 * 15 * 2));
             for (g, w) in got.iter().zip(&want) {
                 assert!((g - w).abs() < 1e-6, "{g} vs burn's {w}");
             }
@@ -364,7 +364,7 @@ mod tests {
     fn dropout_masks_keep_the_right_share_scaled_and_repeat_under_a_seed() {
         let dev = Device::flex();
         let ones = || Tensor::<2>::ones([200, 500], &dev);
-        let values = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        let values = |t: Tensor<2>| t.into_data().iter::<f32>().collect::<Vec<f32>>();
         let a = values(DropoutMasks::new(9).apply(ones(), 0.1));
         let dropped = a.iter().filter(|&&v| v == 0.0).count() as f64 / a.len() as f64;
         assert!((dropped - 0.1).abs() < 0.005, "dropped {dropped}");

@@ -378,9 +378,11 @@ pub fn predict(model: &TemporalModel, batch: &WindowBatch) -> Vec<f32> {
     let mut out = Vec::with_capacity(batch.len() * WINDOW_LEN);
     for chunk in all.chunks(1024) {
         let (x, _) = tensors(batch, chunk, &device);
-        let p: Vec<f32> = model.probabilities(x).into_data().try_to_vec::<f32>().unwrap_or_default();
-        out.extend(p);
+        // `iter` converts whatever float type the backend holds: no empty vector can stand in
+        // for a chunk's probabilities.
+        out.extend(model.probabilities(x).into_data().iter::<f32>());
     }
+    debug_assert_eq!(out.len(), batch.len() * WINDOW_LEN);
     out
 }
 
