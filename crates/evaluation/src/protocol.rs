@@ -10,14 +10,16 @@ use std::time::Instant;
 
 use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
 use beckon_models::{
-    predict, rebalance, rvae_windows, train_from, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig,
-    TemporalConfig, TemporalModel, TrainConfig,
+    rebalance, rvae_windows, train_from, train_rvae, Arch, EpochStats, Rebalance, RvaeConfig, RvaeEpoch, RvaeTrainConfig, TemporalConfig,
+    TemporalModel, TrainConfig,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::folds::{stratified_group_k_fold, ClassCounts};
 use crate::metrics::{level_metrics, window_score, LevelMetrics};
 use crate::EvalError;
+// The scoring of windows, where it was (paths used by the binary and tests).
+pub use crate::scoring::scores;
 
 /// What to train and how to score it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,16 +50,16 @@ pub struct ExperimentConfig {
     #[serde(default)]
     pub calibrate: bool,
     /// Choose the engagement rule (tau, frames to engage, release) on the validation sessions
-    /// by their trial outcome ([`crate::offline_trials::tune_rule`]).
+    /// by their trial outcome ([`crate::rule_trials::tune_rule`]).
     #[serde(default)]
     pub tune_rule: bool,
     /// With `tune_rule`: the candidates include approach gates
-    /// ([`crate::offline_trials::gate_grid`]), so the rule may also ask where the person goes.
+    /// ([`crate::rule_trials::gate_grid`]), so the rule may also ask where the person goes.
     #[serde(default)]
     pub tune_gate: bool,
     /// How the rule's candidates are ranked on the validation sessions (with `tune_rule`).
     #[serde(default, skip_serializing_if = "is_default_ranking")]
-    pub rule_ranking: crate::offline_trials::RuleRanking,
+    pub rule_ranking: crate::rule_trials::RuleRanking,
     /// Training-time remedies against another perception stack (beyond the paper).
     #[serde(default)]
     pub remedies: Vec<crate::stress::Remedy>,
@@ -92,8 +94,8 @@ pub struct ExperimentConfig {
     pub label_lead_s: Option<f64>,
 }
 
-fn is_default_ranking(r: &crate::offline_trials::RuleRanking) -> bool {
-    *r == crate::offline_trials::RuleRanking::default()
+fn is_default_ranking(r: &crate::rule_trials::RuleRanking) -> bool {
+    *r == crate::rule_trials::RuleRanking::default()
 }
 
 impl ExperimentConfig {
@@ -232,7 +234,7 @@ impl ExperimentConfig {
             calibrate: false,
             tune_rule: false,
             tune_gate: false,
-            rule_ranking: crate::offline_trials::RuleRanking::Trials,
+            rule_ranking: crate::rule_trials::RuleRanking::Trials,
             remedies: Vec::new(),
             mask_below: None,
             repeat_sessions: std::collections::BTreeMap::new(),
@@ -314,9 +316,9 @@ pub struct SplitOutcome {
     /// The engagement rule the test sessions were played through.
     pub rule: beckon_models::EngagementConfig,
     /// Every test session as an offline trial under `rule`.
-    pub session_trials: Vec<crate::offline_trials::SessionTrial>,
+    pub session_trials: Vec<crate::rule_trials::SessionTrial>,
     /// Every test track as a trial.
-    pub track_trials: Vec<crate::offline_trials::TrackTrial>,
+    pub track_trials: Vec<crate::rule_trials::TrackTrial>,
     /// Per scored test frame: probability and label.
     #[serde(skip)]
     pub frame_scores: Vec<(f32, bool)>,
@@ -360,7 +362,7 @@ pub struct StressOutcome {
 }
 
 /// Trial accuracy and median onset lag (in seconds of the frames' times) of session trials.
-pub fn trial_facts(trials: &[crate::offline_trials::SessionTrial]) -> (f64, Option<f64>) {
+pub fn trial_facts(trials: &[crate::rule_trials::SessionTrial]) -> (f64, Option<f64>) {
     let right = trials.iter().filter(|t| t.detected == t.interaction).count();
     let accuracy = if trials.is_empty() { f64::NAN } else { right as f64 / trials.len() as f64 };
     let lag = beckon_core::median_of(trials.iter().filter_map(|t| t.lag_s).filter(|l| l.is_finite()).collect());
@@ -428,18 +430,6 @@ pub(crate) fn split_sides(
 /// The sequences of `sessions`, in the order of `sequences`.
 pub(crate) fn subset(sequences: &[TrackSequence], sessions: &[String]) -> Vec<TrackSequence> {
     sequences.iter().filter(|s| sessions.contains(&s.session)).cloned().collect()
-}
-
-/// Per-frame probabilities `[windows * 15]` for stride-1 windows over `seqs`.
-pub fn scores(
-    model: &TemporalModel,
-    seqs: &[TrackSequence],
-    st: &Standardiser,
-    set: FeatureSet,
-) -> (Vec<beckon_features::WindowRef>, Vec<f32>) {
-    let w = windows(seqs, 1);
-    let b = batch(seqs, &w, st, set);
-    (w, predict(model, &b))
 }
 
 /// Threshold maximising frame macro-F1 on a grid 0.05..=0.95.
@@ -647,8 +637,8 @@ pub fn fit_from(
         _ => init.map_or(cfg.tau, |i| i.from.threshold),
     };
     let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
-        let probs = crate::offline_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
-        crate::offline_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), cfg.tune_gate, cfg.rule_ranking)
+        let probs = crate::rule_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
+        crate::rule_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), cfg.tune_gate, cfg.rule_ranking)
     });
     let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));
     Ok(Fitted {
@@ -789,9 +779,9 @@ pub struct TestOutcome {
     /// Expected calibration error of the scored frames.
     pub frame_ece: f64,
     /// Every test session as an offline trial of the scorer's rule.
-    pub session_trials: Vec<crate::offline_trials::SessionTrial>,
+    pub session_trials: Vec<crate::rule_trials::SessionTrial>,
     /// Every test track as a trial.
-    pub track_trials: Vec<crate::offline_trials::TrackTrial>,
+    pub track_trials: Vec<crate::rule_trials::TrackTrial>,
     /// Test windows (= scored frames).
     pub test_windows: usize,
     /// Per scored frame: probability and label.
@@ -821,10 +811,10 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
             let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
             let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
             // Trials as the runtime would play them: its rule counts the stressed steps.
-            let probs = crate::offline_trials::live_probabilities(model, &stressed, st, features, temperature);
-            let (sessions, tracks) = crate::offline_trials::replay_trials(&stressed, &probs, &rule, 0);
+            let probs = crate::rule_trials::live_probabilities(model, &stressed, st, features, temperature);
+            let (sessions, tracks) = crate::rule_trials::replay_trials(&stressed, &probs, &rule, 0);
             let (trial_accuracy, lag_median_s) = trial_facts(&sessions);
-            let o = crate::offline_trials::summarise(sessions, tracks, Vec::new(), beckon_core::time::RELEASE_RATE_HZ);
+            let o = crate::rule_trials::summarise(sessions, tracks, Vec::new(), beckon_core::time::RELEASE_RATE_HZ);
             StressOutcome {
                 stress: s,
                 frame: level_metrics(&fs, &ft, threshold),
@@ -840,8 +830,8 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
         .collect();
 
     // The test sessions as trials of the live rule.
-    let probs = crate::offline_trials::live_probabilities(model, test, st, features, temperature);
-    let (session_trials, track_trials) = crate::offline_trials::replay_trials(test, &probs, &rule, 0);
+    let probs = crate::rule_trials::live_probabilities(model, test, st, features, temperature);
+    let (session_trials, track_trials) = crate::rule_trials::replay_trials(test, &probs, &rule, 0);
 
     // Onset-aligned curves: tracks whose label turns from 0 to 1.
     let mut onset_curves = Vec::new();
@@ -1004,7 +994,7 @@ pub struct ProtocolRun<'a> {
     /// The splits.
     pub splits: Vec<Split>,
     /// The data's facts.
-    pub data: crate::report::DataFacts,
+    pub data: crate::output::DataFacts,
     /// The seed the folds and models used.
     pub seed: u64,
     /// Worker threads (for the report).
@@ -1018,7 +1008,7 @@ impl<'a> ProtocolRun<'a> {
     /// `only_fold`, 1-based, when given).
     pub fn cross_subject(
         sequences: &'a [TrackSequence],
-        data: crate::report::DataFacts,
+        data: crate::output::DataFacts,
         folds: usize,
         only_fold: Option<usize>,
         seed: u64,
@@ -1048,7 +1038,7 @@ impl<'a> ProtocolRun<'a> {
     pub fn cross_scene(
         sequences: &'a [TrackSequence],
         test_sequences: Option<&'a [TrackSequence]>,
-        data: crate::report::DataFacts,
+        data: crate::output::DataFacts,
         train_scenes: &[String],
         test_scenes: Option<&[String]>,
         seed: u64,

@@ -317,8 +317,8 @@ pub fn trials_markdown(r: &TrialsReport) -> String {
 
 /// Writes `trials.json`, `trials.md` and `confusion.png` into `out`, all or none.
 pub fn write_trials_report(out: &Path, r: &TrialsReport) -> Result<(), TrialsError> {
-    crate::report::staged(out, |dir| {
-        crate::report::write_json_and_markdown(dir, "trials", r, &trials_markdown(r))?;
+    crate::output::staged(out, |dir| {
+        crate::output::write_json_and_markdown(dir, "trials", r, &trials_markdown(r))?;
         crate::plots::confusion(&dir.join("confusion.png"), "Trials: engage event vs label", &r.confusion())
     })?;
     Ok(())

@@ -1,7 +1,7 @@
 //! N-dimensional arrays as numpy stores them: a dtype, a shape and the raw little- or big-endian
-//! bytes (or, for `dtype=object`, the Python values of each element).
-
-use crate::pickle::Value;
+//! bytes (or, for `dtype=object`, the Python values of each element), and those Python values as
+//! data ([`Value`], which holds arrays in turn: the two types are one data model, read by
+//! `pickle`).
 
 /// The kind of a numpy element type (`dtype.kind`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -257,6 +257,112 @@ fn c_order(stored: &[f64], shape: &[usize]) -> Vec<f64> {
         }
     }
     out
+}
+
+/// A Python value, as data.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    /// `None`.
+    None,
+    /// `True` / `False`.
+    Bool(bool),
+    /// An `int` that fits in 64 bits.
+    Int(i64),
+    /// A `float`.
+    Float(f64),
+    /// A `str`.
+    Str(String),
+    /// `bytes` or `bytearray`.
+    Bytes(Vec<u8>),
+    /// A `list`.
+    List(Vec<Value>),
+    /// A `tuple`.
+    Tuple(Vec<Value>),
+    /// A `dict` (or `OrderedDict`), in insertion order.
+    Dict(Vec<(Value, Value)>),
+    /// A `set` or `frozenset`.
+    Set(Vec<Value>),
+    /// A numpy array.
+    Array(NdArray),
+    /// A numpy dtype on its own (rare outside arrays).
+    Dtype(Dtype),
+    /// An instance of a class (torch/Ultralytics modules in a checkpoint), as its name and the
+    /// state `BUILD` gave it; nothing of the class is run. Only read by [`crate::pickle::unpickle_torch`].
+    Object {
+        /// `module.Class`.
+        class: String,
+        /// The `__dict__` the pickle set (`None` when it set none).
+        state: Box<Value>,
+    },
+    /// A PyTorch tensor: a view into a storage held outside the pickle. Only read by [`crate::pickle::unpickle_torch`].
+    Tensor(TorchTensor),
+    /// A class or function named as a value (e.g. a method stored as an attribute), kept as its name.
+    Name(String),
+}
+
+/// The element type of a PyTorch storage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TorchDtype {
+    /// `torch.HalfStorage`.
+    F16,
+    /// `torch.BFloat16Storage`.
+    BF16,
+    /// `torch.FloatStorage`.
+    F32,
+    /// `torch.DoubleStorage`.
+    F64,
+    /// `torch.LongStorage`.
+    I64,
+    /// `torch.IntStorage`.
+    I32,
+    /// `torch.ByteStorage`.
+    U8,
+    /// `torch.BoolStorage`.
+    Bool,
+}
+
+impl TorchDtype {
+    pub(crate) fn from_storage_class(name: &str) -> Option<Self> {
+        Some(match name {
+            "HalfStorage" => Self::F16,
+            "BFloat16Storage" => Self::BF16,
+            "FloatStorage" => Self::F32,
+            "DoubleStorage" => Self::F64,
+            "LongStorage" => Self::I64,
+            "IntStorage" => Self::I32,
+            "ByteStorage" => Self::U8,
+            "BoolStorage" => Self::Bool,
+            _ => return None,
+        })
+    }
+
+    /// Bytes per element.
+    pub fn item_size(self) -> usize {
+        match self {
+            Self::F16 | Self::BF16 => 2,
+            Self::F32 | Self::I32 => 4,
+            Self::F64 | Self::I64 => 8,
+            Self::U8 | Self::Bool => 1,
+        }
+    }
+}
+
+/// A tensor as `torch._utils._rebuild_tensor_v2` describes it: a strided view of a storage
+/// whose bytes live in the checkpoint's `data/<storage_key>` member.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TorchTensor {
+    /// The storage's key (its file name under `data/`).
+    pub storage_key: String,
+    /// Element type of the storage.
+    pub dtype: TorchDtype,
+    /// Elements in the storage.
+    pub storage_len: usize,
+    /// First element of the view, in elements.
+    pub offset: usize,
+    /// Shape of the view.
+    pub shape: Vec<usize>,
+    /// Strides of the view, in elements.
+    pub stride: Vec<usize>,
 }
 
 #[cfg(test)]

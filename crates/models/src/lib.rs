@@ -5,6 +5,7 @@ pub mod checkpoint;
 pub mod engagement;
 mod gru_train;
 mod hand;
+pub mod rng;
 pub mod rvae;
 pub mod rvae_sampler;
 pub mod rvae_train;
@@ -15,6 +16,7 @@ mod transformer_train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader, Stepping};
 pub use engagement::{ApproachGate, Engagement, EngagementConfig, EngagementPhase, Transition};
+pub use rng::SplitMix64;
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{
     load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,
@@ -22,7 +24,7 @@ pub use rvae_train::{
 };
 pub use streaming::{temperature_scaled, StepWeights, Streamer};
 pub use temporal::{Arch, Backbone, TemporalConfig, TemporalModel, TransformerBlock};
-pub use train::{predict, train, train_from, training_backend, EpochStats, SplitMix64, TrainConfig, Trained};
+pub use train::{predict, train, train_from, training_backend, EpochStats, TrainConfig, Trained};
 
 /// Why a model could not be trained, saved or loaded.
 #[derive(Debug, thiserror::Error)]

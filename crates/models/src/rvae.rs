@@ -26,7 +26,7 @@ use burn::tensor::activation::{log_softmax, relu, sigmoid, softmax};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::train::SplitMix64;
+use crate::rng::SplitMix64;
 
 /// Values per RVAE frame: 51 pose + 7 emotion + 1 label.
 pub const RVAE_FRAME: usize = 59;

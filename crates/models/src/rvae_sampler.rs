@@ -31,8 +31,8 @@
 use beckon_features::{POSE_DIMS, WINDOW_LEN};
 use serde::{Deserialize, Serialize};
 
+use crate::rng::SplitMix64;
 use crate::rvae::{RVAE_FRAME, RVAE_WINDOW};
-use crate::train::SplitMix64;
 
 const KEYPOINTS: usize = beckon_core::KEYPOINTS;
 const EMOTIONS: usize = beckon_core::EMOTIONS;

@@ -11,8 +11,8 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{read_container, weights_record, write_container, FIRST_VERSION};
+use crate::rng::SplitMix64;
 use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, StepDraw, RVAE_FRAME, RVAE_WINDOW};
-use crate::train::SplitMix64;
 use crate::ModelError;
 
 /// How to train the RVAE.

@@ -168,12 +168,12 @@ impl TransformerBlock {
 /// epoch here; the mask is the same kind (keep with probability 1 - p, scaled by 1 / (1 - p)).
 #[derive(Debug, Clone)]
 pub(crate) struct DropoutMasks {
-    rng: crate::train::SplitMix64,
+    rng: crate::rng::SplitMix64,
 }
 
 impl DropoutMasks {
     pub(crate) fn new(seed: u64) -> Self {
-        Self { rng: crate::train::SplitMix64::new(seed) }
+        Self { rng: crate::rng::SplitMix64::new(seed) }
     }
 
     /// A mask of `n` values, each `1 / (1 - prob)` with probability `1 - prob`, else 0, into
