@@ -388,22 +388,51 @@ pub fn table(cells: &[AdaptationCell]) -> String {
 pub fn recommended(cells: &[AdaptationCell]) -> Vec<(usize, &AdaptationCell)> {
     let mut ks: Vec<usize> = cells.iter().map(|c| c.k).collect();
     ks.dedup();
-    let score = |c: &AdaptationCell| {
-        let auroc = if c.frame_auroc.mean.is_nan() { f64::NEG_INFINITY } else { c.frame_auroc.mean };
-        (c.trial_accuracy.mean, -c.false_engagements_per_min.mean, auroc)
-    };
     ks.into_iter()
         .filter_map(|k| {
-            let at_k: Vec<&AdaptationCell> = cells.iter().filter(|c| c.k == k).collect();
-            let mut best = *at_k.iter().find(|c| c.method == Method::ZeroShot)?;
-            for c in at_k {
-                if score(c).partial_cmp(&score(best)) == Some(std::cmp::Ordering::Greater) {
-                    best = c;
-                }
-            }
-            Some((k, best))
+            let zero = cells.iter().find(|c| c.k == k && c.method == Method::ZeroShot)?;
+            let at_k: Vec<&AdaptationCell> =
+                std::iter::once(zero).chain(cells.iter().filter(|c| c.k == k && c.method != Method::ZeroShot)).collect();
+            let scores: Vec<DeployScore> = at_k
+                .iter()
+                .map(|c| DeployScore {
+                    trial_accuracy: c.trial_accuracy.mean,
+                    false_engagements_per_min: c.false_engagements_per_min.mean,
+                    frame_auroc: c.frame_auroc.mean,
+                })
+                .collect();
+            Some((k, at_k[to_deploy(&scores)]))
         })
         .collect()
+}
+
+/// What the choice of a model to deploy reads of each candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeployScore {
+    /// Session trials' accuracy.
+    pub trial_accuracy: f64,
+    /// False engagements a minute of no-intent tracks.
+    pub false_engagements_per_min: f64,
+    /// Frame AUROC (NaN when undefined: ranks last).
+    pub frame_auroc: f64,
+}
+
+/// The candidate to deploy, the first being the model in service: it stays unless another has
+/// a higher trial accuracy, or the same with fewer false engagements a minute, or both the same
+/// and a higher frame AUROC (of several better ones, the best, the earliest on a tie). The one
+/// rule of `eval model` and the adaptation protocol.
+pub fn to_deploy(candidates: &[DeployScore]) -> usize {
+    let key = |s: &DeployScore| {
+        let auroc = if s.frame_auroc.is_nan() { f64::NEG_INFINITY } else { s.frame_auroc };
+        (s.trial_accuracy, -s.false_engagements_per_min, auroc)
+    };
+    let mut best = 0;
+    for (i, c) in candidates.iter().enumerate().skip(1) {
+        if key(c).partial_cmp(&key(&candidates[best])) == Some(std::cmp::Ordering::Greater) {
+            best = i;
+        }
+    }
+    best
 }
 
 /// Writes report.json, report.md and `adaptation.png` (frame AUROC and trial accuracy against k
@@ -443,4 +472,20 @@ pub fn write_adaptation(out: &std::path::Path, report: &AdaptationReport) -> Res
             &series("trials", &|c| c.trial_accuracy.mean),
         )
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_model_in_service_stays_unless_another_is_strictly_better() {
+        let s = |a: f64, fe: f64, auroc: f64| DeployScore { trial_accuracy: a, false_engagements_per_min: fe, frame_auroc: auroc };
+        assert_eq!(to_deploy(&[s(0.9, 1.0, 0.9), s(0.9, 1.0, 0.9)]), 0, "a tie keeps the model in service");
+        assert_eq!(to_deploy(&[s(0.9, 1.0, 0.9), s(0.95, 3.0, 0.5)]), 1, "trial accuracy first");
+        assert_eq!(to_deploy(&[s(0.9, 1.0, 0.9), s(0.9, 0.5, 0.5)]), 1, "then fewer false engagements");
+        assert_eq!(to_deploy(&[s(0.9, 1.0, 0.9), s(0.9, 1.0, 0.91), s(0.9, 1.0, 0.95)]), 2, "then AUROC, the best of several");
+        assert_eq!(to_deploy(&[s(0.9, 1.0, f64::NAN), s(0.9, 1.0, 0.1)]), 1, "an undefined AUROC ranks last");
+        assert_eq!(to_deploy(&[s(0.9, 1.0, 0.9), s(0.8, 0.0, 1.0)]), 0);
+    }
 }

@@ -10,7 +10,7 @@
 
 use beckon_core::Session;
 use beckon_features::{FeatureSet, TrackSequence};
-use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
+use beckon_models::checkpoint::Checkpoint;
 use beckon_runtime::{EngagementConfig, EventKind};
 use serde::Serialize;
 
@@ -83,12 +83,9 @@ pub fn run_offline_trials(
             return Err(EvalError::Sessions(format!("engagement rule: {problem}")));
         }
         split_rules.push(rule);
-        let mut header =
-            CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, serde_json::Value::Null);
-        // Streamed as `run` would stream the checkpoint `train` makes of this configuration.
-        header.stepping = Some(fitted.feed.stepping);
-        header.rate_hz = Some(fitted.feed.rate_hz);
-        header.temperature = fitted.temperature.map(|t| t as f32);
+        // Streamed as `run` would stream the checkpoint `train` makes of this configuration,
+        // with the rule the trials asked for.
+        let mut header = fitted.header(cfg, serde_json::Value::Null);
         header.engagement = Some(rule);
         let checkpoint = Checkpoint { header, model: fitted.model };
         let mut decided: Vec<TrackDecisions> = vec![TrackDecisions::default(); test.len()];

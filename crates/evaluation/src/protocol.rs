@@ -495,6 +495,28 @@ pub struct Fitted {
     pub feed: crate::stress::Feed,
 }
 
+impl Fitted {
+    /// The checkpoint header of this model as `cfg` trained it, with `training` as its facts:
+    /// the one assembly `train` and every protocol use, so every checkpoint carries the same
+    /// fields (the rule chosen on validation, the temperature, the rate and stepping it was fed
+    /// at, the camera rates it was trained for).
+    pub fn header(&self, cfg: &ExperimentConfig, training: serde_json::Value) -> beckon_models::checkpoint::CheckpointHeader {
+        let mut header = beckon_models::checkpoint::CheckpointHeader::new(
+            cfg.model.clone(),
+            cfg.features,
+            self.standardiser.clone(),
+            self.threshold,
+            training,
+        );
+        header.temperature = self.temperature.map(|t| t as f32);
+        header.engagement = self.tuned_rule;
+        header.rate_hz = Some(self.feed.rate_hz);
+        header.stepping = Some(self.feed.stepping);
+        header.camera_rates = cfg.camera_rates.iter().map(|&r| f64::from(r)).collect();
+        header
+    }
+}
+
 /// RVAEs this process has fitted, with what determines each (its windows, network and
 /// training, seed included; see [`fitted_rvae`]); the last few only.
 type RvaeMemo = std::sync::Mutex<Vec<(u64, beckon_models::Rvae, Vec<RvaeEpoch>)>>;

@@ -417,19 +417,18 @@ fn eval_model(models: &[PathBuf], data: &[PathBuf], out: &Path, stress: &[Stress
         keys.push(key);
     }
     let deploy = (models.len() > 1).then(|| {
-        let score = |k: &String| {
-            let c = &configs[k];
-            let auroc = if c.frame_auroc.mean.is_nan() { f64::NEG_INFINITY } else { c.frame_auroc.mean };
-            (c.trials.sessions.accuracy, -c.trials.false_engagements_per_min, auroc)
-        };
-        // Strictly better than the one in service, else it stays.
-        let mut best = 0;
-        for i in 1..keys.len() {
-            if score(&keys[i]).partial_cmp(&score(&keys[best])) == Some(std::cmp::Ordering::Greater) {
-                best = i;
-            }
-        }
-        best
+        let scores: Vec<beckon_evaluation::adaptation::DeployScore> = keys
+            .iter()
+            .map(|k| {
+                let c = &configs[k];
+                beckon_evaluation::adaptation::DeployScore {
+                    trial_accuracy: c.trials.sessions.accuracy,
+                    false_engagements_per_min: c.trials.false_engagements_per_min,
+                    frame_auroc: c.frame_auroc.mean,
+                }
+            })
+            .collect();
+        beckon_evaluation::adaptation::to_deploy(&scores)
     });
     if let Some(best) = deploy {
         notes.push(format!(

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use beckon_evaluation::protocol::{fit_from, repeats_for_shares, Init, TrainingFacts};
 use beckon_evaluation::ExperimentConfig;
 use beckon_features::{track_sequences, windows, TrackSequence};
-use beckon_models::checkpoint::{self, CheckpointHeader};
+use beckon_models::checkpoint;
 use clap::{Args, ValueEnum};
 
 use super::data::{load_many, Loaded};
@@ -224,9 +224,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
         obj.insert("data_share".into(), shares);
         obj.insert("standardise_on".into(), serde_json::json!(format!("{:?}", args.data.standardise_on).to_lowercase()));
     }
-    let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser, fitted.threshold, training);
-    header.temperature = fitted.temperature.map(|t| t as f32);
-    header.engagement = fitted.tuned_rule;
+    debug_assert_eq!((fitted.feed.rate_hz, fitted.feed.stepping), (rate_hz, cfg.feed().stepping));
+    let header = fitted.header(&cfg, training);
     let clocked = cfg.feed().stepping == beckon_models::Stepping::Clock;
     if let Some(s) = loaded.sessions.iter().filter(|_| clocked).find(|s| s.frame_rate().is_some_and(|r| (r / rate_hz - 1.0).abs() > 0.1)) {
         eprintln!(
@@ -235,9 +234,6 @@ pub fn run(args: TrainArgs) -> Result<()> {
             s.frame_rate().unwrap_or(f64::NAN)
         );
     }
-    header.rate_hz = Some(rate_hz);
-    header.stepping = Some(cfg.feed().stepping);
-    header.camera_rates = cfg.camera_rates.iter().map(|&r| f64::from(r)).collect();
     checkpoint::save(&args.out, &header, &fitted.model)?;
     eprintln!(
         "wrote {} ({} {} on {} windows, {} epochs, tau {:.2}; engagement rule: {})",
