@@ -3,7 +3,7 @@
 # Transformer, Table I) trained on one scene and tested on the other, both directions, seeds 42,
 # 1 and 2, each run training three models on the same split: no rebalancing, MINT-RVAE as the
 # paper draws it (the decoder's means) and MINT-RVAE drawn through the observation model
-# (`rvae-drawn`, docs/results.md). One thread a run, PARALLEL at a time. Then
+# (`rvae-drawn`, docs/history.md). One thread a run, PARALLEL at a time. Then
 # scripts/rvae_gain_table.py OUT prints the gains with their sd.
 #
 #   bash scripts/rvae_gain.sh [OUT]     (default results/rvae-gain; ~1 h on two cores)

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Chooses `beckon data suggest`'s parameters on one scene of a labelled dataset and reports
-them on the other (and all on all): the grid of docs/results.md, "Suggested labels".
+them on the other (and all on all): the grid of docs/history.md, "Suggested labels".
 
     python3 scripts/suggest_grid.py [BECKON] [DATA]
 

@@ -167,7 +167,7 @@ fn every_subcommand_has_help() {
     }
 }
 
-/// `data suggest` on the release: the agreement it reports is the one docs/results.md gives
+/// `data suggest` on the release: the agreement it reports is the one docs/history.md gives
 /// (the defaults were chosen there, so this is a floor, not a target), and `--out` writes a
 /// dataset whose labels are the suggestion's.
 #[test]

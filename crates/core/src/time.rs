@@ -17,7 +17,7 @@
 /// The release's frame rate, in frames per second. It has no timestamps; the walking cadence
 /// of its people gives a step period of 14.9 frames (median over 30 walking tracks, sessions'
 /// quartiles 10.5-16.1), which at a free walking cadence of 1.7-2.0 steps/s is 25-30 fps:
-/// 27.6 at the midpoint, taken as 28 (docs/results.md, "The release's frame rate"). The rate of
+/// 27.6 at the midpoint, taken as 28 (docs/history.md, "The release's frame rate"). The rate of
 /// every recording that carries no frame times.
 pub const RELEASE_RATE_HZ: f64 = 28.0;
 

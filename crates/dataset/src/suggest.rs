@@ -4,7 +4,7 @@
 //! from the start of its last approach (walking back from the frame it reached the robot while
 //! its box had been growing); every other track is "no intent". A suggestion for a person to
 //! confirm or correct, not a label: the parameters were chosen on the release, where the
-//! authors' labels are known (docs/results.md gives the agreement, per scene).
+//! authors' labels are known (docs/history.md gives the agreement, per scene).
 
 use serde::Serialize;
 
@@ -24,7 +24,7 @@ pub struct SuggestConfig {
 
 impl Default for SuggestConfig {
     /// Chosen on the release's 77 sessions by `scripts/suggest_grid.py` (most sessions agreeing,
-    /// then the smallest median onset error; docs/results.md): 0.6 of the image height for 1 s,
+    /// then the smallest median onset error; docs/history.md): 0.6 of the image height for 1 s,
     /// at most 0.3 box heights/s sideways.
     fn default() -> Self {
         Self { min_height_share: 0.6, min_time_s: 1.0, max_lateral_speed: 0.3 }

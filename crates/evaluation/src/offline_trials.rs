@@ -22,7 +22,7 @@ pub use crate::rule_trials::*;
 /// The engagement rule for `fitted`'s model chosen again on `valid` — sessions it did not train
 /// on, such as the validation sessions of the model it was fine-tuned from — by
 /// [`tune_rule`]'s ranking, from the paper's rule at its threshold. Fine-tuning moves the
-/// probabilities under a rule chosen for the model before it (docs/results.md).
+/// probabilities under a rule chosen for the model before it (docs/history.md).
 pub fn rule_on(
     fitted: &crate::protocol::Fitted,
     valid: &[TrackSequence],

@@ -400,7 +400,7 @@ fn a_session_decides_alike_at_5_and_30_fps() {
     // (0.5 s at 30 fps, 1 s at 5 fps) and one 5 fps frame.
     assert!((fast - slow).abs() <= 0.03, "trials right {fast:.3} at 30 fps, {slow:.3} at 5 fps");
     assert!(median <= 0.7, "first engagements {median} s apart at 5 and 30 fps");
-    // For the record (docs/results.md compares the two at scale): trained on the recording's own
+    // For the record (docs/history.md compares the two at scale): trained on the recording's own
     // frames and stepped on a clock at its 28 fps, a 5 fps camera's frames held five or six
     // steps each; with motion in seconds and the rule in seconds it holds up here too.
     let as_recorded = ExperimentConfig { camera_rates: Vec::new(), stepping: Some(beckon_models::Stepping::Clock), ..robust };

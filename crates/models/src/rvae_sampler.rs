@@ -579,7 +579,7 @@ impl ObservationSampler {
     /// Fits each keypoint's seen-confidence copula and the joint AR(1) of their residuals; the
     /// correlation and the residuals on at most [`POOL`] windows (every k-th). (Fitted over every
     /// frame instead, so that a keypoint is lost when its drawn confidence is, it drew too few
-    /// losses and was told apart more easily: docs/results.md.)
+    /// losses and was told apart more easily: docs/history.md.)
     fn fit_confidence_marginals(&mut self, real: &[f32], reconstructed: &[f32]) {
         let n = real.len() / RVAE_WINDOW;
         let seen = |w: usize, t: usize, k: usize| at(real, w, t, 3 * k + 2) >= LOST_CONFIDENCE;

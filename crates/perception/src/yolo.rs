@@ -42,7 +42,7 @@ pub enum YoloShape {
     Square,
     /// Padded only up to a multiple of the stride (640 x 480 stays 640 x 480): Ultralytics' own
     /// inference with PyTorch weights, a quarter fewer pixels than the square for 4:3 frames.
-    /// Faster, and it finds fewer small people (docs/results.md).
+    /// Faster, and it finds fewer small people (docs/history.md).
     Fitted,
 }
 

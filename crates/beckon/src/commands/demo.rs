@@ -36,7 +36,7 @@ pub struct DemoArgs {
     /// YOLO input size. With the default 2 x 2 tiles, 480 finds someone in every frame of
     /// vtest.avi (5.0 tracked a frame, the smallest 48 px tall), at twice the speed of 640 with
     /// tiles; the whole frame alone at 640 leaves 172 of 795 frames without anyone
-    /// (docs/results.md).
+    /// (docs/history.md).
     #[arg(long, value_enum, default_value = "480")]
     pub size: SizeArg,
     /// Overlapping tiles YOLO also sees each frame as (`run --tiles`), for the video's small,

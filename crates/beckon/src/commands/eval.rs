@@ -132,7 +132,7 @@ pub struct AdaptationArgs {
     seeds: Vec<u64>,
     /// Joint training: the given target sessions' share of the training windows (their windows
     /// repeated to reach it), or `natural`: as many as they are. 0.5 was chosen on env1 -> env2
-    /// (docs/results.md).
+    /// (docs/history.md).
     #[arg(long, value_parser = super::values::share_or_natural, default_value_t = super::values::ShareArg(Some(super::model_args::TARGET_SHARE)))]
     target_share: super::values::ShareArg,
     /// Joint training: the sessions its standardiser is fitted on (all training sessions, the

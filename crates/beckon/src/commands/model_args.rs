@@ -83,7 +83,7 @@ pub enum Recipe {
     /// The paper's settings with each split's training windows rebalanced by MINT-RVAE as the
     /// paper draws it (`--augment rvae`), for the protocols of `beckon eval cross-subject` and
     /// `cross-scene`: it lifted env2 -> env1 frame AUROC by more than its sd and lost in neither
-    /// direction (issue 42's rule; docs/results.md, "Does realism buy intent?").
+    /// direction (issue 42's rule; docs/history.md, "Does realism buy intent?").
     Rvae,
 }
 
@@ -383,7 +383,7 @@ pub struct AugmentArgs {
     pub target_share: f64,
     /// With --augment rvae-drawn: the observation model's parts (see `beckon rvae realism
     /// --sampler`); the default is the variant least told apart from real windows on
-    /// validation seeds (docs/results.md).
+    /// validation seeds (docs/history.md).
     #[arg(long, value_enum, value_delimiter = ',', default_value = "lost,coordinates,face,emotion,bootstrap,confidence-marginals")]
     pub rvae_sampler: Vec<SamplerArg>,
     #[command(flatten)]
@@ -464,7 +464,7 @@ impl RvaeArgs {
 
 /// Epochs and learning rate of a fine-tuning (`train --init`, `eval adaptation`) unless given:
 /// two fifths of the epochs at a tenth of the rate, so that a few target sessions move the model
-/// without erasing what the source taught it. Chosen by the rule declared in docs/results.md on
+/// without erasing what the source taught it. Chosen by the rule declared in docs/history.md on
 /// env1 -> env2, k = 4, 3 seeds, from 10 / 20 / 40 epochs x 1e-4 / 3e-4 / 1e-3 (the rule chosen
 /// again after it: trials 0.912, frame AUROC 0.914; the earlier 20 at 3e-4: 0.877, 0.905).
 pub const FINE_TUNE_EPOCHS: usize = 40;
@@ -473,7 +473,7 @@ pub const FINE_TUNE_LR: f64 = 1e-4;
 
 /// Joint training's share of the training windows for a robot's own sessions beside the
 /// source's (`train` with several --data: the later ones together; `eval adaptation`: the k
-/// target sessions). Chosen by the rule declared in docs/results.md on env1 -> env2, k = 4, 3
+/// target sessions). Chosen by the rule declared in docs/history.md on env1 -> env2, k = 4, 3
 /// seeds (trials 0.930 at 0.5, as at their natural 7 %, with frame AUROC 0.925 against 0.918;
 /// 0.25: 0.895).
 pub const TARGET_SHARE: f64 = 0.5;

@@ -95,7 +95,7 @@ pub struct PerceptionArgs {
     /// a model for, the cheapest that holds them) around the people tracked two frames before
     /// (whole again when nobody was there, when a window lost someone, or when the windows
     /// would cost 3/4 of the frame). A newcomer is found within N frames. Off by
-    /// default (every frame whole); costs measured in docs/results.md. On `run`, `bench run`,
+    /// default (every frame whole); costs measured in docs/history.md. On `run`, `bench run`,
     /// `eval trials` and `extract`; stills are always whole.
     #[arg(long, value_name = "N", value_parser = super::values::at_least_one)]
     pub pose_windows: Option<usize>,
@@ -103,13 +103,13 @@ pub struct PerceptionArgs {
     /// last perceived frame's people, their features held, and the intent model still steps
     /// on its clock. Throughput up to K times; a frame between is up to K - 1 frames stale.
     /// 1 (the default): every frame. At most 5, the tracks' memory. Costs measured in
-    /// docs/results.md. On `run`, `bench run`, `eval trials` and `extract`.
+    /// docs/history.md. On `run`, `bench run`, `eval trials` and `extract`.
     #[arg(long, value_name = "K", default_value_t = 1,
           value_parser = clap::value_parser!(u32).range(1..=i64::from(beckon_runtime::pipeline::MAX_PERCEIVE_EVERY)))]
     pub perceive_every: u32,
     /// Also look at whole frames as COLSxROWS overlapping tiles (e.g. 2x2), each enlarged to
     /// the YOLO input, for people too small for the whole frame (a far-field camera): one more
-    /// YOLO run per tile (measured in docs/results.md). Off by default.
+    /// YOLO run per tile (measured in docs/history.md). Off by default.
     #[arg(long, value_name = "COLSxROWS", value_parser = beckon_perception::tiles::Tiles::parse)]
     pub tiles: Option<beckon_perception::tiles::Tiles>,
 }

@@ -106,7 +106,7 @@ pub enum RvaeCommand {
         /// (or confidences through each keypoint's real distribution), faces missed, emotion
         /// jitter — instead of the decoder's means. `all`, or the parts to draw; the least told
         /// apart so far: `lost,coordinates,face,emotion,bootstrap,confidence-marginals` on an
-        /// RVAE trained with `--rvae-step-latent 8` (docs/results.md). With step latents the
+        /// RVAE trained with `--rvae-step-latent 8` (docs/history.md). With step latents the
         /// reconstructions it is fitted on draw them from their posterior.
         #[arg(long, value_delimiter = ',')]
         sampler: Vec<SamplerArg>,

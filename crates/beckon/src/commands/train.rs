@@ -36,7 +36,7 @@ pub struct DataArgs {
     /// With several --data: each dataset's share of the training windows, in --data order
     /// (e.g. `0.7,0.3` lets 4 robot sessions weigh 30 % beside 77 of the release); a dataset's
     /// windows are repeated to reach it [default: the first 50 %, the others together 50 %, in
-    /// proportion to their windows — chosen on the adaptation protocol, docs/results.md].
+    /// proportion to their windows — chosen on the adaptation protocol, docs/history.md].
     #[arg(long, value_delimiter = ',', value_parser = super::values::share, conflicts_with = "natural_shares")]
     pub data_share: Vec<f64>,
     /// With several --data: each dataset's windows as many as they are (no repeats).
@@ -113,7 +113,7 @@ pub struct TrainArgs {
     /// With --init: choose the engagement rule again for the fine-tuned model, on the sessions
     /// the checkpoint's own validation held out, read from this dataset (the one it was trained
     /// on): sessions neither training saw. Fine-tuning moves the probabilities under the old
-    /// rule (measured in docs/results.md: trials 0.77 kept, 0.88 re-chosen, at four sessions).
+    /// rule (measured in docs/history.md: trials 0.77 kept, 0.88 re-chosen, at four sessions).
     #[arg(long, requires = "init", value_name = "DIR")]
     pub rule_from: Option<PathBuf>,
     /// The training data's frames per second, declared in the checkpoint (with `--stepping
