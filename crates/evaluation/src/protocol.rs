@@ -1190,3 +1190,70 @@ pub fn fit_rvae(
     };
     Ok((header, rvae))
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a test fails loudly on purpose
+    use super::*;
+    use beckon_features::FRAME_DIMS;
+
+    /// Sessions `s00`..: two tracks each (one with intent in every third session), 20 frames.
+    fn sessions(n: usize) -> Vec<TrackSequence> {
+        (0..n)
+            .flat_map(|s| {
+                (0..2u32).map(move |t| {
+                    let intent = t == 1 && s % 3 == 0;
+                    let labels: Vec<bool> = (0..20).map(|f| intent && f >= 8).collect();
+                    TrackSequence::of_frames(&format!("s{s:02}"), t, (0..20).collect(), vec![[0f32; FRAME_DIMS]; 20], labels)
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cross_subject_folds_test_every_session_once_and_never_train_on_it() {
+        let seqs = sessions(12);
+        let all: std::collections::BTreeSet<String> = seqs.iter().map(|s| s.session.clone()).collect();
+        let splits = cross_subject_splits(&seqs, 4, 7).unwrap();
+        assert_eq!(splits.len(), 4);
+        let mut tested = Vec::new();
+        for (train, test) in &splits {
+            assert!(train.iter().all(|s| !test.contains(s)), "a session on both sides: {train:?} / {test:?}");
+            let both: std::collections::BTreeSet<String> = train.iter().chain(test).cloned().collect();
+            assert_eq!(both, all, "every session on one side");
+            // Stratified: the four sessions with intent fall one to a fold.
+            let with_intent = test.iter().filter(|s| s[1..].parse::<usize>().unwrap() % 3 == 0).count();
+            assert_eq!(with_intent, 1, "{test:?}");
+            tested.extend(test.iter().cloned());
+        }
+        tested.sort();
+        assert_eq!(tested, all.iter().cloned().collect::<Vec<_>>(), "each session tested exactly once");
+        assert_eq!(cross_subject_splits(&seqs, 4, 7).unwrap(), splits, "the same seed, the same folds");
+        assert_ne!(cross_subject_splits(&seqs, 4, 8).unwrap(), splits, "another seed, other folds");
+        assert!(cross_subject_splits(&seqs, 13, 7).is_err(), "more folds than sessions");
+    }
+
+    #[test]
+    fn a_window_is_scored_by_its_last_frame_and_the_threshold_separates_the_classes() {
+        let seqs = sessions(1);
+        let w = windows(&seqs, 1);
+        // Probabilities counting up through every window's frames: the last is i*15 + 14.
+        let p: Vec<f32> = (0..w.len() * WINDOW_LEN).map(|k| k as f32).collect();
+        let scored = last_frame_scores(&seqs, &w, &p);
+        assert_eq!(scored.len(), w.len());
+        for (i, (score, label)) in scored.iter().enumerate() {
+            assert_eq!(*score, (i * WINDOW_LEN + WINDOW_LEN - 1) as f32);
+            assert_eq!(*label, seqs[w[i].sequence].labels[w[i].start + WINDOW_LEN - 1]);
+        }
+        // Intent frames at 0.7-0.9, others at 0.1-0.3: macro-F1 is 1 exactly where tau
+        // separates them, and the tuner keeps the first grid value (0.05 to 0.95) that does.
+        let frames: Vec<(f32, bool)> =
+            (0..40).map(|k| if k % 2 == 0 { (0.7 + (k % 5) as f32 * 0.05, true) } else { (0.1 + (k % 5) as f32 * 0.05, false) }).collect();
+        let separates = |tau: f32| frames.iter().all(|&(s, l)| (s > tau) == l);
+        let first = (5..=95).map(|i| i as f32 / 100.0).find(|&t| separates(t)).unwrap();
+        let tau = tune_threshold(&frames);
+        assert!(separates(tau), "tau {tau}");
+        assert_eq!(tau, first);
+        assert!(tau < 0.35, "{tau}");
+    }
+}

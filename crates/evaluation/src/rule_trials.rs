@@ -455,3 +455,41 @@ pub fn summarise(
         split_rules,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a test fails loudly on purpose
+    use super::*;
+    use beckon_features::FRAME_DIMS;
+
+    #[test]
+    fn a_track_is_stepped_through_the_live_rule_restarting_after_a_gap() {
+        // A track at 10 Hz: low for 1 s, high for 1 s, low for 1 s, then lost for 2 s (longer
+        // than the runtime's memory) and high again. Labelled intent over the first high and
+        // low seconds, so a disengagement there is flicker.
+        let frames: Vec<u32> = (0..30).chain(50..60).collect();
+        let p = |f: u32| match f {
+            0..=9 => 0.2,
+            10..=19 => 0.95,
+            20..=29 => 0.1,
+            _ => 0.95,
+        };
+        let labels: Vec<bool> = frames.iter().map(|&f| (10..30).contains(&f)).collect();
+        let mut seq = TrackSequence::of_frames("s", 1, frames.clone(), vec![[0f32; FRAME_DIMS]; frames.len()], labels);
+        seq.times_s = frames.iter().map(|&f| f64::from(f) * 0.1).collect();
+        let rule = EngagementConfig { tau: 0.9, release_tau: 0.7, engage_s: 0.2, window_s: 0.5, release_s: 0.5, gate: None };
+        let probs: Vec<Option<f32>> = frames.iter().map(|&f| Some(p(f))).collect();
+        let d = decisions(&seq, &probs, &rule);
+        assert_eq!(d.engages.len(), 2, "once in each stretch: {:?}", d.engages);
+        assert!((10..20).contains(&d.engages[0]) && (50..60).contains(&d.engages[1]), "{:?}", d.engages);
+        assert_eq!(d.flicker, 1, "released inside the labelled interaction");
+        // Steps not yet scored (no probability) decide nothing.
+        let unscored: Vec<Option<f32>> = frames.iter().map(|&f| (f >= 50).then(|| p(f))).collect();
+        let d = decisions(&seq, &unscored, &rule);
+        assert!(d.engages.len() == 1 && d.engages[0] >= 50 && d.flicker == 0, "{d:?}");
+        // Scored as trials: one session with intent, detected; its track engaged.
+        let (sessions, tracks) = score_trials(std::slice::from_ref(&seq), &[decisions(&seq, &probs, &rule)], 0);
+        assert!(sessions.len() == 1 && sessions[0].interaction && sessions[0].detected, "{sessions:?}");
+        assert!(tracks.len() == 1 && tracks[0].intent && tracks[0].engaged, "{tracks:?}");
+    }
+}

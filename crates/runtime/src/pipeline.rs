@@ -516,3 +516,64 @@ impl<'a> Pipeline<'a> {
         self.runtime.as_mut().map_or_else(Vec::new, |r| r.finish(index, time_s))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a test fails loudly on purpose
+    use super::*;
+    use beckon_core::KEYPOINTS;
+
+    fn person(track: u32, x: f32) -> Observation {
+        Observation {
+            track: Some(track),
+            box_in_image: [x, 50.0, x + 100.0, 400.0],
+            score: None,
+            keypoints_in_image: [[x + 50.0, 200.0, 0.9]; KEYPOINTS],
+            emotion: None,
+            label: None,
+        }
+    }
+
+    /// Frame `index` as the loop submits it: recorded people, or none to be held.
+    fn submitted(index: u64, people: Option<Vec<Observation>>) -> Submitted {
+        let time_s = index as f64 * 0.1;
+        let frame = SourceFrame { index: index as usize, time_s, image: RgbImage::new(640, 480), observations: people };
+        Submitted { frame, index, time_s, decode_ms: 0.0, read_at: Instant::now() }
+    }
+
+    #[test]
+    fn recorded_frames_come_back_in_the_order_pushed_each_with_its_own_people() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+        let checkpoint = beckon_models::checkpoint::load(&path).unwrap();
+        let mut pipeline = Pipeline::recorded(&checkpoint, checkpoint.header.engagement_rule(None));
+        let people = |k: u64| -> Vec<Observation> {
+            (0..=k % 3).map(|t| person(t as u32 + 1, 100.0 + 10.0 * k as f32 + 200.0 * t as f32)).collect()
+        };
+        let mut done = Vec::new();
+        for k in 0..6u64 {
+            // A recorded frame the run is behind for is taken as it is (its people are known).
+            let d =
+                if k % 2 == 1 { pipeline.push_held(submitted(k, Some(people(k)))) } else { pipeline.push(submitted(k, Some(people(k)))) };
+            let d = d.unwrap();
+            assert_eq!(d.len(), 1, "with no workers a frame is finished as it is pushed");
+            done.extend(d);
+        }
+        done.extend(pipeline.flush().unwrap());
+        assert_eq!(done.iter().map(|d| d.index).collect::<Vec<_>>(), [0, 1, 2, 3, 4, 5], "in the order pushed");
+        assert!(done.iter().all(|d| !d.step.held), "recorded frames are never held");
+        for d in &done {
+            let boxes: Vec<_> = d.step.observations.iter().map(|o| (o.track, o.box_in_image)).collect();
+            let want: Vec<_> = people(d.index).iter().map(|o| (o.track, o.box_in_image)).collect();
+            assert_eq!(boxes, want, "frame {}: its own people", d.index);
+            // Every track has a state (the model steps on every frame).
+            let mut tracks: Vec<u32> = d.step.states.iter().map(|s| s.track).collect();
+            tracks.sort_unstable();
+            assert_eq!(tracks, (1..=d.index as u32 % 3 + 1).collect::<Vec<_>>(), "frame {}", d.index);
+            // Times and indices are the loop's, not recomputed.
+            assert!((d.time_s - d.index as f64 * 0.1).abs() < 1e-12);
+        }
+        // A frame of pixels alone has no tracker here: an error naming the frame, not a guess.
+        let e = pipeline.push(submitted(6, None)).unwrap_err().to_string();
+        assert!(e.contains("frame 6"), "{e}");
+    }
+}
