@@ -55,6 +55,25 @@ fn run_on(source: &Path, model: &Path, models: &Path, frames: &Path, extra: &[&s
     beckon(&args)
 }
 
+/// `beckon extract` of a bag's `/camera/image_raw` at 320 into session `session` of `data`.
+fn extract(bag: &Path, data: &Path, session: &str, models: &Path) -> Output {
+    beckon(&[
+        "extract",
+        "--source",
+        s(bag),
+        "--topic",
+        "/camera/image_raw",
+        "--out",
+        s(data),
+        "--session",
+        session,
+        "--models",
+        s(models),
+        "--size",
+        "320",
+    ])
+}
+
 /// Each frame record's tracks as (track, rounded box): what perception and tracking made of it.
 fn tracks(records: &[Value]) -> Vec<Vec<(u64, [i64; 4])>> {
     records
@@ -152,21 +171,7 @@ fn a_bag_rosbags_writes_plays_as_its_frames_do_on_the_stamps_clock() {
 
     // extract keeps the stamps' times and the measured rate.
     let data = dir.join("data");
-    let o = beckon(&[
-        "extract",
-        "--source",
-        s(&bag),
-        "--topic",
-        "/camera/image_raw",
-        "--out",
-        s(&data),
-        "--session",
-        "robot",
-        "--models",
-        s(&models),
-        "--size",
-        "320",
-    ]);
+    let o = extract(&bag, &data, "robot", &models);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let manifest: Value = serde_json::from_str(&std::fs::read_to_string(data.join("beckon-dataset.json")).unwrap()).unwrap();
     let fps = manifest["sessions"][0]["fps"].as_f64();
@@ -370,21 +375,7 @@ fn a_bag_of_one_pixel_wide_yuv_images_plays_whole() {
         let records = json_lines(&frames);
         assert_eq!(records.len(), 3, "{encoding}: every frame has its record");
         let data = dir.join(format!("data-{encoding}"));
-        let o = beckon(&[
-            "extract",
-            "--source",
-            s(&bag),
-            "--topic",
-            "/camera/image_raw",
-            "--out",
-            s(&data),
-            "--session",
-            "odd",
-            "--models",
-            s(&models),
-            "--size",
-            "320",
-        ]);
+        let o = extract(&bag, &data, "odd", &models);
         assert!(o.status.success(), "{encoding}: {}", String::from_utf8_lossy(&o.stderr));
         assert_eq!(json_lines(&data.join("sessions/odd.jsonl")).iter().filter(|l| l["time_s"].is_number()).count(), 3, "{encoding}");
     }

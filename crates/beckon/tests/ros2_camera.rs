@@ -501,3 +501,24 @@ fn ros_localhost_discovery_keeps_every_dds_socket_on_loopback() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_live_one_pixel_wide_yuv_camera_is_read_to_its_end() {
+    // Probe 4's panic, through a live Cyclone DDS publisher: a 1 x 4 yuv422 image is half a
+    // YUV pair a row. The run reads every frame it takes and ends when the camera stops.
+    let Some((log, summary, o, dir)) = faulty("ros2-camera-yuv", false, &["--topic-timeout", "2"], |beckon, camera| {
+        format!(
+            "mkdir -p tiny && printf '1 4' > tiny/size.txt && for i in 0 1 2 3 4 5 6 7 8 9; do printf '\\200\\200\\200\\200\\200\\200\\200\\200' > tiny/000$i.bgr; done; \
+             {beckon} 2> beckon.log & b=$!; sleep 1; {tiny} --fps 10 --count 20 --encoding yuv422 > camera.log 2>&1; \
+             rc=0; wait $b || rc=$?; echo \"exit $rc\" >> beckon.log",
+            tiny = camera.replace("/frames'", "/tiny'"),
+        )
+    }) else {
+        return;
+    };
+    assert!(o.status.success(), "{}\n{log}", String::from_utf8_lossy(&o.stderr));
+    assert!(log.contains("exit 0") && !log.contains("panicked"), "{log}");
+    let summary = summary.unwrap_or_else(|| panic!("{log}"));
+    assert!(summary["frames_read"].as_u64().is_some_and(|n| n >= 5), "{summary}");
+    std::fs::remove_dir_all(&dir).ok();
+}

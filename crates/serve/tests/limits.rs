@@ -18,6 +18,16 @@ fn closed_within(s: &mut TcpStream, within: Duration) -> bool {
     !matches!(s.read(&mut b), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock || e.kind() == std::io::ErrorKind::TimedOut)
 }
 
+/// A live view on a free loopback port with the test's token, and its address.
+fn start(limits: Limits) -> (LiveView, SocketAddr) {
+    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
+    let access = Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap();
+    let config = ServeConfig { addr, source: "test".into(), rule: EngagementConfig::paper(0.5), access, blur_faces: false, limits };
+    let view = LiveView::start(&config).unwrap();
+    let addr = view.local_addr();
+    (view, addr)
+}
+
 fn get_page(addr: SocketAddr) -> String {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
@@ -29,19 +39,7 @@ fn get_page(addr: SocketAddr) -> String {
 
 #[test]
 fn connections_are_capped_and_unanswered_ones_closed() {
-    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let access = Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap();
-    let limits = Limits { max_connections: 3, first_response_within: Duration::from_millis(600) };
-    let view = LiveView::start(&ServeConfig {
-        addr,
-        source: "test".into(),
-        rule: EngagementConfig::paper(0.5),
-        access,
-        blur_faces: false,
-        limits,
-    })
-    .unwrap();
-    let addr = view.local_addr();
+    let (view, addr) = start(Limits { max_connections: 3, first_response_within: Duration::from_millis(600) });
     assert!(get_page(addr).starts_with("HTTP/1.1 200"), "the page loads");
     // Three sockets that send nothing hold every place; a fourth takes the place of the
     // oldest, which is closed for it.
@@ -80,18 +78,7 @@ fn one_local_process_holding_80_connections_cannot_keep_the_operator_out() {
     // The default bounds (64 places, 10 s to a first answer). A hostile local process opens 80
     // connections and reopens each one the server closes, for 4 s; meanwhile the operator's 30
     // requests with the token must each be answered.
-    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let access = Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap();
-    let view = LiveView::start(&ServeConfig {
-        addr,
-        source: "test".into(),
-        rule: EngagementConfig::paper(0.5),
-        access,
-        blur_faces: false,
-        limits: Limits::default(),
-    })
-    .unwrap();
-    let addr = view.local_addr();
+    let (view, addr) = start(Limits::default());
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let hostile = {
         let stop = std::sync::Arc::clone(&stop);
@@ -148,18 +135,7 @@ fn tokenless_requests_of_any_kind_hold_no_place_and_the_operator_is_served() {
     // Now every request is checked first: without the token it is refused and closed, and a
     // connection that never carried the token can always be closed for a newer one. 200
     // tokenless connections of four kinds are held, each reopened as soon as it is closed.
-    let addr: SocketAddr = "127.0.0.1:0".parse().unwrap();
-    let access = Access::checked(addr, Some(TOKEN.into()), false, vec![]).unwrap();
-    let view = LiveView::start(&ServeConfig {
-        addr,
-        source: "test".into(),
-        rule: EngagementConfig::paper(0.5),
-        access,
-        blur_faces: false,
-        limits: Limits::default(),
-    })
-    .unwrap();
-    let addr = view.local_addr();
+    let (view, addr) = start(Limits::default());
     let requests: [&'static [u8]; 4] = [
         b"GET /nope HTTP/1.1\r\nHost: HOST\r\n\r\n",
         b"GET /ws HTTP/1.1\r\nHost: HOST\r\n\r\n",

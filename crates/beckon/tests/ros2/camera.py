@@ -57,6 +57,10 @@ class BrokenImage(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
     header: Header
 
 
+# Bytes a pixel of each raw encoding takes, for the rows' step.
+BYTES_PER_PIXEL = {"bgr8": 3, "rgb8": 3, "mono8": 1, "yuv422": 2, "yuv422_yuy2": 2}
+
+
 def bytes_at_once(kind):
     """`data` written from a bytes object at once: the same sequence<octet> on the wire and in
     the type's description, ~70x faster than Cyclone's element-by-element packing of 1.3 MB."""
@@ -83,6 +87,7 @@ def main():
     ap.add_argument("--frame-id", default="camera_test_optical_frame")
     ap.add_argument("--reliable", action="store_true")
     ap.add_argument("--stamps", default=None)
+    ap.add_argument("--encoding", default="bgr8", help="raw frames' encoding: NNNN.bgr holds its bytes, rows unpadded")
     args = ap.parse_args()
 
     ext = ".bgr" if args.kind == "raw" else ".jpg"
@@ -126,7 +131,8 @@ def main():
         elif args.type == "broken":
             writer.write(BrokenImage(header))
         elif args.kind == "raw":
-            writer.write(Image(header, height, width, "bgr8", 0, width * 3, data))
+            step = width * BYTES_PER_PIXEL[args.encoding]
+            writer.write(Image(header, height, width, args.encoding, 0, step, data))
         else:
             writer.write(CompressedImage(header, "jpeg", data))
     print(f"camera: published {count} frames", flush=True)
