@@ -296,6 +296,9 @@ pub struct SplitOutcome {
     pub train_windows: usize,
     /// Test windows (= scored frames).
     pub test_windows: usize,
+    /// The share of the test tracks' steps with a probability ([`TestOutcome::frame_coverage`]).
+    #[serde(default)]
+    pub frame_coverage: f64,
     /// Epochs run and the one kept.
     pub epochs_run: usize,
     /// The epoch whose weights were kept.
@@ -806,12 +809,26 @@ pub struct TestOutcome {
     pub track_trials: Vec<crate::rule_trials::TrackTrial>,
     /// Test windows (= scored frames).
     pub test_windows: usize,
+    /// The share of the test tracks' steps (as the runtime steps them) that get a probability:
+    /// a track's first 14 steps fill its window and get none.
+    pub frame_coverage: f64,
     /// Per scored frame: probability and label.
     pub frame_scores: Vec<(f32, bool)>,
     /// Per window: score and label.
     pub window_scores: Vec<(f32, bool)>,
     /// Per track with an intent onset: (frames since onset, probability).
     pub onset_curves: Vec<Vec<(i64, f32)>>,
+}
+
+/// Scored frames over every step of `test`: the share of labelled person-frames with a
+/// probability (0 when there are no steps).
+pub fn coverage(test: &[TrackSequence], scored_frames: usize) -> f64 {
+    let steps: usize = test.iter().map(|s| s.labels.len()).sum();
+    if steps == 0 {
+        0.0
+    } else {
+        scored_frames as f64 / steps as f64
+    }
 }
 
 /// Scores `scorer` on `test`: every frame with a full window, every window, each stress (drawn
@@ -880,6 +897,7 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
         session_trials,
         track_trials,
         test_windows: w.len(),
+        frame_coverage: coverage(test, w.len()),
         frame_scores,
         window_scores,
         onset_curves,
@@ -898,6 +916,7 @@ impl SplitOutcome {
             session_trials,
             track_trials,
             test_windows,
+            frame_coverage,
             frame_scores,
             window_scores,
             onset_curves,
@@ -916,6 +935,7 @@ impl SplitOutcome {
             window,
             train_windows: 0,
             test_windows,
+            frame_coverage,
             epochs_run: 0,
             kept_epoch: 0,
             train_seconds: 0.0,
@@ -1231,6 +1251,20 @@ mod tests {
         assert_eq!(cross_subject_splits(&seqs, 4, 7).unwrap(), splits, "the same seed, the same folds");
         assert_ne!(cross_subject_splits(&seqs, 4, 8).unwrap(), splits, "another seed, other folds");
         assert!(cross_subject_splits(&seqs, 13, 7).is_err(), "more folds than sessions");
+    }
+
+    #[test]
+    fn coverage_is_the_share_of_steps_a_full_window_scores() {
+        // Two tracks of 20 steps: each window scores its last step, so 6 of 20 each.
+        let seqs = sessions(1);
+        let scored = windows(&seqs, 1).len();
+        assert_eq!(scored, 2 * (20 - WINDOW_LEN + 1));
+        assert!((coverage(&seqs, scored) - 12.0 / 40.0).abs() < 1e-12);
+        // A track shorter than a window gets no probability at all.
+        let short = vec![TrackSequence::of_frames("s", 1, (0..10).collect(), vec![[0f32; FRAME_DIMS]; 10], vec![false; 10])];
+        assert_eq!(windows(&short, 1).len(), 0);
+        assert_eq!(coverage(&short, 0), 0.0);
+        assert_eq!(coverage(&[], 0), 0.0);
     }
 
     #[test]

@@ -18,6 +18,9 @@ pub use crate::output::{staged, write_json_and_markdown, DataFacts, Summary, Tes
 pub struct ConfigReport {
     /// Frame-level AUROC.
     pub frame_auroc: Summary,
+    /// The share of the test tracks' steps that get a probability (beside every AUROC: frames
+    /// without one are not in it).
+    pub frame_coverage: Summary,
     /// Frame-level macro-F1.
     pub frame_macro_f1: Summary,
     /// Frame-level balanced accuracy.
@@ -47,6 +50,7 @@ impl ConfigReport {
         let f = |g: &dyn Fn(&SplitOutcome) -> f64| Summary::of(splits.iter().map(g).collect());
         Self {
             frame_auroc: f(&|s| s.frame.auroc),
+            frame_coverage: f(&|s| s.frame_coverage),
             frame_macro_f1: f(&|s| s.frame.macro_f1),
             frame_bal_acc: f(&|s| s.frame.bal_acc),
             window_auroc: f(&|s| s.window.auroc),
@@ -163,16 +167,17 @@ pub fn table(r: &Report) -> String {
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "| configuration | Frame F1 (macro) | Frame bal. acc. | Frame AUROC | Window F1 (macro) | Window bal. acc. | Window AUROC |"
+        "| configuration | Frame F1 (macro) | Frame bal. acc. | Frame AUROC | Coverage | Window F1 (macro) | Window bal. acc. | Window AUROC |"
     );
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
     for (k, c) in &r.configs {
         let _ = writeln!(
             md,
-            "| {k} | {} | {} | {} | {} | {} | {} |",
+            "| {k} | {} | {} | {} | {} | {} | {} | {} |",
             cell(&c.frame_macro_f1),
             cell(&c.frame_bal_acc),
             cell(&c.frame_auroc),
+            cell(&c.frame_coverage),
             cell(&c.window_macro_f1),
             cell(&c.window_bal_acc),
             cell(&c.window_auroc)
