@@ -423,8 +423,11 @@ fn forged_data_frags_neither_take_memory_nor_pass_for_a_camera_that_stopped() {
     // ends", exit 0. Now: resident memory stays within 100 MB, frames keep flowing, and the
     // silence after the camera stops, under attack, ends the run with an error that says so.
     let forge = s(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2/forge_datafrag.py"));
+    // The camera sends JPEGs: a raw 640 x 480 image is 15 fragments, and under load the ones a
+    // best-effort reader only partly receives are rightly held (up to 10 s, within the topics'
+    // budget), which would be counted against the attack (149 MB once, with a build beside it).
     let Some((log, summary, o, dir)) =
-        faulty("ros2-camera-forged", false, &["--topic-timeout", "3", "--frames", "frames.jsonl"], |beckon, camera| {
+        faulty("ros2-camera-forged", true, &["--topic-timeout", "3", "--frames", "frames.jsonl"], |beckon, camera| {
             format!(
                 "{beckon} 2> beckon.log & b=$!; sleep 1; \
              {camera} --fps 30 --count 150 > camera.log 2>&1 & c=$!; sleep 1.5; \
@@ -439,6 +442,7 @@ fn forged_data_frags_neither_take_memory_nor_pass_for_a_camera_that_stopped() {
     let forged: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("forged.json")).unwrap()).unwrap();
     let grew_mb = (forged["peak_rss_kb"].as_f64().unwrap() - forged["start_rss_kb"].as_f64().unwrap()) / 1024.0;
     assert!(forged["sent"].as_u64().unwrap() > 500, "{forged}");
+    eprintln!("forged fragments: resident memory grew {grew_mb:.1} MB: {forged}");
     assert!(grew_mb < 100.0, "resident memory grew {grew_mb:.0} MB under forged fragments: {forged}");
     let summary = summary.unwrap_or_else(|| panic!("{log}"));
     assert!(summary["messages_refused"].as_u64().is_some_and(|n| n > 100), "the refused samples are counted: {summary}");
