@@ -230,7 +230,8 @@ fn serve_on(
 /// (`/`) by its token and Host, everything else (the WebSocket, the label page's API) by token,
 /// Host, Origin and `Sec-Fetch-Site` too. A refused request is answered 403 and its connection
 /// closed, so it holds no place under the connection bound; one that passes makes its connection
-/// trusted (see [`limits`]). Handlers check again: they are also reached by tests without this.
+/// trusted (see [`limits`]). The handlers keep their own checks as a second line (a route
+/// added without thought still refuses), at the cost of one header comparison.
 async fn checked(access: Arc<access::Checker>, request: axum::extract::Request, next: axum::middleware::Next) -> Response {
     let passed = if request.uri().path() == "/" {
         access.page(request.uri(), request.headers())
