@@ -349,14 +349,20 @@ fn perceiving_every_fifth_frame_does_not_split_the_tracks() {
 fn realtime_holds_the_frames_it_is_behind_for_instead_of_dropping_them() {
     let Some(shared) = shared() else { return };
     let (dir, model) = setup("realtime-hold");
-    // One thread at 640: perception slower than vtest's 10 fps on a 2-core machine, so the run
-    // falls behind the source's clock.
+    // 40 frames of vtest at 100 fps: perception at 640 takes far more than the 10 ms a frame
+    // has on any CPU, so the run is behind from its second frame whatever else the machine
+    // runs (vtest's own 10 fps was sometimes kept up with, and the test then asserted nothing).
+    let frames_dir = dir.join("frames");
+    std::fs::create_dir(&frames_dir).unwrap();
+    for i in 0..40 {
+        std::fs::copy(shared.join("media/vtest_0300.png"), frames_dir.join(format!("f{i:03}.png"))).unwrap();
+    }
     let run = |extra: &[&str]| {
         let (frames, summary) = (dir.join("frames.jsonl"), dir.join("summary.json"));
         let mut args = run_args(&shared, &model, "640");
-        args.extend(
-            ["--max-frames", "40", "--realtime", "--threads", "1", "--events", dir.join("e.jsonl").to_str().unwrap()].map(str::to_owned),
-        );
+        let source = args.iter().position(|a| a == "--source").unwrap() + 1;
+        args[source] = frames_dir.to_str().unwrap().to_owned();
+        args.extend(["--fps", "100", "--realtime", "--threads", "1", "--events", dir.join("e.jsonl").to_str().unwrap()].map(str::to_owned));
         args.extend(["--frames", frames.to_str().unwrap(), "--summary", summary.to_str().unwrap()].map(str::to_owned));
         args.extend(extra.iter().map(|s| s.to_string()));
         let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
@@ -364,8 +370,17 @@ fn realtime_holds_the_frames_it_is_behind_for_instead_of_dropping_them() {
         let s: Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
         (s, json_lines(&frames))
     };
+    // A video keeps its own clock: --fps there is refused, before any output exists.
+    let mut video = run_args(&shared, &model, "640");
+    video.extend(["--fps", "100", "--summary", dir.join("video-summary.json").to_str().unwrap()].map(str::to_owned));
+    let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&video).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--fps is for a folder of frames"));
+    assert!(!dir.join("video-summary.json").exists());
     let (dropping, records) = run(&["--drop-late"]);
     assert_eq!(dropping["frames_held"], 0);
+    assert_eq!(dropping["source_fps"], 100.0);
+    assert!(dropping["frames_dropped"].as_u64().unwrap() > 0, "{dropping}");
     assert_eq!(dropping["frames_processed"].as_u64().unwrap() + dropping["frames_dropped"].as_u64().unwrap(), 40, "{dropping}");
     assert_eq!(records.len() as u64, dropping["frames_processed"].as_u64().unwrap());
     let (holding, records) = run(&[]);
@@ -374,9 +389,7 @@ fn realtime_holds_the_frames_it_is_behind_for_instead_of_dropping_them() {
     assert_eq!(records.len(), 40);
     let held = records.iter().filter(|r| r["held"] == true).count() as u64;
     assert_eq!(held, holding["frames_held"].as_u64().unwrap());
-    if dropping["frames_dropped"].as_u64().unwrap() > 0 {
-        assert!(held > 0, "a run that drops frames when behind holds them instead: {holding}");
-    }
+    assert!(held > 0, "a run behind its source holds frames: {holding}");
     // A held frame shows the people of the frame perceived before it.
     for w in records.windows(2).filter(|w| w[1]["held"] == true) {
         let ids = |r: &Value| r["tracks"].as_array().unwrap().iter().map(|t| t["track"].clone()).collect::<Vec<_>>();

@@ -69,6 +69,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
     run(RunArgs {
         source,
         topic: None,
+        fps: None,
         topic_timeout: None,
         model: args.model.clone(),
         outputs: OutputArgs {

@@ -250,6 +250,11 @@ pub struct RunArgs {
     /// A bag's image topic (sensor_msgs/Image or CompressedImage) [default: its only one].
     #[arg(long)]
     pub topic: Option<String>,
+    /// Frames per second of an image folder: its frame times, which the motion values, the
+    /// engagement rule and --realtime count in seconds [default: one frame a second]. A video,
+    /// bag or topic has its own clock.
+    #[arg(long, value_parser = super::values::frame_rate)]
+    pub fps: Option<f64>,
     /// Intent checkpoint from `beckon train`. Motion values and the engagement rule count
     /// seconds of the source's timestamps; the default model steps once per perceived frame
     /// (trained for cameras from 5 to 30 fps), a checkpoint with `stepping: clock` at its
@@ -321,8 +326,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         return Err(super::UsageError("--topic-timeout is for a `ros2:` source".into()).into());
     }
     // The source opens before any output is created: a bad source leaves nothing behind.
-    let options = SourceOptions { topic: args.topic.clone(), ..SourceOptions::default() };
+    let options = SourceOptions { topic: args.topic.clone(), fps: args.fps };
     let source = open_source(&args, &options)?;
+    if args.fps.is_some() && !matches!(source, Source::Images(_)) {
+        return Err(super::UsageError("--fps is for a folder of frames; a video, bag or topic has its own clock".into()).into());
+    }
     let rule = super::engagement_rule(&ckpt, args.tau)?;
     let mut pipeline = Pipeline::with_workers(&ckpt, args.perception.perceivers()?, rule)?;
     let name = args.source.display().to_string();
