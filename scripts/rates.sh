@@ -13,6 +13,8 @@
 #               (models/README.md, "Anticipation")
 #   clock-15, clock-20  clock-10-deployment on a 15 or 20 Hz clock (models/README.md, "The
 #               model's clock: 15 or 20 steps a second")
+#   clock-10-first  clock-10-deployment with a probability from each track's first step
+#               (--first-probability first-step; issue 52)
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -33,6 +35,7 @@ CONFIGS=(
   "clock-10-lead=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --label-lead-s 0.5"
   "clock-15=--camera-rates 30,15,10,5 --stepping clock --clock-hz 15 --rule-ranking deployment"
   "clock-20=--camera-rates 30,15,10,5 --stepping clock --clock-hz 20 --rule-ranking deployment"
+  "clock-10-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --first-probability first-step"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()

@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 mod common;
-use common::{json_lines, shared};
+use common::{json_lines, run_args, setup_with, shared};
 
 use std::path::Path;
 use std::process::Command;
@@ -67,6 +67,60 @@ fn replay_streams_the_live_runtime_and_draws_the_labels() {
     assert_eq!(o.status.code(), Some(1));
     assert!(err.trim().lines().count() == 1 && err.contains("no session `20990101_000000`"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Each track's first frame record in `records` (`run --frames` / `replay --frames`), by track.
+fn first_records(records: &[serde_json::Value]) -> std::collections::BTreeMap<u64, serde_json::Value> {
+    let mut first = std::collections::BTreeMap::new();
+    for r in records {
+        for t in r["tracks"].as_array().unwrap() {
+            first.entry(t["track"].as_u64().unwrap()).or_insert_with(|| t.clone());
+        }
+    }
+    first
+}
+
+/// A checkpoint trained with `--first-probability first-step` gives every track a probability
+/// on its first frame in `run` (from pixels) and `replay` (a recorded session) alike, and says
+/// so on its card; the same training without it gives none there.
+#[test]
+fn a_first_step_model_scores_each_tracks_first_frame_in_run_and_replay() {
+    let Some(shared) = shared() else { return };
+    let data = shared.join("data/mint-rvae/Env1_2");
+    for (flags, first_scored) in [(&["--first-probability", "first-step"][..], true), (&[][..], false)] {
+        let (dir, model) = setup_with(if first_scored { "first-step" } else { "full-window" }, flags);
+        let card = Command::new(env!("CARGO_BIN_EXE_beckon")).args(["models", "card", model.to_str().unwrap()]).output().unwrap();
+        let card = String::from_utf8_lossy(&card.stdout);
+        assert_eq!(card.contains("from a track's first step"), first_scored, "{card}");
+        let frames = dir.join("replay-frames.jsonl");
+        let o = Command::new(env!("CARGO_BIN_EXE_beckon"))
+            .args(["replay", "--data", data.to_str().unwrap(), "--session", SESSION, "--model", model.to_str().unwrap()])
+            .args(["--events", dir.join("e.jsonl").to_str().unwrap(), "--frames", frames.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let replayed = first_records(&json_lines(&frames));
+        let mut args = run_args(&shared, &model, "640");
+        let frames = dir.join("run-frames.jsonl");
+        args.extend(
+            ["--max-frames", "30", "--events", dir.join("r.jsonl").to_str().unwrap(), "--frames", frames.to_str().unwrap()]
+                .map(str::to_owned),
+        );
+        let o = Command::new(env!("CARGO_BIN_EXE_beckon")).args(&args).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let ran = first_records(&json_lines(&frames));
+        assert!(!replayed.is_empty() && ran.len() >= 2, "{} replayed tracks, {} run", replayed.len(), ran.len());
+        for (what, first) in [("replay", &replayed), ("run", &ran)] {
+            for (track, state) in first {
+                let p = &state["probability"];
+                assert_eq!(p.is_number(), first_scored, "{what} track {track}'s first frame: {state} ({flags:?})");
+                if first_scored {
+                    assert!((0.0..=1.0).contains(&p.as_f64().unwrap()), "{what}: {state}");
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
 
 /// The probe's rates, worker counts and ROS 2 names: refused as usage errors (exit 2), never

@@ -30,7 +30,7 @@ pub fn rule_on(
     gates: bool,
     ranking: RuleRanking,
 ) -> EngagementConfig {
-    let probs = live_probabilities(&fitted.model, valid, &fitted.standardiser, set, fitted.temperature);
+    let probs = live_probabilities(&fitted.model, valid, &fitted.standardiser, set, fitted.temperature, fitted.feed.first);
     tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), gates, ranking)
 }
 

@@ -92,6 +92,14 @@ pub struct ExperimentConfig {
     /// ([`TrackSequence::with_label_lead`]); validation and test keep the labels as they are.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label_lead_s: Option<f64>,
+    /// Beyond the paper: when a track's first probability comes (scored, tuned and calibrated
+    /// as the runtime will give it).
+    #[serde(default, skip_serializing_if = "is_default_first")]
+    pub first_probability: beckon_models::FirstProbability,
+}
+
+fn is_default_first(f: &beckon_models::FirstProbability) -> bool {
+    *f == beckon_models::FirstProbability::default()
 }
 
 fn is_default_ranking(r: &crate::rule_trials::RuleRanking) -> bool {
@@ -104,6 +112,7 @@ impl ExperimentConfig {
         crate::stress::Feed {
             stepping: self.stepping.unwrap_or(beckon_models::Stepping::Clock),
             rate_hz: self.rate_hz.unwrap_or(beckon_core::time::RELEASE_RATE_HZ),
+            first: self.first_probability,
         }
     }
 }
@@ -243,6 +252,7 @@ impl ExperimentConfig {
             stepping: None,
             rate_hz: None,
             label_lead_s: None,
+            first_probability: beckon_models::FirstProbability::FullWindow,
         }
     }
 
@@ -373,27 +383,36 @@ pub fn trial_facts(trials: &[crate::rule_trials::SessionTrial]) -> (f64, Option<
 }
 
 /// Stride-1 windows over `seqs` with `model`'s frame scores and window scores.
-type TestScores = (Vec<beckon_features::WindowRef>, Vec<(f32, bool)>, Vec<(f32, bool)>);
+/// A test side scored: the runtime's per-step probabilities, their frame scores and the
+/// window scores.
+struct TestScores {
+    scored: crate::scoring::Scored,
+    frame_scores: Vec<(f32, bool)>,
+    window_scores: Vec<(f32, bool)>,
+}
 
-/// Frame and window scores of `model` on stride-1 windows over `seqs` (temperature-scaled
-/// when `temperature` is given).
-fn test_scores(model: &TemporalModel, seqs: &[TrackSequence], st: &Standardiser, set: FeatureSet, temperature: Option<f64>) -> TestScores {
-    let (w, mut p) = scores(model, seqs, st, set);
-    if let Some(t) = temperature {
-        p.iter_mut().for_each(|v| *v = crate::calibration::apply_temperature(*v, t));
-    }
-    let frame_scores = last_frame_scores(seqs, &w, &p);
-    let window_scores = w
+fn test_scores(
+    model: &TemporalModel,
+    seqs: &[TrackSequence],
+    st: &Standardiser,
+    set: FeatureSet,
+    temperature: Option<f64>,
+    feed: crate::stress::Feed,
+) -> TestScores {
+    let scored = crate::scoring::scored(model, seqs, st, set, temperature, feed.first);
+    let frame_scores = scored.frame_scores(seqs);
+    let window_scores = scored
+        .windows
         .iter()
         .enumerate()
         .map(|(i, wr)| {
             (
-                window_score(&p[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]),
+                window_score(&scored.outputs[i * WINDOW_LEN..(i + 1) * WINDOW_LEN]),
                 beckon_features::window_label(&seqs[wr.sequence].labels[wr.start..wr.start + WINDOW_LEN]),
             )
         })
         .collect();
-    (w, frame_scores, window_scores)
+    TestScores { scored, frame_scores, window_scores }
 }
 
 fn unzip(v: &[(f32, bool)]) -> (Vec<f32>, Vec<bool>) {
@@ -515,6 +534,7 @@ impl Fitted {
         header.engagement = self.tuned_rule;
         header.rate_hz = Some(self.feed.rate_hz);
         header.stepping = Some(self.feed.stepping);
+        header.first_probability = self.feed.first;
         header.camera_rates = cfg.camera_rates.iter().map(|&r| f64::from(r)).collect();
         header
     }
@@ -645,10 +665,8 @@ pub fn fit_from(
     let train_seconds = started.elapsed().as_secs_f64();
 
     // Calibrated first, so that a tuned threshold applies to the probabilities the robot sees.
-    let valid_scores = (!valid.is_empty() && (cfg.tune_threshold || cfg.calibrate)).then(|| {
-        let (w, p) = scores(&trained.model, &valid, &st, cfg.features);
-        last_frame_scores(&valid, &w, &p)
-    });
+    let valid_scores = (!valid.is_empty() && (cfg.tune_threshold || cfg.calibrate))
+        .then(|| crate::scoring::scored(&trained.model, &valid, &st, cfg.features, None, feed.first).frame_scores(&valid));
     let temperature = match valid_scores.as_ref().filter(|_| cfg.calibrate) {
         Some(s) => Some(crate::calibration::fit_temperature(s)),
         None => init.and_then(|i| i.from.temperature),
@@ -662,7 +680,7 @@ pub fn fit_from(
         _ => init.map_or(cfg.tau, |i| i.from.threshold),
     };
     let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
-        let probs = crate::rule_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature);
+        let probs = crate::rule_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature, feed.first);
         crate::rule_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), cfg.tune_gate, cfg.rule_ranking)
     });
     let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));
@@ -841,16 +859,16 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
     // steps, not one per recorded frame (the stresses start from the recording itself).
     let recorded = test;
     let test = &*crate::stress::as_recorded_feeds(recorded, feed);
-    let (w, frame_scores, window_scores) = test_scores(model, test, st, features, temperature);
+    let TestScores { scored, frame_scores, window_scores } = test_scores(model, test, st, features, temperature, feed);
     // The same model on the test side as another perception stack would give it.
     let stress = stresses
         .iter()
         .map(|&s| {
             let stressed = crate::stress::apply(s, recorded, seed, feed);
-            let (_, f, w) = test_scores(model, &stressed, st, features, temperature);
-            let ((fs, ft), (ws, wt)) = (unzip(&f), unzip(&w));
+            let t = test_scores(model, &stressed, st, features, temperature, feed);
+            let ((fs, ft), (ws, wt)) = (unzip(&t.frame_scores), unzip(&t.window_scores));
             // Trials as the runtime would play them: its rule counts the stressed steps.
-            let probs = crate::rule_trials::live_probabilities(model, &stressed, st, features, temperature);
+            let probs = crate::rule_trials::live_probabilities(model, &stressed, st, features, temperature, feed.first);
             let (sessions, tracks) = crate::rule_trials::replay_trials(&stressed, &probs, &rule, 0);
             let (trial_accuracy, lag_median_s) = trial_facts(&sessions);
             let o = crate::rule_trials::summarise(sessions, tracks, Vec::new(), beckon_core::time::RELEASE_RATE_HZ);
@@ -869,24 +887,18 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
         .collect();
 
     // The test sessions as trials of the live rule.
-    let probs = crate::rule_trials::live_probabilities(model, test, st, features, temperature);
+    let probs = crate::rule_trials::live_probabilities(model, test, st, features, temperature, feed.first);
     let (session_trials, track_trials) = crate::rule_trials::replay_trials(test, &probs, &rule, 0);
 
     // Onset-aligned curves: tracks whose label turns from 0 to 1.
-    let mut onset_curves = Vec::new();
-    let mut cursor = 0;
-    for (si, s) in test.iter().enumerate() {
-        let scored: Vec<(usize, f32)> = w[cursor..]
-            .iter()
-            .take_while(|wr| wr.sequence == si)
-            .enumerate()
-            .map(|(j, wr)| (wr.start + WINDOW_LEN - 1, frame_scores[cursor + j].0))
-            .collect();
-        cursor += scored.len();
-        if let Some(onset) = s.labels.windows(2).position(|p| !p[0] && p[1]).map(|i| i + 1) {
-            onset_curves.push(scored.iter().map(|&(t, p)| (t as i64 - onset as i64, p)).collect());
-        }
-    }
+    let onset_curves = test
+        .iter()
+        .zip(&scored.steps)
+        .filter_map(|(s, steps)| {
+            let onset = s.labels.windows(2).position(|p| !p[0] && p[1])? as i64 + 1;
+            Some(steps.iter().enumerate().filter_map(|(t, p)| Some((t as i64 - onset, (*p)?))).collect())
+        })
+        .collect();
 
     let ((fs, ft), (ws, wt)) = (unzip(&frame_scores), unzip(&window_scores));
     TestOutcome {
@@ -896,8 +908,8 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
         frame_ece: crate::calibration::ece(&frame_scores, crate::calibration::ECE_BINS),
         session_trials,
         track_trials,
-        test_windows: w.len(),
-        frame_coverage: coverage(test, w.len()),
+        test_windows: scored.windows.len(),
+        frame_coverage: coverage(test, scored.scored_steps()),
         frame_scores,
         window_scores,
         onset_curves,

@@ -5,7 +5,7 @@
 //! by a declared ranking. `offline_trials` runs them under the protocols' splits.
 
 use beckon_core::Session;
-use beckon_features::{FeatureSet, Standardiser, TrackSequence, WINDOW_LEN};
+use beckon_features::{FeatureSet, Standardiser, TrackSequence};
 use beckon_models::checkpoint::Checkpoint;
 use beckon_models::{ApproachGate, TemporalModel};
 use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, Transition, FORGET_AFTER_S};
@@ -176,14 +176,16 @@ pub fn stream_session(checkpoint: &Checkpoint, rule: EngagementConfig, session: 
 }
 
 /// Per step of each sequence, the probability the live runtime gives it (`None` for the first
-/// 14 steps of each live stretch, which have no full window yet): the batch scores of windows
-/// that never cross a gap the runtime forgets a track over, so equal to what `Streamer` streams.
+/// 14 steps of each live stretch, which have no full window yet, unless `first` gives them
+/// one): the batch scores of windows that never cross a gap the runtime forgets a track over,
+/// so equal to what `Streamer` streams.
 pub fn live_probabilities(
     model: &TemporalModel,
     seqs: &[TrackSequence],
     st: &Standardiser,
     set: FeatureSet,
     temperature: Option<f64>,
+    first: beckon_models::FirstProbability,
 ) -> Vec<Vec<Option<f32>>> {
     let (mut pieces, mut owner) = (Vec::new(), Vec::new());
     for (i, s) in seqs.iter().enumerate() {
@@ -192,12 +194,10 @@ pub fn live_probabilities(
             pieces.push(s.slice(r));
         }
     }
-    let (w, p) = crate::scoring::scores(model, &pieces, st, set);
+    let scored = crate::scoring::scored(model, &pieces, st, set, temperature, first);
     let mut out: Vec<Vec<Option<f32>>> = seqs.iter().map(|s| vec![None; s.frames.len()]).collect();
-    for (k, wr) in w.iter().enumerate() {
-        let (i, offset) = owner[wr.sequence];
-        let v = p[k * WINDOW_LEN + WINDOW_LEN - 1];
-        out[i][offset + wr.start + WINDOW_LEN - 1] = Some(temperature.map_or(v, |t| crate::calibration::apply_temperature(v, t)));
+    for (&(i, offset), steps) in owner.iter().zip(&scored.steps) {
+        out[i][offset..offset + steps.len()].copy_from_slice(steps);
     }
     out
 }

@@ -55,12 +55,14 @@ pub struct Feed {
     pub stepping: Stepping,
     /// The clock's steps per second (with [`Stepping::Clock`]).
     pub rate_hz: f64,
+    /// Which of a track's steps get a probability.
+    pub first: beckon_models::FirstProbability,
 }
 
 impl Feed {
     /// How the runtime feeds the model of `header`.
     pub fn of(header: &beckon_models::CheckpointHeader) -> Self {
-        Self { stepping: header.stepping(), rate_hz: header.rate_hz() }
+        Self { stepping: header.stepping(), rate_hz: header.rate_hz(), first: header.first_probability }
     }
 }
 
@@ -382,9 +384,9 @@ mod tests {
     }
 
     /// The runtime's feed before rate-robust models: a clock at 10 steps a second.
-    const CLOCK_10: Feed = Feed { stepping: Stepping::Clock, rate_hz: 10.0 };
+    const CLOCK_10: Feed = Feed { stepping: Stepping::Clock, rate_hz: 10.0, first: beckon_models::FirstProbability::FullWindow };
     /// Per perceived frame.
-    const PER_FRAME: Feed = Feed { stepping: Stepping::PerFrame, rate_hz: 28.0 };
+    const PER_FRAME: Feed = Feed { stepping: Stepping::PerFrame, rate_hz: 28.0, first: beckon_models::FirstProbability::FullWindow };
 
     fn apply(stress: Stress, sequences: &[TrackSequence], seed: u64) -> Vec<TrackSequence> {
         super::apply(stress, sequences, seed, CLOCK_10)

@@ -5,14 +5,14 @@
 
 use beckon_core::{Frame, Observation, Session, SessionMeta};
 use beckon_evaluation::offline_trials::{
-    deployment_cost, live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, stream_session, summarise, tune_rule,
-    OfflineTrials, OfflineTrialsConfig, RuleRanking, TrackDecisions, LAG_GOAL_S,
+    deployment_cost, live_probabilities, replay_trials, rule_grid, run_offline_trials, score_trials, summarise, tune_rule, OfflineTrials,
+    OfflineTrialsConfig, RuleRanking, TrackDecisions, LAG_GOAL_S,
 };
 use beckon_evaluation::stress::{apply, Stress};
 use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
 use beckon_features::{track_sequences, FeatureSet, MULTIMODAL_DIMS};
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
-use beckon_models::{ApproachGate, EngagementConfig};
+use beckon_models::{ApproachGate, EngagementConfig, FirstProbability};
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
 use beckon_runtime::{DisengageReason, EventKind, IntentRuntime};
 
@@ -140,7 +140,8 @@ fn gated(tau: f32) -> EngagementConfig {
 #[test]
 fn replayed_trials_equal_streamed_trials() {
     // Real sessions (tracks with gaps the runtime forgets over, a second person), a real model:
-    // what every protocol report computes from batch scores must be what `run` would do.
+    // what every protocol report computes from batch scores must be what `run` would do, with
+    // the first probability once a window is full and from a track's first step alike.
     let Some(ReleaseSplit { mut sessions, test_ids, cfg, fitted, checkpoint, .. }) = release_split(3) else { return };
     // A track unseen for 0.7 s in the middle (longer than the runtime's memory) in each test
     // session, so that the runtime restarts it and replaying must too.
@@ -153,36 +154,67 @@ fn replayed_trials_equal_streamed_trials() {
     let test: Vec<_> = track_sequences(&sessions).unwrap().into_iter().filter(|s| test_ids.contains(&s.session)).collect();
     let gaps = test.iter().filter(|s| beckon_runtime::live_stretches(&s.times_s, beckon_runtime::FORGET_AFTER_S).len() > 1).count();
     assert!(gaps > 0, "the test side has tracks the runtime restarts");
-    let probs = live_probabilities(&fitted.model, &test, &fitted.standardiser, cfg.features, None);
-    let mut engaged_somewhere = 0;
-    for rule in [
-        EngagementConfig::paper(0.3),
-        EngagementConfig::paper(0.5),
-        EngagementConfig { tau: 0.6, release_tau: 0.4, engage_s: 0.3, window_s: 1.0, release_s: 0.5, gate: None },
-        gated(0.3),
-    ] {
-        let mut decided = vec![TrackDecisions::default(); test.len()];
-        for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
-            for e in stream_session(&checkpoint, rule, session, 28.0) {
-                let k = test.iter().position(|s| s.session == session.meta.id && s.track == e.track).unwrap();
-                let i = test[k].frames.iter().position(|&f| u64::from(f) == e.frame);
-                match (e.event, e.reason) {
-                    (EventKind::Engage, _) => decided[k].engages.push(e.frame as u32),
-                    (EventKind::Disengage, Some(DisengageReason::IntentFell)) if i.is_some_and(|i| test[k].labels[i]) => {
-                        decided[k].flicker += 1
+    for first in [FirstProbability::FullWindow, FirstProbability::FirstStep] {
+        let checkpoint = Checkpoint {
+            header: CheckpointHeader { first_probability: first, ..checkpoint.header.clone() },
+            model: checkpoint.model.clone(),
+        };
+        let probs = live_probabilities(&fitted.model, &test, &fitted.standardiser, cfg.features, None, first);
+        let mut engaged_somewhere = 0;
+        for rule in [
+            EngagementConfig::paper(0.3),
+            EngagementConfig::paper(0.5),
+            EngagementConfig { tau: 0.6, release_tau: 0.4, engage_s: 0.3, window_s: 1.0, release_s: 0.5, gate: None },
+            gated(0.3),
+        ] {
+            let mut decided = vec![TrackDecisions::default(); test.len()];
+            let mut compared = [0usize; 2];
+            for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
+                let index = |track: u32| test.iter().position(|s| s.session == session.meta.id && s.track == track).unwrap();
+                let (mut events, mut frames) = (Vec::new(), Vec::new());
+                let end = beckon_runtime::stream_session(&checkpoint, rule, session, 28.0, |frame, e, states| {
+                    events.extend(e);
+                    frames.push((frame, states));
+                });
+                events.extend(end);
+                // Each step's streamed probability is the replayed one, and with `first-step` a
+                // track's first frame has one.
+                for (frame, states) in frames {
+                    for st in states {
+                        let k = index(st.track);
+                        let i = test[k].frames.iter().position(|&f| f == frame).unwrap();
+                        match (st.probability, probs[k][i]) {
+                            (Some(a), Some(b)) => assert!((a - b).abs() < 1e-5, "{first:?} track {} frame {frame}: {a} vs {b}", st.track),
+                            (a, b) => assert_eq!(a.is_some(), b.is_some(), "{first:?} track {} frame {frame}", st.track),
+                        }
+                        compared[usize::from(i == 0)] += 1;
+                        if i == 0 {
+                            assert_eq!(st.probability.is_some(), first == FirstProbability::FirstStep, "{first:?}: a track's first frame");
+                        }
                     }
-                    _ => {}
+                }
+                for e in events {
+                    let k = index(e.track);
+                    let i = test[k].frames.iter().position(|&f| u64::from(f) == e.frame);
+                    match (e.event, e.reason) {
+                        (EventKind::Engage, _) => decided[k].engages.push(e.frame as u32),
+                        (EventKind::Disengage, Some(DisengageReason::IntentFell)) if i.is_some_and(|i| test[k].labels[i]) => {
+                            decided[k].flicker += 1
+                        }
+                        _ => {}
+                    }
                 }
             }
+            assert!(compared[0] > 1000 && compared[1] > 10, "{compared:?}");
+            let streamed = score_trials(&test, &decided, 0);
+            let replayed = replay_trials(&test, &probs, &rule, 0);
+            assert_eq!(replayed, streamed, "{first:?} rule {rule:?}");
+            engaged_somewhere += streamed.0.iter().filter(|t| t.detected).count();
         }
-        let streamed = score_trials(&test, &decided, 0);
-        let replayed = replay_trials(&test, &probs, &rule, 0);
-        assert_eq!(replayed, streamed, "rule {rule:?}");
-        engaged_somewhere += streamed.0.iter().filter(|t| t.detected).count();
+        assert!(engaged_somewhere > 0, "the comparison saw engagements");
+        // The gate changed what these real tracks did: it is read, live and replayed alike.
+        assert_ne!(replay_trials(&test, &probs, &gated(0.3), 0).1, replay_trials(&test, &probs, &EngagementConfig::paper(0.3), 0).1);
     }
-    assert!(engaged_somewhere > 0, "the comparison saw engagements");
-    // The gate changed what these real tracks did: it is read, live and replayed alike.
-    assert_ne!(replay_trials(&test, &probs, &gated(0.3), 0).1, replay_trials(&test, &probs, &EngagementConfig::paper(0.3), 0).1);
 }
 
 #[test]
@@ -191,7 +223,7 @@ fn perceiving_every_other_frame_live_is_the_perceive_every_2_stress() {
     // the runtime perceives the even frames and repeats their people on the odd ones.
     let Some(ReleaseSplit { sessions, test_ids, test, cfg, fitted, checkpoint }) = release_split(2) else { return };
     let held = apply(Stress::PerceiveEvery2, &test, 0, beckon_evaluation::stress::Feed::of(&checkpoint.header));
-    let probs = live_probabilities(&fitted.model, &held, &fitted.standardiser, cfg.features, None);
+    let probs = live_probabilities(&fitted.model, &held, &fitted.standardiser, cfg.features, None, fitted.feed.first);
 
     let mut live = std::collections::HashMap::new();
     for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {

@@ -66,6 +66,40 @@ impl Stepping {
     }
 }
 
+/// When a track's first probability comes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FirstProbability {
+    /// Once the track's 15-step window is full (the paper's; every checkpoint before issue 52):
+    /// the steps before it have none.
+    #[default]
+    FullWindow,
+    /// From the track's first step: a recurrent model's output after the steps the track has
+    /// had (its state started at the track's first step), which training's loss on every step
+    /// of a window fits; from the 15th step on, the full window's as before. A GRU or LSTM only:
+    /// the Transformer attends over the whole window.
+    FirstStep,
+}
+
+impl FirstProbability {
+    /// Its name in flags and cards.
+    pub fn name(self) -> &'static str {
+        match self {
+            FirstProbability::FullWindow => "full-window",
+            FirstProbability::FirstStep => "first-step",
+        }
+    }
+
+    /// Whether `arch` can give it.
+    pub fn fits(self, arch: crate::Arch) -> bool {
+        self == FirstProbability::FullWindow || arch != crate::Arch::Transformer
+    }
+
+    fn is_default(&self) -> bool {
+        *self == FirstProbability::default()
+    }
+}
+
 /// Everything but the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointHeader {
@@ -105,6 +139,10 @@ pub struct CheckpointHeader {
     /// those rates deliver the training data (empty: the data's own rate only).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub camera_rates: Vec<f64>,
+    /// When a track's first probability comes (absent, files written before it: once the
+    /// window is full).
+    #[serde(default, skip_serializing_if = "FirstProbability::is_default")]
+    pub first_probability: FirstProbability,
 }
 
 /// The model rates a checkpoint may declare.
@@ -142,6 +180,7 @@ impl CheckpointHeader {
             rate_hz: None,
             stepping: None,
             camera_rates: Vec::new(),
+            first_probability: FirstProbability::FullWindow,
         }
     }
 
@@ -219,6 +258,13 @@ impl CheckpointHeader {
                 } else {
                     let rates: Vec<String> = self.camera_rates.iter().map(|r| format!("{r}")).collect();
                     format!("trained and validated as cameras at {} fps deliver the data", rates.join(", "))
+                },
+            ),
+            (
+                "first probability",
+                match self.first_probability {
+                    FirstProbability::FullWindow => format!("once a track's {}-step window is full", self.window_len),
+                    FirstProbability::FirstStep => "from a track's first step (the state over the steps it has had)".to_owned(),
                 },
             ),
             ("threshold", format!("{}", self.threshold)),
@@ -492,6 +538,13 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
     }
     if let Some(r) = header.rate_hz.filter(|r| !RATE_HZ.contains(r)) {
         return Err(fail(format!("rate_hz {r} is not a rate in [{}, {}] steps per second", RATE_HZ.start(), RATE_HZ.end())));
+    }
+    if !header.first_probability.fits(header.model.arch) {
+        return Err(fail(format!(
+            "first_probability {}: a {} attends over its whole window and gives none before it is full",
+            header.first_probability.name(),
+            header.model.arch.name()
+        )));
     }
     let record = weights_record(path, weights)?;
     let device = Device::flex();

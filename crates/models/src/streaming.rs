@@ -393,6 +393,8 @@ pub struct Streamer<'a> {
     standardiser: &'a Standardiser,
     features: beckon_features::FeatureSet,
     temperature: Option<f32>,
+    /// Whether steps before a full window get a probability.
+    first: crate::FirstProbability,
     /// Frames pushed so far.
     seen: usize,
     /// Transformer: the last 15 selected, standardised frames.
@@ -431,6 +433,7 @@ impl<'a> Streamer<'a> {
             standardiser: &checkpoint.header.standardiser,
             features: checkpoint.header.features,
             temperature: checkpoint.header.temperature,
+            first: checkpoint.header.first_probability,
             seen: 0,
             ring: VecDeque::with_capacity(WINDOW_LEN),
             hidden: None,
@@ -446,7 +449,8 @@ impl<'a> Streamer<'a> {
 
     /// Pushes the frame vector of the track's newest observation and returns its probability
     /// (temperature-scaled when the checkpoint carries a temperature), or `None` until 15
-    /// frames have been seen (no full window yet).
+    /// frames have been seen (no full window yet) unless the checkpoint gives one from the
+    /// first step ([`crate::FirstProbability::FirstStep`]).
     pub fn push(&mut self, raw: &FrameVector) -> Option<f32> {
         let p = self.push_raw(raw)?;
         Some(match self.temperature {
@@ -492,7 +496,19 @@ impl<'a> Streamer<'a> {
         p.last().copied()
     }
 
+    /// The staggered row whose state is step `t`'s output: from step 14 on, the row started 14
+    /// steps ago, which has seen exactly this step's window; before, with
+    /// [`crate::FirstProbability::FirstStep`], row 0, started at the track's first step.
+    fn row_to_read(&self, t: usize) -> Option<usize> {
+        if t + 1 >= WINDOW_LEN {
+            Some((t + 1) % WINDOW_LEN)
+        } else {
+            (self.first == crate::FirstProbability::FirstStep).then_some(0)
+        }
+    }
+
     fn push_recurrent(&mut self, frame: Vec<f32>, t: usize) -> Option<f32> {
+        let read = self.row_to_read(t);
         let d = frame.len();
         let n = WINDOW_LEN;
         if let Some(Prepared::Gru(w)) = self.weights.0.as_ref() {
@@ -502,9 +518,7 @@ impl<'a> Streamer<'a> {
                 let start = t % n;
                 states[start * h..(start + 1) * h].fill(0.0);
                 w.step(&frame, states);
-                // The row started 14 frames ago has seen exactly this frame's window.
-                let done = (t + 1) % n;
-                return (t + 1 >= n).then(|| w.probability(&states[done * h..(done + 1) * h]));
+                return read.map(|done| w.probability(&states[done * h..(done + 1) * h]));
             }
         }
         // Row `t mod 15` starts afresh at this frame.
@@ -528,11 +542,7 @@ impl<'a> Streamer<'a> {
             }
             Backbone::Transformer(_) => return None,
         };
-        if t + 1 < n {
-            return None;
-        }
-        // The row started 14 frames ago has seen exactly this frame's window.
-        let done = (t + 1) % n;
+        let done = read?;
         let [_, width] = states.dims();
         let row = states.slice([done..done + 1, 0..width]);
         let p = values(softmax(self.model.head.forward(row), 1));

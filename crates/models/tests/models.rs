@@ -243,6 +243,46 @@ fn streaming_gives_the_evaluated_probability_of_every_frame() {
     }
 }
 
+/// With `first-step`, a recurrent model's first 14 steps get the outputs of the window that
+/// starts at the track's first step (each output sees only the steps before it), and every later
+/// step the full window's, as before. A Transformer checkpoint that declares it is refused.
+#[test]
+fn first_step_streaming_gives_the_outputs_of_the_tracks_first_window() {
+    use beckon_models::FirstProbability;
+    for arch in [Arch::Gru, Arch::Lstm] {
+        let (model, st, cfg) = trained(arch);
+        let header = CheckpointHeader {
+            first_probability: FirstProbability::FirstStep,
+            ..CheckpointHeader::new(cfg, FeatureSet::Multimodal, st.clone(), 0.5, serde_json::Value::Null)
+        };
+        let ckpt = beckon_models::Checkpoint { header, model };
+        let seqs = toy_sequences();
+        let seq = &seqs[1..2];
+        let p = predict(&ckpt.model, &batch(seq, &windows(seq, 1), &st, FeatureSet::Multimodal));
+        let mut s = Streamer::new(&ckpt);
+        let streamed: Vec<f32> = seq[0].features.iter().map(|v| s.push(v).expect("a probability at every step")).collect();
+        for (t, got) in streamed.iter().enumerate() {
+            let want = if t < 14 { p[t] } else { p[(t - 14) * 15 + 14] };
+            assert!((got - want).abs() < 1e-6, "{arch:?} step {t}: {got} vs {want}");
+        }
+        // A track shorter than a window gets a probability at each of its steps too.
+        let mut short = Streamer::new(&ckpt);
+        assert!(seq[0].features[..3].iter().all(|v| short.push(v).is_some()));
+    }
+    let (model, st, cfg) = trained(Arch::Transformer);
+    let header = CheckpointHeader {
+        first_probability: FirstProbability::FirstStep,
+        ..CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null)
+    };
+    let dir = std::env::temp_dir().join(format!("beckon-first-step-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("t.bkn");
+    checkpoint::save(&path, &header, &model).unwrap();
+    let e = checkpoint::load(&path).unwrap_err().to_string();
+    assert!(e.contains("first_probability first-step") && e.contains("transformer"), "{e}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
 /// A checkpoint's temperature scales what the streamer emits, and only that: the same frames
 /// give sigmoid(logit(p) / T) of the uncalibrated probabilities.
 #[test]

@@ -84,7 +84,8 @@ impl Event {
 pub struct TrackState {
     /// Track id.
     pub track: u32,
-    /// This frame's probability, once the track has 15 frames.
+    /// This frame's probability: once the track's window is full, or from its first step when
+    /// the checkpoint says so (`first_probability`).
     pub probability: Option<f32>,
     /// Whether the track is engaged.
     pub engaged: bool,

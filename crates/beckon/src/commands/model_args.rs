@@ -235,6 +235,12 @@ pub struct ModelArgs {
     /// recipe with camera rates; otherwise the data's frame rate (the release: 28)].
     #[arg(long, value_parser = super::values::frame_rate)]
     pub clock_hz: Option<f64>,
+    /// When a track's first probability comes, as the runtime will give it and as validation
+    /// tunes and tests score it: `full-window` (once its 15 steps are in) or `first-step` (from
+    /// its first step, the recurrent state over the steps it has had; GRU and LSTM only)
+    /// [default: full-window].
+    #[arg(long, value_enum)]
+    pub first_probability: Option<FirstProbabilityArg>,
     /// Decision threshold on the per-frame probability.
     #[arg(long, default_value_t = 0.5, value_parser = super::values::probability)]
     pub tau: f32,
@@ -261,6 +267,23 @@ impl From<SteppingArg> for beckon_models::Stepping {
         match s {
             SteppingArg::PerFrame => beckon_models::Stepping::PerFrame,
             SteppingArg::Clock => beckon_models::Stepping::Clock,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FirstProbabilityArg {
+    /// Once a track's window is full.
+    FullWindow,
+    /// From a track's first step.
+    FirstStep,
+}
+
+impl From<FirstProbabilityArg> for beckon_models::FirstProbability {
+    fn from(f: FirstProbabilityArg) -> Self {
+        match f {
+            FirstProbabilityArg::FullWindow => beckon_models::FirstProbability::FullWindow,
+            FirstProbabilityArg::FirstStep => beckon_models::FirstProbability::FirstStep,
         }
     }
 }
@@ -550,6 +573,10 @@ impl ModelArgs {
             };
             anyhow::bail!("{flag} needs --validation-share > 0 (e.g. 0.2){recipe}");
         }
+        let first_probability: beckon_models::FirstProbability = self.first_probability.map_or_else(Default::default, Into::into);
+        if !first_probability.fits(arch) {
+            anyhow::bail!("--first-probability first-step needs a recurrent model (--arch gru or lstm): the Transformer attends over its whole window");
+        }
         if !(0.0..0.9).contains(&validation_share) {
             anyhow::bail!("--validation-share must be in [0, 0.9)");
         }
@@ -583,6 +610,7 @@ impl ModelArgs {
             )),
             rate_hz: self.clock_hz,
             label_lead_s: self.label_lead_s.filter(|&l| l > 0.0),
+            first_probability,
             ..ExperimentConfig::new(model, features, train, self.train_stride.max(1))
         })
     }

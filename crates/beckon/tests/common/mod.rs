@@ -21,6 +21,11 @@ pub fn shared() -> Option<PathBuf> {
 
 /// A scratch folder and a one-epoch GRU trained on the dataset fixtures.
 pub fn setup(name: &str) -> (PathBuf, PathBuf) {
+    setup_with(name, &[])
+}
+
+/// [`setup`] with more `beckon train` flags.
+pub fn setup_with(name: &str, train_flags: &[&str]) -> (PathBuf, PathBuf) {
     let dir = std::env::temp_dir().join(format!("beckon-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -40,6 +45,7 @@ pub fn setup(name: &str) -> (PathBuf, PathBuf) {
             "--out",
             model.to_str().unwrap(),
         ])
+        .args(train_flags)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
