@@ -15,6 +15,8 @@
 #               model's clock: 15 or 20 steps a second")
 #   clock-10-first  clock-10-deployment with a probability from each track's first step
 #               (--first-probability first-step; issue 52)
+#   clock-5-first, clock-2.8-first  clock-10-first on a 5 or 2.8 Hz clock: 15 steps span
+#               2.8 s or 5.0 s of history instead of 1.4 s (issue 52's context in seconds)
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -36,6 +38,8 @@ CONFIGS=(
   "clock-15=--camera-rates 30,15,10,5 --stepping clock --clock-hz 15 --rule-ranking deployment"
   "clock-20=--camera-rates 30,15,10,5 --stepping clock --clock-hz 20 --rule-ranking deployment"
   "clock-10-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --first-probability first-step"
+  "clock-5-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 5 --rule-ranking deployment --first-probability first-step"
+  "clock-2.8-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 2.8 --rule-ranking deployment --first-probability first-step"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()

@@ -10,8 +10,9 @@ at the release's own rate and as cameras at 30, 15, 10 and 5 fps deliver it, fra
 trial accuracy, the median onset lag after the labelled onset (s), engagements at or before the
 onset, flicker per interaction and false engagements a minute. Then the rule's scores, the
 rules of "The rule's ranking for a robot" (clock-10 against clock-10-deployment) and
-"Anticipation", and that of "The model's clock" (clock-15 and clock-20 against
-clock-10-deployment).
+"Anticipation", that of "The model's clock" (clock-15 and clock-20 against
+clock-10-deployment), and that of "A probability from the first step, and context in seconds"
+(clock-10-first, clock-5-first, clock-2.8-first against clock-10-deployment; issue 52).
 """
 import json
 import math
@@ -48,6 +49,7 @@ def clean_row(c):
         "early": t["sessions"]["lag"].get("at_or_before_onset"),
         "flicker": t.get("flicker_per_interaction"),
         "false": t.get("false_engagements_per_min"),
+        "coverage": fold_mean(c.get("frame_coverage", {})),
     }
 
 
@@ -59,6 +61,7 @@ def stress_row(s):
         "early": None,
         "flicker": fold_mean(s.get("flicker_per_interaction", {})),
         "false": fold_mean(s.get("false_engagements_per_min", {})),
+        "coverage": None,
     }
 
 
@@ -100,13 +103,13 @@ def main():
         data = collect(d)
         for proto, rates in data.items():
             print(f"\n### {d.name}, {proto}\n")
-            print("| camera | frame AUROC | trial accuracy | lag after onset (s) | at/before onset | flicker / interaction | false eng. / min |")
-            print("|---|---|---|---|---|---|---|")
+            print("| camera | frame AUROC | coverage | trial accuracy | lag after onset (s) | at/before onset | flicker / interaction | false eng. / min |")
+            print("|---|---|---|---|---|---|---|---|")
             for rate in ["release (28 fps)"] + RATES:
                 r = rates.get(rate)
                 if not r:
                     continue
-                print(f"| {rate} | {cell(r['auroc'])} | {cell(r['trials'])} | {cell(r['lag'], 2)} | {cell(r['early'], 1)} | {cell(r['flicker'])} | {cell(r['false'], 2)} |")
+                print(f"| {rate} | {cell(r['auroc'])} | {cell(r['coverage'])} | {cell(r['trials'])} | {cell(r['lag'], 2)} | {cell(r['early'], 1)} | {cell(r['flicker'])} | {cell(r['false'], 2)} |")
             if proto == "cross-subject" and d.name in CANDIDATES and all(rate in rates for rate in RATES):
                 own = statistics.mean(finite(rates["release (28 fps)"]["auroc"]))
                 au = [statistics.mean(finite(rates[r]["auroc"])) for r in RATES]
@@ -117,6 +120,12 @@ def main():
                 scores[d.name] = (eligible, score, max(own_tr - t for t in tr))
     ranking_rule(root)
     clock_rule(root)
+    clock_rule(
+        root,
+        "A probability from the first step, and context in seconds (models/README.md, issue 52)",
+        ["clock-10-first", "clock-5-first", "clock-2.8-first"],
+        min_coverage=0.95,
+    )
     if scores:
         print("\n### The rule (models/README.md, issue 39)\n")
         print("| candidate | eligible (AUROC within 0.02 at every rate) | score | worst-rate trial loss |")
@@ -174,17 +183,19 @@ def ranking_rule(root):
         print(f"\nThe rule picks **{nb if ok else na}**.")
 
 
-def clock_rule(root):
-    """models/README.md, "The model's clock": each candidate eligible when, at every camera rate,
-    cross-subject, its mean trial accuracy and frame AUROC are at most 0.01 below the base's and
-    its deployment cost lower, and in each cross-scene direction its mean trial accuracy at most
-    0.02 below; the eligible one of lowest mean cross-subject cost over the rates wins."""
-    base, candidates = "clock-10-deployment", ["clock-15", "clock-20"]
+def clock_rule(root, title="The model's clock (models/README.md, issue 39)", candidates=("clock-15", "clock-20"), min_coverage=None):
+    """models/README.md, "The model's clock" (and, with `min_coverage`, "A probability from the
+    first step"): each candidate eligible when, at every camera rate, cross-subject, its mean
+    trial accuracy and frame AUROC are at most 0.01 below the base's and its deployment cost
+    lower, and in each cross-scene direction its mean trial accuracy at most 0.02 below (and
+    its mean cross-subject coverage at least `min_coverage`); the eligible one of lowest mean
+    cross-subject cost over the rates wins."""
+    base = "clock-10-deployment"
     if not (root / base).is_dir() or not any((root / c).is_dir() for c in candidates):
         return
     b = collect(root / base)
     m = lambda d, r, k: statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
-    print(f"\n### The model's clock (models/README.md, issue 39): against {base}\n")
+    print(f"\n### {title}: against {base}\n")
     print("| candidate | camera | trials, cross-subject | frame AUROC | deployment cost | trials env1-env2 | trials env2-env1 |")
     print("|---|---|---|---|---|---|---|")
     eligible, pending = {}, []
@@ -199,6 +210,10 @@ def clock_rule(root):
             pending.append(c)
             continue
         ok, costs = True, []
+        if min_coverage is not None:
+            coverage = m(d["cross-subject"], "release (28 fps)", "coverage")
+            ok = coverage >= min_coverage
+            print(f"| {c} | coverage | {coverage:.3f} / {m(b['cross-subject'], 'release (28 fps)', 'coverage'):.3f} | | | | |")
         for r in RATES:
             x, y = d["cross-subject"], b["cross-subject"]
             tr, au, co = (m(x, r, "trials"), m(y, r, "trials")), (m(x, r, "auroc"), m(y, r, "auroc")), (cost(x[r]), cost(y[r]))
@@ -212,7 +227,7 @@ def clock_rule(root):
     if pending:
         print(f"\nEach cell: the candidate / {base}. Not decided: {', '.join(pending)} still to run.")
         return
-    pick = min(eligible, key=eligible.get) if eligible else "clock-10 (none eligible)"
+    pick = min(eligible, key=eligible.get) if eligible else f"{base} (none eligible)"
     print(f"\nEach cell: the candidate / {base}. Eligible: {', '.join(eligible) or 'none'}. The rule picks **{pick}**.")
 
 
