@@ -50,6 +50,8 @@ def clean_row(c):
         "flicker": t.get("flicker_per_interaction"),
         "false": t.get("false_engagements_per_min"),
         "coverage": fold_mean(c.get("frame_coverage", {})),
+        # AUROC 1 s before the onset (reports since 2026-12-25; the offsets are -3, -2, -1, 0 s).
+        "ahead": next((fold_mean(s) for o, s in c.get("anticipation_auroc", []) if o == -1.0), None),
     }
 
 
@@ -62,6 +64,7 @@ def stress_row(s):
         "flicker": fold_mean(s.get("flicker_per_interaction", {})),
         "false": fold_mean(s.get("false_engagements_per_min", {})),
         "coverage": None,
+        "ahead": None,
     }
 
 
@@ -103,13 +106,13 @@ def main():
         data = collect(d)
         for proto, rates in data.items():
             print(f"\n### {d.name}, {proto}\n")
-            print("| camera | frame AUROC | coverage | trial accuracy | lag after onset (s) | at/before onset | flicker / interaction | false eng. / min |")
-            print("|---|---|---|---|---|---|---|---|")
+            print("| camera | frame AUROC | coverage | AUROC 1 s before onset | trial accuracy | lag after onset (s) | at/before onset | flicker / interaction | false eng. / min |")
+            print("|---|---|---|---|---|---|---|---|---|")
             for rate in ["release (28 fps)"] + RATES:
                 r = rates.get(rate)
                 if not r:
                     continue
-                print(f"| {rate} | {cell(r['auroc'])} | {cell(r['coverage'])} | {cell(r['trials'])} | {cell(r['lag'], 2)} | {cell(r['early'], 1)} | {cell(r['flicker'])} | {cell(r['false'], 2)} |")
+                print(f"| {rate} | {cell(r['auroc'])} | {cell(r['coverage'])} | {cell(r['ahead'])} | {cell(r['trials'])} | {cell(r['lag'], 2)} | {cell(r['early'], 1)} | {cell(r['flicker'])} | {cell(r['false'], 2)} |")
             if proto == "cross-subject" and d.name in CANDIDATES and all(rate in rates for rate in RATES):
                 own = statistics.mean(finite(rates["release (28 fps)"]["auroc"]))
                 au = [statistics.mean(finite(rates[r]["auroc"])) for r in RATES]

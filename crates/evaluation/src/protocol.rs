@@ -309,6 +309,9 @@ pub struct SplitOutcome {
     /// The share of the test tracks' steps with a probability ([`TestOutcome::frame_coverage`]).
     #[serde(default)]
     pub frame_coverage: f64,
+    /// Frame AUROC at each of [`ANTICIPATION_OFFSETS_S`] from the onset ([`anticipation`]).
+    #[serde(default)]
+    pub anticipation_auroc: Vec<f64>,
     /// Epochs run and the one kept.
     pub epochs_run: usize,
     /// The epoch whose weights were kept.
@@ -836,6 +839,42 @@ pub struct TestOutcome {
     pub window_scores: Vec<(f32, bool)>,
     /// Per track with an intent onset: (frames since onset, probability).
     pub onset_curves: Vec<Vec<(i64, f32)>>,
+    /// Frame AUROC at each of [`ANTICIPATION_OFFSETS_S`] from the labelled onset ([`anticipation`]).
+    pub anticipation_auroc: Vec<f64>,
+}
+
+/// Seconds from the labelled intent onset at which anticipation is scored.
+pub const ANTICIPATION_OFFSETS_S: [f64; 4] = [-3.0, -2.0, -1.0, 0.0];
+
+/// How far before an offset's time a step may lie and still stand for it: a slow clock's step
+/// (2.8 Hz: 0.36 s) always has one within it.
+const ANTICIPATION_REACH_S: f64 = 0.5;
+
+/// Frame AUROC `offset` seconds from the labelled onset, for each of `offsets`: each track whose
+/// labels turn from no intent to intent contributes its probability at the last scored step at
+/// or before onset + offset (within [`ANTICIPATION_REACH_S`]; a track that began later gives
+/// none), against every scored step labelled no intent. NaN where either side is empty.
+pub fn anticipation(test: &[TrackSequence], steps: &[Vec<Option<f32>>], offsets: &[f64]) -> Vec<f64> {
+    let negatives: Vec<f32> =
+        test.iter().zip(steps).flat_map(|(s, p)| s.labels.iter().zip(p).filter_map(|(&l, p)| if l { None } else { *p })).collect();
+    offsets
+        .iter()
+        .map(|&offset| {
+            let positives: Vec<f32> = test
+                .iter()
+                .zip(steps)
+                .filter_map(|(s, p)| {
+                    let onset = s.labels.windows(2).position(|w| !w[0] && w[1])? + 1;
+                    let at = s.times_s[onset] + offset;
+                    let i = s.times_s.iter().rposition(|&t| t <= at + 1e-9)?;
+                    (0..=i).rev().take_while(|&j| at - s.times_s[j] <= ANTICIPATION_REACH_S).find_map(|j| p[j])
+                })
+                .collect();
+            let scores: Vec<f32> = positives.iter().chain(&negatives).copied().collect();
+            let truth: Vec<bool> = (0..scores.len()).map(|i| i < positives.len()).collect();
+            crate::metrics::auroc(&scores, &truth).unwrap_or(f64::NAN)
+        })
+        .collect()
 }
 
 /// Scored frames over every step of `test`: the share of labelled person-frames with a
@@ -910,6 +949,7 @@ pub fn score_test(scorer: &Scorer<'_>, test: &[TrackSequence], stresses: &[crate
         track_trials,
         test_windows: scored.windows.len(),
         frame_coverage: coverage(test, scored.scored_steps()),
+        anticipation_auroc: anticipation(test, &scored.steps, &ANTICIPATION_OFFSETS_S),
         frame_scores,
         window_scores,
         onset_curves,
@@ -929,6 +969,7 @@ impl SplitOutcome {
             track_trials,
             test_windows,
             frame_coverage,
+            anticipation_auroc,
             frame_scores,
             window_scores,
             onset_curves,
@@ -948,6 +989,7 @@ impl SplitOutcome {
             train_windows: 0,
             test_windows,
             frame_coverage,
+            anticipation_auroc,
             epochs_run: 0,
             kept_epoch: 0,
             train_seconds: 0.0,
@@ -1277,6 +1319,65 @@ mod tests {
         assert_eq!(windows(&short, 1).len(), 0);
         assert_eq!(coverage(&short, 0), 0.0);
         assert_eq!(coverage(&[], 0), 0.0);
+    }
+
+    #[test]
+    fn anticipation_scores_each_onset_track_at_its_offset_against_every_no_intent_frame() {
+        // 10 steps a second: an approach whose onset is at 3.0 s (step 30) and whose probability
+        // is its step / 100, and a passer-by scored 0.25 throughout.
+        let mut approach =
+            TrackSequence::of_frames("a", 1, (0..50).collect(), vec![[0f32; FRAME_DIMS]; 50], (0..50).map(|i| i >= 30).collect());
+        approach.times_s = (0..50).map(|i| f64::from(i) / 10.0).collect();
+        let mut passer = TrackSequence::of_frames("b", 2, (0..40).collect(), vec![[0f32; FRAME_DIMS]; 40], vec![false; 40]);
+        passer.times_s = approach.times_s[..40].to_vec();
+        let steps = vec![(0..50).map(|i| Some(i as f32 / 100.0)).collect::<Vec<_>>(), vec![Some(0.25); 40]];
+        let a = anticipation(&[approach.clone(), passer.clone()], &steps, &[-2.0, -1.0, 0.0]);
+        // At -2 s (step 10, 0.10): below the passer-by's 0.25 and below the approach's own
+        // steps 10-29 that are no intent — AUROC = the share of negatives it beats, ties half.
+        let negatives: Vec<f32> = (0..30).map(|i| i as f32 / 100.0).chain(std::iter::repeat_n(0.25, 40)).collect();
+        let share = |p: f32| {
+            negatives
+                .iter()
+                .map(|&n| {
+                    if p > n {
+                        1.0
+                    } else if p == n {
+                        0.5
+                    } else {
+                        0.0
+                    }
+                })
+                .sum::<f64>()
+                / 70.0
+        };
+        for (got, step) in a.iter().zip([10, 20, 30]) {
+            assert!((got - share(step as f32 / 100.0)).abs() < 1e-9, "{a:?}");
+        }
+        // A track that begins after onset - 3 s gives nothing there; none at all: NaN.
+        assert!(anticipation(&[approach.clone(), passer.clone()], &steps, &[-3.5])[0].is_nan());
+        // Unscored steps are not counted: with the approach unscored before 2.5 s and at 2.7 s,
+        // -1 s (2.0 s) reaches back at most 0.5 s and finds no probability; -0.3 s (2.7 s) takes
+        // step 26, against the 44 scored no-intent steps.
+        let mut late = steps.clone();
+        late[0][..25].iter_mut().for_each(|p| *p = None);
+        late[0][27] = None;
+        let b = anticipation(&[approach, passer], &late, &[-1.0, -0.3]);
+        assert!(b[0].is_nan(), "{b:?}");
+        let negatives: Vec<f32> = [25, 26, 28, 29].iter().map(|&i| i as f32 / 100.0).chain(std::iter::repeat_n(0.25, 40)).collect();
+        let beaten = negatives
+            .iter()
+            .map(|&n| {
+                if 0.26 > n {
+                    1.0
+                } else if 0.26 == n {
+                    0.5
+                } else {
+                    0.0
+                }
+            })
+            .sum::<f64>()
+            / 44.0;
+        assert!((b[1] - beaten).abs() < 1e-9, "{b:?}");
     }
 
     #[test]

@@ -21,6 +21,8 @@ pub struct ConfigReport {
     /// The share of the test tracks' steps that get a probability (beside every AUROC: frames
     /// without one are not in it).
     pub frame_coverage: Summary,
+    /// Frame AUROC at each of [`crate::protocol::ANTICIPATION_OFFSETS_S`] from the labelled onset.
+    pub anticipation_auroc: Vec<(f64, Summary)>,
     /// Frame-level macro-F1.
     pub frame_macro_f1: Summary,
     /// Frame-level balanced accuracy.
@@ -51,6 +53,11 @@ impl ConfigReport {
         Self {
             frame_auroc: f(&|s| s.frame.auroc),
             frame_coverage: f(&|s| s.frame_coverage),
+            anticipation_auroc: crate::protocol::ANTICIPATION_OFFSETS_S
+                .iter()
+                .enumerate()
+                .map(|(k, &offset)| (offset, f(&|s| s.anticipation_auroc.get(k).copied().unwrap_or(f64::NAN))))
+                .collect(),
             frame_macro_f1: f(&|s| s.frame.macro_f1),
             frame_bal_acc: f(&|s| s.frame.bal_acc),
             window_auroc: f(&|s| s.window.auroc),
@@ -235,6 +242,16 @@ pub fn markdown(r: &Report) -> String {
     let _ = writeln!(md, "- wall time: {:.0} s\n", r.seconds);
     let _ = writeln!(md, "Mean ± sample sd over splits.\n");
     md.push_str(&table(r));
+    let _ = writeln!(
+        md,
+        "\n## Anticipation\n\nFrame AUROC of each intent track's probability this many seconds from its labelled onset against every scored no-intent frame.\n"
+    );
+    let offsets: Vec<String> = crate::protocol::ANTICIPATION_OFFSETS_S.iter().map(|o| format!("{o:+.0} s")).collect();
+    let _ = writeln!(md, "| configuration | {} |\n|---|{}", offsets.join(" | "), "---|".repeat(offsets.len()));
+    for (k, c) in &r.configs {
+        let cells: Vec<String> = c.anticipation_auroc.iter().map(|(_, s)| cell(s)).collect();
+        let _ = writeln!(md, "| {k} | {} |", cells.join(" | "));
+    }
     let pairs: Vec<(&String, &ConfigReport, &ConfigReport)> =
         r.configs.iter().filter_map(|(k, c)| r.configs.get(&format!("{k}+rvae")).map(|a| (k, c, a))).collect();
     if !pairs.is_empty() {
