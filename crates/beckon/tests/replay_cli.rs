@@ -197,3 +197,45 @@ fn realtime_drops_nothing_when_the_pipeline_keeps_up() {
     assert!(runs[0].contains("\"engage\""));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A checkpoint trained with the rule tuned stores the lag-versus-false-engagement curve of the
+/// rules it tried, the chosen rule on it; `replay --operating-point F` streams the stored rule
+/// of least lag within F false engagements a minute; a checkpoint without a curve says so.
+#[test]
+fn a_tuned_checkpoint_stores_its_operating_curve_and_replay_moves_along_it() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../dataset/tests/fixtures");
+    let (dir, model) = setup_with("operating-point", &["--validation-share", "0.5", "--tune-rule", "--rule-ranking", "operating-point"]);
+    let h = beckon_models::checkpoint::load(&model).unwrap().header;
+    let chosen = h.operating_point.expect("the chosen rule's point");
+    assert_eq!(Some(chosen.rule), h.engagement, "the stored point is the stored rule's");
+    assert!(!h.operating_points.is_empty(), "the curve is stored");
+    let card = Command::new(env!("CARGO_BIN_EXE_beckon")).args(["models", "card", model.to_str().unwrap()]).output().unwrap();
+    let card = String::from_utf8_lossy(&card.stdout);
+    assert!(card.contains("  rule ranked by: operating-point") && card.contains("  operating points: "), "{card}");
+    let replay = |model: &Path, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_beckon"))
+            .args(["replay", "--data", fixtures.to_str().unwrap(), "--session", "20250507_120000", "--events", "-"])
+            .args(["--model", model.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let loosest = h.operating_points.iter().map(|p| p.false_engagements_per_min).fold(0.0, f64::max);
+    let o = replay(&model, &["--operating-point", &format!("{}", loosest + 1.0)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want = h.rule_at(loosest + 1.0).unwrap();
+    let said = String::from_utf8_lossy(&o.stderr);
+    assert!(said.contains(&format!("{:.2} a minute", want.false_engagements_per_min)), "{said}");
+    // Below the curve's fewest, and on a checkpoint with none: one line, exit 1.
+    let fewest = h.operating_points[0].false_engagements_per_min;
+    if fewest > 0.0 {
+        let o = replay(&model, &["--operating-point", &format!("{}", fewest / 2.0)]);
+        assert!(o.status.code() == Some(1) && String::from_utf8_lossy(&o.stderr).contains("the fewest is"));
+    }
+    let (bare_dir, bare) = setup_with("no-operating-point", &[]);
+    let o = replay(&bare, &["--operating-point", "1"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(1) && err.trim().lines().count() == 1 && err.contains("stores no operating points"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&bare_dir);
+}

@@ -35,12 +35,20 @@ fn cross_subject_writes_the_report_the_issue_specifies() {
         "gru",
         "--epochs",
         "2",
+        "--validation-share",
+        "0.5",
+        "--tune-rule",
         "--out",
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let report: Json = serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["protocol"], "cross-subject");
+    // Each split's rules on its validation session: the front and the chosen rule on it.
+    for s in report["configs"]["gru/multimodal"]["splits"].as_array().unwrap() {
+        let curve = &s["rule_curve"];
+        assert!(!curve["front"].as_array().unwrap().is_empty() && curve["chosen"]["rule"]["tau"].is_number(), "{curve}");
+    }
     let c = &report["configs"]["gru/multimodal"];
     for key in ["frame_auroc", "frame_macro_f1", "frame_bal_acc", "window_auroc", "window_macro_f1", "window_bal_acc"] {
         assert_eq!(c[key]["folds"].as_array().unwrap().len(), 3, "{key}");
@@ -60,7 +68,7 @@ fn cross_subject_writes_the_report_the_issue_specifies() {
     assert!(report["machine"]["cores"].is_number() && report["seed"] == 42);
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("| gru/multimodal |"));
-    for png in ["precision_recall_vs_tau.png", "onset_aligned.png", "confusion_gru_multimodal.png"] {
+    for png in ["precision_recall_vs_tau.png", "onset_aligned.png", "confusion_gru_multimodal.png", "operating_curve_gru_multimodal.png"] {
         let bytes = std::fs::read(out.join(png)).unwrap();
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }

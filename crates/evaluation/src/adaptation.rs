@@ -306,8 +306,8 @@ pub fn run_adaptation(
                     );
                     // The rule again, on sessions neither model trained on: the source's validation.
                     if cfg.tune_rule && !valid.is_empty() {
-                        let rule = crate::offline_trials::rule_on(&tuned, &valid, cfg.features, cfg.tune_gate, cfg.rule_ranking);
-                        let retuned = crate::protocol::Fitted { tuned_rule: Some(rule), ..tuned };
+                        let curve = crate::offline_trials::rule_on(&tuned, &valid, cfg.features, cfg.tune_gate, cfg.rule_ranking);
+                        let retuned = crate::protocol::Fitted { tuned_rule: Some(curve.chosen.rule), rule_curve: Some(curve), ..tuned };
                         emit(
                             (Method::FineTuneRule, Some(setting)),
                             &score_test(&Scorer::of_fitted(&retuned, cfg.features), &test, &cfg.stress, seed),

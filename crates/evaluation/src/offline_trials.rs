@@ -23,15 +23,9 @@ pub use crate::rule_trials::*;
 /// on, such as the validation sessions of the model it was fine-tuned from — by
 /// [`tune_rule`]'s ranking, from the paper's rule at its threshold. Fine-tuning moves the
 /// probabilities under a rule chosen for the model before it (docs/history.md).
-pub fn rule_on(
-    fitted: &crate::protocol::Fitted,
-    valid: &[TrackSequence],
-    set: FeatureSet,
-    gates: bool,
-    ranking: RuleRanking,
-) -> EngagementConfig {
+pub fn rule_on(fitted: &crate::protocol::Fitted, valid: &[TrackSequence], set: FeatureSet, gates: bool, ranking: RuleRanking) -> RuleCurve {
     let probs = live_probabilities(&fitted.model, valid, &fitted.standardiser, set, fitted.temperature, fitted.feed.first);
-    tune_rule(valid, &probs, EngagementConfig::paper(fitted.threshold), gates, ranking)
+    tune_rule_on_curve(valid, &probs, EngagementConfig::paper(fitted.threshold), gates, ranking)
 }
 
 /// How the offline trials run.

@@ -304,6 +304,45 @@ pub fn onset_median(splits: &[crate::SplitOutcome], before: i64, after: i64) -> 
         .collect()
 }
 
+/// One split's lag-versus-false-engagement front (false engagements a minute, median lag in
+/// seconds) and its chosen point.
+pub type OperatingCurve = (String, Vec<(f64, f64)>, Option<(f64, f64)>);
+
+/// The rules' fronts on each split's validation sessions, one line per split, the chosen rule a
+/// larger ring (points whose interactions were mostly missed have no lag and are left out).
+pub fn operating_curves(path: &Path, title: &str, curves: &[OperatingCurve]) -> Result<(), EvalError> {
+    let pts = || curves.iter().flat_map(|c| c.1.iter().chain(c.2.iter()));
+    let x1 = pts().map(|p| p.0).fold(0.0f64, f64::max).max(0.5) * 1.05;
+    let y1 = pts().map(|p| p.1).fold(0.0f64, f64::max).max(1.0) * 1.05;
+    atomic_png(path, (960, 600), |root| {
+        let mut chart = chart(root, title, 20, 0f64..x1, 0f64..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc("false engagements a minute (validation sessions)")
+            .y_desc("median lag after onset, s")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for (i, (name, front, chosen)) in curves.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(front.clone(), c.stroke_width(1)))
+                .map_err(|e| e.to_string())?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            chart.draw_series(front.iter().map(|&p| Circle::new(p, 2, c.filled()))).map_err(|e| e.to_string())?;
+            chart.draw_series(chosen.iter().map(|&p| Circle::new(p, 7, c.stroke_width(2)))).map_err(|e| e.to_string())?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| e.to_string())?;
+        Ok(())
+    })
+}
+
 /// A 2-D scatter of labelled point sets (e.g. t-SNE of real vs synthetic windows).
 pub fn scatter(path: &Path, title: &str, sets: &[(String, Vec<[f64; 2]>)]) -> Result<(), EvalError> {
     let all = || sets.iter().flat_map(|s| s.1.iter());

@@ -312,6 +312,9 @@ pub struct SplitOutcome {
     /// Frame AUROC at each of [`ANTICIPATION_OFFSETS_S`] from the onset ([`anticipation`]).
     #[serde(default)]
     pub anticipation_auroc: Vec<f64>,
+    /// The rules tried on the validation sessions and the one chosen (with `tune_rule`).
+    #[serde(default)]
+    pub rule_curve: Option<crate::rule_trials::RuleCurve>,
     /// Epochs run and the one kept.
     pub epochs_run: usize,
     /// The epoch whose weights were kept.
@@ -498,6 +501,8 @@ pub struct Fitted {
     pub temperature: Option<f64>,
     /// The engagement rule chosen on the validation sessions, with `tune_rule`.
     pub tuned_rule: Option<beckon_models::EngagementConfig>,
+    /// The rules tried on the validation sessions, with `tune_rule` (`tuned_rule` is its chosen one).
+    pub rule_curve: Option<crate::rule_trials::RuleCurve>,
     /// Sessions held out for validation (empty unless tuning or early stopping needs them).
     pub validation_sessions: Vec<String>,
     /// Training windows per epoch (synthetic ones included).
@@ -535,6 +540,10 @@ impl Fitted {
         );
         header.temperature = self.temperature.map(|t| t as f32);
         header.engagement = self.tuned_rule;
+        if let Some(c) = self.rule_curve.as_ref().filter(|c| Some(c.chosen.rule) == self.tuned_rule) {
+            header.operating_points = c.front.clone();
+            header.operating_point = Some(c.chosen);
+        }
         header.rate_hz = Some(self.feed.rate_hz);
         header.stepping = Some(self.feed.stepping);
         header.first_probability = self.feed.first;
@@ -682,17 +691,24 @@ pub fn fit_from(
         }
         _ => init.map_or(cfg.tau, |i| i.from.threshold),
     };
-    let tuned_rule = (cfg.tune_rule && !valid.is_empty()).then(|| {
+    let rule_curve = (cfg.tune_rule && !valid.is_empty()).then(|| {
         let probs = crate::rule_trials::live_probabilities(&trained.model, &valid, &st, cfg.features, temperature, feed.first);
-        crate::rule_trials::tune_rule(&valid, &probs, beckon_models::EngagementConfig::paper(threshold), cfg.tune_gate, cfg.rule_ranking)
+        crate::rule_trials::tune_rule_on_curve(
+            &valid,
+            &probs,
+            beckon_models::EngagementConfig::paper(threshold),
+            cfg.tune_gate,
+            cfg.rule_ranking,
+        )
     });
-    let tuned_rule = tuned_rule.or_else(|| init.map(|i| i.from.rule));
+    let tuned_rule = rule_curve.as_ref().map(|c| c.chosen.rule).or_else(|| init.map(|i| i.from.rule));
     Ok(Fitted {
         model: trained.model,
         standardiser: st,
         threshold,
         temperature,
         tuned_rule,
+        rule_curve,
         validation_sessions,
         train_windows: train_b.len(),
         rebalance: rebalance_info,
@@ -990,6 +1006,7 @@ impl SplitOutcome {
             test_windows,
             frame_coverage,
             anticipation_auroc,
+            rule_curve: None,
             epochs_run: 0,
             kept_epoch: 0,
             train_seconds: 0.0,
@@ -1018,9 +1035,11 @@ impl SplitOutcome {
             history,
             kept_epoch,
             train_seconds,
+            rule_curve,
             ..
         } = fitted;
         Self {
+            rule_curve,
             validation_sessions,
             rebalance,
             rvae_final,

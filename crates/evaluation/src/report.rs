@@ -221,6 +221,23 @@ fn write_report_files(out: &Path, report: &Report) -> Result<(), EvalError> {
         )?;
         let file = format!("confusion_{}.png", key.replace('/', "_"));
         plots::confusion(&out.join(file), &format!("{key}: frames, all splits"), &total)?;
+        let fronts: Vec<plots::OperatingCurve> = c
+            .splits
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| {
+                let curve = s.rule_curve.as_ref()?;
+                let at = |p: &beckon_models::OperatingPoint| p.lag_s.map(|l| (p.false_engagements_per_min, l));
+                Some((format!("split {}", i + 1), curve.front.iter().filter_map(at).collect(), at(&curve.chosen)))
+            })
+            .collect();
+        if !fronts.is_empty() {
+            plots::operating_curves(
+                &out.join(format!("operating_curve_{}.png", key.replace('/', "_"))),
+                &format!("{key}: the rules' lag vs false engagements on validation, chosen ringed"),
+                &fronts,
+            )?;
+        }
     }
     plots::precision_recall(
         &out.join("precision_recall_vs_tau.png"),

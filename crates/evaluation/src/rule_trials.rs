@@ -361,7 +361,7 @@ pub const FLICKER_GOAL: f64 = 0.05;
 pub const FALSE_ENGAGEMENTS_GOAL_PER_MIN: f64 = 0.3;
 
 /// How [`tune_rule`] ranks the candidate rules on validation sessions; each declared before its
-/// results were seen. Both put session-level trial accuracy first.
+/// results were seen. `Trials` and `Deployment` put session-level trial accuracy first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RuleRanking {
@@ -371,6 +371,53 @@ pub enum RuleRanking {
     /// Then the least [`deployment_cost`] (how late, how flickering and how often wrongly a
     /// robot would greet, each in units of its goal), then track-level accuracy.
     Deployment,
+    /// A declared operating point, constraints rather than a weighted sum: among the rules with
+    /// at most [`FALSE_ENGAGEMENTS_GOAL_PER_MIN`] false engagements a minute and
+    /// [`FLICKER_GOAL`] flicker, the least median lag after the onset with misses counted as
+    /// never ([`operating_point`]), then trial accuracy; with none inside them, the least
+    /// excess over the two (each in units of its goal), then the lag.
+    OperatingPoint,
+}
+
+/// What `rule` did in trials `o`: its point on the lag-versus-false-engagement curve.
+pub fn operating_point(rule: EngagementConfig, o: &OfflineTrials) -> beckon_models::OperatingPoint {
+    let mut lags: Vec<f64> = o
+        .session_trials
+        .iter()
+        .filter(|t| t.interaction)
+        .map(|t| if t.detected { t.lag_s.filter(|l| l.is_finite()).map_or(f64::INFINITY, |l| l.max(0.0)) } else { f64::INFINITY })
+        .collect();
+    lags.sort_by(f64::total_cmp);
+    let lag_s = match lags.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(lags[n / 2]),
+        n => Some((lags[n / 2 - 1] + lags[n / 2]) / 2.0),
+    }
+    .filter(|l| l.is_finite());
+    beckon_models::OperatingPoint {
+        rule,
+        false_engagements_per_min: o.false_engagements_per_min,
+        lag_s,
+        flicker_per_interaction: o.flicker_per_interaction,
+        trial_accuracy: o.sessions.accuracy,
+    }
+}
+
+/// The lower front of `points` in false engagements a minute and lag: fewest false engagements
+/// first, each point later in the list lagging strictly less than every one before it; among the
+/// points within [`FLICKER_GOAL`] when any is.
+pub fn operating_front(points: &[beckon_models::OperatingPoint]) -> Vec<beckon_models::OperatingPoint> {
+    let steady: Vec<_> = points.iter().filter(|p| p.flicker_per_interaction <= FLICKER_GOAL).copied().collect();
+    let mut pool = if steady.is_empty() { points.to_vec() } else { steady };
+    let lag = |p: &beckon_models::OperatingPoint| p.lag_s.unwrap_or(f64::INFINITY);
+    pool.sort_by(|a, b| a.false_engagements_per_min.total_cmp(&b.false_engagements_per_min).then(lag(a).total_cmp(&lag(b))));
+    let mut front: Vec<beckon_models::OperatingPoint> = Vec::new();
+    for p in pool {
+        if front.last().is_none_or(|q| lag(&p) < lag(q)) {
+            front.push(p);
+        }
+    }
+    front
 }
 
 /// A rule's cost to a robot, in units of the goals: the median lag after the onset over
@@ -397,6 +444,26 @@ pub fn tune_rule(
     gates: bool,
     ranking: RuleRanking,
 ) -> EngagementConfig {
+    tune_rule_on_curve(seqs, probs, preferred, gates, ranking).chosen.rule
+}
+
+/// The rules tried on validation sessions: the lower front of their points and the chosen one.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct RuleCurve {
+    /// [`operating_front`] of every candidate's point.
+    pub front: Vec<beckon_models::OperatingPoint>,
+    /// The chosen rule and its point.
+    pub chosen: beckon_models::OperatingPoint,
+}
+
+/// [`tune_rule`], with the curve of every candidate's point and the chosen rule's point.
+pub fn tune_rule_on_curve(
+    seqs: &[TrackSequence],
+    probs: &[Vec<Option<f32>>],
+    preferred: EngagementConfig,
+    gates: bool,
+    ranking: RuleRanking,
+) -> RuleCurve {
     let distance = |r: &EngagementConfig| {
         (
             r.gate != preferred.gate,
@@ -410,21 +477,34 @@ pub fn tune_rule(
     let mut grid = rule_grid(gates);
     grid.push(preferred);
     grid.sort_by(|a, b| distance(a).partial_cmp(&distance(b)).unwrap_or(std::cmp::Ordering::Equal));
-    let mut best: Option<((f64, f64, f64, f64), EngagementConfig)> = None;
+    let mut best: Option<((f64, f64, f64, f64), beckon_models::OperatingPoint)> = None;
+    let mut points = Vec::with_capacity(grid.len());
     for rule in grid {
         let (s, t) = replay_trials(seqs, probs, &rule, 0);
         // The rate only labels the report's times; the ranking reads none of them.
         let o = summarise(s, t, vec![rule], beckon_core::time::RELEASE_RATE_HZ);
+        let point = operating_point(rule, &o);
         let key = match ranking {
             RuleRanking::Trials => (o.sessions.accuracy, o.tracks.accuracy, -o.flicker_per_interaction, -o.false_engagements_per_min),
             RuleRanking::Deployment => (o.sessions.accuracy, -deployment_cost(&o), o.tracks.accuracy, 0.0),
+            RuleRanking::OperatingPoint => {
+                let excess = (o.false_engagements_per_min - FALSE_ENGAGEMENTS_GOAL_PER_MIN).max(0.0) / FALSE_ENGAGEMENTS_GOAL_PER_MIN
+                    + (o.flicker_per_interaction - FLICKER_GOAL).max(0.0) / FLICKER_GOAL;
+                (-excess, -point.lag_s.unwrap_or(f64::INFINITY), o.sessions.accuracy, 0.0)
+            }
         };
         // Strictly better only: ties keep the candidate nearer the preferred rule.
         if best.as_ref().is_none_or(|(k, _)| key > *k) {
-            best = Some((key, rule));
+            best = Some((key, point));
         }
+        points.push(point);
     }
-    best.map_or(preferred, |(_, r)| r)
+    let front = operating_front(&points);
+    let chosen = match best {
+        Some((_, p)) => p,
+        None => operating_point(preferred, &summarise(Vec::new(), Vec::new(), Vec::new(), beckon_core::time::RELEASE_RATE_HZ)),
+    };
+    RuleCurve { front, chosen }
 }
 
 /// The report of scored trials.
@@ -491,5 +571,63 @@ mod tests {
         let (sessions, tracks) = score_trials(std::slice::from_ref(&seq), &[decisions(&seq, &probs, &rule)], 0);
         assert!(sessions.len() == 1 && sessions[0].interaction && sessions[0].detected, "{sessions:?}");
         assert!(tracks.len() == 1 && tracks[0].intent && tracks[0].engaged, "{tracks:?}");
+    }
+
+    #[test]
+    fn the_operating_point_ranking_meets_its_constraints_at_the_least_lag_on_the_front() {
+        // 10 Hz sessions of 6 s. Three with intent from 2 s on, the probability rising at three
+        // speeds; three without, each with a 0.3 s spike to 0.85 and a 0.2 s one to 0.6: a quick
+        // low-threshold rule engages early and falsely, a slow high one late and never falsely.
+        let frames: Vec<u32> = (0..60).collect();
+        let mut seqs = Vec::new();
+        let mut probs = Vec::new();
+        for k in 0..6u32 {
+            let intent = k < 3;
+            let labels: Vec<bool> = frames.iter().map(|&f| intent && f >= 20).collect();
+            let mut seq = TrackSequence::of_frames(&format!("s{k}"), 1, frames.clone(), vec![[0f32; FRAME_DIMS]; 60], labels);
+            seq.times_s = frames.iter().map(|&f| f64::from(f) * 0.1).collect();
+            probs.push(
+                frames
+                    .iter()
+                    .map(|&f| {
+                        Some(match (intent, f) {
+                            (true, f) if f >= 20 => (0.3 + f64::from(f - 20) * 0.05 * f64::from(k + 1)).min(0.95) as f32,
+                            (false, 30..=32) => 0.85,
+                            (false, 45..=46) => 0.6,
+                            _ => 0.2,
+                        })
+                    })
+                    .collect::<Vec<_>>(),
+            );
+            seqs.push(seq);
+        }
+        let curve = tune_rule_on_curve(&seqs, &probs, EngagementConfig::paper(0.5), false, RuleRanking::OperatingPoint);
+        let lag = |p: &beckon_models::OperatingPoint| p.lag_s.unwrap_or(f64::INFINITY);
+        // The front: fewest false engagements first, each point lagging less than the one before.
+        assert!(curve.front.len() >= 2, "{:?}", curve.front);
+        for w in curve.front.windows(2) {
+            assert!(w[0].false_engagements_per_min <= w[1].false_engagements_per_min && lag(&w[1]) < lag(&w[0]), "{w:?}");
+        }
+        // The chosen rule is within both constraints, and no rule within them lags less.
+        let c = curve.chosen;
+        assert!(c.false_engagements_per_min <= FALSE_ENGAGEMENTS_GOAL_PER_MIN && c.flicker_per_interaction <= FLICKER_GOAL, "{c:?}");
+        for rule in rule_grid(false) {
+            let (s, t) = replay_trials(&seqs, &probs, &rule, 0);
+            let p = operating_point(rule, &summarise(s, t, vec![rule], 10.0));
+            if p.false_engagements_per_min <= FALSE_ENGAGEMENTS_GOAL_PER_MIN && p.flicker_per_interaction <= FLICKER_GOAL {
+                assert!(lag(&p) >= lag(&c), "{p:?} lags less than the chosen {c:?}");
+            }
+        }
+        // Its point is what the rule does when replayed, and some quicker rule engages falsely.
+        let (s, t) = replay_trials(&seqs, &probs, &c.rule, 0);
+        assert_eq!(operating_point(c.rule, &summarise(s, t, vec![c.rule], 10.0)), c);
+        assert!(
+            curve.front.iter().any(|p| p.false_engagements_per_min > FALSE_ENGAGEMENTS_GOAL_PER_MIN && lag(p) < lag(&c)),
+            "{:?}",
+            curve.front
+        );
+        // Trials, the default ranking, puts accuracy first and need not respect the constraint.
+        let trials = tune_rule(&seqs, &probs, EngagementConfig::paper(0.5), false, RuleRanking::Trials);
+        assert!(trials.problem().is_none());
     }
 }

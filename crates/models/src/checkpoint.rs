@@ -18,7 +18,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::engagement::EngagementConfig;
+use crate::engagement::{EngagementConfig, OperatingPoint};
 use crate::temporal::{TemporalConfig, TemporalModel};
 use crate::ModelError;
 
@@ -143,6 +143,14 @@ pub struct CheckpointHeader {
     /// window is full).
     #[serde(default, skip_serializing_if = "FirstProbability::is_default")]
     pub first_probability: FirstProbability,
+    /// The lag-versus-false-engagement curve of the rules tried on the validation sessions (its
+    /// lower front, fewest false engagements first; empty: files written before it, or no rule
+    /// tuned), and the point of the stored `engagement` rule on it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub operating_points: Vec<OperatingPoint>,
+    /// Where the stored rule stands on the validation sessions (with `operating_points`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub operating_point: Option<OperatingPoint>,
 }
 
 /// The model rates a checkpoint may declare.
@@ -181,7 +189,27 @@ impl CheckpointHeader {
             stepping: None,
             camera_rates: Vec::new(),
             first_probability: FirstProbability::FullWindow,
+            operating_points: Vec::new(),
+            operating_point: None,
         }
+    }
+
+    /// The stored curve's rule of least lag with at most `max_false_per_min` false engagements
+    /// a minute on the validation sessions (ties: fewer false engagements), or why there is none.
+    pub fn rule_at(&self, max_false_per_min: f64) -> Result<OperatingPoint, String> {
+        if self.operating_points.is_empty() {
+            return Err("the checkpoint stores no operating points (trained before them, or without --tune-rule)".into());
+        }
+        let lag = |p: &OperatingPoint| p.lag_s.unwrap_or(f64::INFINITY);
+        self.operating_points
+            .iter()
+            .filter(|p| p.false_engagements_per_min <= max_false_per_min)
+            .min_by(|a, b| lag(a).total_cmp(&lag(b)).then(a.false_engagements_per_min.total_cmp(&b.false_engagements_per_min)))
+            .copied()
+            .ok_or_else(|| {
+                let least = self.operating_points.iter().map(|p| p.false_engagements_per_min).fold(f64::INFINITY, f64::min);
+                format!("no stored rule has at most {max_false_per_min} false engagements a minute; the fewest is {least:.2}")
+            })
     }
 
     /// How the runtime steps this model.
@@ -198,9 +226,13 @@ impl CheckpointHeader {
     /// paper's at the threshold; `tau` overrides the threshold of either (the release threshold
     /// moves with it, keeping the rule's hysteresis).
     pub fn engagement_rule(&self, tau: Option<f32>) -> EngagementConfig {
-        let rule = self.engagement.unwrap_or_else(|| EngagementConfig::paper(self.threshold));
+        Self::with_tau(self.engagement.unwrap_or_else(|| EngagementConfig::paper(self.threshold)), tau)
+    }
+
+    /// `rule` with threshold `tau` if given; the release threshold keeps its distance below tau
+    /// (never below 0).
+    pub fn with_tau(rule: EngagementConfig, tau: Option<f32>) -> EngagementConfig {
         match tau {
-            // The release threshold keeps its distance below tau (never below 0).
             Some(t) => EngagementConfig { tau: t, release_tau: (t - (rule.tau - rule.release_tau)).clamp(0.0, t), ..rule },
             None => rule,
         }
@@ -265,6 +297,38 @@ impl CheckpointHeader {
                 match self.first_probability {
                     FirstProbability::FullWindow => format!("once a track's {}-step window is full", self.window_len),
                     FirstProbability::FirstStep => "from a track's first step (the state over the steps it has had)".to_owned(),
+                },
+            ),
+            (
+                "operating point",
+                match self.operating_point {
+                    Some(p) => format!(
+                        "on its validation sessions {:.2} false engagements a minute, median lag after onset {}, flicker {:.3} per interaction, trial accuracy {:.3} ({} points stored: `run --operating-point`)",
+                        p.false_engagements_per_min,
+                        p.lag_s.map_or("never (most missed)".to_owned(), |l| format!("{l:.2} s")),
+                        p.flicker_per_interaction,
+                        p.trial_accuracy,
+                        self.operating_points.len()
+                    ),
+                    None => "not stored (files written before it, or no rule tuned)".to_owned(),
+                },
+            ),
+            (
+                "operating points",
+                if self.operating_points.is_empty() {
+                    "none stored".to_owned()
+                } else {
+                    self.operating_points
+                        .iter()
+                        .map(|p| {
+                            format!(
+                                "{:.2}/min {}",
+                                p.false_engagements_per_min,
+                                p.lag_s.map_or_else(|| "never".to_owned(), |l| format!("{l:.2} s"))
+                            )
+                        })
+                        .collect::<Vec<_>>()
+                        .join("; ")
                 },
             ),
             ("threshold", format!("{}", self.threshold)),
@@ -538,6 +602,9 @@ pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<Checkpoint, ModelError> {
     }
     if let Some(r) = header.rate_hz.filter(|r| !RATE_HZ.contains(r)) {
         return Err(fail(format!("rate_hz {r} is not a rate in [{}, {}] steps per second", RATE_HZ.start(), RATE_HZ.end())));
+    }
+    if let Some(problem) = header.operating_points.iter().chain(&header.operating_point).find_map(OperatingPoint::problem) {
+        return Err(fail(problem));
     }
     if !header.first_probability.fits(header.model.arch) {
         return Err(fail(format!(

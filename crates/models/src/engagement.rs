@@ -99,6 +99,36 @@ impl ApproachGate {
     }
 }
 
+/// A rule with what it did on the validation sessions it was chosen on: one point of the
+/// lag-versus-false-engagement curve a checkpoint stores, so that a robot team can move along
+/// it (`run --operating-point`) without retraining.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OperatingPoint {
+    /// The rule.
+    pub rule: EngagementConfig,
+    /// Engagements of tracks with no intent label, per minute of them.
+    pub false_engagements_per_min: f64,
+    /// Median over the interactions of the first engagement's lag after the labelled onset in
+    /// seconds (an engagement before the onset: 0), a missed interaction counted as never;
+    /// `None` when more than half are missed.
+    pub lag_s: Option<f64>,
+    /// Disengagements inside labelled interactions, per interaction.
+    pub flicker_per_interaction: f64,
+    /// Session-level trial accuracy.
+    pub trial_accuracy: f64,
+}
+
+impl OperatingPoint {
+    /// Why this point cannot be a checkpoint's, if it cannot.
+    pub fn problem(&self) -> Option<String> {
+        let finite = [self.false_engagements_per_min, self.flicker_per_interaction, self.trial_accuracy];
+        if finite.iter().any(|v| !v.is_finite() || *v < 0.0) || self.lag_s.is_some_and(|l| !l.is_finite() || l < 0.0) {
+            return Some(format!("operating point {self:?} has a negative or non-finite value"));
+        }
+        self.rule.problem()
+    }
+}
+
 impl std::fmt::Display for EngagementConfig {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(

@@ -15,7 +15,7 @@ pub mod train;
 mod transformer_train;
 
 pub use checkpoint::{Checkpoint, CheckpointHeader, FirstProbability, Stepping};
-pub use engagement::{ApproachGate, Engagement, EngagementConfig, EngagementPhase, Transition};
+pub use engagement::{ApproachGate, Engagement, EngagementConfig, EngagementPhase, OperatingPoint, Transition};
 pub use rng::SplitMix64;
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{

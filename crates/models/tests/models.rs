@@ -314,3 +314,49 @@ fn same_seed_same_weights() {
     let bt = batch(&seqs, &windows(&seqs, 1), &st, FeatureSet::Multimodal);
     assert_eq!(predict(&a, &bt), predict(&b, &bt));
 }
+
+/// A checkpoint's stored curve: `rule_at` gives the rule of least lag within a false-engagement
+/// budget, says why there is none, and round-trips through the file; a point with a negative
+/// rate is refused at load.
+#[test]
+fn a_stored_operating_curve_gives_the_least_lag_rule_within_a_budget() {
+    use beckon_models::{EngagementConfig, OperatingPoint};
+    let (model, st, cfg) = trained(Arch::Gru);
+    let point = |tau: f32, fe: f64, lag: Option<f64>| OperatingPoint {
+        rule: EngagementConfig::paper(tau),
+        false_engagements_per_min: fe,
+        lag_s: lag,
+        flicker_per_interaction: 0.0,
+        trial_accuracy: 0.9,
+    };
+    let front = vec![point(0.9, 0.1, Some(2.0)), point(0.7, 0.4, Some(1.2)), point(0.5, 1.5, Some(0.6))];
+    let header = CheckpointHeader {
+        operating_points: front.clone(),
+        operating_point: Some(front[1]),
+        engagement: Some(front[1].rule),
+        ..CheckpointHeader::new(cfg.clone(), FeatureSet::Multimodal, st.clone(), 0.5, serde_json::Value::Null)
+    };
+    assert_eq!(header.rule_at(0.3).unwrap(), front[0]);
+    assert_eq!(header.rule_at(0.4).unwrap(), front[1]);
+    assert_eq!(header.rule_at(10.0).unwrap(), front[2]);
+    let e = header.rule_at(0.05).unwrap_err();
+    assert!(e.contains("at most 0.05") && e.contains("fewest is 0.10"), "{e}");
+    let bare = CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null);
+    assert!(bare.rule_at(1.0).unwrap_err().contains("no operating points"));
+    let card: std::collections::BTreeMap<_, _> = header.card().into_iter().collect();
+    assert_eq!(card["operating points"], "0.10/min 2.00 s; 0.40/min 1.20 s; 1.50/min 0.60 s");
+    assert!(
+        card["operating point"].starts_with("on its validation sessions 0.40 false engagements a minute, median lag after onset 1.20 s")
+    );
+
+    let dir = std::env::temp_dir().join(format!("beckon-curve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("c.bkn");
+    checkpoint::save(&path, &header, &model).unwrap();
+    assert_eq!(checkpoint::load(&path).unwrap().header, header);
+    let bad = CheckpointHeader { operating_points: vec![point(0.5, -1.0, None)], ..header };
+    checkpoint::save(&path, &bad, &model).unwrap();
+    let e = checkpoint::load(&path).unwrap_err().to_string();
+    assert!(e.contains("operating point") && e.contains("c.bkn"), "{e}");
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -88,6 +88,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         realtime: false,
         drop_late: false,
         tau: None,
+        operating_point: None,
         max_frames: args.max_frames,
         reconnect: None,
         perception: PerceptionArgs {
@@ -130,6 +131,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
         fps: beckon_core::time::RELEASE_RATE_HZ,
         realtime: false,
         tau: None,
+        operating_point: None,
     })?;
     eprintln!("demo: the replay engaged {} time(s)", summary.engagements);
     Ok(())

@@ -17,9 +17,27 @@ pub mod train;
 pub mod trials;
 pub mod values;
 
-/// The engagement rule `run` and `eval trials` use: the checkpoint's, with `--tau` if given.
-fn engagement_rule(ckpt: &beckon_models::Checkpoint, tau: Option<f32>) -> anyhow::Result<beckon_models::EngagementConfig> {
-    let rule = ckpt.header.engagement_rule(tau);
+/// The engagement rule `run`, `replay`, `label` and `eval trials` use: the checkpoint's; with
+/// `--operating-point F`, the stored curve's rule of least lag with at most F false engagements
+/// a minute on its validation sessions; with `--tau`, that threshold.
+fn engagement_rule(
+    ckpt: &beckon_models::Checkpoint,
+    tau: Option<f32>,
+    operating_point: Option<f64>,
+) -> anyhow::Result<beckon_models::EngagementConfig> {
+    let rule = match operating_point {
+        Some(max) => {
+            let point = ckpt.header.rule_at(max).map_err(|e| anyhow::anyhow!("--operating-point {max}: {e}"))?;
+            eprintln!(
+                "operating point: at most {max} false engagements a minute -> on its validation sessions {:.2} a minute, median lag {}",
+                point.false_engagements_per_min,
+                point.lag_s.map_or_else(|| "never".to_owned(), |l| format!("{l:.2} s"))
+            );
+            point.rule
+        }
+        None => ckpt.header.engagement_rule(None),
+    };
+    let rule = beckon_models::CheckpointHeader::with_tau(rule, tau);
     match rule.problem() {
         Some(problem) => anyhow::bail!("--tau: {problem}"),
         None => Ok(rule),

@@ -294,6 +294,9 @@ pub enum RuleRankingArg {
     Trials,
     /// The lag, flicker and false engagements in units of their goals, summed.
     Deployment,
+    /// Within 0.3 false engagements a minute and 0.05 flicker per interaction, the least
+    /// median lag; with none within them, the least excess over the two.
+    OperatingPoint,
 }
 
 impl From<RuleRankingArg> for beckon_evaluation::offline_trials::RuleRanking {
@@ -301,6 +304,7 @@ impl From<RuleRankingArg> for beckon_evaluation::offline_trials::RuleRanking {
         match r {
             RuleRankingArg::Trials => Self::Trials,
             RuleRankingArg::Deployment => Self::Deployment,
+            RuleRankingArg::OperatingPoint => Self::OperatingPoint,
         }
     }
 }

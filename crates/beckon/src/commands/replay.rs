@@ -36,6 +36,10 @@ pub struct ReplayArgs {
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long, value_parser = super::values::probability)]
     pub tau: Option<f32>,
+    /// The checkpoint's stored rule of least lag with at most this many false engagements a
+    /// minute on its validation sessions (`beckon models card` lists the curve's points).
+    #[arg(long, value_parser = super::values::non_negative)]
+    pub operating_point: Option<f64>,
 }
 
 pub fn replay(args: ReplayArgs) -> Result<()> {
@@ -47,7 +51,7 @@ pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
     let data = beckon_dataset::DatasetSource::open(&args.data)?;
     let session = data.find(&args.session)?;
-    let rule = super::engagement_rule(&ckpt, args.tau)?;
+    let rule = super::engagement_rule(&ckpt, args.tau, args.operating_point)?;
     let mut pipeline = Pipeline::recorded(&ckpt, rule);
     let name = format!("{} session {}", args.data.display(), beckon_core::escaped_id(&args.session));
     let files = data.files();

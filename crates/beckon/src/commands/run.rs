@@ -280,6 +280,10 @@ pub struct RunArgs {
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long, value_parser = super::values::probability)]
     pub tau: Option<f32>,
+    /// The checkpoint's stored rule of least lag with at most this many false engagements a
+    /// minute on its validation sessions (`beckon models card` lists the curve's points).
+    #[arg(long, value_parser = super::values::non_negative)]
+    pub operating_point: Option<f64>,
     /// Stop after this many frames.
     #[arg(long, value_parser = super::values::at_least_one)]
     pub max_frames: Option<usize>,
@@ -331,7 +335,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     if args.fps.is_some() && !matches!(source, Source::Images(_)) {
         return Err(super::UsageError("--fps is for a folder of frames; a video, bag or topic has its own clock".into()).into());
     }
-    let rule = super::engagement_rule(&ckpt, args.tau)?;
+    let rule = super::engagement_rule(&ckpt, args.tau, args.operating_point)?;
     let mut pipeline = Pipeline::with_workers(&ckpt, args.perception.perceivers()?, rule)?;
     let name = args.source.display().to_string();
     let inputs = [("--source", args.source.as_path()), ("--model", args.model.as_path())];

@@ -188,8 +188,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
             dir.display(),
             ids.len()
         );
-        fitted.tuned_rule =
-            Some(beckon_evaluation::offline_trials::rule_on(&fitted, &valid, cfg.features, cfg.tune_gate, cfg.rule_ranking));
+        let curve = beckon_evaluation::offline_trials::rule_on(&fitted, &valid, cfg.features, cfg.tune_gate, cfg.rule_ranking);
+        fitted.tuned_rule = Some(curve.chosen.rule);
+        fitted.rule_curve = Some(curve);
     }
     let rule = fitted.rule();
     let facts = TrainingFacts::of(&data, &seqs, &fitted, &cfg);

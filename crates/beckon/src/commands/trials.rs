@@ -22,6 +22,10 @@ pub struct TrialsArgs {
     /// The engagement rule's threshold [default: the checkpoint's rule, else its threshold].
     #[arg(long, value_parser = super::values::probability)]
     pub tau: Option<f32>,
+    /// The checkpoint's stored rule of least lag with at most this many false engagements a
+    /// minute on its validation sessions (`beckon models card` lists the curve's points).
+    #[arg(long, value_parser = super::values::non_negative)]
+    pub operating_point: Option<f64>,
     /// Stop each trial after this many frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
@@ -35,7 +39,7 @@ pub struct TrialsArgs {
 pub fn run(args: TrialsArgs) -> Result<()> {
     let trials = read_trials(&args.trials)?;
     let ckpt = beckon_models::checkpoint::load(&args.model)?;
-    let rule = super::engagement_rule(&ckpt, args.tau)?;
+    let rule = super::engagement_rule(&ckpt, args.tau, args.operating_point)?;
     let tau = rule.tau;
     let config = TrialsConfig {
         trials_file: args.trials.clone(),
