@@ -17,6 +17,9 @@
 #               (--first-probability first-step; issue 52)
 #   clock-5-first, clock-2.8-first  clock-10-first on a 5 or 2.8 Hz clock: 15 steps span
 #               2.8 s or 5.0 s of history instead of 1.4 s (issue 52's context in seconds)
+#   clock-10-op  clock-10 with the rule chosen at the operating point (--rule-ranking
+#               operating-point; issue 52)
+#   clock-10-es  clock-10-deployment keeping the epoch of least validation loss (--patience 10)
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -40,6 +43,8 @@ CONFIGS=(
   "clock-10-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --first-probability first-step"
   "clock-5-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 5 --rule-ranking deployment --first-probability first-step"
   "clock-2.8-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 2.8 --rule-ranking deployment --first-probability first-step"
+  "clock-10-op=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking operating-point"
+  "clock-10-es=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --patience 10"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()

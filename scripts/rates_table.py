@@ -12,7 +12,9 @@ onset, flicker per interaction and false engagements a minute. Then the rule's s
 rules of "The rule's ranking for a robot" (clock-10 against clock-10-deployment) and
 "Anticipation", that of "The model's clock" (clock-15 and clock-20 against
 clock-10-deployment), and that of "A probability from the first step, and context in seconds"
-(clock-10-first, clock-5-first, clock-2.8-first against clock-10-deployment; issue 52).
+(clock-10-first, clock-5-first, clock-2.8-first against clock-10-deployment; issue 52), and
+that of "The rule at a declared operating point" (clock-10-op) and "The epoch kept" (clock-10-es),
+each against clock-10-deployment (issue 52).
 """
 import json
 import math
@@ -129,6 +131,8 @@ def main():
         ["clock-10-first", "clock-5-first", "clock-2.8-first"],
         min_coverage=0.95,
     )
+    operating_point_rule(root)
+    clock_rule(root, "The epoch kept: early stopping on validation loss (models/README.md, issue 52)", ["clock-10-es"])
     if scores:
         print("\n### The rule (models/README.md, issue 39)\n")
         print("| candidate | eligible (AUROC within 0.02 at every rate) | score | worst-rate trial loss |")
@@ -227,6 +231,51 @@ def clock_rule(root, title="The model's clock (models/README.md, issue 39)", can
             print(f"| {c} | {r} | " + " | ".join(cells) + " |")
         if ok:
             eligible[c] = statistics.mean(costs)
+    if pending:
+        print(f"\nEach cell: the candidate / {base}. Not decided: {', '.join(pending)} still to run.")
+        return
+    pick = min(eligible, key=eligible.get) if eligible else f"{base} (none eligible)"
+    print(f"\nEach cell: the candidate / {base}. Eligible: {', '.join(eligible) or 'none'}. The rule picks **{pick}**.")
+
+
+def operating_point_rule(root, candidates=("clock-10-op",)):
+    """models/README.md, "The rule at a declared operating point": each candidate eligible when,
+    at every camera rate, cross-subject, its mean trial accuracy is at most 0.01 below the
+    base's and its mean false engagements a minute fewer, and in each cross-scene direction its
+    mean trial accuracy at most 0.02 below; the eligible one of fewest mean cross-subject false
+    engagements a minute over the rates wins (one candidate: eligible, it enters)."""
+    base = "clock-10-deployment"
+    if not (root / base).is_dir() or not any((root / c).is_dir() for c in candidates):
+        return
+    b = collect(root / base)
+    m = lambda d, r, k: statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
+    protos = ["cross-subject", "env1-env2", "env2-env1"]
+    print(f"\n### The rule at a declared operating point (models/README.md, issue 52): against {base}\n")
+    print("| candidate | camera | trials, cross-subject | false eng. / min | lag after onset (s) | flicker | trials env1-env2 | trials env2-env1 |")
+    print("|---|---|---|---|---|---|---|---|")
+    eligible, pending = {}, []
+    for c in candidates:
+        if not (root / c).is_dir():
+            pending.append(c)
+            continue
+        d = collect(root / c)
+        if not all(p in d and p in b and all(r in d[p] and r in b[p] for r in RATES) for p in protos):
+            print(f"| {c} | (not every protocol and rate has run) | | | | | | |")
+            pending.append(c)
+            continue
+        ok, fes = True, []
+        for r in RATES:
+            x, y = d["cross-subject"], b["cross-subject"]
+            pair = lambda k: (m(x, r, k), m(y, r, k))
+            tr, fe, lag, fl = pair("trials"), pair("false"), pair("lag"), pair("flicker")
+            scenes = [(m(d[p], r, "trials"), m(b[p], r, "trials")) for p in protos[1:]]
+            ok = ok and tr[0] >= tr[1] - 0.01 and fe[0] < fe[1] and all(t >= u - 0.02 for t, u in scenes)
+            fes.append(fe[0])
+            cells = [f"{tr[0]:.3f} / {tr[1]:.3f}", f"{fe[0]:.2f} / {fe[1]:.2f}", f"{lag[0]:.2f} / {lag[1]:.2f}", f"{fl[0]:.3f} / {fl[1]:.3f}"]
+            cells += [f"{p:.3f} / {q:.3f}" for p, q in scenes]
+            print(f"| {c} | {r} | " + " | ".join(cells) + " |")
+        if ok:
+            eligible[c] = statistics.mean(fes)
     if pending:
         print(f"\nEach cell: the candidate / {base}. Not decided: {', '.join(pending)} still to run.")
         return
