@@ -256,9 +256,9 @@ pub struct RunArgs {
     #[arg(long, value_parser = super::values::frame_rate)]
     pub fps: Option<f64>,
     /// Intent checkpoint from `beckon train`. Motion values and the engagement rule count
-    /// seconds of the source's timestamps; the default model steps once per perceived frame
-    /// (trained for cameras from 5 to 30 fps), a checkpoint with `stepping: clock` at its
-    /// `rate_hz` whatever the camera's rate (`beckon models card` says which; docs/running.md).
+    /// seconds of the source's timestamps; the default model steps on a 10 Hz clock whatever
+    /// the camera's rate (trained for cameras from 5 to 30 fps), a checkpoint with `stepping:
+    /// per-frame` once per perceived frame (`beckon models card` says which; docs/running.md).
     #[arg(long)]
     pub model: PathBuf,
     #[command(flatten)]
