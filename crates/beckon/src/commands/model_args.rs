@@ -193,11 +193,13 @@ pub struct ModelArgs {
     /// values whatever features the model reads.
     #[arg(long)]
     pub tune_gate: bool,
-    /// With --tune-rule: how candidates of equal session accuracy are ranked: `trials` (track
-    /// accuracy, then flicker, then false engagements) or `deployment` (the median lag after
-    /// the labelled onset over 0.5 s, plus flicker over 0.05 per interaction, plus false
-    /// engagements over 0.3 a minute, least first; then track accuracy) [default: trials; the
-    /// default recipe: deployment].
+    /// With --tune-rule: how the candidates are ranked on the validation sessions: `trials`
+    /// (session accuracy, then track accuracy, flicker, false engagements), `deployment`
+    /// (session accuracy, then the median lag after the labelled onset over 0.5 s, plus flicker
+    /// over 0.05 per interaction, plus false engagements over 0.3 a minute, least first; then
+    /// track accuracy) or `operating-point` (within 0.3 false engagements a minute and 0.05
+    /// flicker, the least median lag; not session accuracy first) [default: trials; the default
+    /// recipe: deployment].
     #[arg(long, value_enum)]
     pub rule_ranking: Option<RuleRankingArg>,
     /// Beyond the paper: train on labels whose intent onsets come this many seconds earlier
