@@ -68,7 +68,13 @@ fn cross_subject_writes_the_report_the_issue_specifies() {
     assert!(report["machine"]["cores"].is_number() && report["seed"] == 42);
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("| gru/multimodal |"));
-    for png in ["precision_recall_vs_tau.png", "onset_aligned.png", "confusion_gru_multimodal.png", "operating_curve_gru_multimodal.png"] {
+    for png in [
+        "precision_recall_vs_tau.png",
+        "onset_aligned.png",
+        "confusion_gru_multimodal.png",
+        "operating_curve_gru_multimodal.png",
+        "losses_gru_multimodal.png",
+    ] {
         let bytes = std::fs::read(out.join(png)).unwrap();
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }

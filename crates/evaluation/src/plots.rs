@@ -297,6 +297,38 @@ pub fn onset_median(splits: &[crate::SplitOutcome], before: i64, after: i64) -> 
         .collect()
 }
 
+/// One split's losses per epoch: its name, `(epoch, training loss)`, `(epoch, validation loss)`
+/// (empty without validation sessions) and the epoch whose weights were kept.
+pub type LossCurve = (String, Vec<(f64, f64)>, Vec<(f64, f64)>, usize);
+
+/// Training (thin) and validation (thick) loss against the epoch, one colour per split, the kept
+/// epoch ringed on the validation curve (on the training curve without one): where the model
+/// began to fit its training windows and not the sessions it had not seen.
+pub fn loss_curves(path: &Path, title: &str, curves: &[LossCurve]) -> Result<(), EvalError> {
+    let pts = || curves.iter().flat_map(|c| c.1.iter().chain(&c.2)).filter(|p| p.1.is_finite());
+    let x1 = pts().map(|p| p.0).fold(1.0f64, f64::max);
+    let y1 = pts().map(|p| p.1).fold(0.0f64, f64::max).max(0.1) * 1.05;
+    atomic_png(path, (960, 600), |root| {
+        let mut chart = chart(root, title, 20, 0f64..x1 + 0.5, 0f64..y1)?;
+        chart.configure_mesh().x_desc("epoch").y_desc("mean per-frame cross-entropy").draw().map_err(|e| e.to_string())?;
+        for (i, (name, train, valid, kept)) in curves.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            let finite = |v: &[(f64, f64)]| v.iter().copied().filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+            chart.draw_series(LineSeries::new(finite(train), c.stroke_width(1))).map_err(|e| e.to_string())?;
+            chart
+                .draw_series(LineSeries::new(finite(valid), c.stroke_width(3)))
+                .map_err(|e| e.to_string())?
+                .label(format!("{name} (thick: validation)"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+            let on = if valid.is_empty() { train } else { valid };
+            let ring = on.iter().find(|p| p.0 == *kept as f64 && p.1.is_finite());
+            chart.draw_series(ring.map(|&p| Circle::new(p, 7, c.stroke_width(2)))).map_err(|e| e.to_string())?;
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    })
+}
+
 /// One split's lag-versus-false-engagement front (false engagements a minute, median lag in
 /// seconds) and its chosen point.
 pub type OperatingCurve = (String, Vec<(f64, f64)>, Option<(f64, f64)>);

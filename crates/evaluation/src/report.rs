@@ -231,6 +231,24 @@ fn write_report_files(out: &Path, report: &Report) -> Result<(), EvalError> {
                 Some((format!("split {}", i + 1), curve.front.iter().filter_map(at).collect(), at(&curve.chosen)))
             })
             .collect();
+        let losses: Vec<plots::LossCurve> = c
+            .splits
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.history.is_empty())
+            .map(|(i, s)| {
+                let train = s.history.iter().map(|e| (e.epoch as f64, e.train_loss)).collect();
+                let valid = s.history.iter().filter_map(|e| Some((e.epoch as f64, e.valid_loss?))).collect();
+                (format!("split {}", i + 1), train, valid, s.kept_epoch)
+            })
+            .collect();
+        if !losses.is_empty() {
+            plots::loss_curves(
+                &out.join(format!("losses_{}.png", key.replace('/', "_"))),
+                &format!("{key}: loss per epoch, kept epoch ringed"),
+                &losses,
+            )?;
+        }
         if !fronts.is_empty() {
             plots::operating_curves(
                 &out.join(format!("operating_curve_{}.png", key.replace('/', "_"))),
