@@ -190,6 +190,48 @@ def ranking_rule(root):
         print(f"\nThe rule picks **{nb if ok else na}**.")
 
 
+BASE = "clock-10-deployment"
+PROTOS = ["cross-subject", "env1-env2", "env2-env1"]
+
+
+def mean_of(d, r, k):
+    return statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
+
+
+def against_base(root, title, candidates, columns, judge):
+    """One declared rule's table: each candidate that has run every protocol and rate against
+    BASE, `judge(c, d, b)` printing its rows and returning (eligible, score); the eligible
+    candidate of lowest score wins."""
+    if not (root / BASE).is_dir() or not any((root / c).is_dir() for c in candidates):
+        return
+    b = collect(root / BASE)
+    print(f"\n### {title}: against {BASE}\n")
+    print("| candidate | camera | " + " | ".join(columns) + " |")
+    print("|---|---|" + "---|" * len(columns))
+    eligible, pending = {}, []
+    for c in candidates:
+        if not (root / c).is_dir():
+            pending.append(c)
+            continue
+        d = collect(root / c)
+        if not all(p in d and p in b and all(r in d[p] and r in b[p] for r in RATES) for p in PROTOS):
+            print(f"| {c} | (not every protocol and rate has run) |" + " |" * len(columns))
+            pending.append(c)
+            continue
+        ok, score = judge(c, d, b)
+        if ok:
+            eligible[c] = score
+    if pending:
+        print(f"\nEach cell: the candidate / {BASE}. Not decided: {', '.join(pending)} still to run.")
+        return
+    pick = min(eligible, key=eligible.get) if eligible else f"{BASE} (none eligible)"
+    print(f"\nEach cell: the candidate / {BASE}. Eligible: {', '.join(eligible) or 'none'}. The rule picks **{pick}**.")
+
+
+def scene_trials(d, b, r):
+    return [(mean_of(d[p], r, "trials"), mean_of(b[p], r, "trials")) for p in PROTOS[1:]]
+
+
 def clock_rule(root, title="The model's clock (models/README.md, issue 39)", candidates=("clock-15", "clock-20"), min_coverage=None):
     """models/README.md, "The model's clock" (and, with `min_coverage`, "A probability from the
     first step"): each candidate eligible when, at every camera rate, cross-subject, its mean
@@ -197,45 +239,25 @@ def clock_rule(root, title="The model's clock (models/README.md, issue 39)", can
     lower, and in each cross-scene direction its mean trial accuracy at most 0.02 below (and
     its mean cross-subject coverage at least `min_coverage`); the eligible one of lowest mean
     cross-subject cost over the rates wins."""
-    base = "clock-10-deployment"
-    if not (root / base).is_dir() or not any((root / c).is_dir() for c in candidates):
-        return
-    b = collect(root / base)
-    m = lambda d, r, k: statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
-    print(f"\n### {title}: against {base}\n")
-    print("| candidate | camera | trials, cross-subject | frame AUROC | deployment cost | trials env1-env2 | trials env2-env1 |")
-    print("|---|---|---|---|---|---|---|")
-    eligible, pending = {}, []
-    for c in candidates:
-        if not (root / c).is_dir():
-            pending.append(c)
-            continue
-        d = collect(root / c)
-        protos = ["cross-subject", "env1-env2", "env2-env1"]
-        if not all(p in d and p in b and all(r in d[p] and r in b[p] for r in RATES) for p in protos):
-            print(f"| {c} | (not every protocol and rate has run) | | | | | |")
-            pending.append(c)
-            continue
+
+    def judge(c, d, b):
         ok, costs = True, []
         if min_coverage is not None:
-            coverage = m(d["cross-subject"], "release (28 fps)", "coverage")
+            coverage = mean_of(d["cross-subject"], "release (28 fps)", "coverage")
             ok = coverage >= min_coverage
-            print(f"| {c} | coverage | {coverage:.3f} / {m(b['cross-subject'], 'release (28 fps)', 'coverage'):.3f} | | | | |")
+            print(f"| {c} | coverage | {coverage:.3f} / {mean_of(b['cross-subject'], 'release (28 fps)', 'coverage'):.3f} | | | | |")
         for r in RATES:
             x, y = d["cross-subject"], b["cross-subject"]
-            tr, au, co = (m(x, r, "trials"), m(y, r, "trials")), (m(x, r, "auroc"), m(y, r, "auroc")), (cost(x[r]), cost(y[r]))
-            scenes = [(m(d[p], r, "trials"), m(b[p], r, "trials")) for p in protos[1:]]
+            tr, au, co = (mean_of(x, r, "trials"), mean_of(y, r, "trials")), (mean_of(x, r, "auroc"), mean_of(y, r, "auroc")), (cost(x[r]), cost(y[r]))
+            scenes = scene_trials(d, b, r)
             ok = ok and tr[0] >= tr[1] - 0.01 and au[0] >= au[1] - 0.01 and co[0] < co[1] and all(t >= u - 0.02 for t, u in scenes)
             costs.append(co[0])
             cells = [f"{p:.3f} / {q:.3f}" for p, q in [tr, au]] + [f"{co[0]:.2f} / {co[1]:.2f}"] + [f"{p:.3f} / {q:.3f}" for p, q in scenes]
             print(f"| {c} | {r} | " + " | ".join(cells) + " |")
-        if ok:
-            eligible[c] = statistics.mean(costs)
-    if pending:
-        print(f"\nEach cell: the candidate / {base}. Not decided: {', '.join(pending)} still to run.")
-        return
-    pick = min(eligible, key=eligible.get) if eligible else f"{base} (none eligible)"
-    print(f"\nEach cell: the candidate / {base}. Eligible: {', '.join(eligible) or 'none'}. The rule picks **{pick}**.")
+        return ok, statistics.mean(costs)
+
+    columns = ["trials, cross-subject", "frame AUROC", "deployment cost", "trials env1-env2", "trials env2-env1"]
+    against_base(root, title, candidates, columns, judge)
 
 
 def operating_point_rule(root, candidates=("clock-10-op",)):
@@ -244,43 +266,23 @@ def operating_point_rule(root, candidates=("clock-10-op",)):
     base's and its mean false engagements a minute fewer, and in each cross-scene direction its
     mean trial accuracy at most 0.02 below; the eligible one of fewest mean cross-subject false
     engagements a minute over the rates wins (one candidate: eligible, it enters)."""
-    base = "clock-10-deployment"
-    if not (root / base).is_dir() or not any((root / c).is_dir() for c in candidates):
-        return
-    b = collect(root / base)
-    m = lambda d, r, k: statistics.mean(finite(d[r][k])) if finite(d[r][k]) else float("nan")
-    protos = ["cross-subject", "env1-env2", "env2-env1"]
-    print(f"\n### The rule at a declared operating point (models/README.md, issue 52): against {base}\n")
-    print("| candidate | camera | trials, cross-subject | false eng. / min | lag after onset (s) | flicker | trials env1-env2 | trials env2-env1 |")
-    print("|---|---|---|---|---|---|---|---|")
-    eligible, pending = {}, []
-    for c in candidates:
-        if not (root / c).is_dir():
-            pending.append(c)
-            continue
-        d = collect(root / c)
-        if not all(p in d and p in b and all(r in d[p] and r in b[p] for r in RATES) for p in protos):
-            print(f"| {c} | (not every protocol and rate has run) | | | | | | |")
-            pending.append(c)
-            continue
+
+    def judge(c, d, b):
         ok, fes = True, []
         for r in RATES:
             x, y = d["cross-subject"], b["cross-subject"]
-            pair = lambda k: (m(x, r, k), m(y, r, k))
+            pair = lambda k: (mean_of(x, r, k), mean_of(y, r, k))
             tr, fe, lag, fl = pair("trials"), pair("false"), pair("lag"), pair("flicker")
-            scenes = [(m(d[p], r, "trials"), m(b[p], r, "trials")) for p in protos[1:]]
+            scenes = scene_trials(d, b, r)
             ok = ok and tr[0] >= tr[1] - 0.01 and fe[0] < fe[1] and all(t >= u - 0.02 for t, u in scenes)
             fes.append(fe[0])
             cells = [f"{tr[0]:.3f} / {tr[1]:.3f}", f"{fe[0]:.2f} / {fe[1]:.2f}", f"{lag[0]:.2f} / {lag[1]:.2f}", f"{fl[0]:.3f} / {fl[1]:.3f}"]
             cells += [f"{p:.3f} / {q:.3f}" for p, q in scenes]
             print(f"| {c} | {r} | " + " | ".join(cells) + " |")
-        if ok:
-            eligible[c] = statistics.mean(fes)
-    if pending:
-        print(f"\nEach cell: the candidate / {base}. Not decided: {', '.join(pending)} still to run.")
-        return
-    pick = min(eligible, key=eligible.get) if eligible else f"{base} (none eligible)"
-    print(f"\nEach cell: the candidate / {base}. Eligible: {', '.join(eligible) or 'none'}. The rule picks **{pick}**.")
+        return ok, statistics.mean(fes)
+
+    columns = ["trials, cross-subject", "false eng. / min", "lag after onset (s)", "flicker", "trials env1-env2", "trials env2-env1"]
+    against_base(root, "The rule at a declared operating point (models/README.md, issue 52)", candidates, columns, judge)
 
 
 if __name__ == "__main__":
