@@ -20,6 +20,8 @@
 #   clock-10-op  clock-10 with the rule chosen at the operating point (--rule-ranking
 #               operating-point; issue 52)
 #   clock-10-es  clock-10-deployment keeping the epoch of least validation loss (--patience 10)
+#   clock-10-h64, clock-10-wd  clock-10-deployment with a GRU-64 or weight decay 1e-3 (issue 52's
+#               regularisation)
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -45,6 +47,8 @@ CONFIGS=(
   "clock-2.8-first=--camera-rates 30,15,10,5 --stepping clock --clock-hz 2.8 --rule-ranking deployment --first-probability first-step"
   "clock-10-op=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking operating-point"
   "clock-10-es=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --patience 10"
+  "clock-10-h64=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --hidden 64"
+  "clock-10-wd=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --weight-decay 1e-3"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()
