@@ -31,7 +31,7 @@ fn replay_streams_the_live_runtime_and_draws_the_labels() {
 
     let dataset = beckon_dataset::DatasetSource::open(&data).unwrap();
     let session = dataset.find(SESSION).unwrap();
-    let ckpt = beckon_models::checkpoint::load(&model).unwrap();
+    let ckpt = beckon_intent::load(&model).unwrap();
     let streamed = beckon_evaluation::offline_trials::stream_session(
         &ckpt,
         ckpt.header.engagement_rule(None),

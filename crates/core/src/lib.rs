@@ -1,8 +1,8 @@
 //! The vocabulary every Beckon crate shares, and nothing else: what a person observation, a
 //! frame and a session are; boxes and keypoints with their spaces in the names; the keypoint and
 //! emotion orders; box overlap (IoU) and keypoint similarity (OKS); the models folder layout;
-//! the rates taken when none is stated and the frame <-> seconds conversions (`time`); and the one
-//! atomic writer every output goes through.
+//! the rates taken when none is stated and the frame <-> seconds conversions (`time`); the one
+//! seeded random generator (`rng`); and the one atomic writer every output goes through.
 //!
 //! It depends on nothing but `serde`, so the live stages (perception, tracking, features,
 //! models, runtime) get their types without linking the offline readers (zip, pickle, HDF5).
@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod machine;
 pub mod models_dir;
 pub mod observation;
+pub mod rng;
 pub mod time;
 
 pub use geometry::{iou, oks, BoxInImage, KeypointsInImage};

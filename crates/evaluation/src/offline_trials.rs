@@ -81,7 +81,7 @@ pub fn run_offline_trials(
         // with the rule the trials asked for.
         let mut header = fitted.header(cfg, serde_json::Value::Null);
         header.engagement = Some(rule);
-        let checkpoint = Checkpoint { header, model: fitted.model };
+        let checkpoint = beckon_models::live(&Checkpoint { header, model: fitted.model })?;
         let mut decided: Vec<TrackDecisions> = vec![TrackDecisions::default(); test.len()];
         for session in sessions.iter().filter(|s| test_ids.contains(&s.meta.id)) {
             for e in stream_session(&checkpoint, rule, session, trials.fps) {

@@ -6,7 +6,7 @@
 
 use beckon_core::Session;
 use beckon_features::{FeatureSet, Standardiser, TrackSequence};
-use beckon_models::checkpoint::Checkpoint;
+use beckon_intent::LiveCheckpoint;
 use beckon_models::{ApproachGate, TemporalModel};
 use beckon_runtime::{live_stretches, Engagement, EngagementConfig, Event, Transition, FORGET_AFTER_S};
 use serde::Serialize;
@@ -168,7 +168,7 @@ pub struct OfflineTrials {
 
 /// Streams `session` through a fresh `IntentRuntime` of `checkpoint` with `rule`: its events
 /// (the final disengages included), frame by frame as the robot would see them.
-pub fn stream_session(checkpoint: &Checkpoint, rule: EngagementConfig, session: &Session, fps: f64) -> Vec<Event> {
+pub fn stream_session(checkpoint: &LiveCheckpoint, rule: EngagementConfig, session: &Session, fps: f64) -> Vec<Event> {
     let mut events = Vec::new();
     let end = beckon_runtime::stream_session(checkpoint, rule, session, fps, |_, e, _| events.extend(e));
     events.extend(end);

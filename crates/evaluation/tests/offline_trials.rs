@@ -11,6 +11,7 @@ use beckon_evaluation::offline_trials::{
 use beckon_evaluation::stress::{apply, Stress};
 use beckon_evaluation::{cross_subject_splits, fit, ExperimentConfig};
 use beckon_features::{track_sequences, FeatureSet, MULTIMODAL_DIMS};
+use beckon_intent::LiveCheckpoint;
 use beckon_models::checkpoint::{Checkpoint, CheckpointHeader};
 use beckon_models::{ApproachGate, EngagementConfig, FirstProbability};
 use beckon_models::{Arch, TemporalConfig, TrainConfig};
@@ -112,7 +113,7 @@ struct ReleaseSplit {
     test: Vec<beckon_features::TrackSequence>,
     cfg: ExperimentConfig,
     fitted: beckon_evaluation::Fitted,
-    checkpoint: Checkpoint,
+    checkpoint: LiveCheckpoint,
 }
 
 fn release_split(epochs: usize) -> Option<ReleaseSplit> {
@@ -127,7 +128,7 @@ fn release_split(epochs: usize) -> Option<ReleaseSplit> {
     let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
     // As `train` declares a model of the release: its 28 fps, stepped on that clock.
     header.rate_hz = Some(28.0);
-    let checkpoint = Checkpoint { header, model: fitted.model.clone() };
+    let checkpoint = beckon_models::live(&Checkpoint { header, model: fitted.model.clone() }).unwrap();
     Some(ReleaseSplit { sessions, test_ids, test, cfg, fitted, checkpoint })
 }
 
@@ -155,7 +156,7 @@ fn replayed_trials_equal_streamed_trials() {
     let gaps = test.iter().filter(|s| beckon_runtime::live_stretches(&s.times_s, beckon_runtime::FORGET_AFTER_S).len() > 1).count();
     assert!(gaps > 0, "the test side has tracks the runtime restarts");
     for first in [FirstProbability::FullWindow, FirstProbability::FirstStep] {
-        let checkpoint = Checkpoint {
+        let checkpoint = LiveCheckpoint {
             header: CheckpointHeader { first_probability: first, ..checkpoint.header.clone() },
             model: checkpoint.model.clone(),
         };
@@ -370,7 +371,12 @@ fn a_tuned_gate_stops_a_passer_by_that_no_threshold_can() {
 /// Streams `session` (recorded at 28 fps) through a fresh runtime as a camera at `fps` would
 /// deliver it: camera frame j, stamped j / fps, shows the latest recorded frame at or before
 /// that time. Returns per track its first engage time, and the tracks that engaged.
-fn engage_times_at(checkpoint: &Checkpoint, rule: EngagementConfig, session: &Session, fps: f64) -> std::collections::BTreeMap<u32, f64> {
+fn engage_times_at(
+    checkpoint: &LiveCheckpoint,
+    rule: EngagementConfig,
+    session: &Session,
+    fps: f64,
+) -> std::collections::BTreeMap<u32, f64> {
     let mut runtime = IntentRuntime::new(checkpoint, rule);
     let mut out = std::collections::BTreeMap::new();
     let times: Vec<f64> = session.frames.iter().map(|f| f64::from(f.frame) / 28.0).collect();
@@ -387,7 +393,7 @@ fn engage_times_at(checkpoint: &Checkpoint, rule: EngagementConfig, session: &Se
 /// How far apart a 30 fps and a 5 fps rendering of the test sessions decide: the share of
 /// sessions right (engaged iff labelled with intent) at each rate, and the median gap between
 /// the first engagements of tracks that engaged at both.
-fn rate_gap(checkpoint: &Checkpoint, rule: EngagementConfig, sessions: &[Session]) -> (f64, f64, f64) {
+fn rate_gap(checkpoint: &LiveCheckpoint, rule: EngagementConfig, sessions: &[Session]) -> (f64, f64, f64) {
     let (mut right_fast, mut right_slow, mut gaps) = (0, 0, Vec::new());
     for session in sessions {
         let intent = session.frames.iter().flat_map(|f| &f.persons).any(|p| p.label == Some(true));
@@ -416,7 +422,7 @@ fn a_session_decides_alike_at_5_and_30_fps() {
         let mut header = CheckpointHeader::new(cfg.model.clone(), cfg.features, fitted.standardiser.clone(), 0.5, serde_json::Value::Null);
         header.stepping = Some(fitted.feed.stepping);
         header.rate_hz = Some(28.0);
-        Checkpoint { header, model: fitted.model }
+        beckon_models::live(&Checkpoint { header, model: fitted.model }).unwrap()
     };
     let robust = ExperimentConfig {
         features: FeatureSet::PoseTrajectory,

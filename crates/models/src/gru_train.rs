@@ -19,7 +19,6 @@ use burn::module::Param;
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::hand::{add_rows, column_sums, cross_entropy_grad, matmul, sigmoid, tanh, HandTrainer, View, Weights};
-use crate::streaming::GruStep;
 use crate::temporal::{Backbone, TemporalModel};
 
 /// Where each weight sits in the flat parameter vector.
@@ -119,10 +118,13 @@ impl GruTrainer {
         // computes, this step needs every bias present (it writes them all back) and no clip.
         let gates = [&gru.update_gate, &gru.reset_gate, &gru.new_gate];
         let biased = gates.iter().all(|g| g.input_transform.bias.is_some() && g.hidden_transform.bias.is_some());
-        if gru.clip.is_some() || !biased || model.head.bias.is_none() {
+        use burn::nn::activation::Activation;
+        let plain = matches!(gru.gate_activation, Activation::Sigmoid(_)) && matches!(gru.hidden_activation, Activation::Tanh(_));
+        if !plain || !gru.reset_after || gru.clip.is_some() || !biased || model.head.bias.is_none() {
             return None;
         }
-        let w = GruStep::of(gru, &model.head)?;
+        let [d_in, h] = gru.update_gate.input_transform.weight.dims();
+        let w = gru_weights(model, d_in, h)?;
         let layout = Layout { d: w.d_in, h: w.h };
         let params: Vec<f32> = [w.wx, w.wh, w.bx, w.bh, w.head_w, w.head_b].concat();
         if params.len() != layout.len() {
@@ -130,6 +132,16 @@ impl GruTrainer {
         }
         let weights = Weights::new(params, adam_epsilon, weight_decay);
         Some(Self { layout, weights, scratch: Scratch::default(), template: model.clone() })
+    }
+}
+
+/// The GRU's weights in the live step's layout, read back from the bytes a checkpoint of
+/// `model` holds: the trainer starts from exactly what the live path would run.
+fn gru_weights(model: &TemporalModel, d_in: usize, h: usize) -> Option<beckon_intent::step::RecurrentWeights> {
+    let cfg = beckon_intent::TemporalConfig::new(beckon_intent::Arch::Gru, d_in, h);
+    match crate::checkpoint::live_model(model, &cfg).ok()? {
+        beckon_intent::LiveModel::Gru(w) => Some(w),
+        _ => None,
     }
 }
 
@@ -336,7 +348,8 @@ fn gates_backward_plain(h: usize, g: Gates, gh: &[f32], prev: &[f32], dh: &mut [
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::temporal::{Arch, TemporalConfig};
+    use crate::temporal::TemporalInit;
+    use beckon_intent::{Arch, TemporalConfig};
     use burn::module::Module;
     use burn::nn::loss::CrossEntropyLossConfig;
     use burn::nn::Linear;

@@ -1,29 +1,31 @@
-//! Temporal intent models on burn's Flex CPU backend: the paper's GRU, LSTM and one-block
-//! Transformer (section V.A), their training, streaming inference, and checkpoints.
+//! Training on burn's Flex CPU backend: the paper's GRU, LSTM and one-block Transformer
+//! (section V.A) as burn modules, their trainers (burn's autodiff and the hand-written GRU and
+//! Transformer steps), batch scoring, checkpoints written and read as modules, and MINT-RVAE.
+//! The live path (`beckon-intent`) reads the same files without burn; the types both speak in
+//! (the model's config, the checkpoint's header, the engagement rule) are its, re-exported here.
 
 pub mod checkpoint;
-pub mod engagement;
 mod gru_train;
 mod hand;
-pub mod rng;
 pub mod rvae;
 pub mod rvae_sampler;
 pub mod rvae_train;
-pub mod streaming;
 pub mod temporal;
 pub mod train;
 mod transformer_train;
 
-pub use checkpoint::{Checkpoint, CheckpointHeader, FirstProbability, Stepping};
-pub use engagement::{ApproachGate, Engagement, EngagementConfig, EngagementPhase, OperatingPoint, Transition};
-pub use rng::SplitMix64;
+pub use beckon_core::rng;
+pub use beckon_core::rng::SplitMix64;
+pub use beckon_intent::{
+    temperature_scaled, ApproachGate, Arch, Engagement, EngagementConfig, EngagementPhase, OperatingPoint, TemporalConfig, Transition,
+};
+pub use checkpoint::{live, live_model, Checkpoint, CheckpointHeader, FirstProbability, Stepping};
 pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{
     load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,
     RvaeTrainConfig, SampledWindow,
 };
-pub use streaming::{temperature_scaled, StepWeights, Streamer};
-pub use temporal::{Arch, Backbone, TemporalConfig, TemporalModel, TransformerBlock};
+pub use temporal::{Backbone, TemporalInit, TemporalModel, TransformerBlock};
 pub use train::{predict, train, train_from, training_backend, EpochStats, TrainConfig, Trained};
 
 /// Why a model could not be trained, saved or loaded.
@@ -53,6 +55,15 @@ pub enum ModelError {
         #[source]
         source: std::io::Error,
     },
+}
+
+impl From<beckon_intent::CheckpointError> for ModelError {
+    fn from(e: beckon_intent::CheckpointError) -> Self {
+        match e {
+            beckon_intent::CheckpointError::Invalid { path, detail } => ModelError::Checkpoint(path, detail),
+            beckon_intent::CheckpointError::Write { path, source } => ModelError::Write { path, source },
+        }
+    }
 }
 
 /// Uses `threads` worker threads for tensor kernels (rayon's global pool; once per process).

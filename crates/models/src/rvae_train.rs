@@ -10,10 +10,11 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{read_container, weights_record, write_container, FIRST_VERSION};
+use crate::checkpoint::{weights_record, write_container, FIRST_VERSION};
 use crate::rng::SplitMix64;
 use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, StepDraw, RVAE_FRAME, RVAE_WINDOW};
 use crate::ModelError;
+use beckon_intent::checkpoint::read_container;
 
 /// How to train the RVAE.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

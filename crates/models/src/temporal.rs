@@ -3,132 +3,50 @@
 //! LayerNorm + Linear head). Each maps a window `[batch, 15, D]` to intent logits for every frame,
 //! `[batch, 15, 2]`.
 
-use beckon_features::FeatureSet;
-use burn::config::Config;
+use beckon_intent::{Arch, TemporalConfig};
 use burn::module::{Module, Param};
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput, TransformerEncoderLayer};
 use burn::nn::{Gru, GruConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig, Lstm, LstmConfig};
 use burn::tensor::activation::{quiet_softmax, softmax};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
-use serde::{Deserialize, Serialize};
 
-/// Which temporal backbone.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Arch {
-    /// One GRU layer + linear head.
-    Gru,
-    /// One LSTM layer + linear head.
-    Lstm,
-    /// One Transformer encoder block with learnable positions + LayerNorm + linear head.
-    Transformer,
+/// Builds burn modules of a [`TemporalConfig`] (the config itself is the live crate's, which
+/// reads the weights these modules write).
+pub trait TemporalInit {
+    /// A freshly initialised model on `device`.
+    fn init(&self, device: &Device) -> TemporalModel;
 }
 
-impl Arch {
-    /// Lower-case name, as flags and reports spell it.
-    pub fn name(self) -> &'static str {
-        match self {
-            Arch::Gru => "gru",
-            Arch::Lstm => "lstm",
-            Arch::Transformer => "transformer",
-        }
+impl TemporalInit for TemporalConfig {
+    fn init(&self, device: &Device) -> TemporalModel {
+        TemporalModel { backbone: init_backbone(self, device), head: LinearConfig::new(self.d_hidden, 2).init(device) }
     }
 }
 
-/// Configuration of a [`TemporalModel`].
-#[derive(Config, Debug, PartialEq)]
-pub struct TemporalConfig {
-    /// The backbone.
-    pub arch: Arch,
-    /// Values per frame (51 pose, 7 emotion, 58 multimodal).
-    pub d_input: usize,
-    /// Recurrent hidden size, or the Transformer's model width.
-    pub d_hidden: usize,
-    /// Frames per window (the positional table's length).
-    #[config(default = 15)]
-    pub window_len: usize,
-    /// Transformer feed-forward width.
-    #[config(default = 256)]
-    pub d_ff: usize,
-    /// Transformer attention heads.
-    #[config(default = 4)]
-    pub n_heads: usize,
-    /// Transformer dropout.
-    #[config(default = 0.1)]
-    pub dropout: f64,
-}
-
-/// Largest width a checkpoint may declare: far above any model here, far below what would
-/// exhaust memory before the weights are even read.
-pub const MAX_WIDTH: usize = 8192;
-
-impl TemporalConfig {
-    /// Why these sizes cannot make a model, if they cannot: zero or absurd widths, heads that
-    /// do not divide the width, a dropout outside [0, 1).
-    pub fn problem(&self) -> Option<String> {
-        let widths = [("d_input", self.d_input), ("d_hidden", self.d_hidden), ("d_ff", self.d_ff), ("n_heads", self.n_heads)];
-        if let Some((name, v)) = widths.iter().find(|(_, v)| !(1..=MAX_WIDTH).contains(v)) {
-            return Some(format!("{name} = {v} is not in 1..={MAX_WIDTH}"));
-        }
-        if self.arch == Arch::Transformer && !self.d_hidden.is_multiple_of(self.n_heads) {
-            return Some(format!("{} heads do not divide d_hidden {}", self.n_heads, self.d_hidden));
-        }
-        if self.window_len != beckon_features::WINDOW_LEN {
-            return Some(format!("window_len {} is not {}", self.window_len, beckon_features::WINDOW_LEN));
-        }
-        if !(0.0..1.0).contains(&self.dropout) {
-            return Some(format!("dropout {} is not in [0, 1)", self.dropout));
-        }
-        None
-    }
-
-    /// The paper's sizes: H = 96 for multimodal GRU/LSTM, 256 pose-only, 16 emotion-only;
-    /// the Transformer is 256 wide for pose and multimodal (16 for emotion-only). With the
-    /// geometry values (beyond the paper), the multimodal sizes.
-    pub fn paper(arch: Arch, features: FeatureSet) -> Self {
-        let d_hidden = match (arch, features) {
-            (_, FeatureSet::Emotion) => 16,
-            (Arch::Transformer, _) | (_, FeatureSet::Pose) => 256,
-            (_, FeatureSet::PoseGeometry | FeatureSet::PoseTrajectory) => 256,
-            (_, FeatureSet::Multimodal | FeatureSet::MultimodalGeometry | FeatureSet::MultimodalTrajectory) => 96,
-        };
-        let d_input = features.dims();
-        // Four heads must divide the width.
-        let n_heads = if d_hidden % 4 == 0 { 4 } else { 1 };
-        Self::new(arch, d_input, d_hidden).with_n_heads(n_heads)
-    }
-
-    /// Builds a freshly initialised model on `device`.
-    pub fn init(&self, device: &Device) -> TemporalModel {
-        TemporalModel { backbone: self.init_backbone(device), head: LinearConfig::new(self.d_hidden, 2).init(device) }
-    }
-
-    /// The backbone alone (initialised before the head, so a seed gives the same weights as
-    /// version-1 models did).
-    fn init_backbone(&self, device: &Device) -> Backbone {
-        match self.arch {
-            Arch::Gru => Backbone::Gru(GruConfig::new(self.d_input, self.d_hidden, true).init(device)),
-            Arch::Lstm => Backbone::Lstm(LstmConfig::new(self.d_input, self.d_hidden, true).init(device)),
-            Arch::Transformer => Backbone::Transformer(TransformerBlock {
-                embed: LinearConfig::new(self.d_input, self.d_hidden).init(device),
-                positions: Param::from_tensor(Tensor::random([self.window_len, self.d_hidden], Distribution::Normal(0.0, 0.02), device)),
-                encoder: TransformerEncoderConfig::new(self.d_hidden, self.d_ff, self.n_heads, 1).with_dropout(self.dropout).init(device),
-                norm: LayerNormConfig::new(self.d_hidden).init(device),
-            }),
-        }
-    }
-
-    /// A model in the layout of version-1 checkpoints, to load their weights into.
-    pub(crate) fn init_v1(&self, device: &Device) -> TemporalModelV1 {
-        let head = |d| LinearConfig::new(self.d_hidden, 2).init(d);
-        match self.init_backbone(device) {
-            Backbone::Gru(g) => TemporalModelV1 { gru: Some(g), lstm: None, transformer: None, head: head(device) },
-            Backbone::Lstm(l) => TemporalModelV1 { gru: None, lstm: Some(l), transformer: None, head: head(device) },
-            Backbone::Transformer(t) => TemporalModelV1 { gru: None, lstm: None, transformer: Some(t), head: head(device) },
-        }
+/// The backbone alone (initialised before the head, so a seed gives the same weights as
+/// version-1 models did).
+fn init_backbone(cfg: &TemporalConfig, device: &Device) -> Backbone {
+    match cfg.arch {
+        Arch::Gru => Backbone::Gru(GruConfig::new(cfg.d_input, cfg.d_hidden, true).init(device)),
+        Arch::Lstm => Backbone::Lstm(LstmConfig::new(cfg.d_input, cfg.d_hidden, true).init(device)),
+        Arch::Transformer => Backbone::Transformer(TransformerBlock {
+            embed: LinearConfig::new(cfg.d_input, cfg.d_hidden).init(device),
+            positions: Param::from_tensor(Tensor::random([cfg.window_len, cfg.d_hidden], Distribution::Normal(0.0, 0.02), device)),
+            encoder: TransformerEncoderConfig::new(cfg.d_hidden, cfg.d_ff, cfg.n_heads, 1).with_dropout(cfg.dropout).init(device),
+            norm: LayerNormConfig::new(cfg.d_hidden).init(device),
+        }),
     }
 }
 
+/// A model in the layout of version-1 checkpoints, to load their weights into.
+pub(crate) fn init_v1(cfg: &TemporalConfig, device: &Device) -> TemporalModelV1 {
+    let head = |d| LinearConfig::new(cfg.d_hidden, 2).init(d);
+    match init_backbone(cfg, device) {
+        Backbone::Gru(g) => TemporalModelV1 { gru: Some(g), lstm: None, transformer: None, head: head(device) },
+        Backbone::Lstm(l) => TemporalModelV1 { gru: None, lstm: Some(l), transformer: None, head: head(device) },
+        Backbone::Transformer(t) => TemporalModelV1 { gru: None, lstm: None, transformer: Some(t), head: head(device) },
+    }
+}
 /// The Transformer backbone: embed, add positions, one encoder block, LayerNorm.
 #[derive(Module, Debug)]
 pub struct TransformerBlock {
@@ -168,12 +86,12 @@ impl TransformerBlock {
 /// epoch here; the mask is the same kind (keep with probability 1 - p, scaled by 1 / (1 - p)).
 #[derive(Debug, Clone)]
 pub(crate) struct DropoutMasks {
-    rng: crate::rng::SplitMix64,
+    rng: beckon_core::rng::SplitMix64,
 }
 
 impl DropoutMasks {
     pub(crate) fn new(seed: u64) -> Self {
-        Self { rng: crate::rng::SplitMix64::new(seed) }
+        Self { rng: beckon_core::rng::SplitMix64::new(seed) }
     }
 
     /// A mask of `n` values, each `1 / (1 - prob)` with probability `1 - prob`, else 0, into
@@ -323,6 +241,7 @@ impl TemporalModelV1 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use beckon_features::FeatureSet;
 
     /// Parameter counts worked out by hand from each layer's definition.
     #[test]

@@ -14,9 +14,10 @@ use serde::{Deserialize, Serialize};
 use crate::gru_train::GruTrainer;
 use crate::hand::HandTrainer;
 use crate::rng::SplitMix64;
-use crate::temporal::{Arch, DropoutMasks, TemporalConfig, TemporalModel};
+use crate::temporal::{DropoutMasks, TemporalInit, TemporalModel};
 use crate::transformer_train::TransformerTrainer;
 use crate::ModelError;
+use beckon_intent::{Arch, TemporalConfig};
 
 /// How to train.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -644,7 +644,8 @@ fn layer_norm_backward(dy: &[f32], kept: &Norm, gamma: &[f32], d: usize, dx: &mu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::temporal::{Arch, TemporalConfig};
+    use crate::temporal::TemporalInit;
+    use beckon_intent::{Arch, TemporalConfig};
     use burn::module::Module;
     use burn::nn::loss::CrossEntropyLossConfig;
     use burn::optim::decay::WeightDecayConfig;

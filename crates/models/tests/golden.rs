@@ -6,7 +6,7 @@
 
 use std::collections::BTreeMap;
 
-use beckon_models::{Arch, Backbone, TemporalConfig, TemporalModel};
+use beckon_models::{Arch, Backbone, TemporalConfig, TemporalInit, TemporalModel};
 use burn::module::Param;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -99,6 +99,17 @@ fn lstm_model_against_pytorch() {
     set_linear(&mut model.head, &p["head.weight"], &p["head.bias"], 0..2);
     assert_close(model.forward(input(case)), &case.logits, "LSTM logits");
     probabilities_close(&model, case, "LSTM probabilities");
+    // The live path's hand-written LSTM step on the same weights, read back from the bytes a
+    // checkpoint holds: each frame's probability after the frames before it, as PyTorch's.
+    let live = beckon_models::live_model(&model, &TemporalConfig::new(Arch::Lstm, d, h)).unwrap();
+    let [sequences, steps, _] = case.input.shape[..] else { panic!("[batch, seq, d] input") };
+    for s in 0..sequences {
+        let frames = &case.input.values[s * steps * d..(s + 1) * steps * d];
+        let ours: Vec<f32> = live.window_probabilities(frames).into_iter().map(|p| p.unwrap()).collect();
+        let want = &case.probabilities.values[s * steps..(s + 1) * steps];
+        let worst = ours.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(worst < 2e-5, "live LSTM, sequence {s}: largest difference {worst} from PyTorch\nours  {ours:?}\ntorch {want:?}");
+    }
 }
 
 #[test]

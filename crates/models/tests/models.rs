@@ -3,8 +3,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // a test fails loudly on purpose
 
 use beckon_features::{batch, windows, FeatureSet, Standardiser, TrackSequence};
+use beckon_intent::Streamer;
 use beckon_models::checkpoint::{self, CheckpointHeader};
-use beckon_models::{predict, train, Arch, SplitMix64, Streamer, TemporalConfig, TrainConfig};
+use beckon_models::{predict, train, Arch, SplitMix64, TemporalConfig, TemporalInit, TrainConfig};
 use burn::tensor::{Distribution, Tensor};
 
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f64> {
@@ -233,7 +234,8 @@ fn streaming_gives_the_evaluated_probability_of_every_frame() {
         let seq = &seqs[1..2];
         let w = windows(seq, 1);
         let p = predict(&ckpt.model, &batch(seq, &w, &st, FeatureSet::Multimodal));
-        let mut s = Streamer::new(&ckpt);
+        let live = beckon_models::live(&ckpt).unwrap();
+        let mut s = Streamer::new(&live);
         let streamed: Vec<Option<f32>> = seq[0].features.iter().map(|v| s.push(v)).collect();
         assert!(streamed[..14].iter().all(Option::is_none), "{arch:?}: no probability before a full window");
         for (i, got) in streamed[14..].iter().enumerate() {
@@ -259,14 +261,15 @@ fn first_step_streaming_gives_the_outputs_of_the_tracks_first_window() {
         let seqs = toy_sequences();
         let seq = &seqs[1..2];
         let p = predict(&ckpt.model, &batch(seq, &windows(seq, 1), &st, FeatureSet::Multimodal));
-        let mut s = Streamer::new(&ckpt);
+        let live = beckon_models::live(&ckpt).unwrap();
+        let mut s = Streamer::new(&live);
         let streamed: Vec<f32> = seq[0].features.iter().map(|v| s.push(v).expect("a probability at every step")).collect();
         for (t, got) in streamed.iter().enumerate() {
             let want = if t < 14 { p[t] } else { p[(t - 14) * 15 + 14] };
             assert!((got - want).abs() < 1e-6, "{arch:?} step {t}: {got} vs {want}");
         }
         // A track shorter than a window gets a probability at each of its steps too.
-        let mut short = Streamer::new(&ckpt);
+        let mut short = Streamer::new(&live);
         assert!(seq[0].features[..3].iter().all(|v| short.push(v).is_some()));
     }
     let (model, st, cfg) = trained(Arch::Transformer);
@@ -292,6 +295,7 @@ fn a_checkpoint_temperature_calibrates_streamed_probabilities() {
     let plain = beckon_models::Checkpoint { header: header.clone(), model: model.clone() };
     let hot = beckon_models::Checkpoint { header: CheckpointHeader { temperature: Some(2.0), ..header }, model };
     let seqs = toy_sequences();
+    let (plain, hot) = (beckon_models::live(&plain).unwrap(), beckon_models::live(&hot).unwrap());
     let (mut a, mut b) = (Streamer::new(&plain), Streamer::new(&hot));
     let mut checked = 0;
     for v in &seqs[1].features {

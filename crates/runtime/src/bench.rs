@@ -3,10 +3,10 @@
 
 use std::time::Instant;
 
+use beckon_core::rng::SplitMix64;
 use beckon_core::Machine;
 use beckon_features::{FeatureSet, Standardiser, COORD_DIMS, FRAME_DIMS};
-use beckon_models::checkpoint::CheckpointHeader;
-use beckon_models::{Arch, Checkpoint, SplitMix64, Streamer, TemporalConfig};
+use beckon_intent::{Arch, CheckpointHeader, LiveCheckpoint, LiveModel, Streamer, TemporalConfig};
 use beckon_perception::{Perceiver, PerceptionConfig, PerceptionError};
 use beckon_sources::{SourceError, VideoWriter};
 use image::RgbImage;
@@ -321,15 +321,15 @@ pub struct StreamBench {
 
 /// A paper-sized multimodal model with seeded random weights: the cost of a streaming step does
 /// not depend on the weights' values.
-pub fn untrained_checkpoint(arch: Arch) -> Checkpoint {
+pub fn untrained_checkpoint(arch: Arch) -> Result<LiveCheckpoint, String> {
     let cfg = TemporalConfig::paper(arch, FeatureSet::Multimodal);
-    let model = beckon_models::with_seed(1, |d| cfg.init(d));
+    let model = LiveModel::seeded(&cfg, 1)?;
     let st = Standardiser { mean: vec![0.0; COORD_DIMS], sd: vec![1.0; COORD_DIMS], fitted_frames: 0, mask_below: None };
-    Checkpoint { header: CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null), model }
+    Ok(LiveCheckpoint { header: CheckpointHeader::new(cfg, FeatureSet::Multimodal, st, 0.5, serde_json::Value::Null), model })
 }
 
 /// Times `frames` streaming steps of one track (after 100 warm-up frames) on random inputs.
-pub fn bench_stream(checkpoint: &Checkpoint, frames: usize, threads: usize) -> StreamBench {
+pub fn bench_stream(checkpoint: &LiveCheckpoint, frames: usize, threads: usize) -> StreamBench {
     let mut rng = SplitMix64::new(7);
     let mut streamer = Streamer::new(checkpoint);
     let mut frame = || std::array::from_fn::<f32, FRAME_DIMS, _>(|_| rng.below(1000) as f32 / 1000.0);

@@ -458,9 +458,9 @@ mod tests {
     use beckon_sources::Recorded;
     use std::sync::atomic::{AtomicUsize, Ordering};
 
-    fn checkpoint() -> beckon_models::Checkpoint {
+    fn checkpoint() -> beckon_intent::LiveCheckpoint {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
-        beckon_models::checkpoint::load(&path).unwrap()
+        beckon_intent::load(&path).unwrap()
     }
 
     /// 30 frames of one person standing still.

@@ -18,8 +18,8 @@ pub use pipeline::{Pipeline, Step, StepTimes};
 
 use beckon_core::Observation;
 use beckon_features::{TrackHistory, TRACK_MEMORY_FRAMES, TRACK_MEMORY_S};
-pub use beckon_models::engagement::{Engagement, EngagementConfig, EngagementPhase, Transition};
-use beckon_models::{Checkpoint, Stepping, Streamer};
+pub use beckon_intent::engagement::{Engagement, EngagementConfig, EngagementPhase, Transition};
+use beckon_intent::{LiveCheckpoint, Stepping, Streamer};
 use serde::Serialize;
 
 /// What happened to a track's engagement. Serialised as `"engage"` / `"disengage"`: the
@@ -232,9 +232,7 @@ impl PerTrack<'_> {
 
 /// Streaming intent for every track of a source.
 pub struct IntentRuntime<'a> {
-    checkpoint: &'a Checkpoint,
-    /// The model's weights prepared for streaming, once for every track.
-    weights: std::sync::Arc<beckon_models::StepWeights>,
+    checkpoint: &'a LiveCheckpoint,
     rule: EngagementConfig,
     tracks: BTreeMap<u32, PerTrack<'a>>,
     /// Seconds a track may be unseen before it is dropped.
@@ -282,10 +280,9 @@ impl std::fmt::Debug for IntentRuntime<'_> {
 
 impl<'a> IntentRuntime<'a> {
     /// A runtime for `checkpoint` with `rule`.
-    pub fn new(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
+    pub fn new(checkpoint: &'a LiveCheckpoint, rule: EngagementConfig) -> Self {
         Self {
             checkpoint,
-            weights: beckon_models::StepWeights::of(checkpoint),
             rule,
             tracks: BTreeMap::new(),
             forget_after_s: FORGET_AFTER_S,
@@ -329,9 +326,9 @@ impl<'a> IntentRuntime<'a> {
                 }
                 self.tracks.remove(&id);
             }
-            let (ckpt, weights) = (self.checkpoint, &self.weights);
+            let ckpt = self.checkpoint;
             let t = self.tracks.entry(id).or_insert_with(|| PerTrack {
-                streamer: Streamer::sharing(ckpt, std::sync::Arc::clone(weights)),
+                streamer: Streamer::new(ckpt),
                 rule: Engagement::default(),
                 seen_s: time_s,
                 probability: None,
@@ -412,7 +409,7 @@ impl<'a> IntentRuntime<'a> {
 /// `fps`): `on_frame` hears each frame's number, events and track states; the events of the
 /// end (tracks still engaged disengage) are returned.
 pub fn stream_session(
-    checkpoint: &Checkpoint,
+    checkpoint: &LiveCheckpoint,
     rule: EngagementConfig,
     session: &beckon_core::Session,
     fps: f64,

@@ -8,7 +8,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use beckon_core::Observation;
-use beckon_models::Checkpoint;
+use beckon_intent::LiveCheckpoint;
 use beckon_perception::windows::{regions_for, LAG_FRAMES};
 use beckon_perception::{Looked, Looking, Perceiver, PerceptionConfig, PerceptionError, Regions};
 use beckon_sources::SourceFrame;
@@ -194,7 +194,7 @@ impl std::fmt::Debug for Pipeline<'_> {
 
 impl<'a> Pipeline<'a> {
     /// A pipeline with the default tracker.
-    pub fn new(checkpoint: &'a Checkpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
+    pub fn new(checkpoint: &'a LiveCheckpoint, perceiver: Perceiver, rule: EngagementConfig) -> Self {
         let bare = Self::bare(Some(perceiver.config()));
         Self {
             perceiver: Some(perceiver),
@@ -235,7 +235,7 @@ impl<'a> Pipeline<'a> {
     /// (one perceiver: as [`Pipeline::new`]). Tracking and intent stay in frame order, so the
     /// events are those of one perceiver; throughput rises, a frame's latency does not fall.
     pub fn with_workers(
-        checkpoint: &'a Checkpoint,
+        checkpoint: &'a LiveCheckpoint,
         mut perceivers: Vec<Perceiver>,
         rule: EngagementConfig,
     ) -> Result<Self, PerceptionError> {
@@ -256,7 +256,7 @@ impl<'a> Pipeline<'a> {
 
     /// The intent runtime alone, for sources that carry tracked observations (`beckon replay`):
     /// an image without them is an error.
-    pub fn recorded(checkpoint: &'a Checkpoint, rule: EngagementConfig) -> Self {
+    pub fn recorded(checkpoint: &'a LiveCheckpoint, rule: EngagementConfig) -> Self {
         Self { runtime: Some(IntentRuntime::new(checkpoint, rule)), ..Self::bare(None) }
     }
 
@@ -544,7 +544,7 @@ mod tests {
     #[test]
     fn recorded_frames_come_back_in_the_order_pushed_each_with_its_own_people() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
-        let checkpoint = beckon_models::checkpoint::load(&path).unwrap();
+        let checkpoint = beckon_intent::load(&path).unwrap();
         let mut pipeline = Pipeline::recorded(&checkpoint, checkpoint.header.engagement_rule(None));
         let people = |k: u64| -> Vec<Observation> {
             (0..=k % 3).map(|t| person(t as u32 + 1, 100.0 + 10.0 * k as f32 + 200.0 * t as f32)).collect()

@@ -149,7 +149,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
                 Some(s) => s,
                 None => synthetic_clip(people)?,
             };
-            let ckpt = beckon_models::checkpoint::load(&model)?;
+            let ckpt = beckon_intent::load(&model)?;
             let mut pipeline = Pipeline::with_workers(&ckpt, perception.perceivers()?, ckpt.header.engagement_rule(None))?;
             let mut sink = BenchSink::default();
             let config = LoopConfig { realtime, repeat_for_s: seconds, ..LoopConfig::default() };
@@ -251,8 +251,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Stream { arch, model, frames, threads, json } => {
             beckon_models::set_threads(threads);
             let ckpt = match model {
-                Some(p) => beckon_models::checkpoint::load(&p)?,
-                None => untrained_checkpoint(arch.into()),
+                Some(p) => beckon_intent::load(&p)?,
+                None => untrained_checkpoint(arch.into()).map_err(anyhow::Error::msg)?,
             };
             let r = bench_stream(&ckpt, frames, threads);
             if json {

@@ -139,7 +139,7 @@ pub fn demo(args: DemoArgs) -> Result<()> {
 
 /// The session the demo replays, by the rule of `--data`'s help.
 fn demo_session(data: &Path, model: &Path) -> Result<String> {
-    let ckpt = beckon_models::checkpoint::load(model)?;
+    let ckpt = beckon_intent::load(model)?;
     let dataset = beckon_dataset::DatasetSource::open(data)?;
     let mut ids = ckpt.header.validation_sessions();
     if ids.is_empty() {

@@ -88,7 +88,7 @@ pub fn label(args: LabelArgs) -> Result<()> {
 
 /// Per session, frame and track: the checkpoint's live probability.
 fn probabilities(args: &LabelArgs, path: &std::path::Path) -> Result<SessionProbabilities> {
-    let ckpt = beckon_models::checkpoint::load(path).with_context(|| format!("--model {}", path.display()))?;
+    let ckpt = beckon_intent::load(path).with_context(|| format!("--model {}", path.display()))?;
     let rule = super::engagement_rule(&ckpt, None, None)?;
     let manifest = native::read_manifest(&args.data)?;
     let mut out = BTreeMap::new();

@@ -21,7 +21,7 @@ pub mod values;
 /// `--operating-point F`, the stored curve's rule of least lag with at most F false engagements
 /// a minute on its validation sessions; with `--tau`, that threshold.
 fn engagement_rule(
-    ckpt: &beckon_models::Checkpoint,
+    ckpt: &beckon_intent::LiveCheckpoint,
     tau: Option<f32>,
     operating_point: Option<f64>,
 ) -> anyhow::Result<beckon_models::EngagementConfig> {

@@ -38,7 +38,7 @@ pub struct InstallArgs {
 pub fn run(cmd: ModelsCommand) -> Result<()> {
     match cmd {
         ModelsCommand::Card { model, json } => {
-            let ckpt = beckon_models::checkpoint::load(&model)?;
+            let ckpt = beckon_intent::load(&model)?;
             let card = ckpt.header.card();
             if json {
                 let map: serde_json::Map<String, serde_json::Value> =

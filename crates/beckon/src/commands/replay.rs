@@ -48,7 +48,7 @@ pub fn replay(args: ReplayArgs) -> Result<()> {
 
 /// Replays `args.session` into the outputs `args` names; the run's summary.
 pub fn replay_session(args: &ReplayArgs) -> Result<RunSummary> {
-    let ckpt = beckon_models::checkpoint::load(&args.model)?;
+    let ckpt = beckon_intent::load(&args.model)?;
     let data = beckon_dataset::DatasetSource::open(&args.data)?;
     let session = data.find(&args.session)?;
     let rule = super::engagement_rule(&ckpt, args.tau, args.operating_point)?;

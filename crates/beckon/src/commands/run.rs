@@ -322,7 +322,7 @@ fn open_source(args: &RunArgs, options: &SourceOptions) -> Result<Source, Source
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let ckpt = beckon_models::checkpoint::load(&args.model)?;
+    let ckpt = beckon_intent::load(&args.model)?;
     if ros2_topic(&args.source).is_some() && args.topic.is_some() {
         return Err(super::UsageError("--topic is for a bag; a `ros2:` source names its topic itself".into()).into());
     }

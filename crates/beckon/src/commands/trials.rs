@@ -38,7 +38,7 @@ pub struct TrialsArgs {
 
 pub fn run(args: TrialsArgs) -> Result<()> {
     let trials = read_trials(&args.trials)?;
-    let ckpt = beckon_models::checkpoint::load(&args.model)?;
+    let ckpt = beckon_intent::load(&args.model)?;
     let rule = super::engagement_rule(&ckpt, args.tau, args.operating_point)?;
     let tau = rule.tau;
     let config = TrialsConfig {

@@ -1,6 +1,6 @@
 //! The one random generator Beckon draws its own numbers from (shuffling, dropout, folds,
-//! MINT-RVAE's draws): seeded, portable, the same sequence on every machine. A leaf: the models,
-//! their trainers and the evaluation all use it.
+//! MINT-RVAE's draws, a benchmark's random weights): seeded, portable, the same sequence on every
+//! machine. A leaf: the live model, the trainers and the evaluation all use it.
 
 /// A small deterministic generator (SplitMix64) for shuffling: the same seed, the same order.
 #[derive(Debug, Clone)]
