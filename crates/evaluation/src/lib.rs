@@ -15,6 +15,7 @@ pub mod report;
 pub mod rule_trials;
 pub mod scoring;
 pub mod stress;
+pub mod timegan;
 pub mod trials;
 pub mod tsne;
 

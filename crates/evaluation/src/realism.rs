@@ -88,22 +88,9 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
             if groups.len() != n_real {
                 return Err(EvalError::Realism(format!("{} group ids for {n_real} real windows", groups.len())));
             }
-            let mut ids: Vec<usize> = real_idx.iter().map(|&i| groups[i]).collect();
-            ids.sort_unstable();
-            ids.dedup();
-            rng.shuffle(&mut ids);
-            // Whole groups go to the test set until it holds a fifth of the real windows.
-            let mut test_groups = std::collections::HashSet::new();
-            let mut in_test = 0usize;
-            for g in ids {
-                if in_test * 5 >= n {
-                    break;
-                }
-                in_test += real_idx.iter().filter(|&&i| groups[i] == g).count();
-                test_groups.insert(g);
-            }
+            let (train_idx, test_idx) = divide_by_groups(&real_idx, groups, &mut rng);
             let (mut train, mut test): (Items, Items) =
-                real_idx.iter().map(|&i| (true, i)).partition(|&(_, i)| !test_groups.contains(&groups[i]));
+                (train_idx.iter().map(|&i| (true, i)).collect(), test_idx.iter().map(|&i| (true, i)).collect());
             let k = test.len().min(synth_idx.len());
             test.extend(synth_idx[..k].iter().map(|&i| (false, i)));
             train.extend(synth_idx[k..].iter().map(|&i| (false, i)));
@@ -112,6 +99,26 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
             (train, test)
         }
     })
+}
+
+/// `idx` (windows with a group id each in `groups`) divided 80 / 20 by whole groups: groups in a
+/// seeded order go to the test side until it holds a fifth of the windows. Both sides keep
+/// `idx`'s order.
+pub fn divide_by_groups(idx: &[usize], groups: &[usize], rng: &mut SplitMix64) -> (Vec<usize>, Vec<usize>) {
+    let mut ids: Vec<usize> = idx.iter().map(|&i| groups[i]).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    rng.shuffle(&mut ids);
+    let mut test_groups = std::collections::HashSet::new();
+    let mut in_test = 0usize;
+    for g in ids {
+        if in_test * 5 >= idx.len() {
+            break;
+        }
+        in_test += idx.iter().filter(|&&i| groups[i] == g).count();
+        test_groups.insert(g);
+    }
+    idx.iter().partition(|&&i| !test_groups.contains(&groups[i]))
 }
 
 /// Where synthetic latents come from in a realism experiment.
@@ -170,6 +177,8 @@ pub struct RealismExperiment {
     /// Draw synthetic windows through the observation model (beyond the paper), with these
     /// parts drawn; fitted on the real windows and their reconstructions.
     pub sampler: Option<beckon_models::rvae_sampler::SamplerParts>,
+    /// Repeats of TimeGAN's benchmark scores on the same windows (0: not computed).
+    pub timegan_repeats: usize,
     /// The dataset (for the report).
     pub data: String,
     /// The RVAE file (for the report).
@@ -211,6 +220,8 @@ pub struct RealismReport {
     pub sampler: Option<beckon_models::rvae_sampler::SamplerParts>,
     /// Summary checks of the real windows and of the synthetic ones (before blanking).
     pub summary: WindowSummaries,
+    /// TimeGAN's benchmark scores on the same windows, when asked for.
+    pub timegan: Option<crate::timegan::TimeganScores>,
     /// The dataset.
     pub data: String,
     /// The RVAE file.
@@ -343,6 +354,10 @@ pub fn run_experiment(
         SplitBy::Sessions => RealismSplit::Groups(&groups),
     };
     let r = realism(&real, &synth, x.epochs, x.seed, split)?;
+    let timegan = match x.timegan_repeats {
+        0 => None,
+        repeats => Some(crate::timegan::timegan_scores(&real, &synth, &groups, x.split, repeats, x.seed, None)?),
+    };
     // t-SNE of flattened windows, an equal random subset of each.
     let k = x.tsne_points.min(n_real);
     let mut rng = SplitMix64::new(x.seed);
@@ -364,6 +379,7 @@ pub fn run_experiment(
         real_halves: x.real_halves,
         sampler: x.sampler,
         summary,
+        timegan,
         data: x.data.clone(),
         model: x.model.clone(),
         seed: x.seed,

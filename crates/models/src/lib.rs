@@ -7,6 +7,7 @@
 pub mod checkpoint;
 mod gru_train;
 mod hand;
+pub mod posthoc;
 pub mod rvae;
 pub mod rvae_sampler;
 pub mod rvae_train;

@@ -95,6 +95,12 @@ pub enum RvaeCommand {
         /// How the discriminator's 80 / 20 split divides the windows.
         #[arg(long, value_enum, default_value_t = SplitArg::Windows)]
         split: SplitArg,
+        /// Also TimeGAN's benchmark scores on the same windows (its discriminative and predictive
+        /// scores, as its public code computes them: a post-hoc GRU of 29, 2,000 and 5,000
+        /// iterations of 128), repeated this many times with seeds seed, seed + 1, ... (TimeGAN:
+        /// 10); 0: not computed. Real windows divided as --split says.
+        #[arg(long, default_value_t = 0)]
+        timegan: usize,
         /// Calibration, no synthetic windows: score the real tracks of even index against those
         /// of odd index — how far apart two sets of real recordings already look to this
         /// discriminator.
@@ -216,6 +222,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             split,
             real_halves,
             sampler,
+            timegan,
         } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
@@ -230,6 +237,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                 split: split.into(),
                 real_halves,
                 sampler: sampler_parts(&sampler),
+                timegan_repeats: timegan,
                 data: data.display().to_string(),
                 model: model.display().to_string(),
             };
@@ -269,6 +277,12 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
                     "{a} vs {b}: accuracy {:.3}, D = {:.3} ({} windows each, split by {split:?}; paper, real vs synthetic: 0.577, 0.077)",
                     score.accuracy, score.discriminative_score, score.windows_per_class
                 );
+                if let Some(t) = &r.timegan {
+                    println!(
+                        "TimeGAN's scores ({} repeats, split by {split:?}): discriminative {:.3} ± {:.3} (paper: 0.077), predictive {:.4} ± {:.4} (real on real {:.4} ± {:.4})",
+                        t.discriminative.runs.len(), t.discriminative.mean, t.discriminative.sd, t.predictive.mean, t.predictive.sd, t.predictive_real.mean, t.predictive_real.sd
+                    );
+                }
             }
             Ok(())
         }
