@@ -22,6 +22,8 @@
 #   clock-10-es  clock-10-deployment keeping the epoch of least validation loss (--patience 10)
 #   clock-10-h64, clock-10-wd  clock-10-deployment with a GRU-64 or weight decay 1e-3 (issue 52's
 #               regularisation)
+#   clock-10-gate, clock-10-wd-gate  clock-10-deployment and clock-10-wd with the approach gates
+#               among the rule's candidates (--tune-gate; issue 52's passers-by)
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -49,6 +51,8 @@ CONFIGS=(
   "clock-10-es=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --patience 10"
   "clock-10-h64=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --hidden 64"
   "clock-10-wd=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --weight-decay 1e-3"
+  "clock-10-gate=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --tune-gate"
+  "clock-10-wd-gate=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --weight-decay 1e-3 --tune-gate"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()
