@@ -6,6 +6,7 @@
 //! folds are not those scikit-learn draws for the same seed number.
 
 use beckon_models::SplitMix64;
+use serde::{Deserialize, Serialize};
 
 /// A group's class counts: `[negatives, positives]`.
 pub type ClassCounts = [usize; 2];
@@ -54,6 +55,36 @@ pub fn stratified_group_k_fold(groups: &[ClassCounts], k: usize, seed: u64) -> V
         assignment[g] = fold;
     }
     assignment
+}
+
+/// How an 80 / 20 split of windows (the realism discriminators') divides the real ones.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SplitBy {
+    /// Windows at random (the paper).
+    Windows,
+    /// Real windows by session.
+    Sessions,
+}
+
+/// `idx` (windows with a group id each in `groups`) divided 80 / 20 by whole groups: groups in a
+/// seeded order go to the test side until it holds a fifth of the windows. Both sides keep
+/// `idx`'s order.
+pub fn divide_by_groups(idx: &[usize], groups: &[usize], rng: &mut SplitMix64) -> (Vec<usize>, Vec<usize>) {
+    let mut ids: Vec<usize> = idx.iter().map(|&i| groups[i]).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    rng.shuffle(&mut ids);
+    let mut test_groups = std::collections::HashSet::new();
+    let mut in_test = 0usize;
+    for g in ids {
+        if in_test * 5 >= idx.len() {
+            break;
+        }
+        in_test += idx.iter().filter(|&&i| groups[i] == g).count();
+        test_groups.insert(g);
+    }
+    idx.iter().partition(|&&i| !test_groups.contains(&groups[i]))
 }
 
 #[cfg(test)]

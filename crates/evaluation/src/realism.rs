@@ -6,6 +6,7 @@ use beckon_features::{WindowBatch, WINDOW_LEN};
 use beckon_models::{predict, train, Arch, SplitMix64, TemporalConfig, TrainConfig, RVAE_FRAME, RVAE_WINDOW};
 use serde::{Deserialize, Serialize};
 
+pub use crate::folds::{divide_by_groups, SplitBy};
 use crate::EvalError;
 
 /// The discrimination result.
@@ -101,26 +102,6 @@ pub fn split_windows(n_real: usize, n_synthetic: usize, split: RealismSplit<'_>,
     })
 }
 
-/// `idx` (windows with a group id each in `groups`) divided 80 / 20 by whole groups: groups in a
-/// seeded order go to the test side until it holds a fifth of the windows. Both sides keep
-/// `idx`'s order.
-pub fn divide_by_groups(idx: &[usize], groups: &[usize], rng: &mut SplitMix64) -> (Vec<usize>, Vec<usize>) {
-    let mut ids: Vec<usize> = idx.iter().map(|&i| groups[i]).collect();
-    ids.sort_unstable();
-    ids.dedup();
-    rng.shuffle(&mut ids);
-    let mut test_groups = std::collections::HashSet::new();
-    let mut in_test = 0usize;
-    for g in ids {
-        if in_test * 5 >= idx.len() {
-            break;
-        }
-        in_test += idx.iter().filter(|&&i| groups[i] == g).count();
-        test_groups.insert(g);
-    }
-    idx.iter().partition(|&&i| !test_groups.contains(&groups[i]))
-}
-
 /// Where synthetic latents come from in a realism experiment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -143,16 +124,6 @@ pub enum WindowPart {
     Confidence,
     /// The 34 keypoint coordinates.
     Coordinates,
-}
-
-/// How the discriminator's 80 / 20 split divides the real windows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum SplitBy {
-    /// Windows at random (the paper).
-    Windows,
-    /// Real windows by session.
-    Sessions,
 }
 
 /// One realism experiment (`beckon rvae realism`).

@@ -19,7 +19,7 @@ use beckon_models::posthoc::{discriminator_accuracy, posthoc_hidden, predictor_m
 use beckon_models::{RVAE_FRAME, RVAE_WINDOW};
 use serde::Serialize;
 
-use crate::realism::{divide_by_groups, SplitBy};
+use crate::folds::{divide_by_groups, SplitBy};
 use crate::EvalError;
 
 /// The values per frame scored: MINT-RVAE's frame without its label.
