@@ -519,12 +519,8 @@ pub fn load(path: &Path) -> Result<LiveCheckpoint, CheckpointError> {
     Ok(load_parts(path, &bytes)?.live)
 }
 
-/// As [`load`], from the bytes of a checkpoint file (`path` only names it in errors).
-pub fn load_bytes(path: &Path, bytes: &[u8]) -> Result<LiveCheckpoint, CheckpointError> {
-    Ok(load_parts(path, bytes)?.live)
-}
-
-/// As [`load_bytes`], with the container version and the weight bytes (the trainer's loader
+/// As [`load`], from the bytes of a checkpoint file (`path` only names it in errors), with the
+/// container version and the weight bytes (the trainer's loader
 /// rebuilds its modules from them).
 pub fn load_parts(path: &Path, bytes: &[u8]) -> Result<CheckpointParts, CheckpointError> {
     let fail = invalid_at(path);

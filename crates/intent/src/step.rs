@@ -390,15 +390,6 @@ impl LiveModel {
         }
     }
 
-    /// The backbone.
-    pub fn arch(&self) -> Arch {
-        match self {
-            LiveModel::Gru(_) => Arch::Gru,
-            LiveModel::Lstm(_) => Arch::Lstm,
-            LiveModel::Transformer(_) => Arch::Transformer,
-        }
-    }
-
     /// The probability of every frame of one track's `frames` (standardised, selected;
     /// `[seq][d_input]`) as the last of its window, from the 15th on; for a recurrent model
     /// the first 14 frames too, each after the frames before it. What
@@ -453,7 +444,7 @@ fn side_by_side(parts: &[Vec<f32>], rows: usize, cols: usize) -> Vec<f32> {
 /// written so that it vectorises (each step adds a scaled row of `w` to a row of `out`). On
 /// x86-64 with AVX2 and FMA (checked at run time) the loop is compiled for them with fused
 /// multiply-adds; elsewhere (aarch64 has NEON always) it is the plain loop.
-pub fn rows_times(a: &[f32], w: &[f32], n: usize, out: &mut [f32]) {
+fn rows_times(a: &[f32], w: &[f32], n: usize, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU has AVX2 and FMA (just checked), all the function needs.
