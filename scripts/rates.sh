@@ -24,6 +24,8 @@
 #               regularisation)
 #   clock-10-gate, clock-10-wd-gate  clock-10-deployment and clock-10-wd with the approach gates
 #               among the rule's candidates (--tune-gate; issue 52's passers-by)
+#   clock-10-mirror, clock-10-wd-gate-mirror  clock-10-deployment and clock-10-wd-gate with half
+#               the training tracks mirrored left to right (--mirror-share 0.5; issue 52)
 # Cross-subject 5-fold and cross-scene both directions, for each. Two runs at a time, one
 # thread each. Then scripts/rates_table.py OUT prints the tables.
 #
@@ -53,6 +55,8 @@ CONFIGS=(
   "clock-10-wd=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --weight-decay 1e-3"
   "clock-10-gate=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --tune-gate"
   "clock-10-wd-gate=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --weight-decay 1e-3 --tune-gate"
+  "clock-10-mirror=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --mirror-share 0.5"
+  "clock-10-wd-gate-mirror=--camera-rates 30,15,10,5 --stepping clock --clock-hz 10 --rule-ranking deployment --weight-decay 1e-3 --tune-gate --mirror-share 0.5"
 )
 COMMON="--recipe default --threads 1 --stress camera-30fps,camera-15fps,camera-10fps,camera-5fps"
 jobs=()

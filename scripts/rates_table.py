@@ -135,6 +135,7 @@ def main():
     clock_rule(root, "The epoch kept: early stopping on validation loss (models/README.md, issue 52)", ["clock-10-es"])
     clock_rule(root, "Regularisation: a smaller GRU or stronger weight decay (models/README.md, issue 52)", ["clock-10-h64", "clock-10-wd"])
     clock_rule(root, "The approach gate against passers-by (models/README.md, issue 52)", ["clock-10-gate", "clock-10-wd-gate"])
+    clock_rule(root, "Left-right mirroring (models/README.md, issue 52)", ["clock-10-mirror", "clock-10-wd-gate-mirror"])
     if scores:
         print("\n### The rule (models/README.md, issue 39)\n")
         print("| candidate | eligible (AUROC within 0.02 at every rate) | score | worst-rate trial loss |")

@@ -63,6 +63,10 @@ pub struct ExperimentConfig {
     /// Training-time remedies against another perception stack (beyond the paper).
     #[serde(default)]
     pub remedies: Vec<crate::stress::Remedy>,
+    /// Beyond the paper: this share of the training tracks (seeded) mirrored left to right
+    /// ([`crate::stress::mirror`]); 0 for none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub mirror_share: f64,
     /// Mask keypoints below this confidence to the box centre (see
     /// [`Standardiser::mask_below`]); stored with the standardiser, so `run` does the same.
     #[serde(default)]
@@ -100,6 +104,11 @@ pub struct ExperimentConfig {
 
 fn is_default_first(f: &beckon_models::FirstProbability) -> bool {
     *f == beckon_models::FirstProbability::default()
+}
+
+/// Serde's test for a share left at zero (kept out of reports, so older ones read the same).
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn is_default_ranking(r: &crate::rule_trials::RuleRanking) -> bool {
@@ -245,6 +254,7 @@ impl ExperimentConfig {
             tune_gate: false,
             rule_ranking: crate::rule_trials::RuleRanking::Trials,
             remedies: Vec::new(),
+            mirror_share: 0.0,
             mask_below: None,
             repeat_sessions: std::collections::BTreeMap::new(),
             standardise_sessions: None,
@@ -265,8 +275,9 @@ impl ExperimentConfig {
         };
         let robust = if self.remedies.is_empty() { "" } else { "+robust" };
         let masked = if self.mask_below.is_some() { "+mask" } else { "" };
+        let mirrored = if self.mirror_share > 0.0 { "+mirror" } else { "" };
         let gated = if self.tune_rule && self.tune_gate { "+gate" } else { "" };
-        format!("{}/{}{rvae}{robust}{masked}{gated}", self.arch.name(), self.features.name())
+        format!("{}/{}{rvae}{robust}{masked}{mirrored}{gated}", self.arch.name(), self.features.name())
     }
 
     fn needs_validation(&self) -> bool {
@@ -615,6 +626,7 @@ pub fn fit_from(
         }
     };
     let inner = if cfg.remedies.is_empty() { inner } else { crate::stress::remedy(&inner, &cfg.remedies, cfg.train.seed) };
+    let inner = if cfg.mirror_share > 0.0 { crate::stress::mirror(&inner, cfg.mirror_share, cfg.train.seed) } else { inner };
     let inner = match cfg.label_lead_s {
         Some(lead) => inner.iter().map(|s| s.with_label_lead(lead)).collect(),
         None => inner,

@@ -362,6 +362,14 @@ pub fn remedy(sequences: &[TrackSequence], remedies: &[Remedy], seed: u64) -> Ve
     out
 }
 
+/// `sequences` with a seeded `share` of them mirrored left to right
+/// ([`TrackSequence::mirrored`]): a training augmentation, so that which side a person comes
+/// from teaches the model nothing (beyond the paper).
+pub fn mirror(sequences: &[TrackSequence], share: f64, seed: u64) -> Vec<TrackSequence> {
+    let mut rng = SplitMix64::new(seed ^ 0x3112_0E0F);
+    sequences.iter().map(|s| if rng.open_unit() < share { s.mirrored() } else { s.clone() }).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -518,5 +526,21 @@ mod tests {
         assert!(monotone, "a warp of 0.5 stays inside (0, 1)");
         assert_eq!(remedy(&many, &Remedy::ALL, 9), remedy(&many, &Remedy::ALL, 9), "seeded");
         assert_ne!(remedy(&many, &Remedy::ALL, 9), remedy(&many, &Remedy::ALL, 10));
+    }
+
+    #[test]
+    fn mirroring_turns_the_share_asked_and_only_those() {
+        let base = crafted();
+        let many: Vec<TrackSequence> = (0..200).map(|i| TrackSequence { track: i, ..base[0].clone() }).collect();
+        let m = mirror(&many, 0.5, 3);
+        let turned: Vec<bool> = m.iter().zip(&many).map(|(a, b)| a.features != b.features).collect();
+        let n = turned.iter().filter(|&&t| t).count();
+        assert!((70..=130).contains(&n), "{n} of 200 mirrored");
+        for (a, b) in m.iter().zip(&many).filter(|(a, b)| a.features != b.features) {
+            assert_eq!(a.features, b.mirrored().features);
+            assert_eq!(a.labels, b.labels);
+        }
+        assert!(mirror(&many, 0.0, 3) == many && mirror(&many, 1.0, 3).iter().zip(&many).all(|(a, b)| a.features == b.mirrored().features));
+        assert_eq!(mirror(&many, 0.5, 3), m, "seeded");
     }
 }

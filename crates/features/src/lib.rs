@@ -633,6 +633,27 @@ impl TrackSequence {
         }
     }
 
+    /// The track as the image mirrored left to right would show it (a training augmentation: a
+    /// person walking in from the right is no different from one from the left). Each
+    /// keypoint takes its mirror's slot ([`MIRRORED_KEYPOINT`]) with `u -> 1 - u`, the box and
+    /// the box centre's place and motion are reflected, head yaw and lateral speed change sign;
+    /// confidences, emotions, size, approach and facing stay. A keypoint the detector did not
+    /// place (the release writes it at pixel (0, 0)) stays at pixel (0, 0), as a detector would
+    /// report it in the mirrored image. Without an image size only the pose and the signed
+    /// values are mirrored (there is no box to reflect).
+    pub fn mirrored(&self) -> Self {
+        let mut out = self.clone();
+        for (i, v) in out.features.iter_mut().enumerate() {
+            let placed = self.image_size.map(|size| (self.boxes[i], size));
+            *v = mirror_frame(v, placed);
+        }
+        if let Some([width, _]) = self.image_size {
+            let w = width as f32;
+            out.boxes.iter_mut().for_each(|b| *b = [w - b[2], b[1], w - b[0], b[3]]);
+        }
+        out
+    }
+
     /// The track as a camera at `fps` frames a second would deliver it, its first frame at
     /// `phase_s` (in [0, 1 / fps)) after the session's start: camera frame j shows the latest
     /// step at or before `phase_s + j / fps`; a step shown twice (a camera faster than the
@@ -653,6 +674,40 @@ impl TrackSequence {
         }
         out
     }
+}
+
+/// COCO's keypoints as a mirrored image shows them: keypoint `k` of the mirrored person is
+/// keypoint `MIRRORED_KEYPOINT[k]` of the original (the nose stays, each left point and its
+/// right swap).
+pub const MIRRORED_KEYPOINT: [usize; KEYPOINTS] = [0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15];
+
+/// One frame vector mirrored left to right (see [`TrackSequence::mirrored`]); `placed` is the
+/// box in image pixels and the image size, when known.
+fn mirror_frame(v: &FrameVector, placed: Option<([f32; 4], [u32; 2])>) -> FrameVector {
+    let mut out = *v;
+    for (k, &from) in MIRRORED_KEYPOINT.iter().enumerate() {
+        let (i, j) = (keypoint_index(k), keypoint_index(from));
+        let (u, vv, s) = (v[j], v[j + 1], v[j + 2]);
+        out[i] = match placed {
+            Some(([x1, y1, x2, y2], [width, _])) => {
+                let (w, h) = (x2 - x1, y2 - y1);
+                // Within half a pixel of the image's corner: not placed, it stays there.
+                if ((x1 + u * w).abs() < 0.5 && (y1 + vv * h).abs() < 0.5) && w > 0.0 {
+                    -(width as f32 - x2) / w
+                } else {
+                    1.0 - u
+                }
+            }
+            None => 1.0 - u,
+        };
+        out[i + 1] = vv;
+        out[i + 2] = s;
+    }
+    // Box centre x, its rate and the head's yaw; the lateral speed.
+    for i in [GEOMETRY.start + 1, GEOMETRY.start + 4, GEOMETRY.start + 5, TRAJECTORY.start + 3] {
+        out[i] = -v[i];
+    }
+    out
 }
 
 /// Which of the steps at `times_s` (ascending) a camera at `fps`, its frames at `phase_s +
@@ -1019,6 +1074,71 @@ mod tests {
         // The frame's own values are kept: pose, box place, yaw, facing.
         assert_eq!(fast[..GEOMETRY.start + 3], slow_v[..GEOMETRY.start + 3]);
         assert_eq!((fast[GEOMETRY.start + 5], fast[TRAJECTORY.start + 4]), (slow_v[GEOMETRY.start + 5], slow_v[TRAJECTORY.start + 4]));
+    }
+
+    #[test]
+    fn a_mirrored_track_is_the_track_of_the_mirrored_image() {
+        // A person walking right and toward the camera, head turned, some keypoints not placed
+        // (pixel (0, 0), confidence 0.2); the same seen in the image mirrored left to right.
+        let size = [640u32, 480];
+        let person = |f: u32| {
+            let t = f as f32 / 28.0;
+            let (cx, h) = (200.0 + 60.0 * t, 150.0 * (0.3 * t).exp());
+            let mut o = obs([cx - h / 4.0, 450.0 - h, cx + h / 4.0, 450.0], Some([0.1, 0.0, 0.0, 0.6, 0.0, 0.0, 0.3]));
+            for (k, kp) in o.keypoints_in_image.iter_mut().enumerate() {
+                let wobble = ((f as usize * 7 + k * 13) % 11) as f32;
+                *kp = [cx - h / 4.0 + (k as f32 * 0.05 + 0.02) * h / 2.0 + wobble, 450.0 - h + k as f32 * h / 18.0, 0.4 + 0.03 * k as f32];
+            }
+            o.keypoints_in_image[1] = [cx - 8.0, 450.0 - 0.9 * h, 0.9]; // eyes seen, nose off-centre: a yaw
+            o.keypoints_in_image[2] = [cx + 14.0, 450.0 - 0.9 * h, 0.8];
+            if f % 3 == 0 {
+                o.keypoints_in_image[9] = [0.0, 0.0, 0.2];
+            }
+            o
+        };
+        let mirror = |mut o: Observation| {
+            let [x1, y1, x2, y2] = o.box_in_image;
+            o.box_in_image = [size[0] as f32 - x2, y1, size[0] as f32 - x1, y2];
+            let k = o.keypoints_in_image;
+            for (slot, &from) in o.keypoints_in_image.iter_mut().zip(&MIRRORED_KEYPOINT) {
+                let [x, y, c] = k[from];
+                *slot = if [x, y] == [0.0, 0.0] { [0.0, 0.0, c] } else { [size[0] as f32 - x, y, c] };
+            }
+            o
+        };
+        let session = |mirrored: bool| {
+            let frames = (0..56u32)
+                .map(|f| {
+                    let o = person(f);
+                    beckon_core::Frame { frame: f, time_s: None, persons: vec![if mirrored { mirror(o) } else { o }] }
+                })
+                .collect();
+            let meta = beckon_core::SessionMeta { id: "s".into(), scene: None, recorded: None, source: "t".into(), image_size: Some(size), fps: None };
+            track_sequences(&[Session { meta, frames }]).unwrap().remove(0)
+        };
+        let (seq, seen_mirrored) = (session(false), session(true));
+        let ours = seq.mirrored();
+        let near = |a: &[[f32; 4]], b: &[[f32; 4]]| a.len() == b.len() && a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| (x - y).abs() < 1e-3);
+        assert!(near(&ours.boxes, &seen_mirrored.boxes));
+        for (f, (a, b)) in ours.features.iter().zip(&seen_mirrored.features).enumerate() {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                assert!((x - y).abs() < 1e-3, "frame {f}, value {i}: mirrored {x}, from the mirrored image {y}");
+            }
+        }
+        // The test moves every value that mirroring changes, and mirroring twice is the track.
+        let last = seq.features[50];
+        for i in [0, GEOMETRY.start + 1, GEOMETRY.start + 4, GEOMETRY.start + 5, TRAJECTORY.start + 3] {
+            assert!((last[i] - ours.features[50][i]).abs() > 1e-3, "value {i} changed: {}", last[i]);
+        }
+        assert!(seq.features[3][3 * 9] < 0.0, "keypoint 9 not placed at frame 3");
+        let twice = ours.mirrored();
+        assert!(near(&twice.boxes, &seq.boxes));
+        for (a, b) in twice.features.iter().zip(&seq.features) {
+            assert!(a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-4));
+        }
+        // The camera copies measure the mirrored motion from the mirrored boxes.
+        let slow = ours.as_camera(5.0, 0.0);
+        assert!(slow.features[5][TRAJECTORY.start + 3] < -0.1, "walking left in the mirror: {}", slow.features[5][TRAJECTORY.start + 3]);
     }
 
     #[test]

@@ -378,6 +378,7 @@ impl CheckpointHeader {
             ("rule chosen on", "rule_from"),
             ("rule ranked by", "rule_ranking"),
             ("labels led by (s)", "label_lead_s"),
+            ("tracks mirrored (share)", "mirror_share"),
             ("training sessions", "sessions"),
             ("training windows", "train_windows"),
             ("train stride", "train_stride"),

@@ -212,6 +212,11 @@ pub struct ModelArgs {
     /// every one): each changes a seeded half of the training tracks (see docs/training.md).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub remedies: Vec<RemedyArg>,
+    /// Beyond the paper: mirror this share of the training tracks left to right (seeded; each
+    /// keypoint to its mirror's slot, the box, its place and motion and the head's yaw
+    /// reflected), so that the side a person comes from teaches the model nothing [default: 0].
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::share)]
+    pub mirror_share: f64,
     /// Beyond the paper: mask keypoints whose confidence is below this to the box centre (the
     /// release's undetected keypoints sit at pixel (0, 0), confidence <= 0.5); the confidence
     /// stays as the indicator. Stored in the checkpoint's standardiser.
@@ -604,6 +609,7 @@ impl ModelArgs {
             tune_gate: self.tune_gate,
             rule_ranking: self.rule_ranking.unwrap_or(RuleRankingArg::Trials).into(),
             remedies: RemedyArg::remedies(&self.remedies),
+            mirror_share: self.mirror_share,
             mask_below: self.mask_below,
             camera_rates: if self.no_camera_rates { Vec::new() } else { self.camera_rates.clone() },
             stepping: Some(self.stepping.map_or(

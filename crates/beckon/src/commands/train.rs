@@ -207,6 +207,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         if let Some(lead) = cfg.label_lead_s {
             obj.insert("label_lead_s".into(), serde_json::json!(lead));
         }
+        if cfg.mirror_share > 0.0 {
+            obj.insert("mirror_share".into(), serde_json::json!(cfg.mirror_share));
+        }
     }
     if let (Some(dir), Some(obj)) = (&args.rule_from, training.as_object_mut()) {
         obj.insert("rule_from".into(), serde_json::json!(dir.display().to_string()));
