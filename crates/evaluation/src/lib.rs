@@ -11,6 +11,7 @@ pub mod output;
 pub mod plots;
 pub mod protocol;
 pub mod realism;
+pub mod recipe;
 pub mod report;
 pub mod rule_trials;
 pub mod scoring;

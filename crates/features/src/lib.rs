@@ -1091,7 +1091,7 @@ mod tests {
             }
             o.keypoints_in_image[1] = [cx - 8.0, 450.0 - 0.9 * h, 0.9]; // eyes seen, nose off-centre: a yaw
             o.keypoints_in_image[2] = [cx + 14.0, 450.0 - 0.9 * h, 0.8];
-            if f % 3 == 0 {
+            if f.is_multiple_of(3) {
                 o.keypoints_in_image[9] = [0.0, 0.0, 0.2];
             }
             o
@@ -1113,12 +1113,21 @@ mod tests {
                     beckon_core::Frame { frame: f, time_s: None, persons: vec![if mirrored { mirror(o) } else { o }] }
                 })
                 .collect();
-            let meta = beckon_core::SessionMeta { id: "s".into(), scene: None, recorded: None, source: "t".into(), image_size: Some(size), fps: None };
+            let meta = beckon_core::SessionMeta {
+                id: "s".into(),
+                scene: None,
+                recorded: None,
+                source: "t".into(),
+                image_size: Some(size),
+                fps: None,
+            };
             track_sequences(&[Session { meta, frames }]).unwrap().remove(0)
         };
         let (seq, seen_mirrored) = (session(false), session(true));
         let ours = seq.mirrored();
-        let near = |a: &[[f32; 4]], b: &[[f32; 4]]| a.len() == b.len() && a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| (x - y).abs() < 1e-3);
+        let near = |a: &[[f32; 4]], b: &[[f32; 4]]| {
+            a.len() == b.len() && a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| (x - y).abs() < 1e-3)
+        };
         assert!(near(&ours.boxes, &seen_mirrored.boxes));
         for (f, (a, b)) in ours.features.iter().zip(&seen_mirrored.features).enumerate() {
             for (i, (x, y)) in a.iter().zip(b).enumerate() {

@@ -13,8 +13,9 @@ use beckon_features::{track_sequences, windows, FeatureSet, TrackSequence};
 use beckon_models::Arch;
 use clap::Subcommand;
 
-use super::model_args::{AugmentArgs, ModelArgs, Recipe};
+use super::model_args::{AugmentArgs, ModelArgs};
 use crate::progress;
+use beckon_evaluation::recipe::{Choices, Recipe, FINE_TUNE_EPOCHS, FINE_TUNE_LR, TARGET_SHARE};
 
 #[derive(Debug, Subcommand)]
 pub enum EvalCommand {
@@ -133,7 +134,7 @@ pub struct AdaptationArgs {
     /// Joint training: the given target sessions' share of the training windows (their windows
     /// repeated to reach it), or `natural`: as many as they are. 0.5 was chosen on env1 -> env2
     /// (docs/history.md).
-    #[arg(long, value_parser = super::values::share_or_natural, default_value_t = super::values::ShareArg(Some(super::model_args::TARGET_SHARE)))]
+    #[arg(long, value_parser = super::values::share_or_natural, default_value_t = super::values::ShareArg(Some(TARGET_SHARE)))]
     target_share: super::values::ShareArg,
     /// Joint training: the sessions its standardiser is fitted on (all training sessions, the
     /// source's, or the k target sessions').
@@ -141,10 +142,10 @@ pub struct AdaptationArgs {
     standardise_on: AdaptStandardiser,
     /// Fine-tuning's epochs; several (comma-separated) give one fine-tuning arm per epochs x
     /// learning rate, to compare settings.
-    #[arg(long, value_delimiter = ',', default_values_t = [super::model_args::FINE_TUNE_EPOCHS])]
+    #[arg(long, value_delimiter = ',', default_values_t = [FINE_TUNE_EPOCHS])]
     fine_tune_epochs: Vec<usize>,
     /// Fine-tuning's learning rate; several as for --fine-tune-epochs.
-    #[arg(long, value_delimiter = ',', default_values_t = [super::model_args::FINE_TUNE_LR], value_parser = super::values::positive)]
+    #[arg(long, value_delimiter = ',', default_values_t = [FINE_TUNE_LR], value_parser = super::values::positive)]
     fine_tune_lr: Vec<f64>,
     /// Leave the joint arm out (it trains a model afresh per seed and k: the costly one) to
     /// compare fine-tuning settings alone.
@@ -184,7 +185,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
     beckon_models::set_threads(a.model.threads);
     let started = Instant::now();
     // Adaptation starts from the model a team deploys: the default recipe unless told.
-    Recipe::refuse_rebalancing(a.model.recipe, "eval adaptation")?;
+    Recipe::refuse_rebalancing(a.model.recipe(), "eval adaptation")?;
     let model = a.model.with_recipe(Some(Recipe::Default));
     let cfg = model.experiment(model.arch(), model.features())?;
     let loaded = super::data::load_many(&a.data)?;
@@ -344,14 +345,14 @@ fn stresses(args: &[StressArg]) -> Vec<Stress> {
 /// architecture, plus multimodal+rvae when `--augment rvae` is on.
 fn configs(args: &ModelArgs, aug: &AugmentArgs, all: bool, stress: &[Stress]) -> Result<Vec<ExperimentConfig>> {
     // The paper's protocols reproduce its Table I: its recipe unless told.
-    let mut out = table_one(&args.with_recipe(Some(Recipe::Paper)), &aug.with_recipe(args.recipe), all)?;
+    let mut out = table_one(&args.with_recipe(Some(Recipe::Paper)), &aug.with_recipe(args.recipe()), all)?;
     for c in &mut out {
         c.stress = stress.to_vec();
     }
     Ok(out)
 }
 
-fn table_one(args: &ModelArgs, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
+fn table_one(args: &Choices, aug: &AugmentArgs, all: bool) -> Result<Vec<ExperimentConfig>> {
     let augments = aug.augments(args.seed);
     if !all {
         let plain = args.experiment(args.arch(), args.features())?;
@@ -530,9 +531,10 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
         }
         EvalCommand::Trials(args) => super::trials::run(args),
         EvalCommand::OfflineTrials { data, folds, fps, engage_s, release_s, out, model } => {
-            beckon_models::set_threads(model.threads);
+            let threads = model.threads;
+            beckon_models::set_threads(threads);
             let started = Instant::now();
-            Recipe::refuse_rebalancing(model.recipe, "eval offline-trials")?;
+            Recipe::refuse_rebalancing(model.recipe(), "eval offline-trials")?;
             let model = model.with_recipe(Some(Recipe::Paper));
             let mut cfg = [model.experiment(model.arch(), model.features())?];
             let (loaded, facts, seqs) = load_for(&data, &mut cfg)?;
@@ -558,7 +560,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
                 config: cfg.key(),
                 settings: cfg,
                 trials,
-                machine: beckon_core::Machine::this(model.threads),
+                machine: beckon_core::Machine::this(threads),
                 seconds: started.elapsed().as_secs_f64(),
             };
             write_offline_trials(&out, &report)?;

@@ -1,9 +1,9 @@
 //! Flags shared by `train` and `eval`: the model and how it is trained.
 
+use beckon_evaluation::recipe::{Choices, Recipe};
 use beckon_evaluation::stress::Remedy;
-use beckon_evaluation::ExperimentConfig;
 use beckon_features::FeatureSet;
-use beckon_models::{Arch, TemporalConfig, TrainConfig};
+use beckon_models::Arch;
 use clap::{Args, ValueEnum};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -11,23 +11,6 @@ pub enum ArchArg {
     Gru,
     Lstm,
     Transformer,
-}
-
-impl From<Arch> for ArchArg {
-    fn from(a: Arch) -> Self {
-        match a {
-            Arch::Gru => ArchArg::Gru,
-            Arch::Lstm => ArchArg::Lstm,
-            Arch::Transformer => ArchArg::Transformer,
-        }
-    }
-}
-
-impl FeaturesArg {
-    /// The flag value of a feature set.
-    pub fn of(f: FeatureSet) -> Option<Self> {
-        <Self as ValueEnum>::value_variants().iter().copied().find(|v| FeatureSet::from(*v) == f)
-    }
 }
 
 impl From<ArchArg> for Arch {
@@ -72,7 +55,7 @@ impl From<FeaturesArg> for FeatureSet {
 
 /// A named set of model and training flags; flags given beside it override it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Recipe {
+pub enum RecipeArg {
     /// How models/default.bkn is made: a GRU on the default's features at the paper's size, a
     /// fifth of the training sessions held out, on which the engagement rule is tuned
     /// (--tune-rule) and a temperature fitted (--calibrate); 100 epochs.
@@ -87,44 +70,15 @@ pub enum Recipe {
     Rvae,
 }
 
-impl Recipe {
-    /// The flag value.
-    pub fn name(self) -> &'static str {
-        match self {
-            Recipe::Default => "default",
-            Recipe::Paper => "paper",
-            Recipe::Rvae => "rvae",
+impl From<RecipeArg> for Recipe {
+    fn from(r: RecipeArg) -> Self {
+        match r {
+            RecipeArg::Default => Recipe::Default,
+            RecipeArg::Paper => Recipe::Paper,
+            RecipeArg::Rvae => Recipe::Rvae,
         }
-    }
-
-    /// Refuses `--recipe rvae` where `command` trains without rebalancing.
-    pub fn refuse_rebalancing(recipe: Option<Recipe>, command: &str) -> anyhow::Result<()> {
-        if recipe == Some(Recipe::Rvae) {
-            anyhow::bail!(
-                "--recipe rvae rebalances each split's training windows; `{command}` does not rebalance (use `beckon eval cross-subject` or `cross-scene` with it)"
-            );
-        }
-        Ok(())
     }
 }
-
-/// The default recipe's backbone (the shipped model's; models/README.md says how it was chosen).
-pub const DEFAULT_RECIPE_ARCH: ArchArg = ArchArg::Gru;
-/// The default recipe's features.
-pub const DEFAULT_RECIPE_FEATURES: FeaturesArg = FeaturesArg::PoseTrajectory;
-/// The default recipe's camera rates (`--camera-rates`): the rates robots' cameras run at, from
-/// a loaded Raspberry Pi's 5 fps to a laptop's 30.
-pub const DEFAULT_RECIPE_CAMERA_RATES: [u16; 4] = beckon_evaluation::stress::CAMERA_RATES;
-/// Whether the default recipe's rule may gate on the path (`--tune-gate`).
-pub const DEFAULT_RECIPE_TUNE_GATE: bool = false;
-/// How the default recipe ranks its rule's candidates (`--rule-ranking`; models/README.md, "The
-/// rule's ranking for a robot").
-pub const DEFAULT_RECIPE_RULE_RANKING: RuleRankingArg = RuleRankingArg::Deployment;
-/// How the default recipe's models are stepped (`--stepping`), and on what clock (`--clock-hz`;
-/// models/README.md, "The default at every camera rate" and "The model's clock").
-pub const DEFAULT_RECIPE_STEPPING: SteppingArg = SteppingArg::Clock;
-/// The default recipe's share of validation sessions.
-pub const DEFAULT_RECIPE_VALIDATION_SHARE: f64 = 0.2;
 
 /// Model and training flags. Without a recipe the defaults are the paper's (section V.A).
 #[derive(Debug, Clone, Args)]
@@ -134,7 +88,7 @@ pub struct ModelArgs {
     /// protocols (`eval cross-subject`, `cross-scene`, `offline-trials`: they reproduce its
     /// Table I); with `train --init`: none, the checkpoint is the starting point].
     #[arg(long, value_enum)]
-    pub recipe: Option<Recipe>,
+    pub recipe: Option<RecipeArg>,
     /// Temporal backbone [default: transformer; with `train --init`: the checkpoint's].
     #[arg(long, value_enum)]
     pub arch: Option<ArchArg>,
@@ -496,134 +450,45 @@ impl RvaeArgs {
     }
 }
 
-/// Epochs and learning rate of a fine-tuning (`train --init`, `eval adaptation`) unless given:
-/// two fifths of the epochs at a tenth of the rate, so that a few target sessions move the model
-/// without erasing what the source taught it. Chosen by the rule declared in docs/history.md on
-/// env1 -> env2, k = 4, 3 seeds, from 10 / 20 / 40 epochs x 1e-4 / 3e-4 / 1e-3 (the rule chosen
-/// again after it: trials 0.912, frame AUROC 0.914; the earlier 20 at 3e-4: 0.877, 0.905).
-pub const FINE_TUNE_EPOCHS: usize = 40;
-/// See [`FINE_TUNE_EPOCHS`].
-pub const FINE_TUNE_LR: f64 = 1e-4;
-
-/// Joint training's share of the training windows for a robot's own sessions beside the
-/// source's (`train` with several --data: the later ones together; `eval adaptation`: the k
-/// target sessions). Chosen by the rule declared in docs/history.md on env1 -> env2, k = 4, 3
-/// seeds (trials 0.930 at 0.5, as at their natural 7 %, with frame AUROC 0.925 against 0.918;
-/// 0.25: 0.895).
-pub const TARGET_SHARE: f64 = 0.5;
-
 impl ModelArgs {
+    /// The recipe named by `--recipe`.
+    pub fn recipe(&self) -> Option<Recipe> {
+        self.recipe.map(Into::into)
+    }
+
     /// These flags over `--recipe`, else over `fallback` (the command's default recipe; `None`:
-    /// none); the recipe applied is kept in `recipe`.
-    pub fn with_recipe(&self, fallback: Option<Recipe>) -> Self {
-        let mut out = self.clone();
-        out.recipe = self.recipe.or(fallback);
-        if out.recipe == Some(Recipe::Default) {
-            out.arch = out.arch.or(Some(DEFAULT_RECIPE_ARCH));
-            out.features = out.features.or(Some(DEFAULT_RECIPE_FEATURES));
-            out.validation_share = out.validation_share.or(Some(DEFAULT_RECIPE_VALIDATION_SHARE));
-            out.tune_rule = true;
-            out.calibrate = true;
-            out.tune_gate |= DEFAULT_RECIPE_TUNE_GATE;
-            out.rule_ranking = out.rule_ranking.or(Some(DEFAULT_RECIPE_RULE_RANKING));
-            if out.camera_rates.is_empty() && !out.no_camera_rates {
-                out.camera_rates = DEFAULT_RECIPE_CAMERA_RATES.to_vec();
-            }
-            // As recorded (`--no-camera-rates`) keeps the clock at the data's own rate.
-            if !out.no_camera_rates {
-                out.stepping = out.stepping.or(Some(DEFAULT_RECIPE_STEPPING));
-                if out.stepping == Some(SteppingArg::Clock) {
-                    out.clock_hz = out.clock_hz.or(Some(beckon_core::time::MODEL_CLOCK_HZ));
-                }
-            }
-        }
-        out
-    }
-
-    /// The backbone asked for, else the default.
-    pub fn arch(&self) -> Arch {
-        self.arch.unwrap_or(ArchArg::Transformer).into()
-    }
-
-    /// The features asked for, else the default.
-    pub fn features(&self) -> FeatureSet {
-        self.features.unwrap_or(FeaturesArg::Multimodal).into()
-    }
-
-    pub fn experiment(&self, arch: Arch, features: FeatureSet) -> anyhow::Result<ExperimentConfig> {
-        self.experiment_for(arch, features, false)
-    }
-
-    /// The experiment these flags ask for; `fine_tuning`: the defaults of a fine-tuning.
-    pub fn experiment_for(&self, arch: Arch, features: FeatureSet, fine_tuning: bool) -> anyhow::Result<ExperimentConfig> {
-        let (epochs, lr) = if fine_tuning { (FINE_TUNE_EPOCHS, FINE_TUNE_LR) } else { (100, 1e-3) };
-        let epochs = self.epochs.unwrap_or(epochs);
-        if epochs == 0 && !fine_tuning {
-            anyhow::bail!("--epochs 0 trains nothing; it is allowed only when fine-tuning (--init)");
-        }
-        let mut model = TemporalConfig::paper(arch, features).with_d_ff(self.ff.unwrap_or(256));
-        if let Some(h) = self.hidden {
-            model.d_hidden = h;
-            model.n_heads = if h % 4 == 0 { 4 } else { 1 };
-        }
-        let validation_share = self.validation_share.unwrap_or(0.0);
-        if self.tune_gate && !self.tune_rule {
-            anyhow::bail!("--tune-gate needs --tune-rule (the gate is tuned with the rule)");
-        }
-        let uses_validation = [
-            ("--tune-threshold", self.tune_threshold),
-            ("--tune-rule", self.tune_rule),
-            ("--calibrate", self.calibrate),
-            ("--patience", self.patience.is_some()),
-        ];
-        if let Some((flag, _)) = uses_validation.iter().find(|(_, on)| *on && validation_share <= 0.0) {
-            let recipe = if self.recipe == Some(Recipe::Default) {
-                " (the default recipe tunes on validation sessions; --recipe paper uses none)"
-            } else {
-                ""
-            };
-            anyhow::bail!("{flag} needs --validation-share > 0 (e.g. 0.2){recipe}");
-        }
-        let first_probability: beckon_models::FirstProbability = self.first_probability.map_or_else(Default::default, Into::into);
-        if !first_probability.fits(arch) {
-            anyhow::bail!("--first-probability first-step needs a recurrent model (--arch gru or lstm): the Transformer attends over its whole window");
-        }
-        if !(0.0..0.9).contains(&validation_share) {
-            anyhow::bail!("--validation-share must be in [0, 0.9)");
-        }
-        let train = TrainConfig {
-            epochs,
+    /// none), as the library's choices.
+    pub fn with_recipe(&self, fallback: Option<Recipe>) -> Choices {
+        Choices {
+            recipe: self.recipe(),
+            arch: self.arch.map(Into::into),
+            features: self.features.map(Into::into),
+            hidden: self.hidden,
+            ff: self.ff,
+            epochs: self.epochs,
             batch_size: self.batch_size,
-            learning_rate: self.lr.unwrap_or(lr),
+            lr: self.lr,
             weight_decay: self.weight_decay,
-            seed: self.seed,
+            train_stride: self.train_stride,
             patience: self.patience,
-            ..TrainConfig::default()
-        };
-        Ok(ExperimentConfig {
-            tau: self.tau,
+            validation_share: self.validation_share,
             tune_threshold: self.tune_threshold,
-            validation_share,
             calibrate: self.calibrate,
             tune_rule: self.tune_rule,
             tune_gate: self.tune_gate,
-            rule_ranking: self.rule_ranking.unwrap_or(RuleRankingArg::Trials).into(),
+            rule_ranking: self.rule_ranking.map(Into::into),
+            label_lead_s: self.label_lead_s,
             remedies: RemedyArg::remedies(&self.remedies),
             mirror_share: self.mirror_share,
             mask_below: self.mask_below,
-            camera_rates: if self.no_camera_rates { Vec::new() } else { self.camera_rates.clone() },
-            stepping: Some(self.stepping.map_or(
-                if self.camera_rates.is_empty() || self.no_camera_rates {
-                    beckon_models::Stepping::Clock
-                } else {
-                    beckon_models::Stepping::PerFrame
-                },
-                Into::into,
-            )),
-            rate_hz: self.clock_hz,
-            label_lead_s: self.label_lead_s.filter(|&l| l > 0.0),
-            first_probability,
-            ..ExperimentConfig::new(model, features, train, self.train_stride.max(1))
-        })
+            camera_rates: self.camera_rates.clone(),
+            no_camera_rates: self.no_camera_rates,
+            stepping: self.stepping.map(Into::into),
+            clock_hz: self.clock_hz,
+            first_probability: self.first_probability.map(Into::into),
+            tau: self.tau,
+            seed: self.seed,
+        }
+        .with_recipe(fallback)
     }
 }

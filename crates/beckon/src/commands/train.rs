@@ -11,8 +11,9 @@ use beckon_models::checkpoint;
 use clap::{Args, ValueEnum};
 
 use super::data::{load_many, Loaded};
-use super::model_args::{FeaturesArg, ModelArgs, Recipe};
+use super::model_args::ModelArgs;
 use crate::progress;
+use beckon_evaluation::recipe::{Recipe, TARGET_SHARE};
 
 /// Which training sessions the standardiser is fitted on when several datasets are given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -75,7 +76,7 @@ impl DataArgs {
             Vec::new()
         } else if self.data_share.is_empty() {
             // The source at one share, the robot's datasets together at the other.
-            let target = super::model_args::TARGET_SHARE;
+            let target = TARGET_SHARE;
             vec![(ids[0].clone(), 1.0 - target), (ids[1..].concat(), target)]
         } else {
             ids.iter().cloned().zip(self.data_share.iter().copied()).collect()
@@ -132,12 +133,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
     // Fine-tuning continues the checkpoint's model: its backbone, features and sizes unless given.
     // Training makes what the default recipe makes unless told; fine-tuning starts from the
     // checkpoint, with no recipe unless one is named.
-    Recipe::refuse_rebalancing(args.model.recipe, "train")?;
+    Recipe::refuse_rebalancing(args.model.recipe(), "train")?;
     let mut model_args = args.model.with_recipe(if init_ckpt.is_some() { None } else { Some(Recipe::Default) });
     if let Some(c) = &init_ckpt {
         let h = &c.header;
-        model_args.arch = model_args.arch.or(Some(h.model.arch.into()));
-        model_args.features = model_args.features.or(FeaturesArg::of(h.features));
+        model_args.arch = model_args.arch.or(Some(h.model.arch));
+        model_args.features = model_args.features.or(Some(h.features));
         model_args.hidden = model_args.hidden.or(Some(h.model.d_hidden));
         model_args.ff = model_args.ff.or(Some(h.model.d_ff));
     }
@@ -222,7 +223,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         obj.insert("datasets".into(), serde_json::json!(loaded.datasets.iter().map(|(_, n, _)| n).collect::<Vec<_>>()));
         let shares = match (args.data.natural_shares, args.data.data_share.is_empty()) {
             (true, _) => serde_json::json!("natural"),
-            (false, true) => serde_json::json!({"first": 1.0 - super::model_args::TARGET_SHARE, "rest": super::model_args::TARGET_SHARE}),
+            (false, true) => serde_json::json!({"first": 1.0 - TARGET_SHARE, "rest": TARGET_SHARE}),
             (false, false) => serde_json::json!(args.data.data_share),
         };
         obj.insert("data_share".into(), shares);
