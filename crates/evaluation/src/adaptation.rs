@@ -98,6 +98,63 @@ pub struct AdaptationConfig {
     pub joint: bool,
 }
 
+impl AdaptationConfig {
+    /// Rows a run makes with a model of `cfg`: per seed, one at k = 0 (zero-shot) and at every
+    /// other k zero-shot, joint, and each setting's fine-tune (and its `+ rule` when the rule is
+    /// tuned).
+    pub fn rows(&self, cfg: &ExperimentConfig) -> usize {
+        let per_k = 1 + usize::from(self.joint) + self.fine_tune.len() * (1 + usize::from(cfg.tune_rule));
+        self.seeds.len() * self.ks.iter().map(|&k| if k == 0 { 1 } else { per_k }).sum::<usize>()
+    }
+
+    /// The report's account of the run, in words: `dirs` the data, `source` and `target` the
+    /// scenes' sessions, `scenes` the (source, target) scene names.
+    pub fn protocol_note(&self, dirs: &str, scenes: (&[String], &[String]), sessions: (usize, usize), cfg: &ExperimentConfig) -> String {
+        let epochs: Vec<usize> = unique(self.fine_tune.iter().map(|s| s.epochs));
+        let rates: Vec<f64> = unique(self.fine_tune.iter().map(|s| s.learning_rate));
+        let joint = if self.joint {
+            format!(
+                "joint (trained afresh on source + k{}, standardised on {}), ",
+                self.target_share
+                    .map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s))
+                    .unwrap_or_default(),
+                match self.standardise_on {
+                    StandardiseOn::All => "every training session",
+                    StandardiseOn::Source => "the source's sessions",
+                    StandardiseOn::Target => "the k target sessions",
+                }
+            )
+        } else {
+            String::new()
+        };
+        format!(
+            "Few-shot adaptation on {dirs}: source scenes {:?} ({} sessions), target scenes {:?} ({} sessions). Per seed, the source model \
+             ({}, trained as `eval cross-scene` trains) is fitted once; k target sessions are drawn (nested over k, one with intent and one \
+             without from k = 2) and every method is tested on the same remaining target sessions: zero-shot (the source model), {joint}\
+             fine-tune (the source model, {epochs:?} more epochs at learning rate {rates:?} on the k sessions alone, its standardiser, temperature and \
+             engagement rule kept; `+ rule`: the rule chosen again on the source model's validation sessions). k = 0 is the cross-scene protocol. Nothing is tuned on the tested \
+             sessions. Rates at an assumed {} fps.",
+            scenes.0,
+            sessions.0,
+            scenes.1,
+            sessions.1,
+            cfg.key(),
+            beckon_core::time::RELEASE_RATE_HZ
+        )
+    }
+}
+
+/// The distinct values of `xs`, in their first order.
+fn unique<T: PartialEq>(xs: impl Iterator<Item = T>) -> Vec<T> {
+    let mut out = Vec::new();
+    for x in xs {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
 /// One method at one k and seed.
 #[derive(Debug, Clone, Serialize)]
 pub struct AdaptationRow {

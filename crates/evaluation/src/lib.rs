@@ -4,6 +4,7 @@
 pub mod adaptation;
 pub mod bench;
 pub mod calibration;
+pub mod checkpoints;
 pub mod folds;
 pub mod metrics;
 pub mod offline_trials;

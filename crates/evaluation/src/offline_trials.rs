@@ -125,6 +125,18 @@ pub struct OfflineTrialsReport {
     pub seconds: f64,
 }
 
+/// The report's account of offline trials under a cross-subject `folds`-fold split of a model
+/// of `cfg`, its times at `fps`.
+pub fn protocol_note(folds: usize, fps: f64, cfg: &ExperimentConfig) -> String {
+    format!(
+        "Offline trials under the cross-subject stratified group {folds}-fold split by session: per fold, the model is fitted on the \
+         training sessions (tau {}; engagement rule {}), and every test session is streamed frame by frame through the live \
+         engagement code (the rule of each split is in the table). Times assume {fps} fps.",
+        if cfg.tune_threshold { "tuned on validation sessions" } else { "fixed" },
+        if cfg.tune_rule { "tuned on validation sessions" } else { "the paper's unless set" }
+    )
+}
+
 /// The Markdown summary of a report.
 pub fn offline_trials_markdown(r: &OfflineTrialsReport) -> String {
     use std::fmt::Write as _;

@@ -208,9 +208,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
             .collect(),
         joint: !a.no_joint,
     };
-    // Rows per seed at k > 0: zero-shot, joint, and each setting's fine-tune (+ rule).
-    let per_k = 1 + usize::from(ad.joint) + ad.fine_tune.len() * (1 + usize::from(cfg.tune_rule));
-    let total = a.seeds.len() * a.k.iter().map(|&k| if k == 0 { 1 } else { per_k }).sum::<usize>();
+    let total = ad.rows(&cfg);
     let pb = progress::bar(total, "rows");
     let rows = adaptation::run_adaptation(&seqs, &source, &target, &cfg, &ad, &|r| {
         pb.suspend(|| {
@@ -230,35 +228,7 @@ fn eval_adaptation(a: AdaptationArgs) -> Result<()> {
     })?;
     pb.finish_and_clear();
     let cells = adaptation::cells(&rows);
-    let note = format!(
-        "Few-shot adaptation on {dirs}: source scenes {:?} ({} sessions), target scenes {:?} ({} sessions). Per seed, the source model \
-         ({}, trained as `eval cross-scene` trains) is fitted once; k target sessions are drawn (nested over k, one with intent and one \
-         without from k = 2) and every method is tested on the same remaining target sessions: zero-shot (the source model), {}\
-         fine-tune (the source model, {:?} more epochs at learning rate {:?} on the k sessions alone, its standardiser, temperature and \
-         engagement rule kept; `+ rule`: the rule chosen again on the source model's validation sessions). k = 0 is the cross-scene protocol. Nothing is tuned on the tested \
-         sessions. Rates at an assumed {} fps.",
-        a.source_scenes,
-        source.len(),
-        a.target_scenes,
-        target.len(),
-        cfg.key(),
-        if ad.joint {
-            format!(
-                "joint (trained afresh on source + k{}, standardised on {}), ",
-                a.target_share.0.map(|s| format!(", the k sessions' windows repeated to {:.0} % of the windows", 100.0 * s)).unwrap_or_default(),
-                match a.standardise_on {
-                    AdaptStandardiser::All => "every training session",
-                    AdaptStandardiser::Source => "the source's sessions",
-                    AdaptStandardiser::Target => "the k target sessions",
-                }
-            )
-        } else {
-            String::new()
-        },
-        a.fine_tune_epochs,
-        a.fine_tune_lr,
-        beckon_core::time::RELEASE_RATE_HZ
-    );
+    let note = ad.protocol_note(&dirs, (&a.source_scenes, &a.target_scenes), (source.len(), target.len()), &cfg);
     let report = AdaptationReport {
         protocol_note: note,
         source_sessions: source,
@@ -401,53 +371,10 @@ fn eval_model(models: &[PathBuf], data: &[PathBuf], out: &Path, stress: &[Stress
     let loaded = super::data::load_many(data)?;
     let (facts, seqs) = facts_of_loaded(&loaded)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut configs = std::collections::BTreeMap::new();
-    let mut notes = Vec::new();
-    let mut keys = Vec::new();
-    for (i, (model, ckpt)) in models.iter().zip(&ckpts).enumerate() {
-        let (key, settings, outcome, note) = score_checkpoint(model, ckpt, &seqs, stress, seed);
-        // One model: its configuration names it; several: their files (in order) do.
-        let key = if models.len() == 1 {
-            key
-        } else {
-            let stem = model.file_stem().map_or_else(|| "model".into(), |s| s.to_string_lossy().into_owned());
-            format!("{}-{stem}/{key}", i + 1)
-        };
-        configs.insert(key.clone(), beckon_evaluation::ConfigReport::new(settings, vec![outcome]));
-        notes.push(note);
-        keys.push(key);
-    }
-    let deploy = (models.len() > 1).then(|| {
-        let scores: Vec<beckon_evaluation::adaptation::DeployScore> = keys
-            .iter()
-            .map(|k| {
-                let c = &configs[k];
-                beckon_evaluation::adaptation::DeployScore {
-                    trial_accuracy: c.trials.sessions.accuracy,
-                    false_engagements_per_min: c.trials.false_engagements_per_min,
-                    frame_auroc: c.frame_auroc.mean,
-                }
-            })
-            .collect();
-        beckon_evaluation::adaptation::to_deploy(&scores)
-    });
-    if let Some(best) = deploy {
-        notes.push(format!(
-            "To deploy: `{}` ({}; the first model stays unless another has a higher trial accuracy, or the same with fewer false \
-             engagements per minute, or both the same and a higher frame AUROC).",
-            models[best].display(),
-            if best == 0 { "the model in service" } else { "better than the model in service on these sessions" }
-        ));
-    }
-    let report = beckon_evaluation::Report {
-        protocol: "model".into(),
-        protocol_note: notes.join(" "),
-        data: facts,
-        seed,
-        machine: beckon_core::Machine::this(threads),
-        configs,
-        seconds: started.elapsed().as_secs_f64(),
-    };
+    let paired: Vec<(&Path, &beckon_models::Checkpoint)> = models.iter().map(PathBuf::as_path).zip(&ckpts).collect();
+    let (mut report, deploy) =
+        beckon_evaluation::checkpoints::score_checkpoints(&paired, &seqs, facts, stress, seed, beckon_core::Machine::this(threads));
+    report.seconds = started.elapsed().as_secs_f64();
     report::write_report(out, &report)?;
     print!("{}", report::table(&report));
     for (k, c) in &report.configs {
@@ -469,42 +396,6 @@ fn eval_model(models: &[PathBuf], data: &[PathBuf], out: &Path, stress: &[Stress
     }
     eprintln!("wrote {}/report.md, report.json and plots ({:.0} s)", out.display(), report.seconds);
     Ok(())
-}
-
-/// One checkpoint scored on `seqs`: its key, settings, outcome and the report's note on it.
-fn score_checkpoint(
-    model: &Path,
-    ckpt: &beckon_models::Checkpoint,
-    seqs: &[TrackSequence],
-    stress: &[Stress],
-    seed: u64,
-) -> (String, ExperimentConfig, beckon_evaluation::SplitOutcome, String) {
-    let scorer = beckon_evaluation::protocol::Scorer::of_checkpoint(ckpt);
-    let tested = beckon_evaluation::protocol::score_test(&scorer, seqs, stress, seed);
-    let sessions: Vec<String> = beckon_evaluation::protocol::session_counts(seqs).into_iter().map(|c| c.0).collect();
-    let outcome = beckon_evaluation::SplitOutcome::new(&[], &sessions, &scorer, tested);
-    let h = &ckpt.header;
-    let train = serde_json::from_value(h.training["settings"].clone()).unwrap_or_default();
-    let stride = h.training["train_stride"].as_u64().map_or(5, |s| s as usize);
-    let settings = ExperimentConfig {
-        tau: h.threshold,
-        calibrate: h.temperature.is_some(),
-        tune_rule: h.engagement.is_some(),
-        mask_below: h.standardiser.mask_below,
-        stress: stress.to_vec(),
-        ..ExperimentConfig::new(h.model.clone(), h.features, train, stride)
-    };
-    let rule = h.engagement_rule(None);
-    let note = format!(
-        "A fixed checkpoint, `{}`, scored without training on every session of the data: every frame with a full 15-frame window at the \
-         checkpoint's threshold {}{}, every session and track as an offline trial of its engagement rule ({rule}). Times assume {} \
-         fps where recordings have none.",
-        model.display(),
-        h.threshold,
-        h.temperature.map(|t| format!(", probabilities scaled by its temperature {t}")).unwrap_or_default(),
-        beckon_core::time::RELEASE_RATE_HZ
-    );
-    (settings.key(), settings, outcome, note)
 }
 
 /// The facts and labelled sequences of datasets loaded together.
@@ -546,13 +437,7 @@ pub fn run(cmd: EvalCommand) -> Result<()> {
             let pb = progress::bar(splits.len(), "splits");
             let trials = run_offline_trials(&sessions, &seqs, &splits, &cfg, &trials_cfg, &mut |_| pb.inc(1))?;
             pb.finish_and_clear();
-            let protocol_note = format!(
-                "Offline trials under the cross-subject stratified group {folds}-fold split by session: per fold, the model is fitted on the \
-                 training sessions (tau {}; engagement rule {}), and every test session is streamed frame by frame through the live \
-                 engagement code (the rule of each split is in the table). Times assume {fps} fps.",
-                if cfg.tune_threshold { "tuned on validation sessions" } else { "fixed" },
-                if cfg.tune_rule { "tuned on validation sessions" } else { "the paper's unless set" }
-            );
+            let protocol_note = beckon_evaluation::offline_trials::protocol_note(folds, fps, &cfg);
             let report = OfflineTrialsReport {
                 protocol_note,
                 data: facts,
