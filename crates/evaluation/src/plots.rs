@@ -329,6 +329,39 @@ pub fn loss_curves(path: &Path, title: &str, curves: &[LossCurve]) -> Result<(),
     })
 }
 
+/// MINT-RVAE's losses per epoch: the pose and emotion terms as trained, and with adversarial
+/// training the critic's loss on drawn windows as the decoder sees it, the critic's own loss and
+/// its accuracy (0.5: it cannot tell; 1: it always can).
+pub fn rvae_losses(path: &Path, title: &str, history: &[beckon_models::RvaeEpoch]) -> Result<(), EvalError> {
+    type Get = fn(&beckon_models::RvaeEpoch) -> f64;
+    // The KL terms (of order 10, free bits included) are in the header's history, not here.
+    let mut series: Vec<(&str, Get)> = vec![("pose", |e| e.pose), ("emotion", |e| e.emotion)];
+    if history.iter().any(|e| e.critic > 0.0) {
+        series.extend([
+            ("adversarial (decoder)", (|e: &beckon_models::RvaeEpoch| e.adversarial) as Get),
+            ("critic", |e| e.critic),
+            ("critic accuracy", |e| e.critic_accuracy),
+        ]);
+    }
+    let pts = |get: Get| history.iter().map(|e| (e.epoch as f64, get(e))).filter(|p| p.1.is_finite()).collect::<Vec<_>>();
+    let y1 = series.iter().flat_map(|(_, g)| pts(*g)).map(|p| p.1).fold(0.0f64, f64::max).max(1.0) * 1.05;
+    let x1 = history.len().max(1) as f64;
+    atomic_png(path, (960, 600), |root| {
+        let mut chart = chart(root, title, 20, 0f64..x1 + 0.5, 0f64..y1)?;
+        chart.configure_mesh().x_desc("epoch").draw().map_err(|e| e.to_string())?;
+        for (i, (name, get)) in series.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(pts(*get), c.stroke_width(2)))
+                .map_err(|e| e.to_string())?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        Ok(())
+    })
+}
+
 /// One split's lag-versus-false-engagement front (false engagements a minute, median lag in
 /// seconds) and its chosen point.
 pub type OperatingCurve = (String, Vec<(f64, f64)>, Option<(f64, f64)>);

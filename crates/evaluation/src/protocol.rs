@@ -1263,18 +1263,30 @@ pub struct RvaeTrainingFacts {
     pub last: Option<RvaeEpoch>,
     /// Seconds of training.
     pub seconds: f64,
+    /// Sessions of the data left out of training, to judge it on (`rvae train
+    /// --hold-out-share`); empty: every session trained on.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub held_out_sessions: Vec<String>,
+    /// Every epoch's losses (the adversarial ones too), with adversarial training.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub history: Vec<RvaeEpoch>,
 }
 
-/// Fits MINT-RVAE on every window (at `stride`) of `sequences`, standardised by a standardiser
-/// fitted on the same sequences: the model and the header its file is saved with.
+/// Fits MINT-RVAE on every window (at `stride`) of `sequences` but those of the sessions
+/// `held_out`, standardised by a standardiser fitted on the same training windows' frames; the
+/// header records the sessions held out (to judge the RVAE on) and, with adversarial training,
+/// every epoch's losses.
 pub fn fit_rvae(
     data: &str,
     sequences: &[TrackSequence],
     stride: usize,
     model: &RvaeConfig,
     train: &RvaeTrainConfig,
+    held_out: &[String],
     on_epoch: &mut dyn FnMut(&RvaeEpoch),
 ) -> Result<(beckon_models::RvaeHeader, beckon_models::Rvae), EvalError> {
+    let sequences: Vec<TrackSequence> = sequences.iter().filter(|s| !held_out.contains(&s.session)).cloned().collect();
+    let sequences = &sequences[..];
     let st = Standardiser::fit(sequences.iter().flat_map(|s| &s.features))?;
     let b = batch(sequences, &windows(sequences, stride), &st, FeatureSet::Multimodal);
     let (rvae, history) = train_rvae(model, &rvae_windows(&b)?, train, on_epoch)?;
@@ -1285,6 +1297,8 @@ pub fn fit_rvae(
         settings: train.clone(),
         last: history.last().cloned(),
         seconds: history.iter().map(|e| e.seconds).sum(),
+        held_out_sessions: held_out.to_vec(),
+        history: if train.adversarial.is_some() { history } else { Vec::new() },
     };
     let training = serde_json::to_value(&facts)?;
     let header = beckon_models::RvaeHeader {

@@ -21,10 +21,10 @@ pub use beckon_intent::{
     temperature_scaled, ApproachGate, Arch, Engagement, EngagementConfig, EngagementPhase, OperatingPoint, TemporalConfig, Transition,
 };
 pub use checkpoint::{live, live_model, Checkpoint, CheckpointHeader, FirstProbability, Stepping};
-pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, RVAE_FRAME, RVAE_WINDOW};
+pub use rvae::{Rvae, RvaeConfig, RvaeLossConfig, WindowCritic, WindowCriticConfig, RVAE_FRAME, RVAE_WINDOW};
 pub use rvae_train::{
-    load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, Rebalance, RvaeEpoch, RvaeHeader,
-    RvaeTrainConfig, SampledWindow,
+    load_rvae, rebalance, rvae_windows, sample_windows, sampled_records, save_rvae, train_rvae, AdversarialConfig, Rebalance, RvaeEpoch,
+    RvaeHeader, RvaeTrainConfig, SampledWindow,
 };
 pub use temporal::{Backbone, TemporalInit, TemporalModel, TransformerBlock};
 pub use train::{predict, train, train_from, training_backend, EpochStats, TrainConfig, Trained};

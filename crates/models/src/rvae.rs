@@ -22,7 +22,7 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{BatchNorm, BatchNormConfig, Dropout, DropoutConfig, Gru, GruConfig, Linear, LinearConfig};
-use burn::tensor::activation::{log_softmax, relu, sigmoid, softmax};
+use burn::tensor::activation::{log_softmax, relu, sigmoid, softmax, softplus};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
@@ -497,6 +497,86 @@ pub fn reconstruction_terms(d: &Decoded, x: &Tensor<3>) -> (Tensor<1>, Tensor<1>
     (pose, emotion, intent)
 }
 
+/// Beyond the paper: a critic over windows for adversarial training of the decoder (issue 54),
+/// as TimeGAN and VAE-GAN train their generators against one. A GRU over a window's frames and a
+/// logit from its last state: high for real windows.
+#[derive(Module, Debug)]
+pub struct WindowCritic {
+    gru: Gru,
+    out: Linear,
+}
+
+/// Configuration of [`WindowCritic`].
+#[derive(Config, Debug, PartialEq)]
+pub struct WindowCriticConfig {
+    /// GRU width.
+    #[config(default = 32)]
+    pub d_hidden: usize,
+}
+
+impl WindowCriticConfig {
+    /// A freshly initialised critic.
+    pub fn init(&self, device: &Device) -> WindowCritic {
+        WindowCritic {
+            gru: GruConfig::new(RVAE_FRAME, self.d_hidden, true).init(device),
+            out: LinearConfig::new(self.d_hidden, 1).init(device),
+        }
+    }
+}
+
+impl WindowCritic {
+    /// One logit per window `[batch]` of windows `[batch, T, 59]`.
+    pub fn logits(&self, x: Tensor<3>) -> Tensor<1> {
+        let [b, t, _] = x.dims();
+        let seq = self.gru.forward(x, None);
+        let [_, _, hd] = seq.dims();
+        let last: Tensor<2> = seq.slice([0..b, t - 1..t, 0..hd]).reshape([b, hd]);
+        self.out.forward(last).reshape([b])
+    }
+
+    /// The critic's loss on `real` and `fake` windows: the mean of softplus(-logit) over the real
+    /// and softplus(logit) over the fake (binary cross-entropy, real 1, fake 0), and the share
+    /// of the two it tells right.
+    pub fn loss(&self, real: Tensor<3>, fake: Tensor<3>) -> (Tensor<1>, f64) {
+        let (r, f) = (self.logits(real), self.logits(fake));
+        let right = |t: &Tensor<1>, real: bool| -> f64 {
+            let v: Vec<f32> = t.clone().into_data().try_to_vec::<f32>().unwrap_or_default();
+            v.iter().filter(|&&x| (x > 0.0) == real).count() as f64
+        };
+        let n = (r.dims()[0] + f.dims()[0]).max(1) as f64;
+        let accuracy = (right(&r, true) + right(&f, false)) / n;
+        let loss = (softplus(r.neg(), 1.0).mean() + softplus(f, 1.0).mean()) * 0.5;
+        (loss, accuracy)
+    }
+
+    /// The generator's adversarial loss on `fake` windows: mean softplus(-logit), the
+    /// non-saturating form (its gradient stays large while the critic wins).
+    pub fn fooled(&self, fake: Tensor<3>) -> Tensor<1> {
+        softplus(self.logits(fake).neg(), 1.0).mean()
+    }
+}
+
+impl Rvae {
+    /// `n` windows of `steps` frames drawn from the prior as a differentiable tensor
+    /// `[n, steps, 59]`: the frames as the next decoder step reads them (pose as generated,
+    /// softmax emotion scaled by the face probability with the face head, sigmoid label), so a
+    /// critic's gradient reaches the decoder.
+    pub fn draw(&self, n: usize, steps: usize, device: &Device) -> Tensor<3> {
+        let h = Tensor::<2>::random([n, self.d_latent], Distribution::Normal(0.0, 1.0), device);
+        self.draw_from(h, steps)
+    }
+
+    /// As [`Rvae::draw`], from latents `h` `[n, d_latent]`.
+    pub fn draw_from(&self, h: Tensor<2>, steps: usize) -> Tensor<3> {
+        let d = self.decode(h, steps, None, StepDraw::Prior);
+        let mut emotion = softmax(d.emotion_logits, 2);
+        if let Some(f) = d.face_logits {
+            emotion = emotion * sigmoid(f);
+        }
+        Tensor::cat(vec![d.pose, emotion, sigmoid(d.label_logits)], 2)
+    }
+}
+
 /// Teacher-forcing masks for a batch: each step reads the truth with probability `p`.
 pub fn teacher_masks(rng: &mut SplitMix64, batch: usize, steps: usize, p: f64) -> Vec<Vec<bool>> {
     (0..batch).map(|_| (0..steps).map(|_| ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64) < p).collect()).collect()
@@ -607,6 +687,38 @@ mod tests {
             assert_close(&label[t..t + 1], &raw[POSE + EMO..], "label logit");
         }
     }
+    /// One Adam step of the decoder on the adversarial loss alone fools a fixed critic more on
+    /// the same latents, and one step of the critic tells real from drawn windows better.
+    #[test]
+    fn one_step_against_the_critic_fools_it_more_and_one_critic_step_judges_better() {
+        use burn::optim::{AdamConfig, GradientsParams};
+        let scalar = |t: Tensor<1>| -> f32 { t.into_scalar() };
+        crate::with_seed(5, |device| {
+            let ad = device.clone().autodiff();
+            let model = RvaeConfig::new().with_d_encoder(8).with_d_decoder(8).with_d_latent(4).with_face_head(true).init(&ad);
+            let critic = WindowCriticConfig::new().with_d_hidden(6).init(&ad);
+            let h = Tensor::<2>::random([16, 4], Distribution::Normal(0.0, 1.0), &ad);
+            let drawn = model.draw_from(h.clone(), 5);
+            assert_eq!(drawn.dims(), [16, 5, RVAE_FRAME]);
+            let before = critic.fooled(drawn);
+            let loss_before = scalar(before.clone());
+            let grads = GradientsParams::from_grads(before.backward(), &model);
+            let model = AdamConfig::new().init().step(1e-2, model, grads);
+            let loss_after = scalar(critic.fooled(model.draw_from(h.clone(), 5)));
+            assert!(loss_after < loss_before, "the decoder's step: {loss_before} -> {loss_after}");
+
+            let real = Tensor::<3>::random([16, 5, RVAE_FRAME], Distribution::Normal(0.5, 1.0), &ad);
+            let fake = model.draw_from(h, 5).detach();
+            let (judged, _) = critic.loss(real.clone(), fake.clone());
+            let judged_before = scalar(judged.clone());
+            let grads = GradientsParams::from_grads(judged.backward(), &critic);
+            let critic = AdamConfig::new().init().step(1e-2, critic, grads);
+            let (judged, accuracy) = critic.loss(real, fake);
+            assert!(scalar(judged) < judged_before, "the critic's step lowers its loss");
+            assert!((0.0..=1.0).contains(&accuracy));
+        });
+    }
+
     /// A step latent's KL to its prior on one decoder step, against eq. KL(N(q) || N(p)) written
     /// out in f64 from the model's weights: prior from the GRU state, posterior from the state
     /// and the true frame.

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::{weights_record, write_container, FIRST_VERSION};
 use crate::rng::SplitMix64;
-use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, StepDraw, RVAE_FRAME, RVAE_WINDOW};
+use crate::rvae::{teacher_masks, Rvae, RvaeConfig, RvaeLossConfig, StepDraw, WindowCriticConfig, RVAE_FRAME, RVAE_WINDOW};
 use crate::ModelError;
 use beckon_intent::checkpoint::read_container;
 
@@ -31,6 +31,40 @@ pub struct RvaeTrainConfig {
     pub seed: u64,
     /// Loss weights and schedules.
     pub loss: RvaeLossConfig,
+    /// Beyond the paper: the decoder also trained against a window critic (issue 54); `None`:
+    /// the paper's objective alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adversarial: Option<AdversarialConfig>,
+}
+
+/// Adversarial training of MINT-RVAE's decoder: a [`WindowCritic`] learns to tell the training
+/// windows from windows drawn from the prior ([`Rvae::draw`]), one Adam step per batch, and the
+/// RVAE's objective gains `weight` times the critic's non-saturating loss on the drawn windows.
+/// The weight rises linearly from 0 over `warmup_epochs`, so the decoder first learns to
+/// reconstruct and the critic first learns to judge (the usual remedy for a critic that wins at
+/// once and a generator that collapses).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdversarialConfig {
+    /// Weight of the adversarial term at full strength.
+    pub weight: f64,
+    /// Epochs of its linear warm-up.
+    pub warmup_epochs: f64,
+    /// The critic's GRU width.
+    pub critic_hidden: usize,
+    /// The critic's Adam learning rate.
+    pub critic_lr: f64,
+}
+
+impl AdversarialConfig {
+    /// `weight`, warmed up over the first quarter of `epochs`, a GRU-32 critic at lr 1e-3.
+    pub fn new(weight: f64, epochs: usize) -> Self {
+        Self { weight, warmup_epochs: (epochs as f64 / 4.0).max(1.0), critic_hidden: 32, critic_lr: 1e-3 }
+    }
+
+    /// The adversarial term's weight at 1-based `epoch`.
+    pub fn weight_at(&self, epoch: usize) -> f64 {
+        self.weight * (epoch as f64 / self.warmup_epochs.max(1.0)).min(1.0)
+    }
 }
 
 impl RvaeTrainConfig {
@@ -38,7 +72,7 @@ impl RvaeTrainConfig {
     /// 0.8 * 700 / 5000 = 0.112).
     pub fn paper(seed: u64) -> Self {
         let loss = RvaeLossConfig { step_warmup_epochs: 700.0 / 4.0, ..RvaeLossConfig::default() };
-        Self { epochs: 700, batch_size: 64, learning_rate: 1e-3, weight_decay: 1e-5, seed, loss }
+        Self { epochs: 700, batch_size: 64, learning_rate: 1e-3, weight_decay: 1e-5, seed, loss, adversarial: None }
     }
 
     /// Fewer epochs with the paper's schedules scaled to them: the KL warm-up keeps the same
@@ -83,6 +117,16 @@ pub struct RvaeEpoch {
     /// Free-bits KL of the step latents (0 without them).
     #[serde(default)]
     pub step_kl: f64,
+    /// The critic's loss on the drawn windows as the decoder sees it (0 without adversarial
+    /// training): what the adversarial term adds, before its weight.
+    #[serde(default)]
+    pub adversarial: f64,
+    /// The critic's own loss (real and drawn windows).
+    #[serde(default)]
+    pub critic: f64,
+    /// The share of real and drawn windows the critic told right, over the epoch's batches.
+    #[serde(default)]
+    pub critic_accuracy: f64,
     /// Teacher-forcing probability used.
     pub teacher_forcing: f64,
     /// Wall time.
@@ -118,6 +162,8 @@ pub fn train_rvae(
         let ad = device.clone().autodiff();
         let mut model = cfg.init(&ad);
         let mut optim = AdamConfig::new().with_epsilon(1e-8).with_weight_decay(Some(WeightDecayConfig::new(tc.weight_decay as f32))).init();
+        let mut critic = tc.adversarial.as_ref().map(|a| WindowCriticConfig::new().with_d_hidden(a.critic_hidden).init(&ad));
+        let mut critic_optim = AdamConfig::new().init();
         let mut rng = SplitMix64::new(tc.seed ^ 0x000A_E50F_7EAC);
         let mut order: Vec<usize> = (0..n).collect();
         let mut history = Vec::with_capacity(tc.epochs);
@@ -125,7 +171,7 @@ pub fn train_rvae(
             let started = Instant::now();
             rng.shuffle(&mut order);
             let tf = tc.teacher_forcing(epoch);
-            let mut sums = [0f64; 7];
+            let mut sums = [0f64; 10];
             for chunk in order.chunks(tc.batch_size.max(2)) {
                 // BatchNorm needs more than one row per batch.
                 if chunk.len() < 2 {
@@ -137,7 +183,7 @@ pub fn train_rvae(
                 }
                 let x = Tensor::<3>::from_data(TensorData::new(x, [chunk.len(), WINDOW_LEN, RVAE_FRAME]), &ad);
                 let masks = teacher_masks(&mut rng, chunk.len(), WINDOW_LEN, tf);
-                let loss = model.loss(x, &masks, &tc.loss, epoch);
+                let loss = model.loss(x.clone(), &masks, &tc.loss, epoch);
                 let w = chunk.len() as f64;
                 for (s, t) in
                     sums.iter_mut().zip([&loss.total, &loss.pose, &loss.emotion, &loss.intent, &loss.kl, &loss.face, &loss.step_kl])
@@ -145,8 +191,28 @@ pub fn train_rvae(
                     let v: f32 = t.clone().into_scalar();
                     *s += f64::from(v) * w;
                 }
-                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+                let mut total = loss.total;
+                let mut drawn = None;
+                if let (Some(a), Some(c)) = (&tc.adversarial, &critic) {
+                    let fake = model.draw(chunk.len(), WINDOW_LEN, &ad);
+                    let fooled = c.fooled(fake.clone());
+                    let v: f32 = fooled.clone().into_scalar();
+                    sums[7] += f64::from(v) * w;
+                    total = total + fooled * a.weight_at(epoch);
+                    drawn = Some(fake.detach());
+                }
+                let grads = GradientsParams::from_grads(total.backward(), &model);
                 model = optim.step(tc.learning_rate, model, grads);
+                // The critic's step, on the same batch and the windows drawn before the
+                // decoder's step.
+                if let (Some(a), Some(c), Some(fake)) = (&tc.adversarial, critic.take(), drawn) {
+                    let (critic_loss, accuracy) = c.loss(x, fake);
+                    let v: f32 = critic_loss.clone().into_scalar();
+                    sums[8] += f64::from(v) * w;
+                    sums[9] += accuracy * w;
+                    let grads = GradientsParams::from_grads(critic_loss.backward(), &c);
+                    critic = Some(critic_optim.step(a.critic_lr, c, grads));
+                }
             }
             let nf = n as f64;
             if !sums[0].is_finite() {
@@ -161,6 +227,9 @@ pub fn train_rvae(
                 kl: sums[4] / nf,
                 face: sums[5] / nf,
                 step_kl: sums[6] / nf,
+                adversarial: sums[7] / nf,
+                critic: sums[8] / nf,
+                critic_accuracy: sums[9] / nf,
                 teacher_forcing: tf,
                 seconds: started.elapsed().as_secs_f64(),
             };

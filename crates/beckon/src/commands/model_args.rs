@@ -397,6 +397,12 @@ pub struct RvaeArgs {
     /// decoder's smooth mean; 0, the paper's decoder, for none (at most 256).
     #[arg(long, default_value_t = 0, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=256))]
     pub rvae_step_latent: usize,
+    /// Beyond the paper: also train the decoder against a window critic (a GRU-32 telling the
+    /// training windows from windows drawn from the prior), its non-saturating loss added to the
+    /// RVAE's objective at this weight, warmed up over the first quarter of the epochs; 0, the
+    /// paper's objective, for none (docs/training.md).
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::non_negative)]
+    pub rvae_adversarial: f64,
 }
 
 impl AugmentArgs {
@@ -437,11 +443,15 @@ impl AugmentArgs {
 
 impl RvaeArgs {
     pub fn train_config(&self, seed: u64) -> beckon_models::RvaeTrainConfig {
-        if self.rvae_paper_preset {
+        let mut c = if self.rvae_paper_preset {
             beckon_models::RvaeTrainConfig::paper(seed)
         } else {
             beckon_models::RvaeTrainConfig::scaled(self.rvae_epochs, seed)
+        };
+        if self.rvae_adversarial > 0.0 {
+            c.adversarial = Some(beckon_models::AdversarialConfig::new(self.rvae_adversarial, c.epochs));
         }
+        c
     }
 
     /// The RVAE's network configuration.

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use beckon_evaluation::plots;
-use beckon_evaluation::protocol::fit_rvae;
+use beckon_evaluation::protocol::{fit_rvae, validation_sessions};
 use beckon_evaluation::realism::{self, LatentSource, RealismExperiment, SplitBy, WindowPart};
 use beckon_features::track_sequences;
 use beckon_models::{load_rvae, sample_windows, sampled_records, save_rvae};
@@ -33,6 +33,14 @@ pub enum RvaeCommand {
         /// Worker threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
+        /// Leave this share of the sessions out of training (seeded, stratified by intent), so
+        /// that `rvae realism --held-out` can judge the RVAE on recordings it never saw; the
+        /// file's header names them.
+        #[arg(long, default_value_t = 0.0, value_parser = super::values::share)]
+        hold_out_share: f64,
+        /// Also draw the losses of every epoch into this PNG (written atomically).
+        #[arg(long)]
+        plot: Option<PathBuf>,
         #[command(flatten)]
         rvae: RvaeArgs,
     },
@@ -116,6 +124,10 @@ pub enum RvaeCommand {
         /// reconstructions it is fitted on draw them from their posterior.
         #[arg(long, value_delimiter = ',')]
         sampler: Vec<SamplerArg>,
+        /// Judge on the sessions the RVAE's training held out (`rvae train --hold-out-share`)
+        /// only: real windows it never saw.
+        #[arg(long)]
+        held_out: bool,
     },
 }
 
@@ -180,18 +192,27 @@ impl From<BlankArg> for WindowPart {
 
 pub fn run(cmd: RvaeCommand) -> Result<()> {
     match cmd {
-        RvaeCommand::Train { data, out, stride, seed, threads, rvae } => {
+        RvaeCommand::Train { data, out, stride, seed, threads, hold_out_share, plot, rvae } => {
             beckon_models::set_threads(threads);
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions).with_context(|| format!("{}: the RVAE needs labelled data", data.display()))?;
+            let held_out = if hold_out_share > 0.0 { validation_sessions(&seqs, hold_out_share, seed) } else { Vec::new() };
             let tc = rvae.train_config(seed);
             let pb = progress::bar(tc.epochs, "epochs");
-            let (header, model) = fit_rvae(&data.display().to_string(), &seqs, stride, &rvae.model_config(), &tc, &mut |e| {
+            let mut history = Vec::new();
+            let (header, model) = fit_rvae(&data.display().to_string(), &seqs, stride, &rvae.model_config(), &tc, &held_out, &mut |e| {
                 pb.set_position(e.epoch as u64);
                 pb.set_message(format!("loss {:.3}", e.total));
+                history.push(e.clone());
             })?;
             pb.finish_and_clear();
             save_rvae(&out, &header, &model)?;
+            if let Some(p) = &plot {
+                plots::rvae_losses(p, &format!("MINT-RVAE losses per epoch ({})", out.display()), &history)?;
+            }
+            if !held_out.is_empty() {
+                eprintln!("held out {} sessions: {}", held_out.len(), held_out.join(" "));
+            }
             eprintln!("wrote {} (RVAE on {} windows, {} epochs)", out.display(), header.training["windows"], tc.epochs);
             Ok(())
         }
@@ -223,10 +244,30 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             real_halves,
             sampler,
             timegan,
+            held_out,
         } => {
             let (header, rvae) = load_rvae(&model)?;
             let (_, sessions) = load(&data)?;
-            let seqs = track_sequences(&sessions)?;
+            let mut seqs = track_sequences(&sessions)?;
+            if held_out {
+                let ids: Vec<String> = header.training["held_out_sessions"]
+                    .as_array()
+                    .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_owned)).collect())
+                    .unwrap_or_default();
+                anyhow::ensure!(
+                    !ids.is_empty(),
+                    "--held-out: {} held no session out of its training (rvae train --hold-out-share)",
+                    model.display()
+                );
+                seqs.retain(|s| ids.contains(&s.session));
+                anyhow::ensure!(
+                    !seqs.is_empty(),
+                    "--held-out: none of the {} sessions {} held out is in {}",
+                    ids.len(),
+                    model.display(),
+                    data.display()
+                );
+            }
             let experiment = RealismExperiment {
                 epochs,
                 tsne_points,
