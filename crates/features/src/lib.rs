@@ -923,6 +923,13 @@ mod tests {
 
     /// A person whose box is `h` px tall with its centre at x = `cx` (feet at y = 450); face
     /// keypoints: nose at `nose`, both ears at `cx` -/+ 10 px (confidence 0.9) when `ears`.
+    /// The sequences of one session "s" of `frames` in an image of `size`.
+    fn sequences_in(frames: Vec<beckon_core::Frame>, size: [u32; 2]) -> Vec<TrackSequence> {
+        let meta =
+            beckon_core::SessionMeta { id: "s".into(), scene: None, recorded: None, source: "t".into(), image_size: Some(size), fps: None };
+        track_sequences(&[Session { meta, frames }]).unwrap()
+    }
+
     fn walker(cx: f32, h: f32, nose: f32, ears: bool) -> Observation {
         let mut o = obs([cx - h / 4.0, 450.0 - h, cx + h / 4.0, 450.0], None);
         o.keypoints_in_image[0] = [nose, 450.0 - 0.9 * h, 0.9];
@@ -1053,15 +1060,7 @@ mod tests {
                 beckon_core::Frame { frame: f, time_s: None, persons: vec![o] }
             })
             .collect();
-        let meta = beckon_core::SessionMeta {
-            id: "s".into(),
-            scene: None,
-            recorded: None,
-            source: "t".into(),
-            image_size: Some([640, 480]),
-            fps: None,
-        };
-        let seq = &track_sequences(&[Session { meta, frames }]).unwrap()[0];
+        let seq = &sequences_in(frames, [640, 480])[0];
         assert!((seq.times_s[28] - 1.0).abs() < 1e-12, "the release's rate: 28 fps");
         let slow = seq.as_camera(5.0, 0.0);
         // Camera frames at 0, 0.2, ..., 3.0 s: the last shows frame 83 (2.96 s).
@@ -1113,15 +1112,7 @@ mod tests {
                     beckon_core::Frame { frame: f, time_s: None, persons: vec![if mirrored { mirror(o) } else { o }] }
                 })
                 .collect();
-            let meta = beckon_core::SessionMeta {
-                id: "s".into(),
-                scene: None,
-                recorded: None,
-                source: "t".into(),
-                image_size: Some(size),
-                fps: None,
-            };
-            track_sequences(&[Session { meta, frames }]).unwrap().remove(0)
+            sequences_in(frames, size).remove(0)
         };
         let (seq, seen_mirrored) = (session(false), session(true));
         let ours = seq.mirrored();
@@ -1166,15 +1157,7 @@ mod tests {
                 })
                 .collect();
             let size = [(640.0 * scale) as u32, (480.0 * scale) as u32];
-            let meta = beckon_core::SessionMeta {
-                id: "s".into(),
-                scene: None,
-                recorded: None,
-                source: "t".into(),
-                image_size: Some(size),
-                fps: None,
-            };
-            track_sequences(&[Session { meta, frames }]).unwrap()
+            sequences_in(frames, size)
         };
         let (small, large) = (session(1.0), session(1.5));
         assert_eq!(small[0].features.len(), 30);
