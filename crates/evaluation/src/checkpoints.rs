@@ -109,3 +109,47 @@ pub fn score_checkpoints(
     let report = Report { protocol: "model".into(), protocol_note: notes.join(" "), data, seed, machine, configs, seconds: 0.0 };
     (report, deploy)
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)] // a test fails loudly on purpose
+    use super::*;
+    use beckon_features::FRAME_DIMS;
+
+    /// Four sessions of one 40-step track each, two with intent from step 10.
+    fn sequences() -> Vec<TrackSequence> {
+        (0..4)
+            .map(|s| {
+                let features =
+                    (0..40).map(|i| std::array::from_fn(|j| ((i * 7 + j * 3 + s) % 11) as f32 / 11.0)).collect::<Vec<[f32; FRAME_DIMS]>>();
+                let labels = (0..40).map(|i| s % 2 == 0 && i >= 10).collect();
+                TrackSequence::of_frames(&format!("s{s}"), 1, (0..40).collect(), features, labels)
+            })
+            .collect()
+    }
+
+    fn facts() -> DataFacts {
+        DataFacts { dir: "t".into(), format: "t".into(), frames: 160, sessions: 4, test_data: None, tracks: 4, windows_stride_1: 104 }
+    }
+
+    #[test]
+    fn one_checkpoint_is_named_by_its_configuration_several_by_their_files_and_the_first_stays_on_a_tie() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default.bkn");
+        let ckpt = beckon_models::checkpoint::load(&path).unwrap();
+        let seqs = sequences();
+        let machine = || beckon_core::Machine::this(1);
+        let (one, deploy) = score_checkpoints(&[(&path, &ckpt)], &seqs, facts(), &[], 1, machine());
+        assert_eq!(deploy, None);
+        let key = one.configs.keys().next().unwrap().clone();
+        assert_eq!((one.configs.len(), key.as_str()), (1, "gru/pose-trajectory"));
+        assert!(one.protocol_note.contains("default.bkn") && !one.protocol_note.contains("To deploy"));
+        let (two, deploy) = score_checkpoints(&[(&path, &ckpt), (&path, &ckpt)], &seqs, facts(), &[], 1, machine());
+        assert_eq!(deploy, Some(0), "the same model twice: the one in service stays");
+        assert_eq!(two.configs.keys().cloned().collect::<Vec<_>>(), ["1-default/gru/pose-trajectory", "2-default/gru/pose-trajectory"]);
+        assert!(two.protocol_note.ends_with("or both the same and a higher frame AUROC)."));
+        // Both copies scored alike, each on every session as one test split.
+        let (a, b) = (&two.configs["1-default/gru/pose-trajectory"], &two.configs["2-default/gru/pose-trajectory"]);
+        assert_eq!(a.splits[0].test_sessions, ["s0", "s1", "s2", "s3"]);
+        assert_eq!(a.frame_auroc.mean.to_bits(), b.frame_auroc.mean.to_bits());
+    }
+}
