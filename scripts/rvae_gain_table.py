@@ -24,8 +24,11 @@ def main():
         for key, c in r["configs"].items():
             variant = "rvae-drawn" if key.endswith("+rvae-drawn") else "rvae" if key.endswith("+rvae") else "none"
             step = ((c["settings"].get("augment") or {}).get("model") or {}).get("d_step_latent", 0)
+            adversarial = (((c["settings"].get("augment") or {}).get("train") or {}).get("adversarial") or {}).get("weight")
             if variant != "none" and step:
                 variant += f" (step latent {step})"  # the decoder with a latent per step
+            if variant != "none" and adversarial:
+                variant += f" (adversarial {adversarial})"  # trained against a window critic
             folds = c["frame_auroc"]["folds"]
             runs.setdefault(direction, {}).setdefault(f.parent.parent.name, {})[variant] = {
                 "auroc": statistics.mean(folds),
