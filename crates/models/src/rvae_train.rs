@@ -481,6 +481,17 @@ pub struct RvaeHeader {
     pub training: serde_json::Value,
 }
 
+impl RvaeHeader {
+    /// The sessions its training held out (`training.held_out_sessions`; none in files written
+    /// without a hold-out, or before it existed).
+    pub fn held_out_sessions(&self) -> Vec<String> {
+        self.training["held_out_sessions"]
+            .as_array()
+            .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_owned)).collect())
+            .unwrap_or_default()
+    }
+}
+
 /// An RVAE configuration as saved, with fields added since filled by their defaults (files
 /// written before the face head have no `face_head`: they have none; nor step latents).
 fn rvae_config_with_defaults<'de, D: serde::Deserializer<'de>>(d: D) -> Result<RvaeConfig, D::Error> {

@@ -168,7 +168,7 @@ pub struct ModelArgs {
     pub remedies: Vec<RemedyArg>,
     /// Beyond the paper: mirror this share of the training tracks left to right (seeded; each
     /// keypoint to its mirror's slot, the box, its place and motion and the head's yaw
-    /// reflected), so that the side a person comes from teaches the model nothing [default: 0].
+    /// reflected), so that the side a person comes from teaches the model nothing.
     #[arg(long, default_value_t = 0.0, value_parser = super::values::share)]
     pub mirror_share: f64,
     /// Beyond the paper: mask keypoints whose confidence is below this to the box centre (the

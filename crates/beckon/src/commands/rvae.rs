@@ -194,6 +194,11 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
     match cmd {
         RvaeCommand::Train { data, out, stride, seed, threads, hold_out_share, plot, rvae } => {
             beckon_models::set_threads(threads);
+            // The plot is written after the file: a path that would overwrite it, or the data, is
+            // refused before minutes of training.
+            if let Some(p) = &plot {
+                beckon_core::atomic::check_outputs(&[("--out", &out), ("--plot", p)], &[("--data", &data)]).map_err(anyhow::Error::msg)?;
+            }
             let (_, sessions) = load(&data)?;
             let seqs = track_sequences(&sessions).with_context(|| format!("{}: the RVAE needs labelled data", data.display()))?;
             let held_out = if hold_out_share > 0.0 { validation_sessions(&seqs, hold_out_share, seed) } else { Vec::new() };
@@ -250,10 +255,7 @@ pub fn run(cmd: RvaeCommand) -> Result<()> {
             let (_, sessions) = load(&data)?;
             let mut seqs = track_sequences(&sessions)?;
             if held_out {
-                let ids: Vec<String> = header.training["held_out_sessions"]
-                    .as_array()
-                    .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_owned)).collect())
-                    .unwrap_or_default();
+                let ids = header.held_out_sessions();
                 anyhow::ensure!(
                     !ids.is_empty(),
                     "--held-out: {} held no session out of its training (rvae train --hold-out-share)",
